@@ -1,0 +1,35 @@
+# Two commands do all set-up on a fresh machine (each creates .venv and installs what it needs):
+#   make demo   - the main job: baseline scoring on the paper contours, report and plots in results/demo
+#   make test   - the test suite (unit, cross-checks, env API, doctests)
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test venv reproduce benchmark train clean
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e ".[rl,tune,test]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m baselines.score --out results/demo
+
+test: $(STAMP)
+	$(PY) -m pytest -n 2 -q
+
+reproduce: $(STAMP)
+	$(PY) -m baselines.reproduce --out docs
+
+benchmark: $(STAMP)
+	$(PY) -m benchmarks.run --out results/benchmark
+
+train: $(STAMP)
+	$(PY) -m agents.train --out results/agents
+
+clean:
+	rm -rf results .pytest_cache

@@ -1,0 +1,372 @@
+"""Lifted (trial-domain) analysis of the ILC laws: eqs. 11-15 and PAPER-NOTES D8.
+
+Over one trial of N samples the closed loop from feedforward to position is the lower-triangular
+Toeplitz matrix G of its Markov parameters (h[0] = 0: the plant has relative degree 1), and a
+learning law with lead lambda is
+
+.. math:: u_{j+1} = Q\\,(I - \\mathcal{L}\\, T\\, G)\\, u_j + \\text{const} = M u_j + \\text{const},
+
+with :math:`\\mathcal{L}` the learning operator (diagonal gains times clamped shifts, exactly the
+indexing of :mod:`pdilc_gym.laws`), T the error transform (identity, or for PDILC the
+linearised position-domain error :math:`\\tilde e_y = e_y - (dy/dx)\\, e_x`) and Q the very
+operator :class:`~pdilc_gym.qfilters.QOperator` that the simulation applies. Monotonic
+convergence in the 2-norm holds if :math:`\\bar\\sigma(M) < 1` (eq. 15).
+
+Reported (D8): ``x`` and ``y`` (the diagonal blocks M_x, M_y), ``block`` (the larger of the two:
+the block-diagonal combination), ``stacked`` (the 2N x N matrix [M_x; M_y] printed in eq. 15) and
+``coupled`` (the full 2N x 2N M, with PDILC's cross term from the master's error and CCILC's
+contour coupling), plus the spectral radius of the coupled M (asymptotic convergence).
+
+sigma_max comes from a structured operator (Toeplitz products by FFT, the Q-filter by its own
+filter passes plus low-rank edge correction) and ARPACK (``scipy.sparse.linalg.svds``); tests check
+it against dense SVD.
+
+For PDILC the time-varying alpha_y(k), beta_y(k) use the reference master increment
+dx_d(k) = |x_d(k) - x_d(k-1)| (floored as in the law): the analysis linearises about the
+reference, the simulation uses the measured x_j.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+import scipy.linalg
+import scipy.signal
+from scipy.sparse.linalg import LinearOperator, svds
+
+from pdilc_gym.laws import LearningLaw, gains_to_array, pid_learning_coefficients
+from pdilc_gym.qfilters import QFilter, QOperator
+from pdilc_gym.stage import PlantDraw, Stage
+
+__all__ = ["LiftedModel", "SigmaMax", "sigma_max", "frequency_check", "FrequencyCheck", "toeplitz_lower"]
+
+
+def toeplitz_lower(h: np.ndarray) -> np.ndarray:
+    """Dense lower-triangular Toeplitz matrix with first column ``h`` (for tests and small N)."""
+    return scipy.linalg.toeplitz(h, np.zeros_like(h))
+
+
+class _Toeplitz:
+    """Lower-triangular Toeplitz operator by FFT (exact linear convolution truncated to N)."""
+
+    def __init__(self, h: np.ndarray) -> None:
+        self.n = h.size
+        self.nfft = scipy.fft.next_fast_len(2 * self.n, real=True)
+        self._hf = scipy.fft.rfft(h, self.nfft)
+
+    def mv(self, v: np.ndarray) -> np.ndarray:
+        return scipy.fft.irfft(self._hf * scipy.fft.rfft(v, self.nfft), self.nfft)[: self.n]
+
+    def rmv(self, v: np.ndarray) -> np.ndarray:
+        return self.mv(v[::-1])[::-1]
+
+
+class _Shift:
+    """Clamped shift (S e)(k) = e(clip(k + lead, 0, N - 1)) and its adjoint."""
+
+    def __init__(self, n: int, lead: int) -> None:
+        self.n = n
+        self.idx = np.clip(np.arange(n) + lead, 0, n - 1)
+
+    def mv(self, v: np.ndarray) -> np.ndarray:
+        return v[self.idx]
+
+    def rmv(self, v: np.ndarray) -> np.ndarray:
+        return np.bincount(self.idx, weights=v, minlength=self.n)
+
+    def dense(self) -> np.ndarray:
+        s = np.zeros((self.n, self.n))
+        s[np.arange(self.n), self.idx] = 1.0
+        return s
+
+
+class _PIDLearning:
+    """alpha(k) e(k+lead) + beta(k) e(k+lead-1), optionally pre-multiplied by a diagonal 'out'."""
+
+    def __init__(self, n: int, alpha, beta, lead: int, out=None) -> None:
+        self.a = np.broadcast_to(np.asarray(alpha, dtype=float), (n,))
+        self.b = np.broadcast_to(np.asarray(beta, dtype=float), (n,))
+        self.s1 = _Shift(n, lead)
+        self.s0 = _Shift(n, lead - 1)
+        self.out = None if out is None else np.asarray(out, dtype=float)
+
+    def mv(self, v):
+        r = self.a * self.s1.mv(v) + self.b * self.s0.mv(v)
+        return r if self.out is None else self.out * r
+
+    def rmv(self, v):
+        if self.out is not None:
+            v = self.out * v
+        return self.s1.rmv(self.a * v) + self.s0.rmv(self.b * v)
+
+    def dense(self):
+        d = self.a[:, None] * self.s1.dense() + self.b[:, None] * self.s0.dense()
+        return d if self.out is None else self.out[:, None] * d
+
+
+@dataclass
+class SigmaMax:
+    """sigma_max of M for one setting (D8), with the setting it was computed for."""
+
+    x: float
+    y: float
+    block: float
+    stacked: float
+    coupled: float
+    spectral_radius: float
+    law: str
+    q_filter: str
+    lead: int
+
+    def as_dict(self) -> dict:
+        return dict(x=self.x, y=self.y, block=self.block, stacked=self.stacked, coupled=self.coupled,
+                    spectral_radius=self.spectral_radius, law=self.law, q_filter=self.q_filter, lead=self.lead)
+
+
+class LiftedModel:
+    """The lifted M of one law, contour, gain set, Q-filter and lead, as structured operators.
+
+    Parameters
+    ----------
+    stage : Stage
+    contour : Contour
+    law : LearningLaw or str
+    gains : dict
+        By gain name (see :func:`pdilc_gym.laws.gain_names`).
+    q_filter : QFilter
+    lead : int
+    plant : PlantDraw, optional
+        Default: the nominal plant.
+    """
+
+    def __init__(self, stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = 1,
+                 plant: PlantDraw | None = None) -> None:
+        self.law = law if isinstance(law, LearningLaw) else LearningLaw(law)
+        self.contour = contour
+        self.lead = int(lead)
+        n = contour.n_samples
+        self.n = n
+        ts = stage.ts_s
+        self.q_filter = q_filter if q_filter is not None else QFilter()
+        self.q: QOperator = self.q_filter.operator(n, ts)
+        plant = plant if plant is not None else stage.nominal
+        self.h = [plant.axes[i].markov_ff(n) for i in range(2)]
+        self.g = [_Toeplitz(h) for h in self.h]
+        g = gains_to_array(gains, self.law.name)
+        ax, bx = pid_learning_coefficients(g[0], g[1], g[2], ts)
+        self.lx = _PIDLearning(n, ax, bx, lead)
+        self.slope = np.zeros(n)
+        if self.law.name == "pdilc":
+            xd = contour.x_mm
+            dx = np.maximum(np.abs(np.diff(xd, prepend=xd[:1])), self.law.dx_floor_mm)
+            dx_lead = dx[np.clip(np.arange(n) + lead, 0, n - 1)]
+            ay, by = pid_learning_coefficients(g[3], g[4], g[5], dx_lead)
+            self.slope = np.asarray(contour.dydx_ref(xd), dtype=float)
+        else:
+            ay, by = pid_learning_coefficients(g[3], g[4], g[5], ts)
+        self.ly = _PIDLearning(n, ay, by, lead)
+        self.cc = None
+        if self.law.name == "ccilc":
+            cx, cy = contour.coupling_gains(kind="tangent")
+            cx = np.broadcast_to(cx, (n,)).astype(float)
+            cy = np.broadcast_to(cy, (n,)).astype(float)
+            ac, bc = pid_learning_coefficients(g[6], 0.0, g[7], ts)
+            idx = np.clip(np.arange(n) + lead, 0, n - 1)
+            self.cc = dict(cx=cx, cy=cy, lc=_PIDLearning(n, ac, bc, lead), cx_out=cx[idx], cy_out=cy[idx])
+
+    # -------------------------------------------------------------- learning operator L T
+    def _learn(self, ex: np.ndarray, ey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(L T) applied to the error pair (ex, ey) -> (du_x, du_y)."""
+        ty = ey - self.slope * ex if self.law.name == "pdilc" else ey
+        dx = self.lx.mv(ex)
+        dy = self.ly.mv(ty)
+        if self.cc is not None:
+            c = self.cc
+            lc = c["lc"].mv(-c["cx"] * ex + c["cy"] * ey)
+            dx = dx - c["cx_out"] * lc
+            dy = dy + c["cy_out"] * lc
+        return dx, dy
+
+    def _learn_T(self, vx: np.ndarray, vy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Adjoint of :meth:`_learn`."""
+        ex = self.lx.rmv(vx)
+        ty = self.ly.rmv(vy)
+        ey = ty.copy()
+        if self.law.name == "pdilc":
+            ex = ex - self.slope * ty
+        if self.cc is not None:
+            c = self.cc
+            w = c["lc"].rmv(-c["cx_out"] * vx + c["cy_out"] * vy)
+            ex = ex - c["cx"] * w
+            ey = ey + c["cy"] * w
+        return ex, ey
+
+    def _axis_learn(self, axis: int, e: np.ndarray) -> np.ndarray:
+        """Diagonal block of L T for one axis."""
+        z = np.zeros_like(e)
+        return self._learn(e, z)[0] if axis == 0 else self._learn(z, e)[1]
+
+    def _axis_learn_T(self, axis: int, v: np.ndarray) -> np.ndarray:
+        z = np.zeros_like(v)
+        return self._learn_T(v, z)[0] if axis == 0 else self._learn_T(z, v)[1]
+
+    # -------------------------------------------------------------- operators
+    def axis_operator(self, axis: int) -> LinearOperator:
+        """M_i = Q (I - [L T]_ii G_i) as an N x N LinearOperator."""
+        g, q = self.g[axis], self.q
+
+        def mv(v):
+            v = np.ravel(v)
+            return q.apply(v - self._axis_learn(axis, g.mv(v)))
+
+        def rmv(v):
+            z = q.apply_transpose(np.ravel(v))
+            return z - g.rmv(self._axis_learn_T(axis, z))
+
+        return LinearOperator((self.n, self.n), matvec=mv, rmatvec=rmv, dtype=float)
+
+    def stacked_operator(self) -> LinearOperator:
+        """[M_x; M_y] as printed in eq. 15 (2N x N)."""
+        mx, my = self.axis_operator(0), self.axis_operator(1)
+        n = self.n
+        return LinearOperator((2 * n, n), matvec=lambda v: np.concatenate([mx.matvec(v), my.matvec(v)]),
+                              rmatvec=lambda v: mx.rmatvec(np.ravel(v)[:n]) + my.rmatvec(np.ravel(v)[n:]), dtype=float)
+
+    def coupled_operator(self) -> LinearOperator:
+        """The full 2N x 2N M (cross terms included)."""
+        n, q = self.n, self.q
+
+        def mv(v):
+            v = np.ravel(v)
+            ux, uy = v[:n], v[n:]
+            dx, dy = self._learn(self.g[0].mv(ux), self.g[1].mv(uy))
+            return np.concatenate([q.apply(ux - dx), q.apply(uy - dy)])
+
+        def rmv(v):
+            v = np.ravel(v)
+            zx, zy = q.apply_transpose(v[:n]), q.apply_transpose(v[n:])
+            ex, ey = self._learn_T(zx, zy)
+            return np.concatenate([zx - self.g[0].rmv(ex), zy - self.g[1].rmv(ey)])
+
+        return LinearOperator((2 * n, 2 * n), matvec=mv, rmatvec=rmv, dtype=float)
+
+    def dense_coupled(self) -> np.ndarray:
+        """Dense 2N x 2N M built from dense matrices (independent of the FFT path; small N)."""
+        n = self.n
+        q = self.q.dense()
+        gx, gy = toeplitz_lower(self.h[0]), toeplitz_lower(self.h[1])
+        lx, ly = self.lx.dense(), self.ly.dense()
+        eye = np.eye(n)
+        lt = np.zeros((2 * n, 2 * n))
+        lt[:n, :n] = lx
+        lt[n:, n:] = ly
+        if self.law.name == "pdilc":
+            lt[n:, :n] = -ly @ np.diag(self.slope)
+        if self.cc is not None:
+            c = self.cc
+            lc = c["lc"].dense()
+            row = np.hstack([-np.diag(c["cx"]), np.diag(c["cy"])])  # eps = row @ e
+            col = np.vstack([-np.diag(c["cx_out"]), np.diag(c["cy_out"])])
+            lt += col @ lc @ row
+        gg = np.zeros((2 * n, 2 * n))
+        gg[:n, :n] = gx
+        gg[n:, n:] = gy
+        qq = np.kron(np.eye(2), q)
+        return qq @ (np.eye(2 * n) - lt @ gg)
+
+    def sigma_max(self, tol: float = 1e-10) -> SigmaMax:
+        """sigma_max of M_x, M_y, the stacked and the coupled M, and rho(M) (D8)."""
+        sx = _top_sv(self.axis_operator(0), tol)
+        sy = _top_sv(self.axis_operator(1), tol)
+        st = _top_sv(self.stacked_operator(), tol)
+        sc = _top_sv(self.coupled_operator(), tol)
+        rho = self.spectral_radius()
+        return SigmaMax(sx, sy, max(sx, sy), st, sc, rho, self.law.name, self.q_filter.label(), self.lead)
+
+    def spectral_radius(self) -> float:
+        """Largest |eigenvalue| of the coupled M (ARPACK; asymptotic convergence iff < 1).
+
+        Without a low-pass Q, M is close to a triangular Toeplitz matrix whose eigenvalues all
+        cluster at 1 - alpha h_1 (h_1 < 0 for these non-minimum-phase plants, so slightly above 1);
+        such eigenvalues are ill-conditioned and this number is then only indicative.
+        """
+        from scipy.sparse.linalg import eigs
+
+        op = self.coupled_operator()
+        try:
+            vals = eigs(op, k=1, which="LM", return_eigenvectors=False, tol=1e-8, maxiter=20000)
+            return float(np.abs(vals).max())
+        except Exception:  # pragma: no cover - ARPACK no convergence: fall back to power iteration
+            v = np.random.default_rng(0).normal(size=2 * self.n)
+            lam = 0.0
+            for _ in range(5000):
+                w = op.matvec(v)
+                lam = np.linalg.norm(w) / np.linalg.norm(v)
+                v = w / np.linalg.norm(w)
+            return float(lam)
+
+
+def _top_sv(op: LinearOperator, tol: float) -> float:
+    s = svds(op, k=1, which="LM", return_singular_vectors=False, tol=tol, maxiter=20000,
+             v0=np.ones(op.shape[1]) / np.sqrt(op.shape[1]))
+    return float(s[0])
+
+
+def sigma_max(stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = 1) -> SigmaMax:
+    """Shorthand for ``LiftedModel(...).sigma_max()``."""
+    return LiftedModel(stage, contour, law, gains, q_filter, lead).sigma_max()
+
+
+@dataclass
+class FrequencyCheck:
+    """|Q(e^{jw}) (1 - L(e^{jw}) G(e^{jw}))| per axis on a frequency grid [Hz]."""
+
+    freq_hz: np.ndarray
+    magnitude_x: np.ndarray
+    magnitude_y: np.ndarray
+
+    def exceeds(self, axis: str = "x") -> np.ndarray:
+        """Frequencies [Hz] where the magnitude exceeds 1."""
+        mag = self.magnitude_x if axis == "x" else self.magnitude_y
+        return self.freq_hz[mag > 1.0]
+
+    def first_exceed_hz(self, axis: str = "x") -> float | None:
+        f = self.exceeds(axis)
+        return float(f[0]) if f.size else None
+
+
+def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, lead: int = 1,
+                    contour=None, n_freq: int = 2000) -> FrequencyCheck:
+    """Frequency-domain learning condition per axis (time-invariant part of the law).
+
+    For PDILC's y axis alpha_y, beta_y use the median master increment of ``contour`` (required
+    for ``pdilc``); CCILC's contour term is not included (it is time-varying).
+    """
+    law = law if isinstance(law, LearningLaw) else LearningLaw(law)
+    ts = stage.ts_s
+    g = gains_to_array(gains, law.name)
+    q_filter = q_filter if q_filter is not None else QFilter()
+    freq = np.linspace(0.0, 0.5 / ts, n_freq)
+    z = np.exp(2j * np.pi * freq * ts)
+    qop = q_filter.operator(contour.n_samples if contour is not None else 64, ts)
+    qb, qa = qop.filter_ba
+    qresp = np.polyval(qb[::-1], 1 / z) / np.polyval(qa[::-1], 1 / z)
+    if qop.zero_phase:
+        qresp = np.abs(qresp) ** 2
+    mags = []
+    for axis in range(2):
+        model = stage.axes[axis]
+        gz = np.polyval(model.ff_b[::-1], 1 / z) / np.polyval(model.cl_a[::-1], 1 / z)
+        kp, ki, kd = g[3 * axis: 3 * axis + 3]
+        step = ts
+        if law.name == "pdilc" and axis == 1:
+            if contour is None:
+                raise ValueError("frequency_check for pdilc needs the contour (for the master increment)")
+            dx = np.abs(np.diff(contour.x_mm))
+            step = max(float(np.median(dx[dx > 0])) if np.any(dx > 0) else law.dx_floor_mm, law.dx_floor_mm)
+        alpha, beta = pid_learning_coefficients(kp, ki, kd, step)
+        lz = alpha * z**lead + beta * z ** (lead - 1)
+        mags.append(np.abs(qresp * (1 - lz * gz)))
+    return FrequencyCheck(freq, mags[0], mags[1])

@@ -1,0 +1,620 @@
+"""Two-axis precision stage: plants, discrete PID feedback and the batched trial simulator.
+
+This module is the one physics core of pdilc-gym. The single environment, the vector
+environment, the baselines, the command line and the lifted analysis all simulate through
+:class:`Stage`.
+
+The model (PAPER-NOTES D1, D2):
+
+* each axis is the paper's identified plant (eq. 16), input in volts, output in mm,
+  discretised by zero-order hold at ``ts_s`` (0.005 s by default);
+* each axis is under the discrete PID
+
+  .. math:: u(k) = k_p e(k) + k_i T_s \\sum_{i \\le k} e(i) + k_d \\frac{e(k) - e(k-1)}{T_s},
+            \\quad e(-1) = 0,
+
+  and the ILC feedforward adds to the PID output at the plant input (eq. 7);
+* the stage starts at rest on the contour's first point: the linear path simulates in
+  deviation coordinates, so trial 0 begins with zero error.
+
+The linear path (ideal sensor, no saturation) is two ``scipy.signal.lfilter`` calls per axis:
+the closed loop from reference to position and from feedforward to position, precomputed once.
+The nonlinear path (encoder quantisation, measurement noise, actuator saturation) is a compiled
+per-sample loop (numba), vectorised over the batch.
+
+Examples
+--------
+>>> import numpy as np
+>>> from pdilc_gym.stage import Stage, StageConfig
+>>> stage = Stage(StageConfig())
+>>> stage.axes[0].closed_loop_poles.shape
+(4,)
+>>> bool(np.all(np.abs(stage.axes[0].closed_loop_poles) < 1))
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.signal
+
+__all__ = [
+    "PAPER_PLANT_X",
+    "PAPER_PLANT_Y",
+    "PAPER_PID",
+    "PIDGains",
+    "StageConfig",
+    "AxisModel",
+    "Stage",
+    "TrialResult",
+    "pid_polynomials",
+]
+
+#: Paper eq. 16, x axis: continuous transfer function (numerator, denominator), V -> mm.
+PAPER_PLANT_X = ((-0.1402, 5.291), (1.0, 5.795, 5.564))
+#: Paper eq. 16, y axis: continuous transfer function (numerator, denominator), V -> mm.
+PAPER_PLANT_Y = ((-0.0631, 2.132), (1.0, 2.76, 2.127))
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Discrete PID feedback gains of one axis (D1).
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain [V/mm].
+    ki : float
+        Integral gain [V/(mm s)].
+    kd : float
+        Derivative gain [V s/mm].
+    """
+
+    kp: float = 3.0
+    ki: float = 0.8
+    kd: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            value = getattr(self, name)
+            if not np.isfinite(value):
+                raise ValueError(f"PID gain {name} must be finite, got {value!r}")
+
+
+#: The paper's PID gains, the same on both axes (section 4.2): kp = 3, ki = 0.8, kd = 0.05.
+PAPER_PID = PIDGains(3.0, 0.8, 0.05)
+
+
+def _as_plant(plant: Any, ts_s: float, axis: str) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Normalise a user plant to (num, den, is_discrete) in descending powers of s or z.
+
+    Accepts a ``(num, den)`` pair of coefficient sequences (continuous), or a python-control
+    ``TransferFunction``/``StateSpace`` (continuous or discrete, SISO).
+    """
+    if isinstance(plant, tuple) and len(plant) == 2:
+        num = np.atleast_1d(np.asarray(plant[0], dtype=float))
+        den = np.atleast_1d(np.asarray(plant[1], dtype=float))
+        discrete = False
+    else:
+        try:
+            import control
+        except ImportError as exc:  # pragma: no cover - control is a dependency
+            raise TypeError("plant objects other than (num, den) need python-control") from exc
+        if not isinstance(plant, (control.TransferFunction, control.StateSpace)):
+            raise TypeError(
+                f"plant_{axis} must be a (num, den) tuple or a python-control TransferFunction "
+                f"or StateSpace, got {type(plant).__name__}"
+            )
+        if plant.ninputs != 1 or plant.noutputs != 1:
+            raise ValueError(f"plant_{axis} must be SISO, got {plant.noutputs}x{plant.ninputs}")
+        tf = control.tf(plant)
+        num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
+        den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+        dt = tf.dt
+        discrete = dt not in (0, None)
+        if discrete and dt is not True and not np.isclose(float(dt), ts_s, rtol=1e-9):
+            raise ValueError(
+                f"plant_{axis} is discrete with dt={dt} s but the stage samples at ts_s={ts_s} s"
+            )
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+        raise ValueError(f"plant_{axis} has non-finite coefficients")
+    num = np.trim_zeros(num, "f")
+    den = np.trim_zeros(den, "f")
+    if den.size == 0 or num.size == 0:
+        raise ValueError(f"plant_{axis} has an empty numerator or denominator")
+    if num.size > den.size:
+        raise ValueError(f"plant_{axis} is improper (numerator degree > denominator degree)")
+    if discrete and num.size == den.size:
+        raise ValueError(
+            f"plant_{axis} is discrete with direct feedthrough; the PID loop needs a strictly "
+            "proper discrete plant (relative degree >= 1)"
+        )
+    return num / den[0], den / den[0], discrete
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """Configuration of the simulated stage (frozen; one source of truth per parameter).
+
+    Parameters
+    ----------
+    ts_s : float
+        Sample time [s] of the controller and the simulation (D1). Default 0.005.
+    plant_x, plant_y :
+        Plant of each axis, V -> mm: a continuous ``(num, den)`` pair in descending powers of s,
+        or a python-control ``TransferFunction``/``StateSpace`` (continuous, discretised by ZOH;
+        or discrete with ``dt == ts_s``). Default: the paper's eq. 16.
+    pid_x, pid_y : PIDGains
+        Feedback gains per axis. Default: the paper's (3, 0.8, 0.05).
+    encoder_resolution_um : float
+        Encoder quantisation step [µm] in the loop; 0 is an ideal sensor. The paper's stage
+        has 0.5 µm.
+    noise_std_um : float
+        Standard deviation [µm] of white Gaussian measurement noise in the loop; 0 is none.
+    saturation_v : float or None
+        Actuator limit [V]: the total plant input (PID + ILC + the voltage that holds the start
+        position) is clipped to ``[-saturation_v, saturation_v]``. None is no limit.
+    plant_perturbation : float
+        Relative spread of trial-to-trial (or episode-to-episode) plant variation: the DC gain
+        and every pole magnitude are each multiplied by an independent ``1 + d``,
+        ``d ~ U(-plant_perturbation, plant_perturbation)``; 0 is the nominal plant. Must be < 1.
+    """
+
+    ts_s: float = 0.005
+    plant_x: Any = PAPER_PLANT_X
+    plant_y: Any = PAPER_PLANT_Y
+    pid_x: PIDGains = PAPER_PID
+    pid_y: PIDGains = PAPER_PID
+    encoder_resolution_um: float = 0.0
+    noise_std_um: float = 0.0
+    saturation_v: float | None = None
+    plant_perturbation: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.ts_s) and self.ts_s > 0):
+            raise ValueError(f"ts_s must be a positive finite sample time in seconds, got {self.ts_s!r}")
+        for name in ("encoder_resolution_um", "noise_std_um"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if self.saturation_v is not None and not (np.isfinite(self.saturation_v) and self.saturation_v > 0):
+            raise ValueError(f"saturation_v must be None or a positive number of volts, got {self.saturation_v!r}")
+        if not (np.isfinite(self.plant_perturbation) and 0 <= self.plant_perturbation < 1):
+            raise ValueError(
+                f"plant_perturbation must be a relative spread in [0, 1), got {self.plant_perturbation!r}"
+            )
+        for name in ("pid_x", "pid_y"):
+            if not isinstance(getattr(self, name), PIDGains):
+                raise TypeError(f"{name} must be a PIDGains, got {type(getattr(self, name)).__name__}")
+
+    @property
+    def is_linear(self) -> bool:
+        """True when the loop is linear: ideal encoder, no noise, no saturation."""
+        return self.encoder_resolution_um == 0 and self.noise_std_um == 0 and self.saturation_v is None
+
+    def replace(self, **changes: Any) -> "StageConfig":
+        """A copy with some fields changed (unknown names raise ``TypeError``)."""
+        valid = {f.name for f in dataclasses.fields(self)}
+        unknown = set(changes) - valid
+        if unknown:
+            raise TypeError(f"unknown StageConfig field(s) {sorted(unknown)}; valid: {sorted(valid)}")
+        return dataclasses.replace(self, **changes)
+
+
+def pid_polynomials(gains: PIDGains, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete PID of D1 as a transfer function in powers of z^-1.
+
+    Returns ``(num, den)`` with ``C(z) = num(z^-1) / den(z^-1)``, ``den = [1, -1]``.
+
+    >>> num, den = pid_polynomials(PIDGains(3.0, 0.8, 0.05), 0.005)
+    >>> np.round(num, 6).tolist(), den.tolist()
+    ([13.004, -23.0, 10.0], [1.0, -1.0])
+    """
+    kp, ki, kd = gains.kp, gains.ki, gains.kd
+    num = np.array([kp + ki * ts_s + kd / ts_s, -kp - 2.0 * kd / ts_s, kd / ts_s])
+    return num, np.array([1.0, -1.0])
+
+
+def _zoh(num: np.ndarray, den: np.ndarray, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH discretisation; returns (b, a) in powers of z^-1 aligned for lfilter (b[0] == 0)."""
+    bd, ad, _ = scipy.signal.cont2discrete((num, den), ts_s, method="zoh")
+    bd = np.atleast_1d(np.squeeze(bd))
+    ad = np.atleast_1d(np.squeeze(ad))
+    # cont2discrete returns numerator and denominator of equal length (descending powers of z),
+    # which is exactly the z^-1 alignment lfilter needs; a strictly proper plant has bd[0] == 0.
+    bd = np.concatenate([np.zeros(ad.size - bd.size), bd])
+    bd[0] = 0.0 if abs(bd[0]) < 1e-14 * max(1.0, np.abs(bd).max()) else bd[0]
+    return bd / ad[0], ad / ad[0]
+
+
+def _align_discrete(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete (num, den) in descending powers of z -> z^-1 aligned (b, a) of equal length."""
+    b = np.concatenate([np.zeros(den.size - num.size), num])
+    return b / den[0], den / den[0]
+
+
+def _perturb_continuous(
+    num: np.ndarray, den: np.ndarray, spread: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Scale DC gain and pole magnitudes by independent ``1 + U(-spread, spread)`` factors."""
+    zeros, poles, gain = scipy.signal.tf2zpk(num, den)
+    new_poles = poles.astype(complex).copy()
+    done = np.zeros(poles.size, dtype=bool)
+    for i, p in enumerate(poles):
+        if done[i]:
+            continue
+        factor = 1.0 + rng.uniform(-spread, spread)
+        new_poles[i] = p * factor
+        done[i] = True
+        if abs(p.imag) > 0:
+            # the conjugate partner gets the same factor, so the polynomial stays real
+            j = next(k for k in range(i + 1, poles.size) if not done[k] and np.isclose(poles[k], np.conj(p)))
+            new_poles[j] = np.conj(new_poles[i])
+            done[j] = True
+    gain_factor = 1.0 + rng.uniform(-spread, spread)
+    new_num, new_den = scipy.signal.zpk2tf(zeros, new_poles, 1.0)
+    new_num = np.real(np.atleast_1d(new_num))
+    new_den = np.real(np.atleast_1d(new_den))
+    dc_old = np.polyval(num, 0.0) / np.polyval(den, 0.0) if np.polyval(den, 0.0) != 0 else None
+    dc_new = np.polyval(new_num, 0.0) / np.polyval(new_den, 0.0) if np.polyval(new_den, 0.0) != 0 else None
+    if dc_old is None or dc_new is None or dc_new == 0:
+        scale = gain * gain_factor  # integrating plant: scale the high-frequency gain instead
+    else:
+        scale = dc_old * gain_factor / dc_new
+    return new_num * scale, new_den
+
+
+@dataclass(frozen=True)
+class AxisModel:
+    """One axis under PID feedback, discretised: the pieces the simulator and the analysis share.
+
+    Attributes
+    ----------
+    plant_b, plant_a : ndarray
+        Discrete plant in powers of z^-1 (lfilter alignment, ``plant_b[0] == 0``), V -> mm.
+    pid_b, pid_a : ndarray
+        Discrete PID (:func:`pid_polynomials`), mm -> V.
+    ref_b, ff_b, cl_a : ndarray
+        Closed loop: reference -> position ``ref_b / cl_a`` and feedforward (V) -> position
+        ``ff_b / cl_a`` (mm/V), in powers of z^-1.
+    dc_gain_mm_per_v : float
+        Plant DC gain (voltage that holds a position is ``position / dc_gain``); ``inf`` for an
+        integrating plant (no holding voltage).
+    """
+
+    plant_b: np.ndarray
+    plant_a: np.ndarray
+    pid_b: np.ndarray
+    pid_a: np.ndarray
+    ref_b: np.ndarray
+    ff_b: np.ndarray
+    cl_a: np.ndarray
+    dc_gain_mm_per_v: float
+    ts_s: float
+
+    @classmethod
+    def build(cls, plant_b: np.ndarray, plant_a: np.ndarray, pid: PIDGains, ts_s: float, axis: str = "x") -> "AxisModel":
+        pid_b, pid_a = pid_polynomials(pid, ts_s)
+        n = max(plant_b.size, plant_a.size)
+        pb = np.pad(plant_b, (0, n - plant_b.size))
+        pa = np.pad(plant_a, (0, n - plant_a.size))
+        ol_num = np.convolve(pb, pid_b)  # P C numerator
+        ol_den = np.convolve(pa, pid_a)  # P C denominator
+        m = max(ol_num.size, ol_den.size)
+        ol_num = np.pad(ol_num, (0, m - ol_num.size))
+        ol_den = np.pad(ol_den, (0, m - ol_den.size))
+        cl_a = ol_den + ol_num
+        ff_b = np.convolve(pb, pid_a)
+        ff_b = np.pad(ff_b, (0, m - ff_b.size))
+        ref_b = ol_num
+        a0 = cl_a[0]
+        model = cls(
+            plant_b=pb / pa[0], plant_a=pa / pa[0], pid_b=pid_b, pid_a=pid_a,
+            ref_b=ref_b / a0, ff_b=ff_b / a0, cl_a=cl_a / a0,
+            dc_gain_mm_per_v=_dc_gain(pb, pa), ts_s=ts_s,
+        )
+        poles = model.closed_loop_poles
+        if not np.all(np.abs(poles) < 1.0 - 1e-12):
+            raise ValueError(
+                f"the closed loop of axis {axis} under PID {pid} is unstable: poles "
+                f"{np.array2string(poles, precision=4)} (|z| = {np.array2string(np.abs(poles), precision=4)}); "
+                "choose other PID gains or another plant"
+            )
+        return model
+
+    @property
+    def closed_loop_poles(self) -> np.ndarray:
+        """Closed-loop poles in the z-plane (all inside the unit circle by construction)."""
+        return np.roots(np.trim_zeros(self.cl_a, "b"))
+
+    def markov_ff(self, n: int) -> np.ndarray:
+        """First ``n`` Markov parameters of feedforward -> position [mm/V] (h[0] == 0)."""
+        impulse = np.zeros(n)
+        impulse[0] = 1.0
+        return scipy.signal.lfilter(self.ff_b, self.cl_a, impulse)
+
+    def markov_ref(self, n: int) -> np.ndarray:
+        """First ``n`` Markov parameters of reference -> position (dimensionless)."""
+        impulse = np.zeros(n)
+        impulse[0] = 1.0
+        return scipy.signal.lfilter(self.ref_b, self.cl_a, impulse)
+
+    def markov_pid(self, n: int) -> np.ndarray:
+        """First ``n`` Markov parameters of the PID, error -> voltage [V/mm]."""
+        impulse = np.zeros(n)
+        impulse[0] = 1.0
+        return scipy.signal.lfilter(self.pid_b, self.pid_a, impulse)
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Discrete plant as (A, B, C) of controllable canonical form (D = 0)."""
+        return _ss_cached(tuple(self.plant_b), tuple(self.plant_a))
+
+
+def _dc_gain(b: np.ndarray, a: np.ndarray) -> float:
+    den = a.sum()
+    if abs(den) < 1e-14:
+        return float("inf")
+    return float(b.sum() / den)
+
+
+@dataclass
+class TrialResult:
+    """Positions of one batched trial.
+
+    Attributes
+    ----------
+    position_mm : ndarray, shape (B, 2, N)
+        True stage position (x, y) [mm], absolute coordinates.
+    measured_mm : ndarray, shape (B, 2, N)
+        What the encoder reported (equal to ``position_mm`` for an ideal sensor) [mm].
+    voltage_v : ndarray or None, shape (B, 2, N)
+        Total plant input [V] (only from the nonlinear path; None on the linear path).
+    """
+
+    position_mm: np.ndarray
+    measured_mm: np.ndarray
+    voltage_v: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class PlantDraw:
+    """The discrete axis models of one stage instance (nominal or perturbed)."""
+
+    axes: tuple[AxisModel, AxisModel]
+
+
+class Stage:
+    """The simulated two-axis stage under PID feedback (x master, y slave).
+
+    Parameters
+    ----------
+    config : StageConfig
+        Plants, PID gains, sample time, sensor and actuator options.
+
+    Notes
+    -----
+    :meth:`simulate` runs a batch of trials: given the reference (N samples per axis) and the
+    feedforward of each batch member, it returns the positions. The linear path filters with the
+    precomputed closed loop (``scipy.signal.lfilter`` along the last axis, all batch members at
+    once when they share a plant); the nonlinear path runs :func:`pdilc_gym._kernels.simulate_loop`.
+    """
+
+    def __init__(self, config: StageConfig | None = None) -> None:
+        self.config = config if config is not None else StageConfig()
+        ts = self.config.ts_s
+        self._continuous: list[tuple[np.ndarray, np.ndarray] | None] = []
+        axes = []
+        for name, plant, pid in (("x", self.config.plant_x, self.config.pid_x), ("y", self.config.plant_y, self.config.pid_y)):
+            num, den, discrete = _as_plant(plant, ts, name)
+            if discrete:
+                b, a = _align_discrete(num, den)
+                self._continuous.append(None)
+            else:
+                b, a = _zoh(num, den, ts)
+                self._continuous.append((num, den))
+            axes.append(AxisModel.build(b, a, pid, ts, name))
+        self.nominal = PlantDraw(tuple(axes))
+
+    @property
+    def axes(self) -> tuple[AxisModel, AxisModel]:
+        """Nominal discrete models of the x and y axes."""
+        return self.nominal.axes
+
+    @property
+    def ts_s(self) -> float:
+        return self.config.ts_s
+
+    def draw_plant(self, rng: np.random.Generator | None, spread: float | None = None) -> PlantDraw:
+        """One stage instance: the nominal plant, or a perturbed one drawn from ``rng``.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator or None
+            Source of the perturbation; required when the spread is positive.
+        spread : float, optional
+            Relative spread; defaults to ``config.plant_perturbation``.
+
+        A draw whose closed loop is unstable is redrawn (up to 100 times, from the same ``rng``).
+        Discrete user plants cannot be perturbed (``ValueError``).
+        """
+        spread = self.config.plant_perturbation if spread is None else float(spread)
+        if spread == 0:
+            return self.nominal
+        if not 0 < spread < 1:
+            raise ValueError(f"plant perturbation spread must be in [0, 1), got {spread!r}")
+        if rng is None:
+            raise ValueError("a perturbed plant needs a numpy Generator (rng)")
+        if any(c is None for c in self._continuous):
+            raise ValueError("plant perturbation needs continuous plants; a discrete plant was given")
+        pids = (self.config.pid_x, self.config.pid_y)
+        for _ in range(100):
+            try:
+                axes = []
+                for (num, den), pid, name in zip(self._continuous, pids, "xy"):
+                    pn, pd = _perturb_continuous(num, den, spread, rng)
+                    b, a = _zoh(pn, pd, self.ts_s)
+                    axes.append(AxisModel.build(b, a, pid, self.ts_s, name))
+                return PlantDraw(tuple(axes))
+            except ValueError:
+                continue
+        raise ValueError(f"no stable closed loop in 100 perturbed draws with spread {spread}")
+
+    # ------------------------------------------------------------------ simulation
+    def simulate(
+        self,
+        reference_mm: np.ndarray,
+        feedforward_v: np.ndarray,
+        plants: Sequence[PlantDraw] | None = None,
+        rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
+        reference_response_mm: np.ndarray | None = None,
+    ) -> TrialResult:
+        """Run one trial for each batch member.
+
+        Parameters
+        ----------
+        reference_mm : ndarray, shape (B, 2, N) or (2, N)
+            Reference positions (x, y) [mm]; sample 0 is the start point where the stage rests.
+        feedforward_v : ndarray, shape (B, 2, N)
+            ILC feedforward [V] added at the plant input.
+        plants : sequence of PlantDraw, optional
+            One per batch member (default: the nominal plant for all).
+        rng : numpy.random.Generator or sequence of B Generators, optional
+            Source of measurement noise (required when ``noise_std_um > 0``): one generator for
+            the whole batch (draws shape (B, 2, N)), or one per member (member i draws
+            ``rng[i].normal(0, sd, size=(2, N))``).
+        reference_response_mm : ndarray, shape (B, 2, N), optional
+            The linear path's response to the reference alone (deviation coordinates), as returned
+            by :meth:`reference_response`; passing it saves two filter calls per axis.
+
+        Returns
+        -------
+        TrialResult
+        """
+        u = np.asarray(feedforward_v, dtype=float)
+        if u.ndim != 3 or u.shape[1] != 2:
+            raise ValueError(f"feedforward_v must have shape (B, 2, N), got {u.shape}")
+        batch, _, n = u.shape
+        ref = np.broadcast_to(np.asarray(reference_mm, dtype=float), (batch, 2, n))
+        if plants is None:
+            plants = (self.nominal,) * batch
+        elif len(plants) != batch:
+            raise ValueError(f"got {len(plants)} plants for a batch of {batch}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError("feedforward_v contains non-finite values")
+        if self.config.is_linear:
+            if reference_response_mm is None:
+                reference_response_mm = self.reference_response(ref, plants)
+            pos = reference_response_mm + self._filter(u, plants, "ff_b")
+            pos += ref[:, :, :1]
+            return TrialResult(position_mm=pos, measured_mm=pos)
+        return self._simulate_nonlinear(ref, u, plants, rng)
+
+    def reference_response(self, reference_mm: np.ndarray, plants: Sequence[PlantDraw] | None = None) -> np.ndarray:
+        """Linear closed-loop response to the reference alone, deviation coordinates, (B, 2, N) [mm]."""
+        ref = np.asarray(reference_mm, dtype=float)
+        if ref.ndim == 2:
+            ref = ref[None]
+        batch = ref.shape[0] if plants is None else len(plants)
+        ref = np.broadcast_to(ref, (batch,) + ref.shape[1:])
+        if plants is None:
+            plants = (self.nominal,) * batch
+        return self._filter(ref - ref[:, :, :1], plants, "ref_b")
+
+    @staticmethod
+    def _filter(signal: np.ndarray, plants: Sequence[PlantDraw], which: str) -> np.ndarray:
+        """Filter (B, 2, N) through each member's closed loop; one call per axis per distinct plant."""
+        out = np.empty(signal.shape)
+        groups: dict[int, list[int]] = {}
+        for i, p in enumerate(plants):
+            groups.setdefault(id(p), []).append(i)
+        for members in groups.values():
+            draw = plants[members[0]]
+            idx = members if len(members) < len(plants) else slice(None)
+            for ax in range(2):
+                model = draw.axes[ax]
+                out[idx, ax] = scipy.signal.lfilter(getattr(model, which), model.cl_a, signal[idx, ax], axis=-1)
+        return out
+
+    def _simulate_nonlinear(
+        self, ref: np.ndarray, u: np.ndarray, plants: Sequence[PlantDraw],
+        rng: np.random.Generator | Sequence[np.random.Generator] | None,
+    ) -> TrialResult:
+        from pdilc_gym import _kernels
+
+        cfg = self.config
+        batch, _, n = u.shape
+        noise_mm = None
+        if cfg.noise_std_um > 0:
+            if rng is None:
+                raise ValueError("measurement noise needs a numpy Generator (rng)")
+            sd_mm = cfg.noise_std_um * 1e-3
+            if isinstance(rng, np.random.Generator):
+                noise_mm = rng.normal(0.0, sd_mm, size=(batch, 2, n))
+            else:
+                # one generator per batch member: member i draws its own (2, N) block, so a batch
+                # reproduces B separate runs with the same generators
+                rngs = list(rng)
+                if len(rngs) != batch:
+                    raise ValueError(f"got {len(rngs)} noise generators for a batch of {batch}")
+                noise_mm = np.stack([g.normal(0.0, sd_mm, size=(2, n)) for g in rngs])
+        else:
+            noise_mm = np.zeros((batch, 2, n))
+        order = max(m.plant_a.size for p in plants for m in p.axes) - 1
+        a_mat = np.zeros((batch, 2, order, order))
+        b_vec = np.zeros((batch, 2, order))
+        c_vec = np.zeros((batch, 2, order))
+        x0 = np.zeros((batch, 2, order))
+        u_hold = np.zeros((batch, 2))
+        pid = np.zeros((batch, 2, 3))
+        for i, draw in enumerate(plants):
+            for ax in range(2):
+                model = draw.axes[ax]
+                a, b, c = _padded_ss(model, order)
+                a_mat[i, ax], b_vec[i, ax], c_vec[i, ax] = a, b, c
+                y0 = ref[i, ax, 0]
+                dc = model.dc_gain_mm_per_v
+                uh = 0.0 if not np.isfinite(dc) else y0 / dc
+                u_hold[i, ax] = uh
+                # equilibrium state holding y0 with constant input uh: x = (I - A)^-1 B uh
+                eye = np.eye(order)
+                if np.isfinite(dc):
+                    x0[i, ax] = np.linalg.solve(eye - a, b * uh)
+                else:
+                    # integrating plant: least-norm state with output y0
+                    x0[i, ax] = c * y0 / float(c @ c)
+            pid_gains = (cfg.pid_x, cfg.pid_y)
+            for ax in range(2):
+                pid[i, ax] = (pid_gains[ax].kp, pid_gains[ax].ki, pid_gains[ax].kd)
+        res_mm = cfg.encoder_resolution_um * 1e-3
+        sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
+        pos, meas, volt = _kernels.simulate_loop(
+            a_mat, b_vec, c_vec, x0, u_hold, pid, self.ts_s, ref, u, noise_mm, res_mm, sat
+        )
+        return TrialResult(position_mm=pos, measured_mm=meas, voltage_v=volt)
+
+
+@functools.lru_cache(maxsize=64)
+def _ss_cached(b: tuple, a: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # (b, a) are z^-1 aligned with b[0] == 0: in descending powers of z the numerator is b[1:]
+    num = np.trim_zeros(np.array(b), "f")
+    am, bm, cm, dm = scipy.signal.tf2ss(num, np.array(a))
+    return am, bm[:, 0], cm[0]
+
+
+def _padded_ss(model: AxisModel, order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    a, b, c = _ss_cached(tuple(model.plant_b), tuple(model.plant_a))
+    k = a.shape[0]
+    if k == order:
+        return a, b, c
+    ap = np.zeros((order, order))
+    ap[:k, :k] = a
+    bp = np.zeros(order)
+    bp[:k] = b
+    cp = np.zeros(order)
+    cp[:k] = c
+    return ap, bp, cp
