@@ -328,9 +328,12 @@ class FrequencyCheck:
     magnitude_y: np.ndarray
 
     def exceeds(self, axis: str = "x") -> np.ndarray:
-        """Frequencies [Hz] where the magnitude exceeds 1."""
+        """Frequencies [Hz] where the magnitude exceeds 1 (by more than 1e-9: at DC it is 1 exactly,
+        the PID's integrator makes G(1) = 0)."""
+        if axis not in ("x", "y"):
+            raise ValueError(f"axis must be 'x' or 'y', got {axis!r}")
         mag = self.magnitude_x if axis == "x" else self.magnitude_y
-        return self.freq_hz[mag > 1.0]
+        return self.freq_hz[mag > 1.0 + 1e-9]
 
     def first_exceed_hz(self, axis: str = "x") -> float | None:
         f = self.exceeds(axis)

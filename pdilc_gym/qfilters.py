@@ -43,10 +43,13 @@ __all__ = ["Q_FILTER_KINDS", "DEFAULT_Q_CUTOFF_HZ", "QFilter", "QOperator", "PAP
 #: Valid values of ``QFilter.kind``.
 Q_FILTER_KINDS = ("none", "paper-eq17", "paper-eq17-dc", "butter")
 
-#: Default Butterworth cutoff [Hz]. Chosen so that the paper's Table 1 gains converge on both paper
-#: contours with every law (see docs/REPRODUCTION.md, "Q-filter"): the learning condition
-#: |1 - alpha z G| < 1 fails from about 0.5-0.7 Hz upwards for this plant, so Q must attenuate there.
-DEFAULT_Q_CUTOFF_HZ = 0.3
+#: Default Butterworth cutoff [Hz] (PAPER-NOTES D7). Without Q the learning condition
+#: |1 - L(z) G(z)| < 1 fails from 0.45 Hz (y) and 0.70 Hz (x) upwards with the paper's gains; at
+#: 0.5 Hz the zero-phase Butterworth keeps |Q (1 - L G)| <= 1 at every frequency for the paper's
+#: gains and for kp up to 3.2, the per-axis sigma_max(M) of all four Table 1 settings is below 1,
+#: and the cutoff is high enough for the corners of the sector (0.3 Hz leaves ~200 µm RMS that no
+#: gain can learn away). See docs/REPRODUCTION.md, "Q-filter".
+DEFAULT_Q_CUTOFF_HZ = 0.5
 
 #: Eq. 17 as printed: numerator and denominator in descending powers of s.
 PAPER_EQ17 = ((0.7294, -167.0, -5.213e4, 0.0), (1.0, 1262.0, 7.961e5, 2.543e8))
