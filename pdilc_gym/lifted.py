@@ -277,7 +277,10 @@ class LiftedModel:
         return qq @ (np.eye(2 * n) - lt @ gg)
 
     def sigma_max(self, tol: float = 1e-10) -> SigmaMax:
-        """sigma_max of M_x, M_y, the stacked and the coupled M, and rho(M) (D8)."""
+        """sigma_max of M_x, M_y, the stacked and the coupled M, and rho(M) (D8).
+
+        ``spectral_radius`` is NaN when ARPACK does not converge (only seen without a low-pass Q).
+        """
         sx = _top_sv(self.axis_operator(0), tol)
         sy = _top_sv(self.axis_operator(1), tol)
         st = _top_sv(self.stacked_operator(), tol)
@@ -286,26 +289,26 @@ class LiftedModel:
         return SigmaMax(sx, sy, max(sx, sy), st, sc, rho, self.law.name, self.q_filter.label(), self.lead)
 
     def spectral_radius(self) -> float:
-        """Largest |eigenvalue| of the coupled M (ARPACK; asymptotic convergence iff < 1).
+        """Largest |eigenvalue| of the coupled M (asymptotic convergence iff < 1).
 
-        Without a low-pass Q, M is close to a triangular Toeplitz matrix whose eigenvalues all
-        cluster at 1 - alpha h_1 (h_1 < 0 for these non-minimum-phase plants, so slightly above 1);
-        such eigenvalues are ill-conditioned and this number is then only indicative.
+        Dense ``numpy.linalg.eigvals`` up to 2N = 1200, ARPACK (bounded iterations) above. Without
+        a low-pass Q, M is close to a triangular Toeplitz matrix whose eigenvalues all cluster at
+        1 - alpha h_1 (h_1 < 0 for these non-minimum-phase plants, so slightly above 1); such
+        eigenvalues are ill-conditioned and the number is then only indicative.
         """
-        from scipy.sparse.linalg import eigs
+        from scipy.sparse.linalg import ArpackNoConvergence, eigs
 
+        if 2 * self.n <= 1200:
+            return float(np.abs(np.linalg.eigvals(self.dense_coupled())).max())
         op = self.coupled_operator()
         try:
-            vals = eigs(op, k=1, which="LM", return_eigenvectors=False, tol=1e-8, maxiter=20000)
-            return float(np.abs(vals).max())
-        except Exception:  # pragma: no cover - ARPACK no convergence: fall back to power iteration
-            v = np.random.default_rng(0).normal(size=2 * self.n)
-            lam = 0.0
-            for _ in range(5000):
-                w = op.matvec(v)
-                lam = np.linalg.norm(w) / np.linalg.norm(v)
-                v = w / np.linalg.norm(w)
-            return float(lam)
+            vals = eigs(op, k=1, which="LM", return_eigenvectors=False, tol=1e-8, maxiter=3000,
+                        v0=np.ones(2 * self.n))
+        except ArpackNoConvergence as exc:
+            vals = exc.eigenvalues
+            if vals.size == 0:
+                return float("nan")
+        return float(np.abs(vals).max())
 
 
 def _top_sv(op: LinearOperator, tol: float) -> float:
