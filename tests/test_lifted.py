@@ -75,21 +75,27 @@ def test_lifted_M_equals_simulated_trial_map(law):
 
 
 def test_lifted_pdilc_is_the_linearisation_of_the_simulation():
+    """PDILC's y error y_ref(x_j) - y_j couples to the master: M has the cross term -L_y (dy/dx) G_x.
+
+    The analysis linearises about the reference (dy/dx at x_d: exact at the converged trial);
+    here it is linearised about the PID-only trial, so the slope is taken at that trial's x.
+    """
     c = SMALL["parabola"]
     n = c.n_samples
     q = QFilter("butter", 0.5)
-    gains = _gains("parabola", "pdilc")
+    gains = dict(kp_x=0.3, ki_x=0.0, kd_x=0.0, kp_y=0.3, ki_y=0.0, kd_y=0.0)
     model = LiftedModel(STAGE, c, "pdilc", gains, q, lead=1)
     batch = ILCBatch(STAGE, "pdilc", c, 2, q, lead=1)
-    batch.reset()
+    base = batch.reset()
+    model.slope = np.asarray(c.dydx_ref(base.measured_mm[0, 0]))
     delta = np.zeros((2, 2, n))
     delta[1] = 1e-4 * np.random.default_rng(1).normal(size=(2, n))
     batch.run_feedforward(delta)
     nxt = batch.step(gains).feedforward_v
     diff = (nxt[1] - nxt[0]).ravel()
     predicted = model.coupled_operator().matvec(delta[1].ravel())
-    # the cross term (dy_ref/dx) e_x must be there: without it the prediction is visibly worse
-    assert np.linalg.norm(diff - predicted) < 1e-3 * np.linalg.norm(diff)
+    assert np.linalg.norm(diff - predicted) < 1e-6 * np.linalg.norm(diff)
+    # without the cross term the prediction is visibly worse
     model.slope = np.zeros(n)
     assert np.linalg.norm(diff - model.coupled_operator().matvec(delta[1].ravel())) > 1e-2 * np.linalg.norm(diff)
 

@@ -1,0 +1,1 @@
+"""Baseline policies, the scorer and the reproduction report of pdilc-gym."""

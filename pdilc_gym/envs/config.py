@@ -1,0 +1,215 @@
+"""Configuration of the pdilc-gym environments: one frozen dataclass, strict about unknown keys.
+
+Every keyword argument of ``gym.make("PDILCStage-v0", ...)`` (and of ``PDILCGainTuning-v0`` and
+``gym.make_vec``) except ``render_mode`` is a field of :class:`EnvConfig`. The stage's own
+parameters (sensor, noise, saturation, plant spread) take their defaults from
+:class:`pdilc_gym.stage.StageConfig`, so each physical default lives in one place.
+
+>>> from pdilc_gym.envs.config import EnvConfig, default_config
+>>> default_config()["max_trials"]
+20
+>>> EnvConfig(law="ccilc").gain_names[-2:]
+('kp_c', 'kd_c')
+>>> EnvConfig.from_kwargs(max_trial=5)
+Traceback (most recent call last):
+...
+TypeError: unknown keyword argument(s) ['max_trial']; valid: action_set, contour, coupling, divergence_factor, encoder_resolution_um, law, lead, max_trials, noise_std_um, plant_perturbation, q_cutoff_hz, q_filter, q_order, reward, saturation_v
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pdilc_gym.contours import Contour
+from pdilc_gym.laws import LAWS, LearningLaw, gain_names
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
+from pdilc_gym.stage import StageConfig
+
+__all__ = ["EnvConfig", "default_config", "REWARDS", "ACTION_SETS"]
+
+#: Valid ``reward`` values (see the env docstring, "Rewards").
+REWARDS = ("log_improvement", "neg_log_rms")
+#: Valid ``action_set`` values.
+ACTION_SETS = ("gains", "gains+filter")
+
+_STAGE = StageConfig()
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines an environment instance (frozen).
+
+    Parameters
+    ----------
+    contour : str or Contour
+        Reference contour: a name of :data:`pdilc_gym.contours.CONTOURS` or a Contour object
+        sampled at the stage's ``ts_s``. Default ``"sector"``.
+    law : str
+        Learning law: ``"pdilc"`` (default), ``"ccilc"`` or ``"tdilc"``.
+    max_trials : int
+        Learning trials per episode after trial 0 (the one trial budget; the episode is
+        truncated after exactly this many steps). Default 20.
+    q_filter : str
+        Q-filter kind: ``"butter"`` (default, zero-phase Butterworth), ``"none"``,
+        ``"paper-eq17"``, ``"paper-eq17-dc"``.
+    q_cutoff_hz : float
+        Butterworth cutoff [Hz] (``q_filter="butter"``); default
+        :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ`. With ``action_set="gains+filter"`` the
+        agent chooses the cutoff and this value is only the one reported before the first step.
+    q_order : int
+        Butterworth order, 1 to 8. Default 3.
+    lead : int
+        Learning lead lambda [samples], 0 to 50. Default 1 (the plant's relative degree).
+    encoder_resolution_um : float
+        Encoder quantisation step [µm]; 0 is an ideal sensor (default).
+    noise_std_um : float
+        Measurement noise standard deviation [µm]; default 0.
+    saturation_v : float or None
+        Actuator limit [V]; None (default) is no limit.
+    plant_perturbation : float
+        Relative plant spread drawn at each reset (:meth:`pdilc_gym.stage.Stage.draw_plant`);
+        0 (default) is the nominal plant.
+    reward : str
+        ``"log_improvement"`` (default) or ``"neg_log_rms"``.
+    action_set : str
+        ``"gains"`` (default) or ``"gains+filter"`` (adds the Q cutoff and the lead; needs
+        ``q_filter="butter"``).
+    divergence_factor : float
+        The episode terminates as diverged when the contour RMS exceeds this multiple of trial
+        0's (or anything is non-finite). Default 10; must be > 1.
+    coupling : str
+        CCILC coupling gains, ``"tangent"`` (default, Koren) or ``"circular"`` (Koren and Lo).
+    """
+
+    contour: Any = "sector"                                       # name or Contour
+    law: str = "pdilc"                                            # pdilc | ccilc | tdilc
+    max_trials: int = 20                                          # [trials] after trial 0
+    q_filter: str = "butter"                                      # Q_FILTER_KINDS
+    q_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ                      # [Hz]
+    q_order: int = 3                                              # [-] Butterworth order
+    lead: int = 1                                                 # [samples]
+    encoder_resolution_um: float = _STAGE.encoder_resolution_um   # [µm], 0 = ideal
+    noise_std_um: float = _STAGE.noise_std_um                     # [µm]
+    saturation_v: float | None = _STAGE.saturation_v              # [V], None = no limit
+    plant_perturbation: float = _STAGE.plant_perturbation         # [-] relative spread
+    reward: str = "log_improvement"                               # REWARDS
+    action_set: str = "gains"                                     # ACTION_SETS
+    divergence_factor: float = 10.0                               # [-] x trial 0's RMS
+    coupling: str = "tangent"                                     # CCILC coupling gains
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.contour, (str, Contour)):
+            raise TypeError(f"contour must be a contour name (str) or a Contour, got {type(self.contour).__name__}")
+        if self.law not in LAWS:
+            raise ValueError(f"unknown law {self.law!r}; valid: {', '.join(LAWS)}")
+        if not (_is_int(self.max_trials) and self.max_trials >= 1):
+            raise ValueError(f"max_trials must be a positive integer, got {self.max_trials!r}")
+        object.__setattr__(self, "max_trials", int(self.max_trials))
+        if self.q_filter not in Q_FILTER_KINDS:
+            raise ValueError(f"unknown q_filter {self.q_filter!r}; valid: {', '.join(Q_FILTER_KINDS)}")
+        if not (_is_int(self.q_order)):
+            raise ValueError(f"q_order must be an integer from 1 to 8, got {self.q_order!r}")
+        object.__setattr__(self, "q_order", int(self.q_order))
+        if not (_is_int(self.lead) and 0 <= self.lead <= 50):
+            raise ValueError(f"lead must be an integer number of samples from 0 to 50, got {self.lead!r}")
+        object.__setattr__(self, "lead", int(self.lead))
+        for name in ("q_cutoff_hz", "encoder_resolution_um", "noise_std_um", "plant_perturbation", "divergence_factor"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise TypeError(f"{name} must be a number, got {type(value).__name__}")
+            object.__setattr__(self, name, float(value))
+        if self.saturation_v is not None:
+            object.__setattr__(self, "saturation_v", float(self.saturation_v))
+        if self.reward not in REWARDS:
+            raise ValueError(f"unknown reward {self.reward!r}; valid: {', '.join(REWARDS)}")
+        if self.action_set not in ACTION_SETS:
+            raise ValueError(f"unknown action_set {self.action_set!r}; valid: {', '.join(ACTION_SETS)}")
+        if self.action_set == "gains+filter" and self.q_filter != "butter":
+            raise ValueError(
+                f"action_set='gains+filter' chooses a Butterworth cutoff, so it needs q_filter='butter', "
+                f"got q_filter={self.q_filter!r}"
+            )
+        if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
+            raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
+        if self.coupling not in ("tangent", "circular"):
+            raise ValueError(f"coupling must be 'tangent' or 'circular', got {self.coupling!r}")
+        # the stage, the filter and the law validate their own parameters
+        self.stage_config  # noqa: B018
+        self.q_filter_spec.validate(_STAGE.ts_s)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """The valid keyword arguments, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> "EnvConfig":
+        """Defaults merged with ``kwargs``; unknown names raise ``TypeError`` listing the valid ones."""
+        valid = cls.field_names()
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            raise TypeError(f"unknown keyword argument(s) {unknown}; valid: {', '.join(sorted(valid))}")
+        return cls(**kwargs)
+
+    def replace(self, **changes: Any) -> "EnvConfig":
+        """A copy with some fields changed (unknown names raise ``TypeError``)."""
+        return EnvConfig.from_kwargs(**{**self.to_kwargs(), **changes})
+
+    def to_kwargs(self) -> dict[str, Any]:
+        """The fields as a dict (the ``gym.make`` keyword arguments)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def stage_config(self) -> StageConfig:
+        """The :class:`~pdilc_gym.stage.StageConfig` of the simulated stage (paper plants and PID)."""
+        return _STAGE.replace(
+            encoder_resolution_um=self.encoder_resolution_um, noise_std_um=self.noise_std_um,
+            saturation_v=self.saturation_v, plant_perturbation=self.plant_perturbation,
+        )
+
+    @property
+    def q_filter_spec(self) -> QFilter:
+        """The :class:`~pdilc_gym.qfilters.QFilter` of the learning update."""
+        return QFilter(self.q_filter, self.q_cutoff_hz, self.q_order)
+
+    @property
+    def learning_law(self) -> LearningLaw:
+        """The :class:`~pdilc_gym.laws.LearningLaw`."""
+        return LearningLaw(self.law, coupling=self.coupling)
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        """The law's gain names in action order."""
+        return gain_names(self.law)
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        """Names of the action components (the gains, then ``q_cutoff_hz`` and ``lead``)."""
+        extra = ("q_cutoff_hz", "lead") if self.action_set == "gains+filter" else ()
+        return self.gain_names + extra
+
+    @property
+    def contour_label(self) -> str:
+        """The contour's name (for infos and plots)."""
+        return self.contour if isinstance(self.contour, str) else self.contour.name
+
+    @property
+    def log_divergence_factor(self) -> float:
+        """ln(divergence_factor)."""
+        return math.log(self.divergence_factor)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def default_config() -> dict[str, Any]:
+    """The default keyword arguments of the environments, as a fresh dict."""
+    return EnvConfig().to_kwargs()

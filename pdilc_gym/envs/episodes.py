@@ -1,0 +1,368 @@
+"""The episode logic of the pdilc-gym environments, batched over B members.
+
+:class:`EpisodeBatch` drives one :class:`pdilc_gym.ilc.ILCBatch` (the physics) and adds what an
+environment needs on top: per-member trial counting, the action mapping, the observation
+features, rewards, divergence and the infos. The single environment is an ``EpisodeBatch`` of 1,
+the vector environment one of ``num_envs``, the one-shot tuning environment steps one
+``max_trials`` times with a fixed action. None of them holds any physics of its own.
+
+Randomness: every member's episode is seeded from a generator the caller passes at reset (the
+env's ``np_random``). Two child seeds are drawn from it, one for the plant draw and one for the
+measurement noise, so an episode depends only on that generator's state, never on what other
+members (or earlier episodes) did.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from pdilc_gym.contours import Contour, make_contour
+from pdilc_gym.envs.config import EnvConfig
+from pdilc_gym.envs.features import ActionMap, FeatureMaker
+from pdilc_gym.ilc import ILCBatch, TrialMetrics
+from pdilc_gym.stage import PlantDraw, Stage
+
+__all__ = ["EpisodeBatch", "RESET_OPTIONS", "info_for_member", "add_vector_info"]
+
+#: Valid keys of ``reset(options=...)``.
+RESET_OPTIONS = ("contour", "plant")
+
+_RMS_FLOOR_UM = 1e-12  # floor of RMS values inside logs [µm] (degenerate, motionless references)
+_SEED_HIGH = 2**63 - 1
+
+
+class EpisodeBatch:
+    """B independent episodes on one batched ILC core.
+
+    Parameters
+    ----------
+    config : EnvConfig
+        The environment configuration.
+    batch_size : int
+        Number of members B.
+    """
+
+    def __init__(self, config: EnvConfig, batch_size: int = 1) -> None:
+        if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
+            raise ValueError(f"num_envs must be a positive integer, got {batch_size!r}")
+        self.config = config
+        self.batch_size = b = int(batch_size)
+        self.stage = Stage(config.stage_config)
+        self._contour_cache: dict[str, Contour] = {}
+        self.n_samples: int | None = None
+        contour = self._contour(config.contour)
+        self.n_samples = contour.n_samples
+        self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead)
+        self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead)
+        self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names)
+        self.contour_specs: list[Any] = [config.contour] * b
+        self._contours: list[Contour] = [contour] * b
+        ng = len(config.gain_names)
+        self.started = np.zeros(b, dtype=bool)
+        self.trial = np.zeros(b, dtype=np.int64)
+        self.rms0 = np.ones(b)
+        self.axis0 = np.ones((b, 2))
+        self.peak0 = np.ones(b)
+        self.prev_rms = np.ones(b)
+        self.ret = np.zeros(b)
+        self.diverged = np.zeros(b, dtype=bool)
+        self.last_action = np.zeros((b, self.actions.dim), dtype=np.float32)
+        self.gains = np.zeros((b, ng))
+        self.cutoff = np.full(b, config.q_cutoff_hz)
+        self.lead = np.full(b, config.lead, dtype=np.int64)
+        self.noise_rngs: list[np.random.Generator | None] = [None] * b
+        self.history: list[list[float]] = [[] for _ in range(b)]  # contour RMS per trial [µm]
+        self.axis_history: list[list[list[float]]] = [[] for _ in range(b)]  # [x, y] per trial [µm]
+        self.peak_history: list[list[float]] = [[] for _ in range(b)]  # peak contour error per trial [µm]
+        self._spare = np.random.default_rng(0)  # noise for members whose result is discarded
+        self._base_name = "log_improvement" if config.reward == "log_improvement" else "neg_log_rms"
+
+    # ------------------------------------------------------------------ spaces
+    @property
+    def action_space(self):
+        return self.actions.space
+
+    @property
+    def observation_space(self):
+        return self.features.space
+
+    # ------------------------------------------------------------------ contours
+    def _contour(self, spec: Any) -> Contour:
+        if isinstance(spec, str):
+            c = self._contour_cache.get(spec)
+            if c is None:
+                c = make_contour(spec, ts_s=self.stage.ts_s)
+                self._contour_cache[spec] = c
+        elif isinstance(spec, Contour):
+            c = spec
+        else:
+            raise TypeError(f"contour must be a contour name (str) or a Contour, got {type(spec).__name__}")
+        if self.n_samples is not None and c.n_samples != self.n_samples:
+            raise ValueError(
+                f"contour {c.name!r} has {c.n_samples} samples but this environment's trials have "
+                f"{self.n_samples} (the spaces never change; make it with the same duration and ts_s)"
+            )
+        return c
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, idx: Sequence[int], generators: Sequence[np.random.Generator],
+              options: Mapping[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start new episodes for members ``idx`` (trial 0, PID only).
+
+        ``generators[k]`` is member ``idx[k]``'s ``np_random``. Returns the observations (k, D) and
+        the batched info of those members.
+        """
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        opts = dict(options or {})
+        contour_opt = opts.pop("contour", None)
+        plant_opt = opts.pop("plant", None)
+        if opts:
+            raise ValueError(f"unknown reset option(s) {sorted(opts)}; valid: {', '.join(RESET_OPTIONS)}")
+        spec = self.config.contour if contour_opt is None else contour_opt
+        contour = self._contour(spec)
+        if plant_opt is not None and not (isinstance(plant_opt, PlantDraw) or plant_opt == "nominal"):
+            raise ValueError(f"options['plant'] must be 'nominal' or a PlantDraw, got {plant_opt!r}")
+        contours = list(self._contours)
+        for i in idx:
+            contours[i] = contour
+        if any(a is not b for a, b in zip(contours, self._contours)) or not self.started.any():
+            self.ilc.set_contours(contours)  # validates (e.g. PDILC needs y as a function of x)
+        self._contours = contours
+        for i in idx:
+            self.contour_specs[i] = spec
+        plants = list(self.ilc.plants)
+        noise: list[np.random.Generator] = [self._spare] * self.batch_size
+        for i, gen in zip(idx, generators):
+            plant_seed, noise_seed = gen.integers(0, _SEED_HIGH, size=2)
+            plant_rng = np.random.default_rng(int(plant_seed))
+            self.noise_rngs[i] = np.random.default_rng(int(noise_seed))
+            noise[i] = self.noise_rngs[i]
+            if isinstance(plant_opt, PlantDraw):
+                plants[i] = plant_opt
+            elif plant_opt == "nominal" or self.config.plant_perturbation == 0:
+                plants[i] = self.stage.nominal
+            else:
+                plants[i] = self.stage.draw_plant(plant_rng)
+        members = None if np.unique(idx).size == self.batch_size else idx
+        m = self.ilc.reset(plants=plants, rng=noise, members=members)
+        rms, axis, peak = m.contour_rms_um[idx], m.axis_rms_um[idx], m.max_contour_error_um[idx]
+        self.started[idx] = True
+        self.trial[idx] = 0
+        self.rms0[idx], self.axis0[idx], self.peak0[idx], self.prev_rms[idx] = rms, axis, peak, rms
+        self.ret[idx] = 0.0
+        self.diverged[idx] = False
+        self.last_action[idx] = 0.0
+        self.gains[idx] = 0.0
+        self.cutoff[idx] = self.config.q_cutoff_hz
+        self.lead[idx] = self.config.lead
+        for k, i in enumerate(idx):
+            self.history[i] = [float(rms[k])]
+            self.axis_history[i] = [axis[k].tolist()]
+            self.peak_history[i] = [float(peak[k])]
+        obs = self._observe(m, idx, rms, rms, axis, peak)
+        zeros = np.zeros(idx.size)
+        return obs, self._info(idx, rms, axis, peak, zeros, zeros)
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray, idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One learning update and trial for members ``idx`` with their rows of ``actions`` (B, dim).
+
+        The other members are simulated too (the batch runs as one) with zero gains and spare
+        noise; their results are discarded. Returns obs (k, D), rewards, terminated, truncated
+        (k,) and the batched info of the members ``idx``.
+        """
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        if not self.started[idx].all():
+            raise RuntimeError("call reset() before step()")
+        actions = np.asarray(actions)
+        if actions.ndim == 1:
+            actions = actions[None]
+        if actions.shape != (self.batch_size, self.actions.dim):
+            raise ValueError(f"actions must have shape ({self.batch_size}, {self.actions.dim}), got {actions.shape}")
+        gains_k, cut_k, lead_k, eff_k = self.actions.to_params(actions[idx])
+        gains = np.zeros((self.batch_size, gains_k.shape[1]))
+        gains[idx] = gains_k
+        cut = lead = None
+        if cut_k is not None:
+            cut = np.full(self.batch_size, cut_k[0])
+            cut[idx] = cut_k
+            lead = np.full(self.batch_size, lead_k[0], dtype=np.int64)
+            lead[idx] = lead_k
+        noise: list[np.random.Generator] = [self._spare] * self.batch_size
+        for i in idx:
+            noise[i] = self.noise_rngs[i]
+        m = self.ilc.step(gains, rng=noise, q_cutoff_hz=cut, lead=lead)
+
+        cfg = self.config
+        self.trial[idx] += 1
+        rms, axis, peak = m.contour_rms_um[idx], m.axis_rms_um[idx], m.max_contour_error_um[idx]
+        rms0, prev = self.rms0[idx], self.prev_rms[idx]
+        finite = m.finite[idx] & np.isfinite(rms) & np.isfinite(axis).all(axis=1) & np.isfinite(peak)
+        with np.errstate(invalid="ignore", over="ignore"):
+            div = ~finite | ~(rms <= cfg.divergence_factor * rms0)
+        safe = np.where(div, prev, np.maximum(rms, _RMS_FLOOR_UM))
+        if cfg.reward == "log_improvement":
+            base = np.log(np.maximum(prev, _RMS_FLOOR_UM) / safe)
+            penalty = -(cfg.log_divergence_factor + 1.0) - self.ret[idx]
+        else:
+            base = -np.log(safe / np.maximum(rms0, _RMS_FLOOR_UM))
+            penalty = -(cfg.max_trials * cfg.log_divergence_factor + 1.0) - self.ret[idx]
+        base = np.where(div, 0.0, base)
+        penalty = np.where(div, penalty, 0.0)
+        reward = base + penalty
+        self.ret[idx] += reward
+        terminated = div
+        truncated = (self.trial[idx] >= cfg.max_trials) & ~div
+        self.prev_rms[idx] = rms
+        self.diverged[idx] = div
+        self.last_action[idx] = eff_k
+        self.gains[idx] = gains_k
+        if cut_k is not None:
+            self.cutoff[idx] = cut_k
+            self.lead[idx] = lead_k
+        for k, i in enumerate(idx):
+            self.history[i].append(float(rms[k]))
+            self.axis_history[i].append(axis[k].tolist())
+            self.peak_history[i].append(float(peak[k]))
+        obs = self._observe(m, idx, rms, prev, axis, peak)
+        return obs, reward, terminated, truncated, self._info(idx, rms, axis, peak, base, penalty)
+
+    # ------------------------------------------------------------------ one-shot run
+    def one_shot(self, actions: np.ndarray, idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """Run members ``idx`` from their trial 0 through ``max_trials`` trials with fixed actions.
+
+        A member stops at divergence (the others go on). Returns the final observations (k, D),
+        the one-shot rewards (k,) and the batched info of the final trials with the learning
+        curves (:meth:`curve_info`).
+
+        Reward: ``log(RMS_0 / RMS_final)`` for ``reward="log_improvement"`` (the multi-step return),
+        the sum of the per-trial rewards for ``"neg_log_rms"``; a diverged run gets the multi-step
+        env's diverged return (``-(log f + 1)``, resp. ``-(max_trials log f + 1)``).
+        """
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        if np.any(self.trial[idx] != 0):
+            raise RuntimeError("the one-shot run starts from trial 0: call reset() first")
+        obs_out = np.zeros((idx.size, self.features.space.shape[0]), dtype=np.float32)
+        where = {int(i): k for k, i in enumerate(idx)}
+        active = idx
+        for _ in range(self.config.max_trials):
+            obs, _, terminated, truncated, _ = self.step(actions, active)
+            done = terminated | truncated
+            for k in np.flatnonzero(done):
+                obs_out[where[int(active[k])]] = obs[k]
+            active = active[~done]
+            if active.size == 0:
+                break
+        cfg = self.config
+        div = self.diverged[idx].copy()
+        rms = np.array([self.history[i][-1] for i in idx])
+        axis = np.array([self.axis_history[i][-1] for i in idx])
+        peak = np.array([self.peak_history[i][-1] for i in idx])
+        if cfg.reward == "log_improvement":
+            with np.errstate(invalid="ignore", divide="ignore"):
+                total = np.log(np.maximum(self.rms0[idx], _RMS_FLOOR_UM) / np.maximum(np.nan_to_num(rms, nan=np.inf), _RMS_FLOOR_UM))
+            reward = np.where(div, -(cfg.log_divergence_factor + 1.0), total)
+        else:
+            reward = self.ret[idx].copy()
+        base = np.where(div, 0.0, reward)
+        penalty = np.where(div, reward, 0.0)
+        info = self._info(idx, rms, axis, peak, base, penalty)
+        info.update(self.curve_info(idx))
+        return obs_out, reward, info
+
+    def curve_info(self, idx: Sequence[int]) -> dict[str, Any]:
+        """The learning curves so far of members ``idx`` (one list per member, trials 0..j)."""
+        return {
+            "learning_curve_um": [list(self.history[i]) for i in idx],
+            "axis_rms_curve_um": [[list(v) for v in self.axis_history[i]] for i in idx],
+            "max_contour_error_curve_um": [list(self.peak_history[i]) for i in idx],
+        }
+
+    # ------------------------------------------------------------------ helpers
+    def _observe(self, m: TrialMetrics, idx: np.ndarray, rms, prev, axis, peak) -> np.ndarray:
+        return self.features.compute(
+            m, idx, self.trial[idx] / self.config.max_trials, rms, prev, axis, peak,
+            self.rms0[idx], self.axis0[idx], self.peak0[idx], self.last_action[idx],
+        )
+
+    def _info(self, idx, rms, axis, peak, base, penalty) -> dict[str, Any]:
+        """Batched info of members ``idx``: 1-D arrays are one scalar per member, 2-D arrays one list
+        per member, Python lists one object per member, dicts nest."""
+        rms0 = self.rms0[idx]
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            ratio = rms / rms0
+        info: dict[str, Any] = {
+            "trial": self.trial[idx].copy(),
+            "contour_rms_um": np.asarray(rms, dtype=float).copy(),
+            "axis_rms_um": np.asarray(axis, dtype=float).copy(),
+            "max_contour_error_um": np.asarray(peak, dtype=float).copy(),
+            "contour_rms_trial0_um": rms0.copy(),
+            "rms_ratio": ratio,
+            "diverged": self.diverged[idx].copy(),
+            "gains": {n: self.gains[idx, j].copy() for j, n in enumerate(self.config.gain_names)},
+        }
+        if self.config.q_filter == "butter":
+            info["q_cutoff_hz"] = self.cutoff[idx].copy()
+        info["lead"] = self.lead[idx].copy()
+        info["reward_components"] = {self._base_name: np.asarray(base, dtype=float).copy(),
+                                     "divergence_penalty": np.asarray(penalty, dtype=float).copy()}
+        info["contour"] = [self._contours[i].name for i in idx]
+        return info
+
+    def render_data(self, i: int) -> tuple[np.ndarray, np.ndarray, list[float], str]:
+        """(reference (2, N), true position (2, N), contour RMS per trial, title) of member ``i``."""
+        m = self.ilc.last
+        ref = np.array(self.ilc.reference_mm[i])
+        pos = ref.copy() if m is None else np.array(m.position_mm[i])
+        title = f"{self.config.law.upper()} on {self._contours[i].name}, trial {int(self.trial[i])}"
+        return ref, pos, list(self.history[i]), title
+
+# ---------------------------------------------------------------------- info conversion
+def info_for_member(info: dict[str, Any], k: int) -> dict[str, Any]:
+    """Member ``k`` of a batched info as plain Python values (fresh objects)."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        if isinstance(value, dict):
+            out[key] = info_for_member(value, k)
+        elif isinstance(value, np.ndarray):
+            out[key] = value[k].tolist()
+        else:
+            item = value[k]
+            out[key] = list(item) if isinstance(item, list) else item
+    return out
+
+
+def add_vector_info(vector_info: dict[str, Any], info: dict[str, Any], idx: np.ndarray, num_envs: int) -> dict[str, Any]:
+    """Add a batched info of members ``idx`` to a vector-env info dict, in Gymnasium's convention.
+
+    The result equals what :meth:`gymnasium.vector.VectorEnv._add_info` builds from the
+    members' single-env infos (:func:`info_for_member`): every key with a boolean mask ``_key``,
+    scalars as int64/float64/bool arrays, lists and strings in object arrays, dicts nested.
+    """
+    for key, value in info.items():
+        if isinstance(value, dict):
+            array = add_vector_info(vector_info.get(key, {}), value, idx, num_envs)
+        else:
+            array = vector_info.get(key)
+            if isinstance(value, np.ndarray) and value.ndim == 1:
+                dtype = _VECTOR_DTYPE[value.dtype.kind]
+                if array is None:
+                    array = np.zeros(num_envs, dtype=dtype)
+                array[idx] = value
+            else:
+                if array is None:
+                    array = np.full(num_envs, fill_value=None, dtype=object)
+                for k, i in enumerate(idx):
+                    item = value[k]
+                    array[i] = item.tolist() if isinstance(item, np.ndarray) else (list(item) if isinstance(item, list) else item)
+        mask = vector_info.get(f"_{key}")
+        if mask is None:
+            mask = np.zeros(num_envs, dtype=np.bool_)
+        mask[idx] = True
+        vector_info[key], vector_info[f"_{key}"] = array, mask
+    return vector_info
+
+
+_VECTOR_DTYPE = {"i": np.int64, "u": np.int64, "f": np.float64, "b": np.bool_}

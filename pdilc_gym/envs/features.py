@@ -1,0 +1,294 @@
+"""Observation features and the action <-> gain mapping of the pdilc-gym environments.
+
+One implementation, batched over B members, shared by the single, vector and one-shot
+environments (so they cannot drift apart).
+
+Action mapping
+--------------
+Each gain is affine in its action component on ``[0, hi]``:
+
+.. math:: g = hi \\, (a + 1) / 2, \\qquad a = 2 g / hi - 1, \\qquad a \\in [-1, 1],
+
+computed in float64 and rounded to 12 decimals, with the ranges of :data:`GAIN_RANGES` chosen so
+that Table 1's gains sit at dyadic actions (exact in float32): kp 0.2 -> -7/8, 0.3 -> -13/16,
+ki 0.1 -> -7/8, kd 0 -> -1, kp_c 1 -> -1/2, kd_c 0.5 -> -1/2.
+
+With ``action_set="gains+filter"`` two more components follow: the Butterworth cutoff, one of the
+16 log-spaced values of :data:`Q_CUTOFF_GRID_HZ` (``index = round((a + 1) / 2 * 15)``), and the
+lead in samples, one of :data:`LEAD_CHOICES` (``lead = round((a + 1) / 2 * 8)``).
+
+>>> from pdilc_gym.envs.features import ActionMap
+>>> m = ActionMap("pdilc")
+>>> a = m.gains_to_action(dict(kp_x=0.2, ki_x=0.1, kd_x=0.0, kp_y=0.3, ki_y=0.1, kd_y=0.0))
+>>> a.tolist()
+[-0.875, -0.875, -1.0, -0.8125, -0.875, -1.0]
+>>> m.action_to_gains(a)["kp_y"]
+0.3
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+import scipy.fft
+from gymnasium import spaces
+
+from pdilc_gym.laws import gain_names
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
+
+__all__ = [
+    "GAIN_RANGES",
+    "Q_CUTOFF_GRID_HZ",
+    "LEAD_CHOICES",
+    "FREQ_BANDS_HZ",
+    "N_PROFILE_CHUNKS",
+    "LOG_CLIP",
+    "RATIO_FLOOR",
+    "ActionMap",
+    "FeatureMaker",
+]
+
+#: Upper end ``hi`` of each gain's action range ``[0, hi]`` (units of :mod:`pdilc_gym.laws`).
+GAIN_RANGES: dict[str, float] = {
+    "kp_x": 3.2, "ki_x": 1.6, "kd_x": 0.05,
+    "kp_y": 3.2, "ki_y": 1.6, "kd_y": 0.05,
+    "kp_c": 4.0, "kd_c": 2.0,
+}
+
+#: The 16 Q cutoffs [Hz] of ``action_set="gains+filter"``: the Renard R10 preferred numbers (ISO 3,
+#: log-spaced to within 1 %, ten per decade) from 0.1 to 3.15 Hz, so round values such as 0.1, 0.2,
+#: 0.25, 0.5 (the default cutoff :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ`), 1 and 2 Hz are
+#: exactly reachable. Each distinct cutoff's Q operator takes seconds to build the first time (for
+#: N = 2800; then it is cached), hence a small fixed set.
+Q_CUTOFF_GRID_HZ: np.ndarray = np.array(
+    [0.1, 0.125, 0.16, 0.2, 0.25, 0.315, 0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5, 3.15]
+)
+Q_CUTOFF_GRID_HZ.flags.writeable = False
+
+#: The leads [samples] of ``action_set="gains+filter"``.
+LEAD_CHOICES: np.ndarray = np.arange(9)
+LEAD_CHOICES.flags.writeable = False
+
+#: Frequency bands [Hz] of the learning error's energy features (the last one ends at Nyquist).
+FREQ_BANDS_HZ: tuple[tuple[float, float], ...] = ((0.0, 0.1), (0.1, 0.3), (0.3, 1.0), (1.0, 3.0), (3.0, np.inf))
+
+#: Number of equal chunks of the trial in the contour-error profile.
+N_PROFILE_CHUNKS = 8
+
+#: Log features are clipped to ``[-LOG_CLIP, LOG_CLIP]``.
+LOG_CLIP = 25.0
+
+#: Ratios are floored at this value before the log.
+RATIO_FLOOR = 1e-9
+
+
+class ActionMap:
+    """The documented affine mapping between actions in ``[-1, 1]`` and physical gains.
+
+    Parameters
+    ----------
+    law : str
+        Learning law (fixes the gain names).
+    action_set : str
+        ``"gains"`` or ``"gains+filter"``.
+    default_cutoff_hz, default_lead :
+        Used by :meth:`gains_to_action` when a ``"gains+filter"`` dict omits them.
+    """
+
+    def __init__(self, law: str, action_set: str = "gains", default_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ,
+                 default_lead: int = 1) -> None:
+        self.gain_names = gain_names(law)
+        self.with_filter = action_set == "gains+filter"
+        self.names = self.gain_names + (("q_cutoff_hz", "lead") if self.with_filter else ())
+        self.hi = np.array([GAIN_RANGES[n] for n in self.gain_names])
+        self.default_cutoff_hz = float(default_cutoff_hz)
+        self.default_lead = int(default_lead)
+        self.space = spaces.Box(-1.0, 1.0, shape=(len(self.names),), dtype=np.float32)
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    # ------------------------------------------------------------------ action -> physical
+    def to_params(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
+        """Batched mapping of actions (B, dim) to (gains (B, G), cutoff_hz (B,) or None, lead (B,) or None, effective actions (B, dim)).
+
+        Actions are clipped to ``[-1, 1]``; non-finite actions raise ``ValueError``. The
+        effective action is the clipped one with the filter components snapped to their grids.
+        """
+        a = np.asarray(actions, dtype=np.float32).astype(np.float64)  # the action space's precision
+        if a.ndim == 1:
+            a = a[None]
+        if a.shape[-1] != self.dim:
+            raise ValueError(f"actions must have {self.dim} components ({', '.join(self.names)}), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions must be finite")
+        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        ng = len(self.gain_names)
+        gains = _round12(self.hi * (a[:, :ng] + 1.0) / 2.0)
+        eff = a.astype(np.float32)
+        if not self.with_filter:
+            return gains, None, None, eff
+        k = np.rint((a[:, ng] + 1.0) / 2.0 * (Q_CUTOFF_GRID_HZ.size - 1)).astype(int)
+        lead = np.rint((a[:, ng + 1] + 1.0) / 2.0 * (LEAD_CHOICES.size - 1)).astype(int)
+        eff[:, ng] = _cutoff_action(k)
+        eff[:, ng + 1] = _lead_action(lead)
+        return gains, Q_CUTOFF_GRID_HZ[k], LEAD_CHOICES[lead], eff
+
+    def action_to_gains(self, action: np.ndarray) -> dict[str, float]:
+        """One action to a dict by name: the gains, and with ``"gains+filter"`` also
+        ``q_cutoff_hz`` [Hz] (float) and ``lead`` [samples] (int)."""
+        action = np.asarray(action)
+        if action.shape != (self.dim,):
+            raise ValueError(f"action must have shape ({self.dim},), got {action.shape}")
+        gains, cut, lead, _ = self.to_params(action)
+        out = {n: float(v) for n, v in zip(self.gain_names, gains[0])}
+        if self.with_filter:
+            out["q_cutoff_hz"] = float(cut[0])
+            out["lead"] = int(lead[0])
+        return out
+
+    # ------------------------------------------------------------------ physical -> action
+    def gains_to_action(self, gains: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
+        """Gains (a dict by name, or a sequence in :attr:`names` order) to a float32 action.
+
+        Gains outside their range, unknown or missing names raise ``ValueError``. With
+        ``"gains+filter"`` a dict may include ``q_cutoff_hz`` (one of :data:`Q_CUTOFF_GRID_HZ`)
+        and ``lead`` (0 to 8); omitted, they default to the configured ones.
+        """
+        if isinstance(gains, Mapping):
+            allowed = set(self.names)
+            unknown = sorted(set(gains) - allowed)
+            missing = sorted(set(self.gain_names) - set(gains))
+            if unknown or missing:
+                raise ValueError(f"gains must name {', '.join(self.names)}; unknown: {unknown}, missing: {missing}")
+            g = np.array([float(gains[n]) for n in self.gain_names])
+            cut = float(gains.get("q_cutoff_hz", self.default_cutoff_hz))
+            lead = gains.get("lead", self.default_lead)
+        else:
+            arr = np.asarray(gains, dtype=float).ravel()
+            if arr.size != self.dim:
+                raise ValueError(f"gains must have {self.dim} values ({', '.join(self.names)}), got {arr.size}")
+            g = arr[: len(self.gain_names)]
+            cut = float(arr[len(self.gain_names)]) if self.with_filter else self.default_cutoff_hz
+            lead = arr[len(self.gain_names) + 1] if self.with_filter else self.default_lead
+        for name, value, hi in zip(self.gain_names, g, self.hi):
+            if not (np.isfinite(value) and 0.0 <= value <= hi):
+                raise ValueError(f"gain {name}={float(value)!r} is outside its action range [0, {hi:g}]")
+        a = (2.0 * g / self.hi - 1.0).astype(np.float32)
+        if not self.with_filter:
+            return a
+        k = np.flatnonzero(np.isclose(Q_CUTOFF_GRID_HZ, cut, rtol=1e-9, atol=0.0))
+        if k.size != 1:
+            raise ValueError(
+                f"q_cutoff_hz={cut!r} is not one of the action's cutoffs "
+                f"{', '.join(f'{c:g}' for c in Q_CUTOFF_GRID_HZ)} Hz"
+            )
+        if not (float(lead) == int(lead) and 0 <= int(lead) <= LEAD_CHOICES[-1]):
+            raise ValueError(f"lead={lead!r} is outside the action's leads 0 to {LEAD_CHOICES[-1]} samples")
+        return np.concatenate([a, np.array([_cutoff_action(k[0]), _lead_action(int(lead))], dtype=np.float32)])
+
+
+def _round12(x: np.ndarray) -> np.ndarray:
+    # exactly np.round(x, 12) (numpy multiplies by 10**12, rounds half to even, divides), without its overhead
+    return np.rint(x * 1e12) / 1e12
+
+
+def _cutoff_action(k):
+    return np.float32(2.0 * np.asarray(k) / (Q_CUTOFF_GRID_HZ.size - 1) - 1.0)
+
+
+def _lead_action(lead):
+    return np.float32(2.0 * np.asarray(lead) / (LEAD_CHOICES.size - 1) - 1.0)
+
+
+class FeatureMaker:
+    """The observation vector, batched: see the table in :class:`~pdilc_gym.envs.stage_env.PDILCStageEnv`.
+
+    Parameters
+    ----------
+    n_samples : int
+        Samples per trial N.
+    ts_s : float
+        Sample time [s].
+    action_names : sequence of str
+        Names of the action components (the tail of the observation).
+    """
+
+    def __init__(self, n_samples: int, ts_s: float, action_names: Sequence[str]) -> None:
+        self.n_samples = int(n_samples)
+        freqs = np.fft.rfftfreq(self.n_samples, ts_s)
+        mask = np.zeros((freqs.size, len(FREQ_BANDS_HZ)))
+        for j, (lo, hi) in enumerate(FREQ_BANDS_HZ):
+            mask[(freqs >= lo) & (freqs < hi), j] = 1.0
+        mask[-1, -1] = 1.0  # Nyquist belongs to the last band
+        self._band_mask = mask
+        bounds = np.linspace(0, self.n_samples, N_PROFILE_CHUNKS + 1).round().astype(int)
+        if np.any(np.diff(bounds) <= 0):
+            raise ValueError(f"a trial of {self.n_samples} samples is too short for {N_PROFILE_CHUNKS} profile chunks")
+        self._chunk_starts = bounds[:-1]
+        self._chunk_counts = np.diff(bounds).astype(float)
+        bands = [_band_name(lo, hi) for lo, hi in FREQ_BANDS_HZ]
+        self.names: tuple[str, ...] = (
+            ("trial_fraction", "log_rms_ratio", "log_improvement", "log_axis_rms_ratio_x",
+             "log_axis_rms_ratio_y", "log_peak_ratio")
+            + tuple(bands)
+            + tuple(f"log_profile_rms_ratio_{i}" for i in range(N_PROFILE_CHUNKS))
+            + tuple(f"action_{n}" for n in action_names)
+        )
+        n_base = 6 + len(FREQ_BANDS_HZ) + N_PROFILE_CHUNKS
+        low = np.full(len(self.names), -LOG_CLIP, dtype=np.float32)
+        high = np.full(len(self.names), LOG_CLIP, dtype=np.float32)
+        low[0], high[0] = 0.0, 1.0
+        low[6 : 6 + len(FREQ_BANDS_HZ)], high[6 : 6 + len(FREQ_BANDS_HZ)] = 0.0, 1.0
+        low[n_base:], high[n_base:] = -1.0, 1.0
+        self.space = spaces.Box(low, high, dtype=np.float32)
+        self._n_base = n_base
+        self._low, self._high = low.astype(np.float64), high.astype(np.float64)
+        # a NaN (diverged trial) reads as the worst value: +LOG_CLIP for logs, 0 for energy shares
+        self._nan_fill = high.astype(np.float64).copy()
+        self._nan_fill[6 : 6 + len(FREQ_BANDS_HZ)] = 0.0
+
+    def compute(self, metrics, idx: np.ndarray, trial_fraction: np.ndarray, rms: np.ndarray, prev_rms: np.ndarray,
+                axis: np.ndarray, peak: np.ndarray, rms0: np.ndarray, axis0: np.ndarray, peak0: np.ndarray,
+                last_action: np.ndarray) -> np.ndarray:
+        """Observations (k, D) float32 of the members ``idx`` from the batch's latest trial.
+
+        ``rms``, ``prev_rms``, ``rms0``, ``peak``, ``peak0`` have shape (k,); ``axis``, ``axis0``
+        (k, 2); ``last_action`` (k, dim); ``trial_fraction`` (k,). Contour and axis RMS in µm.
+        """
+        k = idx.size
+        nb = len(FREQ_BANDS_HZ)
+        obs = np.empty((k, len(self.names)), dtype=np.float64)
+        obs[:, 0] = trial_fraction
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            # all log-ratio features in one pass: numerators and denominators side by side
+            num = np.empty((k, 5 + N_PROFILE_CHUNKS))
+            den = np.empty_like(num)
+            num[:, 0], den[:, 0] = rms, rms0
+            num[:, 1], den[:, 1] = prev_rms, rms
+            num[:, 2:4], den[:, 2:4] = axis, axis0
+            num[:, 4], den[:, 4] = peak, peak0
+            ce = metrics.contour_error_mm[idx]
+            num[:, 5:] = 1e3 * np.sqrt(np.add.reduceat(ce * ce, self._chunk_starts, axis=1) / self._chunk_counts)
+            den[:, 5:] = rms0[:, None]
+            logs = np.log(np.maximum(num / den, RATIO_FLOOR))  # nan stays nan, +inf stays +inf
+            obs[:, 1:6] = logs[:, :5]
+            obs[:, 6 + nb : self._n_base] = logs[:, 5:]
+            spec = scipy.fft.rfft(metrics.learning_error_mm[idx], axis=-1)
+            energy = (spec.real**2 + spec.imag**2).sum(axis=1) @ self._band_mask  # (k, bands)
+            total = energy.sum(axis=1, keepdims=True)
+            obs[:, 6 : 6 + nb] = energy / total
+        obs[:, self._n_base :] = last_action
+        bad = np.isnan(obs)
+        if bad.any():
+            obs[bad] = self._nan_fill[np.nonzero(bad)[1]]
+        np.minimum(np.maximum(obs, self._low, out=obs), self._high, out=obs)
+        return obs.astype(np.float32)
+
+
+def _band_name(lo: float, hi: float) -> str:
+    if not np.isfinite(hi):
+        return f"band_energy_{lo:g}_hz_to_nyquist"
+    return f"band_energy_{lo:g}_to_{hi:g}_hz"

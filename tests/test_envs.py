@@ -1,0 +1,530 @@
+"""The Gymnasium environments: API checkers, determinism, pickling, mapping, episode logic, reproduction."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import pickle
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pdilc_gym
+from pdilc_gym.contours import make_contour
+from pdilc_gym.envs import ENV_IDS, register_envs
+from pdilc_gym.envs.config import EnvConfig, default_config
+from pdilc_gym.envs.features import GAIN_RANGES, Q_CUTOFF_GRID_HZ
+from pdilc_gym.ilc import run_ilc
+from pdilc_gym.laws import LAWS, PAPER_GAINS, paper_gains
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: A short sector (1 s, N = 200) for tests that build many Q operators (one per cutoff).
+SHORT = make_contour("sector", duration_s=1.0)
+#: Sensor and plant randomness on.
+NOISY = dict(noise_std_um=0.2, encoder_resolution_um=0.5, plant_perturbation=0.1)
+
+
+def assert_same(a, b, path="info"):
+    """Recursive exact equality of env outputs (dicts, lists, arrays with dtype, scalars with type)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), f"{path}: keys {list(a)} != {list(b)}"
+        for k in a:
+            assert_same(a[k], b[k], f"{path}[{k!r}]")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, f"{path}: {a!r} vs {b!r}"
+        if a.dtype == object:
+            for k, (x, y) in enumerate(zip(a, b)):
+                assert_same(x, y, f"{path}[{k}]")
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=path)
+    elif isinstance(a, (list, tuple)):
+        assert type(a) is type(b) and len(a) == len(b), f"{path}: {a!r} vs {b!r}"
+        for k, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{path}[{k}]")
+    else:
+        assert type(a) is type(b), f"{path}: {type(a)} vs {type(b)}"
+        assert a == b or (a != a and b != b), f"{path}: {a!r} != {b!r}"
+
+
+def rollout(env, seed, actions, reset_options=None):
+    """(obs, reward, terminated, truncated, info) of a reset and the steps with ``actions`` until done."""
+    out = [env.reset(seed=seed, options=reset_options)]
+    for a in actions:
+        step = env.step(a)
+        out.append(step)
+        if step[2] or step[3]:
+            break
+    return out
+
+
+def random_actions(env, n, seed=0):
+    rng = np.random.default_rng(seed)
+    shape = env.action_space.shape
+    # the lower part of the ranges (the paper's region), plus a few wild ones
+    acts = rng.uniform(-1.0, -0.6, size=(n,) + shape).astype(np.float32)
+    acts[1::4] = rng.uniform(-1.0, 1.0, size=acts[1::4].shape)
+    return list(acts)
+
+
+# ---------------------------------------------------------------------- registration and config
+def test_registration_is_idempotent_and_has_no_time_limit():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        register_envs()
+        pdilc_gym.register_envs()
+    for env_id in ENV_IDS:
+        spec = gym.spec(env_id)
+        assert spec.max_episode_steps is None
+        assert isinstance(spec.entry_point, str) and isinstance(spec.vector_entry_point, str)
+    env = gym.make("PDILCStage-v0", max_trials=25)
+    wrappers = []
+    e = env
+    while isinstance(e, gym.Wrapper):
+        wrappers.append(type(e).__name__)
+        e = e.env
+    assert "TimeLimit" not in wrappers
+    env.reset(seed=0)
+    a = np.full(env.action_space.shape, -1.0, dtype=np.float32)  # zero gains: nothing changes
+    for j in range(1, 26):
+        _, reward, terminated, truncated, info = env.step(a)
+        assert not terminated and truncated == (j == 25) and info["trial"] == j
+    assert reward == 0.0
+
+
+def test_make_with_module_prefix_in_fresh_interpreter():
+    code = (
+        "import gymnasium as gym, sys\n"
+        "env = gym.make('pdilc_gym:PDILCStage-v0', max_trials=2, q_filter='none')\n"
+        "obs, info = env.reset(seed=0)\n"
+        "assert 'pdilc_gym' in sys.modules and obs.shape == (25,)\n"
+        "env2 = gym.make('pdilc_gym:PDILCGainTuning-v0')\n"
+        "print('ok')\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "ok"
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_unknown_keyword_raises_type_error_naming_valid_ones(env_id):
+    with pytest.raises(TypeError, match=r"unknown keyword argument\(s\) \['max_trial'\]; valid: action_set, contour"):
+        gym.make(env_id, max_trial=3)
+    with pytest.raises(TypeError, match="valid: action_set"):
+        gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", foo=1)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(law="ilc"), "unknown law"),
+    (dict(q_filter="cheby"), "unknown q_filter"),
+    (dict(reward="rms"), "unknown reward"),
+    (dict(action_set="filter"), "unknown action_set"),
+    (dict(action_set="gains+filter", q_filter="none"), "needs q_filter='butter'"),
+    (dict(max_trials=0), "max_trials"),
+    (dict(max_trials=2.0), "max_trials"),
+    (dict(divergence_factor=1.0), "divergence_factor"),
+    (dict(lead=-1), "lead"),
+    (dict(contour="hexagon"), "unknown contour"),
+    (dict(law="pdilc", contour="circle"), "function of x|y as a function"),
+    (dict(plant_perturbation=1.5), "plant_perturbation"),
+])
+def test_bad_values_raise_value_error(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("PDILCStage-v0", **kwargs)
+
+
+def test_config_is_frozen_with_defaults_from_the_stage():
+    cfg = EnvConfig()
+    assert default_config() == cfg.to_kwargs()
+    assert cfg.stage_config == pdilc_gym.StageConfig()
+    assert cfg.q_filter_spec == pdilc_gym.QFilter()
+    with pytest.raises(Exception):
+        cfg.law = "ccilc"
+    assert cfg.replace(law="ccilc").action_names[-1] == "kd_c"
+    assert EnvConfig(action_set="gains+filter").action_names[-2:] == ("q_cutoff_hz", "lead")
+
+
+# ---------------------------------------------------------------------- checkers
+def _check_both(env):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+        sb3_check_env(env.unwrapped)
+
+
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_env_checkers_pass(env_id, law):
+    _check_both(gym.make(env_id, law=law, max_trials=3))
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_env_checkers_pass_with_filter_actions_noise_and_rendering(env_id):
+    _check_both(gym.make(env_id, contour=SHORT, action_set="gains+filter", max_trials=3, reward="neg_log_rms",
+                         render_mode="rgb_array", **NOISY))
+
+
+# ---------------------------------------------------------------------- determinism and pickling
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("extra", [{}, NOISY], ids=["ideal", "noisy"])
+def test_same_seed_episodes_are_identical(env_id, extra):
+    kw = dict(law="ccilc", max_trials=4, **extra)
+    env_a, env_b = gym.make(env_id, **kw), gym.make(env_id, **kw)
+    acts = random_actions(env_a, 4, seed=1)
+    for seed in (7, None):  # a seeded episode, then an unseeded one continuing both generators
+        ra, rb = rollout(env_a, seed, acts), rollout(env_b, seed, acts)
+        assert len(ra) == len(rb)
+        for x, y in zip(ra, rb):
+            assert_same(x, y)
+
+
+def test_seeded_episode_does_not_depend_on_history():
+    kw = dict(max_trials=3, **NOISY)
+    env_a, env_b = gym.make("PDILCStage-v0", **kw), gym.make("PDILCStage-v0", **kw)
+    acts = random_actions(env_a, 3, seed=2)
+    rollout(env_b, 123, acts[::-1])  # a different episode first
+    rollout(env_b, None, acts)
+    for x, y in zip(rollout(env_a, 5, acts), rollout(env_b, 5, acts)):
+        assert_same(x, y)
+    other = rollout(env_a, 6, acts)  # another seed draws another plant and noise
+    assert other[0][1]["contour_rms_um"] != rollout(env_b, 5, acts)[0][1]["contour_rms_um"]
+
+
+@pytest.mark.parametrize("env_id, kwargs", [
+    ("PDILCStage-v0", dict(max_trials=4, **NOISY)),
+    ("PDILCStage-v0", dict(law="tdilc", contour="figure-eight", max_trials=3)),  # a contour of local functions
+    ("PDILCStage-v0", dict(contour=SHORT, law="ccilc", action_set="gains+filter", max_trials=3)),
+    ("PDILCGainTuning-v0", dict(max_trials=3, **NOISY)),
+])
+def test_pickle_round_trip_continues_identically(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
+    acts = random_actions(env, 4, seed=3)
+    fresh = pickle.loads(pickle.dumps(env))  # before reset
+    assert_same(rollout(env, 11, acts), rollout(fresh, 11, acts))
+    env.reset(seed=12)
+    if env_id == "PDILCStage-v0":
+        env.step(acts[0])
+    clone = pickle.loads(pickle.dumps(env))  # mid-episode
+    for a in acts[1:3] if env_id == "PDILCStage-v0" else acts[1:2]:
+        assert_same(env.step(a), clone.step(a))
+    assert_same(env.reset(), clone.reset())  # the generators travelled too
+
+
+def test_deepcopy_works():
+    env = gym.make("PDILCStage-v0", max_trials=2)
+    env.reset(seed=0)
+    other = copy.deepcopy(env)
+    a = np.zeros(env.action_space.shape, dtype=np.float32)
+    assert_same(env.step(a), other.step(a))
+
+
+# ---------------------------------------------------------------------- action mapping
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("contour", sorted(PAPER_GAINS))
+@pytest.mark.parametrize("action_set", ["gains", "gains+filter"])
+def test_paper_gains_round_trip_exactly(law, contour, action_set):
+    env = gym.make("PDILCStage-v0", law=law, action_set=action_set, max_trials=1).unwrapped
+    paper = paper_gains(contour, law)
+    action = env.gains_to_action(paper)
+    assert action.dtype == np.float32 and env.action_space.contains(action)
+    back = env.action_to_gains(action)
+    if action_set == "gains+filter":
+        assert (back.pop("q_cutoff_hz"), back.pop("lead")) == (DEFAULT_Q_CUTOFF_HZ, 1)
+    assert back == paper
+    assert all(type(v) is float for v in back.values())
+    dyadic = {0.0: -1.0, 0.1: -0.875, 0.2: -0.875, 0.3: -0.8125, 0.5: -0.5, 1.0: -0.5}
+    assert action[: len(paper)].tolist() == [dyadic[paper[n]] for n in env.gain_names]
+
+
+def test_action_mapping_inverts_on_the_float32_grid_and_is_affine():
+    env = gym.make("PDILCStage-v0", law="ccilc", action_set="gains+filter", max_trials=1).unwrapped
+    grid = (np.arange(0, 129) / 64.0 - 1.0).astype(np.float32)  # dyadic actions
+    for a in grid[::8]:
+        action = np.full(10, a, dtype=np.float32)
+        gains = env.action_to_gains(action)
+        for name in env.gain_names:
+            assert gains[name] == round(GAIN_RANGES[name] * (float(a) + 1) / 2, 12)
+        assert np.array_equal(env.gains_to_action(gains)[:8], action[:8])
+    rng = np.random.default_rng(0)
+    for action in rng.uniform(-1, 1, size=(50, 10)).astype(np.float32):
+        g = env.action_to_gains(action)
+        again = env.gains_to_action(g)
+        np.testing.assert_allclose(again[:8], action[:8], atol=1e-6)
+        assert env.action_to_gains(again) == g  # the snapped filter components are fixed points
+    ends = env.action_to_gains(np.ones(10, dtype=np.float32))
+    assert ends["q_cutoff_hz"] == Q_CUTOFF_GRID_HZ[-1] and ends["lead"] == 8 and ends["kp_c"] == 4.0
+    low = env.action_to_gains(-np.ones(10, dtype=np.float32))
+    assert low["q_cutoff_hz"] == 0.1 and low["lead"] == 0 and all(low[n] == 0.0 for n in env.gain_names)
+    # actions beyond the box are clipped
+    assert env.action_to_gains(np.full(10, 3.0, dtype=np.float32)) == ends
+
+
+def test_gains_out_of_range_and_bad_names_raise():
+    env = gym.make("PDILCStage-v0", max_trials=1).unwrapped
+    good = paper_gains("sector", "pdilc")
+    with pytest.raises(ValueError, match=r"gain kp_x=3.3 is outside its action range \[0, 3.2\]"):
+        env.gains_to_action({**good, "kp_x": 3.3})
+    with pytest.raises(ValueError, match=r"kd_y=-0.01 .*\[0, 0.05\]"):
+        env.gains_to_action({**good, "kd_y": -0.01})
+    with pytest.raises(ValueError, match="missing: \\['ki_y'\\]"):
+        env.gains_to_action({k: v for k, v in good.items() if k != "ki_y"})
+    with pytest.raises(ValueError, match="unknown: \\['kp_c'\\]"):
+        env.gains_to_action({**good, "kp_c": 1.0})
+    filt = gym.make("PDILCStage-v0", action_set="gains+filter", max_trials=1).unwrapped
+    with pytest.raises(ValueError, match="q_cutoff_hz=0.3 is not one of"):
+        filt.gains_to_action({**good, "q_cutoff_hz": 0.3})
+    with pytest.raises(ValueError, match="lead=9"):
+        filt.gains_to_action({**good, "lead": 9})
+    assert filt.action_to_gains(filt.gains_to_action({**good, "q_cutoff_hz": 0.8, "lead": 3}))["q_cutoff_hz"] == 0.8
+
+
+# ---------------------------------------------------------------------- reproduction of the core
+@pytest.mark.parametrize("contour", ["sector", "parabola"])
+def test_trial0_equals_the_cores_pid_only_run(contour):
+    env = gym.make("PDILCStage-v0", contour=contour)
+    _, info = env.reset(seed=0)
+    core = run_ilc(contour, "pdilc", "paper", trials=0)
+    assert info["contour_rms_um"] == core.contour_rms_um[0]
+    assert info["axis_rms_um"] == core.axis_rms_um[0].tolist()
+    assert info["max_contour_error_um"] == core.max_contour_error_um[0]
+
+
+@pytest.mark.parametrize("law", ["pdilc", "ccilc", "tdilc"])
+@pytest.mark.parametrize("contour", ["sector", "parabola"])
+def test_paper_gains_reproduce_the_cores_learning_curve(law, contour):
+    trials = 6
+    core = run_ilc(contour, law, "paper", trials=trials)
+    env = gym.make("PDILCStage-v0", contour=contour, law=law, max_trials=trials)
+    action = env.unwrapped.gains_to_action(paper_gains(contour, law))
+    _, info = env.reset(seed=0)
+    rms, axis, peak, ret = [info["contour_rms_um"]], [info["axis_rms_um"]], [info["max_contour_error_um"]], 0.0
+    for _ in range(trials):
+        _, reward, terminated, truncated, info = env.step(action)
+        rms.append(info["contour_rms_um"])
+        axis.append(info["axis_rms_um"])
+        peak.append(info["max_contour_error_um"])
+        ret += reward
+    assert truncated and not terminated
+    assert info["gains"] == paper_gains(contour, law)
+    np.testing.assert_array_equal(rms, core.contour_rms_um)
+    np.testing.assert_array_equal(axis, core.axis_rms_um)
+    np.testing.assert_array_equal(peak, core.max_contour_error_um)
+    assert env.unwrapped.learning_curve_um == core.contour_rms_um.tolist()
+    assert math.isclose(ret, math.log(core.contour_rms_um[0] / core.contour_rms_um[-1]), rel_tol=1e-12)
+    # the same run as a one-shot episode
+    tune = gym.make("PDILCGainTuning-v0", contour=contour, law=law, max_trials=trials)
+    tune.reset(seed=0)
+    _, reward, terminated, truncated, tinfo = tune.step(action)
+    assert terminated and not truncated
+    assert tinfo["learning_curve_um"] == core.contour_rms_um.tolist()
+    assert tinfo["axis_rms_curve_um"] == core.axis_rms_um.tolist()
+    assert reward == math.log(core.contour_rms_um[0] / core.contour_rms_um[-1])
+
+
+# ---------------------------------------------------------------------- episode logic
+def test_divergence_terminates_with_the_documented_return():
+    env = gym.make("PDILCStage-v0", law="ccilc", q_filter="none", max_trials=20)
+    _, info0 = env.reset(seed=0)
+    wild = np.ones(env.action_space.shape, dtype=np.float32)
+    ret, steps = 0.0, 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(wild)
+        ret += reward
+        steps += 1
+        assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and steps < 20 and info["diverged"]
+    assert info["contour_rms_um"] > 10 * info0["contour_rms_um"] or not math.isfinite(info["contour_rms_um"])
+    assert math.isclose(ret, -(math.log(10.0) + 1.0), rel_tol=0, abs_tol=1e-12)
+    comps = info["reward_components"]
+    assert comps["log_improvement"] == 0.0 and comps["divergence_penalty"] == reward
+    # an episode that ends no worse than trial 0 (here: zero gains, nothing changes) returns >= 0
+    env.reset(seed=0)
+    ret0 = sum(env.step(-np.ones(env.action_space.shape, dtype=np.float32))[1] for _ in range(20))
+    assert ret < 0 <= ret0
+
+
+def test_divergence_penalty_of_neg_log_rms():
+    f, n = 4.0, 20
+    env = gym.make("PDILCStage-v0", law="ccilc", q_filter="none", reward="neg_log_rms", divergence_factor=f, max_trials=n)
+    env.reset(seed=0)
+    ret, terminated = 0.0, False
+    while not terminated:
+        _, reward, terminated, truncated, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
+        ret += reward
+        assert not truncated
+    assert math.isclose(ret, -(n * math.log(f) + 1.0), abs_tol=1e-12)
+    assert ret < -(n - 1) * math.log(f)  # below any episode that ends no worse than trial 0
+
+
+def test_neg_log_rms_reward_is_dense():
+    env = gym.make("PDILCStage-v0", reward="neg_log_rms", max_trials=3)
+    _, info0 = env.reset(seed=0)
+    a = env.unwrapped.gains_to_action(paper_gains("sector", "pdilc"))
+    for _ in range(3):
+        _, reward, _, _, info = env.step(a)
+        assert math.isclose(reward, -math.log(info["contour_rms_um"] / info0["contour_rms_um"]), rel_tol=1e-12)
+        assert info["reward_components"] == {"neg_log_rms": reward, "divergence_penalty": 0.0}
+
+
+def test_observation_and_info_contents():
+    env = gym.make("PDILCStage-v0", law="ccilc", max_trials=4)
+    names = env.unwrapped.observation_names
+    assert len(names) == env.observation_space.shape[0] == 27
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.float32
+    o = dict(zip(names, obs.tolist()))
+    assert o["trial_fraction"] == 0 and o["log_rms_ratio"] == 0 and o["log_improvement"] == 0
+    assert all(o[f"action_{n}"] == 0 for n in env.unwrapped.gain_names)
+    bands = [v for k, v in o.items() if k.startswith("band_energy")]
+    assert len(bands) == 5 and math.isclose(sum(bands), 1.0, rel_tol=1e-5)
+    assert info["gains"] == dict.fromkeys(env.unwrapped.gain_names, 0.0) and info["trial"] == 0
+    a = env.unwrapped.gains_to_action(paper_gains("sector", "ccilc"))
+    obs, reward, terminated, truncated, info = env.step(a)
+    assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
+    o = dict(zip(names, obs.tolist()))
+    assert o["trial_fraction"] == 0.25
+    assert math.isclose(o["log_rms_ratio"], math.log(info["rms_ratio"]), rel_tol=1e-6)
+    assert math.isclose(o["log_improvement"], reward, rel_tol=1e-6)
+    assert [o[f"action_{n}"] for n in env.unwrapped.gain_names] == a.tolist()
+    expected = {"trial", "contour_rms_um", "axis_rms_um", "max_contour_error_um", "contour_rms_trial0_um",
+                "rms_ratio", "diverged", "gains", "q_cutoff_hz", "lead", "reward_components", "contour"}
+    assert set(info) == expected
+    assert isinstance(info["axis_rms_um"], list) and len(info["axis_rms_um"]) == 2
+    json.dumps(info, allow_nan=False)  # plain Python values
+    traj = env.unwrapped.trajectory()
+    assert traj["reference_mm"].shape == traj["position_mm"].shape == (2, 2800)
+    # fresh objects: mutating an info does not reach the env or the next info
+    info["gains"]["kp_x"] = 99.0
+    info["axis_rms_um"].append(0.0)
+    _, _, _, _, info2 = env.step(a)
+    assert info2["gains"]["kp_x"] == 0.2 and len(info2["axis_rms_um"]) == 2
+
+
+def test_reset_options_pick_contour_and_plant_for_one_episode():
+    env = gym.make("PDILCStage-v0", law="ccilc", max_trials=2, plant_perturbation=0.2)
+    space = env.observation_space
+    _, info = env.reset(seed=0, options={"contour": "parabola", "plant": "nominal"})
+    assert info["contour"] == "parabola"
+    assert info["contour_rms_um"] == run_ilc("parabola", "ccilc", "paper", trials=0).contour_rms_um[0]
+    _, info = env.reset(seed=0)
+    assert info["contour"] == "sector" and env.observation_space == space
+    assert info["contour_rms_um"] != run_ilc("sector", "ccilc", "paper", trials=0).contour_rms_um[0]  # a drawn plant
+    _, info = env.reset(seed=0, options={"contour": make_contour("circle")})  # CCILC takes any contour
+    assert info["contour"] == "circle"
+    with pytest.raises(ValueError, match="samples"):
+        env.reset(options={"contour": SHORT})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"trials": 3})
+    with pytest.raises(ValueError, match="'nominal' or a PlantDraw"):
+        env.reset(options={"plant": "perturbed"})
+
+
+def test_step_before_reset_raises():
+    for env_id in ENV_IDS:
+        env = gym.make(env_id).unwrapped
+        with pytest.raises(RuntimeError, match="reset"):
+            env.step(env.action_space.sample())
+
+
+def test_gains_filter_actions_apply_cutoff_and_lead():
+    env = gym.make("PDILCStage-v0", contour=SHORT, action_set="gains+filter", max_trials=2)
+    env.reset(seed=0)
+    g = {**paper_gains("sector", "pdilc"), "q_cutoff_hz": 0.8, "lead": 4}
+    _, _, _, _, info = env.step(env.unwrapped.gains_to_action(g))
+    assert info["q_cutoff_hz"] == 0.8 and info["lead"] == 4
+    from pdilc_gym.qfilters import QFilter
+
+    core = run_ilc(SHORT, "pdilc", "paper", trials=1, q_filter=QFilter("butter", 0.8), lead=4)
+    assert info["contour_rms_um"] == core.contour_rms_um[1]
+
+
+# ---------------------------------------------------------------------- one-shot env
+def test_gain_tuning_env_returns_the_whole_learning_curve():
+    env = gym.make("PDILCGainTuning-v0", law="ccilc", max_trials=5, **NOISY)
+    obs, info = env.reset(seed=4)
+    assert info["learning_curve_um"] == [info["contour_rms_um"]]
+    a = env.unwrapped.gains_to_action(paper_gains("sector", "ccilc"))
+    obs, reward, terminated, truncated, info = env.step(a)
+    curve = info["learning_curve_um"]
+    assert terminated and not truncated and len(curve) == 6 and info["trial"] == 5
+    assert reward == math.log(curve[0] / curve[-1]) and reward > 0
+    assert len(info["axis_rms_curve_um"]) == 6 and len(info["max_contour_error_curve_um"]) == 6
+    assert info["reward_components"]["log_improvement"] == reward
+    with pytest.raises(RuntimeError):
+        env.step(a)
+    # equals the multi-step env repeating the action
+    stage = gym.make("PDILCStage-v0", law="ccilc", max_trials=5, **NOISY)
+    stage.reset(seed=4)
+    for _ in range(5):
+        sobs, *_ = stage.step(a)
+    assert stage.unwrapped.learning_curve_um == curve
+    np.testing.assert_array_equal(sobs, obs)
+    # a diverging run stops early with the penalty
+    wild = gym.make("PDILCGainTuning-v0", law="ccilc", q_filter="none", max_trials=20)
+    wild.reset(seed=0)
+    _, reward, _, _, info = wild.step(np.ones(wild.action_space.shape, dtype=np.float32))
+    assert info["diverged"] and len(info["learning_curve_um"]) < 21 and reward == -(math.log(10.0) + 1.0)
+
+
+# ---------------------------------------------------------------------- rendering and speed
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_render_rgb_array(env_id):
+    env = gym.make(env_id, render_mode="rgb_array", max_trials=2)
+    env.reset(seed=0)
+    env.step(env.unwrapped.gains_to_action(paper_gains("sector", "pdilc")))
+    frame = env.render()
+    assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 0
+
+
+def test_env_overhead_is_small():
+    import time
+
+    from pdilc_gym.ilc import ILCBatch
+    from pdilc_gym.laws import gains_to_array
+    from pdilc_gym.stage import Stage
+
+    env = gym.make("PDILCStage-v0", max_trials=10**6).unwrapped
+    env.reset(seed=0)
+    a = env.gains_to_action(paper_gains("sector", "pdilc"))
+    core = ILCBatch(Stage(), "pdilc", "sector", 1)
+    core.reset()
+    g = gains_to_array(paper_gains("sector", "pdilc"), "pdilc")[None]
+
+    def best(fn, n=40):
+        times = []
+        for _ in range(n):
+            t = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t)
+        return min(times)
+
+    overhead = best(lambda: env.step(a)) - best(lambda: core.step(g))
+    assert overhead < 3e-3, f"env overhead {overhead * 1e3:.2f} ms per step"  # measured about 0.4 ms
+
+
+def test_core_takes_one_noise_generator_per_member():
+    """The core change the vector env relies on: member i of a batch draws from ``rng[i]``."""
+    from pdilc_gym.ilc import ILCBatch
+    from pdilc_gym.stage import Stage, StageConfig
+
+    stage = Stage(StageConfig(noise_std_um=0.3, encoder_resolution_um=0.5))
+    batch = ILCBatch(stage, "pdilc", "sector", 3)
+    m3 = batch.reset(rng=[np.random.default_rng(s) for s in (4, 5, 6)])
+    single = ILCBatch(stage, "pdilc", "sector", 1)
+    m1 = single.reset(rng=np.random.default_rng(5))  # one Generator still works
+    np.testing.assert_array_equal(m3.measured_mm[1], m1.measured_mm[0])
+    with pytest.raises(ValueError, match="2 noise generators for a batch of 3"):
+        batch.reset(rng=[np.random.default_rng(0)] * 2)

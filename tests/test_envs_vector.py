@@ -1,0 +1,110 @@
+"""Vector environments: equality with n single environments, make_vec modes, SB3 training."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pdilc_gym  # noqa: F401  (registers the ids)
+from pdilc_gym.contours import make_contour
+from pdilc_gym.laws import paper_gains
+
+from test_envs import NOISY, SHORT, assert_same
+
+
+def _sync(env_id, n, **kwargs):
+    return gym.vector.SyncVectorEnv([lambda: gym.make(env_id, **kwargs) for _ in range(n)])
+
+
+def _compare_runs(vec, ref, seed, actions, reset_options=None):
+    assert_same(vec.reset(seed=seed, options=reset_options), ref.reset(seed=seed, options=reset_options))
+    ends = 0
+    for a in actions:
+        out_v, out_r = vec.step(a), ref.step(a)
+        assert_same(out_v, out_r, "step")
+        ends += int(np.sum(out_v[2] | out_v[3]))
+    return ends
+
+
+@pytest.mark.parametrize("kwargs, other_contour", [
+    (dict(law="ccilc", max_trials=3, q_filter="none", **NOISY), "parabola"),
+    (dict(law="pdilc", contour=SHORT, max_trials=2, action_set="gains+filter", **NOISY),
+     make_contour("parabola", duration_s=1.0)),
+], ids=["ccilc-noisy-divergent", "pdilc-filter-actions"])
+def test_vector_env_equals_n_single_envs(kwargs, other_contour):
+    n = 3
+    vec = gym.make_vec("PDILCStage-v0", num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    ref = _sync("PDILCStage-v0", n, **kwargs)
+    assert vec.single_observation_space == ref.single_observation_space
+    assert vec.single_action_space == ref.single_action_space
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.0, -0.7, size=(12, n) + vec.single_action_space.shape).astype(np.float32)
+    if kwargs.get("q_filter") == "none":
+        actions[:5, 1] = 1.0  # member 1 diverges early: episodes of different lengths, mixed autoresets
+    else:
+        actions[:, :, -2:] = rng.uniform(-1, 1, size=(12, n, 2))  # per-member cutoffs and leads
+    ends = _compare_runs(vec, ref, 5, actions)
+    assert ends >= n  # crossed at least one autoreset for every member
+    # a second run, reseeded, with reset options and a partial reset
+    _compare_runs(vec, ref, [9, None, 11], actions[:4], reset_options={"contour": other_contour, "plant": "nominal"})
+    mask = np.array([True, False, True])
+    assert_same(vec.reset(seed=21, options={"reset_mask": mask}), ref.reset(seed=21, options={"reset_mask": mask}))
+    for a in actions[4:7]:
+        assert_same(vec.step(a), ref.step(a))
+
+
+def test_gain_tuning_vector_env_equals_n_single_envs():
+    n, kw = 3, dict(law="pdilc", max_trials=3, **NOISY)
+    vec = gym.make_vec("PDILCGainTuning-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    ref = _sync("PDILCGainTuning-v0", n, **kw)
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1.0, -0.7, size=(4, n, 6)).astype(np.float32)
+    assert _compare_runs(vec, ref, 2, actions) == 2 * n  # every other step ends all episodes
+    obs, rewards, terminated, truncated, infos = vec.step(actions[0])
+    assert terminated.all() and len(infos["learning_curve_um"][0]) == 4
+
+
+@pytest.mark.parametrize("env_id", ["PDILCStage-v0", "PDILCGainTuning-v0"])
+@pytest.mark.parametrize("mode", ["vector_entry_point", "sync", "async"])
+def test_make_vec_modes(env_id, mode):
+    n = 2
+    envs = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode, max_trials=2)
+    try:
+        obs, infos = envs.reset(seed=0)
+        assert obs.shape == (n, 25) and envs.observation_space.contains(obs)
+        assert infos["contour_rms_um"].dtype == np.float64 and infos["_contour_rms_um"].all()
+        a = np.stack([gym.make(env_id).unwrapped.gains_to_action(paper_gains("sector", "pdilc"))] * n)
+        for _ in range(3):
+            obs, rewards, terminated, truncated, infos = envs.step(a)
+            assert rewards.dtype == np.float64 and terminated.dtype == np.bool_
+        assert infos["trial"].shape == (n,)
+    finally:
+        envs.close()
+
+
+def test_vector_env_default_is_the_batched_class_and_renders():
+    envs = gym.make_vec("PDILCStage-v0", num_envs=2, max_trials=2, render_mode="rgb_array")
+    assert type(envs).__name__ == "PDILCStageVectorEnv"
+    assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    envs.reset(seed=0)
+    frames = envs.render()
+    assert len(frames) == 2 and frames[0].dtype == np.uint8 and frames[0].shape[2] == 3
+
+
+def test_sb3_ppo_trains_on_subproc_vec_env():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = make_vec_env("pdilc_gym:PDILCStage-v0", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
+                        env_kwargs=dict(max_trials=4, contour=SHORT))
+    try:
+        model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=2, seed=0, device="cpu", verbose=0)
+        model.learn(256)
+        obs = venv.reset()
+        action, _ = model.predict(obs, deterministic=True)
+        assert action.shape == (2, 6)
+        assert venv.env_method("action_to_gains", action[0], indices=0)[0].keys() == set(paper_gains("sector", "pdilc"))
+    finally:
+        venv.close()

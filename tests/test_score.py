@@ -1,0 +1,257 @@
+"""The scoring command (baselines.score): schema, seeding, reproduction, failure isolation, CLI errors."""
+
+import copy
+import csv
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pdilc_gym  # noqa: F401
+from baselines import policies as P
+from baselines import score as S
+from pdilc_gym.ilc import run_ilc
+from pdilc_gym.laws import gain_names
+
+
+class _SeedRecorder(gym.Wrapper):
+    resets: list = []
+
+    def reset(self, **kwargs):
+        _SeedRecorder.resets.append(kwargs.get("seed", "missing"))
+        return super().reset(**kwargs)
+
+
+class _Broken(P.BaselinePolicy):
+    name = "broken"
+    description = "raises on the second step"
+
+    def gains(self, trial):
+        if trial >= 2:
+            raise RuntimeError("deliberately broken policy")
+        return {n: 0.0 for n in gain_names(self.settings.law)}
+
+
+class _BrokenInit(P.BaselinePolicy):
+    name = "broken-init"
+
+    def __init__(self, env):
+        raise ValueError("cannot build this policy")
+
+
+class _MaxGains(P.FixedGainPolicy):
+    name = "max-gains"
+
+    def fixed_gains(self):
+        from pdilc_gym.envs.features import GAIN_RANGES
+
+        return {n: GAIN_RANGES[n] for n in gain_names(self.settings.law)}
+
+
+def _short_contours(monkeypatch):
+    """Named contours shortened to 2 s (N = 400), so the norm-optimal reference's lifted matrices are small."""
+    from pdilc_gym.contours import CONTOURS, make_contour
+
+    resolve = S.resolve_contour
+    monkeypatch.setattr(S, "resolve_contour",
+                        lambda spec: make_contour(spec, duration_s=2.0) if spec in CONTOURS else resolve(spec))
+
+
+@pytest.fixture(scope="module")
+def default_like(tmp_path_factory):
+    """One small run through main(): three policies, reference on, two seeds, 3 trials, a 2 s parabola."""
+    out = tmp_path_factory.mktemp("score")
+    argv = ["--policies", "pid-only", "paper-pdilc", "paper-ccilc", "--contours", "parabola", "--laws", "pdilc",
+            "ccilc", "--seeds", "0", "1", "--trials", "3", "--out", str(out), "--no-progress"]
+    with pytest.MonkeyPatch.context() as mp:
+        _short_contours(mp)
+        assert S.main(argv) == 0
+    return out, json.loads((out / "scores.json").read_text())
+
+
+# ---------------------------------------------------------------------------- outputs and schema
+def test_outputs_exist_and_follow_the_schema(default_like):
+    out, doc = default_like
+    S.validate_scores(doc)
+    for name in ("scores.json", "scores.csv", "SCORES.md", "figures/scores_rms_parabola.png",
+                 "figures/scores_path_parabola.png"):
+        assert (out / name).is_file(), name
+    assert not list(out.rglob("*.tmp"))
+    assert doc["schema"] == S.SCHEMA_ID
+    assert doc["package_version"] == pdilc_gym.__version__
+    assert doc["config"]["seeds"] == [0, 1] and doc["config"]["trials"] == 3
+    assert "git_commit" in doc
+    runs = [r for r in doc["records"] if r["kind"] != "reference"]
+    # pid-only on both laws, paper-pdilc on pdilc, paper-ccilc on ccilc: 4 pairs x 2 seeds
+    assert len(runs) == 8
+    for r in runs:
+        assert r["status"] == "ok" and len(r["contour_rms_um"]) == 4 and r["trials_run"] == 3
+        assert r["env_spec_kwargs"]["max_trials"] == 3 and r["env_spec_kwargs"]["law"] == r["law"]
+        assert set(r["trials_to"]) == {"90", "95", "99"}
+        assert r["reduction_pct"] == pytest.approx(100 * (1 - r["contour_rms_um"][-1] / r["contour_rms_um"][0]))
+    ref = [r for r in doc["records"] if r["kind"] == "reference"]
+    assert len(ref) == 2 and all(r["status"] == "ok" for r in ref)
+    assert all(r["law"] == S.REFERENCE_NAME and r["final_rms_um"] < 0.1 * r["contour_rms_um"][0] for r in ref)
+    na = {(n["policy"], n["law"]) for n in doc["not_applicable"]}
+    assert na == {("paper-pdilc", "ccilc"), ("paper-ccilc", "pdilc")}
+    with open(out / "scores.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(doc["records"]) and "rms_trial_3" in rows[0]
+
+
+def test_markdown_table(default_like):
+    out, doc = default_like
+    md = (out / "SCORES.md").read_text()
+    assert md.startswith("# Scores")
+    assert "python -m baselines.score --policies pid-only" in md
+    assert "| policy | law | final RMS [µm] |" in md
+    assert S.REFERENCE_LABEL in md
+    assert "figures/scores_rms_parabola.png" in md
+    assert "## n/a" in md and "paper-pdilc × ccilc" in md
+    s = next(x for x in doc["summary"] if x["policy"] == "paper-pdilc")
+    finals = [r["final_rms_um"] for r in doc["records"] if r["policy"] == "paper-pdilc"]
+    assert s["final_rms_um_mean"] == pytest.approx(np.mean(finals))
+    assert f"{s['final_rms_um_mean']:.1f}" in md
+
+
+def test_schema_validator_catches_problems(default_like):
+    _, doc = default_like
+    bad = copy.deepcopy(doc)
+    del bad["records"][0]["seed"]
+    bad["records"][1]["diverged"] = "no"
+    bad["config"]["seeds"] = []
+    errors = S.validate(bad, S.SCORES_SCHEMA)
+    assert any("missing key 'seed'" in e for e in errors)
+    assert any("records[1].diverged" in e for e in errors)
+    assert any("config.seeds" in e for e in errors)
+    with pytest.raises(ValueError, match="does not follow the schema"):
+        S.validate_scores(bad)
+    nan = copy.deepcopy(doc)
+    nan["records"][0]["final_rms_um"] = float("nan")
+    assert S.validate(nan, S.SCORES_SCHEMA)  # NaN is not a JSON number
+
+
+# ---------------------------------------------------------------------------- seeds and physics
+def test_seeds_are_passed_to_every_reset(monkeypatch):
+    make = S.make_env
+    monkeypatch.setattr(S, "make_env", lambda *a, **k: _SeedRecorder(make(*a, **k)))
+    _SeedRecorder.resets = []
+    doc = S.score(["pid-only", "schedule"], ["parabola"], ["tdilc", "pdilc"], seeds=[5, 11, 2], trials=2,
+                  reference=False)
+    assert len(_SeedRecorder.resets) == len(doc["records"]) == 2 * 2 * 3
+    assert sorted(_SeedRecorder.resets) == sorted([5, 11, 2] * 4)
+    assert [r["seed"] for r in doc["records"]] == [5, 11, 2] * 4
+
+
+def test_paper_pdilc_scored_equals_the_core_learning_curve():
+    doc = S.score(["paper-pdilc"], ["sector", "parabola"], ["pdilc"], seeds=[0], trials=20, reference=False)
+    for r in doc["records"]:
+        core = run_ilc(r["contour"], "pdilc", "paper", trials=20)
+        np.testing.assert_allclose(r["contour_rms_um"], core.contour_rms_um, rtol=1e-12)
+        assert r["reduction_pct"] == pytest.approx(core.reduction_pct())
+        assert r["trials_to"] == {str(p): core.trials_to_reduction(p) for p in (90, 95, 99)}
+
+
+def test_pid_only_scores_a_flat_curve():
+    doc = S.score(["pid-only"], ["sector"], ["ccilc"], seeds=[0], trials=4, reference=False)
+    (r,) = doc["records"]
+    assert len(set(r["contour_rms_um"])) == 1 and r["reduction_pct"] == 0.0
+
+
+def test_scores_come_from_info_not_the_reward():
+    env_opts = {"reward": "neg_log_rms"}  # a different reward must not change any score
+    a = S.score(["schedule"], ["parabola"], ["pdilc"], seeds=[0], trials=3, reference=False)
+    b = S.score(["schedule"], ["parabola"], ["pdilc"], seeds=[0], trials=3, env_options=env_opts, reference=False)
+    assert a["records"][0]["contour_rms_um"] == b["records"][0]["contour_rms_um"]
+
+
+# ---------------------------------------------------------------------------- failures and divergence
+def test_a_broken_policy_does_not_lose_the_others(monkeypatch, tmp_path):
+    monkeypatch.setitem(P.POLICIES, "broken", _Broken)
+    monkeypatch.setitem(P.POLICIES, "broken-init", _BrokenInit)
+    doc = S.score(["broken", "paper-tdilc", "broken-init"], ["parabola"], ["tdilc"], seeds=[0, 1], trials=3,
+                  reference=False)
+    by = {}
+    for r in doc["records"]:
+        by.setdefault(r["policy"], []).append(r)
+    assert all(r["status"] == "ok" and r["final_rms_um"] is not None for r in by["paper-tdilc"])
+    assert all(r["status"] == "failed" and "deliberately broken" in r["error"] for r in by["broken"])
+    assert all(r["status"] == "failed" and "cannot build" in r["error"] for r in by["broken-init"])
+    assert by["broken"][0]["contour_rms_um"][:1]  # what ran before the failure is kept
+    S.write_outputs(doc, tmp_path)
+    md = (tmp_path / "SCORES.md").read_text()
+    assert "## Failures" in md and "deliberately broken policy" in md and "| broken | tdilc | failed |" in md
+    written = json.loads((tmp_path / "scores.json").read_text())
+    S.validate_scores(written)
+    assert sum(r["status"] == "ok" for r in written["records"]) == 2
+
+
+def test_divergence_is_flagged_with_null_scores(monkeypatch, tmp_path):
+    monkeypatch.setitem(P.POLICIES, "max-gains", _MaxGains)
+    doc = S.score(["max-gains"], ["sector"], ["ccilc"], seeds=[0], trials=12, env_options={"q_filter": "none"},
+                  reference=False)
+    (r,) = doc["records"]
+    assert r["status"] == "ok" and r["diverged"] and r["trials_run"] < 12
+    assert r["final_rms_um"] is None and r["reduction_pct"] is None
+    S.write_outputs(doc, tmp_path)
+    text = (tmp_path / "scores.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert "| max-gains | ccilc | diverged |" in (tmp_path / "SCORES.md").read_text()
+
+
+def test_workers_run_in_parallel_processes():
+    doc = S.score(["pid-only", "paper-pdilc"], ["parabola"], ["pdilc"], seeds=[0, 1], trials=2, workers=2,
+                  reference=False)
+    assert [(r["policy"], r["seed"]) for r in doc["records"]] == [("pid-only", 0), ("pid-only", 1),
+                                                                   ("paper-pdilc", 0), ("paper-pdilc", 1)]
+    assert all(r["status"] == "ok" for r in doc["records"])
+
+
+# ---------------------------------------------------------------------------- contours and CLI
+def test_a_user_contour_from_a_csv_file(tmp_path):
+    path = tmp_path / "bump.csv"
+    path.write_text("x,y\n0,0\n10,5\n20,0\n")
+    doc = S.score(["pid-only", "paper-pdilc"], [str(path)], ["pdilc"], seeds=[0], trials=2, reference=False)
+    assert {r["contour"] for r in doc["records"]} == {"bump"}
+    assert all(r["status"] == "ok" for r in doc["records"])
+
+
+def test_bad_names_give_clear_errors(capsys, tmp_path):
+    assert S.main(["--policies", "nope", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown policy 'nope'" in err and "pid-only" in err and "schedule" in err
+    assert S.main(["--contours", "hexagon", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown contour 'hexagon'" in err and "sector, parabola" in err
+    assert S.main(["--policies", "missing.zip", "--out", str(tmp_path)]) == 2
+    assert "model file not found" in capsys.readouterr().err
+    assert S.main(["--noise-std-um", "-1", "--out", str(tmp_path)]) == 2
+    assert "noise_std_um" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        S.main(["--laws", "pid"])
+    assert "invalid choice" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # nothing written on a usage error
+
+
+def test_docs_output_writes_only_the_report(monkeypatch, tmp_path):
+    monkeypatch.setattr(S, "_REPO_ROOT", tmp_path)
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "OTHER.md").write_text("keep me")
+    argv = ["--policies", "pid-only", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0", "--trials", "1",
+            "--no-reference", "--no-progress", "--out", str(tmp_path / "docs")]
+    assert S.main(argv) == 0
+    files = sorted(p.relative_to(tmp_path / "docs").as_posix() for p in (tmp_path / "docs").rglob("*") if p.is_file())
+    assert files == ["OTHER.md", "SCORES.md", "figures/scores_path_parabola.png", "figures/scores_rms_parabola.png"]
+    assert (tmp_path / "docs" / "OTHER.md").read_text() == "keep me"
+
+
+def test_seed_parsing():
+    assert S._seeds(["0-2", "7,9"]) == [0, 1, 2, 7, 9]
+
+
+def test_curve_metrics():
+    m = S.curve_metrics([10.0, 0.5, 20.0], diverged=True)
+    assert m["final_rms_um"] is None and m["reduction_pct"] is None and m["trials_to"]["90"] == 1
+    m = S.curve_metrics([10.0, 0.5, 200.0], diverged=True)
+    assert m["trials_to"]["95"] == 1
