@@ -399,8 +399,12 @@ def render_report(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, A
         for k in keys:
             L.append(f"| `{k}` | " + " | ".join(_fmt_hp(hp[k]) if k in hp else "—" for hp in hps.values()) + " |")
         n_envs = {m.get("config", {}).get("n_envs") for m in metas.values()}
+        vec = sorted({str(m.get("config", {}).get("vec_env", "dummy")) for m in metas.values()})
+        vec_text = {"batched": "`agents.vec_env.BatchedPDILCVecEnv`: the envs stepped in one batched physics call",
+                    "dummy": "`make_vec_env`, `DummyVecEnv`, each env in a `Monitor`",
+                    "subproc": "`make_vec_env`, `SubprocVecEnv`, each env in a `Monitor`"}
         L += ["", f"`n_envs` = {', '.join(str(n) for n in sorted(x for x in n_envs if x is not None))} "
-              "(`make_vec_env`, `DummyVecEnv`, each env in a `Monitor`), `MlpPolicy`, `torch.set_num_threads(1)`, "
+              f"(`--vec-env {'/'.join(vec)}`: {'; '.join(vec_text.get(v, v) for v in vec)}), `MlpPolicy`, `torch.set_num_threads(1)`, "
               "CPU. `gamma = 1` for PPO: the per-trial reward `log(RMS_{j-1}/RMS_j)` telescopes, so the undiscounted "
               f"return is `log(RMS_0/RMS_{t})`, exactly the objective at the last trial. The end of the run is "
               "passed to SB3 as a termination (the observation's `trial_fraction` encodes the horizon), so no value "

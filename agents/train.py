@@ -44,9 +44,12 @@ minibatches of 80, learning rate 5e-4, clip 0.2, no entropy bonus, a
 
 Compute
 -------
-``torch.set_num_threads(1)`` (``--threads``), CPU only, ``DummyVecEnv`` by default (``--vec-env
-subproc`` for 2 worker processes). ``--time-budget-s`` (default 900) stops the training early, the
-model is saved anyway and the JSON says so. A progress bar (tqdm) is drawn on a terminal.
+``torch.set_num_threads(1)`` (``--threads``), CPU only. ``--vec-env batched`` (default):
+:class:`agents.vec_env.BatchedPDILCVecEnv`, the ``n_envs`` stages stepped in one batched physics
+call (the same observations, rewards, dones and infos as ``dummy``, faster); ``dummy``: SB3's
+``DummyVecEnv`` over ``make_vec_env`` (one env after the other, each in a ``Monitor``); ``subproc``:
+``SubprocVecEnv``, one worker process per env. ``--time-budget-s`` (default 900) stops the training
+early, the model is saved anyway and the JSON says so. A progress bar (tqdm) is drawn on a terminal.
 """
 
 from __future__ import annotations
@@ -87,7 +90,7 @@ __all__ = [
 ENV_ID = "PDILCStage-v0"
 SCHEMA_ID = "pdilc-gym/agent/1"
 DEFAULT_OUT = "results/agents"
-VEC_ENVS = ("dummy", "subproc")
+VEC_ENVS = ("batched", "dummy", "subproc")
 
 #: Hyper-parameters per algorithm (SB3 constructor keyword arguments), see the module docstring.
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
@@ -128,7 +131,7 @@ class TrainConfig:
     n_envs : int
         Parallel environments (default 4).
     vec_env : str
-        ``"dummy"`` (default) or ``"subproc"``.
+        ``"batched"`` (default, :class:`agents.vec_env.BatchedPDILCVecEnv`), ``"dummy"`` or ``"subproc"``.
     max_trials : int
         Learning trials per episode (default 20; the model's observation encodes it).
     env_kwargs : dict
@@ -157,7 +160,7 @@ class TrainConfig:
     out: str = DEFAULT_OUT
     name: str | None = None
     n_envs: int = 4
-    vec_env: str = "dummy"
+    vec_env: str = "batched"
     max_trials: int = 20
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
@@ -288,11 +291,24 @@ def make_env(contour: str, law: str, max_trials: int = 20, env_kwargs: Mapping[s
 
 
 def make_vec(cfg: TrainConfig):
-    """The training ``VecEnv``: SB3's ``make_vec_env`` (each env in a ``Monitor``, the episode
-    statistics SB3 logs), wrapped in :class:`EndOfRunTermination`, seeded ``seed + i``."""
+    """The training ``VecEnv``, seeded ``seed + i``, the end of the run a termination, with the
+    ``Monitor`` episode statistics SB3 logs.
+
+    ``"batched"``: :class:`agents.vec_env.BatchedPDILCVecEnv` (``mixed_contours`` and
+    ``end_of_run_termination`` stand in for :class:`MixedContour` and :class:`EndOfRunTermination`);
+    ``"dummy"`` / ``"subproc"``: SB3's ``make_vec_env`` (each env in a ``Monitor``), wrapped in
+    :class:`EndOfRunTermination`. ``batched`` and ``dummy`` give exactly the same observations,
+    rewards, dones and infos (``tests/test_agents_vec_env.py``)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    if cfg.vec_env == "batched":
+        from agents.vec_env import BatchedPDILCVecEnv
+
+        base = MIXED_CONTOURS[0] if cfg.contour == "mixed" else cfg.contour
+        return BatchedPDILCVecEnv(cfg.n_envs, seed=cfg.seed, contour=base, law=cfg.law, max_trials=cfg.max_trials,
+                                  mixed_contours=MIXED_CONTOURS if cfg.contour == "mixed" else None,
+                                  end_of_run_termination=True, **dict(cfg.env_kwargs))
     kwargs = dict(contour=cfg.contour, law=cfg.law, max_trials=cfg.max_trials, env_kwargs=dict(cfg.env_kwargs))
     if cfg.vec_env == "subproc":
         return make_vec_env(make_env, n_envs=cfg.n_envs, seed=cfg.seed, env_kwargs=kwargs,
@@ -546,7 +562,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--name", default=None, help="file stem (default <algo>_<law>_<contour>_s<seed>)")
     p.add_argument("--n-envs", type=int, default=4)
-    p.add_argument("--vec-env", choices=VEC_ENVS, default="dummy")
+    p.add_argument("--vec-env", choices=VEC_ENVS, default="batched",
+                   help="batched (default): all envs in one batched physics call; dummy: SB3 DummyVecEnv; "
+                        "subproc: SubprocVecEnv")
     p.add_argument("--max-trials", type=int, default=20, help="learning trials per episode")
     p.add_argument("--env-kwarg", type=_kv, action="append", default=[], metavar="KEY=VALUE",
                    help="other gym.make keyword argument, e.g. plant_perturbation=0.1 (VALUE parsed as JSON)")
