@@ -2,7 +2,8 @@
 
 The nonlinear stage loop (encoder quantisation, measurement noise and actuator saturation inside
 the feedback loop) is a recurrence over samples; it runs here, one independent lane per batch
-member and axis, with ``numba.prange`` over the batch. Compiled on first use and cached on disk.
+member and axis. Serial on purpose: numba's parallel thread pool spin-waits and cost 16 ms per
+call at batch 1 on the benchmark machine (docs/PERFORMANCE.md). Compiled on first use and cached on disk.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True, parallel=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False)
 def simulate_loop(a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat):  # pragma: no cover - compiled
     """Closed-loop trial with the sensor and actuator nonlinearities, absolute coordinates.
 
@@ -33,7 +34,7 @@ def simulate_loop(a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, re
     pos = np.empty_like(ref)
     meas = np.empty_like(ref)
     volt = np.empty_like(ref)
-    for lane in numba.prange(batch * 2):
+    for lane in range(batch * 2):
         i = lane // 2
         ax = lane % 2
         x = x0[i, ax].copy()

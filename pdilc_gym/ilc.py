@@ -123,7 +123,16 @@ class ILCBatch:
         """Set the reference(s); takes effect at the next :meth:`reset`."""
         if isinstance(contours, (Contour, str)):
             contours = [contours] * self.batch_size
-        contours = [make_contour(c, ts_s=self.stage.ts_s) if isinstance(c, str) else c for c in contours]
+        built: dict[str, Contour] = {}  # one object per name: members sharing a contour form one group
+
+        def resolve(c):
+            if isinstance(c, str):
+                if c not in built:
+                    built[c] = make_contour(c, ts_s=self.stage.ts_s)
+                return built[c]
+            return c
+
+        contours = [resolve(c) for c in contours]
         if len(contours) != self.batch_size:
             raise ValueError(f"got {len(contours)} contours for a batch of {self.batch_size}")
         for c in contours:

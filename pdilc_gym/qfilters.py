@@ -18,8 +18,9 @@ Kinds
     Zero-phase Butterworth low-pass of ``order`` and ``cutoff_hz``: forward-backward filtering
     with Gustafsson's initial conditions, exactly ``scipy.signal.filtfilt(b, a, x,
     method="gust")``. The operator is written as the zero-initial-condition forward-backward
-    pass (two ``lfilter`` calls, a symmetric matrix) plus a rank-2*order correction computed once
-    per (filter, N); the correction makes it equal to scipy's gust result to rounding.
+    pass (two ``lfilter`` calls, a symmetric matrix) plus Gustafsson's exact rank-2*order edge
+    correction, computed once per (filter, N) from the filter's zero-input responses; it equals
+    scipy's gust result to rounding.
 
 >>> import numpy as np
 >>> q = QFilter("butter", cutoff_hz=0.5).operator(2800, 0.005)
@@ -36,6 +37,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.signal
 
 __all__ = ["Q_FILTER_KINDS", "DEFAULT_Q_CUTOFF_HZ", "QFilter", "QOperator", "PAPER_EQ17"]
@@ -183,22 +185,45 @@ def _operator(kind: str, cutoff_hz: float, order: int, n: int, ts_s: float) -> Q
         a = np.atleast_1d(np.squeeze(ad))
         return QOperator(kind, n, ts_s, b / a[0], a / a[0], False, None)
     b, a = scipy.signal.butter(order, cutoff_hz, btype="low", fs=1.0 / ts_s)
-    op = QOperator(kind, n, ts_s, b, a, True, None)
-    eye = np.eye(n)
-    gust = scipy.signal.filtfilt(b, a, eye, axis=-1, method="gust")  # row i = (Q e_i)^T
-    zero_ic = op.apply(eye)
-    diff = (gust - zero_ic).T  # D = Q_gust - Q_0 (rank <= 2 * order)
-    u_mat, s, vt = np.linalg.svd(_range(diff, 2 * order + 4), full_matrices=False)
-    basis = u_mat[:, s > 1e-12 * max(s[0], 1e-300)]
-    v_mat = basis.T @ diff
-    residual = np.abs(diff - basis @ v_mat).max()
-    if residual > 1e-10:
-        raise RuntimeError(f"Gustafsson correction is not low rank (residual {residual:.2e}); please report")
-    op._low_rank = (basis, v_mat)
+    u_mat, v_mat = _gust_low_rank(b, a, n)
+    op = QOperator(kind, n, ts_s, b, a, True, (u_mat, v_mat))
+    # self-check against scipy on a few signals (cheap; guards against a scipy change of method)
+    x = np.random.default_rng(0).normal(size=(4, n))
+    err = np.abs(op.apply(x) - scipy.signal.filtfilt(b, a, x, axis=-1, method="gust")).max()
+    if not err <= 1e-8 * max(1.0, float(np.abs(x).max())):
+        raise RuntimeError(f"Gustafsson correction does not reproduce scipy's filtfilt (error {err:.2e}); please report")
     return op
 
 
-def _range(mat: np.ndarray, k: int) -> np.ndarray:
-    """An orthonormal-ish basis of the range of a low-rank matrix (randomised range finder)."""
-    rng = np.random.default_rng(0)
-    return mat @ rng.normal(size=(mat.shape[1], k))
+def _gust_low_rank(b: np.ndarray, a: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exact rank-2m factors (U, V) of Gustafsson's edge correction, ``Q_gust = Q_0 + U V``.
+
+    With F the causal filter (lower-triangular Toeplitz, ``J F J = F^T``), scipy's
+    ``filtfilt(method="gust")`` computes ``y = F^T F x + W M^+ (F F^T - F^T F) x`` (Gustafsson
+    1996): the initial states of both passes solve a least-squares problem with the matrix
+    M = [S^R - O, O^R - S] built from the filter's zero-input responses O and their filtered,
+    reversed copies S, and act on the output through W = [S^R, O^R]. So U = W and
+    ``V = M^+ C = R^{-1} (C Qm)^T`` with M = Qm R and C = F F^T - F^T F symmetric: 2m filter passes
+    instead of filtering the N x N identity.
+    """
+    order = max(len(b), len(a)) - 1
+    obs = np.zeros((n, order))
+    zi = np.zeros(order)
+    zi[0] = 1.0
+    obs[:, 0] = scipy.signal.lfilter(b, a, np.zeros(n), zi=zi)[0]
+    for k in range(1, order):
+        obs[k:, k] = obs[:-k, 0]
+    s = scipy.signal.lfilter(b, a, obs[::-1], axis=0)
+    m_mat = np.hstack((s[::-1] - obs, obs[::-1] - s))
+    w_mat = np.hstack((s[::-1], obs[::-1]))
+    q, r = np.linalg.qr(m_mat)
+
+    def fwd(x):
+        return scipy.signal.lfilter(b, a, x, axis=0)
+
+    def bwd(x):
+        return scipy.signal.lfilter(b, a, x[::-1], axis=0)[::-1]
+
+    cq = fwd(bwd(q)) - bwd(fwd(q))
+    v = scipy.linalg.solve_triangular(r, cq.T)
+    return np.ascontiguousarray(w_mat), np.ascontiguousarray(v)
