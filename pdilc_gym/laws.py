@@ -30,6 +30,7 @@ time domain, per mm^2 in the position domain; V s/mm for ``kd`` in time, V/1 in 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -130,11 +131,18 @@ def shifted(signal: np.ndarray, lead: np.ndarray | int) -> np.ndarray:
     n = signal.shape[-1]
     lead_arr = np.asarray(lead)
     if lead_arr.ndim == 0:
-        idx = np.clip(np.arange(n) + int(lead_arr), 0, n - 1)
-        return signal[..., idx]
+        return signal[..., _shift_index(n, int(lead_arr))]
     idx = np.clip(np.arange(n)[None, :] + lead_arr[:, None], 0, n - 1)  # (B, N)
     idx = idx.reshape(idx.shape[:1] + (1,) * (signal.ndim - 2) + idx.shape[1:])
     return np.take_along_axis(signal, np.broadcast_to(idx, signal.shape), axis=-1)
+
+
+@functools.lru_cache(maxsize=256)
+def _shift_index(n: int, lead: int) -> np.ndarray:
+    """clip(arange(n) + lead, 0, n - 1), cached (read-only)."""
+    idx = np.clip(np.arange(n) + lead, 0, n - 1)
+    idx.flags.writeable = False
+    return idx
 
 
 def _pid_update(err: np.ndarray, alpha, beta, lead) -> np.ndarray:
