@@ -18,8 +18,8 @@ the block-diagonal combination), ``stacked`` (the 2N x N matrix [M_x; M_y] print
 contour coupling), plus the spectral radius of the coupled M (asymptotic convergence).
 
 sigma_max comes from a structured operator (Toeplitz products by FFT, the Q-filter by its own
-filter passes plus low-rank edge correction) and ARPACK (``scipy.sparse.linalg.svds``); tests check
-it against dense SVD.
+filter passes plus low-rank edge correction) and PROPACK (``scipy.sparse.linalg.svds``); tests
+check it against dense SVD.
 
 For PDILC the time-varying alpha_y(k), beta_y(k) use the reference master increment
 dx_d(k) = |x_d(k) - x_d(k-1)| (floored as in the law): the analysis linearises about the
@@ -312,8 +312,15 @@ class LiftedModel:
 
 
 def _top_sv(op: LinearOperator, tol: float) -> float:
-    s = svds(op, k=1, which="LM", return_singular_vectors=False, tol=tol, maxiter=20000,
-             v0=np.ones(op.shape[1]) / np.sqrt(op.shape[1]))
+    """Largest singular value: PROPACK (robust when the top singular values form a plateau, as
+    they do without a low-pass Q), ARPACK as the fallback."""
+    v0 = np.ones(op.shape[1]) / np.sqrt(op.shape[1])
+    try:
+        s = svds(op, k=1, which="LM", return_singular_vectors=False, solver="propack", tol=tol,
+                 maxiter=20000, v0=v0)
+    except Exception:  # pragma: no cover - PROPACK unavailable or failed: ARPACK
+        s = svds(op, k=1, which="LM", return_singular_vectors=False, solver="arpack", tol=tol,
+                 maxiter=20000, v0=v0)
     return float(s[0])
 
 
@@ -344,7 +351,7 @@ class FrequencyCheck:
 
 
 def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, lead: int = 1,
-                    contour=None, n_freq: int = 2000) -> FrequencyCheck:
+                    contour=None, n_freq: int = 40001) -> FrequencyCheck:
     """Frequency-domain learning condition per axis (time-invariant part of the law).
 
     For PDILC's y axis alpha_y, beta_y use the median master increment of ``contour`` (required
