@@ -36,6 +36,10 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from baselines.score import _figure as score_figure
+from baselines.score import _png as score_png
+from baselines.score import parse_key_value
+
 __all__ = [
     "PERTURBED_ENV",
     "default_baselines",
@@ -222,18 +226,11 @@ _MODEL_COLORS = ("tab:green", "tab:orange", "tab:brown", "tab:cyan", "tab:pink",
 
 
 def _figure(size):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, dpi=80)
-    FigureCanvasAgg(fig)
-    return fig
+    return score_figure(size, dpi=80)
 
 
 def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80, bbox_inches="tight")
-    return buf.getvalue()
+    return score_png(fig, dpi=80)
 
 
 def _color(policy: str, models: Sequence[str]) -> str:
@@ -506,16 +503,6 @@ def _seeds(tokens: Iterable[str]) -> list[int]:
     return parse(tokens)
 
 
-def _kv(text: str) -> tuple[str, Any]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    key, value = text.split("=", 1)
-    try:
-        return key.strip(), json.loads(value)
-    except json.JSONDecodeError:
-        return key.strip(), value
-
-
 def _parser() -> argparse.ArgumentParser:
     from pdilc_gym.laws import LAWS
 
@@ -529,7 +516,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=None, help="learning trials (default: the models' max_trials)")
     p.add_argument("--baselines", nargs="*", default=None,
                    help="baselines to score alongside (default: paper-<law>, tuned-fixed, schedule, pid-only)")
-    p.add_argument("--env-kwarg", type=_kv, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="gym.make keyword argument on top of the models' own")
     p.add_argument("--perturbed", action="store_true",
                    help=f"also score on a perturbed stage ({', '.join(f'{k}={v}' for k, v in PERTURBED_ENV.items())})")

@@ -68,6 +68,8 @@ from typing import Any, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
+
+from baselines.score import parse_key_value
 from gymnasium.utils import seeding
 
 from agents import ALGOS, CONTOUR_CHOICES, MIXED_CONTOURS
@@ -539,16 +541,6 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- command line
-def _kv(text: str) -> tuple[str, Any]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    key, value = text.split("=", 1)
-    try:
-        return key.strip(), json.loads(value)
-    except json.JSONDecodeError:
-        return key.strip(), value
-
-
 def _parser() -> argparse.ArgumentParser:
     from pdilc_gym.laws import LAWS
 
@@ -566,9 +558,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="batched (default): all envs in one batched physics call; dummy: SB3 DummyVecEnv; "
                         "subproc: SubprocVecEnv")
     p.add_argument("--max-trials", type=int, default=20, help="learning trials per episode")
-    p.add_argument("--env-kwarg", type=_kv, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="other gym.make keyword argument, e.g. plant_perturbation=0.1 (VALUE parsed as JSON)")
-    p.add_argument("--hp", type=_kv, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--hp", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="hyper-parameter override (SB3 constructor argument, VALUE parsed as JSON)")
     p.add_argument("--eval-seeds", type=int, nargs="+", default=[0, 1, 2], metavar="SEED")
     p.add_argument("--eval-freq", type=int, default=2000, help="steps between training-curve evaluations (0: none)")

@@ -871,18 +871,19 @@ _COLORS = {"pid-only": "0.45", "paper-pdilc": "tab:blue", "paper-ccilc": "tab:or
 _EXTRA = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "gold", "navy")
 
 
-def _figure(size):
+def _figure(size, dpi: int = 90):
+    """A matplotlib figure on the Agg canvas (no display, no pyplot state)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=size, dpi=90)
+    fig = Figure(figsize=size, dpi=dpi)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _png(fig) -> bytes:
+def _png(fig, dpi: int = 90) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     return buf.getvalue()
 
 
@@ -1046,9 +1047,14 @@ def _seeds(tokens: Iterable[str]) -> list[int]:
     return seeds
 
 
-def _env_kwarg(text: str) -> tuple[str, Any]:
+def parse_key_value(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of a command-line option; VALUE is JSON when it parses, else the string.
+
+    >>> parse_key_value("noise_std_um=0.5"), parse_key_value("contour=sector")
+    (('noise_std_um', 0.5), ('contour', 'sector'))
+    """
     if "=" not in text:
-        raise argparse.ArgumentTypeError(f"--env-kwarg needs KEY=VALUE, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
     key, value = text.split("=", 1)
     try:
         return key.strip(), json.loads(value)
@@ -1082,7 +1088,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--lead", type=int, help="learning lead [samples]")
     g.add_argument("--coupling", help="CCILC coupling gains: tangent or circular")
     g.add_argument("--divergence-factor", type=float, help="divergence threshold, multiple of trial 0's RMS")
-    g.add_argument("--env-kwarg", type=_env_kwarg, action="append", default=[], metavar="KEY=VALUE",
+    g.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="any other gym.make keyword argument (VALUE parsed as JSON when it can be)")
     p.add_argument("--no-reference", action="store_true", help="skip the norm-optimal reference line")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
