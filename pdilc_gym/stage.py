@@ -564,6 +564,27 @@ class Stage:
                 noise_mm = np.stack([g.normal(0.0, sd_mm, size=(2, n)) for g in rngs])
         else:
             noise_mm = np.zeros((batch, 2, n))
+        a_mat, b_vec, c_vec, x0, u_hold, pid = self._nonlinear_setup(ref[:, :, 0], plants)
+        res_mm = cfg.encoder_resolution_um * 1e-3
+        sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
+        pos, meas, volt = _kernels.simulate_loop(
+            a_mat, b_vec, c_vec, x0, u_hold, pid, self.ts_s, ref, u, noise_mm, res_mm, sat
+        )
+        return TrialResult(position_mm=pos, measured_mm=meas, voltage_v=volt)
+
+    def _nonlinear_setup(self, start_mm: np.ndarray, plants: Sequence[PlantDraw]) -> tuple:
+        """State-space matrices, equilibrium states, holding voltages and PID gains per lane.
+
+        Cached for the last few (plants, start points): an ILC run simulates the same stage
+        from the same start trial after trial. A hit is checked by identity of the plant draws.
+        """
+        key = (tuple(id(p) for p in plants), start_mm.tobytes())
+        cache = self.__dict__.setdefault("_setup_cache", {})
+        hit = cache.get(key)
+        if hit is not None and all(a is b for a, b in zip(hit[0], plants)):
+            return hit[1]
+        cfg = self.config
+        batch = len(plants)
         order = max(m.plant_a.size for p in plants for m in p.axes) - 1
         a_mat = np.zeros((batch, 2, order, order))
         b_vec = np.zeros((batch, 2, order))
@@ -571,31 +592,29 @@ class Stage:
         x0 = np.zeros((batch, 2, order))
         u_hold = np.zeros((batch, 2))
         pid = np.zeros((batch, 2, 3))
+        pid_gains = (cfg.pid_x, cfg.pid_y)
+        eye = np.eye(order)
         for i, draw in enumerate(plants):
             for ax in range(2):
                 model = draw.axes[ax]
                 a, b, c = _padded_ss(model, order)
                 a_mat[i, ax], b_vec[i, ax], c_vec[i, ax] = a, b, c
-                y0 = ref[i, ax, 0]
+                y0 = start_mm[i, ax]
                 dc = model.dc_gain_mm_per_v
                 uh = 0.0 if not np.isfinite(dc) else y0 / dc
                 u_hold[i, ax] = uh
-                # equilibrium state holding y0 with constant input uh: x = (I - A)^-1 B uh
-                eye = np.eye(order)
                 if np.isfinite(dc):
+                    # equilibrium state holding y0 with constant input uh: x = (I - A)^-1 B uh
                     x0[i, ax] = np.linalg.solve(eye - a, b * uh)
                 else:
                     # integrating plant: least-norm state with output y0
                     x0[i, ax] = c * y0 / float(c @ c)
-            pid_gains = (cfg.pid_x, cfg.pid_y)
-            for ax in range(2):
                 pid[i, ax] = (pid_gains[ax].kp, pid_gains[ax].ki, pid_gains[ax].kd)
-        res_mm = cfg.encoder_resolution_um * 1e-3
-        sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
-        pos, meas, volt = _kernels.simulate_loop(
-            a_mat, b_vec, c_vec, x0, u_hold, pid, self.ts_s, ref, u, noise_mm, res_mm, sat
-        )
-        return TrialResult(position_mm=pos, measured_mm=meas, voltage_v=volt)
+        if len(cache) >= 8:
+            cache.clear()
+        out = (a_mat, b_vec, c_vec, x0, u_hold, pid)
+        cache[key] = (tuple(plants), out)
+        return out
 
 
 @functools.lru_cache(maxsize=64)
