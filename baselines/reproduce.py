@@ -274,16 +274,13 @@ def _q_name(q: QFilter) -> str:
 
 
 def _git_commit() -> str:
-    try:
-        h = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                           timeout=10)
-        if h.returncode != 0 or not h.stdout.strip():
-            return "unknown"
-        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True, timeout=10)
-        suffix = " (with uncommitted changes)" if dirty.returncode == 0 and dirty.stdout.strip() else ""
-        return h.stdout.strip() + suffix
-    except Exception:  # noqa: BLE001
+    """Short commit of the tree, with a note when the package or baseline sources differ from it."""
+    from baselines.tune import git_commit, git_dirty
+
+    head = git_commit(REPO)
+    if not head:
         return "unknown"
+    return head[:7] + (" (with uncommitted changes)" if git_dirty(REPO) else "")
 
 
 # ================================================================================== files
