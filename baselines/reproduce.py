@@ -27,7 +27,6 @@ import argparse
 import io
 import math
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -359,7 +358,7 @@ def compute(trials: int, quick: bool) -> Results:
                 tasks.append((f"sigma {cname} {law} {_q_name(q)}", task))
 
     def core_check():
-        # the core's own LiftedModel.sigma_max() (ARPACK) for the default Q, as a cross-check
+        # the core's own LiftedModel.sigma_max() (PROPACK, like this report) for the default Q, as a cross-check
         for cname in CONTOURS:
             for law in TABLE2_LAWS:
                 s = LiftedModel(stage, contours[cname], law, paper_gains(cname, law), default_q, LEAD).sigma_max()
@@ -795,7 +794,7 @@ def render(res: Results, figs: dict[str, str], argv: list[str], runtime_s: float
                 diffs.append(max(abs(s.x - r.x), abs(s.y - r.y), abs(s.stacked - r.stacked), abs(s.coupled - r.coupled)))
         if diffs:
             L.append(f"σ̄ here is PROPACK's (`scipy.sparse.linalg.svds(solver=\"propack\")`) on the core's structured "
-                     f"operators; for the default Q it matches the core's own `LiftedModel.sigma_max()` (ARPACK) to "
+                     f"operators; for the default Q it matches the core's own `LiftedModel.sigma_max()` to "
                      f"{max(diffs):.1e}. ρ is exact for the block-lower-triangular M of a causal Q (the eigenvalues of the "
                      "N 2 x 2 diagonal blocks, found by probing all 2N columns) and ARPACK's (`LiftedModel.spectral_radius()`) "
                      "for the zero-phase Butterworth.")
