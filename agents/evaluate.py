@@ -24,7 +24,6 @@ the seeds differ. ``--report PATH`` renders the report (``docs/AGENTS.md``) with
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import os

@@ -26,9 +26,7 @@ from __future__ import annotations
 import argparse
 import io
 import math
-import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +38,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, svds
 from tqdm import tqdm
 
 import pdilc_gym
+from pdilc_gym._io import atomic_write
 from pdilc_gym.contours import make_contour
 from pdilc_gym.ilc import ILCBatch, LearningCurve, run_ilc
 from pdilc_gym.laws import DEFAULT_DX_FLOOR_MM, paper_gains, pid_learning_coefficients
@@ -283,27 +282,13 @@ def _git_commit() -> str:
 
 
 # ================================================================================== files
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _save_fig(fig, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     import matplotlib.pyplot as plt
 
     plt.close(fig)
-    _atomic_write(path, buf.getvalue())
+    atomic_write(path, buf.getvalue())
 
 
 # ================================================================================== the run
@@ -1235,7 +1220,7 @@ def main(argv: list[str] | None = None) -> int:
     res = compute(trials, args.quick)
     figs = make_figures(res, figdir)
     text = render(res, figs, argv, time.perf_counter() - t0)
-    _atomic_write(out / "REPRODUCTION.md", text.encode("utf-8"))
+    atomic_write(out / "REPRODUCTION.md", text.encode("utf-8"))
     print(f"wrote {out / 'REPRODUCTION.md'} and {len(figs)} figures in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
 

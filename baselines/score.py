@@ -64,6 +64,7 @@ import numpy as np
 
 from baselines.policies import BASELINES, POLICIES, is_model_path, make_policy, model_laws, supported_laws
 from baselines.tune import atomic_write_text, git_commit, git_dirty
+from pdilc_gym._io import atomic_write
 
 __all__ = [
     "main",
@@ -690,15 +691,8 @@ def _progress(total: int, enabled: bool):
 
 # ---------------------------------------------------------------------------- writing
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` through ``path.tmp`` in the same directory and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    """Write ``data`` to ``path`` atomically (:func:`pdilc_gym._io.atomic_write`)."""
+    atomic_write(path, data)
 
 
 def dumps_scores(doc: Mapping[str, Any]) -> str:

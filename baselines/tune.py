@@ -42,7 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+from pdilc_gym._io import atomic_write
 
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names, paper_gains
@@ -153,15 +153,8 @@ def git_dirty(path: str | os.PathLike | None = None) -> bool | None:
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through ``path.tmp`` in the same directory and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    """Write ``text`` to ``path`` atomically (:func:`pdilc_gym._io.atomic_write`)."""
+    atomic_write(path, text)
 
 
 def dumps_compact(doc) -> str:

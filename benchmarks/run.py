@@ -43,6 +43,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from pdilc_gym._io import atomic_write
+
 __all__ = ["main", "SIZES", "TARGETS"]
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -838,22 +840,6 @@ METHOD_NOTES = (
 )
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def _json_default(obj):
     if isinstance(obj, (np.floating, np.integer)):
         return obj.item()
@@ -932,8 +918,8 @@ def main(argv: list[str] | None = None) -> int:
     report["command"] = command.strip()
     out = Path(args.out)
     md = render_markdown(report)
-    _atomic_write(out / "benchmark.json", json.dumps(report, indent=1, default=_json_default) + "\n")
-    _atomic_write(out / "PERFORMANCE.md", md)
+    atomic_write(out / "benchmark.json", json.dumps(report, indent=1, default=_json_default) + "\n")
+    atomic_write(out / "PERFORMANCE.md", md)
     print()
     print("\n".join(_table(report["rows"])))
     print(f"\nwrote {out / 'benchmark.json'} and {out / 'PERFORMANCE.md'}")

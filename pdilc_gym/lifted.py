@@ -258,7 +258,6 @@ class LiftedModel:
         q = self.q.dense()
         gx, gy = toeplitz_lower(self.h[0]), toeplitz_lower(self.h[1])
         lx, ly = self.lx.dense(), self.ly.dense()
-        eye = np.eye(n)
         lt = np.zeros((2 * n, 2 * n))
         lt[:n, :n] = lx
         lt[n:, n:] = ly
