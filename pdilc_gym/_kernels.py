@@ -1,12 +1,35 @@
-"""Compiled per-sample loops (numba) for the parts of a trial that cannot be vectorised.
+"""Compiled per-sample loops (numba) for the parts of a trial that cannot be vectorised, and the
+compiled fast path of the linear ILC trial.
 
 The nonlinear stage loop (encoder quantisation, measurement noise and actuator saturation inside
-the feedback loop) is a recurrence over samples; it runs here, one independent lane per batch
-member and axis. Serial on purpose: numba's parallel thread pool spin-waits and cost 16 ms per
-call at batch 1 on the benchmark machine (docs/PERFORMANCE.md). Compiled on first use and cached on disk.
+the feedback loop) is a recurrence over samples; it runs here (:func:`simulate_loop`), one
+independent lane per batch member and axis.
+
+The fast path of :class:`pdilc_gym.ilc.ILCBatch` is three kernels, each over the batch members it
+is given:
+
+``update``
+    learning increment (:meth:`pdilc_gym.laws.LearningLaw.increment`), Q-filter
+    (:meth:`pdilc_gym.qfilters.QOperator.apply`) and the finite check of ``ILCBatch.step``.
+``trial``
+    linear trial simulation (reference response + ``lfilter(ff_b, cl_a, u)`` + start point, as
+    :meth:`pdilc_gym.stage.Stage.simulate` on a linear stage).
+``metrics``
+    exact contour error (:meth:`pdilc_gym.contours.Contour.contour_error_mm`), learning errors
+    (:meth:`pdilc_gym.laws.LearningLaw.errors`) and axis errors, for contours whose segments are
+    lines, arcs and parabolas (geometry from :meth:`pdilc_gym.contours.Contour.kernel_geometry`).
+
+The numpy implementation stays the reference; these kernels agree with it to rounding (about
+1e-9 relative over a run; ``tests/test_kernels.py``).
+
+All kernels are serial on purpose: numba's parallel thread pool spin-waits and cost 16 ms per
+call at batch 1 on the benchmark machine (docs/PERFORMANCE.md). Compiled on first use and cached
+on disk (``cache=True``).
 """
 
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
@@ -70,3 +93,504 @@ def simulate_loop(a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, re
             for r in range(order):
                 x[r] = xn[r]
     return pos, meas, volt
+
+
+#: Segment type codes of :meth:`pdilc_gym.contours.Contour.kernel_geometry`.
+LINE, ARC, PARA = 0, 1, 2
+#: Parameters per segment row in the geometry table.
+N_PARAMS = 20
+#: Law codes of :func:`update`: pdilc, tdilc, ccilc tangent, ccilc circular.
+LAW_CODES = {"pdilc": 0, "tdilc": 1, ("ccilc", "tangent"): 2, ("ccilc", "circular"): 3}
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _pd2(P, Q, a, X):
+    ex = P - X
+    ey = Q - a * X * X
+    return ex * ex + ey * ey
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _d2_line(px, py, p, s_):
+    qx = px - p[s_, 0]
+    qy = py - p[s_, 1]
+    t = qx * p[s_, 2]
+    t += qy * p[s_, 3]
+    t *= p[s_, 4]
+    t = min(max(t, 0.0), 1.0)
+    qx -= t * p[s_, 2]
+    qy -= t * p[s_, 3]
+    return qx * qx + qy * qy
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _d2_arc(px, py, p, s_):
+    rx = px - p[s_, 0]
+    ry = py - p[s_, 1]
+    d_in = math.sqrt(rx * rx + ry * ry) - p[s_, 2]
+    d_in *= d_in
+    if p[s_, 3] != 0.0:
+        return d_in
+    ca = p[s_, 4] * ry - p[s_, 5] * rx
+    cb = p[s_, 7] * rx - p[s_, 6] * ry
+    if p[s_, 8] != 0.0:
+        inside = ca >= 0.0 and cb >= 0.0
+    else:
+        inside = ca >= 0.0 or cb >= 0.0
+    if inside:
+        return d_in
+    ux = px - p[s_, 9]
+    uy = py - p[s_, 10]
+    vx = px - p[s_, 11]
+    vy = py - p[s_, 12]
+    return min(ux * ux + uy * uy, vx * vx + vy * vy)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _d2_para(px, py, p, s_):
+    a = p[s_, 0]
+    P = px - p[s_, 3]
+    Q = py - p[s_, 4]
+    X0 = p[s_, 5]
+    X1 = p[s_, 6]
+    inv = 1.0 / (2.0 * a * a)
+    p3 = Q * (-2.0 * a * inv / 3.0) + inv / 3.0
+    hq = P * (-0.5 * inv)
+    D = hq * hq + p3 * p3 * p3
+
+    best = min(_pd2(P, Q, a, X0), _pd2(P, Q, a, X1))
+    w = math.sqrt(max(D, 0.0)) + abs(hq)
+    A = np.cbrt(w) + 1e-300
+    A = -math.copysign(A, hq)
+    r = A - p3 / A
+    rr = r * -0.5
+    r = min(max(r, X0), X1)
+    rr = min(max(rr, X0), X1)
+    best = min(best, _pd2(P, Q, a, r))
+    best = min(best, _pd2(P, Q, a, rr))
+    if D < 0.0:
+        sq = math.sqrt(-p3)
+        m = 2.0 * sq
+        c = math.cos(math.acos(min(max(hq / (p3 * sq), -1.0), 1.0)) / 3.0)
+        sn = math.sqrt(max(1.0 - c * c, 0.0)) * (math.sqrt(3.0) / 2.0)
+        best = min(best, _pd2(P, Q, a, min(max(m * c, X0), X1)))
+        best = min(best, _pd2(P, Q, a, min(max(m * (-0.5 * c + sn), X0), X1)))
+        best = min(best, _pd2(P, Q, a, min(max(m * (-0.5 * c - sn), X0), X1)))
+    return best
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _d2(typ, p, s_, px, py):
+    if typ == 0:
+        return _d2_line(px, py, p, s_)
+    if typ == 1:
+        return _d2_arc(px, py, p, s_)
+    return _d2_para(px, py, p, s_)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _y_and_slope_inside(typ, p, s_, x):
+    if typ == 0:
+        return p[s_, 1] + (x - p[s_, 0]) * p[s_, 5], p[s_, 5]
+    if typ == 1:
+        dx = x - p[s_, 0]
+        up = p[s_, 13]
+        y = p[s_, 1] + up * math.sqrt(max(p[s_, 2] * p[s_, 2] - dx * dx, 0.0))
+        s = -dx / (up * math.sqrt(max(p[s_, 2] * p[s_, 2] - dx * dx, 1e-300)))
+        return y, s
+    y = (p[s_, 0] * x + p[s_, 1]) * x + p[s_, 2]
+    return y, 2.0 * p[s_, 0] * x + p[s_, 1]
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _y_of_x(typ, p, s_, x):
+    lo = p[s_, 18]
+    hi = p[s_, 19]
+    xc = min(max(x, lo), hi)
+    y, s = _y_and_slope_inside(typ, p, s_, xc)
+    return y + s * (x - xc)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _iir_generic(b, a, x, y, reverse):
+    n = x.size
+    m = a.size
+    z = np.zeros(m)
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        xk = x[k]
+        yk = z[0] + b[0] * xk
+        for j in range(m - 2):
+            z[j] = z[j + 1] + b[j + 1] * xk - a[j + 1] * yk
+        z[m - 2] = b[m - 1] * xk - a[m - 1] * yk
+        y[k] = yk
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _iir4(b, a, x, y, reverse):
+    """order 3 (4 coefficients), state in registers"""
+    n = x.size
+    b0, b1, b2, b3 = b[0], b[1], b[2], b[3]
+    a1, a2, a3 = a[1], a[2], a[3]
+    z0 = 0.0
+    z1 = 0.0
+    z2 = 0.0
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        xk = x[k]
+        yk = z0 + b0 * xk
+        z0 = z1 + b1 * xk - a1 * yk
+        z1 = z2 + b2 * xk - a2 * yk
+        z2 = b3 * xk - a3 * yk
+        y[k] = yk
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _iir5(b, a, x, y, reverse):
+    """order 4 (5 coefficients), state in registers"""
+    n = x.size
+    b0, b1, b2, b3, b4 = b[0], b[1], b[2], b[3], b[4]
+    a1, a2, a3, a4 = a[1], a[2], a[3], a[4]
+    z0 = 0.0
+    z1 = 0.0
+    z2 = 0.0
+    z3 = 0.0
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        xk = x[k]
+        yk = z0 + b0 * xk
+        z0 = z1 + b1 * xk - a1 * yk
+        z1 = z2 + b2 * xk - a2 * yk
+        z2 = z3 + b3 * xk - a3 * yk
+        z3 = b4 * xk - a4 * yk
+        y[k] = yk
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _iir(b, a, x, y, reverse):
+    """scipy.signal.lfilter (direct form II transposed), zero initial state; a[0] == 1."""
+    if a.size == 4 and b.size == 4:
+        _iir4(b, a, x, y, reverse)
+    elif a.size == 5 and b.size == 5:
+        _iir5(b, a, x, y, reverse)
+    else:
+        _iir_generic(b, a, x, y, reverse)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _iir4_pair(b, a, c, d, x, xx, y, yy, reverse):
+    """two order-3 DF2T filters (b,a) on x -> y and (c,d) on xx -> yy, interleaved"""
+    n = x.size
+    b0, b1, b2, b3 = b[0], b[1], b[2], b[3]
+    a1, a2, a3 = a[1], a[2], a[3]
+    c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
+    d1, d2, d3 = d[1], d[2], d[3]
+    z0 = 0.0
+    z1 = 0.0
+    z2 = 0.0
+    w0 = 0.0
+    w1 = 0.0
+    w2 = 0.0
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        xk = x[k]
+        vk = xx[k]
+        yk = z0 + b0 * xk
+        uk = w0 + c0 * vk
+        z0 = z1 + b1 * xk - a1 * yk
+        w0 = w1 + c1 * vk - d1 * uk
+        z1 = z2 + b2 * xk - a2 * yk
+        w1 = w2 + c2 * vk - d2 * uk
+        z2 = b3 * xk - a3 * yk
+        w2 = c3 * vk - d3 * uk
+        y[k] = yk
+        yy[k] = uk
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _iir5_pair(b, a, c, d, x, xx, y, yy, reverse):
+    n = x.size
+    b0, b1, b2, b3, b4 = b[0], b[1], b[2], b[3], b[4]
+    a1, a2, a3, a4 = a[1], a[2], a[3], a[4]
+    c0, c1, c2, c3, c4 = c[0], c[1], c[2], c[3], c[4]
+    d1, d2, d3, d4 = d[1], d[2], d[3], d[4]
+    z0 = 0.0
+    z1 = 0.0
+    z2 = 0.0
+    z3 = 0.0
+    w0 = 0.0
+    w1 = 0.0
+    w2 = 0.0
+    w3 = 0.0
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        xk = x[k]
+        vk = xx[k]
+        yk = z0 + b0 * xk
+        uk = w0 + c0 * vk
+        z0 = z1 + b1 * xk - a1 * yk
+        w0 = w1 + c1 * vk - d1 * uk
+        z1 = z2 + b2 * xk - a2 * yk
+        w1 = w2 + c2 * vk - d2 * uk
+        z2 = z3 + b3 * xk - a3 * yk
+        w2 = w3 + c3 * vk - d3 * uk
+        z3 = b4 * xk - a4 * yk
+        w3 = c4 * vk - d4 * uk
+        y[k] = yk
+        yy[k] = uk
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _iir_pair(b, a, c, d, x, xx, y, yy, reverse):
+    if a.size == 4 and b.size == 4 and c.size == 4 and d.size == 4:
+        _iir4_pair(b, a, c, d, x, xx, y, yy, reverse)
+    elif a.size == 5 and b.size == 5 and c.size == 5 and d.size == 5:
+        _iir5_pair(b, a, c, d, x, xx, y, yy, reverse)
+    else:
+        _iir(b, a, x, y, reverse)
+        _iir(c, d, xx, yy, reverse)
+
+
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
+def _lowrank_add(UT, V, x, y):
+    """y += U (V x), U given transposed (r, N); reassociated dot products (SIMD)."""
+    r = V.shape[0]
+    n = x.size
+    for j in range(r):
+        s = 0.0
+        for k in range(n):
+            s += V[j, k] * x[k]
+        for k in range(n):
+            y[k] += UT[j, k] * s
+
+
+@numba.njit(cache=True, fastmath=False)
+def _ce_line(px, py, p, s_, out):
+    ax, ay, dx, dy, il = p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 3], p[s_, 4]
+    for k in range(px.size):
+        qx = px[k] - ax
+        qy = py[k] - ay
+        t = (qx * dx + qy * dy) * il
+        t = min(max(t, 0.0), 1.0)
+        qx -= t * dx
+        qy -= t * dy
+        out[k] = min(out[k], qx * qx + qy * qy)
+
+
+@numba.njit(cache=True, fastmath=False)
+def _ce_arc(px, py, p, s_, out):
+    cx, cy, r = p[s_, 0], p[s_, 1], p[s_, 2]
+    full = p[s_, 3] != 0.0
+    lo_x, lo_y, hi_x, hi_y = p[s_, 4], p[s_, 5], p[s_, 6], p[s_, 7]
+    small = p[s_, 8] != 0.0
+    e0x, e0y, e1x, e1y = p[s_, 9], p[s_, 10], p[s_, 11], p[s_, 12]
+    if full:
+        for k in range(px.size):
+            rx = px[k] - cx
+            ry = py[k] - cy
+            d = math.sqrt(rx * rx + ry * ry) - r
+            out[k] = min(out[k], d * d)
+        return
+    for k in range(px.size):
+        rx = px[k] - cx
+        ry = py[k] - cy
+        d = math.sqrt(rx * rx + ry * ry) - r
+        d *= d
+        ca = lo_x * ry - lo_y * rx
+        cb = hi_y * rx - hi_x * ry
+        inside = ((ca >= 0.0) & (cb >= 0.0)) if small else ((ca >= 0.0) | (cb >= 0.0))
+        ux = px[k] - e0x
+        uy = py[k] - e0y
+        vx = px[k] - e1x
+        vy = py[k] - e1y
+        e = min(ux * ux + uy * uy, vx * vx + vy * vy)
+        out[k] = min(out[k], d if inside else e)
+
+
+@numba.njit(cache=True, fastmath=False)
+def _ce_para(px, py, p, s_, out):
+    for k in range(px.size):
+        out[k] = min(out[k], _d2_para(px[k], py[k], p, s_))
+
+
+@numba.njit(cache=True, fastmath=False)
+def _contour_error_into(stype, spar, px, py, out):
+    n = px.size
+    for k in range(n):
+        out[k] = np.inf
+    for s in range(stype.size):
+        t = stype[s]
+        if t == 0:
+            _ce_line(px, py, spar, s, out)
+        elif t == 1:
+            _ce_arc(px, py, spar, s, out)
+        else:
+            _ce_para(px, py, spar, s, out)
+    for k in range(n):
+        out[k] = math.sqrt(out[k])
+
+
+@numba.njit(cache=True, fastmath=False)
+def _yref_line(px, py, p, s_, out, k0, k1):
+    x0, y0, slope = p[s_, 0], p[s_, 1], p[s_, 5]
+    for k in range(k0, k1):
+        out[k] = (y0 + (px[k] - x0) * slope) - py[k]
+
+
+@numba.njit(cache=True, fastmath=False)
+def _yref_arc(px, py, p, s_, out, k0, k1):
+    cx, cy, r, up, lo, hi = p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 13], p[s_, 18], p[s_, 19]
+    r2 = r * r
+    for k in range(k0, k1):
+        x = px[k]
+        xc = min(max(x, lo), hi)
+        dx = xc - cx
+        h = r2 - dx * dx
+        y = cy + up * math.sqrt(max(h, 0.0))
+        sl = -dx / (up * math.sqrt(max(h, 1e-300)))
+        out[k] = (y + sl * (x - xc)) - py[k]
+
+
+@numba.njit(cache=True, fastmath=False)
+def _y_ref_into(stype, spar, seg_start, seg_stop, px, py, out):
+    """out = y_ref(px) - py over contiguous segment slices"""
+    for s in range(stype.size):
+        t = stype[s]
+        if t == 0:
+            _yref_line(px, py, spar, s, out, seg_start[s], seg_stop[s])
+        elif t == 1:
+            _yref_arc(px, py, spar, s, out, seg_start[s], seg_stop[s])
+        else:
+            for k in range(seg_start[s], seg_stop[s]):
+                out[k] = _y_of_x(t, spar, s, px[k]) - py[k]
+
+
+
+
+@numba.njit(cache=True, fastmath=False)
+def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
+                   new_u, finite, raw, tmp):
+    n = u.shape[2]
+    kp_x, ki_x, kd_x, kp_y, ki_y, kd_y = g[i, 0], g[i, 1], g[i, 2], g[i, 3], g[i, 4], g[i, 5]
+    ax_ = kp_x + 0.5 * ts * ki_x + kd_x / ts
+    bx_ = 0.5 * ts * ki_x - kd_x / ts
+    ay_ = kp_y + 0.5 * ts * ki_y + kd_y / ts
+    by_ = 0.5 * ts * ki_y - kd_y / ts
+    ac = 0.0
+    bc = 0.0
+    if law >= 2:
+        ac = g[i, 6] + g[i, 7] / ts
+        bc = -g[i, 7] / ts
+    ld = lead[i]
+    for k in range(n):
+        k1 = min(max(k + ld, 0), n - 1)
+        k0 = min(max(k + ld - 1, 0), n - 1)
+        ex1 = learn[i, 0, k1]
+        ex0 = learn[i, 0, k0]
+        ey1 = learn[i, 1, k1]
+        ey0 = learn[i, 1, k0]
+        rx = u[i, 0, k] + (ax_ * ex1 + bx_ * ex0)
+        if law == 0:
+            dx = 0.0 if k1 == 0 else abs(meas[i, 0, k1] - meas[i, 0, k1 - 1])
+            dx = max(dx, dx_floor)
+            ry = u[i, 1, k] + ((kp_y + 0.5 * dx * ki_y + kd_y / dx) * ey1 + (0.5 * dx * ki_y - kd_y / dx) * ey0)
+        else:
+            ry = u[i, 1, k] + (ay_ * ey1 + by_ * ey0)
+        if law >= 2:
+            cx1 = sin_t[k1]
+            cy1 = cos_t[k1]
+            cx0 = sin_t[k0]
+            cy0 = cos_t[k0]
+            if law == 3:
+                cx1 -= 0.5 * kappa[k1] * ex1
+                cy1 += 0.5 * kappa[k1] * ey1
+                cx0 -= 0.5 * kappa[k0] * ex0
+                cy0 += 0.5 * kappa[k0] * ey0
+            lc = ac * (-cx1 * ex1 + cy1 * ey1) + bc * (-cx0 * ex0 + cy0 * ey0)
+            rx -= cx1 * lc
+            ry += cy1 * lc
+        raw[0, k] = rx
+        raw[1, k] = ry
+    if qmode == 0:
+        for ax in range(2):
+            for k in range(n):
+                new_u[i, ax, k] = raw[ax, k]
+    elif qmode == 1:
+        _iir_pair(qb, qa, qb, qa, raw[0], raw[1], new_u[i, 0], new_u[i, 1], False)
+    else:
+        _iir_pair(qb, qa, qb, qa, raw[0], raw[1], tmp[0], tmp[1], False)
+        _iir_pair(qb, qa, qb, qa, tmp[0], tmp[1], new_u[i, 0], new_u[i, 1], True)
+        for ax in range(2):
+            _lowrank_add(qUT, qV, raw[ax], new_u[i, ax])
+    ok = True
+    big = 0.0
+    for ax in range(2):
+        for k in range(n):
+            s = new_u[i, ax, k]
+            if not math.isfinite(s):
+                ok = False
+            elif abs(s) > big:
+                big = abs(s)
+    finite[i] = ok and big < 1e6
+    if not finite[i]:
+        for ax in range(2):
+            for k in range(n):
+                new_u[i, ax, k] = u[i, ax, k]
+
+
+@numba.njit(cache=True, fastmath=False)
+def _trial_member(i, u, refresp, ref0, ffb, cla, pos, tmp):
+    n = u.shape[2]
+    _iir_pair(ffb[i, 0], cla[i, 0], ffb[i, 1], cla[i, 1], u[i, 0], u[i, 1], tmp[0], tmp[1], False)
+    for ax in range(2):
+        r0 = ref0[i, ax]
+        for k in range(n):
+            pos[i, ax, k] = refresp[i, ax, k] + tmp[ax, k] + r0
+
+
+@numba.njit(cache=True, fastmath=False)
+def _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):
+    n = pos.shape[2]
+    _contour_error_into(stype, spar, pos[i, 0], pos[i, 1], ce[i])
+    for ax in range(2):
+        for k in range(n):
+            axerr[i, ax, k] = ref[ax, k] - pos[i, ax, k]
+    for k in range(n):
+        learn[i, 0, k] = ref[0, k] - meas[i, 0, k]
+    if pdilc:
+        _y_ref_into(stype, spar, seg_start, seg_stop, meas[i, 0], meas[i, 1], learn[i, 1])
+    else:
+        for k in range(n):
+            learn[i, 1, k] = ref[1, k] - meas[i, 1, k]
+
+
+# ---- drivers (serial: numba's parallel pool spin-waits on small batches, see module notes)
+@numba.njit(cache=True, fastmath=False)
+def update(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
+           new_u, finite):
+    """Learning increment + Q-filter + finite check for ``members``; writes ``new_u[i]`` and ``finite[i]``.
+
+    Equivalent to :meth:`pdilc_gym.laws.LearningLaw.increment`, :meth:`pdilc_gym.qfilters.QOperator.apply`
+    and the finite/magnitude check of :meth:`pdilc_gym.ilc.ILCBatch.step` (a non-finite member keeps ``u[i]``).
+    """
+    n = u.shape[2]
+    raw = np.empty((2, n))
+    tmp = np.empty((2, n))
+    for j in range(members.size):
+        _update_member(members[j], law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
+                       qUT, qV, new_u, finite, raw, tmp)
+
+
+@numba.njit(cache=True, fastmath=False)
+def trial(u, refresp, ref0, ffb, cla, pos):
+    """Linear trial: ``pos[i] = refresp[i] + lfilter(ffb[i], cla[i], u[i]) + ref0[i]`` per axis."""
+    tmp = np.empty((2, u.shape[2]))
+    for i in range(u.shape[0]):
+        _trial_member(i, u, refresp, ref0, ffb, cla, pos, tmp)
+
+
+@numba.njit(cache=True, fastmath=False)
+def metrics(members, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):
+    """Contour error, learning errors and axis errors of ``members`` (all on one contour)."""
+    for j in range(members.size):
+        _metrics_member(members[j], pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr)

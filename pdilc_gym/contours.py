@@ -1321,7 +1321,7 @@ class Contour:
     __slots__ = (
         "_name", "_segments", "_ts", "_n", "_durations", "_weights", "_bounds", "_slices", "_stroke",
         "t_s", "x_mm", "y_mm", "vx_mm_s", "vy_mm_s", "ax_mm_s2", "ay_mm_s2", "u",
-        "segment_index", "tangent_rad", "curvature_per_mm", "start_mm", "end_mm",
+        "segment_index", "tangent_rad", "curvature_per_mm", "start_mm", "end_mm", "_kernel_geo",
     )
 
     def __init__(self, name, segments, durations_s=None, duration_s=None, ts_s=DEFAULT_TS_S,
@@ -1623,6 +1623,61 @@ class Contour:
         """RMS over the last axis of :meth:`contour_error_mm` (mm), shape ``(...)``."""
         d = self.contour_error_mm(x_mm, y_mm)
         return np.sqrt(np.mean(d * d, axis=-1))
+
+    def kernel_geometry(self):
+        """Geometry table for the compiled trial kernels (:mod:`pdilc_gym._kernels`), or None.
+
+        Computed once per contour and cached. Used by :class:`pdilc_gym.ilc.ILCBatch` to choose
+        its compiled path; the arrays are internal and must not be modified.
+
+        Returns
+        -------
+        tuple or None
+            ``(types, params, seg_start, seg_stop, sin_t, cos_t, kappa, ref)``: segment type codes
+            (S,) int64 (line 0, arc 1, parabola 2), per-segment parameters (S, 20), sample slice
+            bounds (S,) int64 of each segment, ``sin``/``cos`` of :attr:`tangent_rad` (N,),
+            :attr:`curvature_per_mm` (N,) and the reference ``[x_mm, y_mm]`` (2, N). None when a
+            segment is not a line, arc or (non-degenerate) parabola, e.g. parametric or spline
+            segments: the caller then uses the numpy path.
+        """
+        try:
+            return self._kernel_geo
+        except AttributeError:
+            pass
+        geo = self._build_kernel_geometry()
+        object.__setattr__(self, "_kernel_geo", geo)
+        return geo
+
+    def _build_kernel_geometry(self):
+        from pdilc_gym._kernels import ARC, LINE, N_PARAMS, PARA
+
+        segs = self._segments
+        params = np.zeros((len(segs), N_PARAMS))
+        types = np.zeros(len(segs), dtype=np.int64)
+        for i, g in enumerate(segs):
+            lo, hi = g.x_range_mm if g.is_function_of_x else (0.0, 0.0)
+            if type(g) is LineSegment:
+                types[i] = LINE
+                params[i, :5] = g._p0[0], g._p0[1], g._d[0], g._d[1], g._inv_len2
+                params[i, 5] = g._d[1] / g._d[0] if g._d[0] != 0 else 0.0
+            elif type(g) is ArcSegment:
+                types[i] = ARC
+                (ex0, ex1), (ey0, ey1) = g._ends
+                params[i, :14] = (g._c[0], g._c[1], g._r, 1.0 if g._full else 0.0, g._dir_lo[0], g._dir_lo[1],
+                                  g._dir_hi[0], g._dir_hi[1], 1.0 if g._span <= math.pi else 0.0, ex0, ey0, ex1,
+                                  ey1, getattr(g, "_upper", 1.0))
+            elif type(g) is ParabolaSegment and not g._linear:
+                types[i] = PARA
+                params[i, :7] = g._a, g._b, g._c, g._xv, g._yv, g._X0, g._X1
+            else:
+                return None
+            params[i, 18], params[i, 19] = lo, hi
+        seg_start = np.array([sl.start for sl in self._slices], dtype=np.int64)
+        seg_stop = np.array([sl.stop for sl in self._slices], dtype=np.int64)
+        t = np.asarray(self.tangent_rad)
+        return (types, params, seg_start, seg_stop, np.ascontiguousarray(np.sin(t)),
+                np.ascontiguousarray(np.cos(t)), np.ascontiguousarray(self.curvature_per_mm, dtype=float),
+                np.ascontiguousarray(np.stack([self.x_mm, self.y_mm])))
 
     # ---- position-domain reference (D6) ---------------------------------------------------------
     def _check_last_axis(self, arr, name):

@@ -14,17 +14,25 @@ True
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
 
+from pdilc_gym import _kernels
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.laws import LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 
-__all__ = ["ILCBatch", "TrialMetrics", "LearningCurve", "run_ilc", "resolve_gains", "MAX_FEEDFORWARD_V"]
+__all__ = ["ILCBatch", "TrialMetrics", "LearningCurve", "run_ilc", "resolve_gains", "MAX_FEEDFORWARD_V",
+           "USE_KERNELS"]
+
+#: Use the compiled kernels (:mod:`pdilc_gym._kernels`) where supported. Read at call time, so it
+#: may be switched off at run time (``pdilc_gym.ilc.USE_KERNELS = False``); the environment
+#: variable ``PDILC_GYM_NO_KERNELS=1`` sets it to False at import. The numpy path is the reference.
+USE_KERNELS = os.environ.get("PDILC_GYM_NO_KERNELS", "").strip().lower() in ("", "0", "false", "no")
 
 #: Feedforward magnitude [V] above which a member is declared numerically diverged (the paper's
 #: stage runs on a few volts; 1e6 V is far beyond anything physical but finite).
@@ -98,6 +106,17 @@ class ILCBatch:
         Q-filter (kind, order, default cutoff); per-member cutoffs may be passed to :meth:`step`.
     lead : int
         Default lead lambda [samples] (per-member leads may be passed to :meth:`step`).
+
+    Notes
+    -----
+    Two implementations of a trial, chosen per call: compiled numba kernels
+    (:mod:`pdilc_gym._kernels`) when the law is a built-in :class:`LearningLaw`, every contour
+    in the batch is made of lines, arcs and parabolas (:meth:`Contour.kernel_geometry` is not
+    None) and :data:`USE_KERNELS` is true, else the numpy path (the reference; parametric and
+    spline contours and duck-typed laws such as the norm-optimal one always take it). The kernels do
+    the learning update, Q-filter and finite check, the linear trial simulation (a nonlinear stage
+    keeps :meth:`Stage.simulate`) and the contour, learning and axis errors; they agree with the
+    numpy path to rounding (about 1e-9 relative over a run), not bit for bit.
     """
 
     def __init__(self, stage: Stage, law: LearningLaw | str = "pdilc", contours: Contour | str | Sequence = "sector",
@@ -229,6 +248,8 @@ class ILCBatch:
         """
         if self.last is None:
             raise RuntimeError("call reset() before step()")
+        if self._use_kernels():
+            return self._step_kernels(gains, rng, q_cutoff_hz, lead)
         g = self._gains(gains)
         lead_arr = self.lead if lead is None else np.asarray(lead, dtype=int).reshape(self.batch_size)
         if lead is not None:
@@ -271,7 +292,68 @@ class ILCBatch:
             raise ValueError("gains must be finite")
         return g
 
+    def _use_kernels(self) -> bool:
+        """True when the compiled path applies: kernels on, a built-in law, analytic contours only."""
+        return (USE_KERNELS and type(self.law) is LearningLaw and _law_code(self.law) is not None
+                and all(c.kernel_geometry() is not None for c, _ in self._groups))
+
+    def _step_kernels(self, gains, rng, q_cutoff_hz, lead) -> TrialMetrics:
+        """:meth:`step` with the compiled update kernel (same semantics)."""
+        g = np.ascontiguousarray(self._gains(gains), dtype=float)
+        B = self.batch_size
+        if lead is None:
+            lead_arr = np.full(B, self.lead, dtype=np.int64)
+        else:
+            lead_arr = np.asarray(lead, dtype=int).reshape(B)
+            for value in np.unique(lead_arr):
+                _check_lead(int(value))
+            lead_arr = lead_arr.astype(np.int64)
+        last = self.last
+        u = np.ascontiguousarray(self._u)
+        new_u = np.empty_like(u)
+        finite = np.empty(B, dtype=np.bool_)
+        if q_cutoff_hz is None or self.q_filter.kind != "butter":
+            cut_groups = [(None, np.arange(B))]
+        else:
+            cut = np.asarray(q_cutoff_hz, dtype=float).reshape(B)
+            cut_groups = [(float(v), np.flatnonzero(cut == v)) for v in np.unique(cut)]
+        law = _law_code(self.law)
+        meas = np.ascontiguousarray(last.measured_mm, dtype=float)
+        learn = np.ascontiguousarray(last.learning_error_mm, dtype=float)
+        for contour, members in self._groups:
+            geo = contour.kernel_geometry()
+            for value, sel in cut_groups:
+                idx = np.intersect1d(members, sel).astype(np.int64)
+                if idx.size == 0:
+                    continue
+                qmode, qb, qa, qut, qv = self.q_operator(value).kernel_args()
+                _kernels.update(idx, law, g, lead_arr, float(self.stage.ts_s), float(self.law.dx_floor_mm), u,
+                                meas, learn, geo[4], geo[5], geo[6], qmode, qb, qa, qut, qv, new_u, finite)
+        self._u = new_u
+        self.trial += 1
+        self.last = self._run(new_u, finite, rng, trial=self.trial)
+        return self.last
+
+    def _ff_coefficients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-member closed-loop feedforward filters, zero-padded (B, 2, m), and start points (B, 2)."""
+        key = (tuple(id(p) for p in self.plants), id(self._reference))
+        cached = getattr(self, "_kernel_ff", None)
+        if cached is None or cached[0] != key:
+            m = max(max(ax.ff_b.size, ax.cl_a.size) for p in self.plants for ax in p.axes)
+            ffb = np.zeros((self.batch_size, 2, m))
+            cla = np.zeros((self.batch_size, 2, m))
+            for i, p in enumerate(self.plants):
+                for a in range(2):
+                    a0 = p.axes[a].cl_a[0]
+                    ffb[i, a, : p.axes[a].ff_b.size] = p.axes[a].ff_b / a0
+                    cla[i, a, : p.axes[a].cl_a.size] = p.axes[a].cl_a / a0
+            cached = (key, ffb, cla, np.ascontiguousarray(self._reference[:, :, 0]), self.plants, self._reference)
+            self._kernel_ff = cached
+        return cached[1], cached[2], cached[3]
+
     def _run(self, u: np.ndarray, finite: np.ndarray, rng, trial: int) -> TrialMetrics:
+        if self._use_kernels():
+            return self._run_kernels(u, finite, rng, trial)
         res = self.stage.simulate(self._reference, u, self.plants, rng=rng, reference_response_mm=self._ref_resp)
         pos, meas = res.position_mm, res.measured_mm
         ce = np.empty((self.batch_size, self.n_samples))
@@ -285,6 +367,37 @@ class ILCBatch:
             axis_error_mm=self._reference - pos, learning_error_mm=learn,
             feedforward_v=u.copy(), finite=finite.copy(),
         )
+
+    def _run_kernels(self, u: np.ndarray, finite: np.ndarray, rng, trial: int) -> TrialMetrics:
+        """:meth:`_run` with the compiled trial (linear stage) and metrics kernels."""
+        B, n = self.batch_size, self.n_samples
+        u = np.ascontiguousarray(u, dtype=float)
+        if self.stage.config.is_linear:
+            ffb, cla, ref0 = self._ff_coefficients()
+            pos = np.empty((B, 2, n))
+            _kernels.trial(u, np.ascontiguousarray(self._ref_resp, dtype=float), ref0, ffb, cla, pos)
+            meas = pos
+        else:
+            res = self.stage.simulate(self._reference, u, self.plants, rng=rng, reference_response_mm=self._ref_resp)
+            pos = np.ascontiguousarray(res.position_mm, dtype=float)
+            meas = np.ascontiguousarray(res.measured_mm, dtype=float)
+        ce = np.empty((B, n))
+        learn = np.empty((B, 2, n))
+        axerr = np.empty((B, 2, n))
+        pdilc = self.law.name == "pdilc"
+        for contour, members in self._groups:
+            types, params, s0, s1, _, _, _, ref = contour.kernel_geometry()
+            _kernels.metrics(np.asarray(members, dtype=np.int64), pdilc, types, params, s0, s1, ref, pos, meas, ce,
+                             learn, axerr)
+        return TrialMetrics(trial=trial, position_mm=pos, measured_mm=meas, contour_error_mm=ce,
+                            axis_error_mm=axerr, learning_error_mm=learn, feedforward_v=u.copy(),
+                            finite=finite.copy())
+
+
+def _law_code(law: LearningLaw) -> int | None:
+    """The update kernel's code for a built-in law (None if the kernels do not implement it)."""
+    key = law.name if law.name != "ccilc" else ("ccilc", getattr(law, "coupling", None))
+    return _kernels.LAW_CODES.get(key)
 
 
 def _check_lead(lead: int) -> None:

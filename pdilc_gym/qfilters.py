@@ -144,6 +144,36 @@ class QOperator:
                 y = y + (x @ v_mat.T) @ u_mat.T
         return np.ascontiguousarray(y)
 
+    def kernel_args(self) -> tuple:
+        """Arguments for the compiled update kernel (:func:`pdilc_gym._kernels.update`), cached.
+
+        Returns
+        -------
+        tuple
+            ``(mode, b, a, ut, v)``: mode 0 = identity, 1 = causal ``lfilter(b, a)``, 2 = zero-phase
+            (forward-backward plus the low-rank correction ``ut.T @ (v @ x)``); ``b`` and ``a`` are
+            padded to one length and normalised to ``a[0] = 1``.
+        """
+        cached = getattr(self, "_kernel_args", None)
+        if cached is not None:
+            return cached
+        empty = np.zeros((0, self.n))
+        if self._b is None:
+            cached = (0, np.ones(1), np.ones(1), empty, empty)
+        else:
+            m = max(self._b.size, self._a.size)
+            b = np.pad(np.asarray(self._b, dtype=float), (0, m - self._b.size)) / self._a[0]
+            a = np.pad(np.asarray(self._a, dtype=float), (0, m - self._a.size)) / self._a[0]
+            if not self.zero_phase:
+                cached = (1, b, a, empty, empty)
+            elif self._low_rank is None:
+                cached = (2, b, a, empty, empty)
+            else:
+                cached = (2, b, a, np.ascontiguousarray(self._low_rank[0].T, dtype=float),
+                          np.ascontiguousarray(self._low_rank[1], dtype=float))
+        self._kernel_args = cached
+        return cached
+
     def apply_transpose(self, x: np.ndarray) -> np.ndarray:
         """Q^T x along the last axis."""
         x = self._check(x)

@@ -1,0 +1,154 @@
+"""The compiled trial kernels (pdilc_gym._kernels via ILCBatch) agree with the numpy reference path."""
+
+import numpy as np
+import pytest
+
+from pdilc_gym import ilc
+from pdilc_gym.contours import make_contour
+from pdilc_gym.ilc import ILCBatch, resolve_gains
+from pdilc_gym.laws import LearningLaw, gains_to_array
+from pdilc_gym.qfilters import QFilter
+from pdilc_gym.stage import Stage, StageConfig
+
+RTOL = 1e-9
+TRIALS = 6
+FIELDS = ("feedforward_v", "position_mm", "measured_mm", "contour_error_mm", "learning_error_mm", "axis_error_mm")
+
+
+def _run(monkeypatch, kernels, stage, law, contours, batch, q=None, lead=None, cutoff=None, perturbed=False,
+         trials=TRIALS):
+    monkeypatch.setattr(ilc, "USE_KERNELS", kernels)
+    b = ILCBatch(stage, law, contours, batch, q if q is not None else QFilter(), 1)
+    plants = None
+    if perturbed:
+        prng = np.random.default_rng(11)
+        plants = [stage.draw_plant(prng) for _ in range(batch)]
+    rng = np.random.default_rng(5)
+    out = [b.reset(plants=plants, rng=rng)]
+    g = gains_to_array(resolve_gains("paper", "sector", law.name), law.name)
+    g = np.tile(g, (batch, 1)) * np.linspace(0.6, 1.4, batch)[:, None]
+    for _ in range(trials):
+        out.append(b.step(g, rng=rng, q_cutoff_hz=cutoff, lead=lead))
+    return b, out
+
+
+def _assert_agree(ref, fast):
+    assert len(ref) == len(fast)
+    for ma, mb in zip(ref, fast):
+        assert ma.trial == mb.trial
+        np.testing.assert_array_equal(ma.finite, mb.finite)
+        np.testing.assert_allclose(mb.contour_rms_um, ma.contour_rms_um, rtol=RTOL, atol=0)
+        for name in FIELDS:
+            x, y = getattr(ma, name), getattr(mb, name)
+            assert x.shape == y.shape, name
+            scale = max(np.abs(x).max(), 1e-300)
+            assert np.abs(x - y).max() <= RTOL * scale, (name, np.abs(x - y).max() / scale)
+
+
+def _compare(monkeypatch, stage, law, contours, batch, expect_kernels=True, **kw):
+    b_ref, ref = _run(monkeypatch, False, stage, law, contours, batch, **kw)
+    b_fast, fast = _run(monkeypatch, True, stage, law, contours, batch, **kw)
+    monkeypatch.setattr(ilc, "USE_KERNELS", False)
+    assert b_ref._use_kernels() is False
+    monkeypatch.setattr(ilc, "USE_KERNELS", True)
+    assert b_fast._use_kernels() is expect_kernels
+    _assert_agree(ref, fast)
+    return ref, fast
+
+
+LAWS = [LearningLaw("pdilc"), LearningLaw("tdilc"), LearningLaw("ccilc"), LearningLaw("ccilc", coupling="circular")]
+
+
+@pytest.mark.parametrize("law", LAWS, ids=lambda l: f"{l.name}-{l.coupling}")
+@pytest.mark.parametrize("contour", ["sector", "parabola", "line", "polygon"])
+def test_every_law_on_analytic_contours(monkeypatch, law, contour):
+    _compare(monkeypatch, Stage(), law, contour, 2)
+
+
+@pytest.mark.parametrize("law", LAWS[1:], ids=lambda l: f"{l.name}-{l.coupling}")
+def test_time_domain_laws_on_a_full_circle(monkeypatch, law):
+    _compare(monkeypatch, Stage(), law, "circle", 2)
+
+
+@pytest.mark.parametrize("kind", ["none", "paper-eq17", "paper-eq17-dc", "butter"])
+@pytest.mark.parametrize("law", [LAWS[0], LAWS[1]], ids=lambda l: l.name)
+def test_every_q_kind(monkeypatch, kind, law):
+    _compare(monkeypatch, Stage(), law, "sector", 2, q=QFilter(kind))
+
+
+@pytest.mark.parametrize("law", LAWS, ids=lambda l: f"{l.name}-{l.coupling}")
+def test_per_member_leads_and_butter_cutoffs(monkeypatch, law):
+    _compare(monkeypatch, Stage(), law, "sector", 4, lead=np.array([0, 1, 3, 8]),
+             cutoff=np.array([0.3, 0.9, 0.3, 2.7]))
+
+
+def test_perturbed_plants(monkeypatch):
+    stage = Stage(StageConfig(plant_perturbation=0.1))
+    _compare(monkeypatch, stage, LearningLaw("pdilc"), "sector", 3, perturbed=True)
+    _compare(monkeypatch, stage, LearningLaw("ccilc"), "parabola", 3, perturbed=True)
+
+
+def test_nonlinear_stage_uses_kernels_for_update_and_errors(monkeypatch):
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, saturation_v=10.0, plant_perturbation=0.1))
+    assert not stage.config.is_linear
+    _compare(monkeypatch, stage, LearningLaw("pdilc"), "sector", 3, perturbed=True)
+
+
+def test_mixed_contours_in_one_batch(monkeypatch):
+    mixed = [make_contour("sector"), make_contour("parabola"), make_contour("sector")]
+    _compare(monkeypatch, Stage(), LearningLaw("pdilc"), mixed, 3)
+    mixed = [make_contour("polygon"), make_contour("circle"), make_contour("line"), make_contour("polygon")]
+    _compare(monkeypatch, Stage(), LearningLaw("ccilc", coupling="circular"), mixed, 4,
+             lead=np.array([2, 1, 0, 5]), cutoff=np.array([1.0, 0.5, 1.0, 0.5]))
+
+
+@pytest.mark.parametrize("name", ["figure-eight", "spline"])
+def test_parametric_contour_falls_back_to_numpy(monkeypatch, name):
+    c = make_contour(name)
+    assert c.kernel_geometry() is None
+    law = LearningLaw("tdilc")
+    ref, fast = _compare(monkeypatch, Stage(), law, c, 2, expect_kernels=False, trials=2)
+    for ma, mb in zip(ref, fast):  # the same numpy path: bit for bit
+        for name_ in FIELDS:
+            np.testing.assert_array_equal(getattr(ma, name_), getattr(mb, name_))
+
+
+def test_one_unsupported_contour_sends_the_whole_batch_to_numpy(monkeypatch):
+    mixed = [make_contour("sector"), make_contour("figure-eight")]
+    _compare(monkeypatch, Stage(), LearningLaw("tdilc"), mixed, 2, expect_kernels=False, trials=2)
+
+
+def test_kernel_geometry_is_cached_and_describes_the_segments():
+    c = make_contour("sector")
+    geo = c.kernel_geometry()
+    assert geo is c.kernel_geometry()
+    types, params, start, stop, sin_t, cos_t, kappa, ref = geo
+    assert types.tolist() == [0, 1, 0]
+    assert params.shape == (3, 20)
+    assert start.tolist() == [sl.start for sl in c.segment_slices]
+    assert stop.tolist() == [sl.stop for sl in c.segment_slices]
+    np.testing.assert_array_equal(ref, np.stack([c.x_mm, c.y_mm]))
+    np.testing.assert_array_equal(sin_t, np.sin(c.tangent_rad))
+    np.testing.assert_array_equal(kappa, c.curvature_per_mm)
+
+
+def test_environment_variable_disables_kernels():
+    import os
+    import subprocess
+    import sys
+
+    code = "import pdilc_gym.ilc as m; print(m.USE_KERNELS)"
+    env = dict(os.environ, PDILC_GYM_NO_KERNELS="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_duck_typed_law_takes_the_numpy_path():
+    from pdilc_gym.normopt import NormOptimalLaw
+
+    stage = Stage()
+    c = make_contour("sector")
+    b = ILCBatch(stage, NormOptimalLaw(stage, c.n_samples), c, 1, QFilter("none"))
+    assert b._use_kernels() is False
+    b.reset()
+    assert np.all(np.isfinite(b.step(np.zeros((1, 0))).contour_rms_um))
