@@ -223,7 +223,16 @@ class FeatureMaker:
         for j, (lo, hi) in enumerate(FREQ_BANDS_HZ):
             mask[(freqs >= lo) & (freqs < hi), j] = 1.0
         mask[-1, -1] = 1.0  # Nyquist belongs to the last band
-        self._band_mask = mask
+        # the bands are contiguous runs of rfft bins: band j sums bins [edges[j], edges[j + 1])
+        edges = [0]
+        for j in range(mask.shape[1]):
+            rows = np.flatnonzero(mask[:, j])
+            if rows.size and (rows[0] != edges[-1] or not np.array_equal(rows, np.arange(rows[0], rows[-1] + 1))):
+                raise ValueError("frequency bands must be contiguous and ordered")  # pragma: no cover - fixed bands
+            edges.append(edges[-1] + rows.size)
+        if edges[-1] != freqs.size:
+            raise ValueError("frequency bands must cover every rfft bin")  # pragma: no cover - fixed bands
+        self._band_edges = np.asarray(edges)
         bounds = np.linspace(0, self.n_samples, N_PROFILE_CHUNKS + 1).round().astype(int)
         if np.any(np.diff(bounds) <= 0):
             raise ValueError(f"a trial of {self.n_samples} samples is too short for {N_PROFILE_CHUNKS} profile chunks")
@@ -277,7 +286,9 @@ class FeatureMaker:
             obs[:, 1:6] = logs[:, :5]
             obs[:, 6 + nb : self._n_base] = logs[:, 5:]
             spec = scipy.fft.rfft(metrics.learning_error_mm[idx], axis=-1)
-            energy = (spec.real**2 + spec.imag**2).sum(axis=1) @ self._band_mask  # (k, bands)
+            power = (spec.real**2 + spec.imag**2).sum(axis=1)  # (k, bins), both axes
+            csum = np.concatenate([np.zeros((k, 1)), np.cumsum(power, axis=1)], axis=1)
+            energy = csum[:, self._band_edges[1:]] - csum[:, self._band_edges[:-1]]  # (k, bands); no BLAS call
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
         obs[:, self._n_base :] = last_action
