@@ -30,10 +30,8 @@ __all__ = ["__version__", "ILCBatch", "run_ilc", "QFilter", "PIDGains", "Stage",
 
 def register_envs() -> None:
     """Register the environment ids with Gymnasium (safe to call more than once)."""
-    try:
-        from pdilc_gym.envs import register_envs as _register
-    except ImportError:  # pragma: no cover - envs not available
-        return
+    from pdilc_gym.envs import register_envs as _register
+
     _register()
 
 

@@ -33,6 +33,44 @@ _RMS_FLOOR_UM = 1e-12  # floor of RMS values inside logs [µm] (degenerate, moti
 _SEED_HIGH = 2**63 - 1
 
 
+class ActionNamesMixin:
+    """Gain <-> action mapping and component names, for any env holding ``config`` and ``_episodes``.
+
+    Shared by the single environments and the batched vector environments (one implementation).
+    """
+
+    config: EnvConfig
+    _episodes: "EpisodeBatch"
+
+    def gains_to_action(self, gains) -> np.ndarray:
+        """Gains (dict by name, or a sequence in action order) to the float32 action that applies them.
+
+        With ``action_set="gains+filter"`` the dict may also give ``q_cutoff_hz`` and ``lead``
+        (default: the configured ones). Gains outside their range raise ``ValueError`` naming
+        the gain and the range. For a vector env: one member's action.
+        """
+        return self._episodes.actions.gains_to_action(gains)
+
+    def action_to_gains(self, action) -> dict[str, float]:
+        """The gains (dict by name; with ``"gains+filter"`` also ``q_cutoff_hz`` and ``lead``) an action applies."""
+        return self._episodes.actions.action_to_gains(action)
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        """The law's gain names, in action order."""
+        return self.config.gain_names
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        """Names of the action components."""
+        return self.config.action_names
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """Names of the observation components (see the Observation Space table)."""
+        return self._episodes.features.names
+
+
 class EpisodeBatch:
     """B independent episodes on one batched ILC core.
 

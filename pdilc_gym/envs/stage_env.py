@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from pdilc_gym.envs.config import EnvConfig
-from pdilc_gym.envs.episodes import EpisodeBatch, info_for_member
+from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, info_for_member
 
 __all__ = ["PDILCStageEnv"]
 
@@ -16,7 +16,7 @@ __all__ = ["PDILCStageEnv"]
 RENDER_MODES = ("rgb_array",)
 
 
-class _PDILCEnvBase(gym.Env):
+class _PDILCEnvBase(ActionNamesMixin, gym.Env):
     """What the single environments share: configuration, spaces, mapping, rendering, names."""
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
@@ -39,35 +39,7 @@ class _PDILCEnvBase(gym.Env):
 
         return render_frame(*self._episodes.render_data(0))
 
-    # ------------------------------------------------------------------ mapping and names
-    def gains_to_action(self, gains) -> np.ndarray:
-        """Gains (dict by name, or a sequence in action order) to the float32 action that applies them.
-
-        With ``action_set="gains+filter"`` the dict may also give ``q_cutoff_hz`` and ``lead``
-        (default: the configured ones). Gains outside their range raise ``ValueError`` naming
-        the gain and the range.
-        """
-        return self._episodes.actions.gains_to_action(gains)
-
-    def action_to_gains(self, action) -> dict[str, float]:
-        """The gains (dict by name; with ``"gains+filter"`` also ``q_cutoff_hz`` and ``lead``) an action applies."""
-        return self._episodes.actions.action_to_gains(action)
-
-    @property
-    def gain_names(self) -> tuple[str, ...]:
-        """The law's gain names, in action order."""
-        return self.config.gain_names
-
-    @property
-    def action_names(self) -> tuple[str, ...]:
-        """Names of the action components."""
-        return self.config.action_names
-
-    @property
-    def observation_names(self) -> tuple[str, ...]:
-        """Names of the observation components (see the Observation Space table)."""
-        return self._episodes.features.names
-
+    # ------------------------------------------------------------------ curves
     @property
     def learning_curve_um(self) -> list[float]:
         """Contour RMS [µm] of trials 0..j of the current episode (a copy)."""

@@ -33,12 +33,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from pdilc_gym.envs.config import EnvConfig
-from pdilc_gym.envs.episodes import EpisodeBatch, add_vector_info
+from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, add_vector_info
 
 __all__ = ["PDILCStageVectorEnv", "PDILCGainTuningVectorEnv"]
 
 
-class _BatchedVectorEnv(VectorEnv):
+class _BatchedVectorEnv(ActionNamesMixin, VectorEnv):
     """The shared vector environment (multi-step or one-shot episodes)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -137,26 +137,6 @@ class _BatchedVectorEnv(VectorEnv):
         if self._one_shot:
             info.update(self._episodes.curve_info(idx))
         return obs, info
-
-    def gains_to_action(self, gains) -> np.ndarray:
-        """One member's gains (dict by name) to its float32 action (see the single env)."""
-        return self._episodes.actions.gains_to_action(gains)
-
-    def action_to_gains(self, action) -> dict[str, float]:
-        """The gains (dict by name) one member's action applies."""
-        return self._episodes.actions.action_to_gains(action)
-
-    @property
-    def gain_names(self) -> tuple[str, ...]:
-        return self.config.gain_names
-
-    @property
-    def action_names(self) -> tuple[str, ...]:
-        return self.config.action_names
-
-    @property
-    def observation_names(self) -> tuple[str, ...]:
-        return self._episodes.features.names
 
 
 class PDILCStageVectorEnv(_BatchedVectorEnv):
