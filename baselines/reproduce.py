@@ -38,6 +38,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, svds
 from tqdm import tqdm
 
 import pdilc_gym
+from pdilc_gym import paper
 from pdilc_gym._io import atomic_write
 from pdilc_gym.contours import make_contour
 from pdilc_gym.ilc import ILCBatch, LearningCurve, run_ilc
@@ -50,11 +51,11 @@ from pdilc_gym.stage import Stage
 __all__ = ["main", "PAPER_TABLE2", "PAPER_REDUCTION_PCT", "build_parser"]
 
 #: Table 2 of the paper, sigma_max(M).
-PAPER_TABLE2 = {"sector": {"pdilc": 0.9913, "ccilc": 0.9663}, "parabola": {"pdilc": 0.9896, "ccilc": 0.9622}}
+PAPER_TABLE2 = paper.TABLE2_SIGMA_MAX
 #: The paper's experimental contour-RMS reductions with PID & PDILC [%] (sections 4.3.1, 4.3.2).
-PAPER_REDUCTION_PCT = {"sector": 95.0, "parabola": 97.0}
+PAPER_REDUCTION_PCT = paper.REDUCTION_PCT
 #: The paper's open-loop bandwidths of the x and y plants [Hz] (section 4.1).
-PAPER_BANDWIDTH_HZ = (0.164, 0.162)
+PAPER_BANDWIDTH_HZ = paper.BANDWIDTH_HZ
 #: PAPER-NOTES D7: |1 - alpha G| exceeds 1 from roughly this band upwards [Hz].
 D7_ESTIMATE_HZ = (0.5, 0.7)
 

@@ -53,6 +53,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
+from pdilc_gym import paper
+
 __all__ = [
     "DEFAULT_TS_S",
     "DEFAULT_DURATION_S",
@@ -81,11 +83,11 @@ __all__ = [
 ]
 
 #: Default sample time (s), PAPER-NOTES D1.
-DEFAULT_TS_S = 0.005
+DEFAULT_TS_S = paper.TS_S
 #: Default nominal contour duration (s); with ``DEFAULT_TS_S`` this gives N = 2800 samples.
-DEFAULT_DURATION_S = 14.0
+DEFAULT_DURATION_S = paper.DURATION_S
 #: Stroke of each axis (mm).
-STROKE_MM = 50.0
+STROKE_MM = paper.STROKE_MM
 #: Default bound on the chord sag of the polylines of :class:`ParametricSegment` (mm), 1 nm.
 SAG_TOL_MM = 1e-6
 
@@ -1823,7 +1825,7 @@ class Contour:
 # --------------------------------------------------------------------------------------------
 # factories
 # --------------------------------------------------------------------------------------------
-def sector(radius_mm=20.0, theta0_deg=45.0, theta1_deg=135.0, duration_s=DEFAULT_DURATION_S,
+def sector(radius_mm=paper.SECTOR_RADIUS_MM, theta0_deg=paper.SECTOR_THETA0_DEG, theta1_deg=paper.SECTOR_THETA1_DEG, duration_s=DEFAULT_DURATION_S,
            ts_s=DEFAULT_TS_S, name="sector"):
     """The paper's sector contour (PAPER-NOTES D3).
 
@@ -1861,7 +1863,7 @@ def sector(radius_mm=20.0, theta0_deg=45.0, theta1_deg=135.0, duration_s=DEFAULT
     return Contour(name, segs, duration_s=duration_s, ts_s=ts_s)
 
 
-def parabola(a_per_mm=0.04, x0_mm=-20.0, x1_mm=20.0, duration_s=DEFAULT_DURATION_S, ts_s=DEFAULT_TS_S,
+def parabola(a_per_mm=paper.PARABOLA_A_PER_MM, x0_mm=paper.PARABOLA_X0_MM, x1_mm=paper.PARABOLA_X1_MM, duration_s=DEFAULT_DURATION_S, ts_s=DEFAULT_TS_S,
              name="parabola"):
     """The paper's parabola ``y = a x^2``, x from ``x0_mm`` to ``x1_mm`` in one rest-to-rest quintic (D3).
 

@@ -36,6 +36,8 @@ from typing import Mapping
 
 import numpy as np
 
+from pdilc_gym import paper
+
 __all__ = [
     "LAWS",
     "AXIS_GAINS",
@@ -61,18 +63,7 @@ CCILC_GAINS = AXIS_GAINS + ("kp_c", "kd_c")
 DEFAULT_DX_FLOOR_MM = 2e-3
 
 #: Table 1 of the paper. For ``tdilc`` the PDILC row's P, I, D on both axes.
-PAPER_GAINS: dict[str, dict[str, dict[str, float]]] = {
-    "sector": {
-        "pdilc": dict(kp_x=0.2, ki_x=0.1, kd_x=0.0, kp_y=0.2, ki_y=0.1, kd_y=0.0),
-        "tdilc": dict(kp_x=0.2, ki_x=0.1, kd_x=0.0, kp_y=0.2, ki_y=0.1, kd_y=0.0),
-        "ccilc": dict(kp_x=0.2, ki_x=0.1, kd_x=0.0, kp_y=0.2, ki_y=0.1, kd_y=0.0, kp_c=1.0, kd_c=0.5),
-    },
-    "parabola": {
-        "pdilc": dict(kp_x=0.3, ki_x=0.1, kd_x=0.0, kp_y=0.3, ki_y=0.1, kd_y=0.0),
-        "tdilc": dict(kp_x=0.3, ki_x=0.1, kd_x=0.0, kp_y=0.3, ki_y=0.1, kd_y=0.0),
-        "ccilc": dict(kp_x=0.3, ki_x=0.1, kd_x=0.0, kp_y=0.3, ki_y=0.1, kd_y=0.0, kp_c=1.0, kd_c=0.5),
-    },
-}
+PAPER_GAINS: dict[str, dict[str, dict[str, float]]] = paper.TABLE1_GAINS
 
 
 def gain_names(law: str) -> tuple[str, ...]:

@@ -40,6 +40,8 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from pdilc_gym import paper
+
 __all__ = ["Q_FILTER_KINDS", "DEFAULT_Q_CUTOFF_HZ", "QFilter", "QOperator", "PAPER_EQ17"]
 
 #: Valid values of ``QFilter.kind``.
@@ -54,7 +56,7 @@ Q_FILTER_KINDS = ("none", "paper-eq17", "paper-eq17-dc", "butter")
 DEFAULT_Q_CUTOFF_HZ = 0.5
 
 #: Eq. 17 as printed: numerator and denominator in descending powers of s.
-PAPER_EQ17 = ((0.7294, -167.0, -5.213e4, 0.0), (1.0, 1262.0, 7.961e5, 2.543e8))
+PAPER_EQ17 = paper.EQ17_Q_FILTER
 
 
 @dataclass(frozen=True)

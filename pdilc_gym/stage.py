@@ -43,6 +43,8 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.signal
 
+from pdilc_gym import paper
+
 __all__ = [
     "PAPER_PLANT_X",
     "PAPER_PLANT_Y",
@@ -56,9 +58,9 @@ __all__ = [
 ]
 
 #: Paper eq. 16, x axis: continuous transfer function (numerator, denominator), V -> mm.
-PAPER_PLANT_X = ((-0.1402, 5.291), (1.0, 5.795, 5.564))
+PAPER_PLANT_X = paper.PLANT_X
 #: Paper eq. 16, y axis: continuous transfer function (numerator, denominator), V -> mm.
-PAPER_PLANT_Y = ((-0.0631, 2.132), (1.0, 2.76, 2.127))
+PAPER_PLANT_Y = paper.PLANT_Y
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,7 @@ class PIDGains:
 
 
 #: The paper's PID gains, the same on both axes (section 4.2): kp = 3, ki = 0.8, kd = 0.05.
-PAPER_PID = PIDGains(3.0, 0.8, 0.05)
+PAPER_PID = PIDGains(*paper.PID_GAINS)
 
 
 def _as_plant(plant: Any, ts_s: float, axis: str) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -165,7 +167,7 @@ class StageConfig:
         ``d ~ U(-plant_perturbation, plant_perturbation)``; 0 is the nominal plant. Must be < 1.
     """
 
-    ts_s: float = 0.005
+    ts_s: float = paper.TS_S
     plant_x: Any = PAPER_PLANT_X
     plant_y: Any = PAPER_PLANT_Y
     pid_x: PIDGains = PAPER_PID
