@@ -22,21 +22,33 @@ import numpy as np
 
 from pdilc_gym import _kernels
 from pdilc_gym.contours import Contour, make_contour
-from pdilc_gym.laws import LearningLaw, gain_names, gains_to_array, paper_gains
+from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
+from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 
-__all__ = ["ILCBatch", "TrialMetrics", "LearningCurve", "run_ilc", "resolve_gains", "MAX_FEEDFORWARD_V",
-           "USE_KERNELS"]
+#: Contours with a Table 1 row (``gains="paper"`` on any other contour uses the sector's).
+PAPER_CONTOURS = tuple(PAPER_GAINS)
 
-#: Use the compiled kernels (:mod:`pdilc_gym._kernels`) where supported. Read at call time, so it
-#: may be switched off at run time (``pdilc_gym.ilc.USE_KERNELS = False``); the environment
-#: variable ``PDILC_GYM_NO_KERNELS=1`` sets it to False at import. The numpy path is the reference.
+__all__ = ["ILCBatch", "TrialMetrics", "LearningCurve", "run_ilc", "resolve_gains", "MAX_FEEDFORWARD_V",
+           "USE_KERNELS", "BACKENDS", "MIN_TRIAL0_CONTOUR_RMS_UM", "MIN_TRAVEL_FRACTION"]
+
+#: Valid ``backend`` arguments of :class:`ILCBatch`.
+BACKENDS = ("auto", "numpy", "numba")
+
+#: Whether ``backend="auto"`` may choose the compiled kernels (:mod:`pdilc_gym._kernels`). The
+#: environment variable ``PDILC_GYM_NO_KERNELS=1`` sets it to False at import; it is read when an
+#: :class:`ILCBatch` is built or given new contours (``set_contours``), never per trial.
 USE_KERNELS = os.environ.get("PDILC_GYM_NO_KERNELS", "").strip().lower() in ("", "0", "false", "no")
 
-#: Feedforward magnitude [V] above which a member is declared numerically diverged (the paper's
-#: stage runs on a few volts; 1e6 V is far beyond anything physical but finite).
-MAX_FEEDFORWARD_V = 1e6
+#: Trial 0 (PID only) with a contour RMS below this [µm] is refused: every later trial would read as
+#: divergence against it (a contour along one axis, or a reference the PID alone tracks exactly).
+MIN_TRIAL0_CONTOUR_RMS_UM = 1e-3
+
+#: Trial 0 in which the stage travels less than this fraction of the reference's extent is refused:
+#: the stage cannot move (e.g. a tiny ``saturation_v``), so its contour error (a stage resting on the
+#: start point is on the curve) says nothing while the axis errors are the whole reference.
+MIN_TRAVEL_FRACTION = 0.01
 
 
 @dataclass
@@ -46,7 +58,7 @@ class TrialMetrics:
     Attributes
     ----------
     trial : int
-        Trial index (0 = the PID-only pass).
+        Trial index (0 = the PID-only pass; the batch's count of steps since the last full reset).
     position_mm : ndarray (B, 2, N)
         True positions [mm].
     measured_mm : ndarray (B, 2, N)
@@ -60,8 +72,9 @@ class TrialMetrics:
     feedforward_v : ndarray (B, 2, N)
         Feedforward used in this trial [V].
     finite : ndarray (B,) bool
-        False where the update produced non-finite or absurd (> 1e6 V) feedforward; such a
-        member was simulated with its last finite feedforward and must be treated as diverged.
+        False where the update produced non-finite or absurd (>= :data:`MAX_FEEDFORWARD_V`)
+        feedforward; such a member was simulated with its last finite feedforward and must be
+        treated as diverged.
     """
 
     trial: int
@@ -97,7 +110,9 @@ class ILCBatch:
     stage : Stage
         The simulated stage (shared physics core).
     law : LearningLaw or str
-        The learning law.
+        The learning law: a registered name (:func:`pdilc_gym.laws.law_names`) or any object
+        with the law protocol (``name``, ``gain_names``, ``errors``, ``increment``; see
+        :mod:`pdilc_gym.laws.base`), e.g. :class:`pdilc_gym.normopt.NormOptimalLaw`.
     contours : Contour, str or sequence of them
         One reference for all members, or one per member (all with the same N).
     batch_size : int
@@ -105,41 +120,63 @@ class ILCBatch:
     q_filter : QFilter
         Q-filter (kind, order, default cutoff); per-member cutoffs may be passed to :meth:`step`.
     lead : int
-        Default lead lambda [samples] (per-member leads may be passed to :meth:`step`).
+        Default lead lambda [samples], 0 to N - 1 (per-member leads may be passed to :meth:`step`).
+    backend : {"auto", "numpy", "numba"}
+        Implementation of the trial, chosen once here and again by :meth:`set_contours`:
+        ``"numpy"`` is the reference; ``"numba"`` the compiled kernels (:mod:`pdilc_gym._kernels`),
+        available when the law has a ``kernel_code`` and every contour is made of lines, arcs and
+        parabolas (:meth:`Contour.kernel_geometry` is not None), else ``ValueError``; ``"auto"``
+        takes ``"numba"`` where available and :data:`USE_KERNELS` is true (the environment
+        variable ``PDILC_GYM_NO_KERNELS=1`` makes it false), else ``"numpy"``. See :attr:`backend`.
 
     Notes
     -----
-    Two implementations of a trial, chosen per call: compiled numba kernels
-    (:mod:`pdilc_gym._kernels`) when the law is a built-in :class:`LearningLaw`, every contour
-    in the batch is made of lines, arcs and parabolas (:meth:`Contour.kernel_geometry` is not
-    None) and :data:`USE_KERNELS` is true, else the numpy path (the reference; parametric and
-    spline contours and duck-typed laws such as the norm-optimal one always take it). The kernels do
-    the learning update, Q-filter and finite check, the linear trial simulation (a nonlinear stage
-    keeps :meth:`Stage.simulate`) and the contour, learning and axis errors; they agree with the
-    numpy path to rounding (about 1e-9 relative over a run), not bit for bit.
+    On the numba backend and a linear stage each step is one fused compiled pass per member
+    (learning update, Q-filter, finite check, trial, contour, learning and axis errors); a
+    nonlinear stage keeps :meth:`Stage.simulate` between the compiled update and error kernels,
+    and the numpy backend runs the law's ``increment``, :meth:`QOperator.apply` and
+    :meth:`Stage.simulate`, so that path bypasses nothing. The two agree to rounding (about 1e-9
+    relative over a run; ``tests/test_kernels.py``), not bit for bit.
+
+    ``step(..., members=idx)`` and ``reset(members=idx)`` simulate only those members; the others
+    keep their feedforward, metrics and noise generators untouched (bit for bit).
+
+    Trial 0 is checked (:meth:`reset`): a stage that barely moves (:data:`MIN_TRAVEL_FRACTION`) or
+    a trial-0 contour RMS below :data:`MIN_TRIAL0_CONTOUR_RMS_UM` raises ``ValueError``.
     """
 
     def __init__(self, stage: Stage, law: LearningLaw | str = "pdilc", contours: Contour | str | Sequence = "sector",
-                 batch_size: int = 1, q_filter: QFilter | None = None, lead: int = 1) -> None:
+                 batch_size: int = 1, q_filter: QFilter | None = None, lead: int = 1, backend: str = "auto") -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {backend!r}")
         self.stage = stage
-        self.law = LearningLaw(law) if isinstance(law, str) else law
+        self.law = _as_law(law)
         if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         self.batch_size = int(batch_size)
         self.q_filter = q_filter if q_filter is not None else QFilter()
         self.q_filter.validate(stage.ts_s)
-        _check_lead(lead)
+        if not (isinstance(lead, (int, np.integer)) and not isinstance(lead, bool) and lead >= 0):
+            raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")
         self.lead = int(lead)
+        self._backend_request = backend
+        self._all = np.arange(self.batch_size, dtype=np.int64)
         self.set_contours(contours)
         self.plants: tuple[PlantDraw, ...] = (stage.nominal,) * self.batch_size
         self.trial = -1
         self.last: TrialMetrics | None = None
         self._u = np.zeros((self.batch_size, 2, self.n_samples))
         self._ref_resp: np.ndarray | None = None
+        self._loop: tuple | None = None
 
     # ------------------------------------------------------------------ configuration
+    @property
+    def backend(self) -> str:
+        """The implementation in use: ``"numpy"`` or ``"numba"``."""
+        return self._backend
+
     def set_contours(self, contours) -> None:
-        """Set the reference(s); takes effect at the next :meth:`reset`."""
+        """Set the reference(s) and choose the backend again; takes effect at the next :meth:`reset`."""
         if isinstance(contours, (Contour, str)):
             contours = [contours] * self.batch_size
         built: dict[str, Contour] = {}  # one object per name: members sharing a contour form one group
@@ -154,18 +191,26 @@ class ILCBatch:
         contours = [resolve(c) for c in contours]
         if len(contours) != self.batch_size:
             raise ValueError(f"got {len(contours)} contours for a batch of {self.batch_size}")
-        for c in contours:
+        groups = _groups(contours)
+        for c, _ in groups:
+            if not isinstance(c, Contour):
+                raise TypeError(f"contours must be Contour objects or names, got {type(c).__name__}")
             if not np.isclose(c.ts_s, self.stage.ts_s):
                 raise ValueError(f"contour {c.name!r} is sampled at {c.ts_s} s, the stage at {self.stage.ts_s} s")
-            if self.law.name == "pdilc" and not c.is_function_of_x:
-                c.y_ref_of_x_mm(c.x_mm)  # raises the contour's own clear error
-        n = {c.n_samples for c in contours}
+            _check_contour(self.law, c)
+        n = {c.n_samples for c, _ in groups}
         if len(n) != 1:
             raise ValueError(f"all contours in a batch need the same number of samples, got {sorted(n)}")
+        n_samples = n.pop()
+        _check_lead_range(np.asarray(self.lead), n_samples)
+        self._backend, self._kernel_law, self._kernel_geo = _choose_backend(self._backend_request, self.law, groups)
         self.contours = tuple(contours)
-        self.n_samples = n.pop()
+        self.n_samples = n_samples
         self._reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
-        self._groups = _groups(self.contours)
+        self._groups = groups
+        self._kernel_q: dict = {}
+        self._ref_resp = None
+        self._loop = None
 
     @property
     def reference_mm(self) -> np.ndarray:
@@ -191,31 +236,66 @@ class ILCBatch:
               members: Sequence[int] | None = None) -> TrialMetrics:
         """Start over with zero feedforward and run trial 0 (PID only).
 
-        ``members`` restarts only those members (the others keep their state; used by the vector
-        environment's autoreset). Returns the metrics of the whole batch's latest trial.
-        ``rng`` is one noise Generator for the batch or a sequence of B (one per member, see
-        :meth:`Stage.simulate`); with ``members`` the whole batch is simulated, so the other
-        members' generators are drawn from too (pass throwaway generators for them).
+        Parameters
+        ----------
+        plants : sequence of B PlantDraw, optional
+            The members' plants (default: keep the current ones; nominal at first). With
+            ``members``, only those members' entries are used.
+        rng : numpy.random.Generator or sequence of B Generators, optional
+            Noise source (see :meth:`step`); with ``members`` only those members draw.
+        members : sequence of int, optional
+            Restart only these members (the others keep their state bit for bit; used by the
+            vector environment's autoreset). Ignored before the first full reset.
+
+        Returns
+        -------
+        TrialMetrics
+            The whole batch's latest trial (fresh rows for the reset members).
+
+        Raises
+        ------
+        ValueError
+            When trial 0 is degenerate (see the class notes); the batch's state is then unchanged.
         """
+        full = members is None or self.last is None
+        idx = self._all if full else _member_index(members, self.batch_size)
+        new_plants = self.plants
         if plants is not None:
             if len(plants) != self.batch_size:
                 raise ValueError(f"got {len(plants)} plants for a batch of {self.batch_size}")
-            self.plants = tuple(plants)
-        self._ref_resp = self.stage.reference_response(self._reference, self.plants) if self.stage.config.is_linear else None
-        if members is None or self.last is None:
-            self._u = np.zeros((self.batch_size, 2, self.n_samples))
+            new_plants = tuple(plants) if full else tuple(plants[i] if i in set(idx.tolist()) else p
+                                                          for i, p in enumerate(self.plants))
+        ref_resp = self._ref_resp
+        if self.stage.config.is_linear:
+            if full or ref_resp is None:
+                ref_resp = self.stage.reference_response(self._reference, new_plants)
+            else:
+                ref_resp = ref_resp.copy()
+                ref_resp[idx] = self.stage.reference_response(self._reference[idx], [new_plants[i] for i in idx])
+        if full:
+            u = np.zeros((self.batch_size, 2, self.n_samples))
+            finite = np.ones(self.batch_size, dtype=bool)
+        else:
+            u = self._u.copy()
+            u[idx] = 0.0
+            finite = self.last.finite.copy()
+            finite[idx] = True
+        old = (self.plants, self._ref_resp, self._loop)
+        self.plants, self._ref_resp = new_plants, ref_resp
+        try:
+            m = self._simulate(u, finite, idx, full, rng, trial=0 if full else self.trial)
+            self._check_trial0(m, idx)
+        except Exception:
+            self.plants, self._ref_resp, self._loop = old
+            raise
+        self._u = u
+        if full:
             self.trial = 0
-            self.last = self._run(self._u, np.ones(self.batch_size, dtype=bool), rng, trial=0)
-            return self.last
-        idx = np.asarray(members, dtype=int)
-        self._u[idx] = 0.0
-        fresh = self._run(self._u, np.ones(self.batch_size, dtype=bool), rng, trial=0)
-        merged = _merge(self.last, fresh, idx)
-        self.last = merged
-        return merged
+        self.last = m
+        return m
 
     def run_feedforward(self, feedforward_v: np.ndarray, rng: np.random.Generator | None = None) -> TrialMetrics:
-        """Run a trial with a given feedforward (B, 2, N) [V]; the next :meth:`step` learns from it.
+        """Run a trial of every member with a given feedforward (B, 2, N) [V]; the next :meth:`step` learns from it.
 
         Use it to start a run from a previous run's feedforward, or to probe the trial map.
         """
@@ -224,65 +304,67 @@ class ILCBatch:
         u = np.array(feedforward_v, dtype=float)
         if u.shape != self._u.shape:
             raise ValueError(f"feedforward_v must have shape {self._u.shape}, got {u.shape}")
+        self.last = self._simulate(u, np.ones(self.batch_size, dtype=bool), self._all, True, rng, trial=self.trial)
         self._u = u
-        self.last = self._run(u, np.ones(self.batch_size, dtype=bool), rng, trial=self.trial)
         return self.last
 
     def step(self, gains: np.ndarray | Mapping[str, float],
              rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
-             q_cutoff_hz: np.ndarray | None = None, lead: np.ndarray | None = None) -> TrialMetrics:
+             q_cutoff_hz: np.ndarray | None = None, lead: np.ndarray | None = None,
+             members: Sequence[int] | None = None) -> TrialMetrics:
         """Learning update from the last trial with ``gains``, then the next trial.
 
         Parameters
         ----------
-        gains : ndarray (B, n_gains) or dict
-            Per-member gains in the law's :attr:`~LearningLaw.gain_names` order (a dict applies
-            to all members).
+        gains : ndarray (B, n_gains) or (n_gains,) or dict
+            Per-member gains in the law's ``gain_names`` order (a 1-D array or a dict applies to
+            all members).
         rng : numpy.random.Generator or sequence of B Generators, optional
             Noise source for the trial (needed with measurement noise): one for the batch, or
             one per member (member i draws its own noise, as a batch of 1 would).
         q_cutoff_hz : ndarray (B,), optional
             Per-member Butterworth cutoff [Hz] (``q_filter.kind == "butter"``).
-        lead : ndarray (B,) of int, optional
-            Per-member lead [samples].
+        lead : int or ndarray (B,) of int, optional
+            Per-member lead [samples], 0 to N - 1 (default: the batch's ``lead``).
+        members : sequence of int, optional
+            Step only these members (default: all). The rows of ``gains``, ``q_cutoff_hz``,
+            ``lead`` and ``rng`` of the other members are ignored, and those members are not
+            simulated: their feedforward and metrics stay as they were, bit for bit.
+
+        Returns
+        -------
+        TrialMetrics
+            The whole batch's latest trial (fresh rows for the stepped members).
         """
         if self.last is None:
             raise RuntimeError("call reset() before step()")
-        if self._use_kernels():
-            return self._step_kernels(gains, rng, q_cutoff_hz, lead)
+        full = members is None
+        idx = self._all if full else _member_index(members, self.batch_size)
         g = self._gains(gains)
-        lead_arr = self.lead if lead is None else np.asarray(lead, dtype=int).reshape(self.batch_size)
-        if lead is not None:
-            for value in np.unique(lead_arr):
-                _check_lead(int(value))
-        last = self.last
-        du = np.empty_like(self._u)
-        for contour, members in self._groups:
-            sel = members if len(members) < self.batch_size else slice(None)
-            du[sel] = self.law.increment(
-                g[sel], last.learning_error_mm[sel], last.measured_mm[sel], contour,
-                lead_arr if np.ndim(lead_arr) == 0 else lead_arr[sel], self.stage.ts_s,
-            )
-        raw = self._u + du
-        new_u = np.empty_like(raw)
-        if q_cutoff_hz is None or self.q_filter.kind != "butter":
-            new_u[:] = self.q_operator().apply(raw)
+        lead_arr = self._leads(lead)
+        cut_groups = self._cut_groups(q_cutoff_hz, idx, full)
+        new_u = np.empty_like(self._u) if full else self._u.copy()
+        finite = np.empty(self.batch_size, dtype=bool) if full else self.last.finite.copy()
+        trial = self.trial + 1
+        if self._backend == "numba":
+            m = self._step_numba(g, lead_arr, cut_groups, idx, full, new_u, finite, rng, trial)
         else:
-            cut = np.asarray(q_cutoff_hz, dtype=float).reshape(self.batch_size)
-            for value in np.unique(cut):
-                sel = np.flatnonzero(cut == value)
-                new_u[sel] = self.q_operator(float(value)).apply(raw[sel])
-        finite = np.all(np.isfinite(new_u), axis=(1, 2)) & (np.max(np.abs(np.nan_to_num(new_u)), axis=(1, 2)) < MAX_FEEDFORWARD_V)
-        new_u[~finite] = self._u[~finite]
+            self._update_numpy(g, lead, lead_arr, cut_groups, idx, full, new_u, finite)
+            m = self._simulate(new_u, finite, idx, full, rng, trial)
         self._u = new_u
-        self.trial += 1
-        self.last = self._run(new_u, finite, rng, trial=self.trial)
-        return self.last
+        self.trial = trial
+        self.last = m
+        return m
 
+    # ------------------------------------------------------------------ argument checks
     def _gains(self, gains) -> np.ndarray:
-        names = self.law.gain_names
+        names = tuple(self.law.gain_names)
         if isinstance(gains, Mapping):
-            return np.broadcast_to(gains_to_array(gains, self.law.name), (self.batch_size, len(names)))
+            unknown, missing = set(gains) - set(names), set(names) - set(gains)
+            if unknown or missing:
+                raise ValueError(f"gains for {self.law.name} must name exactly {', '.join(names)}; "
+                                 f"unknown: {sorted(unknown)}, missing: {sorted(missing)}")
+            gains = [float(gains[n]) for n in names]
         g = np.asarray(gains, dtype=float)
         if g.ndim == 1:
             g = np.broadcast_to(g, (self.batch_size, g.size))
@@ -292,53 +374,142 @@ class ILCBatch:
             raise ValueError("gains must be finite")
         return g
 
-    def _use_kernels(self) -> bool:
-        """True when the compiled path applies: kernels on, a built-in law, analytic contours only."""
-        return (USE_KERNELS and type(self.law) is LearningLaw and _law_code(self.law) is not None
-                and all(c.kernel_geometry() is not None for c, _ in self._groups))
-
-    def _step_kernels(self, gains, rng, q_cutoff_hz, lead) -> TrialMetrics:
-        """:meth:`step` with the compiled update kernel (same semantics)."""
-        g = np.ascontiguousarray(self._gains(gains), dtype=float)
-        B = self.batch_size
+    def _leads(self, lead) -> np.ndarray:
         if lead is None:
-            lead_arr = np.full(B, self.lead, dtype=np.int64)
-        else:
-            lead_arr = np.asarray(lead, dtype=int).reshape(B)
-            for value in np.unique(lead_arr):
-                _check_lead(int(value))
-            lead_arr = lead_arr.astype(np.int64)
-        last = self.last
-        u = np.ascontiguousarray(self._u)
-        new_u = np.empty_like(u)
-        finite = np.empty(B, dtype=np.bool_)
-        if q_cutoff_hz is None or self.q_filter.kind != "butter":
-            cut_groups = [(None, np.arange(B))]
-        else:
-            cut = np.asarray(q_cutoff_hz, dtype=float).reshape(B)
-            cut_groups = [(float(v), np.flatnonzero(cut == v)) for v in np.unique(cut)]
-        law = _law_code(self.law)
-        meas = np.ascontiguousarray(last.measured_mm, dtype=float)
-        learn = np.ascontiguousarray(last.learning_error_mm, dtype=float)
-        for contour, members in self._groups:
-            geo = contour.kernel_geometry()
-            for value, sel in cut_groups:
-                idx = np.intersect1d(members, sel).astype(np.int64)
-                if idx.size == 0:
-                    continue
-                qmode, qb, qa, qut, qv = self.q_operator(value).kernel_args()
-                _kernels.update(idx, law, g, lead_arr, float(self.stage.ts_s), float(self.law.dx_floor_mm), u,
-                                meas, learn, geo[4], geo[5], geo[6], qmode, qb, qa, qut, qv, new_u, finite)
-        self._u = new_u
-        self.trial += 1
-        self.last = self._run(new_u, finite, rng, trial=self.trial)
-        return self.last
+            return np.full(self.batch_size, self.lead, dtype=np.int64)
+        arr = np.asarray(lead)
+        if arr.dtype.kind not in "iu":
+            raise ValueError(f"lead must be integers (samples), got dtype {arr.dtype}")
+        arr = np.broadcast_to(arr, (self.batch_size,)).astype(np.int64)
+        _check_lead_range(arr, self.n_samples)
+        return arr
 
-    def _ff_coefficients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per-member closed-loop feedforward filters, zero-padded (B, 2, m), and start points (B, 2)."""
-        key = (tuple(id(p) for p in self.plants), id(self._reference))
-        cached = getattr(self, "_kernel_ff", None)
-        if cached is None or cached[0] != key:
+    def _cut_groups(self, q_cutoff_hz, idx: np.ndarray, full: bool) -> list[tuple[float | None, np.ndarray]]:
+        """Members ``idx`` grouped by Q cutoff: [(cutoff or None for the default, members)]."""
+        if q_cutoff_hz is None or self.q_filter.kind != "butter":
+            return [(None, idx)]
+        cut = np.broadcast_to(np.asarray(q_cutoff_hz, dtype=float), (self.batch_size,))
+        cut = cut if full else cut[idx]
+        values = np.unique(cut)
+        if values.size == 1:
+            return [(float(values[0]), idx)]
+        return [(float(v), idx[cut == v]) for v in values]
+
+    # ------------------------------------------------------------------ numpy backend
+    def _update_numpy(self, g, lead, lead_arr, cut_groups, idx, full, new_u, finite) -> None:
+        """Law increment, Q-filter and finite check of members ``idx`` into ``new_u``, ``finite``."""
+        last = self.last
+        raw = np.empty_like(self._u)
+        ts = self.stage.ts_s
+        for contour, grp in self._groups:
+            sel = grp if full else np.intersect1d(grp, idx)
+            if sel.size == 0:
+                continue
+            rows = slice(None) if sel.size == self.batch_size else sel
+            lead_sel = self.lead if lead is None else lead_arr[rows]
+            raw[rows] = self._u[rows] + self.law.increment(g[rows], last.learning_error_mm[rows],
+                                                           last.measured_mm[rows], contour, lead_sel, ts)
+        for cut, sel in cut_groups:
+            rows = slice(None) if sel.size == self.batch_size else sel
+            out = self.q_operator(cut).apply(raw[rows])
+            ok = np.all(np.isfinite(out), axis=(1, 2)) & (np.max(np.abs(np.nan_to_num(out)), axis=(1, 2))
+                                                         < MAX_FEEDFORWARD_V)
+            out[~ok] = self._u[rows][~ok]
+            new_u[rows] = out
+            finite[rows] = ok
+
+    def _buffers(self, full: bool) -> _kernels.TrialBuffers:
+        """Output arrays of a trial: fresh (all members run) or copies of the last trial's."""
+        linear = self.stage.config.is_linear
+        if full or self.last is None:
+            b, n = self.batch_size, self.n_samples
+            pos = np.empty((b, 2, n))
+            meas = pos if linear else np.empty((b, 2, n))
+            return _kernels.TrialBuffers(pos, meas, np.empty((b, n)), np.empty((b, 2, n)), np.empty((b, 2, n)))
+        last = self.last
+        pos = last.position_mm.copy()
+        meas = pos if linear else last.measured_mm.copy()
+        return _kernels.TrialBuffers(pos, meas, last.contour_error_mm.copy(), last.learning_error_mm.copy(),
+                                     last.axis_error_mm.copy())
+
+    def _simulate(self, u, finite, idx, full, rng, trial) -> TrialMetrics:
+        """Trial of members ``idx`` with feedforward ``u`` (B, 2, N); the other rows come from the last trial."""
+        out = self._buffers(full)
+        rows = slice(None) if full else idx
+        if self._backend == "numba" and self.stage.config.is_linear:
+            _kernels.trial(idx, self._closed_loop(), np.ascontiguousarray(u), out.position_mm)
+        else:
+            res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full), rng=_rngs(rng, idx, full, self.batch_size),
+                                      reference_response_mm=None if self._ref_resp is None else self._ref_resp[rows])
+            out.position_mm[rows] = res.position_mm
+            if out.measured_mm is not out.position_mm:
+                out.measured_mm[rows] = res.measured_mm
+        self._errors(out, idx, full)
+        return self._metrics(trial, out, u, finite)
+
+    def _errors(self, out: _kernels.TrialBuffers, idx, full) -> None:
+        """Contour, learning and axis errors of members ``idx`` from ``out``'s positions."""
+        for k, (contour, grp) in enumerate(self._groups):
+            sel = grp if full else np.intersect1d(grp, idx)
+            if sel.size == 0:
+                continue
+            if self._backend == "numba":
+                _kernels.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
+                continue
+            rows = slice(None) if sel.size == self.batch_size else sel
+            pos, meas = out.position_mm[rows], out.measured_mm[rows]
+            out.contour_error_mm[rows] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
+            out.learning_error_mm[rows] = self.law.errors(contour, meas)
+            out.axis_error_mm[rows] = self._reference[rows] - pos
+
+    def _metrics(self, trial, out: _kernels.TrialBuffers, u, finite) -> TrialMetrics:
+        return TrialMetrics(trial=trial, position_mm=out.position_mm, measured_mm=out.measured_mm,
+                            contour_error_mm=out.contour_error_mm, axis_error_mm=out.axis_error_mm,
+                            learning_error_mm=out.learning_error_mm, feedforward_v=u.copy(), finite=finite.copy())
+
+    def _plants(self, idx, full):
+        return self.plants if full else [self.plants[i] for i in idx]
+
+    # ------------------------------------------------------------------ numba backend
+    def _step_numba(self, g, lead_arr, cut_groups, idx, full, new_u, finite, rng, trial) -> TrialMetrics:
+        """:meth:`step` on the compiled kernels (same semantics as the numpy backend)."""
+        last = self.last
+        state = _kernels.LearningState(np.ascontiguousarray(g), lead_arr, self._u, last.measured_mm,
+                                       last.learning_error_mm, float(self.stage.ts_s))
+        linear = self.stage.config.is_linear
+        out = self._buffers(full) if linear else None
+        loop = self._closed_loop() if linear else None
+        one_group = len(self._groups) == 1
+        for k, (contour, grp) in enumerate(self._groups):
+            geo = self._kernel_geo[k]
+            for cut, sel in cut_groups:
+                rows = sel if one_group else np.intersect1d(grp, sel).astype(np.int64)
+                if rows.size == 0:
+                    continue
+                q = self._q_args(cut)
+                if linear:
+                    _kernels.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
+                                         finite, out)
+                else:
+                    _kernels.update(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u, finite)
+        if linear:
+            return self._metrics(trial, out, new_u, finite)
+        return self._simulate(new_u, finite, idx, full, rng, trial)
+
+    def _q_args(self, cutoff_hz) -> _kernels.KernelQ:
+        q = self._kernel_q.get(cutoff_hz)
+        if q is None:
+            q = self._kernel_q[cutoff_hz] = _kernels.KernelQ(*self.q_operator(cutoff_hz).kernel_args())
+        return q
+
+    def _closed_loop(self) -> _kernels.ClosedLoop:
+        """Per-member closed-loop filters, zero-padded (B, 2, m), with the reference response and start points."""
+        cached = self._loop
+        if cached is not None and cached[1] is self._ref_resp:
+            return cached[2]
+        if cached is not None and all(a is b for a, b in zip(cached[0], self.plants)):
+            ffb, cla = cached[2].ff_b, cached[2].cl_a
+        else:
             m = max(max(ax.ff_b.size, ax.cl_a.size) for p in self.plants for ax in p.axes)
             ffb = np.zeros((self.batch_size, 2, m))
             cla = np.zeros((self.batch_size, 2, m))
@@ -347,62 +518,105 @@ class ILCBatch:
                     a0 = p.axes[a].cl_a[0]
                     ffb[i, a, : p.axes[a].ff_b.size] = p.axes[a].ff_b / a0
                     cla[i, a, : p.axes[a].cl_a.size] = p.axes[a].cl_a / a0
-            cached = (key, ffb, cla, np.ascontiguousarray(self._reference[:, :, 0]), self.plants, self._reference)
-            self._kernel_ff = cached
-        return cached[1], cached[2], cached[3]
+        loop = _kernels.ClosedLoop(ffb, cla, np.ascontiguousarray(self._ref_resp, dtype=float),
+                                   np.ascontiguousarray(self._reference[:, :, 0]))
+        self._loop = (self.plants, self._ref_resp, loop)
+        return loop
 
-    def _run(self, u: np.ndarray, finite: np.ndarray, rng, trial: int) -> TrialMetrics:
-        if self._use_kernels():
-            return self._run_kernels(u, finite, rng, trial)
-        res = self.stage.simulate(self._reference, u, self.plants, rng=rng, reference_response_mm=self._ref_resp)
-        pos, meas = res.position_mm, res.measured_mm
-        ce = np.empty((self.batch_size, self.n_samples))
-        learn = np.empty_like(meas)
-        for contour, members in self._groups:
-            sel = members if len(members) < self.batch_size else slice(None)
-            ce[sel] = contour.contour_error_mm(pos[sel, 0], pos[sel, 1])
-            learn[sel] = self.law.errors(contour, meas[sel])
-        return TrialMetrics(
-            trial=trial, position_mm=pos, measured_mm=meas, contour_error_mm=ce,
-            axis_error_mm=self._reference - pos, learning_error_mm=learn,
-            feedforward_v=u.copy(), finite=finite.copy(),
-        )
-
-    def _run_kernels(self, u: np.ndarray, finite: np.ndarray, rng, trial: int) -> TrialMetrics:
-        """:meth:`_run` with the compiled trial (linear stage) and metrics kernels."""
-        B, n = self.batch_size, self.n_samples
-        u = np.ascontiguousarray(u, dtype=float)
-        if self.stage.config.is_linear:
-            ffb, cla, ref0 = self._ff_coefficients()
-            pos = np.empty((B, 2, n))
-            _kernels.trial(u, np.ascontiguousarray(self._ref_resp, dtype=float), ref0, ffb, cla, pos)
-            meas = pos
-        else:
-            res = self.stage.simulate(self._reference, u, self.plants, rng=rng, reference_response_mm=self._ref_resp)
-            pos = np.ascontiguousarray(res.position_mm, dtype=float)
-            meas = np.ascontiguousarray(res.measured_mm, dtype=float)
-        ce = np.empty((B, n))
-        learn = np.empty((B, 2, n))
-        axerr = np.empty((B, 2, n))
-        pdilc = self.law.name == "pdilc"
-        for contour, members in self._groups:
-            types, params, s0, s1, _, _, _, ref = contour.kernel_geometry()
-            _kernels.metrics(np.asarray(members, dtype=np.int64), pdilc, types, params, s0, s1, ref, pos, meas, ce,
-                             learn, axerr)
-        return TrialMetrics(trial=trial, position_mm=pos, measured_mm=meas, contour_error_mm=ce,
-                            axis_error_mm=axerr, learning_error_mm=learn, feedforward_v=u.copy(),
-                            finite=finite.copy())
+    # ------------------------------------------------------------------ trial-0 checks
+    def _check_trial0(self, m: TrialMetrics, idx: np.ndarray) -> None:
+        """Refuse a degenerate trial 0 (issue 11): a stage that cannot move, or a contour RMS of nothing."""
+        rows = idx
+        travel = np.linalg.norm(np.ptp(m.position_mm[rows], axis=-1), axis=-1)
+        extent = np.linalg.norm(np.ptp(self._reference[rows], axis=-1), axis=-1)
+        stuck = travel < MIN_TRAVEL_FRACTION * extent
+        if np.any(stuck):
+            i = int(rows[np.flatnonzero(stuck)[0]])
+            k = int(np.flatnonzero(rows == i)[0])
+            raise ValueError(
+                f"trial 0 of member {i}: the stage moved {travel[k]:.3g} mm of the reference's {extent[k]:.3g} mm "
+                f"(axis RMS errors {m.axis_rms_um[i, 0]:.4g} and {m.axis_rms_um[i, 1]:.4g} µm, contour RMS only "
+                f"{m.contour_rms_um[i]:.3g} µm: a stage resting on the start point is on the curve). The stage "
+                f"cannot follow the reference (saturation_v={self.stage.config.saturation_v!r}); raise "
+                "saturation_v or check the plants and PID gains.")
+        rms0 = m.contour_rms_um[rows]
+        flat = ~(rms0 >= MIN_TRIAL0_CONTOUR_RMS_UM)
+        if np.any(flat):
+            i = int(rows[np.flatnonzero(flat)[0]])
+            c = self.contours[i]
+            raise ValueError(
+                f"trial 0 of member {i} on contour {c.name!r}: the contour RMS is {m.contour_rms_um[i]:.3g} µm "
+                f"(below {MIN_TRIAL0_CONTOUR_RMS_UM} µm) while the axis RMS errors are {m.axis_rms_um[i, 0]:.4g} "
+                f"and {m.axis_rms_um[i, 1]:.4g} µm: the contour runs along one axis (or the PID alone tracks it "
+                "exactly), so every later trial would read as divergence against trial 0. Use a contour that "
+                "moves both axes (e.g. a line at an angle other than 0 or 90 degrees).")
 
 
-def _law_code(law: LearningLaw) -> int | None:
-    """The update kernel's code for a built-in law (None if the kernels do not implement it)."""
-    key = law.name if law.name != "ccilc" else ("ccilc", getattr(law, "coupling", None))
-    return _kernels.LAW_CODES.get(key)
+def _as_law(law):
+    if isinstance(law, str):
+        return LearningLaw(law)
+    missing = [a for a in ("name", "gain_names", "errors", "increment") if not hasattr(law, a)]
+    if missing:
+        raise TypeError(f"law must be a law name or an object with the law protocol; {law!r} lacks {missing}")
+    return law
 
 
-def _check_lead(lead: int) -> None:
-    if not (isinstance(lead, (int, np.integer)) and 0 <= lead <= 50):
-        raise ValueError(f"lead must be an integer number of samples from 0 to 50, got {lead!r}")
+def _check_contour(law, contour: Contour) -> None:
+    check = getattr(law, "check_contour", None)
+    if check is not None:
+        check(contour)
+
+
+def _choose_backend(request: str, law, groups) -> tuple[str, _kernels.KernelLaw | None, list | None]:
+    """("numpy" | "numba", kernel law, kernel geometry per group) for a backend request."""
+    if request == "numpy":
+        return "numpy", None, None
+    reasons = []
+    code = getattr(law, "kernel_code", None)
+    if code is None:
+        reasons.append(f"law {law.name!r} has no compiled kernel (kernel_code is None)")
+    geos = [c.kernel_geometry() for c, _ in groups]
+    bad = [c.name for (c, _), geo in zip(groups, geos) if geo is None]
+    if bad:
+        reasons.append(f"contour(s) {', '.join(map(repr, bad))} are not made of lines, arcs and parabolas only")
+    if request == "numba" and reasons:
+        raise ValueError(f"backend='numba' is not available: {'; '.join(reasons)}; use backend='auto' or 'numpy'")
+    if reasons or not USE_KERNELS and request == "auto":
+        return "numpy", None, None
+    klaw = _kernels.KernelLaw(int(code), float(getattr(law, "dx_floor_mm", 0.0)),
+                              bool(getattr(law, "uses_position_domain", False)))
+    return "numba", klaw, [geo if isinstance(geo, _kernels.KernelGeometry) else _kernels.KernelGeometry(*geo)
+                           for geo in geos]
+
+
+def _member_index(members, batch_size: int) -> np.ndarray:
+    idx = np.asarray(members)
+    if idx.ndim != 1 or idx.size == 0 or idx.dtype.kind not in "iu":
+        raise ValueError(f"members must be a non-empty 1-D sequence of member indices, got {members!r}")
+    idx = idx.astype(np.int64)
+    if idx.min() < 0 or idx.max() >= batch_size:
+        raise ValueError(f"members must be in [0, {batch_size - 1}], got {idx.tolist()}")
+    uniq = np.unique(idx)
+    if uniq.size != idx.size:
+        raise ValueError(f"members must not repeat, got {idx.tolist()}")
+    return uniq
+
+
+def _rngs(rng, idx, full, batch_size):
+    """The noise generators of members ``idx`` (one Generator for the batch is passed through)."""
+    if rng is None or full or isinstance(rng, np.random.Generator):
+        return rng
+    rngs = list(rng)
+    if len(rngs) != batch_size:
+        raise ValueError(f"got {len(rngs)} noise generators for a batch of {batch_size}")
+    return [rngs[i] for i in idx]
+
+
+def _check_lead_range(lead: np.ndarray, n: int) -> None:
+    if lead.size and (lead.min() < 0 or lead.max() > n - 1):
+        bad = lead[(lead < 0) | (lead > n - 1)]
+        raise ValueError(f"lead must be an integer number of samples from 0 to N - 1 = {n - 1} (the trial length), "
+                         f"got {bad.tolist()[:5]}")
 
 
 def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:
@@ -414,14 +628,6 @@ def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:
     return [(first[k], np.asarray(v)) for k, v in groups.items()]
 
 
-def _merge(old: TrialMetrics, new: TrialMetrics, idx: np.ndarray) -> TrialMetrics:
-    out = TrialMetrics(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in vars(old).items()})
-    for name in ("position_mm", "measured_mm", "contour_error_mm", "axis_error_mm", "learning_error_mm",
-                 "feedforward_v", "finite"):
-        getattr(out, name)[idx] = getattr(new, name)[idx]
-    return out
-
-
 def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law: str) -> dict[str, float]:
     """``"paper"`` to Table 1's gains for (contour, law); a dict is checked and passed through.
 
@@ -430,7 +636,7 @@ def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law: str)
     if isinstance(gains, str):
         if gains != "paper":
             raise ValueError(f"gains must be 'paper' or a dict of {', '.join(gain_names(law))}, got {gains!r}")
-        key = contour_name if contour_name in ("sector", "parabola") else "sector"
+        key = contour_name if contour_name in PAPER_CONTOURS else "sector"
         return paper_gains(key, law)
     gains_to_array(gains, law)
     return {k: float(v) for k, v in gains.items()}
@@ -462,17 +668,18 @@ class LearningCurve:
         return int(hit[0]) if hit.size else None
 
 
-def run_ilc(contour: Contour | str = "sector", law: str = "pdilc", gains: str | Mapping[str, float] = "paper",
-            trials: int = 20, q_filter: QFilter | None = None, lead: int = 1, stage: Stage | None = None,
-            stage_config: StageConfig | None = None, seed: int | None = 0, coupling: str = "tangent") -> LearningCurve:
-    """One ILC run with fixed gains; returns the learning curve (``trials + 1`` values).
+def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
+            gains: str | Mapping[str, float] = "paper", trials: int = 20, q_filter: QFilter | None = None,
+            lead: int = 1, stage: Stage | None = None, stage_config: StageConfig | None = None, seed: int | None = 0,
+            coupling: str = "tangent", divergence_factor: float | None = None, backend: str = "auto") -> LearningCurve:
+    """One ILC run with fixed gains; returns the learning curve (``trials + 1`` values, fewer if it diverged).
 
     Parameters
     ----------
     contour : Contour or str
         Reference; a name from :data:`pdilc_gym.contours.CONTOURS`.
-    law : str
-        ``"pdilc"``, ``"ccilc"`` or ``"tdilc"``.
+    law : str or LearningLaw
+        A registered law name (``"pdilc"``, ``"ccilc"``, ``"tdilc"`` built in) or a law object.
     gains : "paper" or dict
         Table 1's gains for the contour and law, or a dict by gain name.
     trials : int
@@ -480,18 +687,30 @@ def run_ilc(contour: Contour | str = "sector", law: str = "pdilc", gains: str | 
     q_filter : QFilter, optional
         Default ``QFilter()`` (zero-phase Butterworth at :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ`).
     lead : int
-        Lead [samples].
+        Lead [samples], 0 to N - 1.
     stage, stage_config : optional
         The stage (default: paper plants and PID).
     seed : int or None
         Seed of the noise and plant draw.
+    coupling : str
+        CCILC coupling gains (when ``law`` is a name).
+    divergence_factor : float > 1 or None
+        The run stops as diverged at the first trial that :func:`pdilc_gym.divergence.is_diverged`
+        flags with this factor (that trial is the curve's last value). None (default): only
+        numerical blow-up (feedforward non-finite or >= ``MAX_FEEDFORWARD_V``) stops it, and that
+        trial is not part of the curve.
+    backend : {"auto", "numpy", "numba"}
+        See :class:`ILCBatch`.
     """
     if not (isinstance(trials, (int, np.integer)) and trials >= 0):
         raise ValueError(f"trials must be a non-negative integer, got {trials!r}")
+    if divergence_factor is not None:
+        is_diverged(1.0, 1.0, factor=divergence_factor)  # validates the factor before any work
     stage = stage if stage is not None else Stage(stage_config)
     c = make_contour(contour, ts_s=stage.ts_s) if isinstance(contour, str) else contour
-    g = resolve_gains(gains, c.name, law)
-    batch = ILCBatch(stage, LearningLaw(law, coupling=coupling), c, 1, q_filter, lead)
+    law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else law
+    g = resolve_gains(gains, c.name, law_obj.name)
+    batch = ILCBatch(stage, law_obj, c, 1, q_filter, lead, backend=backend)
     rng = np.random.default_rng(seed)
     plants = [stage.draw_plant(rng)] if stage.config.plant_perturbation > 0 else None
     first = batch.reset(plants=plants, rng=rng)
@@ -506,5 +725,8 @@ def run_ilc(contour: Contour | str = "sector", law: str = "pdilc", gains: str | 
         rms.append(m.contour_rms_um[0])
         axis.append(m.axis_rms_um[0])
         peak.append(m.max_contour_error_um[0])
-    return LearningCurve(c, law, g, batch.q_filter, lead, np.array(rms), np.array(axis), np.array(peak),
+        if divergence_factor is not None and is_diverged(rms[-1], rms[0], factor=divergence_factor):
+            diverged = True
+            break
+    return LearningCurve(c, law_obj.name, g, batch.q_filter, lead, np.array(rms), np.array(axis), np.array(peak),
                          diverged, m, first)

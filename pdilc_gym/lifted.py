@@ -36,7 +36,7 @@ import scipy.linalg
 import scipy.signal
 from scipy.sparse.linalg import LinearOperator, svds
 
-from pdilc_gym.laws import LearningLaw, gains_to_array, pid_learning_coefficients
+from pdilc_gym.laws import LearningLaw, LiftedLearning, gains_to_array
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage
 
@@ -61,49 +61,6 @@ class _Toeplitz:
 
     def rmv(self, v: np.ndarray) -> np.ndarray:
         return self.mv(v[::-1])[::-1]
-
-
-class _Shift:
-    """Clamped shift (S e)(k) = e(clip(k + lead, 0, N - 1)) and its adjoint."""
-
-    def __init__(self, n: int, lead: int) -> None:
-        self.n = n
-        self.idx = np.clip(np.arange(n) + lead, 0, n - 1)
-
-    def mv(self, v: np.ndarray) -> np.ndarray:
-        return v[self.idx]
-
-    def rmv(self, v: np.ndarray) -> np.ndarray:
-        return np.bincount(self.idx, weights=v, minlength=self.n)
-
-    def dense(self) -> np.ndarray:
-        s = np.zeros((self.n, self.n))
-        s[np.arange(self.n), self.idx] = 1.0
-        return s
-
-
-class _PIDLearning:
-    """alpha(k) e(k+lead) + beta(k) e(k+lead-1), optionally pre-multiplied by a diagonal 'out'."""
-
-    def __init__(self, n: int, alpha, beta, lead: int, out=None) -> None:
-        self.a = np.broadcast_to(np.asarray(alpha, dtype=float), (n,))
-        self.b = np.broadcast_to(np.asarray(beta, dtype=float), (n,))
-        self.s1 = _Shift(n, lead)
-        self.s0 = _Shift(n, lead - 1)
-        self.out = None if out is None else np.asarray(out, dtype=float)
-
-    def mv(self, v):
-        r = self.a * self.s1.mv(v) + self.b * self.s0.mv(v)
-        return r if self.out is None else self.out * r
-
-    def rmv(self, v):
-        if self.out is not None:
-            v = self.out * v
-        return self.s1.rmv(self.a * v) + self.s0.rmv(self.b * v)
-
-    def dense(self):
-        d = self.a[:, None] * self.s1.dense() + self.b[:, None] * self.s0.dense()
-        return d if self.out is None else self.out[:, None] * d
 
 
 @dataclass
@@ -145,8 +102,9 @@ class LiftedModel:
                  plant: PlantDraw | None = None) -> None:
         self.law = law if isinstance(law, LearningLaw) else LearningLaw(law)
         self.contour = contour
-        self.lead = int(lead)
         n = contour.n_samples
+        _check_lead(lead, n)
+        self.lead = int(lead)
         self.n = n
         ts = stage.ts_s
         self.q_filter = q_filter if q_filter is not None else QFilter()
@@ -154,54 +112,17 @@ class LiftedModel:
         plant = plant if plant is not None else stage.nominal
         self.h = [plant.axes[i].markov_ff(n) for i in range(2)]
         self.g = [_Toeplitz(h) for h in self.h]
-        g = gains_to_array(gains, self.law.name)
-        ax, bx = pid_learning_coefficients(g[0], g[1], g[2], ts)
-        self.lx = _PIDLearning(n, ax, bx, lead)
-        self.slope = np.zeros(n)
-        if self.law.name == "pdilc":
-            xd = contour.x_mm
-            dx = np.maximum(np.abs(np.diff(xd, prepend=xd[:1])), self.law.dx_floor_mm)
-            dx_lead = dx[np.clip(np.arange(n) + lead, 0, n - 1)]
-            ay, by = pid_learning_coefficients(g[3], g[4], g[5], dx_lead)
-            self.slope = np.asarray(contour.dydx_ref(xd), dtype=float)
-        else:
-            ay, by = pid_learning_coefficients(g[3], g[4], g[5], ts)
-        self.ly = _PIDLearning(n, ay, by, lead)
-        self.cc = None
-        if self.law.name == "ccilc":
-            cx, cy = contour.coupling_gains(kind="tangent")
-            cx = np.broadcast_to(cx, (n,)).astype(float)
-            cy = np.broadcast_to(cy, (n,)).astype(float)
-            ac, bc = pid_learning_coefficients(g[6], 0.0, g[7], ts)
-            idx = np.clip(np.arange(n) + lead, 0, n - 1)
-            self.cc = dict(cx=cx, cy=cy, lc=_PIDLearning(n, ac, bc, lead), cx_out=cx[idx], cy_out=cy[idx])
+        self.learning: LiftedLearning = self.law.lifted_learning(contour, gains_to_array(gains, self.law.name),
+                                                                 self.lead, ts)
 
     # -------------------------------------------------------------- learning operator L T
     def _learn(self, ex: np.ndarray, ey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(L T) applied to the error pair (ex, ey) -> (du_x, du_y)."""
-        ty = ey - self.slope * ex if self.law.name == "pdilc" else ey
-        dx = self.lx.mv(ex)
-        dy = self.ly.mv(ty)
-        if self.cc is not None:
-            c = self.cc
-            lc = c["lc"].mv(-c["cx"] * ex + c["cy"] * ey)
-            dx = dx - c["cx_out"] * lc
-            dy = dy + c["cy_out"] * lc
-        return dx, dy
+        return self.learning.mv(ex, ey)
 
     def _learn_T(self, vx: np.ndarray, vy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Adjoint of :meth:`_learn`."""
-        ex = self.lx.rmv(vx)
-        ty = self.ly.rmv(vy)
-        ey = ty.copy()
-        if self.law.name == "pdilc":
-            ex = ex - self.slope * ty
-        if self.cc is not None:
-            c = self.cc
-            w = c["lc"].rmv(-c["cx_out"] * vx + c["cy_out"] * vy)
-            ex = ex - c["cx"] * w
-            ey = ey + c["cy"] * w
-        return ex, ey
+        return self.learning.rmv(vx, vy)
 
     def _axis_learn(self, axis: int, e: np.ndarray) -> np.ndarray:
         """Diagonal block of L T for one axis."""
@@ -257,18 +178,7 @@ class LiftedModel:
         n = self.n
         q = self.q.dense()
         gx, gy = toeplitz_lower(self.h[0]), toeplitz_lower(self.h[1])
-        lx, ly = self.lx.dense(), self.ly.dense()
-        lt = np.zeros((2 * n, 2 * n))
-        lt[:n, :n] = lx
-        lt[n:, n:] = ly
-        if self.law.name == "pdilc":
-            lt[n:, :n] = -ly @ np.diag(self.slope)
-        if self.cc is not None:
-            c = self.cc
-            lc = c["lc"].dense()
-            row = np.hstack([-np.diag(c["cx"]), np.diag(c["cy"])])  # eps = row @ e
-            col = np.vstack([-np.diag(c["cx_out"]), np.diag(c["cy_out"])])
-            lt += col @ lc @ row
+        lt = self.learning.dense()
         gg = np.zeros((2 * n, 2 * n))
         gg[:n, :n] = gx
         gg[n:, n:] = gy
@@ -308,6 +218,11 @@ class LiftedModel:
             if vals.size == 0:
                 return float("nan")
         return float(np.abs(vals).max())
+
+
+def _check_lead(lead: int, n: int) -> None:
+    if not (isinstance(lead, (int, np.integer)) and 0 <= lead <= n - 1):
+        raise ValueError(f"lead must be an integer number of samples from 0 to N - 1 = {n - 1}, got {lead!r}")
 
 
 def _top_sv(op: LinearOperator, tol: float) -> float:
@@ -358,6 +273,8 @@ def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, l
     """
     law = law if isinstance(law, LearningLaw) else LearningLaw(law)
     ts = stage.ts_s
+    if not (isinstance(lead, (int, np.integer)) and lead >= 0):
+        raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")
     g = gains_to_array(gains, law.name)
     q_filter = q_filter if q_filter is not None else QFilter()
     freq = np.linspace(0.0, 0.5 / ts, n_freq)
@@ -371,14 +288,6 @@ def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, l
     for axis in range(2):
         model = stage.axes[axis]
         gz = np.polyval(model.ff_b[::-1], 1 / z) / np.polyval(model.cl_a[::-1], 1 / z)
-        kp, ki, kd = g[3 * axis: 3 * axis + 3]
-        step = ts
-        if law.name == "pdilc" and axis == 1:
-            if contour is None:
-                raise ValueError("frequency_check for pdilc needs the contour (for the master increment)")
-            dx = np.abs(np.diff(contour.x_mm))
-            step = max(float(np.median(dx[dx > 0])) if np.any(dx > 0) else law.dx_floor_mm, law.dx_floor_mm)
-        alpha, beta = pid_learning_coefficients(kp, ki, kd, step)
-        lz = alpha * z**lead + beta * z ** (lead - 1)
+        lz = law.learning_response(g, axis, z, lead, ts, contour)
         mags.append(np.abs(qresp * (1 - lz * gz)))
     return FrequencyCheck(freq, mags[0], mags[1])

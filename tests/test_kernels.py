@@ -15,10 +15,9 @@ TRIALS = 6
 FIELDS = ("feedforward_v", "position_mm", "measured_mm", "contour_error_mm", "learning_error_mm", "axis_error_mm")
 
 
-def _run(monkeypatch, kernels, stage, law, contours, batch, q=None, lead=None, cutoff=None, perturbed=False,
-         trials=TRIALS):
-    monkeypatch.setattr(ilc, "USE_KERNELS", kernels)
-    b = ILCBatch(stage, law, contours, batch, q if q is not None else QFilter(), 1)
+def _run(backend, stage, law, contours, batch, q=None, lead=None, cutoff=None, perturbed=False, trials=TRIALS,
+         default_lead=1):
+    b = ILCBatch(stage, law, contours, batch, q if q is not None else QFilter(), default_lead, backend=backend)
     plants = None
     if perturbed:
         prng = np.random.default_rng(11)
@@ -46,12 +45,11 @@ def _assert_agree(ref, fast):
 
 
 def _compare(monkeypatch, stage, law, contours, batch, expect_kernels=True, **kw):
-    b_ref, ref = _run(monkeypatch, False, stage, law, contours, batch, **kw)
-    b_fast, fast = _run(monkeypatch, True, stage, law, contours, batch, **kw)
-    monkeypatch.setattr(ilc, "USE_KERNELS", False)
-    assert b_ref._use_kernels() is False
     monkeypatch.setattr(ilc, "USE_KERNELS", True)
-    assert b_fast._use_kernels() is expect_kernels
+    b_ref, ref = _run("numpy", stage, law, contours, batch, **kw)
+    b_fast, fast = _run("auto", stage, law, contours, batch, **kw)
+    assert b_ref.backend == "numpy"
+    assert b_fast.backend == ("numba" if expect_kernels else "numpy")
     _assert_agree(ref, fast)
     return ref, fast
 
@@ -137,10 +135,11 @@ def test_environment_variable_disables_kernels():
     import subprocess
     import sys
 
-    code = "import pdilc_gym.ilc as m; print(m.USE_KERNELS)"
+    code = ("import pdilc_gym.ilc as m; from pdilc_gym.stage import Stage; "
+            "print(m.USE_KERNELS, m.ILCBatch(Stage()).backend, m.ILCBatch(Stage(), backend='numba').backend)")
     env = dict(os.environ, PDILC_GYM_NO_KERNELS="1")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "False numpy numba"  # the variable steers "auto" only
 
 
 def test_duck_typed_law_takes_the_numpy_path():
@@ -149,6 +148,40 @@ def test_duck_typed_law_takes_the_numpy_path():
     stage = Stage()
     c = make_contour("sector")
     b = ILCBatch(stage, NormOptimalLaw(stage, c.n_samples), c, 1, QFilter("none"))
-    assert b._use_kernels() is False
+    assert b.backend == "numpy"
+    with pytest.raises(ValueError, match="has no compiled kernel"):
+        ILCBatch(stage, NormOptimalLaw(stage, c.n_samples), c, 1, QFilter("none"), backend="numba")
     b.reset()
     assert np.all(np.isfinite(b.step(np.zeros((1, 0))).contour_rms_um))
+
+
+def test_backend_is_chosen_once_with_clear_errors(monkeypatch):
+    with pytest.raises(ValueError, match="backend must be one of 'auto', 'numpy', 'numba'"):
+        ILCBatch(Stage(), backend="fast")
+    with pytest.raises(ValueError, match="'figure-eight' are not made of lines, arcs and parabolas"):
+        ILCBatch(Stage(), "tdilc", "figure-eight", backend="numba")
+    monkeypatch.setattr(ilc, "USE_KERNELS", True)
+    b = ILCBatch(Stage(), "tdilc", "sector", backend="auto")
+    assert b.backend == "numba"
+    monkeypatch.setattr(ilc, "USE_KERNELS", False)
+    b.reset()
+    b.step(np.zeros(6))
+    assert b.backend == "numba"  # the module switch does not change a built batch per call ...
+    b.set_contours("parabola")  # ... only when the contours (and so the backend) are set again
+    assert b.backend == "numpy"
+    assert ILCBatch(Stage(), "tdilc", "sector", backend="numba").backend == "numba"
+
+
+@pytest.mark.parametrize("lead", [0, 1, 100, 300])
+@pytest.mark.parametrize("law", [LAWS[0], LAWS[2]], ids=lambda l: l.name)
+def test_backends_agree_at_large_leads(monkeypatch, law, lead):
+    """Lead is a first-class parameter: both backends agree from 0 to 300 samples (default and per member)."""
+    stage = Stage()
+    q = QFilter("butter", 2.0)
+    ref = _run("numpy", stage, law, "sector", 2, q=q, default_lead=lead, trials=4)[1]
+    fast = _run("numba", stage, law, "sector", 2, q=q, default_lead=lead, trials=4)[1]
+    _assert_agree(ref, fast)
+    per = np.array([lead, max(lead - 7, 0)])
+    ref = _run("numpy", stage, law, "parabola", 2, q=q, lead=per, trials=3)[1]
+    fast = _run("numba", stage, law, "parabola", 2, q=q, lead=per, trials=3)[1]
+    _assert_agree(ref, fast)

@@ -87,7 +87,7 @@ def test_lifted_pdilc_is_the_linearisation_of_the_simulation():
     model = LiftedModel(STAGE, c, "pdilc", gains, q, lead=1)
     batch = ILCBatch(STAGE, "pdilc", c, 2, q, lead=1)
     base = batch.reset()
-    model.slope = np.asarray(c.dydx_ref(base.measured_mm[0, 0]))
+    model.learning.slope = np.asarray(c.dydx_ref(base.measured_mm[0, 0]))
     delta = np.zeros((2, 2, n))
     delta[1] = 1e-4 * np.random.default_rng(1).normal(size=(2, n))
     batch.run_feedforward(delta)
@@ -96,7 +96,7 @@ def test_lifted_pdilc_is_the_linearisation_of_the_simulation():
     predicted = model.coupled_operator().matvec(delta[1].ravel())
     assert np.linalg.norm(diff - predicted) < 1e-6 * np.linalg.norm(diff)
     # without the cross term the prediction is visibly worse
-    model.slope = np.zeros(n)
+    model.learning.slope = np.zeros(n)
     assert np.linalg.norm(diff - model.coupled_operator().matvec(delta[1].ravel())) > 1e-2 * np.linalg.norm(diff)
 
 
