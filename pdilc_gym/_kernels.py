@@ -6,9 +6,8 @@ the feedback loop) is a recurrence over samples; it runs here (:func:`simulate_l
 independent lane per batch member and axis.
 
 The fast path of :class:`pdilc_gym.ilc.ILCBatch` is three kernels, each over the batch members it
-is given (and :func:`step_linear`, the three fused in one pass per member on a linear stage), called
-through small named tuples (:class:`KernelLaw`, :class:`KernelQ`, :class:`KernelGeometry`,
-:class:`ClosedLoop`, :class:`LearningState`, :class:`TrialBuffers`):
+is given (and ``_step_linear``, the three fused in one pass per member on a linear stage). Callers
+use them through :mod:`pdilc_gym._kernel_api` (named tuples of the inputs, no positional tuples):
 
 ``update``
     learning increment (the law's ``increment``, :mod:`pdilc_gym.laws`), Q-filter
@@ -32,7 +31,6 @@ on disk (``cache=True``).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -606,100 +604,3 @@ def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos
                        qUT, qV, max_ff, new_u, finite, raw, tmp)
         _trial_member(i, new_u, refresp, ref0, ffb, cla, pos, tmp)
         _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr)
-
-
-# ---- the named interface (what :class:`pdilc_gym.ilc.ILCBatch` passes; no positional tuples)
-class KernelLaw(NamedTuple):
-    """A law as the update kernel sees it."""
-
-    code: int  #: one of LAW_PDILC, LAW_TDILC, LAW_CCILC_TANGENT, LAW_CCILC_CIRCULAR
-    dx_floor_mm: float  #: floor of the master increment (position-domain law) [mm]
-    position_domain: bool  #: the y learning error is taken against the measured master position
-
-
-class KernelQ(NamedTuple):
-    """A Q-filter operator (:meth:`pdilc_gym.qfilters.QOperator.kernel_args`)."""
-
-    mode: int  #: 0 identity, 1 causal lfilter(b, a), 2 zero-phase (forward-backward + low rank)
-    b: np.ndarray  #: numerator, padded to len(a), a[0] = 1
-    a: np.ndarray  #: denominator
-    ut: np.ndarray  #: low-rank edge correction U^T (r, N)
-    v: np.ndarray  #: low-rank edge correction V (r, N)
-
-
-class KernelGeometry(NamedTuple):
-    """A contour as the kernels see it (:meth:`pdilc_gym.contours.Contour.kernel_geometry`)."""
-
-    types: np.ndarray  #: segment type codes (S,) int64: LINE, ARC, PARA
-    params: np.ndarray  #: per-segment parameters (S, N_PARAMS)
-    seg_start: np.ndarray  #: first sample of each segment (S,) int64
-    seg_stop: np.ndarray  #: one past the last sample (S,) int64
-    sin_t: np.ndarray  #: sin of the reference tangent (N,)
-    cos_t: np.ndarray  #: cos of the reference tangent (N,)
-    kappa: np.ndarray  #: reference curvature (N,) [1/mm]
-    ref: np.ndarray  #: reference [x_mm, y_mm] (2, N)
-
-
-class ClosedLoop(NamedTuple):
-    """The linear trial per member: ``pos = ref_response + lfilter(ff_b, cl_a, u) + start``."""
-
-    ff_b: np.ndarray  #: (B, 2, m) feedforward-to-position numerator, normalised, zero-padded
-    cl_a: np.ndarray  #: (B, 2, m) closed-loop denominator, a[0] = 1
-    ref_response_mm: np.ndarray  #: (B, 2, N) response to the reference alone (deviation coordinates)
-    start_mm: np.ndarray  #: (B, 2) start point
-
-
-class LearningState(NamedTuple):
-    """What the update learns from (the last trial) and with what."""
-
-    gains: np.ndarray  #: (B, n_gains) float64
-    lead: np.ndarray  #: (B,) int64 [samples]
-    feedforward_v: np.ndarray  #: (B, 2, N) last feedforward [V]
-    measured_mm: np.ndarray  #: (B, 2, N) last measured positions
-    learning_error_mm: np.ndarray  #: (B, 2, N) last learning errors
-    ts_s: float  #: sample time [s]
-
-
-class TrialBuffers(NamedTuple):
-    """Output arrays of a trial, written at the given members' rows."""
-
-    position_mm: np.ndarray  #: (B, 2, N)
-    measured_mm: np.ndarray  #: (B, 2, N) (the same array as position_mm on the linear path)
-    contour_error_mm: np.ndarray  #: (B, N)
-    learning_error_mm: np.ndarray  #: (B, 2, N)
-    axis_error_mm: np.ndarray  #: (B, 2, N)
-
-
-def update(members: np.ndarray, law: KernelLaw, state: LearningState, geo: KernelGeometry, q: KernelQ,
-           max_feedforward_v: float, new_u: np.ndarray, finite: np.ndarray) -> None:
-    """Learning increment + Q-filter + finite check for ``members``; writes ``new_u[i]`` and ``finite[i]``.
-
-    Equivalent to the law's ``increment``, :meth:`pdilc_gym.qfilters.QOperator.apply` and the finite
-    check of :meth:`pdilc_gym.ilc.ILCBatch.step` (a member whose feedforward is non-finite or reaches
-    ``max_feedforward_v`` keeps ``state.feedforward_v[i]``).
-    """
-    _update(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
-            state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a, q.ut, q.v,
-            max_feedforward_v, new_u, finite)
-
-
-def trial(members: np.ndarray, loop: ClosedLoop, u: np.ndarray, position_mm: np.ndarray) -> None:
-    """Linear trial of ``members``: ``position_mm[i] = ref_response[i] + lfilter(ff_b[i], cl_a[i], u[i]) + start[i]``."""
-    _trial(members, u, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a, position_mm)
-
-
-def metrics(members: np.ndarray, law: KernelLaw, geo: KernelGeometry, out: TrialBuffers) -> None:
-    """Contour, learning and axis errors of ``members`` (all on the contour ``geo``) from ``out``'s positions."""
-    _metrics(members, law.position_domain, geo.types, geo.params, geo.seg_start, geo.seg_stop, geo.ref,
-             out.position_mm, out.measured_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)
-
-
-def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: KernelGeometry, q: KernelQ,
-                max_feedforward_v: float, loop: ClosedLoop, new_u: np.ndarray, finite: np.ndarray,
-                out: TrialBuffers) -> None:
-    """:func:`update`, :func:`trial` and :func:`metrics` fused: one compiled pass per member (linear stage)."""
-    _step_linear(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
-                 state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a, q.ut,
-                 q.v, max_feedforward_v, new_u, finite, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a,
-                 law.position_domain, geo.types, geo.params, geo.seg_start, geo.seg_stop, geo.ref,
-                 out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)

@@ -20,12 +20,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from pdilc_gym import _kernels
+from pdilc_gym import _kernel_api as kapi
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
+from pdilc_gym.trial import MIN_TRAVEL_FRACTION, MIN_TRIAL0_CONTOUR_RMS_UM, TrialMetrics, check_trial0
 
 #: Contours with a Table 1 row (``gains="paper"`` on any other contour uses the sector's).
 PAPER_CONTOURS = tuple(PAPER_GAINS)
@@ -40,67 +41,6 @@ BACKENDS = ("auto", "numpy", "numba")
 #: environment variable ``PDILC_GYM_NO_KERNELS=1`` sets it to False at import; it is read when an
 #: :class:`ILCBatch` is built or given new contours (``set_contours``), never per trial.
 USE_KERNELS = os.environ.get("PDILC_GYM_NO_KERNELS", "").strip().lower() in ("", "0", "false", "no")
-
-#: Trial 0 (PID only) with a contour RMS below this [µm] is refused: every later trial would read as
-#: divergence against it (a contour along one axis, or a reference the PID alone tracks exactly).
-MIN_TRIAL0_CONTOUR_RMS_UM = 1e-3
-
-#: Trial 0 in which the stage travels less than this fraction of the reference's extent is refused:
-#: the stage cannot move (e.g. a tiny ``saturation_v``), so its contour error (a stage resting on the
-#: start point is on the curve) says nothing while the axis errors are the whole reference.
-MIN_TRAVEL_FRACTION = 0.01
-
-
-@dataclass
-class TrialMetrics:
-    """What one batched trial produced (all arrays have the batch as leading axis).
-
-    Attributes
-    ----------
-    trial : int
-        Trial index (0 = the PID-only pass; the batch's count of steps since the last full reset).
-    position_mm : ndarray (B, 2, N)
-        True positions [mm].
-    measured_mm : ndarray (B, 2, N)
-        Encoder readings [mm].
-    contour_error_mm : ndarray (B, N)
-        Exact shortest distance of the true position to the reference curve (D4) [mm].
-    axis_error_mm : ndarray (B, 2, N)
-        Reference minus true position per axis [mm].
-    learning_error_mm : ndarray (B, 2, N)
-        The errors the law learns from (measured; position-domain for PDILC's y) [mm].
-    feedforward_v : ndarray (B, 2, N)
-        Feedforward used in this trial [V].
-    finite : ndarray (B,) bool
-        False where the update produced non-finite or absurd (>= :data:`MAX_FEEDFORWARD_V`)
-        feedforward; such a member was simulated with its last finite feedforward and must be
-        treated as diverged.
-    """
-
-    trial: int
-    position_mm: np.ndarray
-    measured_mm: np.ndarray
-    contour_error_mm: np.ndarray
-    axis_error_mm: np.ndarray
-    learning_error_mm: np.ndarray
-    feedforward_v: np.ndarray
-    finite: np.ndarray
-
-    @property
-    def contour_rms_um(self) -> np.ndarray:
-        """RMS contour error over the trial [µm], shape (B,)."""
-        return 1e3 * np.sqrt(np.mean(self.contour_error_mm**2, axis=-1))
-
-    @property
-    def axis_rms_um(self) -> np.ndarray:
-        """RMS axis error [µm], shape (B, 2)."""
-        return 1e3 * np.sqrt(np.mean(self.axis_error_mm**2, axis=-1))
-
-    @property
-    def max_contour_error_um(self) -> np.ndarray:
-        """Peak contour error [µm], shape (B,)."""
-        return 1e3 * np.max(self.contour_error_mm, axis=-1)
-
 
 class ILCBatch:
     """B independent ILC runs advanced together, trial by trial.
@@ -284,7 +224,7 @@ class ILCBatch:
         self.plants, self._ref_resp = new_plants, ref_resp
         try:
             m = self._simulate(u, finite, idx, full, rng, trial=0 if full else self.trial)
-            self._check_trial0(m, idx)
+            check_trial0(m, idx, self._reference, self.contours, self.stage.config.saturation_v)
         except Exception:
             self.plants, self._ref_resp, self._loop = old
             raise
@@ -418,18 +358,18 @@ class ILCBatch:
             new_u[rows] = out
             finite[rows] = ok
 
-    def _buffers(self, full: bool) -> _kernels.TrialBuffers:
+    def _buffers(self, full: bool) -> kapi.TrialBuffers:
         """Output arrays of a trial: fresh (all members run) or copies of the last trial's."""
         linear = self.stage.config.is_linear
         if full or self.last is None:
             b, n = self.batch_size, self.n_samples
             pos = np.empty((b, 2, n))
             meas = pos if linear else np.empty((b, 2, n))
-            return _kernels.TrialBuffers(pos, meas, np.empty((b, n)), np.empty((b, 2, n)), np.empty((b, 2, n)))
+            return kapi.TrialBuffers(pos, meas, np.empty((b, n)), np.empty((b, 2, n)), np.empty((b, 2, n)))
         last = self.last
         pos = last.position_mm.copy()
         meas = pos if linear else last.measured_mm.copy()
-        return _kernels.TrialBuffers(pos, meas, last.contour_error_mm.copy(), last.learning_error_mm.copy(),
+        return kapi.TrialBuffers(pos, meas, last.contour_error_mm.copy(), last.learning_error_mm.copy(),
                                      last.axis_error_mm.copy())
 
     def _simulate(self, u, finite, idx, full, rng, trial) -> TrialMetrics:
@@ -437,7 +377,7 @@ class ILCBatch:
         out = self._buffers(full)
         rows = slice(None) if full else idx
         if self._backend == "numba" and self.stage.config.is_linear:
-            _kernels.trial(idx, self._closed_loop(), np.ascontiguousarray(u), out.position_mm)
+            kapi.trial(idx, self._closed_loop(), np.ascontiguousarray(u), out.position_mm)
         else:
             res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full), rng=_rngs(rng, idx, full, self.batch_size),
                                       reference_response_mm=None if self._ref_resp is None else self._ref_resp[rows])
@@ -447,14 +387,14 @@ class ILCBatch:
         self._errors(out, idx, full)
         return self._metrics(trial, out, u, finite)
 
-    def _errors(self, out: _kernels.TrialBuffers, idx, full) -> None:
+    def _errors(self, out: kapi.TrialBuffers, idx, full) -> None:
         """Contour, learning and axis errors of members ``idx`` from ``out``'s positions."""
         for k, (contour, grp) in enumerate(self._groups):
             sel = grp if full else np.intersect1d(grp, idx)
             if sel.size == 0:
                 continue
             if self._backend == "numba":
-                _kernels.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
+                kapi.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
                 continue
             rows = slice(None) if sel.size == self.batch_size else sel
             pos, meas = out.position_mm[rows], out.measured_mm[rows]
@@ -462,7 +402,7 @@ class ILCBatch:
             out.learning_error_mm[rows] = self.law.errors(contour, meas)
             out.axis_error_mm[rows] = self._reference[rows] - pos
 
-    def _metrics(self, trial, out: _kernels.TrialBuffers, u, finite) -> TrialMetrics:
+    def _metrics(self, trial, out: kapi.TrialBuffers, u, finite) -> TrialMetrics:
         return TrialMetrics(trial=trial, position_mm=out.position_mm, measured_mm=out.measured_mm,
                             contour_error_mm=out.contour_error_mm, axis_error_mm=out.axis_error_mm,
                             learning_error_mm=out.learning_error_mm, feedforward_v=u.copy(), finite=finite.copy())
@@ -474,7 +414,7 @@ class ILCBatch:
     def _step_numba(self, g, lead_arr, cut_groups, idx, full, new_u, finite, rng, trial) -> TrialMetrics:
         """:meth:`step` on the compiled kernels (same semantics as the numpy backend)."""
         last = self.last
-        state = _kernels.LearningState(np.ascontiguousarray(g), lead_arr, self._u, last.measured_mm,
+        state = kapi.LearningState(np.ascontiguousarray(g), lead_arr, self._u, last.measured_mm,
                                        last.learning_error_mm, float(self.stage.ts_s))
         linear = self.stage.config.is_linear
         out = self._buffers(full) if linear else None
@@ -488,21 +428,21 @@ class ILCBatch:
                     continue
                 q = self._q_args(cut)
                 if linear:
-                    _kernels.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
+                    kapi.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
                                          finite, out)
                 else:
-                    _kernels.update(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u, finite)
+                    kapi.update(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u, finite)
         if linear:
             return self._metrics(trial, out, new_u, finite)
         return self._simulate(new_u, finite, idx, full, rng, trial)
 
-    def _q_args(self, cutoff_hz) -> _kernels.KernelQ:
+    def _q_args(self, cutoff_hz) -> kapi.KernelQ:
         q = self._kernel_q.get(cutoff_hz)
         if q is None:
-            q = self._kernel_q[cutoff_hz] = _kernels.KernelQ(*self.q_operator(cutoff_hz).kernel_args())
+            q = self._kernel_q[cutoff_hz] = kapi.KernelQ(*self.q_operator(cutoff_hz).kernel_args())
         return q
 
-    def _closed_loop(self) -> _kernels.ClosedLoop:
+    def _closed_loop(self) -> kapi.ClosedLoop:
         """Per-member closed-loop filters, zero-padded (B, 2, m), with the reference response and start points."""
         cached = self._loop
         if cached is not None and cached[1] is self._ref_resp:
@@ -518,39 +458,10 @@ class ILCBatch:
                     a0 = p.axes[a].cl_a[0]
                     ffb[i, a, : p.axes[a].ff_b.size] = p.axes[a].ff_b / a0
                     cla[i, a, : p.axes[a].cl_a.size] = p.axes[a].cl_a / a0
-        loop = _kernels.ClosedLoop(ffb, cla, np.ascontiguousarray(self._ref_resp, dtype=float),
+        loop = kapi.ClosedLoop(ffb, cla, np.ascontiguousarray(self._ref_resp, dtype=float),
                                    np.ascontiguousarray(self._reference[:, :, 0]))
         self._loop = (self.plants, self._ref_resp, loop)
         return loop
-
-    # ------------------------------------------------------------------ trial-0 checks
-    def _check_trial0(self, m: TrialMetrics, idx: np.ndarray) -> None:
-        """Refuse a degenerate trial 0 (issue 11): a stage that cannot move, or a contour RMS of nothing."""
-        rows = idx
-        travel = np.linalg.norm(np.ptp(m.position_mm[rows], axis=-1), axis=-1)
-        extent = np.linalg.norm(np.ptp(self._reference[rows], axis=-1), axis=-1)
-        stuck = travel < MIN_TRAVEL_FRACTION * extent
-        if np.any(stuck):
-            i = int(rows[np.flatnonzero(stuck)[0]])
-            k = int(np.flatnonzero(rows == i)[0])
-            raise ValueError(
-                f"trial 0 of member {i}: the stage moved {travel[k]:.3g} mm of the reference's {extent[k]:.3g} mm "
-                f"(axis RMS errors {m.axis_rms_um[i, 0]:.4g} and {m.axis_rms_um[i, 1]:.4g} µm, contour RMS only "
-                f"{m.contour_rms_um[i]:.3g} µm: a stage resting on the start point is on the curve). The stage "
-                f"cannot follow the reference (saturation_v={self.stage.config.saturation_v!r}); raise "
-                "saturation_v or check the plants and PID gains.")
-        rms0 = m.contour_rms_um[rows]
-        flat = ~(rms0 >= MIN_TRIAL0_CONTOUR_RMS_UM)
-        if np.any(flat):
-            i = int(rows[np.flatnonzero(flat)[0]])
-            c = self.contours[i]
-            raise ValueError(
-                f"trial 0 of member {i} on contour {c.name!r}: the contour RMS is {m.contour_rms_um[i]:.3g} µm "
-                f"(below {MIN_TRIAL0_CONTOUR_RMS_UM} µm) while the axis RMS errors are {m.axis_rms_um[i, 0]:.4g} "
-                f"and {m.axis_rms_um[i, 1]:.4g} µm: the contour runs along one axis (or the PID alone tracks it "
-                "exactly), so every later trial would read as divergence against trial 0. Use a contour that "
-                "moves both axes (e.g. a line at an angle other than 0 or 90 degrees).")
-
 
 def _as_law(law):
     if isinstance(law, str):
@@ -567,7 +478,7 @@ def _check_contour(law, contour: Contour) -> None:
         check(contour)
 
 
-def _choose_backend(request: str, law, groups) -> tuple[str, _kernels.KernelLaw | None, list | None]:
+def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | None, list | None]:
     """("numpy" | "numba", kernel law, kernel geometry per group) for a backend request."""
     if request == "numpy":
         return "numpy", None, None
@@ -583,9 +494,9 @@ def _choose_backend(request: str, law, groups) -> tuple[str, _kernels.KernelLaw 
         raise ValueError(f"backend='numba' is not available: {'; '.join(reasons)}; use backend='auto' or 'numpy'")
     if reasons or not USE_KERNELS and request == "auto":
         return "numpy", None, None
-    klaw = _kernels.KernelLaw(int(code), float(getattr(law, "dx_floor_mm", 0.0)),
+    klaw = kapi.KernelLaw(int(code), float(getattr(law, "dx_floor_mm", 0.0)),
                               bool(getattr(law, "uses_position_domain", False)))
-    return "numba", klaw, [geo if isinstance(geo, _kernels.KernelGeometry) else _kernels.KernelGeometry(*geo)
+    return "numba", klaw, [geo if isinstance(geo, kapi.KernelGeometry) else kapi.KernelGeometry(*geo)
                            for geo in geos]
 
 

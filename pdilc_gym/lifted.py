@@ -89,7 +89,8 @@ class LiftedModel:
     ----------
     stage : Stage
     contour : Contour
-    law : LearningLaw or str
+    law : LearningLaw, str or law object
+        Any law with ``lifted_learning`` (:mod:`pdilc_gym.laws.base`).
     gains : dict
         By gain name (see :func:`pdilc_gym.laws.gain_names`).
     q_filter : QFilter
@@ -100,7 +101,7 @@ class LiftedModel:
 
     def __init__(self, stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = 1,
                  plant: PlantDraw | None = None) -> None:
-        self.law = law if isinstance(law, LearningLaw) else LearningLaw(law)
+        self.law = LearningLaw(law) if isinstance(law, str) else law
         self.contour = contour
         n = contour.n_samples
         _check_lead(lead, n)
@@ -112,8 +113,7 @@ class LiftedModel:
         plant = plant if plant is not None else stage.nominal
         self.h = [plant.axes[i].markov_ff(n) for i in range(2)]
         self.g = [_Toeplitz(h) for h in self.h]
-        self.learning: LiftedLearning = self.law.lifted_learning(contour, gains_to_array(gains, self.law.name),
-                                                                 self.lead, ts)
+        self.learning: LiftedLearning = self.law.lifted_learning(contour, _gain_array(gains, self.law), self.lead, ts)
 
     # -------------------------------------------------------------- learning operator L T
     def _learn(self, ex: np.ndarray, ey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -220,6 +220,16 @@ class LiftedModel:
         return float(np.abs(vals).max())
 
 
+def _gain_array(gains, law) -> np.ndarray:
+    """Gains by name to the law's ordered array (registered laws through :func:`gains_to_array`)."""
+    if isinstance(law, LearningLaw):
+        return gains_to_array(gains, law.name)
+    names = tuple(law.gain_names)
+    if set(gains) != set(names):
+        raise ValueError(f"gains for {law.name} must name exactly {', '.join(names) or 'nothing'}, got {sorted(gains)}")
+    return np.array([float(gains[n]) for n in names])
+
+
 def _check_lead(lead: int, n: int) -> None:
     if not (isinstance(lead, (int, np.integer)) and 0 <= lead <= n - 1):
         raise ValueError(f"lead must be an integer number of samples from 0 to N - 1 = {n - 1}, got {lead!r}")
@@ -271,11 +281,11 @@ def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, l
     For PDILC's y axis alpha_y, beta_y use the median master increment of ``contour`` (required
     for ``pdilc``); CCILC's contour term is not included (it is time-varying).
     """
-    law = law if isinstance(law, LearningLaw) else LearningLaw(law)
+    law = LearningLaw(law) if isinstance(law, str) else law
     ts = stage.ts_s
     if not (isinstance(lead, (int, np.integer)) and lead >= 0):
         raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")
-    g = gains_to_array(gains, law.name)
+    g = _gain_array(gains, law)
     q_filter = q_filter if q_filter is not None else QFilter()
     freq = np.linspace(0.0, 0.5 / ts, n_freq)
     z = np.exp(2j * np.pi * freq * ts)

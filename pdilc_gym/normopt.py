@@ -48,15 +48,34 @@ def _gain_matrix(ff_b: tuple, cl_a: tuple, n: int, weight: float) -> np.ndarray:
     return scipy.linalg.cho_solve(scipy.linalg.cho_factor(gtg), g.T)
 
 
+class _LiftedNormOptimal:
+    """The norm-optimal learning operator per axis, ``du_i = K_i e_i`` (the protocol of :class:`LiftedLearning`)."""
+
+    def __init__(self, k: list[np.ndarray]) -> None:
+        self.k = k
+
+    def mv(self, ex, ey):
+        return self.k[0] @ ex, self.k[1] @ ey
+
+    def rmv(self, vx, vy):
+        return self.k[0].T @ vx, self.k[1].T @ vy
+
+    def dense(self) -> np.ndarray:
+        return scipy.linalg.block_diag(*self.k)
+
+
 class NormOptimalLaw:
     """Norm-optimal update on the time-domain axis errors (model: the stage's nominal plant).
 
-    Duck-types :class:`pdilc_gym.laws.LearningLaw` for :class:`pdilc_gym.ilc.ILCBatch` (no gains;
-    use it with ``QFilter("none")``).
+    Implements the law protocol of :mod:`pdilc_gym.laws.base` (no gains, no lead, no compiled
+    kernel; use it with ``QFilter("none")``). It is not registered: it needs the stage and N.
     """
 
     name = "norm-optimal"
     gain_names: tuple[str, ...] = ()
+    n_gains = 0
+    uses_position_domain = False
+    kernel_code = None
 
     def __init__(self, stage: Stage, n_samples: int, weight: float = DEFAULT_NORM_OPTIMAL_WEIGHT) -> None:
         if not (np.isfinite(weight) and weight > 0):
@@ -73,11 +92,27 @@ class NormOptimalLaw:
             ]
         return self._k
 
+    def _check_n(self, contour) -> None:
+        if contour.n_samples != self.n:
+            raise ValueError(f"this norm-optimal law was built for N = {self.n} samples, contour {contour.name!r} "
+                             f"has {contour.n_samples}")
+
+    def check_contour(self, contour) -> None:
+        """Raise ``ValueError`` unless ``contour`` has the N this law was built for."""
+        self._check_n(contour)
+
     def errors(self, contour, measured_mm: np.ndarray) -> np.ndarray:
+        """``reference - measured`` per axis, (B, 2, N) [mm]."""
         ref = np.stack([contour.x_mm, contour.y_mm])
         return ref - measured_mm
 
+    def lifted_learning(self, contour, gains, lead, ts_s) -> _LiftedNormOptimal:
+        """The learning operator ``blockdiag(K_x, K_y)`` (``lead`` does not apply)."""
+        self._check_n(contour)
+        return _LiftedNormOptimal(self._gains())
+
     def increment(self, gains, errors, measured_mm, contour, lead, ts_s) -> np.ndarray:
+        """``du_i = K_i e_i`` per axis, (B, 2, N) [V] (``gains`` empty, ``lead`` unused)."""
         k = self._gains()
         du = np.empty_like(errors)
         for ax in range(2):

@@ -119,3 +119,85 @@ def test_frequency_check_paper_gains():
     assert 0.5 < no_q.first_exceed_hz("x") < 0.8
     with_q = frequency_check(STAGE, "pdilc", _gains("sector", "pdilc"), QFilter(), 1, c)
     assert with_q.first_exceed_hz("x") is None and with_q.first_exceed_hz("y") is None
+
+
+@pytest.mark.parametrize("lead", [0, 40, 100])
+@pytest.mark.parametrize("law", ["pdilc", "ccilc", "tdilc"])
+def test_sigma_with_lead_matches_dense_svd_and_textbook_blocks(law, lead):
+    """Lead is first-class in the analysis: sigma_max at leads 0..100 against dense SVD at N = 300."""
+    c = SMALL["sector"]
+    n = c.n_samples
+    q = QFilter("butter", 2.0)
+    gains = dict(_gains("sector", law), kp_x=3.0, kp_y=3.0)
+    model = LiftedModel(STAGE, c, law, gains, q, lead=lead)
+    dense = model.dense_coupled()
+    sm = model.sigma_max()
+    assert sm.lead == lead
+    assert sm.x == pytest.approx(np.linalg.norm(dense[:n, :n], 2), rel=1e-8)
+    assert sm.y == pytest.approx(np.linalg.norm(dense[n:, n:], 2), rel=1e-8)
+    assert sm.coupled == pytest.approx(np.linalg.norm(dense, 2), rel=1e-8)
+    # the x block from textbook matrices: Q (I - alpha S_lead G - beta S_(lead-1) G), S clamped shifts
+    g = toeplitz_lower(STAGE.axes[0].markov_ff(n))
+    shift = lambda k: np.eye(n)[np.clip(np.arange(n) + k, 0, n - 1)]  # noqa: E731
+    kp, ki, kd = gains["kp_x"], gains["ki_x"], gains["kd_x"]
+    alpha, beta = kp + ki * 0.005 / 2 + kd / 0.005, ki * 0.005 / 2 - kd / 0.005
+    qd = q.operator(n, 0.005).dense()
+    mx = qd @ (np.eye(n) - alpha * shift(lead) @ g - beta * shift(lead - 1) @ g)
+    if law != "ccilc":  # CCILC's contour term also acts on the x block
+        np.testing.assert_allclose(dense[:n, :n], mx, atol=1e-12)
+
+
+def test_lead_is_checked_in_the_analysis():
+    c = SMALL["sector"]
+    LiftedModel(STAGE, c, "tdilc", _gains("sector", "tdilc"), lead=c.n_samples - 1)
+    with pytest.raises(ValueError, match="N - 1 = 299"):
+        LiftedModel(STAGE, c, "tdilc", _gains("sector", "tdilc"), lead=c.n_samples)
+    with pytest.raises(ValueError, match="lead"):
+        frequency_check(STAGE, "tdilc", _gains("sector", "tdilc"), lead=-1)
+
+
+@pytest.mark.parametrize("lead", [0, 1, 100])
+def test_frequency_check_with_lead_against_freqz(lead):
+    """|Q (1 - L G)| with L(z) = alpha z^lead + beta z^(lead-1), from scipy.signal.freqz independently."""
+    import scipy.signal
+
+    gains = dict(kp_x=3.0, ki_x=0.4, kd_x=0.01, kp_y=2.0, ki_y=0.0, kd_y=0.0)
+    q = QFilter("butter", 2.0)
+    fc = frequency_check(STAGE, "tdilc", gains, q, lead, n_freq=2001)
+    w = 2 * np.pi * fc.freq_hz * 0.005
+    qb, qa = q.operator(64, 0.005).filter_ba
+    qmag = np.abs(scipy.signal.freqz(qb, qa, worN=w)[1]) ** 2  # zero-phase: |Q|^2
+    for axis, (kp, ki, kd), mag in ((0, (3.0, 0.4, 0.01), fc.magnitude_x), (1, (2.0, 0.0, 0.0), fc.magnitude_y)):
+        model = STAGE.axes[axis]
+        gz = scipy.signal.freqz(model.ff_b, model.cl_a, worN=w)[1]
+        alpha, beta = kp + ki * 0.005 / 2 + kd / 0.005, ki * 0.005 / 2 - kd / 0.005
+        lz = np.exp(1j * w * lead) * (alpha + beta * np.exp(-1j * w))
+        np.testing.assert_allclose(mag, qmag * np.abs(1 - lz * gz), rtol=1e-9, atol=1e-12)
+
+
+def test_norm_optimal_law_has_the_analytic_sigma():
+    """Without Q, M = I - (G^T G + w I)^-1 G^T G = w (G^T G + w I)^-1: sigma_max = w / (sigma_min(G)^2 + w)."""
+    import scipy.signal
+
+    from pdilc_gym.normopt import NormOptimalLaw
+
+    c = make_contour("sector", duration_s=0.75)  # N = 150
+    n = c.n_samples
+    weight = 1e-3
+    model = LiftedModel(STAGE, c, NormOptimalLaw(STAGE, n, weight=weight), {}, QFilter("none"), lead=1)
+    sm = model.sigma_max()
+    for axis, got in ((0, sm.x), (1, sm.y)):
+        ax = STAGE.axes[axis]
+        peak = np.abs(scipy.signal.freqz(ax.ff_b, ax.cl_a, worN=np.linspace(0, np.pi, 4097))[1]).max()
+        w = weight * peak**2
+        smin = np.linalg.svd(toeplitz_lower(ax.markov_ff(n)), compute_uv=False).min()
+        assert got == pytest.approx(w / (smin**2 + w), rel=1e-6)
+        # h[0] = 0 (relative degree 1): the first sample is unreachable, sigma_min(G) = 0, sigma_max(M) = 1
+        assert smin < 1e-12 and got == pytest.approx(1.0, abs=1e-9)
+        dense = model.dense_coupled()[axis * n:(axis + 1) * n, axis * n:(axis + 1) * n]
+        sv_g = np.linalg.svd(toeplitz_lower(ax.markov_ff(n)), compute_uv=False)
+        # the whole spectrum: sigma_i(M) = w / (sigma_i(G)^2 + w), most of them well below 1
+        expected = np.sort(w / (sv_g**2 + w))
+        np.testing.assert_allclose(np.sort(np.linalg.svd(dense, compute_uv=False)), expected, rtol=1e-6, atol=1e-9)
+        assert expected[0] < 0.01
+    assert sm.coupled == pytest.approx(sm.block, rel=1e-8)  # no cross terms

@@ -1,0 +1,125 @@
+"""What one trial produced (:class:`TrialMetrics`) and the checks of trial 0.
+
+Trial 0 is the PID-only pass every ILC run starts from; its contour RMS is the yardstick of the
+divergence rule (:mod:`pdilc_gym.divergence`) and of the rewards. :func:`check_trial0` refuses
+the two ways it can be meaningless (issue 11): a stage that cannot move (a stage resting on the
+start point is on the curve, so its contour error is tiny while the axis errors are the whole
+reference), and a contour along one axis (the PID's lag along the line is no contour error, so
+the RMS is zero to rounding and every later trial reads as divergence).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["TrialMetrics", "check_trial0", "MIN_TRIAL0_CONTOUR_RMS_UM", "MIN_TRAVEL_FRACTION"]
+
+#: Trial 0 (PID only) with a contour RMS below this [µm] is refused: every later trial would read as
+#: divergence against it (a contour along one axis, or a reference the PID alone tracks exactly).
+MIN_TRIAL0_CONTOUR_RMS_UM = 1e-3
+
+#: Trial 0 in which the stage travels less than this fraction of the reference's extent is refused:
+#: the stage cannot move (e.g. a tiny ``saturation_v``), so its contour error (a stage resting on the
+#: start point is on the curve) says nothing while the axis errors are the whole reference.
+MIN_TRAVEL_FRACTION = 0.01
+
+
+@dataclass
+class TrialMetrics:
+    """What one batched trial produced (all arrays have the batch as leading axis).
+
+    Attributes
+    ----------
+    trial : int
+        Trial index (0 = the PID-only pass; the batch's count of steps since the last full reset).
+    position_mm : ndarray (B, 2, N)
+        True positions [mm].
+    measured_mm : ndarray (B, 2, N)
+        Encoder readings [mm].
+    contour_error_mm : ndarray (B, N)
+        Exact shortest distance of the true position to the reference curve (D4) [mm].
+    axis_error_mm : ndarray (B, 2, N)
+        Reference minus true position per axis [mm].
+    learning_error_mm : ndarray (B, 2, N)
+        The errors the law learns from (measured; position-domain for PDILC's y) [mm].
+    feedforward_v : ndarray (B, 2, N)
+        Feedforward used in this trial [V].
+    finite : ndarray (B,) bool
+        False where the update produced non-finite or absurd (>= :data:`pdilc_gym.divergence.MAX_FEEDFORWARD_V`)
+        feedforward; such a member was simulated with its last finite feedforward and must be
+        treated as diverged.
+    """
+
+    trial: int
+    position_mm: np.ndarray
+    measured_mm: np.ndarray
+    contour_error_mm: np.ndarray
+    axis_error_mm: np.ndarray
+    learning_error_mm: np.ndarray
+    feedforward_v: np.ndarray
+    finite: np.ndarray
+
+    @property
+    def contour_rms_um(self) -> np.ndarray:
+        """RMS contour error over the trial [µm], shape (B,)."""
+        return 1e3 * np.sqrt(np.mean(self.contour_error_mm**2, axis=-1))
+
+    @property
+    def axis_rms_um(self) -> np.ndarray:
+        """RMS axis error [µm], shape (B, 2)."""
+        return 1e3 * np.sqrt(np.mean(self.axis_error_mm**2, axis=-1))
+
+    @property
+    def max_contour_error_um(self) -> np.ndarray:
+        """Peak contour error [µm], shape (B,)."""
+        return 1e3 * np.max(self.contour_error_mm, axis=-1)
+
+
+def check_trial0(m: TrialMetrics, members: np.ndarray, reference_mm: np.ndarray, contours, saturation_v) -> None:
+    """Refuse a degenerate trial 0 (PID only) of ``members``: a stage that cannot move, or no contour error.
+
+    Parameters
+    ----------
+    m : TrialMetrics
+        Trial 0 of the batch.
+    members : ndarray of int
+        The members to check (those just reset).
+    reference_mm : ndarray (B, 2, N)
+        The references.
+    contours : sequence of B Contour
+        For the message.
+    saturation_v : float or None
+        The stage's actuator limit, for the message.
+
+    Raises
+    ------
+    ValueError
+        If the stage travelled less than :data:`MIN_TRAVEL_FRACTION` of the reference's extent, or
+        the contour RMS is below :data:`MIN_TRIAL0_CONTOUR_RMS_UM`, naming the cause and the fix.
+    """
+    rows = members
+    travel = np.linalg.norm(np.ptp(m.position_mm[rows], axis=-1), axis=-1)
+    extent = np.linalg.norm(np.ptp(reference_mm[rows], axis=-1), axis=-1)
+    stuck = travel < MIN_TRAVEL_FRACTION * extent
+    if np.any(stuck):
+        i = int(rows[np.flatnonzero(stuck)[0]])
+        k = int(np.flatnonzero(rows == i)[0])
+        raise ValueError(
+            f"trial 0 of member {i}: the stage moved {travel[k]:.3g} mm of the reference's {extent[k]:.3g} mm "
+            f"(axis RMS errors {m.axis_rms_um[i, 0]:.4g} and {m.axis_rms_um[i, 1]:.4g} µm, contour RMS only "
+            f"{m.contour_rms_um[i]:.3g} µm: a stage resting on the start point is on the curve). The stage "
+            f"cannot follow the reference (saturation_v={saturation_v!r}); raise "
+            "saturation_v or check the plants and PID gains.")
+    rms0 = m.contour_rms_um[rows]
+    flat = ~(rms0 >= MIN_TRIAL0_CONTOUR_RMS_UM)
+    if np.any(flat):
+        i = int(rows[np.flatnonzero(flat)[0]])
+        c = contours[i]
+        raise ValueError(
+            f"trial 0 of member {i} on contour {c.name!r}: the contour RMS is {m.contour_rms_um[i]:.3g} µm "
+            f"(below {MIN_TRIAL0_CONTOUR_RMS_UM} µm) while the axis RMS errors are {m.axis_rms_um[i, 0]:.4g} "
+            f"and {m.axis_rms_um[i, 1]:.4g} µm: the contour runs along one axis (or the PID alone tracks it "
+            "exactly), so every later trial would read as divergence against trial 0. Use a contour that "
+            "moves both axes (e.g. a line at an angle other than 0 or 90 degrees).")

@@ -1,0 +1,157 @@
+"""ILCBatch's pipeline: members= steps only those members, lead 0..N-1, degenerate trial 0, run_ilc's rules."""
+
+import numpy as np
+import pytest
+
+from pdilc_gym import ilc
+from pdilc_gym.contours import line, make_contour
+from pdilc_gym.divergence import MAX_FEEDFORWARD_V
+from pdilc_gym.ilc import ILCBatch, run_ilc
+from pdilc_gym.laws import gains_to_array, paper_gains
+from pdilc_gym.qfilters import QFilter
+from pdilc_gym.stage import Stage, StageConfig
+
+FIELDS = ("feedforward_v", "position_mm", "measured_mm", "contour_error_mm", "learning_error_mm", "axis_error_mm",
+          "finite")
+G = gains_to_array(paper_gains("sector", "pdilc"), "pdilc")
+BACKENDS = ["numpy", "numba"]
+NOISY = StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5)
+
+
+def _snapshot(m, i):
+    return {f: np.array(getattr(m, f)[i], copy=True) for f in FIELDS}
+
+
+def _rng_state(g):
+    return g.bit_generator.state["state"]["state"]
+
+
+def test_max_feedforward_is_the_divergence_modules():
+    assert ilc.MAX_FEEDFORWARD_V is MAX_FEEDFORWARD_V
+
+
+@pytest.mark.parametrize("config", [StageConfig(), NOISY], ids=["linear", "noisy"])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_step_members_simulates_only_those(backend, config):
+    stage = Stage(config)
+    rngs = [np.random.default_rng(s) for s in range(3)]
+    batch = ILCBatch(stage, "pdilc", "sector", 3, backend=backend)
+    batch.reset(rng=rngs)
+    batch.step(G, rng=rngs)
+    held = _snapshot(batch.last, 1)
+    held_u = batch.feedforward_v[1]
+    state1 = _rng_state(rngs[1])
+    for _ in range(3):
+        m = batch.step(np.tile(G, (3, 1)) * [[1.0], [50.0], [1.0]], rng=rngs, members=[2, 0])
+    for f in FIELDS:  # member 1: not simulated at all (no zero-gain trial, no noise drawn)
+        np.testing.assert_array_equal(getattr(m, f)[1], held[f], err_msg=f)
+    np.testing.assert_array_equal(batch.feedforward_v[1], held_u)
+    assert _rng_state(rngs[1]) == state1
+    # members 0 and 2 are what a batch of 1 gives after 4 steps with the same generator
+    single_rng = np.random.default_rng(0)
+    single = ILCBatch(stage, "pdilc", "sector", 1, backend=backend)
+    single.reset(rng=[single_rng])
+    for _ in range(4):
+        s = single.step(G, rng=[single_rng])
+    np.testing.assert_allclose(m.contour_rms_um[0], s.contour_rms_um[0], rtol=1e-12)
+    np.testing.assert_allclose(m.feedforward_v[0], s.feedforward_v[0], rtol=1e-12, atol=1e-15)
+    # and member 1 carries on from its own state when stepped again
+    m = batch.step(G, rng=rngs, members=[1])
+    assert not np.array_equal(m.feedforward_v[1], held_u)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_reset_members_keeps_the_others_bit_for_bit(backend):
+    stage = Stage(NOISY)
+    rngs = [np.random.default_rng(s) for s in range(2)]
+    batch = ILCBatch(stage, "tdilc", "sector", 2, backend=backend)
+    first = batch.reset(rng=rngs)
+    batch.step(G, rng=rngs)
+    m = batch.step(G, rng=rngs)
+    held = _snapshot(m, 0)
+    state0 = _rng_state(rngs[0])
+    fresh_rng = [rngs[0], np.random.default_rng(1)]
+    merged = batch.reset(rng=fresh_rng, members=[1])
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(merged, f)[0], held[f], err_msg=f)
+    assert _rng_state(rngs[0]) == state0
+    np.testing.assert_array_equal(batch.feedforward_v[1], 0.0)
+    np.testing.assert_array_equal(merged.position_mm[1], first.position_mm[1])  # the same noise as the first reset
+
+
+def test_members_and_lead_arguments_are_checked():
+    batch = ILCBatch(Stage(), "tdilc", "sector", 2)
+    batch.reset()
+    for bad in ([], [2], [-1], [0, 0], [[0]], [0.5]):
+        with pytest.raises(ValueError, match="members"):
+            batch.step(G, members=bad)
+    n = batch.n_samples
+    ILCBatch(Stage(), "tdilc", "sector", 1, lead=n - 1)
+    with pytest.raises(ValueError, match=f"from 0 to N - 1 = {n - 1}"):
+        ILCBatch(Stage(), "tdilc", "sector", 1, lead=n)
+    for bad in (-1, 1.0, True, "1"):
+        with pytest.raises(ValueError, match="lead"):
+            ILCBatch(Stage(), "tdilc", "sector", 1, lead=bad)
+    with pytest.raises(ValueError, match=f"N - 1 = {n - 1}"):
+        batch.step(G, lead=np.array([1, n]))
+    with pytest.raises(ValueError, match="lead must be integers"):
+        batch.step(G, lead=np.array([1.0, 2.0]))
+    with pytest.raises(ValueError, match="lead"):
+        run_ilc("sector", "tdilc", "paper", trials=1, lead=n + 5)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_phase_lead_golden_values_of_issue_9(backend):
+    """kp = 3 on both axes, Q 2 Hz: lead 100 learns 40x further than lead 1, lead 150 diverges."""
+    g = dict(kp_x=3, ki_x=0, kd_x=0, kp_y=3, ki_y=0, kd_y=0)
+    q2 = QFilter("butter", 2.0)
+    assert run_ilc("sector", "tdilc", g, 20, QFilter(), 1, backend=backend).contour_rms_um[-1] == pytest.approx(45.0, rel=2e-3)
+    assert run_ilc("sector", "tdilc", g, 20, q2, 100, backend=backend).contour_rms_um[-1] == pytest.approx(1.04, rel=5e-3)
+    assert run_ilc("sector", "pdilc", g, 20, q2, 100, backend=backend).contour_rms_um[-1] == pytest.approx(3.27, rel=5e-3)
+    far = run_ilc("sector", "tdilc", g, 60, q2, 150, backend=backend)
+    # default: only the numerical blow-up (|u| >= MAX_FEEDFORWARD_V) ends the run, that trial left out
+    assert far.diverged and 40 < far.contour_rms_um.size - 1 < 60 and far.contour_rms_um[-1] > 1e6
+    cut = run_ilc("sector", "tdilc", g, 60, q2, 150, divergence_factor=10.0, backend=backend)
+    assert cut.diverged and cut.contour_rms_um.size < far.contour_rms_um.size
+    assert cut.contour_rms_um[-1] > 10 * cut.contour_rms_um[0]
+    assert np.all(cut.contour_rms_um[:-1] <= 10 * cut.contour_rms_um[0])
+    np.testing.assert_allclose(cut.contour_rms_um, far.contour_rms_um[: cut.contour_rms_um.size], rtol=1e-12)
+
+
+def test_run_ilc_divergence_factor_is_checked_first():
+    with pytest.raises(ValueError, match="factor must be a finite number > 1"):
+        run_ilc("sector", "pdilc", "paper", trials=1, divergence_factor=0.5)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_stage_that_cannot_move_is_refused(backend):
+    stage = Stage(StageConfig(saturation_v=1e-9))
+    batch = ILCBatch(stage, "pdilc", "sector", 1, backend=backend)
+    with pytest.raises(ValueError, match=r"stage moved .* cannot follow the reference \(saturation_v=1e-09\)"):
+        batch.reset()
+    with pytest.raises(RuntimeError, match="reset"):  # nothing half-done
+        batch.step(G)
+    with pytest.raises(ValueError, match="raise saturation_v"):
+        run_ilc("sector", "pdilc", "paper", trials=2, stage=stage)
+    ILCBatch(Stage(StageConfig(saturation_v=3.0)), "pdilc", "sector", 1, backend=backend).reset()  # a real limit is fine
+
+
+@pytest.mark.parametrize("angle", [0.0, 90.0])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_contour_along_one_axis_is_refused(backend, angle):
+    c = line(angle_deg=angle)
+    with pytest.raises(ValueError, match="runs along one axis"):
+        ILCBatch(Stage(), "tdilc", c, 1, backend=backend).reset()
+    # in a partial reset the other members keep their state
+    batch = ILCBatch(Stage(), "tdilc", [make_contour("sector"), c], 2, backend=backend)
+    with pytest.raises(ValueError, match="member 1 on contour"):
+        batch.reset()
+    batch.set_contours([make_contour("sector"), make_contour("parabola")])
+    m = batch.reset()
+    held = _snapshot(batch.step(G), 0)
+    batch.set_contours([batch.contours[0], c])
+    with pytest.raises(ValueError, match="runs along one axis"):
+        batch.reset(members=[1])
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(batch.last, f)[0], held[f])
+    assert m.contour_rms_um[0] > 100  # the sector itself is fine
