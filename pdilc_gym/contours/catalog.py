@@ -1,0 +1,97 @@
+"""Registries of the named contours and the procedural families (a leaf module).
+
+:mod:`pdilc_gym.contours.library` registers its factories here with :func:`register_contour` (the
+registry is :data:`CONTOURS`, re-exported by :mod:`pdilc_gym.contours`), and
+:mod:`pdilc_gym.contours.procedural` registers its families with :func:`register_family`. The
+contour layer asks this module which contours the position-domain law (PDILC) can use, e.g. for
+the message of a contour that it refuses (:func:`pdilc_hint`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+__all__ = ["CONTOURS", "FAMILIES", "FamilySpec", "register_contour", "register_family", "default_contour",
+           "pdilc_contours", "pdilc_hint"]
+
+#: Registry of the built-in contour factories, name -> factory (called with keyword arguments).
+CONTOURS: dict[str, Callable] = {}
+
+
+@dataclass(frozen=True)
+class FamilySpec:
+    """What every contour of a procedural family is (checked by the family's tests).
+
+    Attributes
+    ----------
+    name : str
+        Family name (``make_contour("random:<name>")``).
+    description : str
+        One line.
+    segment_kinds : tuple of str
+        Segment kinds it uses (registry names of :data:`pdilc_gym.contours.segments.SEGMENT_TYPES`).
+    function_of_x : bool
+        y is a function of x on every segment (PDILC usable).
+    closed : bool
+        Ends where it starts.
+    kernels : bool
+        The compiled trial kernels have every segment kind.
+    """
+
+    name: str
+    description: str
+    segment_kinds: tuple
+    function_of_x: bool
+    closed: bool
+    kernels: bool
+
+
+#: Registry of the procedural families, name -> FamilySpec.
+FAMILIES: dict[str, FamilySpec] = {}
+_DEFAULTS: dict[str, object] = {}
+
+
+def register_contour(name: str):
+    """Decorator: register a contour factory under ``name`` in :data:`CONTOURS`."""
+    if not isinstance(name, str) or not name or name != name.strip().lower():
+        raise ValueError(f"contour names are non-empty lower-case str, got {name!r}")
+
+    def deco(factory):
+        if CONTOURS.get(name, factory) is not factory:
+            raise ValueError(f"contour name {name!r} is already registered")
+        CONTOURS[name] = factory
+        return factory
+
+    return deco
+
+
+def register_family(spec: FamilySpec) -> FamilySpec:
+    """Register a procedural family's :class:`FamilySpec` in :data:`FAMILIES`."""
+    if not isinstance(spec, FamilySpec):
+        raise TypeError(f"register_family needs a FamilySpec, got {type(spec).__name__}")
+    if FAMILIES.get(spec.name, spec) != spec:
+        raise ValueError(f"family {spec.name!r} is already registered")
+    FAMILIES[spec.name] = spec
+    return spec
+
+
+def default_contour(name: str):
+    """The contour of factory ``name`` with its defaults, built once and cached."""
+    if name not in _DEFAULTS:
+        _DEFAULTS[name] = CONTOURS[name]()
+    return _DEFAULTS[name]
+
+
+def pdilc_contours() -> tuple[str, ...]:
+    """Names of :data:`CONTOURS` whose default contour is a function of x on every segment."""
+    return tuple(n for n in CONTOURS if default_contour(n).is_function_of_x)
+
+
+def pdilc_hint() -> str:
+    """One sentence naming the built-in contours and procedural families PDILC can use."""
+    fams = [f"random:{n}" for n, f in FAMILIES.items() if f.function_of_x]
+    text = f"the built-in contours PDILC can use: {', '.join(pdilc_contours())}"
+    if fams:
+        text += f"; procedural families: {', '.join(fams)}"
+    return text

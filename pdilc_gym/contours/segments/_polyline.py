@@ -1,0 +1,95 @@
+"""Exact distance from points to a polyline (a k-d tree over its vertices, certified search).
+
+Shared by :class:`~pdilc_gym.contours.segments.parametric.ParametricSegment` (a dense polyline of
+a smooth curve) and :class:`~pdilc_gym.contours.segments.polyline.PolylineSegment` (the polyline
+through a timed trajectory's samples).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pdilc_gym.contours.segments.base import point_edge_distance
+
+__all__ = ["PolylineDistance"]
+
+
+class PolylineDistance:
+    """Exact distances to the polyline through vertices ``(vx, vy)`` (mm).
+
+    The nearest vertices come from :class:`scipy.spatial.cKDTree`, the edges adjacent to them are
+    checked exactly, and the result is certified: every vertex within ``sqrt(d^2 + h_max^2 / 4)``
+    of the point (``d`` the candidate distance, ``h_max`` the longest edge) must have been
+    examined; otherwise a wider search is made.
+
+    Parameters
+    ----------
+    vx, vy : ndarray, shape (M,)
+        Vertices (mm), M >= 2, consecutive vertices distinct.
+
+    Examples
+    --------
+    >>> p = PolylineDistance(np.array([0.0, 1.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+    >>> p.distance(np.array([0.5, 2.0]), np.array([1.0, 0.5])).tolist()
+    [0.5, 1.0]
+    """
+
+    def __init__(self, vx: np.ndarray, vy: np.ndarray):
+        ex, ey = np.diff(vx), np.diff(vy)
+        len2 = ex * ex + ey * ey
+        if vx.size < 2 or np.any(len2 <= 0.0):
+            raise ValueError("a polyline needs at least 2 vertices and distinct consecutive vertices")
+        self.vx, self.vy = vx, vy
+        self.ex, self.ey, self.inv_len2 = ex, ey, 1.0 / len2
+        self.hmax2 = float(np.max(len2))
+        # sliding-midpoint tree with non-compact nodes: faster queries for points far from the curve
+        self.tree = cKDTree(np.column_stack([vx, vy]), leafsize=32, compact_nodes=False, balanced_tree=False)
+
+    @property
+    def n_edges(self) -> int:
+        """Number of edges."""
+        return int(self.ex.size)
+
+    def edge_distance(self, px, py, e):
+        """Distance from points to edges ``e`` (broadcast)."""
+        return point_edge_distance(px, py, self.vx[e], self.vy[e], self.ex[e], self.ey[e], self.inv_len2[e])
+
+    def distance(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Exact distance (mm) from float arrays of points of one shape, that shape."""
+        shape = px.shape
+        qx = px.ravel()
+        qy = py.ravel()
+        m = qx.size
+        if m == 0:
+            return np.zeros(shape)
+        n_v = self.vx.size
+        n_e = n_v - 1
+        out = np.empty(m)
+        todo = np.arange(m)
+        workers = -1 if m > 20000 else 1
+        for k in (4, 32):
+            k = min(k, n_v)
+            pts = np.column_stack([qx[todo], qy[todo]])
+            dk, idx = self.tree.query(pts, k=k, workers=workers)
+            if k == 1:
+                dk, idx = dk[:, None], idx[:, None]
+            e = np.concatenate([np.maximum(idx - 1, 0), np.minimum(idx, n_e - 1)], axis=1)
+            d = self.edge_distance(qx[todo, None], qy[todo, None], e).min(axis=1)
+            out[todo] = d
+            if k == n_v:
+                return out.reshape(shape)
+            ok = dk[:, -1] * dk[:, -1] > d * d + 0.25 * self.hmax2
+            todo = todo[~ok]
+            if todo.size == 0:
+                return out.reshape(shape)
+        # rare: points near a centre of curvature or a self-crossing; exhaustive local search
+        for i in todo:
+            r = math.sqrt(out[i] ** 2 + 0.25 * self.hmax2) * (1.0 + 1e-12) + 1e-12
+            v = np.asarray(self.tree.query_ball_point([qx[i], qy[i]], r), dtype=np.intp)
+            if v.size:
+                e = np.unique(np.concatenate([np.maximum(v - 1, 0), np.minimum(v, n_e - 1)]))
+                out[i] = min(out[i], float(self.edge_distance(qx[i], qy[i], e).min()))
+        return out.reshape(shape)

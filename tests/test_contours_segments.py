@@ -1,0 +1,103 @@
+"""Segment registry and the compiled kernels' geometry rows (layout pinned column by column)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pdilc_gym import _kernels
+from pdilc_gym.contours import (
+    SEGMENT_TYPES,
+    ArcSegment,
+    Contour,
+    LineSegment,
+    ParabolaSegment,
+    ParametricSegment,
+    Segment,
+    SplineSegment,
+    make_contour,
+    register_segment,
+    sector,
+)
+
+
+def test_registry_lists_every_segment_type():
+    assert SEGMENT_TYPES == {"line": LineSegment, "arc": ArcSegment, "parabola": ParabolaSegment,
+                             "parametric": ParametricSegment, "spline": SplineSegment}
+    with pytest.raises(ValueError, match="already registered"):
+        class Other(LineSegment):
+            kind = "line"
+
+        register_segment(Other)
+    with pytest.raises(TypeError, match="Segment subclass"):
+        register_segment(int)
+
+
+def test_line_row():
+    code, row = LineSegment((1.0, 2.0), (5.0, 4.0)).kernel_row()
+    assert code == _kernels.LINE and row.shape == (_kernels.N_PARAMS,)
+    want = np.zeros(_kernels.N_PARAMS)
+    want[:6] = 1.0, 2.0, 4.0, 2.0, 1.0 / 20.0, 0.5
+    want[18:] = 1.0, 5.0
+    np.testing.assert_array_equal(row, want)
+    _, vertical = LineSegment((0.0, 0.0), (0.0, 3.0)).kernel_row()
+    assert vertical[5] == 0.0 and vertical[18] == 0.0 and vertical[19] == 0.0  # not a function of x
+
+
+def test_arc_row():
+    a = ArcSegment((1.0, -1.0), 2.0, math.pi / 4, 3 * math.pi / 4)
+    code, row = a.kernel_row()
+    assert code == _kernels.ARC
+    c45 = math.cos(math.pi / 4)
+    (x0, y0), (x1, y1) = a.start_mm, a.end_mm
+    want = [1.0, -1.0, 2.0, 0.0, c45, c45, -c45, c45, 1.0, x0, y0, x1, y1, 1.0]
+    np.testing.assert_allclose(row[:14], want, atol=1e-15)
+    np.testing.assert_allclose(row[18:], [min(x0, x1), max(x0, x1)], atol=1e-15)
+    _, full = ArcSegment((0.0, 0.0), 3.0, 0.0, 2 * math.pi).kernel_row()
+    assert full[3] == 1.0 and full[18] == 0.0 and full[19] == 0.0
+
+
+def test_parabola_row_and_degenerate_parabola():
+    code, row = ParabolaSegment(0.5, 1.0, 2.0, -2.0, 3.0).kernel_row()
+    assert code == _kernels.PARA
+    np.testing.assert_allclose(row[:7], [0.5, 1.0, 2.0, -1.0, 1.5, -1.0, 4.0])
+    np.testing.assert_allclose(row[18:], [-2.0, 3.0])
+    assert ParabolaSegment(0.0, 1.0, 0.0, 0.0, 1.0).kernel_row() is None
+
+
+def test_contour_table_is_the_stack_of_rows():
+    c = sector()
+    types, params, start, stop, sin_t, cos_t, kappa, ref = c.kernel_geometry()
+    rows = [g.kernel_row() for g in c.segments]
+    np.testing.assert_array_equal(types, [r[0] for r in rows])
+    np.testing.assert_array_equal(params, np.stack([r[1] for r in rows]))
+    assert types.dtype == np.int64 and start.dtype == np.int64 and stop.dtype == np.int64
+    np.testing.assert_array_equal(start, [sl.start for sl in c.segment_slices])
+    np.testing.assert_array_equal(sin_t, np.sin(c.tangent_rad))
+    np.testing.assert_array_equal(ref, np.stack([c.x_mm, c.y_mm]))
+    assert make_contour("spline").kernel_geometry() is None  # spline segments: numpy path
+
+
+def test_a_new_segment_type_needs_no_change_in_contour():
+    """A segment of a new kind (here: a line run backwards) works in a Contour with no other change."""
+
+    @register_segment
+    class ReversedLine(LineSegment):
+        kind = "test-reversed-line"
+
+        def __init__(self, p0_mm, p1_mm):
+            super().__init__(p1_mm, p0_mm)
+
+        def _kernel_params(self):
+            return None
+
+    try:
+        c = Contour("rev", [ReversedLine((10.0, 0.0), (0.0, 0.0))], duration_s=1.0, ts_s=0.01)
+        assert c.start_mm == (0.0, 0.0) and c.end_mm == (10.0, 0.0)
+        assert c.kernel_geometry() is None
+        assert float(c.contour_error_mm(5.0, 2.0)) == 2.0
+        assert isinstance(c.segments[0], Segment)
+    finally:
+        SEGMENT_TYPES.pop("test-reversed-line")
