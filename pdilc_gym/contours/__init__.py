@@ -19,7 +19,8 @@ Layout (one module per concern; adding a segment type is one module of
 * ``segments`` the segment types (line, arc, parabola, parametric, spline) and their registry;
 * ``contour`` :class:`Contour`; ``estimates`` the CCILC contour-error estimates (Koren, Koren-Lo);
 * ``library`` the named contours (:data:`CONTOURS`, :func:`make_contour`); ``builders`` waypoint
-  and parametric contours; ``files`` CSV input; ``catalog`` the registries.
+  and parametric contours; ``files`` CSV input; ``catalog`` the registries;
+* ``procedural`` the seeded generator with train / validation / test splits.
 
 All positions are in mm, times in s, angles in rad (``_deg`` where degrees are asked for),
 curvatures in 1/mm.
@@ -62,6 +63,13 @@ from pdilc_gym.contours.library import (
     polygon,
     sector,
     spline,
+)
+from pdilc_gym.contours.procedural import (
+    PROCEDURAL_FAMILIES,
+    SPLITS,
+    procedural_contour,
+    sample_contour,
+    split_contours,
 )
 from pdilc_gym.contours.segments import (
     SAG_TOL_MM,
@@ -108,4 +116,9 @@ __all__ = [
     "CONTOURS",
     "make_contour",
     "catalog",
+    "PROCEDURAL_FAMILIES",
+    "SPLITS",
+    "sample_contour",
+    "split_contours",
+    "procedural_contour",
 ]

@@ -17,6 +17,11 @@ from pdilc_gym.contours._checks import as_bool, as_float, as_point
 from pdilc_gym.contours.builders import from_waypoints
 from pdilc_gym.contours.catalog import CONTOURS, register_contour
 from pdilc_gym.contours.contour import Contour
+from pdilc_gym.contours.procedural import (
+    PROCEDURAL_FAMILIES,
+    procedural_contour,
+    sample_contour,
+)
 from pdilc_gym.contours.segments import (
     ArcSegment,
     LineSegment,
@@ -209,14 +214,37 @@ def spline(waypoints_mm=None, bc_type=None, duration_s=DEFAULT_DURATION_S, ts_s=
                           name=name)
 
 
+def _random(key: str, kwargs: dict) -> Contour:
+    """``make_contour("random[:family]", seed=..., split=..., ts_s=..., duration_s=...)``."""
+    family = key.partition(":")[2] or "any"
+    valid = {"seed", "rng", "split", "ts_s", "duration_s"} | ({"family"} if family == "any" else set())
+    bad = sorted(set(kwargs) - valid)
+    if bad:
+        raise TypeError(f"unknown keyword argument(s) {bad} for contour {key!r}; valid: {', '.join(sorted(valid))}")
+    kw = dict(kwargs)
+    family = kw.pop("family", family)
+    seed, rng = kw.pop("seed", None), kw.pop("rng", None)
+    if (seed is None) == (rng is None):
+        raise TypeError(f"contour {key!r} needs exactly one of seed=<int> or rng=<numpy Generator> (the draw "
+                        "comes from it); for a new contour per episode pass the episode's generator")
+    if rng is None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise TypeError(f"seed must be an int >= 0, got {seed!r}")
+        rng = np.random.default_rng(int(seed))
+    return sample_contour(rng, family=family, **kw)
+
+
 def make_contour(name_or_contour, **kwargs) -> Contour:
     """Return a Contour from a registry name (with factory keyword arguments) or pass one through.
 
     Parameters
     ----------
     name_or_contour : str or Contour
-        A key of :data:`CONTOURS` (``"figure_eight"`` is accepted for ``"figure-eight"``), or a
-        Contour.  With a Contour only ``duration_s`` and ``ts_s`` may be given (re-timed with
+        A key of :data:`CONTOURS` (``"figure_eight"`` is accepted for ``"figure-eight"``); or
+        ``"random"`` / ``"random:<family>"`` (a procedural contour, :func:`sample_contour`, with
+        keyword arguments ``seed`` or ``rng``, ``split``, ``ts_s``, ``duration_s``, and ``family``
+        for ``"random"``); or the name of a fixed-split contour such as ``"test/smooth/007"``
+        (keyword arguments ``ts_s``, ``duration_s``); or a Contour.  With a Contour only ``duration_s`` and ``ts_s`` may be given (re-timed with
         :meth:`Contour.with_timing`); without them it is returned unchanged.
     **kwargs
         Keyword arguments of the factory.
@@ -235,7 +263,9 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
     >>> make_contour("hexagon")
     Traceback (most recent call last):
     ...
-    ValueError: unknown contour 'hexagon'; valid names: sector, parabola, circle, line, figure-eight, polygon, spline
+    ValueError: unknown contour 'hexagon'; valid names: sector, parabola, circle, line, figure-eight, polygon, spline; or 'random', 'random:<family>' (families: smooth, polyline, arcs, mixed) with seed=..., or a fixed-split name such as 'test/smooth/007'
+    >>> make_contour("random:arcs", seed=1, split="test").name.startswith("test/arcs/")
+    True
     """
     if isinstance(name_or_contour, Contour):
         bad = sorted(set(kwargs) - {"duration_s", "ts_s"})
@@ -247,8 +277,19 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
     if not isinstance(name_or_contour, str):
         raise TypeError(f"name_or_contour must be a contour name (str) or a Contour, got {type(name_or_contour).__name__}")
     key = name_or_contour.strip().lower().replace("_", "-")
+    if key == "random" or key.startswith("random:"):
+        return _random(key, kwargs)
+    if key.count("/") == 2:
+        bad = sorted(set(kwargs) - {"ts_s", "duration_s"})
+        if bad:
+            raise TypeError(f"unknown keyword argument(s) {bad} for contour {key!r}; valid: duration_s, ts_s")
+        return procedural_contour(key, **kwargs)
     if key not in CONTOURS:
-        raise ValueError(f"unknown contour {name_or_contour!r}; valid names: {', '.join(CONTOURS)}")
+        raise ValueError(
+            f"unknown contour {name_or_contour!r}; valid names: {', '.join(CONTOURS)}; or 'random', "
+            f"'random:<family>' (families: {', '.join(PROCEDURAL_FAMILIES)}) with seed=..., or a fixed-split "
+            "name such as 'test/smooth/007'"
+        )
     factory = CONTOURS[key]
     params = inspect.signature(factory).parameters
     bad = sorted(set(kwargs) - set(params))
