@@ -15,6 +15,7 @@ from pdilc_gym.contours import (
     LineSegment,
     ParabolaSegment,
     ParametricSegment,
+    PolylineSegment,
     Segment,
     SplineSegment,
     make_contour,
@@ -25,7 +26,8 @@ from pdilc_gym.contours import (
 
 def test_registry_lists_every_segment_type():
     assert SEGMENT_TYPES == {"line": LineSegment, "arc": ArcSegment, "parabola": ParabolaSegment,
-                             "parametric": ParametricSegment, "spline": SplineSegment}
+                             "parametric": ParametricSegment, "spline": SplineSegment,
+                             "polyline": PolylineSegment}
     with pytest.raises(ValueError, match="already registered"):
         class Other(LineSegment):
             kind = "line"

@@ -20,6 +20,7 @@ Layout (one module per concern; adding a segment type is one module of
 * ``contour`` :class:`Contour`; ``estimates`` the CCILC contour-error estimates (Koren, Koren-Lo);
 * ``library`` the named contours (:data:`CONTOURS`, :func:`make_contour`); ``builders`` waypoint
   and parametric contours; ``files`` CSV input; ``catalog`` the registries;
+* ``timed`` timed trajectories given sample by sample (D10, :func:`from_samples`);
 * ``procedural`` the seeded generator with train / validation / test splits.
 
 All positions are in mm, times in s, angles in rad (``_deg`` where degrees are asked for),
@@ -78,10 +79,12 @@ from pdilc_gym.contours.segments import (
     LineSegment,
     ParabolaSegment,
     ParametricSegment,
+    PolylineSegment,
     Segment,
     SplineSegment,
     register_segment,
 )
+from pdilc_gym.contours.timed import TimedContour, from_samples
 from pdilc_gym.contours.timing import (
     DEFAULT_DURATION_S,
     DEFAULT_TS_S,
@@ -102,7 +105,10 @@ __all__ = [
     "ParabolaSegment",
     "ParametricSegment",
     "SplineSegment",
+    "PolylineSegment",
     "Contour",
+    "TimedContour",
+    "from_samples",
     "sector",
     "parabola",
     "circle",

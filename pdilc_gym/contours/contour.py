@@ -24,14 +24,14 @@ from pdilc_gym.contours.timing import (
     rest_to_rest_layout,
 )
 
-__all__ = ["Contour", "STROKE_MM"]
+__all__ = ["Contour", "STROKE_MM", "check_chain"]
 
 #: Stroke of each axis (mm).
 STROKE_MM = paper.STROKE_MM
 _CHUNK = 16384  # points per chunk in Contour.contour_error_mm
 
 
-def _check_chain(name, segments) -> tuple:
+def check_chain(name, segments) -> tuple:
     """Check the contour's name and that ``segments`` is a continuous chain of Segments."""
     if not isinstance(name, str):
         raise TypeError(f"name must be a str, got {type(name).__name__}")
@@ -127,7 +127,7 @@ class Contour:
     def __init__(self, name, segments, durations_s=None, duration_s=None, ts_s=DEFAULT_TS_S,
                  stroke_mm=STROKE_MM):
         s = object.__setattr__
-        segs = _check_chain(name, segments)
+        segs = check_chain(name, segments)
         if durations_s is not None:
             w = as_float_array(durations_s, "durations_s").astype(float).ravel()
             if w.size != len(segs):
@@ -257,6 +257,11 @@ class Contour:
     def length_mm(self) -> float:
         """Total arc length (mm)."""
         return float(sum(g.length_mm for g in self._segments))
+
+    @property
+    def is_timed(self) -> bool:
+        """False: timed by the D3 rules from the geometry (a :class:`TimedContour` is True)."""
+        return False
 
     @property
     def is_function_of_x(self) -> bool:

@@ -1,4 +1,26 @@
-"""Contours from files: CSV waypoints (re-timed by the D3 rules)."""
+"""Contours from CSV files: timed trajectories (D10) and waypoints (re-timed by the D3 rules).
+
+A file is read as one of two things, chosen by ``kind`` (:func:`from_csv`):
+
+``"timed"``
+    A timed trajectory, used as it is (:func:`pdilc_gym.contours.from_samples`): with a time
+    column (header ``t_s`` or ``time_s``, seconds) the times must be uniform at the stage's
+    ``ts_s`` (relative to the first row; ``resample=True`` interpolates other increasing times
+    linearly onto the ``ts_s`` grid instead); without one, every row is one stage sample.
+``"waypoints"`` (or ``"line"``) and ``"spline"``
+    Waypoints joined by rest-to-rest lines, or one spline through them, re-timed on ``duration_s``
+    (:func:`pdilc_gym.contours.from_waypoints`); a time column is ignored.
+
+``kind=None`` (the default) decides by the documented rule :data:`AUTO_RULE`: a file with a time
+column is timed; a file without one is waypoints when it has at most :data:`MAX_AUTO_WAYPOINTS`
+rows and is refused otherwise; in particular a file with exactly N rows (one per stage sample)
+could be either and is refused with :data:`AMBIGUOUS_MESSAGE`, which says how to choose.
+
+Bad files raise one error naming the file (and the line where there is one): ``FileNotFoundError``,
+``IsADirectoryError``, or ``ValueError`` for an empty file, UTF-16 or binary content, invalid UTF-8,
+a header without x/y columns, non-numeric or non-finite cells, too few rows, non-uniform times.
+A UTF-8 byte-order mark (what spreadsheet programs write) is accepted.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +31,63 @@ import os
 
 import numpy as np
 
+from pdilc_gym.contours._checks import as_float
 from pdilc_gym.contours.builders import from_waypoints
+from pdilc_gym.contours.contour import Contour
+from pdilc_gym.contours.timed import from_samples
 from pdilc_gym.contours.timing import DEFAULT_DURATION_S, DEFAULT_TS_S
 
-__all__ = ["from_csv"]
+__all__ = ["from_csv", "CSV_KINDS", "TIME_COLUMNS", "X_COLUMNS", "Y_COLUMNS", "MAX_AUTO_WAYPOINTS",
+           "AUTO_RULE", "AMBIGUOUS_MESSAGE"]
+
+#: Values of ``kind``.
+CSV_KINDS = (None, "timed", "waypoints", "line", "spline")
+#: Header names (case-insensitive) of the time (s), x (mm) and y (mm) columns.
+TIME_COLUMNS = ("t_s", "time_s")
+X_COLUMNS = ("x", "x_mm")
+Y_COLUMNS = ("y", "y_mm")
+#: With ``kind=None``, a file without a time column is read as waypoints up to this many rows.
+MAX_AUTO_WAYPOINTS = 200
+#: The rule of ``kind=None``.
+AUTO_RULE = ("time column -> timed; no time column and at most MAX_AUTO_WAYPOINTS rows (and not N) -> "
+             "waypoints; otherwise refused")
+#: The message for a file that could be either (``{path}``, ``{rows}``, ``{n}``, ``{ts}``, ``{hint}``).
+AMBIGUOUS_MESSAGE = (
+    "{path}: {rows} rows without a time column{what}: it could be a timed trajectory or dense waypoints. "
+    "Choose: kind='timed' (or a 't_s' column) takes the rows as stage samples at ts_s = {ts} s, as they are; "
+    "kind='waypoints' joins them by rest-to-rest lines, re-timed over duration_s (D3){hint}"
+)
+_TIME_TOL = 1e-3  # allowed deviation of a time stamp from the ts_s grid, in samples
+
+
+def _read_text(path) -> tuple[str, str]:
+    """The file's text (UTF-8, an optional byte-order mark removed), or one clear error."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    p = os.fspath(path)
+    if os.path.isdir(p):
+        raise IsADirectoryError(f"{p}: is a directory, not a contour CSV file")
+    if not os.path.exists(p):
+        raise FileNotFoundError(f"contour CSV file not found: {p!r}")
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise type(exc)(f"{p}: cannot read the contour CSV file: {exc.strerror or exc}") from exc
+    if not data.strip():
+        raise ValueError(f"{p}: the file is empty: no data rows (expected CSV rows of x, y in mm)")
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff") or (data.count(b"\x00") > len(data) // 4 and len(data) > 1):
+        raise ValueError(f"{p}: the file is UTF-16 text; save it as UTF-8 (or plain ASCII) CSV")
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise ValueError(f"{p}: not a text file (NUL byte at offset {nul}); expected a CSV of x, y in mm")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ValueError(f"{p}: line {line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+                         "save the file as UTF-8 CSV") from None
+    return p, text
 
 
 def _parse_float(text, lineno, col, path):
@@ -25,86 +100,179 @@ def _parse_float(text, lineno, col, path):
     return v
 
 
-def from_csv(path, kind="line", closed=False, delimiter=None, duration_s=DEFAULT_DURATION_S,
-             ts_s=DEFAULT_TS_S, name=None):
-    """A contour from a CSV file of waypoints (columns x, y in mm), see :func:`from_waypoints`.
-
-    Blank lines and lines starting with ``#`` are skipped.  An optional header line (any non-numeric
-    first row) may name the columns ``x``/``x_mm`` and ``y``/``y_mm`` (case-insensitive); otherwise
-    the first two columns are x and y.  The delimiter is detected (comma, semicolon, tab or
-    whitespace) unless given.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-    kind : {"line", "spline"}
-    closed : bool
-    delimiter : str, optional
-    duration_s, ts_s : float
-    name : str, optional
-        Default: the file's stem.
-
-    Raises
-    ------
-    FileNotFoundError
-        If the file does not exist.
-    ValueError
-        For missing/ambiguous columns, non-numeric or non-finite values (with the line number), or
-        too few points.
-    """
-    if not isinstance(path, (str, os.PathLike)):
-        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
-    path_s = os.fspath(path)
-    if not os.path.isfile(path_s):
-        raise FileNotFoundError(f"contour CSV file not found: {path_s!r}")
-    with open(path_s, newline="") as fh:
-        text = fh.read()
+def _table(text, path, delimiter):
+    """``(header or None, [(lineno, fields), ...])`` of the non-blank, non-comment lines."""
     lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
-        raise ValueError(f"{path_s}: no data rows (expected columns x, y in mm)")
+        raise ValueError(f"{path}: no data rows (expected columns x, y in mm)")
     if delimiter is None:
-        first = lines[0][1]
-        delimiter = next((d for d in (",", ";", "\t") if d in first), None)
+        delimiter = next((d for d in (",", ";", "\t") if d in lines[0][1]), None)
 
     def split(ln):
         if delimiter is None:
             return ln.split()
         return [f.strip() for f in next(csv.reader(io.StringIO(ln), delimiter=delimiter))]
 
-    header = split(lines[0][1])
+    rows = [(i, split(ln)) for i, ln in lines]
     try:
-        [float(h) for h in header]
-        has_header = False
+        [float(h) for h in rows[0][1]]
     except ValueError:
-        has_header = True
-    ix, iy = 0, 1
-    if has_header:
-        names = [h.strip().strip('"').lower() for h in header]
-        cx = [i for i, h in enumerate(names) if h in ("x", "x_mm")]
-        cy = [i for i, h in enumerate(names) if h in ("y", "y_mm")]
-        if len(cx) == 1 and len(cy) == 1:
-            ix, iy = cx[0], cy[0]
-        elif len(names) == 2 and not cx and not cy:
-            ix, iy = 0, 1
-        else:
-            raise ValueError(
-                f"{path_s}: header {header!r} must name exactly one x column ('x' or 'x_mm') and one y column "
-                "('y' or 'y_mm'), or have exactly two columns"
-            )
-        rows = lines[1:]
-    else:
-        rows = lines
-    pts = []
-    for lineno, ln in rows:
-        fields = split(ln)
-        if len(fields) <= max(ix, iy):
-            raise ValueError(f"{path_s}: line {lineno}: expected at least {max(ix, iy) + 1} columns (x, y), "
-                             f"got {len(fields)}: {ln!r}")
-        pts.append((_parse_float(fields[ix], lineno, ix + 1, path_s), _parse_float(fields[iy], lineno, iy + 1, path_s)))
-    need = 2 if kind == "line" else 3
-    if kind in ("line", "spline") and len(pts) < need:
-        raise ValueError(f"{path_s}: {len(pts)} point(s); kind={kind!r} needs at least {need}")
+        return [h.strip().strip('"').lower() for h in rows[0][1]], rows[1:]
+    return None, rows
+
+
+def _columns(header, path):
+    """Column indexes ``(ix, iy, it or None)``."""
+    if header is None:
+        return 0, 1, None
+    cx = [i for i, h in enumerate(header) if h in X_COLUMNS]
+    cy = [i for i, h in enumerate(header) if h in Y_COLUMNS]
+    ct = [i for i, h in enumerate(header) if h in TIME_COLUMNS]
+    if len(ct) > 1:
+        raise ValueError(f"{path}: header {header!r} names more than one time column ({', '.join(TIME_COLUMNS)})")
+    it = ct[0] if ct else None
+    if len(cx) == 1 and len(cy) == 1:
+        return cx[0], cy[0], it
+    if len(header) == 2 and not cx and not cy:
+        return 0, 1, None
+    raise ValueError(
+        f"{path}: header {header!r} must name exactly one x column ('x' or 'x_mm') and one y column "
+        "('y' or 'y_mm'), or have exactly two columns"
+    )
+
+
+def _numbers(rows, cols, path) -> np.ndarray:
+    need = max(c for c in cols if c is not None) + 1
+    out = np.empty((len(rows), len(cols)))
+    for r, (lineno, fields) in enumerate(rows):
+        if len(fields) < need:
+            names = "x, y" + (", t_s" if cols[-1] is not None and len(cols) == 3 else "")
+            raise ValueError(f"{path}: line {lineno}: expected at least {need} columns ({names}), got "
+                             f"{len(fields)}: {','.join(fields)!r}")
+        for j, c in enumerate(cols):
+            out[r, j] = _parse_float(fields[c], lineno, c + 1, path)
+    return out
+
+
+def _uniform_times(t, xy, ts, path, lines, resample):
+    """The samples on the ``ts`` grid: as they are when uniform, else resampled or refused."""
+    step = np.diff(t)
+    if np.any(step <= 0.0):
+        k = int(np.argmax(step <= 0.0))
+        raise ValueError(f"{path}: line {lines[k + 1]}: time t_s = {float(t[k + 1])!r} s does not increase "
+                         f"(previous {float(t[k])!r} s)")
+    rel = (t - t[0]) / ts
+    dev = np.abs(rel - np.arange(t.size))
+    if dev.max() <= _TIME_TOL:
+        return xy
+    if not resample:
+        k = int(np.argmax(dev > _TIME_TOL))
+        raise ValueError(
+            f"{path}: line {lines[k]}: the times are not uniform at the stage's ts_s = {ts} s (t_s = {float(t[k])!r} s is "
+            f"{dev[k]:.3g} samples off the grid; median step {float(np.median(step)):.6g} s). Write one row per "
+            "sample at ts_s, or pass resample=True to interpolate linearly onto the ts_s grid"
+        )
+    grid = t[0] + ts * np.arange(int(math.floor((t[-1] - t[0]) / ts * (1 + 1e-12))) + 1)
+    return np.column_stack([np.interp(grid, t, xy[:, 0]), np.interp(grid, t, xy[:, 1])])
+
+
+def _waypoint_lines(pts, lines, path):
+    same = np.flatnonzero(np.all(np.diff(pts, axis=0) == 0.0, axis=1))
+    if same.size:
+        k = int(same[0])
+        raise ValueError(f"{path}: lines {lines[k]} and {lines[k + 1]} give the same point "
+                         f"{tuple(pts[k].tolist())}; remove one (waypoints must differ)")
+
+
+def _decide(kind, has_time, rows, n, ts, path, header):
+    """``"timed"`` or the waypoint kind for ``kind=None`` (:data:`AUTO_RULE`), or refuse."""
+    if kind is not None:
+        return kind
+    if has_time:
+        return "timed"
+    if rows != n and rows <= MAX_AUTO_WAYPOINTS:
+        return "line"
+    hint = ""
+    if header is not None and any(h in ("t", "time") for h in header):
+        hint = "; a column named 't' or 'time' is not read as time: name it 't_s' (seconds)"
+    what = f", one per stage sample (N = {n})" if rows == n else f" (more than {MAX_AUTO_WAYPOINTS} waypoints)"
+    raise ValueError(AMBIGUOUS_MESSAGE.format(path=path, rows=rows, what=what, ts=ts, hint=hint))
+
+
+def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_s=DEFAULT_TS_S, name=None,
+             resample=False) -> Contour:
+    """A contour from a CSV file: a timed trajectory or waypoints (see the module docstring).
+
+    Blank lines and lines starting with ``#`` are skipped.  An optional header line (any non-numeric
+    first row) names the columns ``x``/``x_mm``, ``y``/``y_mm`` and optionally ``t_s``/``time_s``
+    (case-insensitive; other columns are ignored); without a header the first two columns are x and
+    y.  The delimiter is detected (comma, semicolon, tab or whitespace) unless given.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    kind : {None, "timed", "waypoints", "line", "spline"}
+        ``None``: decide by :data:`AUTO_RULE`. ``"waypoints"`` is ``"line"``.
+    closed : bool
+        Waypoints only: return to the first waypoint.
+    delimiter : str, optional
+    duration_s : float, optional
+        Waypoints: the nominal duration (default 14 s). Timed: if given, must match the samples.
+    ts_s : float
+        The stage's sample time (s).
+    name : str, optional
+        Default: the file's stem.
+    resample : bool
+        Timed with a time column: interpolate non-uniform increasing times linearly onto the
+        ``ts_s`` grid (from the first time to the last whole sample) instead of refusing them.
+
+    Returns
+    -------
+    Contour
+        A :class:`pdilc_gym.contours.TimedContour` for a timed trajectory.
+
+    Raises
+    ------
+    FileNotFoundError, IsADirectoryError
+        No such file, or a directory.
+    ValueError
+        Empty, UTF-16, binary or non-UTF-8 files; missing/ambiguous columns; non-numeric or
+        non-finite cells; too few rows; repeated waypoints; non-uniform or decreasing times; a file
+        that ``kind=None`` cannot classify; each naming the file (and the line).
+    """
+    if kind not in CSV_KINDS:
+        raise ValueError(f"kind must be one of {', '.join(map(repr, CSV_KINDS))}, got {kind!r}")
+    if not isinstance(resample, (bool, np.bool_)):
+        raise TypeError(f"resample must be a bool, got {resample!r}")
+    ts_s = as_float(ts_s, "ts_s", positive=True)
+    if duration_s is not None:
+        duration_s = as_float(duration_s, "duration_s", positive=True)
+    p, text = _read_text(path)
+    header, rows = _table(text, p, delimiter)
+    ix, iy, it = _columns(header, p)
+    n = round((DEFAULT_DURATION_S if duration_s is None else duration_s) / ts_s)
+    kind = _decide(kind, it is not None, len(rows), n, ts_s, p, header)
+    timed = kind == "timed"
+    data = _numbers(rows, (ix, iy, it) if timed and it is not None else (ix, iy), p)
+    lines = [ln for ln, _ in rows]
     if name is None:
-        name = os.path.splitext(os.path.basename(path_s))[0] or "csv"
-    return from_waypoints(np.array(pts, dtype=float).reshape(-1, 2), kind=kind, closed=closed,
-                          duration_s=duration_s, ts_s=ts_s, name=name)
+        name = os.path.splitext(os.path.basename(p))[0] or "csv"
+    need = 3 if kind == "spline" else 2
+    if data.shape[0] < need:
+        raise ValueError(f"{p}: {data.shape[0]} point(s); kind={kind!r} needs at least {need}")
+    try:
+        if not timed:
+            _waypoint_lines(data, lines, p)
+            return from_waypoints(data, kind="spline" if kind == "spline" else "line", closed=closed,
+                                  duration_s=DEFAULT_DURATION_S if duration_s is None else duration_s,
+                                  ts_s=ts_s, name=name)
+        xy = data[:, :2] if it is None else _uniform_times(data[:, 2], data[:, :2], ts_s, p, lines, resample)
+        if duration_s is not None and xy.shape[0] != n:
+            raise ValueError(f"the file holds {xy.shape[0]} samples but duration_s = {duration_s} s at ts_s = "
+                             f"{ts_s} s asks for {n}; leave duration_s out for a timed file")
+        if closed:
+            raise ValueError("closed=True applies to waypoints only; a timed trajectory is used as it is")
+        return from_samples(xy[:, 0], xy[:, 1], ts_s=ts_s, name=name)
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith(p) else f"{p}: {msg}") from None

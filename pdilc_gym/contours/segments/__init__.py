@@ -10,7 +10,8 @@ from pdilc_gym.contours.segments.base import SEGMENT_TYPES, Segment, register_se
 from pdilc_gym.contours.segments.line import LineSegment
 from pdilc_gym.contours.segments.parabola import ParabolaSegment
 from pdilc_gym.contours.segments.parametric import SAG_TOL_MM, ParametricSegment
+from pdilc_gym.contours.segments.polyline import PolylineSegment
 from pdilc_gym.contours.segments.spline import SplineSegment
 
 __all__ = ["Segment", "SEGMENT_TYPES", "register_segment", "LineSegment", "ArcSegment", "ParabolaSegment",
-           "ParametricSegment", "SplineSegment", "SAG_TOL_MM"]
+           "ParametricSegment", "SplineSegment", "PolylineSegment", "SAG_TOL_MM"]
