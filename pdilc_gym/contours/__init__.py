@@ -21,7 +21,8 @@ Layout (one module per concern; adding a segment type is one module of
 * ``library`` the named contours (:data:`CONTOURS`, :func:`make_contour`); ``builders`` waypoint
   and parametric contours; ``files`` CSV input; ``catalog`` the registries;
 * ``timed`` timed trajectories given sample by sample (D10, :func:`from_samples`);
-* ``procedural`` the seeded generator with train / validation / test splits.
+* ``procedural`` the seeded generator with train / validation / test splits;
+* ``info`` which contours each law accepts (:func:`contour_info`, :func:`contour_table`).
 
 All positions are in mm, times in s, angles in rad (``_deg`` where degrees are asked for),
 curvatures in 1/mm.
@@ -54,6 +55,7 @@ from pdilc_gym.contours import catalog
 from pdilc_gym.contours.builders import from_parametric, from_waypoints
 from pdilc_gym.contours.contour import STROKE_MM, Contour
 from pdilc_gym.contours.files import from_csv
+from pdilc_gym.contours.info import ContourInfo, contour_info, contour_table, pdilc_contours
 from pdilc_gym.contours.library import (
     CONTOURS,
     circle,
@@ -127,4 +129,8 @@ __all__ = [
     "sample_contour",
     "split_contours",
     "procedural_contour",
+    "ContourInfo",
+    "contour_info",
+    "contour_table",
+    "pdilc_contours",
 ]
