@@ -131,10 +131,13 @@ def _as_plant(plant: Any, ts_s: float, axis: str) -> tuple[np.ndarray, np.ndarra
         raise ValueError(f"plant_{axis} has an empty numerator or denominator")
     if num.size > den.size:
         raise ValueError(f"plant_{axis} is improper (numerator degree > denominator degree)")
-    if discrete and num.size == den.size:
+    if num.size == den.size:
+        # a biproper plant puts an algebraic loop through the encoder and the actuator limit: the
+        # sampled loop (and the compiled nonlinear loop, which has no D term) needs D = 0
         raise ValueError(
-            f"plant_{axis} is discrete with direct feedthrough; the PID loop needs a strictly "
-            "proper discrete plant (relative degree >= 1)"
+            f"plant_{axis} has direct feedthrough (numerator and denominator of equal degree, "
+            f"{'discrete' if discrete else 'continuous'}); the stage needs a strictly proper plant "
+            "(relative degree >= 1), e.g. add the actuator's or sensor's lag"
         )
     return num / den[0], den / den[0], discrete
 
@@ -193,6 +196,7 @@ class StageConfig:
         for name in ("pid_x", "pid_y"):
             if not isinstance(getattr(self, name), PIDGains):
                 raise TypeError(f"{name} must be a PIDGains, got {type(getattr(self, name)).__name__}")
+        _nominal_axes(self)  # refuses unusable plants and gains here, before any simulation
 
     @property
     def is_linear(self) -> bool:
@@ -206,6 +210,48 @@ class StageConfig:
         if unknown:
             raise TypeError(f"unknown StageConfig field(s) {sorted(unknown)}; valid: {sorted(valid)}")
         return dataclasses.replace(self, **changes)
+
+
+def _nominal_axes(config: "StageConfig") -> tuple[list, list]:
+    """Discretised nominal axis models of ``config`` and the continuous plants (None if discrete).
+
+    Refuses (``ValueError``) an unstable closed loop and a closed loop whose transfer-function
+    form is numerically unsound (:func:`closed_loop_tf_error` above :data:`CLOSED_LOOP_RTOL`).
+    Cached on the (frozen) config, which calls it when it is built with user plants or gains.
+    """
+    cached = config.__dict__.get("_nominal_cache")
+    if cached is not None:
+        return list(cached[0]), list(cached[1])
+    ts = config.ts_s
+    axes, continuous = [], []
+    for name, plant, pid in (("x", config.plant_x, config.pid_x), ("y", config.plant_y, config.pid_y)):
+        num, den, discrete = _as_plant(plant, ts, name)
+        continuous.append(None if discrete else (num, den))
+        model = _checked_axis(tuple(num), tuple(den), discrete, pid, ts, name)
+        axes.append(model)
+    object.__setattr__(config, "_nominal_cache", (tuple(axes), tuple(continuous)))
+    return axes, continuous
+
+
+@functools.lru_cache(maxsize=64)
+def _checked_axis(num: tuple, den: tuple, discrete: bool, pid: PIDGains, ts: float, name: str) -> "AxisModel":
+    """Discretisation, :meth:`AxisModel.build` and the soundness check of the closed loop (cached:
+    configs repeat, and the matrix exponential of the ZOH is the costly part)."""
+    if discrete:
+        b, a = _align_discrete(np.array(num), np.array(den))
+    else:
+        b, a = _zoh(np.array(num), np.array(den), ts)
+    model = AxisModel.build(b, a, pid, ts, name)
+    err = closed_loop_tf_error(model, pid)
+    if not err <= CLOSED_LOOP_RTOL:
+        raise ValueError(
+            f"plant_{name} under pid_{name} = {pid} at ts_s={ts} s is numerically unsound: the sampled "
+            f"closed loop's transfer-function form (used by the simulation) differs from its state-space "
+            f"form by {err:.1e} relative (limit {CLOSED_LOOP_RTOL:g}); its poles are too close together "
+            f"near z = 1 (|z| = {np.array2string(np.abs(model.closed_loop_poles), precision=6)}). Use a "
+            "lower-order plant, other gains or a longer ts_s"
+        )
+    return model
 
 
 def pid_polynomials(gains: PIDGains, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -302,6 +348,10 @@ class AxisModel:
     @classmethod
     def build(cls, plant_b: np.ndarray, plant_a: np.ndarray, pid: PIDGains, ts_s: float, axis: str = "x") -> "AxisModel":
         pid_b, pid_a = pid_polynomials(pid, ts_s)
+        if pid.ki == 0:
+            # a PD controller: the integrator's pole at z = 1 cancels the numerator's zero there;
+            # kept, it would be a closed-loop pole on the unit circle and the loop refused
+            pid_b, pid_a = np.array([pid.kp + pid.kd / ts_s, -pid.kd / ts_s]), np.ones(1)
         n = max(plant_b.size, plant_a.size)
         pb = np.pad(plant_b, (0, n - plant_b.size))
         pa = np.pad(plant_a, (0, n - plant_a.size))
@@ -357,6 +407,50 @@ class AxisModel:
         return _ss_cached(tuple(self.plant_b), tuple(self.plant_a))
 
 
+#: Largest accepted relative error of the closed loop's transfer-function form (the linear path and
+#: the compiled trial filter with ``ref_b / cl_a`` and ``ff_b / cl_a``) against the same loop run in
+#: state space (the nonlinear path's form): sum |h_tf - h_ss| / sum |h_ss| over the impulse responses.
+CLOSED_LOOP_RTOL = 1e-9
+
+
+def closed_loop_tf_error(model: "AxisModel", pid: PIDGains, n: int = 4000) -> float:
+    """Relative l1 error of the closed loop's ``(b, a)`` form against its state-space form.
+
+    Both use the same discrete plant; the state-space loop iterates ``x+ = A x + B v`` with the
+    plant's controllable canonical form and the PID's integral and previous-error states, so it
+    forms no polynomial of the closed loop. A high-order loop with poles close to z = 1 (slow,
+    lightly damped plants at a short sample time) makes the polynomial ``cl_a`` too ill-conditioned
+    to filter with.
+    """
+    a, b, c = _ss_cached(tuple(model.plant_b), tuple(model.plant_a))
+    ts = model.ts_s
+    kp, ki, kd = pid.kp, pid.ki, pid.kd
+    k0 = kp + ki * ts + kd / ts
+    m = a.shape[0]
+    amat = np.zeros((m + 2, m + 2))  # state [x, integral of e, previous e]; e = r - C x
+    amat[:m, :m] = a - k0 * np.outer(b, c)
+    amat[:m, m] = b * ki * ts
+    amat[:m, m + 1] = -b * kd / ts
+    amat[m, :m] = -c
+    amat[m, m] = 1.0
+    amat[m + 1, :m] = -c
+    bmat = np.zeros((m + 2, 2))  # inputs: reference, feedforward
+    bmat[:m, 0] = b * k0
+    bmat[m, 0] = bmat[m + 1, 0] = 1.0
+    bmat[:m, 1] = b
+    h_ss = np.zeros((n, 2))
+    state = bmat
+    for k in range(1, n):  # once per (plant, gains, ts_s): the result is cached by _checked_axis
+        h_ss[k] = c @ state[:m]
+        state = amat @ state
+    impulse = np.zeros(n)
+    impulse[0] = 1.0
+    h_tf = np.stack([scipy.signal.lfilter(model.ref_b, model.cl_a, impulse),
+                     scipy.signal.lfilter(model.ff_b, model.cl_a, impulse)], axis=1)
+    err = np.abs(h_tf - h_ss).sum(axis=0) / np.maximum(np.abs(h_ss).sum(axis=0), 1e-300)
+    return float(err.max())
+
+
 def _dc_gain(b: np.ndarray, a: np.ndarray) -> float:
     den = a.sum()
     if abs(den) < 1e-14:
@@ -408,18 +502,7 @@ class Stage:
 
     def __init__(self, config: StageConfig | None = None) -> None:
         self.config = config if config is not None else StageConfig()
-        ts = self.config.ts_s
-        self._continuous: list[tuple[np.ndarray, np.ndarray] | None] = []
-        axes = []
-        for name, plant, pid in (("x", self.config.plant_x, self.config.pid_x), ("y", self.config.plant_y, self.config.pid_y)):
-            num, den, discrete = _as_plant(plant, ts, name)
-            if discrete:
-                b, a = _align_discrete(num, den)
-                self._continuous.append(None)
-            else:
-                b, a = _zoh(num, den, ts)
-                self._continuous.append((num, den))
-            axes.append(AxisModel.build(b, a, pid, ts, name))
+        axes, self._continuous = _nominal_axes(self.config)
         self.nominal = PlantDraw(tuple(axes))
 
     @property
@@ -595,28 +678,44 @@ class Stage:
         u_hold = np.zeros((batch, 2))
         pid = np.zeros((batch, 2, 3))
         pid_gains = (cfg.pid_x, cfg.pid_y)
-        eye = np.eye(order)
         for i, draw in enumerate(plants):
             for ax in range(2):
                 model = draw.axes[ax]
                 a, b, c = _padded_ss(model, order)
                 a_mat[i, ax], b_vec[i, ax], c_vec[i, ax] = a, b, c
-                y0 = start_mm[i, ax]
-                dc = model.dc_gain_mm_per_v
-                uh = 0.0 if not np.isfinite(dc) else y0 / dc
-                u_hold[i, ax] = uh
-                if np.isfinite(dc):
-                    # equilibrium state holding y0 with constant input uh: x = (I - A)^-1 B uh
-                    x0[i, ax] = np.linalg.solve(eye - a, b * uh)
-                else:
-                    # integrating plant: least-norm state with output y0
-                    x0[i, ax] = c * y0 / float(c @ c)
+                x0[i, ax], u_hold[i, ax] = _rest_state(a, b, c, float(start_mm[i, ax]), "xy"[ax])
                 pid[i, ax] = (pid_gains[ax].kp, pid_gains[ax].ki, pid_gains[ax].kd)
         if len(cache) >= 8:
             cache.clear()
         out = (a_mat, b_vec, c_vec, x0, u_hold, pid)
         cache[key] = (tuple(plants), out)
         return out
+
+
+def _rest_state(a: np.ndarray, b: np.ndarray, c: np.ndarray, y0_mm: float, axis: str) -> tuple[np.ndarray, float]:
+    """State and input of the plant at rest at output ``y0_mm``: ``x = A x + B u``, ``C x = y0``.
+
+    One linear system (Rosenbrock's matrix at z = 1), right for integrating plants too (u = 0, x in
+    the eigenspace of eigenvalue 1); singular only when the plant has a zero at z = 1 (DC gain 0),
+    which cannot hold a position other than 0.
+    """
+    n = a.shape[0]
+    if y0_mm == 0.0:
+        return np.zeros(n), 0.0
+    system = np.zeros((n + 1, n + 1))
+    system[:n, :n] = np.eye(n) - a
+    system[:n, n] = -b
+    system[n, :n] = c
+    rhs = np.zeros(n + 1)
+    rhs[n] = y0_mm
+    try:
+        sol = np.linalg.solve(system, rhs)
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            f"the plant of axis {axis} has zero DC gain and cannot rest at {y0_mm} mm; "
+            "start the contour at 0 on that axis or use another plant"
+        ) from None
+    return sol[:n], float(sol[n])
 
 
 @functools.lru_cache(maxsize=64)
