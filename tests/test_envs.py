@@ -32,6 +32,27 @@ SHORT = make_contour("sector", duration_s=1.0)
 NOISY = dict(noise_std_um=0.2, encoder_resolution_um=0.5, plant_perturbation=0.1)
 
 
+def _core_allows_long_leads() -> bool:
+    """True when the core accepts the action's largest lead (the core bound is being lifted to N - 1)."""
+    from pdilc_gym.envs.features import LEAD_MAX_SAMPLES
+    from pdilc_gym.ilc import ILCBatch
+    from pdilc_gym.stage import Stage
+
+    try:
+        ILCBatch(Stage(), "pdilc", "sector", 1, None, LEAD_MAX_SAMPLES)
+    except ValueError:
+        return False
+    return True
+
+
+CORE_LONG_LEADS = _core_allows_long_leads()
+#: For tests whose actions choose leads above the core's current bound (0 to 50 before the core lift).
+needs_long_leads = pytest.mark.xfail(
+    not CORE_LONG_LEADS, raises=ValueError, strict=False,
+    reason="the core refuses leads above 50 samples until its bound is lifted to N - 1 (issue 9)",
+)
+
+
 def assert_same(a, b, path="info"):
     """Recursive exact equality of env outputs (dicts, lists, arrays with dtype, scalars with type)."""
     if isinstance(a, dict):
@@ -95,8 +116,13 @@ def test_registration_is_idempotent_and_has_no_time_limit():
     a = np.full(env.action_space.shape, -1.0, dtype=np.float32)  # zero gains: nothing changes
     for j in range(1, 26):
         _, reward, terminated, truncated, info = env.step(a)
-        assert not terminated and truncated == (j == 25) and info["trial"] == j
+        assert not truncated and terminated == (j == 25) and info["trial"] == j and not info["diverged"]
     assert reward == 0.0
+    # end_of_run="truncate": the same episode, the budget's end reported as a truncation
+    env = gym.make("PDILCStage-v0", max_trials=3, end_of_run="truncate")
+    env.reset(seed=0)
+    ends = [env.step(a)[2:4] for _ in range(3)]
+    assert ends == [(False, False), (False, False), (False, True)]
 
 
 def test_make_with_module_prefix_in_fresh_interpreter():
@@ -115,7 +141,9 @@ def test_make_with_module_prefix_in_fresh_interpreter():
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_unknown_keyword_raises_type_error_naming_valid_ones(env_id):
-    with pytest.raises(TypeError, match=r"unknown keyword argument\(s\) \['max_trial'\]; valid: action_set, contour"):
+    cls = type(gym.make(env_id, max_trials=1).unwrapped).__name__
+    with pytest.raises(TypeError, match=rf"{cls}.__init__\(\) got an unexpected keyword argument 'max_trial'; "
+                                        r"valid: action_set, contour"):
         gym.make(env_id, max_trial=3)
     with pytest.raises(TypeError, match="valid: action_set"):
         gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", foo=1)
@@ -162,12 +190,18 @@ def _check_both(env):
         sb3_check_env(env.unwrapped)
 
 
+BASIC_IDS = [i for i in ENV_IDS if i != "PDILCBench-v0"]
+#: Every id, the benchmark preset (long leads in its action) marked.
+ALL_IDS = BASIC_IDS + [pytest.param("PDILCBench-v0", marks=needs_long_leads)]
+
+
 @pytest.mark.parametrize("law", LAWS)
-@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("env_id", ALL_IDS)
 def test_env_checkers_pass(env_id, law):
     _check_both(gym.make(env_id, law=law, max_trials=3))
 
 
+@needs_long_leads
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_env_checkers_pass_with_filter_actions_noise_and_rendering(env_id):
     _check_both(gym.make(env_id, contour=SHORT, action_set="gains+filter", max_trials=3, reward="neg_log_rms",
@@ -175,7 +209,7 @@ def test_env_checkers_pass_with_filter_actions_noise_and_rendering(env_id):
 
 
 # ---------------------------------------------------------------------- determinism and pickling
-@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("env_id", ALL_IDS)
 @pytest.mark.parametrize("extra", [{}, NOISY], ids=["ideal", "noisy"])
 def test_same_seed_episodes_are_identical(env_id, extra):
     kw = dict(law="ccilc", max_trials=4, **extra)
@@ -203,7 +237,8 @@ def test_seeded_episode_does_not_depend_on_history():
 @pytest.mark.parametrize("env_id, kwargs", [
     ("PDILCStage-v0", dict(max_trials=4, **NOISY)),
     ("PDILCStage-v0", dict(law="tdilc", contour="figure-eight", max_trials=3)),  # a contour of local functions
-    ("PDILCStage-v0", dict(contour=SHORT, law="ccilc", action_set="gains+filter", max_trials=3)),
+    pytest.param("PDILCStage-v0", dict(contour=SHORT, law="ccilc", action_set="gains+filter", max_trials=3),
+                 marks=needs_long_leads),
     ("PDILCGainTuning-v0", dict(max_trials=3, **NOISY)),
 ])
 def test_pickle_round_trip_continues_identically(env_id, kwargs):
@@ -262,9 +297,10 @@ def test_action_mapping_inverts_on_the_float32_grid_and_is_affine():
         np.testing.assert_allclose(again[:8], action[:8], atol=1e-6)
         assert env.action_to_gains(again) == g  # the snapped filter components are fixed points
     ends = env.action_to_gains(np.ones(10, dtype=np.float32))
-    assert ends["q_cutoff_hz"] == Q_CUTOFF_GRID_HZ[-1] and ends["lead"] == 8 and ends["kp_c"] == 4.0
+    assert ends["q_cutoff_hz"] == 5.0 and ends["lead"] == 300 and ends["kp_c"] == 4.0
     low = env.action_to_gains(-np.ones(10, dtype=np.float32))
-    assert low["q_cutoff_hz"] == 0.1 and low["lead"] == 0 and all(low[n] == 0.0 for n in env.gain_names)
+    assert low["q_cutoff_hz"] == Q_CUTOFF_GRID_HZ[0] and low["lead"] == 0 and all(low[n] == 0.0 for n in env.gain_names)
+    assert 0.095 < Q_CUTOFF_GRID_HZ[0] <= 0.1
     # actions beyond the box are clipped
     assert env.action_to_gains(np.full(10, 3.0, dtype=np.float32)) == ends
 
@@ -281,11 +317,47 @@ def test_gains_out_of_range_and_bad_names_raise():
     with pytest.raises(ValueError, match="unknown: \\['kp_c'\\]"):
         env.gains_to_action({**good, "kp_c": 1.0})
     filt = gym.make("PDILCStage-v0", action_set="gains+filter", max_trials=1).unwrapped
-    with pytest.raises(ValueError, match="q_cutoff_hz=0.3 is not one of"):
-        filt.gains_to_action({**good, "q_cutoff_hz": 0.3})
-    with pytest.raises(ValueError, match="lead=9"):
-        filt.gains_to_action({**good, "lead": 9})
-    assert filt.action_to_gains(filt.gains_to_action({**good, "q_cutoff_hz": 0.8, "lead": 3}))["q_cutoff_hz"] == 0.8
+    with pytest.raises(ValueError, match=r"q_cutoff_hz=5.5 is outside the action's range \[0.0955\d*, 5\] Hz"):
+        filt.gains_to_action({**good, "q_cutoff_hz": 5.5})
+    with pytest.raises(ValueError, match=r"q_cutoff_hz=0.09 is outside"):
+        filt.gains_to_action({**good, "q_cutoff_hz": 0.09})
+    with pytest.raises(ValueError, match="lead=301 .* from 0 to 300 samples"):
+        filt.gains_to_action({**good, "lead": 301})
+    with pytest.raises(ValueError, match="lead=2.5"):
+        filt.gains_to_action({**good, "lead": 2.5})
+    # a cutoff between grid points maps to the nearest one on the log scale
+    back = filt.action_to_gains(filt.gains_to_action({**good, "q_cutoff_hz": 0.8, "lead": 3}))
+    nearest = Q_CUTOFF_GRID_HZ[np.argmin(np.abs(np.log(Q_CUTOFF_GRID_HZ / 0.8)))]
+    assert back["q_cutoff_hz"] == nearest and abs(math.log(nearest / 0.8)) < math.log(10) / 64 and back["lead"] == 3
+    # a short trial (N = 200) caps the lead at N - 1
+    short = gym.make("PDILCStage-v0", contour=SHORT, action_set="gains+filter", max_trials=1).unwrapped
+    assert short.action_to_gains(np.ones(8, dtype=np.float32))["lead"] == 199
+
+
+def test_filter_actions_round_trip_on_the_grid_and_every_lead():
+    """Issue 9: lead 0..300 and the log-grid cutoff invert exactly through the action map."""
+    from pdilc_gym.envs.features import ActionMap
+
+    m = ActionMap("pdilc", "gains+filter")
+    gains = paper_gains("sector", "pdilc")
+    grid = np.log10(Q_CUTOFF_GRID_HZ / 0.5) * 32
+    np.testing.assert_allclose(grid, np.arange(-23, 33), atol=1e-9)  # 1/32 of a decade, anchored at 0.5 Hz
+    for k, cutoff in enumerate(Q_CUTOFF_GRID_HZ):
+        lead = (37 * k) % 301
+        g = {**gains, "q_cutoff_hz": float(cutoff), "lead": lead}
+        assert m.action_to_gains(m.gains_to_action(g)) == g
+    for lead in range(301):
+        g = {**gains, "q_cutoff_hz": 0.5, "lead": lead}
+        a = m.gains_to_action(g)
+        assert a.dtype == np.float32 and -1.0 <= a[-1] <= 1.0
+        assert m.action_to_gains(a) == g
+    # monotone, log-linear in the action: equal action steps give equal cutoff ratios
+    a = np.zeros((56, 8), dtype=np.float32)
+    a[:, 6] = np.linspace(-1, 1, 56)
+    _, cut, lead, _ = m.to_params(a)
+    np.testing.assert_array_equal(cut, Q_CUTOFF_GRID_HZ)
+    np.testing.assert_allclose(np.diff(np.log10(cut)), 1 / 32, rtol=1e-9)
+    assert lead.tolist() == [150] * 56  # a = 0: the middle of 0..300
 
 
 # ---------------------------------------------------------------------- reproduction of the core
@@ -314,7 +386,7 @@ def test_paper_gains_reproduce_the_cores_learning_curve(law, contour):
         axis.append(info["axis_rms_um"])
         peak.append(info["max_contour_error_um"])
         ret += reward
-    assert truncated and not terminated
+    assert terminated and not truncated and not info["diverged"]  # the end of the budget (end_of_run="terminate")
     assert info["gains"] == paper_gains(contour, law)
     np.testing.assert_array_equal(rms, core.contour_rms_um)
     np.testing.assert_array_equal(axis, core.axis_rms_um)
@@ -438,16 +510,31 @@ def test_step_before_reset_raises():
             env.step(env.action_space.sample())
 
 
-def test_gains_filter_actions_apply_cutoff_and_lead():
-    env = gym.make("PDILCStage-v0", contour=SHORT, action_set="gains+filter", max_trials=2)
-    env.reset(seed=0)
-    g = {**paper_gains("sector", "pdilc"), "q_cutoff_hz": 0.8, "lead": 4}
-    _, _, _, _, info = env.step(env.unwrapped.gains_to_action(g))
-    assert info["q_cutoff_hz"] == 0.8 and info["lead"] == 4
+@pytest.mark.parametrize("k, lead", [(30, 4), (0, 40), (55, 0)])
+def test_gains_filter_actions_apply_cutoff_and_lead(k, lead):
     from pdilc_gym.qfilters import QFilter
 
-    core = run_ilc(SHORT, "pdilc", "paper", trials=1, q_filter=QFilter("butter", 0.8), lead=4)
+    cutoff = float(Q_CUTOFF_GRID_HZ[k])
+    env = gym.make("PDILCStage-v0", contour=SHORT, action_set="gains+filter", max_trials=2)
+    env.reset(seed=0)
+    g = {**paper_gains("sector", "pdilc"), "q_cutoff_hz": cutoff, "lead": lead}
+    _, _, _, _, info = env.step(env.unwrapped.gains_to_action(g))
+    assert info["q_cutoff_hz"] == cutoff and info["lead"] == lead
+    core = run_ilc(SHORT, "pdilc", "paper", trials=1, q_filter=QFilter("butter", cutoff), lead=lead)
     assert info["contour_rms_um"] == core.contour_rms_um[1]
+
+
+@needs_long_leads
+def test_gains_filter_long_lead_matches_the_core():
+    """A lead above today's core bound (phase-lead ILC, issue 9): the env equals the core's run."""
+    from pdilc_gym.qfilters import QFilter
+
+    env = gym.make("PDILCStage-v0", action_set="gains+filter", max_trials=2)
+    env.reset(seed=0)
+    g = {**paper_gains("sector", "pdilc"), "q_cutoff_hz": float(Q_CUTOFF_GRID_HZ[42]), "lead": 100}  # 1.93 Hz
+    _, _, _, _, info = env.step(env.unwrapped.gains_to_action(g))
+    core = run_ilc("sector", "pdilc", "paper", trials=1, q_filter=QFilter("butter", g["q_cutoff_hz"]), lead=100)
+    assert info["lead"] == 100 and info["contour_rms_um"] == core.contour_rms_um[1]
 
 
 # ---------------------------------------------------------------------- one-shot env

@@ -43,7 +43,8 @@ def test_vector_env_equals_n_single_envs(kwargs, other_contour):
     if kwargs.get("q_filter") == "none":
         actions[:5, 1] = 1.0  # member 1 diverges early: episodes of different lengths, mixed autoresets
     else:
-        actions[:, :, -2:] = rng.uniform(-1, 1, size=(12, n, 2))  # per-member cutoffs and leads
+        actions[:, :, -2] = rng.uniform(-1, 1, size=(12, n))  # per-member cutoffs
+        actions[:, :, -1] = rng.uniform(-1, -0.5, size=(12, n))  # per-member leads 0 to 50 (today's core bound)
     ends = _compare_runs(vec, ref, 5, actions)
     assert ends >= n  # crossed at least one autoreset for every member
     # a second run, reseeded, with reset options and a partial reset

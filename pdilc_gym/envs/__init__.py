@@ -4,9 +4,16 @@
   ILC trial; the agent chooses the learning gains.
 * ``PDILCGainTuning-v0`` (:class:`PDILCGainTuningEnv`, vector: :class:`PDILCGainTuningVectorEnv`):
   one step per episode; the action fixes the gains of a whole run of ``max_trials`` trials.
+* ``PDILCBench-v0``: the benchmark preset to start from (``PDILCStage-v0`` with the keywords of
+  :data:`BENCH_KWARGS`: the extended action set, lead and Q cutoff included, on a perturbed plant
+  with a real sensor), where fixed gains leave room for a learned schedule.
 
 ``import pdilc_gym`` registers them (idempotently); ``gym.make("pdilc_gym:PDILCStage-v0")`` works
 without the import.
+
+The registry's ``max_episode_steps`` is None: the budget is the ``max_trials`` keyword, and
+``gym.make`` would otherwise add a ``TimeLimit`` of the registered value to an env made with
+another one. Each instance reports its budget as ``env.spec.max_episode_steps``.
 
 >>> import gymnasium as gym
 >>> from pdilc_gym.envs import ENV_IDS, register_envs
@@ -15,12 +22,17 @@ without the import.
 True
 >>> gym.spec("PDILCStage-v0").max_episode_steps is None
 True
+>>> gym.make("PDILCStage-v0", max_trials=7).spec.max_episode_steps
+7
+>>> gym.spec("PDILCBench-v0").kwargs["action_set"]
+'gains+filter'
 """
 
 from __future__ import annotations
 
 __all__ = [
     "ENV_IDS",
+    "BENCH_KWARGS",
     "register_envs",
     "EnvConfig",
     "PDILCStageEnv",
@@ -39,8 +51,25 @@ _SPECS = {
         "pdilc_gym.envs.tuning_env:PDILCGainTuningEnv",
         "pdilc_gym.envs.vector_env:PDILCGainTuningVectorEnv",
     ),
+    "PDILCBench-v0": (
+        "pdilc_gym.envs.stage_env:PDILCStageEnv",
+        "pdilc_gym.envs.vector_env:PDILCStageVectorEnv",
+    ),
 }
 ENV_IDS = tuple(_SPECS)
+
+#: The keywords of the benchmark preset ``PDILCBench-v0`` (issue 9): phase-lead ILC with the Q
+#: cutoff and the lead in the action, a plant drawn within +-20 % at each reset, a 0.5 µm encoder
+#: and 0.5 µm measurement noise, PDILC, 20 trials.
+BENCH_KWARGS: dict = {
+    "action_set": "gains+filter",
+    "plant_perturbation": 0.2,
+    "encoder_resolution_um": 0.5,
+    "noise_std_um": 0.5,
+    "law": "pdilc",
+    "max_trials": 20,
+}
+_KWARGS = {"PDILCBench-v0": BENCH_KWARGS}
 
 _LAZY = {
     "EnvConfig": "pdilc_gym.envs.config",
@@ -55,14 +84,16 @@ def register_envs() -> None:
     """Register :data:`ENV_IDS` with Gymnasium; already registered ids are left alone.
 
     String entry points (nothing heavy is imported here) and ``max_episode_steps=None``: the
-    environments truncate themselves after ``max_trials``, so no ``TimeLimit`` wrapper is added.
+    environments end their episodes themselves after ``max_trials`` and report the budget in
+    their instance's ``spec``, so no ``TimeLimit`` wrapper is added.
     """
     from gymnasium.envs.registration import register, registry
 
     for env_id, (entry_point, vector_entry_point) in _SPECS.items():
         if env_id in registry:
             continue
-        register(id=env_id, entry_point=entry_point, vector_entry_point=vector_entry_point, max_episode_steps=None)
+        register(id=env_id, entry_point=entry_point, vector_entry_point=vector_entry_point, max_episode_steps=None,
+                 kwargs=dict(_KWARGS.get(env_id, {})))
 
 
 def __getattr__(name: str):

@@ -13,7 +13,11 @@ parameters (sensor, noise, saturation, plant spread) take their defaults from
 >>> EnvConfig.from_kwargs(max_trial=5)
 Traceback (most recent call last):
 ...
-TypeError: unknown keyword argument(s) ['max_trial']; valid: action_set, contour, coupling, divergence_factor, encoder_resolution_um, law, lead, max_trials, noise_std_um, plant_perturbation, q_cutoff_hz, q_filter, q_order, reward, saturation_v
+TypeError: EnvConfig.__init__() got an unexpected keyword argument 'max_trial'; valid: action_set, contour, coupling, divergence_factor, encoder_resolution_um, end_of_run, law, lead, max_trials, noise_std_um, plant_perturbation, q_cutoff_hz, q_filter, q_order, reward, saturation_v
+
+Unknown keywords raise ``TypeError`` in Python's own wording (``... got an unexpected keyword
+argument 'name'``), so clients that probe optional keywords and retry without them (torchrl's
+``GymEnv`` passes ``frameskip``) recognise it; the valid names follow.
 """
 
 from __future__ import annotations
@@ -26,16 +30,22 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym.contours import Contour
+from pdilc_gym.envs.features import LEAD_MAX_SAMPLES
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
-__all__ = ["EnvConfig", "default_config", "REWARDS", "ACTION_SETS"]
+__all__ = ["EnvConfig", "default_config", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES"]
 
 #: Valid ``reward`` values (see the env docstring, "Rewards").
 REWARDS = ("log_improvement", "neg_log_rms")
 #: Valid ``action_set`` values.
 ACTION_SETS = ("gains", "gains+filter")
+#: Valid ``end_of_run`` values: how the last trial of the budget ends the episode.
+END_OF_RUN_MODES = ("terminate", "truncate")
+#: Largest learning lead [samples] (1.5 s at the stage's 5 ms): the action's bound,
+#: :data:`pdilc_gym.envs.features.LEAD_MAX_SAMPLES`. The core checks its own bound as well.
+MAX_LEAD_SAMPLES = LEAD_MAX_SAMPLES
 
 _STAGE = StageConfig()
 
@@ -52,8 +62,8 @@ class EnvConfig:
     law : str
         Learning law: ``"pdilc"`` (default), ``"ccilc"`` or ``"tdilc"``.
     max_trials : int
-        Learning trials per episode after trial 0 (the one trial budget; the episode is
-        truncated after exactly this many steps). Default 20.
+        Learning trials per episode after trial 0 (the one trial budget; the episode ends after
+        exactly this many steps, see ``end_of_run``). Default 20.
     q_filter : str
         Q-filter kind: ``"butter"`` (default, zero-phase Butterworth), ``"none"``,
         ``"paper-eq17"``, ``"paper-eq17-dc"``.
@@ -64,7 +74,8 @@ class EnvConfig:
     q_order : int
         Butterworth order, 1 to 8. Default 3.
     lead : int
-        Learning lead lambda [samples], 0 to 50. Default 1 (the plant's relative degree).
+        Learning lead lambda [samples], 0 to :data:`MAX_LEAD_SAMPLES`. Default 1 (the plant's
+        relative degree). With ``action_set="gains+filter"`` the agent chooses the lead.
     encoder_resolution_um : float
         Encoder quantisation step [µm]; 0 is an ideal sensor (default).
     noise_std_um : float
@@ -84,6 +95,13 @@ class EnvConfig:
         0's (or anything is non-finite). Default 10; must be > 1.
     coupling : str
         CCILC coupling gains, ``"tangent"`` (default, Koren) or ``"circular"`` (Koren and Lo).
+    end_of_run : str
+        How the step that completes the trial budget ends the episode: ``"terminate"``
+        (default) sets ``terminated=True``: the task is a fixed budget of ``max_trials`` trials
+        scored at the last one, the observation carries ``trial_fraction``, and nothing follows
+        the last trial, so there is no value to bootstrap. ``"truncate"`` sets
+        ``truncated=True`` instead, for users who treat the budget as a time limit of an
+        otherwise endless run (value functions then bootstrap past it).
     """
 
     contour: Any = "sector"                                       # name or Contour
@@ -101,6 +119,7 @@ class EnvConfig:
     action_set: str = "gains"                                     # ACTION_SETS
     divergence_factor: float = 10.0                               # [-] x trial 0's RMS
     coupling: str = "tangent"                                     # CCILC coupling gains
+    end_of_run: str = "terminate"                                 # END_OF_RUN_MODES
 
     def __post_init__(self) -> None:
         if not isinstance(self.contour, (str, Contour)):
@@ -115,8 +134,8 @@ class EnvConfig:
         if not (_is_int(self.q_order)):
             raise ValueError(f"q_order must be an integer from 1 to 8, got {self.q_order!r}")
         object.__setattr__(self, "q_order", int(self.q_order))
-        if not (_is_int(self.lead) and 0 <= self.lead <= 50):
-            raise ValueError(f"lead must be an integer number of samples from 0 to 50, got {self.lead!r}")
+        if not (_is_int(self.lead) and 0 <= self.lead <= MAX_LEAD_SAMPLES):
+            raise ValueError(f"lead must be an integer number of samples from 0 to {MAX_LEAD_SAMPLES}, got {self.lead!r}")
         object.__setattr__(self, "lead", int(self.lead))
         for name in ("q_cutoff_hz", "encoder_resolution_um", "noise_std_um", "plant_perturbation", "divergence_factor"):
             value = getattr(self, name)
@@ -138,6 +157,8 @@ class EnvConfig:
             raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
         if self.coupling not in ("tangent", "circular"):
             raise ValueError(f"coupling must be 'tangent' or 'circular', got {self.coupling!r}")
+        if self.end_of_run not in END_OF_RUN_MODES:
+            raise ValueError(f"unknown end_of_run {self.end_of_run!r}; valid: {', '.join(END_OF_RUN_MODES)}")
         # the stage, the filter and the law validate their own parameters
         self.stage_config  # noqa: B018
         self.q_filter_spec.validate(_STAGE.ts_s)
@@ -149,17 +170,24 @@ class EnvConfig:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
-    def from_kwargs(cls, **kwargs: Any) -> "EnvConfig":
-        """Defaults merged with ``kwargs``; unknown names raise ``TypeError`` listing the valid ones."""
+    def from_kwargs(cls, owner: str | None = None, /, **kwargs: Any) -> "EnvConfig":
+        """Defaults merged with ``kwargs``; unknown names raise ``TypeError`` listing the valid ones.
+
+        The message is Python's own for an unexpected keyword of ``<owner>()`` (``owner``
+        defaults to ``"EnvConfig.__init__"``; the environments pass ``"<their class>.__init__"``),
+        then the other unknown names, if any, and the valid names.
+        """
         valid = cls.field_names()
-        unknown = sorted(set(kwargs) - set(valid))
+        unknown = [k for k in kwargs if k not in valid]
         if unknown:
-            raise TypeError(f"unknown keyword argument(s) {unknown}; valid: {', '.join(sorted(valid))}")
+            also = f" (also unknown: {', '.join(map(repr, unknown[1:]))})" if len(unknown) > 1 else ""
+            raise TypeError(f"{owner or cls.__name__ + '.__init__'}() got an unexpected keyword argument {unknown[0]!r}"
+                            f"{also}; valid: {', '.join(sorted(valid))}")
         return cls(**kwargs)
 
     def replace(self, **changes: Any) -> "EnvConfig":
         """A copy with some fields changed (unknown names raise ``TypeError``)."""
-        return EnvConfig.from_kwargs(**{**self.to_kwargs(), **changes})
+        return EnvConfig.from_kwargs("EnvConfig.replace", **{**self.to_kwargs(), **changes})
 
     def to_kwargs(self) -> dict[str, Any]:
         """The fields as a dict (the ``gym.make`` keyword arguments)."""
@@ -199,6 +227,11 @@ class EnvConfig:
     def contour_label(self) -> str:
         """The contour's name (for infos and plots)."""
         return self.contour if isinstance(self.contour, str) else self.contour.name
+
+    @property
+    def episode_steps(self) -> int:
+        """Steps of a full episode of ``PDILCStage-v0``: ``max_trials`` (what ``spec.max_episode_steps`` reports)."""
+        return self.max_trials
 
     @property
     def log_divergence_factor(self) -> float:

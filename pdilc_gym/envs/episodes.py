@@ -19,8 +19,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from pdilc_gym.contours import Contour, make_contour
+from pdilc_gym.divergence import is_diverged
 from pdilc_gym.envs.config import EnvConfig
-from pdilc_gym.envs.features import ActionMap, FeatureMaker
+from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
@@ -93,12 +94,17 @@ class EpisodeBatch:
         contour = self._contour(config.contour)
         self.n_samples = contour.n_samples
         self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead)
-        self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead)
+        self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
+                                 max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1))
+        if self.actions.with_filter:
+            self._check_cutoff_grid()
         self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names)
         self.contour_specs: list[Any] = [config.contour] * b
         self._contours: list[Contour] = [contour] * b
         ng = len(config.gain_names)
         self.started = np.zeros(b, dtype=bool)
+        self.done = np.zeros(b, dtype=bool)  # the member's episode ended (terminated or truncated)
+        self._terminate_at_end = config.end_of_run == "terminate"
         self.trial = np.zeros(b, dtype=np.int64)
         self.rms0 = np.ones(b)
         self.axis0 = np.ones((b, 2))
@@ -125,6 +131,19 @@ class EpisodeBatch:
     @property
     def observation_space(self):
         return self.features.space
+
+    def _check_cutoff_grid(self) -> None:
+        """Build the Q operator of every cutoff the action can choose, so that a setting the
+        filter cannot realise is refused at construction, not mid-episode (the operators are
+        cached per process: later environments reuse them)."""
+        for cutoff in Q_CUTOFF_GRID_HZ:
+            try:
+                self.ilc.q_operator(float(cutoff))
+            except (RuntimeError, ValueError) as err:
+                raise ValueError(
+                    f"action_set='gains+filter' with q_order={self.config.q_order}: the Q filter at the action's "
+                    f"cutoff {cutoff:.4g} Hz cannot be built ({err}); use a lower q_order"
+                ) from err
 
     # ------------------------------------------------------------------ contours
     def _contour(self, spec: Any) -> Contour:
@@ -187,6 +206,7 @@ class EpisodeBatch:
         m = self.ilc.reset(plants=plants, rng=noise, members=members)
         rms, axis, peak = m.contour_rms_um[idx], m.axis_rms_um[idx], m.max_contour_error_um[idx]
         self.started[idx] = True
+        self.done[idx] = False
         self.trial[idx] = 0
         self.rms0[idx], self.axis0[idx], self.peak0[idx], self.prev_rms[idx] = rms, axis, peak, rms
         self.ret[idx] = 0.0
@@ -214,6 +234,8 @@ class EpisodeBatch:
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
         if not self.started[idx].all():
             raise RuntimeError("call reset() before step()")
+        if self.done[idx].any():
+            raise RuntimeError("the episode is over (terminated or truncated): call reset() before step()")
         actions = np.asarray(actions)
         if actions.ndim == 1:
             actions = actions[None]
@@ -238,8 +260,7 @@ class EpisodeBatch:
         rms, axis, peak = m.contour_rms_um[idx], m.axis_rms_um[idx], m.max_contour_error_um[idx]
         rms0, prev = self.rms0[idx], self.prev_rms[idx]
         finite = m.finite[idx] & np.isfinite(rms) & np.isfinite(axis).all(axis=1) & np.isfinite(peak)
-        with np.errstate(invalid="ignore", over="ignore"):
-            div = ~finite | ~(rms <= cfg.divergence_factor * rms0)
+        div = is_diverged(rms, rms0, finite=finite, factor=cfg.divergence_factor)
         safe = np.where(div, prev, np.maximum(rms, _RMS_FLOOR_UM))
         if cfg.reward == "log_improvement":
             base = np.log(np.maximum(prev, _RMS_FLOOR_UM) / safe)
@@ -251,8 +272,10 @@ class EpisodeBatch:
         penalty = np.where(div, penalty, 0.0)
         reward = base + penalty
         self.ret[idx] += reward
-        terminated = div
-        truncated = (self.trial[idx] >= cfg.max_trials) & ~div
+        end = (self.trial[idx] >= cfg.max_trials) & ~div
+        terminated = div | end if self._terminate_at_end else div
+        truncated = end & ~terminated
+        self.done[idx] = terminated | truncated
         self.prev_rms[idx] = rms
         self.diverged[idx] = div
         self.last_action[idx] = eff_k

@@ -13,9 +13,19 @@ computed in float64 and rounded to 12 decimals, with the ranges of :data:`GAIN_R
 that Table 1's gains sit at dyadic actions (exact in float32): kp 0.2 -> -7/8, 0.3 -> -13/16,
 ki 0.1 -> -7/8, kd 0 -> -1, kp_c 1 -> -1/2, kd_c 0.5 -> -1/2.
 
-With ``action_set="gains+filter"`` two more components follow: the Butterworth cutoff, one of the
-16 log-spaced values of :data:`Q_CUTOFF_GRID_HZ` (``index = round((a + 1) / 2 * 15)``), and the
-lead in samples, one of :data:`LEAD_CHOICES` (``lead = round((a + 1) / 2 * 8)``).
+With ``action_set="gains+filter"`` two more components follow:
+
+* the Butterworth cutoff, log-scaled from 0.0955 Hz to 5 Hz and snapped to a fine log grid of
+  1/32 of a decade (7.5 % steps, :data:`Q_CUTOFF_GRID_HZ`, the 56 values ``0.5 * 10**(k / 32)``,
+  k = -23 .. 32, which hold the default 0.5 Hz): index ``round((a + 1) / 2 * 55)``; the snapping
+  bounds the number of distinct Q operators (each costs a few ms to build once per process,
+  then it is cached), and the grid is finer than anything that changes the learning;
+* the lead in samples, 0 to ``max_lead`` = :data:`LEAD_MAX_SAMPLES` (300 samples, 1.5 s; less
+  only for trials shorter than 301 samples, where it is N - 1): ``lead = round((a + 1) / 2 *
+  max_lead)``.
+
+Both round-trip exactly: ``action_to_gains(gains_to_action(g)) == g`` for every grid cutoff and
+every lead, and ``a = -1`` / ``a = 1`` give the ends of the ranges.
 
 >>> from pdilc_gym.envs.features import ActionMap
 >>> m = ActionMap("pdilc")
@@ -40,7 +50,9 @@ from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
 __all__ = [
     "GAIN_RANGES",
     "Q_CUTOFF_GRID_HZ",
+    "Q_CUTOFF_STEPS_PER_DECADE",
     "LEAD_CHOICES",
+    "LEAD_MAX_SAMPLES",
     "FREQ_BANDS_HZ",
     "N_PROFILE_CHUNKS",
     "LOG_CLIP",
@@ -56,18 +68,24 @@ GAIN_RANGES: dict[str, float] = {
     "kp_c": 4.0, "kd_c": 2.0,
 }
 
-#: The 16 Q cutoffs [Hz] of ``action_set="gains+filter"``: the Renard R10 preferred numbers (ISO 3,
-#: log-spaced to within 1 %, ten per decade) from 0.1 to 3.15 Hz, so round values such as 0.1, 0.2,
-#: 0.25, 0.5 (the default cutoff :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ`), 1 and 2 Hz are
-#: exactly reachable. Each distinct cutoff's Q operator takes seconds to build the first time (for
-#: N = 2800; then it is cached), hence a small fixed set.
-Q_CUTOFF_GRID_HZ: np.ndarray = np.array(
-    [0.1, 0.125, 0.16, 0.2, 0.25, 0.315, 0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5, 3.15]
+#: Steps per decade of the Q-cutoff grid of ``action_set="gains+filter"``.
+Q_CUTOFF_STEPS_PER_DECADE = 32
+
+#: The Q cutoffs [Hz] of ``action_set="gains+filter"``: ``0.5 * 10**(k / 32)``, k = -23 .. 32, from
+#: 0.0955 Hz (the first grid value at or below 0.1 Hz) to 5 Hz, anchored at the default cutoff
+#: :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ` = 0.5 Hz so that the paper-faithful filter is on
+#: the grid (0.5 and 5 Hz are exact). The action maps linearly onto ``k`` (a log scale).
+Q_CUTOFF_GRID_HZ: np.ndarray = np.round(
+    DEFAULT_Q_CUTOFF_HZ * 10.0 ** (np.arange(-23, 33) / Q_CUTOFF_STEPS_PER_DECADE), 12
 )
 Q_CUTOFF_GRID_HZ.flags.writeable = False
 
-#: The leads [samples] of ``action_set="gains+filter"``.
-LEAD_CHOICES: np.ndarray = np.arange(9)
+#: Largest lead [samples] of ``action_set="gains+filter"`` (1.5 s at 5 ms).
+LEAD_MAX_SAMPLES = 300
+
+#: The leads [samples] of ``action_set="gains+filter"``: 0 to :data:`LEAD_MAX_SAMPLES` (for trials of
+#: at least 301 samples).
+LEAD_CHOICES: np.ndarray = np.arange(LEAD_MAX_SAMPLES + 1)
 LEAD_CHOICES.flags.writeable = False
 
 #: Frequency bands [Hz] of the learning error's energy features (the last one ends at Nyquist).
@@ -94,10 +112,16 @@ class ActionMap:
         ``"gains"`` or ``"gains+filter"``.
     default_cutoff_hz, default_lead :
         Used by :meth:`gains_to_action` when a ``"gains+filter"`` dict omits them.
+    max_lead : int
+        Largest lead [samples] of ``"gains+filter"`` (default :data:`LEAD_MAX_SAMPLES`; the
+        environments pass ``min(LEAD_MAX_SAMPLES, N - 1)``).
     """
 
     def __init__(self, law: str, action_set: str = "gains", default_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ,
-                 default_lead: int = 1) -> None:
+                 default_lead: int = 1, max_lead: int = LEAD_MAX_SAMPLES) -> None:
+        if not (isinstance(max_lead, (int, np.integer)) and 1 <= max_lead <= LEAD_MAX_SAMPLES):
+            raise ValueError(f"max_lead must be an integer from 1 to {LEAD_MAX_SAMPLES}, got {max_lead!r}")
+        self.max_lead = int(max_lead)
         self.gain_names = gain_names(law)
         self.with_filter = action_set == "gains+filter"
         self.names = self.gain_names + (("q_cutoff_hz", "lead") if self.with_filter else ())
@@ -131,10 +155,10 @@ class ActionMap:
         if not self.with_filter:
             return gains, None, None, eff
         k = np.rint((a[:, ng] + 1.0) / 2.0 * (Q_CUTOFF_GRID_HZ.size - 1)).astype(int)
-        lead = np.rint((a[:, ng + 1] + 1.0) / 2.0 * (LEAD_CHOICES.size - 1)).astype(int)
+        lead = np.rint((a[:, ng + 1] + 1.0) / 2.0 * self.max_lead).astype(np.int64)
         eff[:, ng] = _cutoff_action(k)
-        eff[:, ng + 1] = _lead_action(lead)
-        return gains, Q_CUTOFF_GRID_HZ[k], LEAD_CHOICES[lead], eff
+        eff[:, ng + 1] = self._lead_action(lead)
+        return gains, Q_CUTOFF_GRID_HZ[k], lead, eff
 
     def action_to_gains(self, action: np.ndarray) -> dict[str, float]:
         """One action to a dict by name: the gains, and with ``"gains+filter"`` also
@@ -154,8 +178,10 @@ class ActionMap:
         """Gains (a dict by name, or a sequence in :attr:`names` order) to a float32 action.
 
         Gains outside their range, unknown or missing names raise ``ValueError``. With
-        ``"gains+filter"`` a dict may include ``q_cutoff_hz`` (one of :data:`Q_CUTOFF_GRID_HZ`)
-        and ``lead`` (0 to 8); omitted, they default to the configured ones.
+        ``"gains+filter"`` a dict may include ``q_cutoff_hz`` (within the grid's range
+        :data:`Q_CUTOFF_GRID_HZ`; a value between grid points maps to the nearest one on the log
+        scale, which :meth:`action_to_gains` then reports) and ``lead`` (an integer, 0 to
+        :attr:`max_lead`); omitted, they default to the configured ones.
         """
         if isinstance(gains, Mapping):
             allowed = set(self.names)
@@ -179,15 +205,20 @@ class ActionMap:
         a = (2.0 * g / self.hi - 1.0).astype(np.float32)
         if not self.with_filter:
             return a
-        k = np.flatnonzero(np.isclose(Q_CUTOFF_GRID_HZ, cut, rtol=1e-9, atol=0.0))
-        if k.size != 1:
-            raise ValueError(
-                f"q_cutoff_hz={cut!r} is not one of the action's cutoffs "
-                f"{', '.join(f'{c:g}' for c in Q_CUTOFF_GRID_HZ)} Hz"
-            )
-        if not (float(lead) == int(lead) and 0 <= int(lead) <= LEAD_CHOICES[-1]):
-            raise ValueError(f"lead={lead!r} is outside the action's leads 0 to {LEAD_CHOICES[-1]} samples")
-        return np.concatenate([a, np.array([_cutoff_action(k[0]), _lead_action(int(lead))], dtype=np.float32)])
+        lo, hi = Q_CUTOFF_GRID_HZ[0], Q_CUTOFF_GRID_HZ[-1]
+        if not (np.isfinite(cut) and lo * (1 - 1e-9) <= cut <= hi * (1 + 1e-9)):
+            raise ValueError(f"q_cutoff_hz={cut!r} is outside the action's range [{lo:g}, {hi:g}] Hz")
+        k = int(np.argmin(np.abs(np.log(Q_CUTOFF_GRID_HZ / cut))))
+        try:
+            lead_ok = float(lead) == int(lead) and 0 <= int(lead) <= self.max_lead
+        except (TypeError, ValueError, OverflowError):
+            lead_ok = False
+        if not lead_ok:
+            raise ValueError(f"lead={lead!r} is outside the action's leads: an integer from 0 to {self.max_lead} samples")
+        return np.concatenate([a, np.array([_cutoff_action(k), self._lead_action(int(lead))], dtype=np.float32)])
+
+    def _lead_action(self, lead):
+        return np.float32(2.0 * np.asarray(lead) / self.max_lead - 1.0)
 
 
 def _round12(x: np.ndarray) -> np.ndarray:
@@ -198,9 +229,6 @@ def _round12(x: np.ndarray) -> np.ndarray:
 def _cutoff_action(k):
     return np.float32(2.0 * np.asarray(k) / (Q_CUTOFF_GRID_HZ.size - 1) - 1.0)
 
-
-def _lead_action(lead):
-    return np.float32(2.0 * np.asarray(lead) / (LEAD_CHOICES.size - 1) - 1.0)
 
 
 class FeatureMaker:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 
 from pdilc_gym.envs.config import EnvConfig
 from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, info_for_member
@@ -22,7 +25,8 @@ class _PDILCEnvBase(ActionNamesMixin, gym.Env):
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        self.config = EnvConfig.from_kwargs(**kwargs)
+        self._spec: EnvSpec | None = None
+        self.config = EnvConfig.from_kwargs(f"{type(self).__name__}.__init__", **kwargs)
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be None or one of {RENDER_MODES}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -30,6 +34,30 @@ class _PDILCEnvBase(ActionNamesMixin, gym.Env):
         self.action_space = self._episodes.action_space
         self.observation_space = self._episodes.observation_space
         self._zero_idx = np.zeros(1, dtype=np.int64)
+
+    # ------------------------------------------------------------------ the trial budget
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps of a full episode (the budget): ``max_trials`` here, 1 for the one-shot env."""
+        return self.config.max_trials
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The :class:`~gymnasium.envs.registration.EnvSpec` set by ``gym.make``, with
+        ``max_episode_steps`` set to this instance's budget (:attr:`max_episode_steps`).
+
+        The registry cannot hold it (``gym.make`` would wrap a ``TimeLimit`` of the registered
+        value around an env made with another ``max_trials``), so the instance reports it:
+        wrappers that read ``env.spec.max_episode_steps`` (``TimeAwareObservation``,
+        sb3-contrib's ``TimeFeatureWrapper``) see the real budget.
+        """
+        return getattr(self, "_spec", None)
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        if value is not None and value.max_episode_steps != self.max_episode_steps:
+            value = dataclasses.replace(value, max_episode_steps=self.max_episode_steps)
+        self._spec = value
 
     def render(self):
         if self.render_mode is None:
@@ -81,12 +109,20 @@ class PDILCStageEnv(_PDILCEnvBase):
     | 6   | `kp_c`  | [0, 4] (CCILC)  | 1                           | -1/2              |
     | 7   | `kd_c`  | [0, 2] (CCILC)  | 0.5                         | -1/2              |
 
-    With `action_set="gains+filter"` two components follow the gains:
-    `q_cutoff_hz`, one of 16 log-spaced Butterworth cutoffs, the Renard R10 numbers 0.1, 0.125,
-    0.16, 0.2, 0.25, 0.315, 0.4, 0.5, 0.63, 0.8, 1, 1.25, 1.6, 2, 2.5, 3.15 Hz
-    (`k = round((a + 1) / 2 * 15)`; the default 0.5 Hz is `k = 7`), and `lead`, 0 to 8 samples
-    (`round((a + 1) / 2 * 8)`). Each new cutoff's Q operator takes seconds to build once (N =
-    2800), then it is cached.
+    With `action_set="gains+filter"` two components follow the gains (phase-lead ILC, beyond
+    the paper; see the Version History):
+
+    | Num  | Component     | Range                    | Mapping                                              |
+    |------|---------------|--------------------------|------------------------------------------------------|
+    | n-2  | `q_cutoff_hz` | 0.0955 to 5 Hz, log      | `0.5 * 10**(k / 32)`, `k = round((a + 1) / 2 * 55) - 23` |
+    | n-1  | `lead`        | 0 to 300 samples (1.5 s) | `round((a + 1) / 2 * 300)`                           |
+
+    The cutoff is log-scaled and snapped to a grid of 1/32 of a decade (56 values, 7.5 % apart),
+    holding the default 0.5 Hz, so at most 56 Q operators are ever built (a few ms each, once per process; all of them at
+    construction, so an order/cutoff pair the filter cannot realise is refused there, not
+    mid-episode). `gains_to_action` maps a cutoff between grid points to the nearest one.
+    Grid cutoffs and every lead round-trip exactly; `a = -1` and `a = 1` give the range ends.
+    `action_set="gains"` with the default lead 1 and Q 0.5 Hz is the paper-faithful setting.
 
     Units (see :mod:`pdilc_gym.laws`): V of feedforward per mm of error; `ki` per mm s in the
     time domain; for PDILC's y axis the position-domain law divides by the master's increment.
@@ -136,8 +172,17 @@ class PDILCStageEnv(_PDILCEnvBase):
 
     1. Termination: the run diverges: contour RMS above `divergence_factor` (default 10) times
        trial 0's, or any non-finite value (the core flags feedforward above 1e6 V).
-    2. Truncation: `max_trials` learning trials are done (exactly `max_trials` steps; no other
-       limit cuts the episode, the registration sets no `max_episode_steps`).
+    2. The trial budget: after exactly `max_trials` steps. With `end_of_run="terminate"`
+       (default) that is a termination: the objective is the RMS after a fixed budget of
+       trials, the observation holds `trial_fraction`, and nothing follows the last trial, so
+       no trainer should bootstrap a value past it. `end_of_run="truncate"` reports it as a
+       truncation instead (the budget as a time limit).
+
+    The budget is where wrappers look for it: `env.spec.max_episode_steps == max_trials`
+    (also `env.unwrapped.max_episode_steps`), so `gymnasium.wrappers.TimeAwareObservation`
+    and sb3-contrib's `TimeFeatureWrapper` work. The registry's `max_episode_steps` is None on
+    purpose: `gym.make` would add a `TimeLimit` of the registered value, wrong for any other
+    `max_trials`. Calling `step` after the episode ended raises `RuntimeError` until `reset`.
 
     ## Arguments
 
@@ -177,9 +222,12 @@ class PDILCStageEnv(_PDILCEnvBase):
     | `action_set`            | str             | `"gains"`           | or `"gains+filter"` (adds Q cutoff and lead)              |
     | `divergence_factor`     | float           | `10.0`              | divergence threshold, multiple of trial 0's RMS           |
     | `coupling`              | str             | `"tangent"`         | CCILC coupling gains, or `"circular"`                     |
+    | `end_of_run`            | str             | `"terminate"`       | the budget's end: `"terminate"` or `"truncate"`           |
     | `render_mode`           | str or None     | `None`              | `"rgb_array"`                                             |
 
-    Unknown keywords raise `TypeError` naming the valid ones. `info` (every call, fresh objects,
+    Unknown keywords raise `TypeError` in Python's wording, `PDILCStageEnv.__init__() got an
+    unexpected keyword argument 'frameskip'`, then the valid names (clients such as torchrl
+    retry without keywords refused that way). `info` (every call, fresh objects,
     physical units): `trial`, `contour_rms_um`, `axis_rms_um` ([x, y]), `max_contour_error_um`,
     `contour_rms_trial0_um`, `rms_ratio`, `diverged`, `gains` (dict by name; zeros at reset, no
     update applied yet), `q_cutoff_hz` (Butterworth only), `lead`, `reward_components`, `contour`.
@@ -189,7 +237,12 @@ class PDILCStageEnv(_PDILCEnvBase):
     `gym.make_vec("PDILCStage-v0", num_envs=n)` builds :class:`PDILCStageVectorEnv`, which runs
     the n stages in one batched core call (next-step autoreset, per-member trial budgets); it
     gives the same numbers as n single environments seeded `seed + i`. The `"sync"` and
-    `"async"` modes wrap this class.
+    `"async"` modes step n single environments instead; use them for `wrappers=` or
+    `vector_kwargs=`, which the default mode refuses.
+
+    `PDILCBench-v0` is the benchmark preset RL users should start from: this environment with
+    `action_set="gains+filter"`, `plant_perturbation=0.2`, `encoder_resolution_um=0.5`,
+    `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20` (any keyword may still be overridden).
 
     ```python
     >>> envs = gym.make_vec("PDILCStage-v0", num_envs=3, max_trials=2)
@@ -203,7 +256,14 @@ class PDILCStageEnv(_PDILCEnvBase):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. Revised before the first release (the `action_set="gains"` task and
+      its spaces are unchanged; the spaces of both action sets keep their shapes and bounds):
+      `action_set="gains+filter"` spans the lead 0 to 300 samples (was 0 to 8) and a log-scaled
+      cutoff from 0.0955 to 5 Hz on a 1/32-decade grid (was 16 values up to 3.15 Hz), so
+      policies trained on the former `gains+filter` mapping must be retrained; the end of the
+      trial budget is a termination by default (was a truncation; `end_of_run="truncate"`
+      restores it); `spec.max_episode_steps` reports `max_trials`; `step` after the end
+      raises.
     """
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:

@@ -86,6 +86,11 @@ class PDILCGainTuningEnv(_PDILCEnvBase):
         super().__init__(render_mode=render_mode, **kwargs)
         self._state = "new"
 
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps of an episode: always 1 (what ``spec.max_episode_steps`` reports)."""
+        return 1
+
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
         super().reset(seed=seed)
         obs, info = self._episodes.reset(self._zero_idx, [self.np_random], options)

@@ -16,7 +16,7 @@ seeded ``seed + i``, infos as dicts of arrays with ``_key`` masks), and give the
 ((4, 25), (4,), True)
 >>> for _ in range(3):
 ...     obs, rewards, terminated, truncated, infos = envs.step(np.full((4, 6), -0.875, dtype=np.float32))
->>> truncated.tolist(), infos["trial"].tolist()
+>>> terminated.tolist(), infos["trial"].tolist()  # the end of the trial budget (end_of_run="terminate")
 ([True, True, True, True], [3, 3, 3, 3])
 >>> obs, rewards, terminated, truncated, infos = envs.step(np.zeros((4, 6), dtype=np.float32))
 >>> infos["trial"].tolist(), rewards.tolist()  # next-step autoreset: this step only resets
@@ -25,6 +25,7 @@ seeded ``seed + i``, infos as dicts of arrays with ``_key`` masks), and give the
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Mapping
 
 import numpy as np
@@ -35,17 +36,25 @@ from gymnasium.vector.utils import batch_space
 from pdilc_gym.envs.config import EnvConfig
 from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, add_vector_info
 
-__all__ = ["PDILCStageVectorEnv", "PDILCGainTuningVectorEnv"]
+__all__ = ["PDILCStageVectorEnv", "PDILCGainTuningVectorEnv", "BatchedEpisodesMixin"]
 
 
-class _BatchedVectorEnv(ActionNamesMixin, VectorEnv):
-    """The shared vector environment (multi-step or one-shot episodes)."""
+_METADATA = {"render_modes": ["rgb_array"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+class BatchedEpisodesMixin(ActionNamesMixin):
+    """The implementation both vector environments share (multi-step or one-shot episodes).
+
+    A mixin, not a base class: each public class derives from :class:`gymnasium.vector.VectorEnv`
+    directly (clients such as skrl recognise a vector environment by its direct base).
+    """
+
     _one_shot = False
+    num_envs: int
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
-        self.config = EnvConfig.from_kwargs(**kwargs)
+        self._spec = None
+        self.config = EnvConfig.from_kwargs(f"{type(self).__name__}.__init__", **kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {tuple(self.metadata['render_modes'])}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -131,6 +140,22 @@ class _BatchedVectorEnv(ActionNamesMixin, VectorEnv):
 
         return tuple(render_frame(*self._episodes.render_data(i)) for i in range(self.num_envs))
 
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps of a member's full episode: ``max_trials`` (1 for the one-shot env)."""
+        return 1 if self._one_shot else self.config.max_trials
+
+    @property
+    def spec(self):
+        """The spec set by ``gym.make_vec``, with ``max_episode_steps`` = :attr:`max_episode_steps`."""
+        return getattr(self, "_spec", None)
+
+    @spec.setter
+    def spec(self, value) -> None:
+        if value is not None and value.max_episode_steps != self.max_episode_steps:
+            value = dataclasses.replace(value, max_episode_steps=self.max_episode_steps)
+        self._spec = value
+
     # ------------------------------------------------------------------ helpers
     def _reset_members(self, idx: np.ndarray, options):
         obs, info = self._episodes.reset(idx, [self._generators[i] for i in idx], options)
@@ -139,24 +164,37 @@ class _BatchedVectorEnv(ActionNamesMixin, VectorEnv):
         return obs, info
 
 
-class PDILCStageVectorEnv(_BatchedVectorEnv):
-    """``PDILCStage-v0`` for ``num_envs`` stages in one batched core call.
+_MODES_DOC = """
+    Vectorization modes of ``gym.make_vec``: the default (``"vector_entry_point"``) builds this
+    class, one batched core call for all members; it refuses ``wrappers=`` and
+    ``vector_kwargs=`` (a Gymnasium rule for vector entry points). For per-member wrappers or
+    ``SyncVectorEnv`` options use ``vectorization_mode="sync"`` (or ``"async"``), which step
+    ``num_envs`` single environments, with the same numbers.
+"""
+
+
+class PDILCStageVectorEnv(BatchedEpisodesMixin, VectorEnv):
+    __doc__ = """``PDILCStage-v0`` for ``num_envs`` stages in one batched core call.
 
     Keyword arguments: ``num_envs``, ``render_mode`` and those of
-    :class:`~pdilc_gym.envs.stage_env.PDILCStageEnv`. Next-step autoreset
-    (``metadata["autoreset_mode"] = AutoresetMode.NEXT_STEP``): the step after a member's episode
-    ended resets it (reward 0, not done, the reset info). Every member counts its own trials;
-    ``reset(seed=s)`` seeds member i with ``s + i``, so member i equals a single environment reset
-    with ``seed=s + i``. ``options["reset_mask"]`` resets some members only; ``"contour"`` and
-    ``"plant"`` apply to the members reset.
-    """
+    :class:`~pdilc_gym.envs.stage_env.PDILCStageEnv`. Next-step autoreset, advertised as
+    ``metadata["autoreset_mode"] = gymnasium.vector.AutoresetMode.NEXT_STEP``: the step after a
+    member's episode ended resets it (reward 0, not done, the reset info). Every member counts
+    its own trials; ``reset(seed=s)`` seeds member i with ``s + i``, so member i equals a single
+    environment reset with ``seed=s + i``. ``options["reset_mask"]`` resets some members only;
+    ``"contour"`` and ``"plant"`` apply to the members reset.
+    """ + _MODES_DOC
+
+    metadata = dict(_METADATA)
 
 
-class PDILCGainTuningVectorEnv(_BatchedVectorEnv):
-    """``PDILCGainTuning-v0`` for ``num_envs`` runs in one batched core call.
+class PDILCGainTuningVectorEnv(BatchedEpisodesMixin, VectorEnv):
+    __doc__ = """``PDILCGainTuning-v0`` for ``num_envs`` runs in one batched core call.
 
     Each step runs every member's whole run (``max_trials`` trials, gains fixed by its action)
-    and ends all episodes; with next-step autoreset the following step resets them.
-    """
+    and ends all episodes; with next-step autoreset (``metadata["autoreset_mode"]``) the
+    following step resets them.
+    """ + _MODES_DOC
 
+    metadata = dict(_METADATA)
     _one_shot = True
