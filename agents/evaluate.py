@@ -39,6 +39,8 @@ from baselines.score import _figure as score_figure
 from baselines.score import _png as score_png
 from baselines.score import parse_key_value
 
+from agents.jsonfmt import dumps
+
 __all__ = [
     "PERTURBED_ENV",
     "default_baselines",
@@ -609,8 +611,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from baselines.score import write_outputs
     from baselines.tune import atomic_write_text
-
-    from agents.train import dumps
 
     command = "python -m agents.evaluate " + shlex.join(argv)
     names = {m: _model_name(m, metas[m]) for m in models}

@@ -21,10 +21,11 @@ RMS_final)``, exactly the score at the last trial. Hence:
 * ``gamma = 1.0`` for PPO (the objective is the final RMS, not an early one; with 20 steps the
   variance cost is small and GAE ``lambda = 0.95`` tempers it). SAC keeps ``gamma = 0.99`` (its
   soft values add an entropy term per step, which ``gamma = 1`` would accumulate undamped).
-* The end of the run is a *termination*, not a time-limit truncation (wrapper
-  :class:`EndOfRunTermination`): the observation holds ``trial_fraction = j / max_trials``, the
-  horizon is part of the task, and nothing follows the last trial. SB3 would otherwise bootstrap
-  the return with the value of the final observation, a state it never trains on.
+* The end of the run is a *termination*, not a time-limit truncation (the env's own
+  ``end_of_run="terminate"``, its default; :class:`EndOfRunTermination` is kept as an equivalent
+  wrapper): the observation holds ``trial_fraction = j / max_trials``, the horizon is part of the
+  task, and nothing follows the last trial. SB3 would otherwise bootstrap the return with the
+  value of the final observation, a state it never trains on.
 * Observations are scale-free (log RMS ratios, energy shares, the last action), rewards are
   ``O(0.1-1)``: no ``VecNormalize`` (so the model ``.zip`` alone is the policy the scorer loads).
 
@@ -70,9 +71,12 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.score import parse_key_value
-from gymnasium.utils import seeding
 
 from agents import ALGOS, CONTOUR_CHOICES, MIXED_CONTOURS
+from agents.evaluate import compact_summary, default_baselines, format_table, score_models
+from agents.jsonfmt import dumps
+from agents.vec_env import BatchedPDILCVecEnv
+from agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (EndOfRunTermination: re-exported)
 
 __all__ = [
     "ENV_ID",
@@ -85,6 +89,7 @@ __all__ = [
     "make_env",
     "make_vec",
     "eval_contours",
+    "dumps",
     "train",
     "main",
 ]
@@ -242,45 +247,7 @@ def eval_contours(contour: str) -> tuple[str, ...]:
     return MIXED_CONTOURS if contour == "mixed" else (contour,)
 
 
-# ---------------------------------------------------------------------------- wrappers
-class MixedContour(gym.Wrapper):
-    """Draw the episode's contour from ``contours`` at every reset, with the env's own ``np_random``.
-
-    ``reset(seed=s)`` first reseeds the environment's generator with ``s`` (as ``gym.Env.reset``
-    would), so a seeded reset always draws the same contour and runs the same episode; unseeded
-    resets go on drawing from it. ``options={"contour": ...}`` given by the caller wins. The
-    contours must have the same number of samples (the spaces never change).
-    """
-
-    def __init__(self, env: gym.Env, contours: Sequence[str] = MIXED_CONTOURS) -> None:
-        super().__init__(env)
-        if len(contours) < 1:
-            raise ValueError("MixedContour needs at least one contour")
-        self.contours = tuple(contours)
-
-    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
-        opts = dict(options or {})
-        if "contour" not in opts:
-            base = self.env.unwrapped
-            if seed is not None:
-                base.np_random, _ = seeding.np_random(int(seed))
-            opts["contour"] = self.contours[int(base.np_random.integers(len(self.contours)))]
-            seed = None  # already seeded: the env goes on from the same generator
-        return self.env.reset(seed=seed, options=opts)
-
-
-class EndOfRunTermination(gym.Wrapper):
-    """Report the end of the ILC run (``truncated`` after ``max_trials``) as ``terminated``.
-
-    The horizon is part of the task (the observation's ``trial_fraction`` encodes it), so there is
-    no value to bootstrap after the last trial; see the module docstring.
-    """
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return obs, reward, bool(terminated or truncated), False, info
-
-
+# ---------------------------------------------------------------------------- environments
 def make_env(contour: str, law: str, max_trials: int = 20, env_kwargs: Mapping[str, Any] | None = None) -> gym.Env:
     """``gym.make(ENV_ID, ...)`` for ``contour`` (wrapped in :class:`MixedContour` for ``"mixed"``)."""
     import pdilc_gym  # noqa: F401  (registers the ids)
@@ -293,31 +260,26 @@ def make_env(contour: str, law: str, max_trials: int = 20, env_kwargs: Mapping[s
 
 
 def make_vec(cfg: TrainConfig):
-    """The training ``VecEnv``, seeded ``seed + i``, the end of the run a termination, with the
-    ``Monitor`` episode statistics SB3 logs.
+    """The training ``VecEnv``, seeded ``seed + i``, the end of the run a termination (the env
+    option ``end_of_run``, default ``"terminate"``), with the ``Monitor`` episode statistics SB3 logs.
 
-    ``"batched"``: :class:`agents.vec_env.BatchedPDILCVecEnv` (``mixed_contours`` and
-    ``end_of_run_termination`` stand in for :class:`MixedContour` and :class:`EndOfRunTermination`);
-    ``"dummy"`` / ``"subproc"``: SB3's ``make_vec_env`` (each env in a ``Monitor``), wrapped in
-    :class:`EndOfRunTermination`. ``batched`` and ``dummy`` give exactly the same observations,
-    rewards, dones and infos (``tests/test_agents_vec_env.py``)."""
+    ``"batched"``: :class:`agents.vec_env.BatchedPDILCVecEnv` (``mixed_contours`` stands in for
+    :class:`MixedContour`); ``"dummy"`` / ``"subproc"``: SB3's ``make_vec_env`` (each env in a
+    ``Monitor``). ``batched`` and ``dummy`` give exactly the same observations, rewards, dones and
+    infos (``tests/test_agents_vec_env.py``)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if cfg.vec_env == "batched":
-        from agents.vec_env import BatchedPDILCVecEnv
-
         base = MIXED_CONTOURS[0] if cfg.contour == "mixed" else cfg.contour
         return BatchedPDILCVecEnv(cfg.n_envs, seed=cfg.seed, contour=base, law=cfg.law, max_trials=cfg.max_trials,
                                   mixed_contours=MIXED_CONTOURS if cfg.contour == "mixed" else None,
-                                  end_of_run_termination=True, **dict(cfg.env_kwargs))
+                                  **dict(cfg.env_kwargs))
     kwargs = dict(contour=cfg.contour, law=cfg.law, max_trials=cfg.max_trials, env_kwargs=dict(cfg.env_kwargs))
     if cfg.vec_env == "subproc":
-        return make_vec_env(make_env, n_envs=cfg.n_envs, seed=cfg.seed, env_kwargs=kwargs,
-                            wrapper_class=EndOfRunTermination, vec_env_cls=SubprocVecEnv,
+        return make_vec_env(make_env, n_envs=cfg.n_envs, seed=cfg.seed, env_kwargs=kwargs, vec_env_cls=SubprocVecEnv,
                             vec_env_kwargs=dict(start_method="fork" if hasattr(os, "fork") else "spawn"))
-    return make_vec_env(make_env, n_envs=cfg.n_envs, seed=cfg.seed, env_kwargs=kwargs,
-                        wrapper_class=EndOfRunTermination, vec_env_cls=DummyVecEnv)
+    return make_vec_env(make_env, n_envs=cfg.n_envs, seed=cfg.seed, env_kwargs=kwargs, vec_env_cls=DummyVecEnv)
 
 
 # ---------------------------------------------------------------------------- callbacks
@@ -443,36 +405,6 @@ def _versions() -> dict[str, str]:
             "pdilc_gym": pdilc_gym.__version__}
 
 
-def _json_default(obj: Any):
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return float(obj) if math.isfinite(float(obj)) else None
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-def dumps(doc: Mapping[str, Any]) -> str:
-    """Strict JSON (non-finite floats become null), numeric lists on one line."""
-    import re
-
-    def clean(o):
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        return o
-
-    text = json.dumps(clean(json.loads(json.dumps(doc, default=_json_default))), indent=1, allow_nan=False)
-    return re.sub(r"\[\s*((?:-?[0-9.eE+]+|null)(?:,\s*(?:-?[0-9.eE+]+|null))*)\s*\]",
-                  lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]", text) + "\n"
-
-
 def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
     """Train, save ``cfg.model_path``, evaluate (``cfg.final_eval``), write ``cfg.json_path``; return the JSON document."""
     cfg.validate()
@@ -528,8 +460,6 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
         "eval": None,
     }
     if cfg.final_eval:
-        from agents.evaluate import compact_summary, default_baselines, score_models
-
         t_eval = time.perf_counter()
         score_doc = score_models([str(cfg.model_path)], contours=eval_contours(cfg.contour), laws=[cfg.law],
                                  seeds=cfg.eval_seeds, trials=cfg.max_trials, env_options=dict(cfg.env_kwargs),
@@ -598,8 +528,6 @@ def main(argv: Sequence[str] | None = None) -> int:
           + (" (stopped by the time budget)" if tr["stopped_by_budget"] else "")
           + f"; wrote {cfg.model_path}, {cfg.json_path}", file=sys.stderr)
     if doc["eval"]:
-        from agents.evaluate import format_table
-
         print(format_table(doc["eval"]), file=sys.stderr)
     return 0
 

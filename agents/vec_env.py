@@ -1,8 +1,8 @@
 """An SB3 ``VecEnv`` over one batched ``PDILCStage-v0`` episode batch: n stages in one physics call.
 
 :class:`BatchedPDILCVecEnv` is what ``DummyVecEnv([lambda: gym.make("PDILCStage-v0", ...)] * n)``
-(with SB3's ``Monitor`` and, optionally, :class:`agents.train.MixedContour` and
-:class:`agents.train.EndOfRunTermination`) is, but the n members share one
+(with SB3's ``Monitor`` and, optionally, :class:`agents.wrappers.MixedContour` and
+:class:`agents.wrappers.EndOfRunTermination`) is, but the n members share one
 :class:`~pdilc_gym.envs.episodes.EpisodeBatch`, i.e. one :class:`~pdilc_gym.ilc.ILCBatch` of
 batch n, so a ``step`` is one batched simulation instead of n. The episode logic (trial
 counting, actions, observations, rewards, divergence, infos) is ``EpisodeBatch``'s, the one the
@@ -28,11 +28,13 @@ environment's, so member i reproduces a single environment reset with seed ``see
 Options of the training (:mod:`agents.train`):
 
 * ``mixed_contours=("sector", "parabola")``: every reset of a member draws its contour from its
-  own generator, exactly as :class:`agents.train.MixedContour` (a seeded reset reseeds first; a
+  own generator, exactly as :class:`agents.wrappers.MixedContour` (a seeded reset reseeds first; a
   ``"contour"`` in the options of :meth:`set_options` wins). Members reset with different
   contours are reset in one batched call per contour.
 * ``end_of_run_termination=True``: the end of the run (truncation after ``max_trials``) is
-  reported as a termination, as :class:`agents.train.EndOfRunTermination`.
+  reported as a termination, as :class:`agents.wrappers.EndOfRunTermination`. The env option
+  ``end_of_run="terminate"`` (the default of ``PDILCStage-v0``) already does so; the flag only
+  matters with ``end_of_run="truncate"``.
 
 ``get_attr`` / ``set_attr`` / ``env_method`` reach each member's view of the single env's public
 API (:data:`MEMBER_ATTRIBUTES`, :data:`MEMBER_METHODS`):
@@ -59,8 +61,8 @@ one), ``render_mode="human"`` (``render()`` tiles the ``"rgb_array"`` frames, as
 ...                                                  "kp_y": 0.2, "ki_y": 0.1, "kd_y": 0.0}))
 >>> for _ in range(2):
 ...     obs, rewards, dones, infos = venv.step(a)
->>> dones.tolist(), infos[0]["trial"], infos[0]["TimeLimit.truncated"], venv.reset_infos[0]["trial"]
-([True, True, True], 2, True, 0)
+>>> dones.tolist(), infos[0]["trial"], infos[0]["TimeLimit.truncated"], venv.reset_infos[0]["trial"]  # end_of_run="terminate"
+([True, True, True], 2, False, 0)
 >>> sorted(infos[0]["episode"]), infos[0]["episode"]["l"], infos[0]["terminal_observation"].shape
 (['l', 'r', 't'], 2, (25,))
 """
@@ -75,8 +77,10 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from agents.wrappers import EndOfRunTermination, MixedContour
 from pdilc_gym.envs.config import EnvConfig
 from pdilc_gym.envs.episodes import EpisodeBatch, info_for_member
 
@@ -199,9 +203,9 @@ class BatchedPDILCVecEnv(VecEnv):
         ``None``: unseeded. SB3 models with a ``seed`` reseed it anyway (``VecEnv.seed``).
     mixed_contours : sequence of str or Contour, optional
         Draw each episode's contour from these with the member's own generator (see
-        :class:`agents.train.MixedContour`); the configured ``contour`` defaults to the first.
+        :class:`agents.wrappers.MixedContour`); the configured ``contour`` defaults to the first.
     end_of_run_termination : bool
-        Report the end of the run as a termination (:class:`agents.train.EndOfRunTermination`).
+        Report the end of the run as a termination (:class:`agents.wrappers.EndOfRunTermination`).
     monitor : bool
         Add the ``Monitor`` episode statistics ``infos[i]["episode"]`` on done (default True).
     render_mode : str or None
@@ -332,11 +336,7 @@ class BatchedPDILCVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """True for the wrappers this class stands in for: SB3's ``Monitor`` (with ``monitor=True``),
-        :class:`agents.train.MixedContour` and :class:`agents.train.EndOfRunTermination` (when on)."""
-        from stable_baselines3.common.monitor import Monitor
-
-        from agents.train import EndOfRunTermination, MixedContour
-
+        :class:`agents.wrappers.MixedContour` and :class:`agents.wrappers.EndOfRunTermination` (when on)."""
         emulated = ([Monitor] if self.monitor else []) + ([MixedContour] if self.mixed_contours else []) \
             + ([EndOfRunTermination] if self.end_of_run_termination else [])
         wrapped = any(issubclass(w, wrapper_class) for w in emulated)

@@ -97,18 +97,42 @@ def test_mixed_contour_draw_reproduces_and_alternates():
 
 
 def test_end_of_run_is_a_termination():
-    env = T.EndOfRunTermination(T.make_env("sector", "pdilc", max_trials=2))
-    env.reset(seed=0)
     a = np.zeros(6, dtype=np.float32)
-    assert env.step(a)[2:4] == (False, False)
-    assert env.step(a)[2:4] == (True, False)
+    for env in (T.make_env("sector", "pdilc", max_trials=2),  # the env's own default
+                T.EndOfRunTermination(T.make_env("sector", "pdilc", max_trials=2, env_kwargs={"end_of_run": "truncate"}))):
+        env.reset(seed=0)
+        assert env.step(a)[2:4] == (False, False)
+        assert env.step(a)[2:4] == (True, False)
+
+
+def test_agents_modules_import_without_cycles():
+    """Issue 8: wrappers and the JSON format are leaves; train -> vec_env, evaluate; no function-local imports."""
+    import ast
+    from pathlib import Path
+
+    root = Path(T.__file__).parent
+    graph = {}
+    for name in ("train", "vec_env", "evaluate", "wrappers", "jsonfmt"):
+        tree = ast.parse((root / f"{name}.py").read_text())
+        top, local = set(), set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("agents."):
+                (top if node.col_offset == 0 else local).add(node.module.split(".")[1])
+        graph[name] = top
+        assert not local, f"agents/{name}.py imports {sorted(local)} inside functions"
+    assert graph["wrappers"] == set() and graph["jsonfmt"] == set()
+
+    def reaches(a, b, seen=()):
+        return any(n == b or (n not in seen and reaches(n, b, seen + (n,))) for n in graph.get(a, ()))
+
+    assert not any(reaches(m, m) for m in graph), graph
 
 
 @pytest.mark.parametrize("argv, message", [
     (["--timesteps", "0"], "timesteps must be an integer >= 1"),
     (["--n-envs", "0"], "n_envs must be"),
     (["--hp", "learning_rat=1e-3"], "unknown PPO hyper-parameter(s) ['learning_rat']"),
-    (["--env-kwarg", "noise=1"], "unknown keyword argument(s) ['noise']"),
+    (["--env-kwarg", "noise=1"], "got an unexpected keyword argument 'noise'"),
     (["--env-kwarg", "law=ccilc"], "set law with its own option"),
     (["--time-budget-s", "-1"], "time_budget_s must be a positive"),
     (["--name", "a/b"], "name must be a plain file stem"),

@@ -26,7 +26,9 @@ from pdilc_gym.laws import paper_gains
 from test_envs import NOISY, SHORT, assert_same
 
 #: Noisy, perturbed, short; ``divergence_factor=2`` and no Q-filter let full gains diverge at trial 3.
-KW = dict(law="pdilc", contour=SHORT, max_trials=4, q_filter="none", divergence_factor=2.0, **NOISY)
+#: ``end_of_run="truncate"``: the budget's end as a truncation (``TimeLimit.truncated``), the harder path.
+KW = dict(law="pdilc", contour=SHORT, max_trials=4, q_filter="none", divergence_factor=2.0, end_of_run="truncate",
+          **NOISY)
 
 
 PARABOLA = make_contour("parabola", duration_s=1.0)
@@ -103,8 +105,11 @@ def test_equals_train_dummy_with_mixed_contours_and_end_of_run():
     vec = T.make_vec(T.TrainConfig(vec_env="batched", **cfg))
     ref = T.make_vec(T.TrainConfig(vec_env="dummy", **cfg))
     assert isinstance(vec, BatchedPDILCVecEnv) and isinstance(ref, DummyVecEnv)
-    for w in (Monitor, T.MixedContour, T.EndOfRunTermination):
+    for w in (Monitor, T.MixedContour):
         assert vec.env_is_wrapped(w) == ref.env_is_wrapped(w) == [True] * 3
+    # the end of the run is the env's own termination (end_of_run="terminate"), no wrapper
+    assert vec.env_is_wrapped(T.EndOfRunTermination) == ref.env_is_wrapped(T.EndOfRunTermination) == [False] * 3
+    assert [c.end_of_run for c in vec.get_attr("config")] == ["terminate"] * 3
     _compare_reset(vec, ref)
     steps = _compare_steps(vec, ref, _actions(np.random.default_rng(2), 14, 3, 6))
     ends = [info for d, infos in steps for done, info in zip(d, infos) if done]
@@ -152,6 +157,25 @@ def test_ppo_learns_on_it_like_on_dummy():
     assert [r["rollout/ep_rew_mean"] for r in rows] == [r["rollout/ep_rew_mean"] for r in ref_rows]
     params, ref_params = model.policy.state_dict(), ref_model.policy.state_dict()
     assert all(np.array_equal(params[k].numpy(), ref_params[k].numpy()) for k in params)
+
+
+def test_end_of_run_flag_equals_the_wrapper_and_the_env_option():
+    """end_of_run_termination=True on a truncating env == DummyVecEnv of EndOfRunTermination == the env option."""
+    n, seed = 2, 4
+    kw = dict(KW, max_trials=3)
+    actions = _actions(np.random.default_rng(3), 7, n, 6)
+    vec = BatchedPDILCVecEnv(n, seed=seed, end_of_run_termination=True, **kw)
+    ref = DummyVecEnv([lambda: Monitor(T.EndOfRunTermination(gym.make("PDILCStage-v0", **kw))) for _ in range(n)])
+    ref.seed(seed)
+    assert vec.env_is_wrapped(T.EndOfRunTermination) == ref.env_is_wrapped(T.EndOfRunTermination) == [True] * n
+    _compare_reset(vec, ref)
+    steps = _compare_steps(vec, ref, actions)
+    opt = BatchedPDILCVecEnv(n, seed=seed, **dict(kw, end_of_run="terminate"))
+    opt.reset()
+    for a, (d, infos) in zip(actions, steps):
+        _, _, d_o, i_o = opt.step(a)
+        assert d_o.tolist() == d.tolist()
+        assert [i["TimeLimit.truncated"] for i in i_o] == [i["TimeLimit.truncated"] for i in infos] == [False] * n
 
 
 def test_member_api():
