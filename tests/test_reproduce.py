@@ -1,4 +1,6 @@
-"""The paper reproduction report (baselines.reproduce) in --quick mode: files, sections, numbers."""
+"""The paper reproduction report (baselines.reproduce): the --quick run end to end (files, sections,
+numbers), the phase-lead section against direct core calls, and every section rendered from a small
+hand-built result."""
 
 from __future__ import annotations
 
@@ -7,9 +9,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.signal
 from scipy.sparse.linalg import aslinearoperator
 
+import pdilc_gym
 from baselines import reproduce
+from baselines.reproduce import phaselead, render_differences, render_paper, render_phaselead, render_results
+from baselines.reproduce._common import CONTOURS, COUPLING_ABLATION, DEFAULT_Q, LAWS, LOWFREQ_HZ
+from baselines.reproduce.compute import Results
+from baselines.reproduce.numerics import SigmaRow, TailStats
+from pdilc_gym.contours import make_contour
+from pdilc_gym.ilc import LearningCurve
+from pdilc_gym.lifted import FrequencyCheck, SigmaMax
+from pdilc_gym.qfilters import QFilter
+from pdilc_gym.stage import Stage
 
 HEADINGS = (
     "## 1. Setup as used",
@@ -21,12 +34,19 @@ HEADINGS = (
     "## 6. Contour plots",
     "## 7. What differs from the paper and why",
     "### Q-cutoff sweep",
+    "## 8. Beyond the paper: phase-lead learning",
+    "### Phase of the closed loops",
+    "### Learning condition over lead and cutoff",
+    "### Final contour RMS over lead and cutoff",
 )
 FIGURES = (
     "reproduction_learning_curves.png",
     "reproduction_contour_sector.png",
     "reproduction_contour_parabola.png",
     "reproduction_frequency.png",
+    "reproduction_phase.png",
+    "reproduction_lead_condition.png",
+    "reproduction_lead_map.png",
 )
 
 
@@ -37,12 +57,20 @@ def report(tmp_path_factory) -> tuple[Path, str]:
     return out, (out / "REPRODUCTION.md").read_text(encoding="utf-8")
 
 
+@pytest.fixture(scope="module")
+def quick_phaselead() -> phaselead.PhaseLeadResult:
+    stage = Stage()
+    contours = {name: make_contour(name, ts_s=stage.ts_s) for name in CONTOURS}
+    return phaselead.compute_phaselead(stage, contours, quick=True)
+
+
 def _rows(text: str, prefix: str) -> list[list[str]]:
     """Table rows starting with ``prefix`` (cells stripped)."""
     return [[c.strip() for c in line.strip().strip("|").split("|")]
             for line in text.splitlines() if line.startswith(prefix)]
 
 
+# ------------------------------------------------------------------ the quick run end to end
 def test_files_written_atomically(report):
     out, _ = report
     assert (out / "REPRODUCTION.md").is_file()
@@ -53,6 +81,17 @@ def test_files_written_atomically(report):
         assert 10_000 < len(data) < 300_000, (name, len(data))
     leftovers = [p.name for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
     assert leftovers == []
+
+
+def test_figures_at_print_resolution(report):
+    from PIL import Image
+
+    out, _ = report
+    for name in FIGURES:
+        with Image.open(out / "figures" / name) as im:
+            dpi = im.info.get("dpi", (0, 0))[0]
+            assert round(dpi) >= 200, (name, dpi)
+            assert min(im.size) >= 800, (name, im.size)
 
 
 def test_header_and_sections(report):
@@ -100,6 +139,18 @@ def test_learning_table_parses(report):
     assert "95 %" in text and "97 %" in text  # the paper's claims are quoted
 
 
+def test_phaselead_section_in_the_report(report):
+    _, text = report
+    # the issue-9 point (0.5 Hz, lead 1) is run and quoted; leads above the core's bound are not run
+    rows = _rows(text, "| sector | PID+TDILC | 0.5 | 1 |")
+    assert rows and float(rows[0][4]) == pytest.approx(45.0, abs=0.05)
+    if phaselead.MAX_LEAD_SAMPLES < 100:
+        assert f"not run: lead 100 > {phaselead.MAX_LEAD_SAMPLES}" in text
+    best = _rows(text, "| parabola | PID+TDILC | ")
+    best = [r for r in best if len(r) == 10]
+    assert best and float(best[0][4]) < 3.16  # phase lead beats the paper-like lead 1 / 0.5 Hz
+
+
 def test_top_sv_matches_dense():
     a = np.random.default_rng(1).normal(size=(60, 40))
     value, _ = reproduce._top_sv(aslinearoperator(a))
@@ -109,3 +160,195 @@ def test_top_sv_matches_dense():
 def test_default_trials():
     args = reproduce.build_parser().parse_args(["--out", "x"])
     assert args.trials is None and not args.quick
+
+
+# ------------------------------------------------------------------ phase-lead numbers against the core
+def test_map_cell_agrees_with_a_direct_run_ilc(quick_phaselead):
+    pl = quick_phaselead
+    i, j = pl.map_leads.size - 1, 2  # the largest lead, a cutoff in the middle of the grid
+    lead, fc = int(pl.map_leads[i]), float(pl.map_cutoffs_hz[j])
+    for cname in CONTOURS:
+        for law in phaselead.PHASE_LAWS:
+            direct = pdilc_gym.run_ilc(cname, law, {"kp_x": 3.0, "ki_x": 0.0, "kd_x": 0.0, "kp_y": 3.0, "ki_y": 0.0,
+                                                    "kd_y": 0.0}, trials=20,
+                                       q_filter=QFilter("butter", cutoff_hz=fc, order=3), lead=lead, seed=0)
+            assert pl.rms_um[(cname, law)][i, j] == pytest.approx(float(direct.contour_rms_um[-1]), rel=1e-9)
+            assert pl.rms0_um[(cname, law)] == pytest.approx(float(direct.contour_rms_um[0]), rel=1e-12)
+
+
+def test_best_cell_sigma_matches_the_core(quick_phaselead):
+    pl = quick_phaselead
+    key = (CONTOURS[0], phaselead.PHASE_LAWS[0])
+    b = pl.best[key]["best"]
+    rms = pl.rms_um[key]
+    ok = ~pl.diverged[key]
+    assert b["rms_um"] == pytest.approx(float(rms[ok].min()))
+    s = pdilc_gym.lifted.sigma_max(Stage(), make_contour(key[0]), key[1], phaselead.kp_only_gains(key[1]),
+                                   QFilter("butter", cutoff_hz=b["cutoff_hz"], order=3), b["lead"])
+    assert pl.best[key]["sigma"].coupled == pytest.approx(s.coupled, rel=1e-8)
+
+
+def test_phase_against_scipy_freqz(quick_phaselead):
+    pl = quick_phaselead
+    stage = Stage()
+    f = np.array([0.1, 0.5, 2.0])
+    k = [int(np.argmin(np.abs(pl.freq_hz - v))) for v in f]
+    for a, ax in enumerate(stage.axes):
+        _, h = scipy.signal.freqz(ax.ff_b, ax.cl_a, worN=pl.freq_hz[k], fs=1 / stage.ts_s)
+        assert np.allclose(np.exp(1j * np.radians(pl.phase_deg[a, k])), h / np.abs(h), atol=1e-9)
+        assert np.allclose(pl.magnitude[a, k], np.abs(h), rtol=1e-9)
+        assert np.allclose(pl.delay_samples[a, k], -np.radians(pl.phase_deg[a, k]) / (2 * np.pi * pl.freq_hz[k]
+                                                                                          * stage.ts_s))
+
+
+def test_condition_cell_against_direct_formula():
+    stage = Stage()
+    c = make_contour("sector")
+    lead, fc = 30, 1.0
+    cmax, fx, fy = phaselead.condition_cell(stage, c, lead, phaselead.q_of(fc))
+    f = np.linspace(0, 0.5 / stage.ts_s, phaselead.COND_N_FREQ)[1:]
+    b, a = scipy.signal.butter(3, fc, fs=1 / stage.ts_s)
+    _, q = scipy.signal.freqz(b, a, worN=f, fs=1 / stage.ts_s)
+    z = np.exp(2j * np.pi * f * stage.ts_s)
+    mags = []
+    for ax in stage.axes:
+        _, g = scipy.signal.freqz(ax.ff_b, ax.cl_a, worN=f, fs=1 / stage.ts_s)
+        mags.append(np.abs(q) ** 2 * np.abs(1 - 3.0 * z ** lead * g))
+    assert cmax == pytest.approx(max(m.max() for m in mags), rel=1e-6)
+    for first, m in zip((fx, fy), mags):
+        ex = f[m > 1 + phaselead.COND_TOL]
+        assert (np.isnan(first) and ex.size == 0) or first == pytest.approx(ex[0])
+
+
+def test_phaselead_refuses_a_lead_beyond_the_core_bound():
+    with pytest.raises(ValueError, match="max_lead must be an integer from 1 to"):
+        phaselead.compute_phaselead(Stage(), {}, quick=True, max_lead=phaselead.MAX_LEAD_SAMPLES + 1)
+
+
+# ------------------------------------------------------------------ sections from a hand-built result
+def _curve(contour, law, rms, diverged=False) -> LearningCurve:
+    r = np.asarray(rms, dtype=float)
+    return LearningCurve(contour, law, {}, DEFAULT_Q, 1, r, np.c_[r, r], r, diverged, None, None)
+
+
+def _tail(rms, last, share) -> TailStats:
+    return TailStats(rms, 2 * rms, 7.0, last, rms * (1 - share), share)
+
+
+def _freq(first_x_hz, first_y_hz) -> FrequencyCheck:
+    f = np.unique(np.r_[np.linspace(0, 100, 401), 0.445, 0.688])
+    return FrequencyCheck(f, np.where(f >= first_x_hz, 1.02, 0.98), np.where(f >= first_y_hz, 1.03, 0.97))
+
+
+def _hand_built(pdilc_wins: bool) -> Results:
+    """A small result whose numbers are chosen here (3 trials, 2 Q variants, a 2 x 2 lead map)."""
+    stage = Stage()
+    res = Results(trials=3, quick=True, stage=stage)
+    res.contours = {n: make_contour(n) for n in CONTOURS}
+    res.plants = [dict(axis=a, num=np.array([-0.1, 5.0]), den=np.array([1.0, 5.0, 5.0]), dc_gain=1.0,
+                       zeros=np.array([50.0]), bandwidth_hz=0.2, paper_bandwidth_hz=0.16, pid=stage.config.pid_x,
+                       h1=-6e-4, max_pole=0.999) for a in "xy"]
+    res.h1 = (-6e-4, -3e-4)
+    for cname in CONTOURS:
+        for law in ("pdilc", "ccilc"):
+            for q in (QFilter("none"), DEFAULT_Q):
+                res.sigma.append(SigmaRow(cname, law, q, 0.98 if q == DEFAULT_Q else 1.02, 0.97, 1.38, 0.999,
+                                          0.96 if q == DEFAULT_Q else 1.0001, "ARPACK", "PROPACK", 0.1))
+                res.freq[(cname, law, q.kind)] = _freq(0.688, 0.445) if q.kind == "none" else _freq(1e9, 1e9)
+        res.sigma_core[(cname, "pdilc")] = SigmaMax(0.98, 0.97, 0.98, 1.38, 0.999, float("nan"), "pdilc", "", 1)
+        for i, law in enumerate(LAWS):
+            fin = (100.0 if law == "pdilc" else 200.0) if pdilc_wins else (300.0 if law == "pdilc" else 150.0)
+            res.curves[(cname, law)] = _curve(res.contours[cname], law, [1350.0, 900.0, 500.0, fin])
+        for kp_c, kd_c in COUPLING_ABLATION:
+            res.ablation[(cname, kp_c, kd_c)] = _curve(res.contours[cname], "ccilc", [1350.0, 800.0, 400.0, 300.0 + kd_c])
+        for key in ("pid", "pdilc", "ccilc"):
+            res.tails[(cname, key)] = _tail(1000.0 if key == "pid" else 300.0, 500.0 if key == "pid" else 900.0, 0.4)
+    res.sigma_q = {QFilter("none"): (1.0, "identity"), DEFAULT_Q: (1.0138, "PROPACK")}
+    res.q_dc = {QFilter("none"): 1.0, DEFAULT_Q: 1.0}
+    for qk in ("none", "paper-eq17", "paper-eq17-dc"):
+        for law in ("pdilc", "ccilc"):
+            res.paper_q_runs[(qk, law)] = _curve(res.contours["sector"], law, [1350.0, 700.0, 900.0], diverged=True)
+    res.edge = {("butter 1, 0.5 Hz", "pdilc"): _tail(470.0, 156.0, 0.002),
+                ("butter 1, 0.5 Hz", "ccilc"): _tail(160.0, 112.0, 0.011)}
+    res.sweep = [dict(cutoff=fc, sx=0.98, sy=0.99, sc=0.999 if fc == 0.5 else 1.001, fx=None, fy=None,
+                      pdilc=_curve(res.contours["sector"], "pdilc", [1350.0, 500.0, 400.0 - 100 * fc]),
+                      ccilc=_curve(res.contours["sector"], "ccilc", [1350.0, 300.0, 200.0]))
+                 for fc in (0.3, 0.5)]
+    res.slow = dict(per_freq=[(f, {(c, a): (0.25, 0.95, 58.4) for c in CONTOURS for a in (0, 1)}) for f in LOWFREQ_HZ],
+                    energy_below_0p1={"sector": 0.97, "parabola": 0.98}, g_peak=[0.27, 0.34],
+                    best_removal={"sector": 0.057, "parabola": 0.085}, alpha={"sector": 0.2, "parabola": 0.3})
+    res.max_feedforward_v = 42.0
+    res.phaselead = _hand_built_phaselead()
+    res.timings = {"a": 2.0, "b": 1.0}
+    return res
+
+
+def _hand_built_phaselead() -> phaselead.PhaseLeadResult:
+    f = np.array([0.05, 0.1, 0.5, 1.0])
+    ph = np.array([[10.0, 5.0, -60.0, -120.0], [8.0, 4.0, -100.0, -160.0]])
+    leads, cuts = np.array([0, 40]), np.array([0.5, 2.0])
+    pl = phaselead.PhaseLeadResult(
+        max_lead=40, kp=3.0, trials=20, ts_s=0.005, freq_hz=f, phase_deg=ph,
+        delay_samples=-np.radians(ph) / (2 * np.pi * f * 0.005), magnitude=np.full((2, 4), 0.25),
+        cond_leads=leads, cond_cutoffs_hz=cuts, cond_max=np.array([[1.0, 1.3], [1.0, 1.0]]),
+        cond_first_exceed_hz=np.array([[np.nan, 0.4], [np.nan, np.nan]]),
+        noq_first_exceed_hz=np.array([[0.55, 0.36], [3.0, 0.5]]), map_leads=leads, map_cutoffs_hz=cuts)
+    pl.map_cond_holds = np.array([[True, False], [True, True]])
+    for cname in CONTOURS:
+        for law in phaselead.PHASE_LAWS:
+            pl.rms_um[(cname, law)] = np.array([[45.0, 9000.0], [20.0, 1.25]])
+            pl.rms0_um[(cname, law)] = 1350.0
+            pl.diverged[(cname, law)] = np.array([[False, True], [False, False]])
+            pl.best[(cname, law)] = dict(best=dict(lead=40, cutoff_hz=2.0, rms_um=1.25, cond_holds=True),
+                                         best_safe=dict(lead=40, cutoff_hz=2.0, rms_um=1.25, cond_holds=True),
+                                         sigma=SigmaMax(0.9, 1.01, 1.01, 1.3, 1.0123, float("nan"), law, "", 40))
+            pl.checks.append(dict(contour=cname, law=law, cutoff_hz=0.5, lead=1, run=True, rms_um=45.0,
+                                  rms0_um=1350.0, diverged=False, growing=False))
+            pl.checks.append(dict(contour=cname, law=law, cutoff_hz=2.0, lead=100, run=False))
+    return pl
+
+
+FIGS = {"frequency": "f.png", "learning": "l.png", "contour_sector": "cs.png", "contour_parabola": "cp.png",
+        "phase": "p.png", "condition": "c.png", "leadmap": "m.png"}
+
+
+def test_sections_render_from_a_hand_built_result():
+    res = _hand_built(pdilc_wins=False)
+    assert render_paper.section_header(res, "python -m baselines.reproduce --out x", "abc1234", "0.1.0", 12.0)[2] == (
+        "Generated by `python -m baselines.reproduce --out x` from commit abc1234, pdilc-gym 0.1.0; do not edit by hand.")
+    setup = "\n".join(render_paper.section_setup(res))
+    assert "| x | (-0.1 s + 5) / (s² + 5 s + 5) | 1.000 | 50.0 rad/s (7.96 Hz) | 0.200 | 0.160 |" in setup
+    qf = "\n".join(render_paper.section_qfilter(res))
+    assert "fails from 0.445 Hz (y) and 0.688 Hz (x)" in qf and "coupled 2N x 2N σ̄ is 0.9990" in qf
+    assert "every run of the paper's gains on the sector without a low-pass Q" in qf and "after 2 to 2 trials" in qf
+    t2 = "\n".join(render_paper.section_table2(res))
+    assert "| sector | PID+PDILC | 0.9913 | none | none (identity) | 1 | 1.0200 | 0.9700 | 1.0200 | 1.3800 |" in t2
+    assert "matches the core's own `LiftedModel.sigma_max()` to 0.0e+00" in t2
+    fr = "\n".join(render_paper.section_frequency(res, FIGS))
+    assert "| sector | PID+PDILC | 0.2 | none | 0.688 | 0.445 |" in fr and "figures/f.png" in fr
+    learn = "\n".join(render_results.section_learning(res, FIGS))
+    assert "| sector | PID+PDILC | 1350.9" not in learn and "| sector | PID+PDILC | 1350.0 | n/a | n/a | n/a | 300.0 |" in learn
+    why = "\n".join(render_results.section_why_slow(res))
+    assert "97 % (sector) and 98 % (parabola)" in why and "| 0.5 | 0.250 | 0.9500 (58) |" in why
+    vs = "\n".join(render_results.section_versus(res))
+    assert "CCILC beats PDILC in simulation" in vs and "| sector | final (trial 3) | 300.0 | 150.0 | CCILC | 2.00x | 50 % |" in vs
+    cont = "\n".join(render_results.section_contours(res, FIGS))
+    assert "| sector | PID only | 1000.0 | 2000.0 | 7.00 | 500.0 | 600.0 | 40.0 |" in cont
+    assert "With order 1 the end of the trial is harmless" in cont
+    diff = "\n".join(render_differences.section_differences(res) + render_differences.section_sweep(res))
+    assert "the learned feedforward reaches 42 V" in diff and "| 0.5 (default) | 0.9800 | 0.9900 | 0.9990 | yes |" in diff
+    assert "lowest PDILC error after 2 trials is 350.0 µm at 0.5 Hz" not in diff  # the default is the best here
+    assert "It is also the cutoff with the lowest PDILC error after 2 trials" in diff
+    pl = "\n".join(render_phaselead.section_phaselead(res, FIGS))
+    assert "| sector | PID+TDILC | 40 (0.2 s) | 2.00 | 1.25 | yes | λ 40, 2.00 Hz: 1.25 | 45.00 | 1.0100 | 1.0123 |" in pl
+    assert "| sector | PID+TDILC | 1 of 4 | 1 | 1 | 0 | 0 | 2.00 | none |" in pl
+    assert "not run: lead 100 > 40, refused by the core" in pl and "above 1 for sector PID+TDILC" in pl
+    assert "| 0.5 | 0.250 | -60.0 | 66.7 | 0.333 |" in pl and "figures/m.png" in pl
+    assert render_differences.section_trailer(res)[2] == "Slowest steps: a 2.0 s; b 1.0 s."
+    assert "PDILC beats CCILC" in "\n".join(render_results.section_versus(_hand_built(pdilc_wins=True)))
+
+
+def test_whole_report_renders_from_a_hand_built_result():
+    text = reproduce.render(_hand_built(False), FIGS, "python -m baselines.reproduce --out x", "abc", "0.1.0", 1.0)
+    positions = [text.find(h) for h in HEADINGS]
+    assert all(p >= 0 for p in positions) and positions == sorted(positions)

@@ -1,0 +1,59 @@
+"""Command line of the reproduction report: ``python -m baselines.reproduce --out DIR [--quick]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import pdilc_gym
+from baselines.reproduce._common import REPO
+from baselines.reproduce.compute import compute
+from baselines.reproduce.plots import make_figures
+from baselines.reproduce.render import render
+from baselines.tune import git_commit, git_dirty
+from pdilc_gym._io import atomic_write
+
+__all__ = ["build_parser", "git_label", "main"]
+
+
+def git_label() -> str:
+    """Short commit of the tree, with a note when the package or baseline sources differ from it."""
+    head = git_commit(REPO)
+    if not head:
+        return "unknown"
+    return head[:7] + (" (with uncommitted changes)" if git_dirty(REPO) else "")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The report's argument parser."""
+    p = argparse.ArgumentParser(prog="python -m baselines.reproduce",
+                                description="Paper reproduction report: Ling et al. (2018), PID + PDILC versus PID + "
+                                            "CCILC, and phase-lead learning beyond the paper.")
+    p.add_argument("--out", required=True, help="output directory (REPRODUCTION.md and figures/)")
+    p.add_argument("--trials", type=int, default=None, help="learning trials per curve (default 100, 10 with --quick)")
+    p.add_argument("--quick", action="store_true",
+                   help="10 trials, no norm-optimal, no extended runs, only the default Q in Table 2, a coarse "
+                        "phase-lead grid (for tests)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Compute, plot and write ``OUT/REPRODUCTION.md`` and ``OUT/figures/reproduction_*.png``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    trials = args.trials if args.trials is not None else (10 if args.quick else 100)
+    if trials < 1:
+        raise SystemExit("--trials must be at least 1")
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    figdir = out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    res = compute(trials, args.quick)
+    figs = make_figures(res, figdir)
+    text = render(res, figs, "python -m baselines.reproduce " + " ".join(argv), git_label(), pdilc_gym.__version__,
+                  time.perf_counter() - t0)
+    atomic_write(out / "REPRODUCTION.md", text.encode("utf-8"))
+    print(f"wrote {out / 'REPRODUCTION.md'} and {len(figs)} figures in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
