@@ -1,0 +1,340 @@
+"""The measured cases ("figures") of the benchmark, each ``spec -> {"rows": [...], ...}``.
+
+Every figure runs in its own process (:func:`benchmarks.timing.run_isolated`) and returns rows
+of raw measurements: ``key``, ``figure``, ``size``, ``unit`` and ``stats`` (median, min, max of
+the repeats, :func:`benchmarks.timing.rate`), plus memory peaks; ratios and targets are computed
+afterwards from all rows together (:mod:`benchmarks.targets`). Only public APIs are used:
+``gym.make``, ``gym.make_vec``, :class:`~pdilc_gym.ilc.ILCBatch`, :class:`~pdilc_gym.stage.Stage`,
+:class:`~pdilc_gym.lifted.LiftedModel`.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from benchmarks.phases import breakdown
+from benchmarks.timing import Clock, rate, traced
+
+__all__ = ["ENV_ID", "LAWS", "NONLINEAR_KW", "fig_baseline", "fig_reference_check", "fig_reference", "fig_single_env",
+           "fig_vector_env", "fig_nonlinear", "fig_sigma", "contour_of", "paper_action", "find_batch"]
+
+ENV_ID = "PDILCStage-v0"
+LAWS = ("pdilc", "tdilc", "ccilc")
+
+#: Encoder step [µm] and actuator limit [V] of the nonlinear figures (the paper's encoder; the
+#: limit is above the peak voltage of the paper contours, so it clips only on divergence).
+NONLINEAR_KW = dict(encoder_resolution_um=0.5, saturation_v=10.0)
+
+
+def contour_of(spec: dict):
+    """The benchmark's contour: the paper's sector, ``spec["duration_s"]`` long."""
+    from pdilc_gym.contours import make_contour
+
+    return make_contour("sector", duration_s=spec["duration_s"])
+
+
+def paper_action(env) -> np.ndarray:
+    """Table 1's PDILC gains of the sector as an action of ``env``."""
+    from pdilc_gym.laws import paper_gains
+
+    return np.asarray(env.unwrapped.gains_to_action(paper_gains("sector", "pdilc")), dtype=np.float32)
+
+
+def find_batch(obj, depth: int = 3):
+    """The :class:`~pdilc_gym.ilc.ILCBatch` an env drives (searched through its attributes), or None."""
+    from pdilc_gym.ilc import ILCBatch
+
+    seen: set[int] = set()
+    frontier = [getattr(obj, "unwrapped", obj)]
+    for _ in range(depth):
+        nxt = []
+        for o in frontier:
+            if isinstance(o, ILCBatch):
+                return o
+            if id(o) in seen or not hasattr(o, "__dict__"):
+                continue
+            seen.add(id(o))
+            nxt += list(vars(o).values())
+        frontier = nxt
+    return None
+
+
+def _backend_attr(env) -> str | None:
+    batch = find_batch(env)
+    value = getattr(batch, "backend", None) if batch is not None else None
+    return None if value is None else str(getattr(value, "name", value))
+
+
+# ---------------------------------------------------------------------------------------------
+# runners: ``run(count) -> Clock``
+# ---------------------------------------------------------------------------------------------
+def _env_step_runner(env, action) -> Callable[[int], Clock]:
+    """``count`` steps of a single env, resets outside the timed region."""
+    state = {"done": True}
+
+    def run(count: int) -> Clock:
+        clock = Clock()
+        for _ in range(count):
+            if state["done"]:
+                env.reset(seed=0)
+            with clock:
+                _, _, term, trunc, _ = env.step(action)
+            state["done"] = term or trunc
+        return clock
+
+    return run
+
+
+def _vec_step_runner(env, actions) -> Callable[[int], Clock]:
+    """``count`` vector steps (autoreset steps included, each one trial per member)."""
+    env.reset(seed=0)
+
+    def run(count: int) -> Clock:
+        with Clock() as clock:
+            for _ in range(count):
+                env.step(actions)
+        return clock
+
+    return run
+
+
+def _core_rate(spec: dict, contour, n: int, **stage_kw) -> dict:
+    """``ILCBatch.step`` of batch ``n`` alone (reset every 20 trials), trials per second."""
+    from pdilc_gym.ilc import ILCBatch
+    from pdilc_gym.laws import gains_to_array, paper_gains
+    from pdilc_gym.stage import Stage, StageConfig
+
+    gains = gains_to_array(paper_gains("sector", "pdilc"), "pdilc")
+    batch = ILCBatch(Stage(StageConfig(**stage_kw)) if stage_kw else Stage(), "pdilc", contour, n)
+    batch.reset()
+
+    def run(count: int) -> Clock:
+        with Clock() as clock:
+            for _ in range(count):
+                if batch.trial >= 20:
+                    batch.reset()
+                batch.step(gains)
+        return clock
+
+    return rate(run, n, spec["repeats"], spec["seconds_per_repeat"])
+
+
+def _single_breakdown(env, action, steps: int) -> dict:
+    """:func:`benchmarks.phases.breakdown` of single-env steps, resets (every 20 trials) outside."""
+    env.reset(seed=0)
+    state = {"n": 0}
+
+    def between() -> None:
+        state["n"] += 1
+        if state["n"] % 20 == 0:
+            env.reset(seed=0)
+
+    return breakdown(lambda: env.step(action), steps, 1, between, backend_attr=_backend_attr(env))
+
+
+# ---------------------------------------------------------------------------------------------
+# figures
+# ---------------------------------------------------------------------------------------------
+def fig_baseline(spec: dict) -> dict:
+    """Resident memory after the imports alone (subtract from the figures' maxrss)."""
+    import gymnasium  # noqa: F401
+    import scipy.signal  # noqa: F401
+
+    import pdilc_gym  # noqa: F401
+    import pdilc_gym.envs.stage_env  # noqa: F401
+
+    return dict(rows=[])
+
+
+def fig_reference_check(spec: dict) -> dict:
+    """The python-control reference trial against ``run_ilc`` (contour RMS per trial)."""
+    from benchmarks.reference import check_against_core
+
+    t = time.perf_counter()
+    res = check_against_core(spec["reference_check_trials"], LAWS, duration_s=spec["reference_check_duration_s"])
+    res["seconds"] = time.perf_counter() - t
+    return dict(rows=[], reference_check=res)
+
+
+def fig_reference(spec: dict) -> dict:
+    """Trials per second of the python-control reference (the yardstick of every ratio)."""
+    from benchmarks.reference import ReferenceTrial
+
+    mem: dict = {}
+    with traced(mem, "py_peak_build_mb"):
+        ref = ReferenceTrial(contour_of(spec), "pdilc", gains="paper")
+        ref.reset()
+        ref.step()
+    with traced(mem, "py_peak_step_mb"):
+        ref.step()
+    ref.reset()
+
+    def run(count: int) -> Clock:
+        with Clock() as clock:
+            for _ in range(count):
+                if ref.trial >= 20:
+                    ref.reset()
+                ref.step()
+        return clock
+
+    stats = rate(run, 1, spec["repeats"], spec["reference_seconds_per_repeat"])
+    return dict(rows=[dict(key="reference", figure="python-control reference trial (PDILC, sector)",
+                           size=f"N={ref.n}", unit="trials/s", stats=stats, **mem)])
+
+
+def _single_case(spec: dict, key: str, figure: str, core_key: str, core_figure: str, bd_name: str,
+                 **env_kw) -> dict:
+    import gymnasium as gym
+
+    import pdilc_gym  # noqa: F401  (registers the ids)
+
+    contour = contour_of(spec)
+    mem: dict = {}
+    t = time.perf_counter()
+    with traced(mem, "py_peak_build_mb"):
+        env = gym.make(ENV_ID, contour=contour, **env_kw)
+        env.reset(seed=0)
+        action = paper_action(env)
+        env.step(action)
+    build_s = time.perf_counter() - t
+    with traced(mem, "py_peak_step_mb"):
+        for _ in range(3):
+            env.step(action)
+    stats = rate(_env_step_runner(env, action), 1, spec["repeats"], spec["seconds_per_repeat"])
+    label = "".join(f"; {k}={v}" for k, v in env_kw.items())
+    rows = [dict(key=key, figure=figure, size=f"N={contour.n_samples}{label}", unit="trials/s", stats=stats, **mem),
+            dict(key=core_key, figure=core_figure, size=f"N={contour.n_samples}", unit="trials/s",
+                 stats=_core_rate(spec, contour, 1, **env_kw))]
+    bd = _single_breakdown(env, action, spec["breakdown_steps"])
+    env.close()
+    return dict(rows=rows, breakdown={bd_name: bd}, env_build_cold_s=build_s)
+
+
+def fig_single_env(spec: dict) -> dict:
+    """``gym.make`` steps per second, the bare core at batch 1, and the single env's breakdown."""
+    return _single_case(spec, "single_env", "single env step (gym.make)", "core_1",
+                        "core ILCBatch.step, batch 1 (no env)", "single env (batch 1)")
+
+
+def fig_nonlinear(spec: dict) -> dict:
+    """The single env with encoder quantisation and saturation in the loop."""
+    out = _single_case(spec, "nonlinear_env", "nonlinear path, single env step", "nonlinear_core_1",
+                       "nonlinear path, core ILCBatch.step, batch 1", "nonlinear env (batch 1)", **NONLINEAR_KW)
+    out.pop("env_build_cold_s")
+    return out
+
+
+def fig_vector_env(spec: dict) -> dict:
+    """``gym.make_vec`` trials per second at ``spec["num_envs"]`` (nonlinear if ``spec["nonlinear"]``)."""
+    import gymnasium as gym
+
+    import pdilc_gym  # noqa: F401
+
+    n = int(spec["num_envs"])
+    env_kw = dict(NONLINEAR_KW) if spec.get("nonlinear") else {}
+    contour = contour_of(spec)
+    single = gym.make(ENV_ID, contour=contour)
+    actions = np.tile(paper_action(single), (n, 1))
+    single.close()
+    mem: dict = {}
+    with traced(mem, "py_peak_build_mb"):
+        env = gym.make_vec(ENV_ID, num_envs=n, contour=contour, **env_kw)
+        env.reset(seed=0)
+        env.step(actions)
+    with traced(mem, "py_peak_step_mb"):
+        for _ in range(2):
+            env.step(actions)
+    stats = rate(_vec_step_runner(env, actions), n, spec["repeats"], spec["seconds_per_repeat"])
+    prefix, what = ("nonlinear_", "nonlinear path, ") if env_kw else ("", "")
+    label = "".join(f"; {k}={v}" for k, v in env_kw.items())
+    size = f"n={n}, N={contour.n_samples}{label}"
+    rows = [dict(key=f"{prefix}vector_env_{n}", figure=f"{what}vector env, {n} stage{'s' if n > 1 else ''} (gym.make_vec)",
+                 size=size, unit="trials/s", stats=stats, **mem, vectorization=type(env.unwrapped).__name__),
+            dict(key=f"{prefix}core_vec_{n}", figure=f"{what}core ILCBatch.step, batch {n} (no env)", size=size,
+                 unit="trials/s", stats=_core_rate(spec, contour, n, **env_kw))]
+    out: dict[str, Any] = dict(rows=rows)
+    if n == spec["batch"]:
+        env.reset(seed=0)
+        bd = breakdown(lambda: env.step(actions), spec["vector_breakdown_steps"], n, backend_attr=_backend_attr(env))
+        out["breakdown"] = {f"{what}vector env (batch {n})": bd}
+    env.close()
+    return out
+
+
+def _svds_top(op) -> float:
+    """Largest singular value by ARPACK, with the settings of :meth:`LiftedModel.sigma_max`."""
+    from scipy.sparse.linalg import svds
+
+    n = op.shape[1]
+    s = svds(op, k=1, which="LM", return_singular_vectors=False, tol=1e-10, maxiter=20000, v0=np.ones(n) / np.sqrt(n))
+    return float(s[0])
+
+
+def _sigma_law(spec: dict, stage, contour, law: str, dense_mem: dict | None) -> dict:
+    from benchmarks.reference import ReferenceTrial, dense_axis_matrix
+    from pdilc_gym.ilc import resolve_gains
+    from pdilc_gym.lifted import LiftedModel
+
+    gains = resolve_gains("paper", "sector", law)
+    t = time.perf_counter()
+    model = LiftedModel(stage, contour, law, gains)
+    build_s = time.perf_counter() - t
+    ref = ReferenceTrial(contour, law, gains=gains)
+    op_times, dense_times, diffs, sig = [], [], [], []
+    for ax in range(2):
+        op = model.axis_operator(ax)
+        times = []
+        for _ in range(spec["sigma_repeats"]):
+            t = time.perf_counter()
+            s_op = _svds_top(op)
+            times.append(time.perf_counter() - t)
+        op_times.append(float(np.median(times)))
+        if dense_mem is not None and ax == 0:
+            with traced(dense_mem, "py_peak_dense_mb"):
+                dense = dense_axis_matrix(ref, ax)
+                np.linalg.norm(dense, 2)
+        else:
+            dense = dense_axis_matrix(ref, ax)
+        times = []
+        for _ in range(spec["dense_repeats"]):
+            t = time.perf_counter()
+            s_dense = float(np.linalg.norm(dense, 2))
+            times.append(time.perf_counter() - t)
+        dense_times.append(float(np.median(times)))
+        del dense
+        diffs.append(abs(s_op - s_dense))
+        sig.append(s_op)
+    all_times = []
+    for _ in range(max(1, min(3, spec["sigma_repeats"]))):
+        t = time.perf_counter()
+        model.sigma_max()
+        all_times.append(time.perf_counter() - t)
+    op_stats = dict(median=max(op_times), min=min(op_times), max=max(op_times), n=spec["sigma_repeats"])
+    return dict(key=f"sigma_{law}", figure=f"sigma_max(M) per axis, {law}", size=f"N={contour.n_samples}",
+                unit="s", stats=op_stats, reference_value=float(np.median(dense_times)),
+                reference_label="dense numpy.linalg.norm(M, 2), per axis", sigma_x=sig[0], sigma_y=sig[1],
+                max_abs_diff=max(diffs), model_build_s=build_s, all_d8_seconds=float(np.median(all_times)),
+                **(dense_mem or {}))
+
+
+def fig_sigma(spec: dict) -> dict:
+    """sigma_max(M) per law by ARPACK on the structured operator, against the dense 2-norm."""
+    from pdilc_gym.ilc import resolve_gains
+    from pdilc_gym.lifted import LiftedModel
+    from pdilc_gym.stage import Stage
+
+    contour = contour_of(spec)
+    stage = Stage()
+    mem: dict = {}
+    t = time.perf_counter()
+    with traced(mem, "py_peak_build_mb"):
+        model = LiftedModel(stage, contour, "pdilc", resolve_gains("paper", "sector", "pdilc"))
+    first_build_s = time.perf_counter() - t
+    with traced(mem, "py_peak_step_mb"):
+        _svds_top(model.axis_operator(0))
+    rows = [_sigma_law(spec, stage, contour, law, {} if law == LAWS[0] else None) for law in LAWS]
+    rows[0].update(mem)
+    return dict(rows=rows, lifted_first_build_s=first_build_s)

@@ -1,0 +1,350 @@
+"""Where the time of an env step goes: the compiled kernels against everything around them.
+
+Two passes over the same steps, both timing only what really runs:
+
+1. **Kernel pass** (:func:`kernel_timer`): every call of a numba dispatcher (any ``@numba.njit``
+   function called from Python, whichever module holds or imports it) is timed by patching
+   ``numba.core.dispatcher.Dispatcher.__call__`` for the duration. Nothing else is instrumented,
+   so this pass gives the step time and the kernel share that the targets use; everything outside
+   the kernels is the env overhead.
+2. **Profile pass** (:mod:`cProfile`, kernel timer still on): the time outside the kernels, split
+   by the *module* of the function it is spent in. Time in third-party code (numpy's Python
+   functions, builtins, the standard library) is charged to the first caller that is project or
+   Gymnasium code, so every row is a layer of this project: compiled kernels, core, env episode
+   logic, observation features, info dicts, Gymnasium. Rows are made only for layers that ran; the
+   shares are of the wall time of the profiled steps, measured outside the profiler, so their sum
+   (the *coverage*) shows that nothing was lost (about 100 %). The profiler's own cost inflates
+   the Python layers relative to the kernels; the kernel pass is the uninflated figure.
+
+Grouping is by module name prefix (:data:`LAYERS`), so the breakdown survives a reorganisation of
+the core's private functions; only "info dicts" looks at function names (those containing
+``info``) inside the env modules.
+
+>>> from pdilc_gym.contours import make_contour
+>>> bd = breakdown(lambda: make_contour("sector", duration_s=1.0), steps=5, trials_per_step=1)
+>>> bd["backend"], [r["layer"] for r in bd["rows"]]
+('numpy (no compiled kernel ran)', ['core (pdilc_gym outside envs: ILCBatch, stage, laws, Q, contours)'])
+>>> bool(abs(bd["coverage"] - 1.0) < 0.1 and bd["rows"][0]["share"] == 1.0)
+True
+"""
+
+from __future__ import annotations
+
+import contextlib
+import cProfile
+import os
+import pstats
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+__all__ = ["KernelTimes", "kernel_timer", "breakdown", "LAYERS", "KERNELS", "layer_of"]
+
+#: Label of the time spent inside compiled (numba) kernels.
+KERNELS = "compiled kernels (numba)"
+#: (module prefix, layer label), first match wins; ``None`` = the measurement harness (dropped).
+LAYERS: tuple[tuple[str, str | None], ...] = (
+    ("benchmarks", None),
+    ("pdilc_gym.envs.features", "observation features (pdilc_gym.envs.features)"),
+    ("pdilc_gym.envs", "env episode logic (pdilc_gym.envs: actions, rewards, resets)"),
+    ("agents", "env episode logic (pdilc_gym.envs: actions, rewards, resets)"),
+    ("pdilc_gym", "core (pdilc_gym outside envs: ILCBatch, stage, laws, Q, contours)"),
+    ("gymnasium", "gymnasium env class and wrappers"),
+)
+INFOS = "info dicts (env functions named *info*)"
+
+
+def layer_of(module: str, func: str) -> str | None | bool:
+    """The layer of function ``func`` of ``module``; ``False`` for third-party code (charged upwards).
+
+    >>> layer_of("pdilc_gym.ilc", "step")
+    'core (pdilc_gym outside envs: ILCBatch, stage, laws, Q, contours)'
+    >>> layer_of("pdilc_gym.envs.episodes", "_info")
+    'info dicts (env functions named *info*)'
+    >>> layer_of("numpy._core.fromnumeric", "mean")
+    False
+    """
+    if module == __name__ and func == _timed_kernel_call.__name__:
+        return KERNELS
+    for prefix, label in LAYERS:
+        if module == prefix or module.startswith(prefix + "."):
+            if label is not None and prefix in ("pdilc_gym.envs", "agents") and "info" in func.lower():
+                return INFOS
+            return label
+    return False
+
+
+# ---------------------------------------------------------------------------------------------
+# kernel timer
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class KernelTimes:
+    """Wall time [s] and calls per compiled kernel (``module.name``), accumulated while active."""
+
+    seconds: dict[str, float] = field(default_factory=dict)
+    calls: dict[str, int] = field(default_factory=dict)
+    codes: set = field(default_factory=set)
+    depth: int = 0
+
+    @property
+    def total_s(self) -> float:
+        return float(sum(self.seconds.values()))
+
+    def add(self, name: str, code, dt: float) -> None:
+        self.seconds[name] = self.seconds.get(name, 0.0) + dt
+        self.calls[name] = self.calls.get(name, 0) + 1
+        if code is not None:
+            self.codes.add((code.co_filename, code.co_name))
+
+    @contextlib.contextmanager
+    def paused(self):
+        """Kernel calls inside the block are not counted."""
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+
+
+_ACTIVE: list[KernelTimes] = []
+_BASE_CALL: list[Callable] = []
+
+
+def _timed_kernel_call(self, *args, **kwargs):
+    """``Dispatcher.__call__`` with a wall-clock timer (outermost calls only)."""
+    acc = _ACTIVE[-1] if _ACTIVE else None
+    if acc is None or acc.depth:
+        return _BASE_CALL[-1](self, *args, **kwargs)
+    acc.depth += 1
+    t = time.perf_counter()
+    try:
+        return _BASE_CALL[-1](self, *args, **kwargs)
+    finally:
+        dt = time.perf_counter() - t
+        acc.depth -= 1
+        fn = getattr(self, "py_func", None)
+        acc.add(f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__name__', '?')}", getattr(fn, "__code__", None), dt)
+
+
+@contextlib.contextmanager
+def kernel_timer() -> Iterator[KernelTimes]:
+    """Time every numba dispatcher call made from Python inside the block.
+
+    Patches ``numba.core.dispatcher.Dispatcher.__call__`` (the base class of every ``@njit``
+    function) and restores it on exit; compiled-to-compiled calls are not affected.
+    """
+    from numba.core.dispatcher import Dispatcher
+
+    acc = KernelTimes()
+    own = "__call__" in Dispatcher.__dict__
+    saved = Dispatcher.__dict__.get("__call__")
+    if not _BASE_CALL:
+        _BASE_CALL.append(Dispatcher.__call__)
+        Dispatcher.__call__ = _timed_kernel_call
+    _ACTIVE.append(acc)
+    try:
+        yield acc
+    finally:
+        _ACTIVE.pop()
+        if not _ACTIVE and _BASE_CALL:
+            if own:
+                Dispatcher.__call__ = saved
+            else:
+                del Dispatcher.__call__
+            _BASE_CALL.clear()
+
+
+# ---------------------------------------------------------------------------------------------
+# profile attribution
+# ---------------------------------------------------------------------------------------------
+def _module_names() -> dict[str, str]:
+    out = {}
+    for name, mod in list(sys.modules.items()):
+        path = getattr(mod, "__file__", None)
+        if path:
+            out[os.path.realpath(path)] = name
+    return out
+
+
+class _Attribution:
+    """Charge each profiled function's own time to its first project (or Gymnasium) ancestor.
+
+    numba's dispatcher reports a kernel call to the profiler as a call of the kernel's Python
+    function (``kernel_codes``: its ``(filename, name)``), so those entries are the kernels.
+    """
+
+    def __init__(self, raw: dict, kernel_codes: set) -> None:
+        self.raw = raw
+        self.kernel_codes = kernel_codes
+        self.modules = _module_names()
+        self._memo: dict[tuple, dict] = {}
+
+    def owner_layer(self, key: tuple) -> str | None | bool:
+        filename, _, func = key
+        if (filename, func) in self.kernel_codes:
+            return KERNELS
+        if filename == "~":
+            return False
+        module = self.modules.get(os.path.realpath(filename), "")
+        return layer_of(module, func) if module else False
+
+    def label(self, key: tuple) -> str:
+        module = self.modules.get(os.path.realpath(key[0]), os.path.basename(key[0]))
+        return f"{module}.{key[2]}"
+
+    def owners(self, key: tuple, visiting: frozenset = frozenset()) -> dict:
+        """``{owner key or None: weight}`` summing to 1 (None: harness or no owner found)."""
+        if key in self._memo:
+            return self._memo[key]
+        layer = self.owner_layer(key)
+        if layer is not False:
+            return {key if layer is not None else None: 1.0}
+        callers = self.raw.get(key, (0, 0, 0, 0, {}))[4]
+        weights = {c: (v[3] or v[1]) for c, v in callers.items() if c not in visiting}
+        total = sum(weights.values())
+        if not total:
+            return {None: 1.0}
+        out: dict = {}
+        for c, w in weights.items():
+            for owner, share in self.owners(c, visiting | {key}).items():
+                out[owner] = out.get(owner, 0.0) + share * w / total
+        if not visiting:
+            self._memo[key] = out
+        return out
+
+    def per_layer(self) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        """Own time [s] per layer, and per layer per owner function (harness time dropped)."""
+        layers: dict[str, float] = {}
+        funcs: dict[str, dict[str, float]] = {}
+        for key, (_, _, tt, _, _) in self.raw.items():
+            if tt <= 0:
+                continue
+            for owner, share in self.owners(key).items():
+                if owner is None:
+                    continue
+                layer = self.owner_layer(owner)
+                layers[layer] = layers.get(layer, 0.0) + tt * share
+                name = self.label(owner)
+                if name.endswith(_timed_kernel_call.__name__):
+                    continue  # the timer's own frame: its time counts, its name is not a kernel
+                funcs.setdefault(layer, {})[name] = funcs.get(layer, {}).get(name, 0.0) + tt * share
+        return layers, funcs
+
+
+def _rows(layers: dict[str, float], funcs: dict[str, dict[str, float]], kernel_s: float, other_s: float,
+          profiled_s: float, scale: float) -> list[dict[str, Any]]:
+    """One row per layer that ran: the kernel row from the kernel pass, the others the kernel pass's
+    time outside the kernels split in the proportions of the profile."""
+    outside = sum(v for k, v in layers.items() if k != KERNELS)
+    rows = []
+    for layer, secs in layers.items():
+        if layer == KERNELS:
+            value = kernel_s
+        else:
+            value = other_s * secs / outside if outside > 0 else 0.0
+        if value * scale <= 0:
+            continue
+        top = sorted(funcs.get(layer, {}).items(), key=lambda kv: -kv[1])[:3]
+        rows.append(dict(layer=layer, us_per_trial=value * scale, share=value / (kernel_s + other_s),
+                         profiled_share=secs / profiled_s, top=[n for n, s in top if s > 0]))
+    if kernel_s > 0 and KERNELS not in layers:
+        rows.append(dict(layer=KERNELS, us_per_trial=kernel_s * scale, share=kernel_s / (kernel_s + other_s),
+                         profiled_share=0.0, top=[]))
+    return sorted(rows, key=lambda r: -r["us_per_trial"])
+
+
+# ---------------------------------------------------------------------------------------------
+# the two passes
+# ---------------------------------------------------------------------------------------------
+def _kernel_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None) -> dict[str, Any]:
+    walls, kern = np.empty(steps), np.empty(steps)
+    per_kernel: list[dict[str, float]] = []
+    with kernel_timer() as acc:
+        for i in range(steps):
+            if between is not None:
+                with acc.paused():
+                    between()
+            before = dict(acc.seconds)
+            t = time.perf_counter()
+            step()
+            walls[i] = time.perf_counter() - t
+            per_kernel.append({k: v - before.get(k, 0.0) for k, v in acc.seconds.items()})
+            kern[i] = sum(per_kernel[-1].values())
+    keep = walls <= 3.0 * np.median(walls)  # drop steps hit by a preemption of the loaded machine
+    kernels: dict[str, float] = {}
+    for i in np.flatnonzero(keep):
+        for k, v in per_kernel[i].items():
+            kernels[k] = kernels.get(k, 0.0) + v
+    return dict(walls=walls[keep], kern=kern[keep], kernels=kernels, timer=acc)
+
+
+def _profile_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None):
+    prof = cProfile.Profile()
+    wall = 0.0
+    with kernel_timer() as acc:
+        for _ in range(steps):
+            if between is not None:
+                with acc.paused():
+                    between()
+            t = time.perf_counter()
+            prof.enable()
+            step()
+            prof.disable()
+            wall += time.perf_counter() - t
+    return pstats.Stats(prof).stats, wall, acc
+
+
+def _backend(kernels: KernelTimes, backend_attr: str | None) -> str:
+    if kernels.calls:
+        names = ", ".join(sorted(n.rsplit(".", 1)[-1] for n in kernels.calls))
+        label = f"compiled (numba kernels called: {names})"
+    else:
+        label = "numpy (no compiled kernel ran)"
+    return f"{label}; ILCBatch.backend = {backend_attr!r}" if backend_attr else label
+
+
+def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between: Callable[[], None] | None = None,
+              backend_attr: str | None = None) -> dict[str, Any]:
+    """Per-layer time of ``steps`` calls of ``step()`` [µs per trial], from the two passes.
+
+    ``between()`` runs before each step, outside every timer (e.g. a reset). Returns:
+
+    ``backend``
+        what ran, from the kernels actually called (and ``backend_attr`` if given);
+    ``step_us_per_trial``, ``kernel_us_per_trial``, ``kernel_share``, ``env_overhead_share``
+        from the kernel pass (steps longer than 3x the median, i.e. preempted, dropped);
+        ``env_overhead_share = 1 - kernel_share`` is everything outside the compiled kernels;
+    ``kernels_us_per_trial``
+        per kernel (kernel pass);
+    ``rows``
+        per layer that ran: ``layer``, ``us_per_trial``, ``share`` (of the step; the kernel row
+        from the kernel pass, the other layers splitting the rest in the profile's proportions),
+        ``profiled_share`` (share of the profiled wall time) and the ``top`` three functions;
+    ``coverage``
+        sum of the profiled shares: the part of the profiled wall time attributed to a layer
+        (the rest is the profiler's enable/disable);
+    ``profiled_step_us_per_trial``
+        the step under the profiler (its overhead inflates the Python layers).
+    """
+    if steps < 1 or trials_per_step < 1:
+        raise ValueError(f"steps and trials_per_step must be >= 1, got {steps} and {trials_per_step}")
+    step()  # warm: first calls (compilation, caches) are not what a step costs
+    a = _kernel_pass(step, steps, between)
+    n_kept = len(a["walls"])
+    kernel_s = float(a["kern"].sum()) / n_kept
+    step_s = float(a["walls"].sum()) / n_kept
+    raw, wall_b, acc_b = _profile_pass(step, steps, between)
+    layers, funcs = _Attribution(raw, a["timer"].codes | acc_b.codes).per_layer()
+    scale = 1e6 / trials_per_step
+    rows = _rows({k: v / steps for k, v in layers.items()}, funcs, kernel_s, max(step_s - kernel_s, 0.0),
+                 wall_b / steps, scale)
+    return dict(backend=_backend(a["timer"], backend_attr), steps=steps, steps_kept=n_kept,
+                trials_per_step=trials_per_step, step_us_per_trial=step_s * scale,
+                kernel_us_per_trial=kernel_s * scale, kernel_share=kernel_s / step_s,
+                env_overhead_share=1.0 - kernel_s / step_s,
+                kernels_us_per_trial={k: v / n_kept * scale for k, v in a["kernels"].items()},
+                rows=rows, coverage=sum(r["profiled_share"] for r in rows),
+                profiled_step_us_per_trial=wall_b / steps * scale)

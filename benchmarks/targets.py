@@ -1,0 +1,160 @@
+"""Ratios against the references measured in the same run, and the targets of issue 13.
+
+All numbers of the report are computed here (:func:`finish_rows`, :func:`evaluate`); the report
+(:mod:`benchmarks.report`) only formats them.
+
+>>> rows = [dict(key="reference", unit="trials/s", stats=dict(median=20.0)),
+...         dict(key="single_env", unit="trials/s", stats=dict(median=5000.0))]
+>>> finish_rows(rows)
+>>> rows[1]["ratio"]
+250.0
+>>> t = {r["key"]: r for r in evaluate(dict(rows=rows, breakdowns={}, spec=dict(batch=64, large_batch=256)))}
+>>> t["single_env"]["met"], t["vector_env"]["met"]
+(True, None)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+__all__ = ["TARGETS", "finish_rows", "evaluate", "NO_SLOWER_TOLERANCE"]
+
+#: Targets of issue 13 on the 2-core machine (key -> the target as stated).
+TARGETS: dict[str, str] = {
+    "vector_env": "vector env, {batch} stages: >= 25,000 trials/s",
+    "vector_env_large": "vector env, {large_batch} stages: no slower per trial than {batch}",
+    "single_env": "single env step: >= 5,000 trials/s and >= 200x the python-control reference",
+    "nonlinear_single": "nonlinear path (0.5 µm encoder, saturation), single env: >= 2,500 trials/s",
+    "nonlinear_batched": "nonlinear path, vector env of {batch}: >= 2,500 trials/s",
+    "overhead_single": "env overhead (outside the kernels) at batch 1: < 30 % of a step",
+    "overhead_vector": "env overhead (outside the kernels) at batch {batch}: < 15 % of a step",
+    "ppo_vec": "SB3 PPO on the batched VecEnv: >= 80 % of PPO on a zero-cost VecEnv",
+    "compile": "first use of the compiled kernels (fresh process, empty cache): < 30 s",
+}
+
+#: "No slower" allows this relative shortfall (the run-to-run noise of the loaded machine).
+NO_SLOWER_TOLERANCE = 0.05
+
+
+def finish_rows(rows: list[dict]) -> None:
+    """Add ``value``, ``ratio`` and ``ratio_label`` to every row (in place)."""
+    by_key = {r["key"]: r for r in rows}
+    ref = by_key.get("reference")
+    ref_rate = ref["stats"]["median"] if ref else float("nan")
+    for r in rows:
+        r["value"] = r["stats"]["median"]
+        if r["key"] == "reference":
+            r["ratio"], r["ratio_label"] = 1.0, "reference"
+        elif r["unit"] == "trials/s":
+            r["reference_value"] = ref_rate
+            r["reference_label"] = "python-control reference trial"
+            r["ratio"] = r["value"] / ref_rate if ref_rate > 0 else float("nan")
+            r["ratio_label"] = "x reference"
+        elif r["key"].startswith("sigma_"):
+            r["ratio"] = r["reference_value"] / r["value"]
+            r["ratio_label"] = "x faster than dense"
+        elif r["key"] in ("ppo", "ppo_vec"):
+            r["ratio"] = r["value"] / r["reference_value"]
+            r["ratio_label"] = "of the zero-cost-env ceiling"
+        elif r["key"] == "compile_cold" and "compile_warm" in by_key:
+            r["reference_value"] = by_key["compile_warm"]["stats"]["median"]
+            r["reference_label"] = "the same with a warm cache"
+            r["ratio"] = r["value"] / r["reference_value"]
+            r["ratio_label"] = "x the warm-cache time"
+
+
+def _target(key: str, spec: dict, value=None, unit: str = "", ratio=None, ratio_label: str = "", met=None,
+            note: str = "") -> dict[str, Any]:
+    return dict(key=key, target=TARGETS[key].format(**spec), value=value, unit=unit, ratio=ratio,
+                ratio_label=ratio_label, met=None if met is None else bool(met), note=note)
+
+
+def _rate_target(key: str, spec: dict, row: dict | None, floor: float, min_ratio: float = 0.0) -> dict:
+    if row is None:
+        return _target(key, spec, note="not measured in this run")
+    met = row["value"] >= floor and row["ratio"] >= min_ratio
+    return _target(key, spec, row["value"], row["unit"], row["ratio"], "x python-control reference", met)
+
+
+def _overhead_target(key: str, spec: dict, bd: dict | None, ceiling: float) -> dict:
+    if bd is None:
+        return _target(key, spec, note="not measured in this run")
+    share = bd["env_overhead_share"]
+    note = (f"step {bd['step_us_per_trial']:.1f} µs per trial, of which kernels {bd['kernel_us_per_trial']:.1f} µs; "
+            f"backend {bd['backend']}")
+    return _target(key, spec, 100.0 * share, "%", None, "", share < ceiling, note)
+
+
+def _t_vector(spec, rows, bds):
+    return _rate_target("vector_env", spec, rows.get(f"vector_env_{spec['batch']}"), 25_000)
+
+
+def _t_vector_large(spec, rows, bds):
+    small, large = rows.get(f"vector_env_{spec['batch']}"), rows.get(f"vector_env_{spec['large_batch']}")
+    if small is None or large is None:
+        return _target("vector_env_large", spec, note="not measured in this run")
+    ratio = large["value"] / small["value"]
+    return _target("vector_env_large", spec, large["value"], large["unit"], ratio,
+                   f"x the {spec['batch']}-stage rate per trial", ratio >= 1.0 - NO_SLOWER_TOLERANCE,
+                   f"'no slower' allows {100 * NO_SLOWER_TOLERANCE:.0f} % for the noise of the machine")
+
+
+def _t_single(spec, rows, bds):
+    return _rate_target("single_env", spec, rows.get("single_env"), 5_000, 200)
+
+
+def _t_nonlinear_single(spec, rows, bds):
+    return _rate_target("nonlinear_single", spec, rows.get("nonlinear_env"), 2_500)
+
+
+def _t_nonlinear_batched(spec, rows, bds):
+    return _rate_target("nonlinear_batched", spec, rows.get(f"nonlinear_vector_env_{spec['batch']}"), 2_500)
+
+
+def _t_overhead_single(spec, rows, bds):
+    return _overhead_target("overhead_single", spec, bds.get("single env (batch 1)"), 0.30)
+
+
+def _t_overhead_vector(spec, rows, bds):
+    return _overhead_target("overhead_vector", spec, bds.get(f"vector env (batch {spec['batch']})"), 0.15)
+
+
+def _t_ppo(spec, rows, bds, skipped: str = ""):
+    row = rows.get("ppo_vec")
+    if row is None:
+        return _target("ppo_vec", spec, note=skipped or "not measured in this run")
+    return _target("ppo_vec", spec, row["value"], row["unit"], row["ratio"], "of the zero-cost VecEnv",
+                   row["ratio"] >= 0.80, f"zero-cost VecEnv: {row['reference_value']:,.0f} steps/s")
+
+
+def _t_compile(spec, rows, bds):
+    cold, warm = rows.get("compile_cold"), rows.get("compile_warm")
+    if cold is None:
+        note = "cold (empty cache) not measured in this run"
+        if warm is not None:
+            note += f"; warm cache: {warm['value']:.2f} s"
+        return _target("compile", spec, note=note)
+    note = f"warm cache: {warm['value']:.2f} s" if warm is not None else ""
+    return _target("compile", spec, cold["value"], "s", cold.get("ratio"), "x the warm-cache time",
+                   cold["value"] < 30.0, note)
+
+
+_EVALUATORS: tuple[Callable, ...] = (_t_vector, _t_vector_large, _t_single, _t_nonlinear_single,
+                                     _t_nonlinear_batched, _t_overhead_single, _t_overhead_vector, _t_ppo, _t_compile)
+
+
+def evaluate(report: dict) -> list[dict[str, Any]]:
+    """One entry per target of issue 13: ``target``, ``value``, ``unit``, ``ratio``, ``met`` (None:
+    not measured), ``note``. Needs ``report["rows"]`` finished by :func:`finish_rows`."""
+    rows = {r["key"]: r for r in report["rows"]}
+    bds = report.get("breakdowns", {})
+    spec = report["spec"]
+    skipped = report.get("skipped", {}).get("ppo_vec", "")
+    out = []
+    for fn in _EVALUATORS:
+        out.append(fn(spec, rows, bds, skipped) if fn is _t_ppo else fn(spec, rows, bds))
+    for t in out:
+        if isinstance(t["value"], float) and not math.isfinite(t["value"]):
+            t["met"] = None
+    return out
