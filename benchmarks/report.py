@@ -3,8 +3,8 @@
 Nothing is computed here beyond formatting: every value comes from the report dictionary that
 :func:`benchmarks.run.run_all` assembles, section by section.
 
->>> fmt(25123.4), fmt(0.0123, "s"), fmt(float("nan"))
-('25,123', '12.3 ms', 'n/a')
+>>> fmt(25123.4), fmt(0.0123, "s"), fmt(0.0005, "s"), fmt(float("nan"))
+('25,123', '0.0123 s', '0.5 ms', 'n/a')
 """
 
 from __future__ import annotations

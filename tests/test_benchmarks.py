@@ -1,16 +1,22 @@
 """The benchmark command runs (tiny sizes) and its python-control reference gives the core's numbers.
 
 No timing is asserted here: the speeds are in docs/PERFORMANCE.md (``python -m benchmarks.run``).
+What is asserted: the reference agrees with ``run_ilc``; the quick run writes a well-formed
+report with every target of issue 13; the per-layer breakdown covers the whole step (shares and
+the attributed part of the profile sum to 100 % +- 5 %) with no row for a layer that did not run;
+the target rules (met / missed) on synthetic numbers.
 """
 
 import json
 
+import numba
 import numpy as np
 import pytest
 
 pytest.importorskip("control")
 
-from benchmarks import run as bench  # noqa: E402
+from benchmarks import phases, run as bench, targets  # noqa: E402
+from benchmarks.ppo import HAVE_SB3  # noqa: E402
 from benchmarks.reference import ReferenceTrial, check_against_core, dense_axis_matrix  # noqa: E402
 from pdilc_gym.contours import make_contour  # noqa: E402
 from pdilc_gym.ilc import resolve_gains  # noqa: E402
@@ -36,25 +42,131 @@ def test_dense_axis_matrix_matches_lifted_dense(law):
         np.testing.assert_allclose(dense_axis_matrix(ref, axis), block, rtol=0, atol=1e-12)
 
 
+# ------------------------------------------------------------------------------ breakdown
+_LABELS = {label for _, label in phases.LAYERS if label} | {phases.KERNELS, phases.INFOS}
+
+
+def _check_breakdown(bd):
+    rows = bd["rows"]
+    assert rows, bd
+    assert all(r["us_per_trial"] > 0 and r["share"] > 0 for r in rows), rows  # no zero rows
+    assert len({r["layer"] for r in rows}) == len(rows)
+    assert {r["layer"] for r in rows} <= _LABELS  # third-party time is charged to a project layer
+    assert sum(r["share"] for r in rows) == pytest.approx(1.0, abs=0.05)
+    assert bd["coverage"] == pytest.approx(1.0, abs=0.05)  # the profile lost nothing
+    assert sum(r["us_per_trial"] for r in rows) == pytest.approx(bd["step_us_per_trial"], rel=0.05)
+    assert bd["env_overhead_share"] == pytest.approx(1.0 - bd["kernel_share"])
+    kernel_rows = [r for r in rows if r["layer"] == phases.KERNELS]
+    if bd["kernels_us_per_trial"]:
+        assert bd["backend"].startswith("compiled")
+        assert kernel_rows[0]["us_per_trial"] == pytest.approx(bd["kernel_us_per_trial"])
+        assert sum(bd["kernels_us_per_trial"].values()) == pytest.approx(bd["kernel_us_per_trial"])
+    else:
+        assert bd["backend"].startswith("numpy") and not kernel_rows
+
+
+@numba.njit(cache=False)
+def _busy(n):  # pragma: no cover - compiled
+    s = 0.0
+    for i in range(n):
+        s += np.sqrt(i + 1.0)
+    return s
+
+
+def test_breakdown_separates_kernels_from_project_code_and_restores_numba():
+    from numba.core.dispatcher import Dispatcher
+
+    _busy(10)
+    calls = []
+
+    def step():
+        calls.append(_busy(200_000))
+        make_contour("sector", duration_s=0.5)
+
+    bd = phases.breakdown(step, steps=4, trials_per_step=2)
+    _check_breakdown(bd)
+    assert {r["layer"] for r in bd["rows"]} == {phases.KERNELS, phases.layer_of("pdilc_gym.contours", "f")}
+    assert list(bd["kernels_us_per_trial"]) == [f"{__name__}._busy"]
+    assert "_busy" in bd["backend"]
+    assert len(calls) == 1 + 4 + 4  # warm-up, kernel pass, profile pass
+    assert "__call__" not in Dispatcher.__dict__  # the timer is gone
+    assert phases.breakdown(lambda: make_contour("sector", duration_s=0.5), 2, 1)["backend"].startswith("numpy")
+
+
+def test_breakdown_rejects_bad_sizes():
+    with pytest.raises(ValueError, match="steps and trials_per_step"):
+        phases.breakdown(lambda: None, 0, 1)
+
+
+# ------------------------------------------------------------------------------ targets
+def _report(**values):
+    rows = [dict(key="reference", unit="trials/s", stats=dict(median=20.0))]
+    rows += [dict(key=k, unit="trials/s", stats=dict(median=v)) for k, v in values.items()]
+    targets.finish_rows(rows)
+    return dict(rows=rows, breakdowns={}, spec=dict(batch=64, large_batch=256))
+
+
+def _met(report):
+    return {t["key"]: t["met"] for t in targets.evaluate(report)}
+
+
+def test_target_rules():
+    met = _met(_report(single_env=5000.0, vector_env_64=25000.0, vector_env_256=24000.0,
+                       nonlinear_env=2500.0, nonlinear_vector_env_64=2499.0))
+    assert met["single_env"] and met["vector_env"] and met["vector_env_large"] and met["nonlinear_single"]
+    assert met["nonlinear_batched"] is False
+    assert met["overhead_single"] is None and met["ppo_vec"] is None and met["compile"] is None  # not measured
+    met = _met(_report(single_env=3900.0, vector_env_64=30000.0, vector_env_256=28000.0))  # 195x, 0.93 per trial
+    assert met["single_env"] is False and met["vector_env_large"] is False
+    report = _report()
+    report["rows"] += [dict(key="ppo_vec", unit="steps/s", stats=dict(median=80.0), reference_value=100.0),
+                       dict(key="compile_cold", unit="s", stats=dict(median=29.0)),
+                       dict(key="compile_warm", unit="s", stats=dict(median=1.0))]
+    targets.finish_rows(report["rows"])
+    report["breakdowns"] = {"single env (batch 1)": dict(env_overhead_share=0.29, step_us_per_trial=100.0,
+                                                         kernel_us_per_trial=71.0, backend="compiled"),
+                            "vector env (batch 64)": dict(env_overhead_share=0.16, step_us_per_trial=40.0,
+                                                          kernel_us_per_trial=33.6, backend="compiled")}
+    met = _met(report)
+    assert met["ppo_vec"] and met["compile"] and met["overhead_single"]
+    assert met["overhead_vector"] is False
+    assert {t["key"] for t in targets.evaluate(report)} == set(targets.TARGETS)
+
+
+# ------------------------------------------------------------------------------ the command
 def test_quick_benchmark_runs(tmp_path):
     assert bench.main(["--quick", "--out", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "benchmark.json").read_text())
     assert not report["errors"], report["errors"]
     assert report["reference_check"]["passed"], report["reference_check"]
     keys = {row["key"] for row in report["rows"]}
-    expected = {"reference", "single_env", "core_1", "nonlinear_env", "nonlinear_core_1", "ppo",
-                "sigma_pdilc", "sigma_tdilc", "sigma_ccilc"}
-    expected |= {f"vector_env_{n}" for n in bench.SIZES["quick"]["vector_sizes"]}
+    quick = bench.SIZES["quick"]
+    expected = {"reference", "single_env", "core_1", "nonlinear_env", "nonlinear_core_1", "sigma_pdilc",
+                "sigma_tdilc", "sigma_ccilc", f"nonlinear_vector_env_{quick['batch']}", "compile_warm"}
+    expected |= {f"vector_env_{n}" for n in quick["vector_sizes"]}
+    if HAVE_SB3:
+        expected |= {"ppo", "ppo_vec"}
+    else:
+        assert set(report["skipped"]) == {"ppo", "ppo_vec"}
     assert expected <= keys, expected - keys
     for row in report["rows"]:
         assert np.isfinite(row["value"]) and row["value"] > 0, row
         assert row["maxrss_mb"] > 0
-        if row["key"] != "reference":
+        if row["key"] not in ("reference", "compile_warm"):
             assert np.isfinite(row["ratio"]), row
         if row["key"].startswith("sigma_"):
             assert row["max_abs_diff"] < 1e-6
-    for key in ("machine", "command", "load_start", "load_end", "breakdowns"):
+    for key in ("machine", "command", "load_start", "load_end", "breakdowns", "targets"):
         assert key in report
+    assert {t["key"] for t in report["targets"]} == set(targets.TARGETS)
+    assert set(report["breakdowns"]) == {"single env (batch 1)", f"vector env (batch {quick['batch']})",
+                                         "nonlinear env (batch 1)", f"nonlinear path, vector env (batch {quick['batch']})"}
+    for bd in report["breakdowns"].values():
+        _check_breakdown(bd)
     text = (tmp_path / "PERFORMANCE.md").read_text()
-    assert "| figure |" in text and "Reference check" in text
+    assert "| figure |" in text and "Reference check" in text and "## Where the time goes" in text
+    assert "| target (issue 13) |" in text
+    for t in report["targets"]:
+        assert t["target"] in text
+    assert " 0.0 | 0.0 % |" not in text
     assert not list(tmp_path.glob(".*.tmp"))  # atomic writes leave no temporaries
