@@ -11,7 +11,8 @@ afterwards from all rows together (:mod:`benchmarks.targets`). Only public APIs 
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -251,8 +252,9 @@ def fig_vector_env(spec: dict) -> dict:
     prefix, what = ("nonlinear_", "nonlinear path, ") if env_kw else ("", "")
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     size = f"n={n}, N={contour.n_samples}{label}"
-    rows = [dict(key=f"{prefix}vector_env_{n}", figure=f"{what}vector env, {n} stage{'s' if n > 1 else ''} (gym.make_vec)",
-                 size=size, unit="trials/s", stats=stats, **mem, vectorization=type(env.unwrapped).__name__),
+    stages = f"{n} stage{'s' if n > 1 else ''}"
+    rows = [dict(key=f"{prefix}vector_env_{n}", figure=f"{what}vector env, {stages} (gym.make_vec)", size=size,
+                 unit="trials/s", stats=stats, **mem, vectorization=type(env.unwrapped).__name__),
             dict(key=f"{prefix}core_vec_{n}", figure=f"{what}core ILCBatch.step, batch {n} (no env)", size=size,
                  unit="trials/s", stats=_core_rate(spec, contour, n, **env_kw))]
     out: dict[str, Any] = dict(rows=rows)

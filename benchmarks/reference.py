@@ -31,7 +31,7 @@ True
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import control
 import numpy as np
@@ -39,14 +39,12 @@ import scipy.linalg
 import scipy.signal
 
 from pdilc_gym.contours import Contour, make_contour
+from pdilc_gym.divergence import MAX_FEEDFORWARD_V
 from pdilc_gym.ilc import resolve_gains, run_ilc
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
 from pdilc_gym.stage import PAPER_PID, PAPER_PLANT_X, PAPER_PLANT_Y
 
 __all__ = ["ReferenceTrial", "check_against_core", "dense_axis_matrix"]
-
-#: Feedforward magnitude [V] treated as diverged (the same bound as the core's).
-_MAX_FF_V = 1e6
 
 
 class ReferenceTrial:
@@ -70,7 +68,8 @@ class ReferenceTrial:
         Floor on the master increment of the position-domain law [mm].
     """
 
-    def __init__(self, contour: str | Contour = "sector", law: str = "pdilc", gains: str | Mapping[str, float] = "paper",
+    def __init__(self, contour: str | Contour = "sector", law: str = "pdilc",
+                 gains: str | Mapping[str, float] = "paper",
                  q_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ, q_order: int = 3, lead: int = 1, ts_s: float = 0.005,
                  dx_floor_mm: float = 2e-3) -> None:
         self.contour = make_contour(contour, ts_s=ts_s) if isinstance(contour, str) else contour
@@ -124,7 +123,7 @@ class ReferenceTrial:
         du = self.increment(self.position)
         raw = self.u + du
         new_u = np.stack([scipy.signal.filtfilt(self.q_b, self.q_a, raw[ax], method="gust") for ax in range(2)])
-        if np.all(np.isfinite(new_u)) and np.max(np.abs(new_u)) < _MAX_FF_V:
+        if np.all(np.isfinite(new_u)) and np.max(np.abs(new_u)) < MAX_FEEDFORWARD_V:
             self.u = new_u
         self.position = self.simulate(self.u)
         self.trial += 1

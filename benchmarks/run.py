@@ -33,8 +33,9 @@ import datetime
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from benchmarks import cases, compile_time, ppo
 from benchmarks.report import render_markdown, rows_table, targets_table

@@ -16,7 +16,8 @@ All numbers of the report are computed here (:func:`finish_rows`, :func:`evaluat
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 __all__ = ["TARGETS", "finish_rows", "evaluate", "NO_SLOWER_TOLERANCE"]
 

@@ -25,8 +25,9 @@ import sys
 import tempfile
 import time
 import tracemalloc
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -50,13 +51,13 @@ class Clock:
         self.cpu = 0.0
 
     @classmethod
-    def fixed(cls, seconds: float) -> "Clock":
+    def fixed(cls, seconds: float) -> Clock:
         """A clock that reads ``seconds`` of wall and CPU time (for tests and doctests)."""
         clock = cls()
         clock.wall = clock.cpu = float(seconds)
         return clock
 
-    def __enter__(self) -> "Clock":
+    def __enter__(self) -> Clock:
         self._w, self._c = time.perf_counter(), time.process_time()
         return self
 

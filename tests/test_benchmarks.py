@@ -15,7 +15,8 @@ import pytest
 
 pytest.importorskip("control")
 
-from benchmarks import phases, run as bench, targets  # noqa: E402
+from benchmarks import phases, targets  # noqa: E402
+from benchmarks import run as bench
 from benchmarks.ppo import HAVE_SB3  # noqa: E402
 from benchmarks.reference import ReferenceTrial, check_against_core, dense_axis_matrix  # noqa: E402
 from pdilc_gym.contours import make_contour  # noqa: E402
@@ -159,8 +160,9 @@ def test_quick_benchmark_runs(tmp_path):
     for key in ("machine", "command", "load_start", "load_end", "breakdowns", "targets"):
         assert key in report
     assert {t["key"] for t in report["targets"]} == set(targets.TARGETS)
-    assert set(report["breakdowns"]) == {"single env (batch 1)", f"vector env (batch {quick['batch']})",
-                                         "nonlinear env (batch 1)", f"nonlinear path, vector env (batch {quick['batch']})"}
+    batch = quick["batch"]
+    assert set(report["breakdowns"]) == {"single env (batch 1)", f"vector env (batch {batch})",
+                                         "nonlinear env (batch 1)", f"nonlinear path, vector env (batch {batch})"}
     for bd in report["breakdowns"].values():
         _check_breakdown(bd)
     text = (tmp_path / "PERFORMANCE.md").read_text()
