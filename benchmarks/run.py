@@ -53,7 +53,7 @@ SIZES: dict[str, dict[str, Any]] = {
                  seconds_per_repeat=0.5, reference_seconds_per_repeat=1.0, sigma_repeats=5, dense_repeats=1,
                  ppo=dict(n_steps=256, batch_size=64, n_epochs=1, total=1024),
                  ppo_vec=dict(n_envs=64, n_steps=16, batch_size=256, n_epochs=1, total=4096), ppo_repeats=3,
-                 breakdown_steps=100, vector_breakdown_steps=21, compile_cold=True),
+                 breakdown_steps=100, vector_breakdown_steps=42, compile_cold=True),
     "quick": dict(duration_s=1.0, vector_sizes=(1, 4, 8), batch=4, large_batch=8, reference_check_trials=2,
                   reference_check_duration_s=1.0, repeats=2, isolation="inprocess", ppo_warmup=False,
                   seconds_per_repeat=0.02, reference_seconds_per_repeat=0.02, sigma_repeats=2, dense_repeats=1,

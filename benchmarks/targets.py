@@ -75,16 +75,21 @@ def _rate_target(key: str, spec: dict, row: dict | None, floor: float, min_ratio
     if row is None:
         return _target(key, spec, note="not measured in this run")
     met = row["value"] >= floor and row["ratio"] >= min_ratio
-    return _target(key, spec, row["value"], row["unit"], row["ratio"], "x python-control reference", met)
+    need = max(floor / row["value"], min_ratio / row["ratio"] if min_ratio else 0.0)
+    note = "" if met else f"needs {need:.2g}x the measured rate"
+    return _target(key, spec, row["value"], row["unit"], row["ratio"], "x python-control reference", met, note)
 
 
 def _overhead_target(key: str, spec: dict, bd: dict | None, ceiling: float) -> dict:
     if bd is None:
         return _target(key, spec, note="not measured in this run")
-    share = bd["env_overhead_share"]
-    note = (f"step {bd['step_us_per_trial']:.1f} µs per trial, of which kernels {bd['kernel_us_per_trial']:.1f} µs; "
-            f"backend {bd['backend']}")
-    return _target(key, spec, 100.0 * share, "%", None, "", share < ceiling, note)
+    share, kernel_us = bd["env_overhead_share"], bd["kernel_us_per_trial"]
+    outside_us = bd["step_us_per_trial"] - kernel_us
+    note = f"step {bd['step_us_per_trial']:.1f} µs per trial, of which kernels {kernel_us:.1f} µs"
+    if share >= ceiling:
+        note += (f"; at these kernels the rest must shrink from {outside_us:.1f} to below "
+                 f"{kernel_us * ceiling / (1.0 - ceiling):.1f} µs per trial")
+    return _target(key, spec, 100.0 * share, "%", None, "", share < ceiling, f"{note}; backend {bd['backend']}")
 
 
 def _t_vector(spec, rows, bds):
@@ -125,8 +130,12 @@ def _t_ppo(spec, rows, bds, skipped: str = ""):
     row = rows.get("ppo_vec")
     if row is None:
         return _target("ppo_vec", spec, note=skipped or "not measured in this run")
+    note = f"zero-cost VecEnv: {row['reference_value']:,.0f} steps/s"
+    if row["ratio"] < 0.80:  # 1/rate = 1/ceiling + env time per step: the env's share must shrink
+        env_s, allowed_s = 1.0 / row["value"] - 1.0 / row["reference_value"], 0.25 / row["reference_value"]
+        note += f"; the env's {1e6 * env_s:.0f} µs per PPO step must shrink to below {1e6 * allowed_s:.0f} µs"
     return _target("ppo_vec", spec, row["value"], row["unit"], row["ratio"], "of the zero-cost VecEnv",
-                   row["ratio"] >= 0.80, f"zero-cost VecEnv: {row['reference_value']:,.0f} steps/s")
+                   row["ratio"] >= 0.80, note)
 
 
 def _t_compile(spec, rows, bds):
