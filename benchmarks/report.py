@@ -64,8 +64,8 @@ def rows_table(rows: list[dict]) -> list[str]:
 
 
 def targets_table(targets: list[dict]) -> list[str]:
-    """One line per target of issue 13: measured value, ratio, met or missed, note."""
-    lines = ["| target (issue 13) | measured | ratio (same run) | met | note |", "|---|---:|---|---|---|"]
+    """One line per target (issue 13, and issue 5's sigma_max): measured value, ratio, met or missed, note."""
+    lines = ["| target | measured | ratio (same run) | met | note |", "|---|---:|---|---|---|"]
     for t in targets:
         if t["value"] is None:
             measured = "-"

@@ -1,4 +1,5 @@
-"""Ratios against the references measured in the same run, and the targets of issue 13.
+"""Ratios against the references measured in the same run, and the targets of issue 13 (and issue 5's
+sigma_max target).
 
 All numbers of the report are computed here (:func:`finish_rows`, :func:`evaluate`); the report
 (:mod:`benchmarks.report`) only formats them.
@@ -32,6 +33,7 @@ TARGETS: dict[str, str] = {
     "overhead_vector": "env overhead (outside the kernels) at batch {batch}: < 15 % of a step",
     "ppo_vec": "SB3 PPO on the batched VecEnv: >= 80 % of PPO on a zero-cost VecEnv",
     "compile": "first use of the compiled kernels (fresh process, empty cache): < 30 s",
+    "sigma": "sigma_max(M) per axis, slowest law (issue 5): <= 0.1 s, >= 50x the dense 2-norm, difference <= 1e-6",
 }
 
 #: "No slower" allows this relative shortfall (the run-to-run noise of the loaded machine).
@@ -150,8 +152,21 @@ def _t_compile(spec, rows, bds):
                    cold["value"] < 30.0, note)
 
 
+def _t_sigma(spec, rows, bds):
+    sig = [r for k, r in rows.items() if k.startswith("sigma_")]
+    if not sig:
+        return _target("sigma", spec, note="not measured in this run")
+    slow = max(sig, key=lambda r: r["value"])
+    worst_ratio = min(r["ratio"] for r in sig)
+    worst_diff = max(r["max_abs_diff"] for r in sig)
+    met = slow["value"] <= 0.1 and worst_ratio >= 50 and worst_diff <= 1e-6
+    return _target("sigma", spec, slow["value"], "s", worst_ratio, "x faster than dense (slowest law)", met,
+                   f"{slow['key'][6:]} slowest; largest difference to dense {worst_diff:.1e}")
+
+
 _EVALUATORS: tuple[Callable, ...] = (_t_vector, _t_vector_large, _t_single, _t_nonlinear_single,
-                                     _t_nonlinear_batched, _t_overhead_single, _t_overhead_vector, _t_ppo, _t_compile)
+                                     _t_nonlinear_batched, _t_overhead_single, _t_overhead_vector, _t_ppo, _t_compile,
+                                     _t_sigma)
 
 
 def evaluate(report: dict) -> list[dict[str, Any]]:

@@ -128,8 +128,14 @@ def test_target_rules():
                                                          kernel_us_per_trial=71.0, backend="compiled"),
                             "vector env (batch 64)": dict(env_overhead_share=0.16, step_us_per_trial=40.0,
                                                           kernel_us_per_trial=33.6, backend="compiled")}
+    report["rows"] += [dict(key="sigma_pdilc", unit="s", stats=dict(median=0.05), reference_value=4.0,
+                            max_abs_diff=1e-11),
+                       dict(key="sigma_ccilc", unit="s", stats=dict(median=0.09), reference_value=9.0,
+                            max_abs_diff=2e-6)]
+    targets.finish_rows(report["rows"])
     met = _met(report)
     assert met["ppo_vec"] and met["compile"] and met["overhead_single"]
+    assert met["sigma"] is False  # ccilc: 0.09 s and 100x are fine, the difference 2e-6 is not
     assert met["overhead_vector"] is False
     assert {t["key"] for t in targets.evaluate(report)} == set(targets.TARGETS)
 
@@ -167,7 +173,7 @@ def test_quick_benchmark_runs(tmp_path):
         _check_breakdown(bd)
     text = (tmp_path / "PERFORMANCE.md").read_text()
     assert "| figure |" in text and "Reference check" in text and "## Where the time goes" in text
-    assert "| target (issue 13) |" in text
+    assert "| target | measured |" in text
     for t in report["targets"]:
         assert t["target"] in text
     assert " 0.0 | 0.0 % |" not in text
