@@ -1,33 +1,47 @@
-"""The search behind the ``tuned-fixed`` baseline: the best fixed gains per contour and law.
+"""The searches behind the ``tuned-*`` baselines: the best fixed settings per contour and law.
 
-``python -m baselines.tune --out baselines/data/tuned_gains.json`` (about 2 minutes on one core)
+``python -m baselines.tune`` (``--space fixed``, about 10 s) regenerates
+``baselines/data/tuned_gains.json``; ``--space extended`` and ``--space robust`` regenerate
+``baselines/data/tuned_extended.json`` and ``baselines/data/tuned_robust.json``. The default
+output is the file the policies read (next to this module, whatever the working directory).
 
-What is searched
-----------------
+Search spaces
+-------------
 For each contour in ``sector``, ``parabola`` and each law in ``pdilc``, ``ccilc``, ``tdilc``:
-one fixed set of learning gains for a whole run, *per axis* (x and y gains independent, since the
-two plants differ), over the environment's action ranges
+one fixed setting for a whole run. The gains are *per axis* (x and y independent, since the two
+plants differ), over the environment's action ranges
 (:data:`pdilc_gym.envs.features.GAIN_RANGES`): ``kp`` in [0, 3.2], ``ki`` in [0, 1.6], ``kd`` in
-[0, 0.05] on each axis, and for CCILC ``kp_c`` in [0, 4], ``kd_c`` in [0, 2].
+[0, 0.05] on each axis, and for CCILC ``kp_c`` in [0, 4], ``kd_c`` in [0, 2]. Every candidate's
+gains are first snapped to what the float32 action can express (through
+:class:`~pdilc_gym.envs.features.ActionMap`), so the stored gains are exactly those the
+environment applies.
+
+* ``fixed`` (``tuned-fixed``): gains only; lead 1 and the default Q-filter (zero-phase
+  Butterworth, order 3, :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ`), as ``action_set="gains"``.
+  Budget 100 trials; Table 1's gains are the first candidate.
+* ``extended`` (``tuned-extended``): the gains, the lead (integer, 0 to :data:`MAX_LEAD` samples)
+  and the Butterworth cutoff (log scale, 0.1 to 5 Hz, stored to 4 significant digits), the
+  parameters of ``action_set="gains+filter"``. Budget 150 trials; the first candidates are the
+  ``fixed`` result (lead 1, default cutoff) and kp = 3 on both axes at lead 100, 2 Hz.
+* ``robust`` (``tuned-robust``): the ``extended`` space, objective averaged over
+  :data:`ROBUST_DRAWS` perturbed stages (see below). Budget 150 trials, same first candidates.
 
 Objective
 ---------
 The contour RMS [µm] of the last trial of :func:`pdilc_gym.ilc.run_ilc` with 20 learning trials
-(the environment's default ``max_trials``), the environment's default Q-filter (zero-phase
-Butterworth, :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ`, order 3), lead 1, the nominal noise-
-free stage: the same physics core the environment steps. A run that diverges (non-finite or
-absurd feedforward, or any trial's RMS above the environment's divergence threshold, 10 x trial 0)
-scores +inf. Every candidate is first snapped to what the float32 action can express
-(through :class:`~pdilc_gym.envs.features.ActionMap`), so the stored gains are exactly the gains the
-environment applies.
+(the environment's default ``max_trials``) on the nominal noise-free stage (seed 0): the physics
+core the environment steps. A run that diverges by the project's rule
+(:func:`pdilc_gym.divergence.is_diverged` on any trial: non-finite or absurd feedforward, or a
+contour RMS above 10 x trial 0's) scores +inf. For ``robust``: the mean over the draws ``seed =
+0 .. ROBUST_DRAWS - 1`` of the final RMS on a stage with :data:`ROBUST_STAGE` (plant perturbation
+0.2, encoder 0.5 µm, noise 0.5 µm), +inf when any draw diverges.
 
 Search
 ------
-Optuna's TPE sampler (multivariate, seeded) with a budget of ``--n-trials`` (default 100)
-objective evaluations per (contour, law). Table 1's gains for the pair are enqueued as the first
-candidate, so the result is never worse than the paper's gains. The output JSON holds the gains,
-their action, the objective, the paper gains' objective for comparison, the budget, the seed, the
-package version, the git commit and this command.
+Optuna's TPE sampler (multivariate, seeded) with a budget of ``--n-trials`` objective
+evaluations per (contour, law). The output JSON holds the setting, its action (gains part), the
+objective, the comparison values, the budget, the seed, the wall time, the package version, the
+git commit and the command.
 """
 
 from __future__ import annotations
@@ -35,34 +49,51 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import re
-import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
-from pdilc_gym._io import atomic_write
+import numpy as np
 
+from pdilc_gym._io import atomic_write_text, dumps_compact, git_commit, git_dirty
+from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names, paper_gains
-from pdilc_gym.qfilters import QFilter
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
+from pdilc_gym.stage import StageConfig
 
-__all__ = ["main", "tune", "objective", "SEARCH_SPACE", "CONTOURS", "LAWS", "DEFAULT_N_TRIALS", "TRIALS",
-           "COMMAND", "git_commit", "git_dirty", "atomic_write_text", "dumps_compact"]
+__all__ = ["main", "tune", "tune_extended", "objective", "objective_extended", "SEARCH_SPACE", "CONTOURS", "LAWS",
+           "DEFAULT_N_TRIALS", "TRIALS", "COMMAND", "SPACES", "DATA_DIR", "DEFAULT_OUT", "MAX_LEAD",
+           "CUTOFF_RANGE_HZ", "ROBUST_DRAWS", "ROBUST_STAGE", "DIVERGENCE_FACTOR",
+           "git_commit", "git_dirty", "atomic_write_text", "dumps_compact"]
 
 #: Contours and laws searched.
 CONTOURS = ("sector", "parabola")
 LAWS = ("pdilc", "ccilc", "tdilc")
 #: Learning trials per run (the environment's default ``max_trials``).
 TRIALS = 20
-#: Objective evaluations per (contour, law).
+#: Objective evaluations per (contour, law) of the ``fixed`` space.
 DEFAULT_N_TRIALS = 100
-#: The environment's divergence threshold: final RMS above this multiple of trial 0 is divergence.
-DIVERGENCE_FACTOR = 10.0
+#: The search spaces and their budgets (objective evaluations per contour x law).
+SPACES = {"fixed": 100, "extended": 150, "robust": 150}
+#: Where the data files live (the package's ``data`` folder, read by :mod:`baselines.policies`).
+DATA_DIR = Path(__file__).resolve().parent / "data"
+#: Default output per space.
+DEFAULT_OUT = {"fixed": DATA_DIR / "tuned_gains.json", "extended": DATA_DIR / "tuned_extended.json",
+               "robust": DATA_DIR / "tuned_robust.json"}
 #: The command that regenerates ``baselines/data/tuned_gains.json``.
 COMMAND = "python -m baselines.tune --out baselines/data/tuned_gains.json"
 SCHEMA = "pdilc-gym/tuned-gains/1"
+SCHEMA_EXTENDED = "pdilc-gym/tuned-extended/1"
+#: Lead [samples] searched by ``extended`` / ``robust``: 0 to this (1.5 s at Ts = 5 ms).
+MAX_LEAD = 300
+#: Butterworth cutoff [Hz] searched by ``extended`` / ``robust`` (log scale).
+CUTOFF_RANGE_HZ = (0.1, 5.0)
+#: Plant draws of the ``robust`` objective (seeds 0 .. ROBUST_DRAWS - 1).
+ROBUST_DRAWS = 5
+#: Stage options of the ``robust`` objective.
+ROBUST_STAGE = {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_std_um": 0.5}
 
 
 def _ranges() -> dict[str, float]:
@@ -83,34 +114,64 @@ def _snap(gains: dict[str, float], law: str) -> dict[str, float]:
     return m.action_to_gains(m.gains_to_action(gains))
 
 
+def _diverged(curve) -> bool:
+    rms = np.asarray(curve.contour_rms_um, dtype=float)
+    return bool(curve.diverged or np.any(is_diverged(rms, rms[0])))
+
+
 def objective(contour: str, law: str, gains: dict[str, float], trials: int = TRIALS) -> tuple[float, list[float]]:
-    """Final contour RMS [µm] (+inf when diverged) and the whole curve of one run."""
-    curve = run_ilc(contour, law, gains, trials=trials, q_filter=QFilter(), lead=1, seed=0)
+    """Final contour RMS [µm] (+inf when diverged) and the whole curve of one ``fixed``-space run."""
+    return objective_extended(contour, law, gains, 1, DEFAULT_Q_CUTOFF_HZ, trials)
+
+
+def objective_extended(contour: str, law: str, gains: dict[str, float], lead: int, cutoff_hz: float,
+                       trials: int = TRIALS, stage: dict[str, float] | None = None,
+                       seed: int = 0) -> tuple[float, list[float]]:
+    """Final contour RMS [µm] (+inf when diverged) and the curve of one run at ``lead``, ``cutoff_hz``.
+
+    ``stage``: :class:`~pdilc_gym.stage.StageConfig` options (default: the nominal noise-free stage).
+    """
+    cfg = StageConfig(**stage) if stage else None
+    curve = run_ilc(contour, law, gains, trials=trials, q_filter=QFilter("butter", float(cutoff_hz)),
+                    lead=int(lead), stage_config=cfg, seed=seed)
     rms = [float(v) for v in curve.contour_rms_um]
-    final = rms[-1]
-    if curve.diverged or not all(math.isfinite(v) and v <= DIVERGENCE_FACTOR * rms[0] for v in rms):
-        return math.inf, rms
-    return final, rms
+    return (math.inf if _diverged(curve) else rms[-1]), rms
 
 
-def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0, trials: int = TRIALS) -> dict:
-    """Run the seeded TPE search for one (contour, law) and return its JSON entry."""
+def robust_objective(contour: str, law: str, gains: dict[str, float], lead: int, cutoff_hz: float,
+                     trials: int = TRIALS, draws: int = ROBUST_DRAWS) -> tuple[float, list[float]]:
+    """Mean final RMS [µm] over ``draws`` perturbed stages (+inf if any diverges), and each draw's."""
+    finals = []
+    for seed in range(draws):
+        value, _ = objective_extended(contour, law, gains, lead, cutoff_hz, trials, ROBUST_STAGE, seed)
+        finals.append(value)
+        if not math.isfinite(value):
+            return math.inf, finals
+    return float(np.mean(finals)), finals
+
+
+def _study(seed: int):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)
+    return optuna.create_study(direction="minimize", sampler=sampler)
+
+
+def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0, trials: int = TRIALS) -> dict:
+    """Run the seeded TPE search of the ``fixed`` space for one (contour, law); its JSON entry."""
     names = gain_names(law)
     paper = paper_gains(contour, law)
     n_div = 0
 
-    def fn(trial: "optuna.Trial") -> float:
+    def fn(trial) -> float:
         nonlocal n_div
         g = {n: trial.suggest_float(n, *SEARCH_SPACE[n]) for n in names}
         value, _ = objective(contour, law, _snap(g, law), trials)
         n_div += not math.isfinite(value)
         return value
 
-    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)
-    study = optuna.create_study(direction="minimize", sampler=sampler)
+    study = _study(seed)
     study.enqueue_trial(paper)
     study.optimize(fn, n_trials=n_trials)
     best = _snap(dict(study.best_params), law)
@@ -131,93 +192,198 @@ def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0
     }
 
 
-def git_commit(path: str | os.PathLike | None = None) -> str | None:
-    """The git commit of the source tree (None outside a repository or before the first commit)."""
-    cwd = Path(path) if path is not None else Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else None
+def _cutoff(value: float) -> float:
+    """A cutoff [Hz] rounded to 4 significant digits (what is stored is what was evaluated)."""
+    return float(f"{float(value):.4g}")
 
 
-def git_dirty(path: str | os.PathLike | None = None) -> bool | None:
-    """True when the package or baseline sources differ from the commit (None if git cannot tell)."""
-    cwd = Path(path) if path is not None else Path(__file__).resolve().parents[1]
-    try:
-        out = subprocess.run(["git", "status", "--porcelain", "--", "pdilc_gym", "baselines"], cwd=cwd,
-                             capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return bool(out.stdout.strip()) if out.returncode == 0 else None
+def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None) -> list[dict[str, Any]]:
+    names = gain_names(law)
+    start = dict(fixed[contour][law]["gains"]) if fixed and law in fixed.get(contour, {}) else paper_gains(contour, law)
+    issue9 = {n: (3.0 if n in ("kp_x", "kp_y") else 0.0) for n in names}
+    return [dict(start, lead=1, q_cutoff_hz=DEFAULT_Q_CUTOFF_HZ), dict(issue9, lead=100, q_cutoff_hz=2.0)]
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (:func:`pdilc_gym._io.atomic_write`)."""
-    atomic_write(path, text)
+def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: bool = False,
+                  trials: int = TRIALS, fixed: dict[str, dict] | None = None) -> dict:
+    """Seeded TPE search over gains, lead and cutoff for one (contour, law); its JSON entry.
 
+    ``robust``: the objective is :func:`robust_objective` instead of the nominal run's final RMS.
+    ``fixed``: the ``results`` of ``tuned_gains.json`` (their gains are the first candidate).
+    """
+    names = gain_names(law)
+    counts = {"diverged": 0, "failed": 0}
 
-def dumps_compact(doc) -> str:
-    """JSON (``allow_nan=False``) indented, with lists of numbers kept on one line."""
-    text = json.dumps(doc, indent=1, allow_nan=False)
-    return re.sub(r"\[\s*([-0-9.eE+,\s]*?)\s*\]",
-                  lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]", text) + "\n"
+    def evaluate(g: dict[str, float], lead: int, cut: float) -> tuple[float, list[float]]:
+        if robust:
+            return robust_objective(contour, law, g, lead, cut, trials)
+        return objective_extended(contour, law, g, lead, cut, trials)
+
+    def fn(trial) -> float:
+        g = _snap({n: trial.suggest_float(n, *SEARCH_SPACE[n]) for n in names}, law)
+        lead = trial.suggest_int("lead", 0, MAX_LEAD)
+        cut = _cutoff(trial.suggest_float("q_cutoff_hz", *CUTOFF_RANGE_HZ, log=True))
+        try:
+            value, _ = evaluate(g, lead, cut)
+        except (RuntimeError, FloatingPointError) as exc:  # a numerically unsound filter setting
+            counts["failed"] += 1
+            trial.set_user_attr("error", f"{type(exc).__name__}: {exc}")
+            return math.inf
+        counts["diverged"] += not math.isfinite(value)
+        return value
+
+    study = _study(seed)
+    for cand in _first_candidates(contour, law, fixed):
+        study.enqueue_trial(cand)
+    study.optimize(fn, n_trials=n_trials)
+    params = dict(study.best_params)
+    lead, cut = int(params.pop("lead")), _cutoff(params.pop("q_cutoff_hz"))
+    best = _snap(params, law)
+    nominal, curve = objective_extended(contour, law, best, lead, cut, trials)
+    robust_mean, draws = robust_objective(contour, law, best, lead, cut, trials)
+    from pdilc_gym.envs.features import ActionMap
+
+    return {
+        "gains": best,
+        "lead": lead,
+        "q_cutoff_hz": cut,
+        "gains_action": [float(a) for a in ActionMap(law).gains_to_action(best)],
+        "objective": float(study.best_value),
+        "final_rms_um": nominal,
+        "reduction_pct": 100.0 * (1.0 - nominal / curve[0]) if math.isfinite(nominal) else None,
+        "contour_rms_um": curve,
+        "robust_mean_final_rms_um": robust_mean,
+        "robust_final_rms_um": draws,
+        "best_trial": int(study.best_trial.number),
+        "n_diverged": int(counts["diverged"]),
+        "n_failed": int(counts["failed"]),
+    }
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m baselines.tune", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="baselines/data/tuned_gains.json", help="output JSON (written atomically)")
-    p.add_argument("--n-trials", type=int, default=DEFAULT_N_TRIALS, help="objective evaluations per (contour, law)")
+    p.add_argument("--space", choices=tuple(SPACES), default="fixed",
+                   help="fixed: gains (tuned-fixed); extended: gains, lead, cutoff (tuned-extended); "
+                        "robust: extended, mean over perturbed plants (tuned-robust)")
+    p.add_argument("--out", help="output JSON (written atomically); default: the file the policies read, "
+                                 "baselines/data/tuned_{gains,extended,robust}.json inside the package")
+    p.add_argument("--n-trials", type=int, help="objective evaluations per (contour, law); default 100 (fixed), "
+                                                "150 (extended, robust)")
     p.add_argument("--seed", type=int, default=0, help="seed of the TPE sampler")
     p.add_argument("--contours", nargs="+", default=list(CONTOURS), choices=CONTOURS)
     p.add_argument("--laws", nargs="+", default=list(LAWS), choices=LAWS)
     return p
 
 
+def _command(args, n_trials: int) -> str:
+    """The command line that regenerates the file (defaults left out)."""
+    default_out = args.out is None or Path(args.out).resolve() == DEFAULT_OUT[args.space].resolve()
+    default_sel = (tuple(args.contours), tuple(args.laws)) == (CONTOURS, LAWS)
+    if args.space == "fixed" and default_out and default_sel and (n_trials, args.seed) == (DEFAULT_N_TRIALS, 0):
+        return COMMAND
+    cmd = "python -m baselines.tune" + ("" if args.space == "fixed" else f" --space {args.space}")
+    cmd += "" if default_out else f" --out {args.out}"
+    cmd += "" if n_trials == SPACES[args.space] else f" --n-trials {n_trials}"
+    cmd += "" if args.seed == 0 else f" --seed {args.seed}"
+    cmd += "" if tuple(args.contours) == CONTOURS else " --contours " + " ".join(args.contours)
+    cmd += "" if tuple(args.laws) == LAWS else " --laws " + " ".join(args.laws)
+    return cmd
+
+
+def _method_fixed(n_trials: int, seed: int) -> dict[str, Any]:
+    return {
+        "sampler": "optuna.samplers.TPESampler(multivariate=True, seed=SEED)",
+        "optuna_version": __import__("optuna").__version__,
+        "n_trials_per_combination": n_trials,
+        "seed": seed,
+        "first_candidate": "Table 1 gains of the (contour, law)",
+        "search_space": {k: list(v) for k, v in SEARCH_SPACE.items()},
+        "per_axis": True,
+        "objective": (f"contour RMS [um] of the last of {TRIALS} learning trials of "
+                      "pdilc_gym.ilc.run_ilc (nominal noise-free stage, default Q-filter, lead 1); "
+                      f"divergence or any trial's RMS > {DIVERGENCE_FACTOR:g} x trial 0 = +inf"),
+        "trials": TRIALS,
+        "q_filter": QFilter().label(),
+        "lead": 1,
+    }
+
+
+def _method_extended(space: str, n_trials: int, seed: int) -> dict[str, Any]:
+    robust = space == "robust"
+    nominal = (f"contour RMS [um] of the last of {TRIALS} learning trials of pdilc_gym.ilc.run_ilc with "
+               "q_filter=QFilter('butter', q_cutoff_hz) (order 3, zero-phase) and the lead")
+    return {
+        "sampler": "optuna.samplers.TPESampler(multivariate=True, seed=SEED)",
+        "optuna_version": __import__("optuna").__version__,
+        "n_trials_per_combination": n_trials,
+        "seed": seed,
+        "first_candidates": ["tuned-fixed gains (baselines/data/tuned_gains.json), lead 1, "
+                             f"{DEFAULT_Q_CUTOFF_HZ:g} Hz", "kp_x = kp_y = 3, other gains 0, lead 100, 2 Hz"],
+        "search_space": dict({k: list(v) for k, v in SEARCH_SPACE.items()}, lead=[0, MAX_LEAD],
+                             q_cutoff_hz=list(CUTOFF_RANGE_HZ)),
+        "lead_integer": True,
+        "q_cutoff_log": True,
+        "q_cutoff_significant_digits": 4,
+        "per_axis": True,
+        "objective": (f"mean over {ROBUST_DRAWS} stage draws (seed 0..{ROBUST_DRAWS - 1}, {ROBUST_STAGE}) of the "
+                      + nominal + "; any draw diverged = +inf" if robust else
+                      nominal + " on the nominal noise-free stage (seed 0); diverged = +inf")
+        + f"; divergence: pdilc_gym.divergence.is_diverged (factor {DIVERGENCE_FACTOR:g}) on any trial",
+        "robust_stage": dict(ROBUST_STAGE) if robust else None,
+        "robust_draws": ROBUST_DRAWS if robust else None,
+        "trials": TRIALS,
+        "q_order": 3,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit code."""
     args = _parser().parse_args(argv)
-    if args.n_trials < 1:
+    n_trials = SPACES[args.space] if args.n_trials is None else args.n_trials
+    if n_trials < 1:
         print("error: --n-trials must be at least 1", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out is not None else DEFAULT_OUT[args.space]
+    if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
+        print(f"error: --out {str(out)!r} is not a file path in a directory", file=sys.stderr)
         return 2
     import pdilc_gym
 
+    fixed = None
+    if args.space != "fixed" and DEFAULT_OUT["fixed"].is_file():
+        fixed = json.loads(DEFAULT_OUT["fixed"].read_text())["results"]
     t0 = time.perf_counter()
     results: dict[str, dict] = {}
     for contour in args.contours:
         for law in args.laws:
             t = time.perf_counter()
-            entry = tune(contour, law, args.n_trials, args.seed)
+            if args.space == "fixed":
+                entry = tune(contour, law, n_trials, args.seed)
+                extra = f"(paper {entry['paper_final_rms_um']:9.3f} µm)"
+            else:
+                entry = tune_extended(contour, law, n_trials, args.seed, robust=args.space == "robust", fixed=fixed)
+                extra = (f"lead {entry['lead']:3d}, {entry['q_cutoff_hz']:.4g} Hz, "
+                         f"robust mean {entry['robust_mean_final_rms_um']:9.3f} µm")
             results.setdefault(contour, {})[law] = entry
-            print(f"{contour:8s} {law:5s} final RMS {entry['final_rms_um']:9.3f} µm "
-                  f"(paper {entry['paper_final_rms_um']:9.3f} µm) in {time.perf_counter() - t:5.1f} s", file=sys.stderr)
+            print(f"{contour:8s} {law:5s} final RMS {entry['final_rms_um']:9.3f} µm {extra} "
+                  f"in {time.perf_counter() - t:5.1f} s", file=sys.stderr)
     doc = {
-        "schema": SCHEMA,
-        "command": COMMAND if (args.n_trials, args.seed) == (DEFAULT_N_TRIALS, 0) else
-        f"python -m baselines.tune --out {args.out} --n-trials {args.n_trials} --seed {args.seed}",
+        "schema": SCHEMA if args.space == "fixed" else SCHEMA_EXTENDED,
+        "space": args.space,
+        "command": _command(args, n_trials),
         "package_version": pdilc_gym.__version__,
         "git_commit": git_commit(),
         "git_dirty": git_dirty(),
-        "method": {
-            "sampler": "optuna.samplers.TPESampler(multivariate=True, seed=SEED)",
-            "optuna_version": __import__("optuna").__version__,
-            "n_trials_per_combination": args.n_trials,
-            "seed": args.seed,
-            "first_candidate": "Table 1 gains of the (contour, law)",
-            "search_space": {k: list(v) for k, v in SEARCH_SPACE.items()},
-            "per_axis": True,
-            "objective": (f"contour RMS [um] of the last of {TRIALS} learning trials of "
-                          "pdilc_gym.ilc.run_ilc (nominal noise-free stage, default Q-filter, lead 1); "
-                          f"divergence or any trial's RMS > {DIVERGENCE_FACTOR:g} x trial 0 = +inf"),
-            "trials": TRIALS,
-            "q_filter": QFilter().label(),
-            "lead": 1,
-        },
+        "method": _method_fixed(n_trials, args.seed) if args.space == "fixed" else
+        _method_extended(args.space, n_trials, args.seed),
         "elapsed_s": round(time.perf_counter() - t0, 1),
         "results": results,
     }
-    atomic_write_text(args.out, dumps_compact(doc))
-    print(f"wrote {args.out} in {doc['elapsed_s']} s", file=sys.stderr)
+    if args.space == "fixed":
+        del doc["space"]  # the tuned_gains.json layout of before
+    atomic_write_text(out, dumps_compact(doc))
+    print(f"wrote {out} in {doc['elapsed_s']} s", file=sys.stderr)
     return 0
 
 

@@ -1,12 +1,47 @@
-"""Atomic file output shared by the scorer, the tuner, the reports and the benchmark."""
+"""File output, JSON and git helpers shared by the scorer, the tuner, the reports and the benchmark.
+
+A leaf module (standard library and numpy only):
+
+* :func:`atomic_write` (and the ``_text`` / ``_bytes`` spellings): one file, old or new, never half;
+* :func:`atomic_output_dir`: a run's *set* of files, swapped in as a whole (a reader sees either the
+  old set or the new one) with temporaries removed on any failure, ``KeyboardInterrupt`` included;
+* :func:`check_output_dir`: refuse an output location before any work is done;
+* :func:`json_safe`, :func:`finite`, :func:`dumps_compact`: strict JSON (no NaN) of run results;
+* :func:`git_commit`, :func:`git_dirty`: the provenance written into every data file.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import json
+import math
 import os
+import re
+import shutil
+import subprocess
 import tempfile
 from pathlib import Path
+from typing import Any, Iterator
 
-__all__ = ["atomic_write"]
+import numpy as np
+
+__all__ = [
+    "atomic_write",
+    "atomic_write_text",
+    "atomic_write_bytes",
+    "atomic_output_dir",
+    "check_output_dir",
+    "OutputLocationError",
+    "json_safe",
+    "finite",
+    "dumps_compact",
+    "git_commit",
+    "git_dirty",
+    "REPO_ROOT",
+]
+
+#: The repository (or installed tree) root: the parent of the ``pdilc_gym`` package.
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 def atomic_write(path: str | os.PathLike, data: bytes | str) -> None:
@@ -34,3 +69,189 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`atomic_write`)."""
+    atomic_write(path, text)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_write`)."""
+    atomic_write(path, data)
+
+
+# ---------------------------------------------------------------------------- output directories
+class OutputLocationError(ValueError):
+    """The output location cannot hold a run's files (a file, under a file, or not writable)."""
+
+
+def check_output_dir(path: str | os.PathLike) -> Path:
+    """Refuse an output directory that cannot be created or written, before any work is done.
+
+    ``path`` may exist (a directory) or not (its nearest existing ancestor must be a writable
+    directory). Returns the path; raises :class:`OutputLocationError` naming the problem.
+
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> check_output_dir(d / "new" / "deeper") == d / "new" / "deeper"
+    True
+    >>> (d / "f").write_text("x") and None
+    >>> try:
+    ...     check_output_dir(d / "f" / "sub")
+    ... except OutputLocationError as exc:
+    ...     print("under the file" in str(exc))
+    True
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputLocationError(f"output directory {str(p)!r} is a file; give a directory with --out")
+    probe = p
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise OutputLocationError(f"output directory {str(p)!r} is under the file {str(probe)!r}")
+    # the run's set of files is built beside the target, so its parent (or nearest ancestor) must be writable
+    target = p if p.exists() else probe
+    writable_parent = p.parent if p.exists() and p.parent.exists() else probe
+    for where in {target, writable_parent}:
+        if not os.access(where, os.W_OK | os.X_OK):
+            raise OutputLocationError(f"output directory {str(p)!r} is not writable ({str(where)!r} is read-only)")
+    return p
+
+
+@contextlib.contextmanager
+def atomic_output_dir(target: str | os.PathLike, keep: tuple[str, ...] = ()) -> Iterator[Path]:
+    """Build a run's files in a fresh hidden folder beside ``target``, then swap it in as a whole.
+
+    Yields the staging folder; write every output file there. On normal exit the staging folder
+    becomes ``target`` by renames (the old ``target``, if any, is first renamed aside and removed
+    after the swap), so a reader sees either the old set of files or the new one. On any exception
+    (``KeyboardInterrupt`` included) the staging folder is removed and ``target`` is left as it was.
+
+    ``keep``: names of entries of an existing ``target`` that are not part of a run's outputs (for
+    example hand-written files in ``docs/``); they are moved into the new set before the swap. Use
+    ``keep=("*",)`` to keep every entry the run did not write.
+
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp()) / "out"
+    >>> with atomic_output_dir(d) as tmp:
+    ...     _ = (tmp / "a.txt").write_text("new")
+    >>> sorted(p.name for p in d.parent.iterdir()), (d / "a.txt").read_text()
+    (['out'], 'new')
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new-"))
+    old: Path | None = None
+    try:
+        yield stage
+        if target.exists():
+            _carry_over(target, stage, keep)
+            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old-"))
+            os.rmdir(old)
+            os.rename(target, old)
+        os.chmod(stage, 0o755)
+        os.rename(stage, target)
+    except BaseException:
+        if old is not None and old.exists() and not target.exists():
+            os.rename(old, target)  # put the old set back
+            old = None
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _carry_over(target: Path, stage: Path, keep: tuple[str, ...]) -> None:
+    """Copy the entries of ``target`` that the run does not write (``keep``) into ``stage``."""
+    everything = "*" in keep
+    for entry in target.iterdir():
+        dest = stage / entry.name
+        if entry.is_dir() and dest.is_dir():
+            _carry_over(entry, dest, ("*",) if everything or entry.name in keep else keep)
+            continue
+        if dest.exists() or not (everything or entry.name in keep):
+            continue
+        if entry.is_dir():
+            shutil.copytree(entry, dest, symlinks=True)
+        else:
+            shutil.copy2(entry, dest, follow_symlinks=False)
+
+
+# ---------------------------------------------------------------------------- JSON
+def finite(x: Any) -> float | None:
+    """``float(x)`` when it is a finite number, else None.
+
+    >>> finite(1), finite(float("nan")), finite("x")
+    (1.0, None, None)
+    """
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def json_safe(obj: Any) -> Any:
+    """Plain JSON values: numpy to Python, non-finite floats to None, objects with a ``name`` to it.
+
+    >>> json_safe({"a": np.float32(1.5), "b": [np.inf, np.int64(2)], "c": np.bool_(True)})
+    {'a': 1.5, 'b': [None, 2], 'c': True}
+    """
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return finite(obj)
+    if obj is None or isinstance(obj, str):
+        return obj
+    name = getattr(obj, "name", None)
+    return name if isinstance(name, str) else repr(obj)
+
+
+_NUM_LIST = re.compile(r"\[\s*((?:-?[0-9.eE+]+|null)(?:,\s*(?:-?[0-9.eE+]+|null))*)\s*\]")
+
+
+def dumps_compact(doc: Any) -> str:
+    """JSON (``allow_nan=False``) indented, with lists of numbers (and nulls) kept on one line.
+
+    >>> print(dumps_compact({"a": [1, 2.5, None]}), end="")
+    {
+     "a": [1, 2.5, null]
+    }
+    """
+    text = json.dumps(doc, indent=1, allow_nan=False)
+    return _NUM_LIST.sub(lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]", text) + "\n"
+
+
+# ---------------------------------------------------------------------------- git
+def git_commit(path: str | os.PathLike | None = None) -> str | None:
+    """The git commit of the source tree (None outside a repository or before the first commit)."""
+    cwd = Path(path) if path is not None else REPO_ROOT
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else None
+
+
+def git_dirty(path: str | os.PathLike | None = None) -> bool | None:
+    """True when the package or baseline sources differ from the commit (None if git cannot tell)."""
+    cwd = Path(path) if path is not None else REPO_ROOT
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "--", "pdilc_gym", "baselines"], cwd=cwd,
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(out.stdout.strip()) if out.returncode == 0 else None

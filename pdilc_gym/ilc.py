@@ -401,8 +401,8 @@ def _law_code(law: LearningLaw) -> int | None:
 
 
 def _check_lead(lead: int) -> None:
-    if not (isinstance(lead, (int, np.integer)) and 0 <= lead <= 50):
-        raise ValueError(f"lead must be an integer number of samples from 0 to 50, got {lead!r}")
+    if not (isinstance(lead, (int, np.integer)) and 0 <= lead <= 300):
+        raise ValueError(f"lead must be an integer number of samples from 0 to 300, got {lead!r}")
 
 
 def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:
