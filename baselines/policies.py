@@ -28,12 +28,36 @@ tuned-fixed   pdilc ccilc tdilc   the best fixed gains per (contour, law) of the
 schedule      pdilc ccilc tdilc   :data:`SCHEDULE`: high gains early, lower later (hand-written)
 ============  ==================  =====================================================================
 
+Beyond the default set (:data:`BASELINES`), two baselines act on the learning lead and the Q cutoff
+too, so they need an env made with ``action_set="gains+filter"``:
+
+==============  ==================  ===================================================================
+tuned-extended  pdilc ccilc tdilc   gains, lead (0-300 samples) and Butterworth cutoff (0.1-5 Hz) of the
+                                    search ``python -m baselines.tune --space extended``, stored in
+                                    ``baselines/data/tuned_extended.json`` (nominal stage)
+tuned-robust    pdilc ccilc tdilc   the same space, best mean final RMS over 5 perturbed stages
+                                    (``--space robust``, ``baselines/data/tuned_robust.json``)
+==============  ==================  ===================================================================
+
+Their lead and cutoff go through the env's ``gains_to_action`` like the gains; an env whose action
+space cannot represent them (a lead or a cutoff outside its ranges or grid) makes the policy
+fail with a message saying so: nothing is clamped or rounded silently.
+
+The tuned baselines read the packaged data files; :func:`make_policy`'s ``tuned`` argument (the
+scorer's ``--tuned FILE``) replaces them with other outputs of :mod:`baselines.tune`, each file
+standing in for the one of its search space.
+
 Contours without a row of their own (anything but ``sector`` and ``parabola``, e.g. a user's CSV
 contour) use the **sector's** row, for the paper gains (as :func:`pdilc_gym.ilc.resolve_gains`)
 and for the tuned gains alike.
 
 A path to a Stable-Baselines3 ``.zip`` (PPO, SAC, TD3 or A2C, detected from the file; force one
-with ``ppo:path.zip``) is a policy too. Its law and contour are those of the environment it is
+with ``ppo:path.zip``) is a policy too. A ``vecnormalize.pkl`` beside it (rl-zoo's layout
+``<algo>/<env>_<n>/<env>.zip`` with ``<algo>/<env>_<n>/<env>/vecnormalize.pkl``, or in the model's
+folder) is applied to the observations as SB3's ``VecNormalize`` does in evaluation mode. The
+statistics are read with an allow-list unpickler that builds only numpy arrays and plain records
+(no code from the file runs); a file that needs anything else is refused with a message naming
+``trust_model`` (the scorer's ``--trust-model``: full unpickling, which runs code from the file). Its law and contour are those of the environment it is
 scored on; its action space must match that environment's (:func:`model_laws`: a 6-component
 model applies to ``pdilc`` and ``tdilc``, an 8-component one to ``ccilc``; the scorer lists the
 other laws as n/a).
@@ -52,13 +76,17 @@ other laws as n/a).
 from __future__ import annotations
 
 import json
+import math
 import os
-import zipfile
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from baselines.models import (SB3_ALGOS, SB3Policy, UnsafeFileError, VecNormalizeStats, detect_sb3_algo,
+                              find_vecnormalize, is_model_path, load_vecnormalize_stats, model_action_shape,
+                              model_laws)
+from baselines.settings import EnvSettings, env_settings
 from pdilc_gym.laws import LAWS, PAPER_GAINS, gain_names
 
 __all__ = [
@@ -71,6 +99,17 @@ __all__ = [
     "PIDOnlyPolicy",
     "PaperPolicy",
     "TunedFixedPolicy",
+    "TunedExtendedPolicy",
+    "TunedRobustPolicy",
+    "BUILTIN",
+    "TUNED_PATHS",
+    "load_tuned",
+    "find_vecnormalize",
+    "load_vecnormalize_stats",
+    "VecNormalizeStats",
+    "UnsafeFileError",
+    "UnsupportedActionSetError",
+    "SB3_ALGOS",
     "SchedulePolicy",
     "SB3Policy",
     "UnsupportedLawError",
@@ -88,6 +127,9 @@ __all__ = [
 
 #: Where :mod:`baselines.tune` writes, and ``tuned-fixed`` reads, the tuned gains.
 TUNED_GAINS_PATH = Path(__file__).resolve().parent / "data" / "tuned_gains.json"
+#: The packaged data file of each search space of :mod:`baselines.tune`.
+TUNED_PATHS = {"fixed": TUNED_GAINS_PATH, "extended": TUNED_GAINS_PATH.with_name("tuned_extended.json"),
+               "robust": TUNED_GAINS_PATH.with_name("tuned_robust.json")}
 
 #: The hand-written gain schedule of the ``schedule`` baseline: ``(first trial, gains)`` phases,
 #: each in force from its first trial until the next phase (trial 1 is the first learning trial,
@@ -103,63 +145,6 @@ SCHEDULE: tuple[tuple[int, dict[str, float]], ...] = (
 
 class UnsupportedLawError(ValueError):
     """The policy does not apply to the environment's law (the scorer lists such pairs as n/a)."""
-
-
-# ---------------------------------------------------------------------------- env configuration
-class EnvSettings:
-    """What a policy may know about its environment: configuration only, no state.
-
-    Attributes
-    ----------
-    law : str
-    contour : str
-        The contour's name.
-    max_trials : int
-    action_set : str
-    gains_to_action : callable
-        The env's documented mapping from a gain dict to an action.
-    action_shape : tuple
-    trial_fraction_index : int or None
-        Index of ``trial_fraction`` in the observation (None if the env has no such component).
-    """
-
-    def __init__(self, law: str, contour: str, max_trials: int, action_set: str,
-                 gains_to_action: Callable[[Mapping[str, float]], np.ndarray], action_shape: tuple,
-                 trial_fraction_index: int | None) -> None:
-        self.law = law
-        self.contour = contour
-        self.max_trials = int(max_trials)
-        self.action_set = action_set
-        self.gains_to_action = gains_to_action
-        self.action_shape = tuple(action_shape)
-        self.trial_fraction_index = trial_fraction_index
-
-
-def env_settings(env) -> EnvSettings:
-    """Read the configuration of a ``PDILCStage-v0`` environment (wrapped or not)."""
-    base = getattr(env, "unwrapped", env)
-    cfg = getattr(base, "config", None)
-    kwargs = dict(getattr(getattr(base, "spec", None), "kwargs", None) or {})
-
-    def get(name, default):
-        if cfg is not None and hasattr(cfg, name):
-            return getattr(cfg, name)
-        return kwargs.get(name, default)
-
-    law = get("law", "pdilc")
-    contour = get("contour", "sector")
-    contour_name = contour if isinstance(contour, str) else getattr(contour, "name", str(contour))
-    names = getattr(base, "observation_names", None)
-    if names is None:
-        names = getattr(getattr(base, "_features", None), "names", None)
-    if names is not None:
-        names = list(names)
-        tf_index = names.index("trial_fraction") if "trial_fraction" in names else None
-    else:
-        tf_index = 0
-    return EnvSettings(law=law, contour=contour_name, max_trials=get("max_trials", 20),
-                       action_set=get("action_set", "gains"), gains_to_action=base.gains_to_action,
-                       action_shape=env.action_space.shape, trial_fraction_index=tf_index)
 
 
 # ---------------------------------------------------------------------------- base classes
@@ -298,27 +283,109 @@ def load_tuned_gains(path: str | os.PathLike | None = None) -> dict:
     """The JSON document written by :mod:`baselines.tune` (default :data:`TUNED_GAINS_PATH`)."""
     p = Path(path) if path is not None else TUNED_GAINS_PATH
     if not p.is_file():
-        raise FileNotFoundError(
-            f"tuned gains not found at {p}; regenerate them with "
-            f"`python -m baselines.tune --out baselines/data/tuned_gains.json`"
-        )
-    with open(p) as fh:
+        space = next((k for k, v in TUNED_PATHS.items() if v == p), None)
+        how = ("`python -m baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}") + "`")
+        raise FileNotFoundError(f"tuned data not found at {p}; regenerate it with {how}")
+    with open(p, encoding="utf-8") as fh:
         return json.load(fh)
+
+
+def load_tuned(space: str = "fixed", files: Sequence[str | os.PathLike] = ()) -> tuple[dict, Path]:
+    """The data document of a search space of :mod:`baselines.tune`, and its path.
+
+    The first of ``files`` whose ``space`` (``fixed`` for ``tuned_gains.json`` files, which have
+    none) is ``space``; else the packaged file :data:`TUNED_PATHS` ``[space]``.
+    """
+    if space not in TUNED_PATHS:
+        raise ValueError(f"unknown tuned space {space!r}; valid: {', '.join(TUNED_PATHS)}")
+    for f in files:
+        doc = load_tuned_gains(f)
+        if doc.get("space", "fixed") == space:
+            return doc, Path(f)
+    return load_tuned_gains(TUNED_PATHS[space]), TUNED_PATHS[space]
 
 
 class TunedFixedPolicy(FixedGainPolicy):
     name = "tuned-fixed"
     description = "best fixed gains of the documented optuna search (baselines/data/tuned_gains.json)"
+    #: The search space of :mod:`baselines.tune` whose data the policy reads.
+    space = "fixed"
+
+    def __init__(self, env, tuned: Sequence[str | os.PathLike] = ()) -> None:
+        super().__init__(env)
+        self.tuned_files = tuple(tuned)
+        self._entry_cache: tuple[dict, Path] | None = None
+
+    def entry(self) -> tuple[dict, Path]:
+        """The data entry of the env's (contour, law), and the file it came from."""
+        if self._entry_cache is None:
+            doc, path = load_tuned(self.space, self.tuned_files)
+            contour = _row_contour(self.settings.contour)
+            try:
+                entry = doc["results"][contour][self.settings.law]
+            except KeyError:
+                raise KeyError(f"{path} has no entry for contour {contour!r} and law {self.settings.law!r}; "
+                               f"rerun `python -m baselines.tune`") from None
+            self._entry_cache = (entry, path)
+        return self._entry_cache
 
     def fixed_gains(self) -> dict[str, float]:
-        doc = load_tuned_gains()
-        contour = _row_contour(self.settings.contour)
-        try:
-            entry = doc["results"][contour][self.settings.law]
-        except KeyError:
-            raise KeyError(f"{TUNED_GAINS_PATH} has no entry for contour {contour!r} and law "
-                           f"{self.settings.law!r}; rerun `python -m baselines.tune`") from None
+        entry, _ = self.entry()
         return {n: float(entry["gains"][n]) for n in gain_names(self.settings.law)}
+
+
+class UnsupportedActionSetError(ValueError):
+    """The env's action space cannot express what the policy sets (e.g. the lead with ``action_set="gains"``)."""
+
+
+class TunedExtendedPolicy(TunedFixedPolicy):
+    """Tuned gains, lead and Q cutoff (:mod:`baselines.tune` ``--space extended``), as one fixed action."""
+
+    name = "tuned-extended"
+    description = ("best fixed gains, lead and Q cutoff of the documented optuna search, nominal stage "
+                   "(baselines/data/tuned_extended.json); needs action_set='gains+filter'")
+    space = "extended"
+
+    def __init__(self, env, tuned: Sequence[str | os.PathLike] = ()) -> None:
+        super().__init__(env, tuned)
+        if not {"lead", "q_cutoff_hz"} <= set(self.settings.action_names):
+            raise UnsupportedActionSetError(
+                f"policy {self.name!r} sets the learning lead and the Q cutoff, which the env's action space "
+                f"({self.settings.action_set!r}: {', '.join(self.settings.action_names) or 'unknown'}) does not "
+                "have; make the env with action_set='gains+filter'"
+            )
+        self.action(1)  # refuse an unrepresentable setting now, not in the middle of an episode
+
+    def fixed_gains(self) -> dict[str, float]:
+        entry, _ = self.entry()
+        return dict(super().fixed_gains(), lead=int(entry["lead"]), q_cutoff_hz=float(entry["q_cutoff_hz"]))
+
+    def action(self, trial: int) -> np.ndarray:
+        """The action through the env's ``gains_to_action``; refused if it does not give back the setting."""
+        entry, path = self.entry()
+        lead, cut = int(entry["lead"]), float(entry["q_cutoff_hz"])
+        what = (f"policy {self.name!r}: the tuned setting (lead {lead} samples, Q cutoff {cut:g} Hz, from {path}) "
+                "cannot be represented by this env's action space")
+        try:
+            a = super().action(trial)
+        except ValueError as exc:
+            raise UnsupportedActionSetError(f"{what}: {exc}. Nothing is clamped; the gains+filter action set "
+                                            "must span lead 0-300 samples and a continuous cutoff") from exc
+        if self.settings.action_to_gains is not None:
+            back = self.settings.action_to_gains(a)
+            if int(back["lead"]) != lead or not math.isclose(float(back["q_cutoff_hz"]), cut, rel_tol=1e-3):
+                raise UnsupportedActionSetError(f"{what}: the action maps back to lead {back['lead']}, cutoff "
+                                                f"{back['q_cutoff_hz']:g} Hz. Nothing is clamped")
+        return a
+
+
+class TunedRobustPolicy(TunedExtendedPolicy):
+    """Tuned gains, lead and Q cutoff for the mean over perturbed stages (``--space robust``)."""
+
+    name = "tuned-robust"
+    description = ("best fixed gains, lead and Q cutoff for the mean final RMS over 5 perturbed stages "
+                   "(baselines/data/tuned_robust.json); needs action_set='gains+filter'")
+    space = "robust"
 
 
 class SchedulePolicy(BaselinePolicy):
@@ -333,108 +400,17 @@ class SchedulePolicy(BaselinePolicy):
         return _axis_gains(self.settings.law, phase["kp"], phase["ki"], phase["kd"], phase["kp_c"], phase["kd_c"])
 
 
-# ---------------------------------------------------------------------------- trained models
-#: SB3 algorithms a model file may hold.
-SB3_ALGOS = ("ppo", "sac", "td3", "a2c")
-
-
-def is_model_path(name: str) -> bool:
-    """True when ``name`` names a model file (``*.zip``, optionally ``algo:`` prefixed)."""
-    algo, _, rest = name.partition(":")
-    path = rest if algo.lower() in SB3_ALGOS and rest else name
-    return path.endswith(".zip") or os.path.isfile(path)
-
-
-def _split_model_name(name: str) -> tuple[str | None, str]:
-    algo, _, rest = name.partition(":")
-    if algo.lower() in SB3_ALGOS and rest:
-        return algo.lower(), rest
-    return None, name
-
-
-def detect_sb3_algo(path: str | os.PathLike) -> str:
-    """The algorithm of an SB3 ``.zip``, from the saved ``data`` (policy class and hyper-parameters)."""
-    with zipfile.ZipFile(path) as zf:
-        data = json.loads(zf.read("data").decode())
-    module = str(data.get("policy_class", {}).get("__module__", "")) if isinstance(data.get("policy_class"), dict) else ""
-    for algo in ("sac", "td3"):
-        if f".{algo}." in module:
-            return algo
-    if "policy_delay" in data or "target_policy_noise" in data:
-        return "td3"
-    if "target_entropy" in data or "ent_coef_optimizer" in data:
-        return "sac"
-    if "clip_range" in data or "n_epochs" in data:
-        return "ppo"
-    return "a2c"
-
-
-def model_action_shape(path: str) -> tuple[int, ...] | None:
-    """The action-space shape saved in an SB3 ``.zip`` (read from its ``data`` without unpickling)."""
-    _, file = _split_model_name(path)
-    try:
-        with zipfile.ZipFile(file) as zf:
-            data = json.loads(zf.read("data").decode())
-        return tuple(int(n) for n in data["action_space"]["_shape"])
-    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile):
-        return None
-
-
-def model_laws(path: str, action_set: str = "gains") -> tuple[str, ...]:
-    """The laws whose action space has the shape of the model's (every law if it cannot be read)."""
-    shape = model_action_shape(path)
-    if shape is None:
-        return LAWS
-    extra = 2 if action_set == "gains+filter" else 0
-    return tuple(law for law in LAWS if shape == (len(gain_names(law)) + extra,))
-
-
-class SB3Policy:
-    """A trained Stable-Baselines3 model as a policy (its ``predict`` is the model's).
-
-    Parameters
-    ----------
-    path : str
-        The model ``.zip`` (``algo:path.zip`` forces the algorithm).
-    env : gymnasium.Env
-        The environment it is scored on (law and contour come from it); the action spaces must
-        have the same shape.
-    """
-
-    laws = LAWS
-    description = "trained Stable-Baselines3 model"
-
-    def __init__(self, path: str, env) -> None:
-        algo, file = _split_model_name(path)
-        if not os.path.isfile(file):
-            raise FileNotFoundError(f"model file not found: {file!r}")
-        import stable_baselines3 as sb3
-
-        algo = algo or detect_sb3_algo(file)
-        cls = getattr(sb3, algo.upper())
-        self.model = cls.load(file, device="cpu")
-        self.name = path
-        self.algo = algo
-        self.settings = env_settings(env)
-        shape = tuple(self.model.action_space.shape)
-        if shape != self.settings.action_shape:
-            raise ValueError(
-                f"model {file!r} acts in a space of shape {shape}, the environment (law "
-                f"{self.settings.law!r}, action_set {self.settings.action_set!r}) in {self.settings.action_shape}"
-            )
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.model.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
-
-
 # ---------------------------------------------------------------------------- registry
 #: The baseline classes by name, in report order.
 POLICIES: dict[str, type[BaselinePolicy]] = {
-    cls.name: cls for cls in (PIDOnlyPolicy, PaperPDILC, PaperCCILC, PaperTDILC, TunedFixedPolicy, SchedulePolicy)
+    cls.name: cls for cls in (PIDOnlyPolicy, PaperPDILC, PaperCCILC, PaperTDILC, TunedFixedPolicy, SchedulePolicy,
+                              TunedExtendedPolicy, TunedRobustPolicy)
 }
 
-#: The names of the built-in baselines (the scorer's default ``--policies``).
-BASELINES: tuple[str, ...] = tuple(POLICIES)
+#: The names of the default baselines (the scorer's default ``--policies``; the paper's action space).
+BASELINES: tuple[str, ...] = ("pid-only", "paper-pdilc", "paper-ccilc", "paper-tdilc", "tuned-fixed", "schedule")
+#: Every built-in baseline (:data:`BASELINES` and those that need ``action_set="gains+filter"``).
+BUILTIN: tuple[str, ...] = tuple(POLICIES)
 
 
 def register_policy(cls: type[BaselinePolicy], name: str | None = None) -> None:
@@ -455,8 +431,12 @@ def _unknown(name: str) -> str:
     return f"unknown policy {name!r}; valid: {', '.join(POLICIES)}, or a path to an SB3 model .zip"
 
 
-def make_policy(name: str, env) -> BaselinePolicy | SB3Policy:
+def make_policy(name: str, env, tuned: Sequence[str | os.PathLike] = (),
+                trust_model: bool = False) -> BaselinePolicy | SB3Policy:
     """Build the policy ``name`` (a baseline or a model path) for ``env``.
+
+    ``tuned``: data files of :mod:`baselines.tune` replacing the packaged ones (``tuned-*`` only);
+    ``trust_model``: read a model's ``vecnormalize.pkl`` with full unpickling (runs code from it).
 
     Raises
     ------
@@ -464,9 +444,15 @@ def make_policy(name: str, env) -> BaselinePolicy | SB3Policy:
         Unknown name (the message lists the valid ones).
     UnsupportedLawError
         The baseline does not apply to the env's law.
+    UnsupportedActionSetError
+        The env's action space cannot express the baseline's setting (``tuned-extended`` / ``-robust``).
+    UnsafeFileError
+        A model's ``vecnormalize.pkl`` cannot be read without running code from it.
     """
     if name in POLICIES:
-        return POLICIES[name](env)
+        cls = POLICIES[name]
+        return cls(env, tuned=tuple(tuned)) if issubclass(cls, TunedFixedPolicy) else cls(env)
     if is_model_path(name):
-        return SB3Policy(name, env)
+        return SB3Policy(name, env, trust_model=trust_model)
     raise ValueError(_unknown(name))
+

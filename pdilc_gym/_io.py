@@ -13,6 +13,7 @@ A leaf module (standard library and numpy only):
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import math
 import os
@@ -21,7 +22,7 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -113,27 +114,31 @@ def check_output_dir(path: str | os.PathLike) -> Path:
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
         raise OutputLocationError(f"output directory {str(p)!r} is under the file {str(probe)!r}")
-    # the run's set of files is built beside the target, so its parent (or nearest ancestor) must be writable
-    target = p if p.exists() else probe
-    writable_parent = p.parent if p.exists() and p.parent.exists() else probe
-    for where in {target, writable_parent}:
-        if not os.access(where, os.W_OK | os.X_OK):
-            raise OutputLocationError(f"output directory {str(p)!r} is not writable ({str(where)!r} is read-only)")
+    # the run's set of files is built beside the target: try it in the nearest existing folder
+    where = p.parent if p.exists() else probe
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=where, prefix=".pdilc-probe-"))
+    except OSError as exc:
+        raise OutputLocationError(f"output directory {str(p)!r} is not writable "
+                                  f"({exc.strerror or type(exc).__name__} in {str(where)!r})") from None
     return p
 
 
 @contextlib.contextmanager
-def atomic_output_dir(target: str | os.PathLike, keep: tuple[str, ...] = ()) -> Iterator[Path]:
+def atomic_output_dir(target: str | os.PathLike, replaces: Callable[[str], bool] | None = None) -> Iterator[Path]:
     """Build a run's files in a fresh hidden folder beside ``target``, then swap it in as a whole.
 
     Yields the staging folder; write every output file there. On normal exit the staging folder
-    becomes ``target`` by renames (the old ``target``, if any, is first renamed aside and removed
-    after the swap), so a reader sees either the old set of files or the new one. On any exception
-    (``KeyboardInterrupt`` included) the staging folder is removed and ``target`` is left as it was.
+    becomes ``target`` (an atomic exchange where the kernel offers one, else two renames a few
+    microseconds apart), so a reader sees either the old set of files or the new one, never a mix.
+    On any exception (``KeyboardInterrupt`` included) the staging folder is removed and
+    ``target`` is left as it was. Staging folders of processes that no longer run (a ``kill -9``)
+    are removed on the next call for the same ``target``.
 
-    ``keep``: names of entries of an existing ``target`` that are not part of a run's outputs (for
-    example hand-written files in ``docs/``); they are moved into the new set before the swap. Use
-    ``keep=("*",)`` to keep every entry the run did not write.
+    ``replaces``: which entries of an existing ``target`` belong to the previous run (a predicate
+    on the relative POSIX path of each file). Those are dropped; every other file is copied into
+    the new set, so a folder shared with other outputs (``docs/``) keeps them. ``None``: the whole
+    old folder is replaced.
 
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp()) / "out"
@@ -144,42 +149,75 @@ def atomic_output_dir(target: str | os.PathLike, keep: tuple[str, ...] = ()) -> 
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new-"))
-    old: Path | None = None
+    _remove_stale(target)
+    stage = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new-{os.getpid()}-"))
     try:
         yield stage
+        if target.exists() and replaces is not None:
+            _carry_over(target, stage, replaces)
+        os.chmod(stage, 0o755)
+        if target.exists() and _exchange(stage, target):
+            shutil.rmtree(stage, ignore_errors=True)  # it now holds the old set
+            return
+        old = None
         if target.exists():
-            _carry_over(target, stage, keep)
-            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old-"))
+            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old-{os.getpid()}-"))
             os.rmdir(old)
             os.rename(target, old)
-        os.chmod(stage, 0o755)
-        os.rename(stage, target)
-    except BaseException:
-        if old is not None and old.exists() and not target.exists():
-            os.rename(old, target)  # put the old set back
-            old = None
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    finally:
+        try:
+            os.rename(stage, target)
+        except BaseException:
+            if old is not None and not target.exists():
+                os.rename(old, target)  # put the old set back
+            raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if stage.exists():
+            shutil.rmtree(stage, ignore_errors=True)
 
 
-def _carry_over(target: Path, stage: Path, keep: tuple[str, ...]) -> None:
-    """Copy the entries of ``target`` that the run does not write (``keep``) into ``stage``."""
-    everything = "*" in keep
-    for entry in target.iterdir():
-        dest = stage / entry.name
-        if entry.is_dir() and dest.is_dir():
-            _carry_over(entry, dest, ("*",) if everything or entry.name in keep else keep)
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically with Linux ``renameat2(RENAME_EXCHANGE)``; False where unavailable."""
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+def _remove_stale(target: Path) -> None:
+    """Remove the staging folders of ``target`` left by processes that no longer run."""
+    pattern = re.compile(rf"^\.{re.escape(target.name)}\.(?:new|old)-(\d+)-")
+    for entry in target.parent.iterdir():
+        m = pattern.match(entry.name)
+        if m and entry.is_dir() and not _alive(int(m.group(1))):
+            shutil.rmtree(entry, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _carry_over(target: Path, stage: Path, replaces: Callable[[str], bool]) -> None:
+    """Copy the files of ``target`` that the run neither wrote nor replaces into ``stage``."""
+    for src in sorted(target.rglob("*")):
+        rel = src.relative_to(target)
+        dest = stage / rel
+        if src.is_dir() and not src.is_symlink():
             continue
-        if dest.exists() or not (everything or entry.name in keep):
+        if dest.exists() or replaces(rel.as_posix()):
             continue
-        if entry.is_dir():
-            shutil.copytree(entry, dest, symlinks=True)
-        else:
-            shutil.copy2(entry, dest, follow_symlinks=False)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dest, follow_symlinks=False)
 
 
 # ---------------------------------------------------------------------------- JSON

@@ -11,6 +11,7 @@ import pytest
 import pdilc_gym  # noqa: F401
 from baselines import policies as P
 from baselines import score as S
+from baselines.score import cli, runner
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names
 
@@ -53,8 +54,8 @@ def _short_contours(monkeypatch):
     """Named contours shortened to 2 s (N = 400), so the norm-optimal reference's lifted matrices are small."""
     from pdilc_gym.contours import CONTOURS, make_contour
 
-    resolve = S.resolve_contour
-    monkeypatch.setattr(S, "resolve_contour",
+    resolve = runner.resolve_contour
+    monkeypatch.setattr(runner, "resolve_contour",
                         lambda spec: make_contour(spec, duration_s=2.0) if spec in CONTOURS else resolve(spec))
 
 
@@ -134,8 +135,8 @@ def test_schema_validator_catches_problems(default_like):
 
 # ---------------------------------------------------------------------------- seeds and physics
 def test_seeds_are_passed_to_every_reset(monkeypatch):
-    make = S.make_env
-    monkeypatch.setattr(S, "make_env", lambda *a, **k: _SeedRecorder(make(*a, **k)))
+    make = runner.make_env
+    monkeypatch.setattr(runner, "make_env", lambda *a, **k: _SeedRecorder(make(*a, **k)))
     _SeedRecorder.resets = []
     doc = S.score(["pid-only", "schedule"], ["parabola"], ["tdilc", "pdilc"], seeds=[5, 11, 2], trials=2,
                   reference=False)
@@ -235,7 +236,7 @@ def test_bad_names_give_clear_errors(capsys, tmp_path):
 
 
 def test_docs_output_writes_only_the_report(monkeypatch, tmp_path):
-    monkeypatch.setattr(S, "_REPO_ROOT", tmp_path)
+    monkeypatch.setattr(cli, "REPO_ROOT", tmp_path)
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "OTHER.md").write_text("keep me")
     argv = ["--policies", "pid-only", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0", "--trials", "1",

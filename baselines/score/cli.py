@@ -1,0 +1,203 @@
+"""The scorer's command line: ``python -m baselines.score`` (console command ``pdilc-score``).
+
+Every argument and the output location are checked before any run (one ``error:`` line, exit
+code 2); the exit code is 1 when any run failed (the outputs are still written, the failures
+listed in ``SCORES.md``), 0 otherwise. ``SIGTERM`` is handled like ``Ctrl-C``: the partly written
+output set is removed and the previous one left in place.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shlex
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from baselines.policies import BASELINES, POLICIES
+from baselines.score.config import DEFAULT_CONTOURS, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_OPTIONS, REPO_ROOT, SUITES
+from baselines.score.output import write_outputs
+from baselines.score.runner import check_args, score
+from baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
+from pdilc_gym._io import OutputLocationError, check_output_dir
+
+__all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options"]
+
+_DESCRIPTION = "Score policies on PDILCStage-v0: one command, fixed seeds and contours, a table and plots."
+
+
+def parse_seeds(tokens: Iterable[str]) -> list[int]:
+    """``--seeds`` items (integers, ``a,b`` lists, ``a-b`` ranges) to a list; negatives are refused.
+
+    >>> parse_seeds(["0", "3-5", "7,9"])
+    [0, 3, 4, 5, 7, 9]
+    """
+    seeds: list[int] = []
+    for tok in tokens:
+        for part in str(tok).split(","):
+            part = part.strip()
+            if not part:
+                continue
+            m = re.fullmatch(r"(\d+)-(\d+)", part)
+            try:
+                values = list(range(int(m.group(1)), int(m.group(2)) + 1)) if m else [int(part)]
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"seed {part!r} is not an integer (or a range like 0-9)") from None
+            if not values:
+                raise argparse.ArgumentTypeError(f"seed range {part!r} is empty (write low-high)")
+            if values[0] < 0:
+                raise argparse.ArgumentTypeError(f"seed {part!r} is negative; seeds are integers >= 0")
+            seeds.extend(values)
+    return seeds
+
+
+_seeds = parse_seeds
+
+
+def parse_key_value(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of a command-line option; VALUE is JSON when it parses, else the string.
+
+    >>> parse_key_value("noise_std_um=0.5"), parse_key_value("contour=sector")
+    (('noise_std_um', 0.5), ('contour', 'sector'))
+    """
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    key, value = text.split("=", 1)
+    try:
+        return key.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return key.strip(), value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m baselines.score``."""
+    from pdilc_gym.laws import LAWS
+
+    p = argparse.ArgumentParser(prog="python -m baselines.score", description=_DESCRIPTION,
+                                epilog="Outputs: scores.json, scores.csv, SCORES.md, figures/scores_*.png in --out.")
+    p.add_argument("--policies", nargs="+", default=list(BASELINES), metavar="NAME",
+                   help=f"baselines ({', '.join(POLICIES)}) and/or paths to SB3 model .zip files "
+                        "(optionally algo:path.zip); default: every baseline")
+    p.add_argument("--suite", choices=SUITES,
+                   help="a scoring suite: paper (the default contours), generalization (the test split of the "
+                        "procedural contours), robust (paper contours and test split, perturbed plant, encoder "
+                        "0.5 µm, noise 0.5 µm); adds a summary per policy (mean, median, worst, divergences, "
+                        "trials to 90/99/99.9 %%)")
+    p.add_argument("--contours", nargs="+", default=None, metavar="CONTOUR",
+                   help="contour names (sector, parabola, circle, line, figure-eight, polygon, spline) or CSV files "
+                        "of x, y [mm]; default: sector parabola (not with --suite)")
+    p.add_argument("--laws", nargs="+", default=list(LAWS), choices=LAWS, help="default: all three")
+    p.add_argument("--trials", type=int, default=DEFAULT_TRIALS, help="learning trials per episode (max_trials)")
+    p.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], metavar="SEED",
+                   help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'); default: 0 1 2")
+    p.add_argument("--tuned", nargs="+", default=[], metavar="FILE",
+                   help="data files of python -m baselines.tune to use instead of the packaged ones (each replaces "
+                        "the file of its search space: tuned-fixed, tuned-extended or tuned-robust)")
+    p.add_argument("--trust-model", action="store_true",
+                   help="load model files and their vecnormalize.pkl with full unpickling: this RUNS CODE FROM THE "
+                        "FILES; only for files you made or trust (default: statistics read without unpickling, "
+                        "refused if that is not possible)")
+    g = p.add_argument_group("environment options (gym.make keyword arguments)")
+    g.add_argument("--noise-std-um", type=float, help="measurement noise std [µm]")
+    g.add_argument("--encoder-resolution-um", type=float, help="encoder quantisation step [µm] (paper stage: 0.5)")
+    g.add_argument("--plant-perturbation", type=float, help="relative plant spread drawn at each reset")
+    g.add_argument("--saturation-v", type=float, help="actuator limit [V]")
+    g.add_argument("--q-filter", help="Q-filter kind (butter, none, paper-eq17, paper-eq17-dc)")
+    g.add_argument("--q-cutoff-hz", type=float, help="Butterworth cutoff [Hz]")
+    g.add_argument("--q-order", type=int, help="Butterworth order")
+    g.add_argument("--lead", type=int, help="learning lead [samples]")
+    g.add_argument("--coupling", help="CCILC coupling gains: tangent or circular")
+    g.add_argument("--divergence-factor", type=float, help="divergence threshold, multiple of trial 0's RMS")
+    g.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
+                   help="any other gym.make keyword argument (VALUE parsed as JSON when it can be)")
+    p.add_argument("--no-reference", action="store_true", help="skip the norm-optimal reference line")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT}); its previous "
+                                                      "scoring files are replaced as a whole, other files are kept")
+    p.add_argument("--data", action=argparse.BooleanOptionalAction, default=None,
+                   help="write scores.json and scores.csv (default: yes, except for the repository's docs/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point (``pdilc-score``); returns the exit code (0 ok, 1 a run failed, 2 bad input)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        seeds = parse_seeds(args.seeds)
+    except argparse.ArgumentTypeError as exc:
+        parser.error(str(exc))
+    try:
+        plan = _plan(args, seeds)
+    except (ValueError, TypeError, OutputLocationError, SuiteUnavailableError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    command = "python -m baselines.score" + (" " + shlex.join(argv) if argv else "")
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        t0 = time.perf_counter()
+        doc = score(args.policies, plan["contours"], args.laws, seeds, args.trials, plan["env_options"], args.workers,
+                    reference=not args.no_reference, progress=not args.no_progress, command=command,
+                    tuned=args.tuned, trust_model=args.trust_model, suite=args.suite)
+        if args.suite:
+            doc["suite_summary"] = suite_summary(doc["records"])
+            doc["suite_notes"] = plan["notes"]
+        written = write_outputs(doc, plan["out"], data=plan["data"])
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    n_fail = sum(r["status"] == "failed" for r in doc["records"])
+    print(f"scored {len(doc['records'])} runs in {time.perf_counter() - t0:.1f} s; wrote "
+          + ", ".join(str(p) for p in written), file=sys.stderr)
+    if n_fail:
+        print(f"error: {n_fail} of {len(doc['records'])} runs failed (listed under Failures in "
+              f"{plan['out'] / 'SCORES.md'})", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
+    """Check everything before any run: the output location, the arguments, the env options, the suite."""
+    out = check_output_dir(Path(args.out))
+    data = args.data
+    if data is None:
+        data = out.resolve() != (REPO_ROOT / "docs").resolve()
+    env_options = {k: getattr(args, k) for k in ENV_OPTIONS if getattr(args, k) is not None}
+    env_options.update(dict(args.env_kwarg))
+    for bad in ("contour", "law", "max_trials"):
+        if bad in env_options:
+            raise ValueError(f"set {bad} with --contours/--laws/--trials, not --env-kwarg")
+    notes: list[str] = []
+    if args.suite:
+        if args.contours is not None:
+            raise ValueError(f"--suite {args.suite} sets the contours; drop --contours")
+        contours, notes = suite_contours(args.suite)
+        env_options = {**suite_env_options(args.suite), **env_options}
+    else:
+        contours = list(args.contours if args.contours is not None else DEFAULT_CONTOURS)
+    for path in args.tuned:
+        if not Path(path).is_file():
+            raise ValueError(f"--tuned file not found: {path!r}")
+    check_args(args.policies, contours, args.laws, seeds, args.trials, args.workers)
+    check_env_options(env_options)
+    return {"out": out, "data": data, "env_options": env_options, "contours": contours, "notes": notes}
+
+
+def _interrupt(signum, frame):  # pragma: no cover - exercised by the subprocess test
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def check_env_options(env_options: Mapping[str, Any]) -> None:
+    """Let the env's configuration reject bad options before any run."""
+    from pdilc_gym.envs.config import EnvConfig
+
+    EnvConfig.from_kwargs(**env_options)
+
+
+_parser = build_parser
+_check_env_options = check_env_options

@@ -1,0 +1,39 @@
+"""The scorer's constants: env id, schema id, defaults, thresholds and the reference's name (a leaf)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["ENV_ID", "SCHEMA_ID", "DEFAULT_CONTOURS", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "DEFAULT_OUT",
+           "THRESHOLDS_PCT", "SUITE_THRESHOLDS_PCT", "REFERENCE_NAME", "REFERENCE_LABEL", "ENV_OPTIONS", "REPO_ROOT",
+           "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS"]
+
+ENV_ID = "PDILCStage-v0"
+SCHEMA_ID = "pdilc-gym/scores/1"
+DEFAULT_CONTOURS = ("sector", "parabola")
+DEFAULT_SEEDS = (0, 1, 2)
+DEFAULT_TRIALS = 20
+DEFAULT_OUT = "results/score"
+#: Reduction thresholds [%] of ``trials_to``.
+THRESHOLDS_PCT = (90, 95, 99)
+#: Reduction thresholds [%] of the suites' summaries (``--suite``).
+SUITE_THRESHOLDS_PCT = (90, 99, 99.9)
+REFERENCE_NAME = "norm-optimal"
+REFERENCE_LABEL = "norm-optimal (model-based reference, outside the action space)"
+#: The environment options the command line exposes (``gym.make`` keyword arguments).
+ENV_OPTIONS = ("noise_std_um", "encoder_resolution_um", "plant_perturbation", "saturation_v", "q_filter",
+               "q_cutoff_hz", "q_order", "lead", "coupling", "divergence_factor")
+#: The repository root (``--out docs`` there is the committed report).
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+#: The scoring suites (``--suite``).
+SUITES = ("paper", "generalization", "robust")
+#: Stage options of the ``robust`` suite (``gym.make`` keyword arguments).
+ROBUST_OPTIONS: dict[str, float] = {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_std_um": 0.5}
+#: One line per suite for the report.
+SUITE_DESCRIPTIONS = {
+    "paper": "The paper's contours (sector, parabola), nominal stage",
+    "generalization": "The test split of the procedural contours (never seen in training), nominal stage",
+    "robust": "The paper's contours and the test split, stage with "
+              + ", ".join(f"`{k}={v:g}`" for k, v in ROBUST_OPTIONS.items()) + " (the plant drawn at each reset)",
+}

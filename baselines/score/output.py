@@ -1,0 +1,89 @@
+"""Write a scoring run's files as one set: ``scores.json``, ``scores.csv``, ``SCORES.md``, ``figures/scores_*.png``.
+
+The set is built in a hidden folder beside the output directory and swapped in as a whole
+(:func:`pdilc_gym._io.atomic_output_dir`): a reader sees the previous run's files or the new
+run's, never a mix, and an interrupted or failed write leaves no temporary files behind. Files
+of the output directory that are not a scoring run's (e.g. the other reports in ``docs/``) are
+kept.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from baselines.score import plots
+from baselines.score import report
+from baselines.score.schema import validate_scores
+from pdilc_gym._io import atomic_output_dir, atomic_write_bytes, atomic_write_text, check_output_dir
+
+__all__ = ["write_outputs", "run_output_files"]
+
+_FIGURE = re.compile(r"^figures/scores_(?:rms|path)_[^/]+\.png$")
+
+
+def run_output_files(data: bool = True) -> Callable[[str], bool]:
+    """The predicate "this relative path is a scoring run's output" (``data``: with the JSON and CSV).
+
+    >>> is_run = run_output_files(data=False)
+    >>> is_run("SCORES.md"), is_run("figures/scores_rms_sector.png"), is_run("scores.json"), is_run("REPRODUCTION.md")
+    (True, True, False, False)
+    """
+    names = {"SCORES.md"} | ({"scores.json", "scores.csv"} if data else set())
+    return lambda rel: rel in names or bool(_FIGURE.match(rel))
+
+
+def write_outputs(doc: dict[str, Any], out: str | os.PathLike, data: bool = True) -> list[Path]:
+    """Write ``SCORES.md``, the figures and (``data``) ``scores.json`` / ``scores.csv`` to ``out``.
+
+    The files are written as one set (see the module docstring); a figure that fails is reported
+    on stderr and left out, the rest are still written. Returns the paths written.
+    """
+    out = check_output_dir(out)
+    validate_scores({k: v for k, v in doc.items() if not k.startswith("_")})
+    with atomic_output_dir(out, replaces=run_output_files(data)) as stage:
+        names = _write_files(doc, stage, data)
+    return [out / n for n in names]
+
+
+def _write_files(doc: dict[str, Any], stage: Path, data: bool) -> list[str]:
+    written: list[str] = []
+    if data:
+        atomic_write_text(stage / "scores.json", report.dumps_scores(doc))
+        atomic_write_text(stage / "scores.csv", report.to_csv(doc))
+        written += ["scores.json", "scores.csv"]
+    figures: dict[str, dict[str, str]] = {}
+    paths = doc.get("_paths", {})
+    best = report.best_policies(doc["summary"])
+    labels = report.policy_labels(list(doc["config"]["policies"]))
+    for contour in doc["config"]["contours"]:
+        slug = report.slug(contour)
+        name = f"figures/scores_rms_{slug}.png"
+        if _figure(stage / name, lambda: plots.plot_rms(doc, contour), f"RMS plot for {contour}"):
+            figures.setdefault(contour, {})["rms"] = name
+            written.append(name)
+        b = best.get(contour)
+        p = paths.get((contour, b["policy"], b["law"])) if b else None
+        if p is not None:
+            name = f"figures/scores_path_{slug}.png"
+            label = f"{labels.get(b['policy'], b['policy'])} ({b['law']}), seed {doc['config']['seeds'][0]}"
+            if _figure(stage / name, lambda: plots.plot_path(p, contour, label, doc["config"]["trials"]),
+                       f"path plot for {contour}"):
+                figures.setdefault(contour, {})["path"] = name
+                written.append(name)
+    md = report.render_markdown(doc, figures, ["scores.json", "scores.csv"] if data else [])
+    atomic_write_text(stage / "SCORES.md", md)
+    written.append("SCORES.md")
+    return written
+
+
+def _figure(path: Path, draw: Callable[[], bytes], what: str) -> bool:
+    try:
+        atomic_write_bytes(path, draw())
+        return True
+    except Exception as exc:  # noqa: BLE001 - a figure must not lose the tables
+        print(f"warning: {what} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return False

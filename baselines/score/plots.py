@@ -1,0 +1,145 @@
+"""The scorer's figures (public helpers): contour RMS versus trial, and the error along the best run's path.
+
+Every function returns PNG bytes drawn on the Agg canvas (no display, no pyplot state).
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+from typing import Any, Mapping
+
+import numpy as np
+
+from baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME
+from baselines.score.report import policy_labels
+
+__all__ = ["figure", "png", "plot_rms", "plot_path", "quiet", "COLORS"]
+
+#: Fixed colours of the built-in baselines (others get the next of :data:`_EXTRA`).
+COLORS = {"pid-only": "0.45", "paper-pdilc": "tab:blue", "paper-ccilc": "tab:orange", "paper-tdilc": "tab:green",
+           "tuned-fixed": "tab:red", "schedule": "tab:purple"}
+_EXTRA = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "gold", "navy")
+
+
+def figure(size, dpi: int = 90):
+    """A matplotlib figure on the Agg canvas (no display, no pyplot state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def png(fig, dpi: int = 90) -> bytes:
+    """The figure as PNG bytes (tight bounding box)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def plot_rms(doc: Mapping[str, Any], contour: str) -> bytes:
+    """Contour RMS versus trial (log scale), one panel per law; mean over seeds, min-max band."""
+    from matplotlib.ticker import MaxNLocator
+
+    recs = [r for r in doc["records"] if r["contour"] == contour and r["status"] == "ok"]
+    laws = [law for law in doc["config"]["laws"] if any(r["law"] == law for r in recs)]
+    ref = [r for r in recs if r["kind"] == "reference"]
+    fig = figure((4.2 * max(len(laws), 1), 3.9))
+    fig.set_layout_engine("constrained")
+    axes = fig.subplots(1, max(len(laws), 1), sharey=True, squeeze=False)[0]
+    extra = iter(_EXTRA * 10)
+    labels = policy_labels(list(doc["config"]["policies"]))
+    colors = dict(COLORS)
+    for ax, law in zip(axes, laws or [""]):
+        names = list(dict.fromkeys(r["policy"] for r in recs if r["law"] == law))
+        for name in names + ([REFERENCE_NAME] if ref else []):
+            rs = ref if name == REFERENCE_NAME else [r for r in recs if r["policy"] == name and r["law"] == law]
+            length = max(len(r["contour_rms_um"]) for r in rs)
+            arr = np.full((len(rs), length), np.nan)
+            for i, r in enumerate(rs):
+                arr[i, : len(r["contour_rms_um"])] = [np.nan if v is None else v for v in r["contour_rms_um"]]
+            with np.errstate(all="ignore"), quiet():
+                mean, lo, hi = np.nanmean(arr, 0), np.nanmin(arr, 0), np.nanmax(arr, 0)
+            x = np.arange(length)
+            if name == REFERENCE_NAME:
+                ax.plot(x, mean, "k--", lw=1.3, label=REFERENCE_LABEL)
+                continue
+            c = colors.setdefault(name, next(extra))
+            ax.plot(x, mean, "-o", ms=2.5, lw=1.4, color=c, label=labels.get(name, name))
+            if np.any(hi > lo * 1.0001):
+                ax.fill_between(x, lo, hi, color=c, alpha=0.18, lw=0)
+            for r in rs:
+                if r["diverged"]:  # mark where the env terminated the run
+                    j = len(r["contour_rms_um"]) - 1
+                    ax.plot(j, arr[rs.index(r), j], "x", color=c, ms=8)
+        ax.set_yscale("log")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_title(f"{contour}, {law}", fontsize=10)
+        ax.set_xlabel("trial")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("contour RMS [µm]")
+    handles: dict[str, Any] = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    for lab in [k for k in handles if k.startswith(REFERENCE_NAME)]:
+        handles[lab] = handles.pop(lab)  # the reference last
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(len(handles), 7),
+               fontsize=8, frameon=False)
+    return png(fig)
+
+
+def plot_path(path: Mapping[str, np.ndarray], contour: str, label: str, trials: int) -> bytes:
+    """The contour coloured by the last trial's contour error, and the error along the path."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import LogNorm
+
+    ref, t = np.asarray(path["ref"], float), np.asarray(path["t"], float)
+    e0, e = np.asarray(path["err0_um"], float), np.asarray(path["err_um"], float)
+    fig = figure((10.0, 4.2))
+    fig.set_layout_engine("constrained")
+    ax_xy, ax_t = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.0, 1.2]})
+    pts = ref.T.reshape(-1, 1, 2)
+    segs = np.concatenate([pts[:-1], pts[1:]], axis=1)
+    peak = float(max(np.nanmax(e), np.nanmax(e0), 1e-3))
+    floor = 1e-4 * peak  # the log scales show four decades below the peak
+    ev = np.maximum(0.5 * (e[:-1] + e[1:]), floor)
+    vmax = max(float(ev.max()), 2 * floor)
+    lc = LineCollection(segs, cmap="plasma", norm=LogNorm(vmin=max(float(np.percentile(ev, 2)), vmax * 1e-3), vmax=vmax), lw=3)
+    lc.set_array(ev)
+    ax_xy.add_collection(lc)
+    ax_xy.autoscale_view()
+    ax_xy.margins(0.05)
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.set_xlabel("x [mm]")
+    ax_xy.set_ylabel("y [mm]")
+    ax_xy.set_title(f"{contour}: contour error, trial {trials}", fontsize=10)
+    fig.colorbar(lc, ax=ax_xy, label=f"contour error in trial {trials} [µm]", orientation="horizontal",
+                 fraction=0.06, pad=0.12)
+    ax_t.semilogy(t, np.maximum(e0, floor), color="0.5", lw=1, label="trial 0 (PID only)")
+    ax_t.semilogy(t, np.maximum(e, floor), color="tab:red", lw=1, label=f"trial {trials}")
+    ax_t.set_ylim(floor, 2 * peak)
+    ax_t.set_xlabel("t [s]")
+    ax_t.set_ylabel("contour error [µm]")
+    ax_t.set_title(f"best in the action space: {label}", fontsize=10)
+    ax_t.grid(True, which="both", alpha=0.3)
+    ax_t.legend(fontsize=8)
+    return png(fig)
+
+
+class quiet:
+    """Context manager: ignore RuntimeWarnings (all-NaN means of diverged runs) inside."""
+
+    def __enter__(self):
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        self._w.__exit__(*exc)
+
+
+#: Old private names (``agents.evaluate`` imports them).
+_figure, _png, _quiet = figure, png, quiet

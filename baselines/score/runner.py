@@ -1,0 +1,479 @@
+"""The scorer's runner: one job per (policy, contour, law, seed), episodes and failures isolated.
+
+:func:`score` builds the jobs, runs them (in-process or in worker processes), and returns the
+``scores.json`` document (:mod:`baselines.score.schema`); :func:`run_job` runs one and never
+raises: a failing run is a record with status ``failed`` and its error.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import sys
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from datetime import datetime, timezone
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
+from baselines.score.config import (DEFAULT_CONTOURS, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_ID, REFERENCE_NAME,
+                                    REPO_ROOT, SCHEMA_ID, THRESHOLDS_PCT)
+from pdilc_gym._io import finite as _finite
+from pdilc_gym._io import git_commit, git_dirty
+from pdilc_gym._io import json_safe as _json_safe
+from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
+
+__all__ = ["score", "run_job", "make_env", "resolve_contour", "contour_label", "curve_metrics", "summarise",
+           "check_args", "policy_kind"]
+
+
+def curve_metrics(rms: Sequence[float | None], diverged: bool,
+                  thresholds: Sequence[float] = THRESHOLDS_PCT) -> dict[str, Any]:
+    """Final RMS, reduction [%] and trials to 90/95/99 % (``thresholds``) of one curve (trial 0 first).
+
+    >>> m = curve_metrics([100.0, 50.0, 9.0, 4.0, 0.5], diverged=False)
+    >>> m["final_rms_um"], m["reduction_pct"], m["trials_to"]
+    (0.5, 99.5, {'90': 2, '95': 3, '99': 4})
+    >>> curve_metrics([100.0, 0.5, 0.05], False, thresholds=(99, 99.9))["trials_to"]
+    {'99': 1, '99.9': 2}
+    """
+    r0 = _finite(rms[0]) if len(rms) else None
+    trials_to: dict[str, int | None] = {}
+    for p in thresholds:
+        hit = None
+        if r0 is not None:
+            for j, v in enumerate(rms):
+                v = _finite(v)
+                if v is not None and v <= r0 * (1 - p / 100.0) and not (diverged and j == len(rms) - 1):
+                    hit = j
+                    break
+        trials_to[str(p)] = hit
+    final = None if diverged or not len(rms) else _finite(rms[-1])
+    red = None if final is None or not r0 else 100.0 * (1.0 - final / r0)
+    return {"final_rms_um": final, "reduction_pct": red, "trials_to": trials_to}
+
+
+def resolve_contour(spec):
+    """A ``--contours`` item to what ``gym.make`` takes: a registered name, a Contour (given, from a
+    CSV file, or a procedural split spec such as ``test/smooth/007``).
+
+    Raises ``ValueError`` listing the valid names for anything else.
+    """
+    from pdilc_gym.contours import CONTOURS, Contour, from_csv
+
+    if isinstance(spec, Contour):
+        return spec
+    if spec in CONTOURS:
+        return spec
+    if spec == "figure_eight":
+        return "figure-eight"
+    if os.path.isfile(spec):
+        return from_csv(spec)
+    split = _split_contour(spec)
+    if split is not None:
+        return split
+    raise ValueError(f"unknown contour {spec!r}; valid: {', '.join(CONTOURS)}, or a CSV file of x, y [mm]")
+
+
+def _split_contour(spec: str):
+    """A procedural contour named ``<split>/<family>/<index>`` (None if the generator is not there)."""
+    if not isinstance(spec, str) or spec.count("/") != 2 or os.path.exists(spec):
+        return None
+    from pdilc_gym import contours as C
+
+    make = getattr(C, "split_contour", None)
+    if make is not None:
+        return make(spec)
+    split_contours = getattr(C, "split_contours", None)
+    if split_contours is None:
+        return None
+    for c in split_contours(spec.split("/", 1)[0]):
+        if getattr(c, "name", c) == spec:
+            return c
+    return None
+
+
+def contour_label(spec) -> str:
+    """The name a contour is reported under."""
+    c = resolve_contour(spec)
+    return c if isinstance(c, str) else c.name
+
+
+def make_env(contour: str, law: str, trials: int, env_options: Mapping[str, Any] | None = None):
+    """``gym.make(ENV_ID, contour=..., law=..., max_trials=trials, **env_options)``."""
+    import gymnasium as gym
+
+    import pdilc_gym  # noqa: F401  (registers the ids)
+
+    return gym.make(ENV_ID, contour=resolve_contour(contour), law=law, max_trials=int(trials), **dict(env_options or {}))
+
+
+def policy_kind(name: str) -> str:
+    """``reference``, ``baseline``, ``registered`` (added with register_policy) or ``model``."""
+    if name == REFERENCE_NAME:
+        return "reference"
+    if name in BASELINES or name in BUILTIN:
+        return "baseline"
+    if name in POLICIES:
+        return "registered"
+    return "model"
+
+
+def _final_path(env) -> np.ndarray | None:
+    """True positions (2, N) [mm] of the env's last trial, for the path plot only (never for scores)."""
+    try:
+        _, pos, _, _ = env.unwrapped._episodes.render_data(0)
+        return np.asarray(pos, dtype=float)
+    except Exception:  # noqa: BLE001 - an env without this hook just gets no path plot
+        return None
+
+
+def _empty_record(job: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        "policy": job["policy"], "kind": policy_kind(job["policy"]), "contour": job["contour_label"],
+        "law": job["law"], "seed": int(job["seed"]), "status": "failed", "error": None,
+        "contour_rms_um": [], "axis_rms_um": [], "max_contour_error_um": [], "gain_names": [],
+        "gains_per_trial": [], "final_rms_um": None, "reduction_pct": None, "trials_to": None,
+        "trials_run": 0, "diverged": False, "env_spec_kwargs": None, "wall_s": 0.0,
+    }
+
+
+def run_job(job: Mapping[str, Any]) -> dict[str, Any]:
+    """One scored episode (or the norm-optimal reference); never raises.
+
+    ``job``: ``policy``, ``contour`` (the ``--contours`` item), ``contour_label``, ``law``, ``seed``,
+    ``trials``, ``env_options``, ``capture_path``. Returns the record (see :data:`SCORES_SCHEMA`);
+    with ``capture_path`` it also holds ``_path`` (arrays for the path plot, not written to JSON).
+    """
+    rec = _empty_record(job)
+    t0 = time.perf_counter()
+    try:
+        if job["policy"] == REFERENCE_NAME:
+            _run_reference(job, rec)
+        else:
+            _run_episode(job, rec)
+        rec["status"] = "ok"
+    except Exception as exc:  # noqa: BLE001 - a failing policy must not lose the other results
+        rec["status"] = "failed"
+        rec["error"] = f"{type(exc).__name__}: {exc}"
+        rec["traceback"] = traceback.format_exc(limit=6)
+    rec["wall_s"] = round(time.perf_counter() - t0, 4)
+    rec.update(curve_metrics(rec["contour_rms_um"], rec["diverged"]) if rec["status"] == "ok" else {})
+    return rec
+
+
+def _run_episode(job: Mapping[str, Any], rec: dict[str, Any]) -> None:
+    env = make_env(job["contour"], job["law"], job["trials"], job["env_options"])
+    try:
+        base = env.unwrapped
+        cfg = getattr(base, "config", None)
+        rec["env_spec_kwargs"] = _json_safe(cfg.to_kwargs() if cfg is not None else dict(env.spec.kwargs))
+        rec["gain_names"] = list(getattr(base, "gain_names", ()))
+        policy = make_policy(job["policy"], env, tuned=job.get("tuned"), trust_model=bool(job.get("trust_model")))
+        obs, info = env.reset(seed=int(job["seed"]))
+        _append_info(rec, info)
+        path0 = _final_path(env) if job.get("capture_path") else None
+        state, episode_start = None, np.ones((1,), dtype=bool)
+        limit = int(job["trials"]) + 1
+        terminated = truncated = False
+        while not (terminated or truncated):
+            action, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=True)
+            episode_start = np.zeros((1,), dtype=bool)
+            obs, _reward, terminated, truncated, info = env.step(action)  # the reward is never scored
+            _append_info(rec, info)
+            g = info.get("gains", {})
+            rec["gains_per_trial"].append([_finite(g.get(n)) for n in rec["gain_names"]])
+            rec["trials_run"] += 1
+            if bool(info.get("diverged", False)):
+                rec["diverged"] = True
+            if rec["trials_run"] > limit:
+                raise RuntimeError(f"the environment did not end the episode after {limit} steps")
+        if job.get("capture_path"):
+            pos = _final_path(env)
+            if pos is not None and path0 is not None:
+                rec["_path"] = _path_data(job["contour"], path0, pos)
+    finally:
+        env.close()
+
+
+def _append_info(rec: dict[str, Any], info: Mapping[str, Any]) -> None:
+    rec["contour_rms_um"].append(_finite(info["contour_rms_um"]))
+    rec["axis_rms_um"].append([_finite(v) for v in np.ravel(info.get("axis_rms_um", [math.nan, math.nan]))])
+    rec["max_contour_error_um"].append(_finite(info.get("max_contour_error_um")))
+
+
+def _contour_object(spec):
+    from pdilc_gym.contours import make_contour
+
+    c = resolve_contour(spec)
+    return make_contour(c) if isinstance(c, str) else c
+
+
+def _path_data(spec: str, pos0: np.ndarray, pos: np.ndarray) -> dict[str, np.ndarray]:
+    c = _contour_object(spec)
+    return {
+        "ref": np.stack([c.x_mm, c.y_mm]).astype(np.float32),
+        "t": np.asarray(c.t_s, dtype=np.float32),
+        "err0_um": (1e3 * c.contour_error_mm(pos0[0], pos0[1])).astype(np.float32),
+        "err_um": (1e3 * c.contour_error_mm(pos[0], pos[1])).astype(np.float32),
+    }
+
+
+def _run_reference(job: Mapping[str, Any], rec: dict[str, Any]) -> None:
+    """Norm-optimal ILC on the core with the env's stage options (no Q-filter: it converges monotonically)."""
+    from pdilc_gym.envs.config import EnvConfig
+    from pdilc_gym.ilc import ILCBatch
+    from pdilc_gym.normopt import NormOptimalLaw
+    from pdilc_gym.qfilters import QFilter
+    from pdilc_gym.stage import Stage
+
+    opts = {k: v for k, v in dict(job["env_options"]).items()
+            if k in ("noise_std_um", "encoder_resolution_um", "plant_perturbation", "saturation_v")}
+    cfg = EnvConfig.from_kwargs(contour="sector", **opts)
+    stage = Stage(cfg.stage_config)
+    contour = _contour_object(job["contour"])
+    batch = ILCBatch(stage, NormOptimalLaw(stage, contour.n_samples), contour, 1, QFilter("none"))
+    rng = np.random.default_rng(int(job["seed"]))
+    plants = [stage.draw_plant(rng)] if stage.config.plant_perturbation > 0 else None
+    m = batch.reset(plants=plants, rng=rng)
+    rec["env_spec_kwargs"] = None
+    pos0 = np.array(m.position_mm[0])
+    rms0 = float(m.contour_rms_um[0])
+    rec["contour_rms_um"].append(_finite(rms0))
+    rec["axis_rms_um"].append([_finite(v) for v in m.axis_rms_um[0]])
+    rec["max_contour_error_um"].append(_finite(m.max_contour_error_um[0]))
+    factor = float(job["env_options"].get("divergence_factor", DIVERGENCE_FACTOR))
+    for _ in range(int(job["trials"])):
+        m = batch.step(np.zeros((1, 0)), rng=rng)
+        rec["trials_run"] += 1
+        rec["gains_per_trial"].append([])
+        rms = _finite(m.contour_rms_um[0])
+        rec["contour_rms_um"].append(rms)
+        rec["axis_rms_um"].append([_finite(v) for v in m.axis_rms_um[0]])
+        rec["max_contour_error_um"].append(_finite(m.max_contour_error_um[0]))
+        if is_diverged(math.nan if rms is None else rms, rms0, bool(m.finite[0]), factor):
+            rec["diverged"] = True
+            break
+    if job.get("capture_path"):
+        rec["_path"] = _path_data(job["contour"], pos0, np.array(m.position_mm[0]))
+
+
+# ---------------------------------------------------------------------------- aggregation
+def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
+    if not values:
+        return None, None
+    a = np.asarray(values, dtype=float)
+    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+
+def summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per (contour, policy, law): counts, mean and sample std over seeds, the mean curve."""
+    groups: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["contour"], r["policy"], r["law"]), []).append(r)
+    out = []
+    for (contour, policy, law), rs in groups.items():
+        ok = [r for r in rs if r["status"] == "ok"]
+        conv = [r for r in ok if not r["diverged"] and r["final_rms_um"] is not None]
+        fm, fs = _mean_std([r["final_rms_um"] for r in conv])
+        rm, rsd = _mean_std([r["reduction_pct"] for r in conv])
+        tt_mean, tt_reached = {}, {}
+        for p in THRESHOLDS_PCT:
+            hits = [r["trials_to"][str(p)] for r in ok if r["trials_to"] and r["trials_to"][str(p)] is not None]
+            tt_mean[str(p)] = float(np.mean(hits)) if hits else None
+            tt_reached[str(p)] = len(hits)
+        length = max((len(r["contour_rms_um"]) for r in ok), default=0)
+        curve = []
+        for j in range(length):
+            vals = [r["contour_rms_um"][j] for r in ok if j < len(r["contour_rms_um"]) and r["contour_rms_um"][j] is not None]
+            curve.append(float(np.mean(vals)) if vals else None)
+        out.append({
+            "policy": policy, "kind": rs[0]["kind"], "contour": contour, "law": law, "n_seeds": len(rs),
+            "n_ok": len(ok), "n_failed": len(rs) - len(ok), "n_diverged": sum(bool(r["diverged"]) for r in ok),
+            "final_rms_um_mean": fm, "final_rms_um_std": fs, "reduction_pct_mean": rm, "reduction_pct_std": rsd,
+            "trials_to_mean": tt_mean, "trials_to_reached": tt_reached, "mean_curve_um": curve,
+        })
+    return out
+
+
+# ---------------------------------------------------------------------------- scoring
+def _laws_of(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
+    if name not in POLICIES and is_model_path(name):
+        return model_laws(name, str(env_options.get("action_set", "gains")))
+    return supported_laws(name)
+
+
+def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
+          extra: Mapping[str, Any] | None = None) -> tuple[list[dict], list[dict]]:
+    jobs, na = [], []
+    extra = dict(extra or {})
+    labels = {c: contour_label(c) for c in contours}
+    for name in policies:
+        ok_laws = _laws_of(name, env_options)
+        for law in laws:
+            if law not in ok_laws:
+                why = (f"the model's action space fits {', '.join(ok_laws) or 'no law'}" if name not in POLICIES
+                       else f"{name} applies to {', '.join(ok_laws)} only")
+                na.append({"policy": name, "law": law, "reason": why})
+    for c in contours:
+        for name in policies:
+            ok_laws = _laws_of(name, env_options)
+            for law in laws:
+                if law not in ok_laws:
+                    continue
+                for i, seed in enumerate(seeds):
+                    jobs.append(dict(policy=name, contour=c, contour_label=labels[c], law=law, seed=int(seed),
+                                     trials=int(trials), env_options=dict(env_options), capture_path=i == 0,
+                                     **extra))
+        if reference:
+            for i, seed in enumerate(seeds):
+                jobs.append(dict(policy=REFERENCE_NAME, contour=c, contour_label=labels[c], law=REFERENCE_NAME,
+                                 seed=int(seed), trials=int(trials), env_options=dict(env_options), capture_path=i == 0))
+    return jobs, na
+
+
+def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT_CONTOURS,
+          laws: Sequence[str] | None = None, seeds: Sequence[int] = DEFAULT_SEEDS, trials: int = DEFAULT_TRIALS,
+          env_options: Mapping[str, Any] | None = None, workers: int = 1, reference: bool = True,
+          progress: bool = False, command: str = "baselines.score.score(...)", tuned: Sequence[str] = (),
+          trust_model: bool = False, suite: str | None = None) -> dict[str, Any]:
+    """Run every (policy, contour, law, seed) and return the ``scores.json`` document.
+
+    ``tuned``: data files of :mod:`baselines.tune` to use instead of the packaged ones (each
+    replaces the file of its search space); ``trust_model``: load model files with full
+    unpickling (runs code from the file). Path-plot data of the first seed's runs is returned
+    under the private key ``_paths`` (removed before writing).
+    """
+    from pdilc_gym.laws import LAWS
+
+    import pdilc_gym
+
+    laws = list(LAWS if laws is None else laws)
+    env_options = dict(env_options or {})
+    check_args(policies, contours, laws, seeds, trials, workers)
+    t0 = time.perf_counter()
+    extra = {"tuned": [str(t) for t in tuned], "trust_model": bool(trust_model)}
+    jobs, na = _jobs(policies, contours, laws, seeds, trials, env_options, reference, extra)
+    results: list[dict | None] = [None] * len(jobs)
+    _run_all(jobs, results, workers, progress)
+    records = [r for r in results if r is not None]
+    paths = {}
+    for r in records:
+        p = r.pop("_path", None)
+        if p is not None:
+            paths[(r["contour"], r["policy"], r["law"])] = p
+    import gymnasium
+    import scipy
+
+    doc = {
+        "schema": SCHEMA_ID,
+        "package_version": pdilc_gym.__version__,
+        "git_commit": git_commit(REPO_ROOT),
+        "git_dirty": git_dirty(REPO_ROOT),
+        "command": command,
+        "env_id": ENV_ID,
+        "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "elapsed_s": round(time.perf_counter() - t0, 2),
+        "versions": {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+                     "gymnasium": gymnasium.__version__},
+        "config": {
+            "policies": list(policies), "contours": [contour_label(c) for c in contours], "laws": laws,
+            "trials": int(trials), "seeds": [int(s) for s in seeds], "env_options": _json_safe(env_options),
+            "workers": int(workers), "reference": bool(reference), "suite": suite,
+            "tuned": ", ".join(str(t) for t in tuned) or None,
+        },
+        "thresholds_pct": list(THRESHOLDS_PCT),
+        "records": _json_safe(records),
+        "not_applicable": na,
+        "summary": _json_safe(summarise(records)),
+    }
+    doc["_paths"] = paths
+    return doc
+
+
+def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool) -> None:
+    """Run ``jobs`` into ``results`` (same order), in-process or in ``workers`` processes."""
+    bar = _progress(len(jobs), progress)
+    try:
+        if workers <= 1:
+            for i, job in enumerate(jobs):
+                bar.set_postfix_str(f"{job['policy']} {job['contour_label']} {job['law']} s{job['seed']}", refresh=False)
+                results[i] = run_job(job)
+                bar.update(1)
+            return
+        # the norm-optimal reference is the slowest job (its lifted gain matrix): start it first
+        order = sorted(range(len(jobs)), key=lambda i: jobs[i]["policy"] != REFERENCE_NAME)
+        with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+            futures = {pool.submit(run_job, jobs[i]): i for i in order}
+            for fut in as_completed(futures):
+                i = futures[fut]
+                try:
+                    results[i] = fut.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. a worker process died
+                    rec = _empty_record(jobs[i])
+                    rec["error"] = f"{type(exc).__name__}: {exc}"
+                    results[i] = rec
+                bar.update(1)
+    finally:
+        bar.close()
+
+
+def check_args(policies, contours, laws, seeds, trials, workers) -> None:
+    """Refuse bad arguments of :func:`score` before any run (``ValueError`` naming the valid choices)."""
+    from pdilc_gym.laws import LAWS
+
+    if not policies:
+        raise ValueError("no policies given")
+    for name in policies:
+        if name in POLICIES:
+            continue
+        if is_model_path(name):
+            file = name.split(":", 1)[1] if ":" in name and not os.path.isfile(name) else name
+            if not os.path.isfile(file):
+                raise ValueError(f"model file not found: {file!r}")
+            continue
+        raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}, or a path to an SB3 model .zip")
+    if not contours:
+        raise ValueError("no contours given")
+    for c in contours:
+        resolve_contour(c)
+    for law in laws:
+        if law not in LAWS:
+            raise ValueError(f"unknown law {law!r}; valid: {', '.join(LAWS)}")
+    if not seeds:
+        raise ValueError("no seeds given")
+    for seed in seeds:
+        if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+            raise ValueError(f"seeds must be non-negative integers, got {seed!r}")
+    if not (isinstance(trials, (int, np.integer)) and trials >= 1):
+        raise ValueError(f"--trials must be a positive integer, got {trials!r}")
+    if not (isinstance(workers, (int, np.integer)) and workers >= 1):
+        raise ValueError(f"--workers must be a positive integer, got {workers!r}")
+
+
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def set_postfix_str(self, s="", refresh=True):
+        pass
+
+    def close(self):
+        pass
+
+
+def _progress(total: int, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return _NoBar()
+    # disable=None: drawn on a terminal, silent when stderr is a file or pipe (CI logs)
+    return tqdm(total=total, desc="scoring", unit="run", file=sys.stderr, dynamic_ncols=True, disable=None)
+
+

@@ -1,0 +1,115 @@
+"""Scoring suites (``python -m baselines.score --suite paper | generalization | robust``).
+
+* ``paper``: today's default run: the paper's contours (sector, parabola), nominal stage.
+* ``generalization``: the *test* split of the procedural contours
+  (``pdilc_gym.contours.split_contours("test")``), nominal stage: contours a policy never saw.
+* ``robust``: the paper's contours and (when the generator is there) the test split, on a stage
+  with :data:`ROBUST_OPTIONS` (plant perturbation 0.2 drawn at each reset, encoder 0.5 µm, noise
+  0.5 µm).
+
+Each suite's summary (:func:`suite_summary`) gives, per (policy, law) over every contour and
+seed of the suite: the mean, median and worst final RMS of the runs that did not diverge, the
+divergence and failure counts, and the trials needed for 90 / 99 / 99.9 % reduction from trial 0
+(mean over the runs that reached it, and how many did).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from baselines.score.config import DEFAULT_CONTOURS, ROBUST_OPTIONS, SUITE_THRESHOLDS_PCT, SUITES
+from baselines.score.runner import curve_metrics
+
+__all__ = ["SUITES", "ROBUST_OPTIONS", "SuiteUnavailableError", "suite_contours", "suite_env_options",
+           "test_split_contours", "suite_summary"]
+
+
+
+class SuiteUnavailableError(RuntimeError):
+    """The suite needs a part of the package this version does not have (the contour generator)."""
+
+
+def test_split_contours() -> list[Any]:
+    """The fixed test split of the procedural contours (specs or Contour objects), via the adapter.
+
+    Raises :class:`SuiteUnavailableError` when ``pdilc_gym.contours.split_contours`` is missing.
+    """
+    try:
+        from pdilc_gym.contours import split_contours  # type: ignore[attr-defined]
+    except ImportError:
+        raise SuiteUnavailableError(
+            "the generalization suite needs the procedural contours' test split "
+            "(pdilc_gym.contours.split_contours('test')), which this version of pdilc_gym does not have; "
+            "use --suite paper or robust, or --contours NAME ..."
+        ) from None
+    contours = list(split_contours("test"))
+    if not contours:
+        raise SuiteUnavailableError("pdilc_gym.contours.split_contours('test') returned no contours")
+    return contours
+
+
+def suite_contours(suite: str) -> tuple[list[Any], list[str]]:
+    """The contours of ``suite`` and notes on what was left out (e.g. the test split, if unavailable)."""
+    if suite == "paper":
+        return list(DEFAULT_CONTOURS), []
+    if suite == "generalization":
+        return test_split_contours(), []
+    if suite == "robust":
+        try:
+            return list(DEFAULT_CONTOURS) + test_split_contours(), []
+        except SuiteUnavailableError as exc:
+            return list(DEFAULT_CONTOURS), [f"test split left out: {exc}"]
+    raise ValueError(f"unknown suite {suite!r}; valid: {', '.join(SUITES)}")
+
+
+def suite_env_options(suite: str) -> dict[str, Any]:
+    """The ``gym.make`` options of ``suite`` (the command line's options are added on top)."""
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; valid: {', '.join(SUITES)}")
+    return dict(ROBUST_OPTIONS) if suite == "robust" else {}
+
+
+def _stat(values: Sequence[float]) -> tuple[float | None, float | None, float | None]:
+    if not values:
+        return None, None, None
+    a = np.asarray(values, dtype=float)
+    return float(a.mean()), float(np.median(a)), float(a.max())
+
+
+def suite_summary(records: Sequence[Mapping[str, Any]],
+                  thresholds: Sequence[float] = SUITE_THRESHOLDS_PCT) -> list[dict[str, Any]]:
+    """Per (policy, law) over all contours and seeds: mean / median / worst final RMS, counts, trials-to.
+
+    >>> recs = [{"policy": "p", "law": "pdilc", "kind": "baseline", "status": "ok", "diverged": False,
+    ...          "contour_rms_um": c} for c in ([100.0, 5.0, 0.5], [10.0, 0.009, 0.005])]
+    >>> s = suite_summary(recs)[0]
+    >>> s["final_rms_um_mean"], s["final_rms_um_median"], s["final_rms_um_worst"], s["n_runs"]
+    (0.2525, 0.2525, 0.5, 2)
+    >>> s["trials_to_mean"], s["trials_to_reached"]
+    ({'90': 1.0, '99': 1.5, '99.9': 1.0}, {'90': 2, '99': 2, '99.9': 1})
+    """
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["policy"], r["law"]), []).append(r)
+    out = []
+    for (policy, law), rs in groups.items():
+        ok = [r for r in rs if r["status"] == "ok"]
+        metrics = [curve_metrics(r["contour_rms_um"], bool(r["diverged"]), thresholds) for r in ok]
+        finals = [m["final_rms_um"] for r, m in zip(ok, metrics) if not r["diverged"] and m["final_rms_um"] is not None]
+        mean, median, worst = _stat(finals)
+        tt_mean, tt_reached = {}, {}
+        for p in thresholds:
+            hits = [m["trials_to"][str(p)] for m in metrics if m["trials_to"][str(p)] is not None]
+            tt_mean[str(p)] = float(np.mean(hits)) if hits else None
+            tt_reached[str(p)] = len(hits)
+        out.append({
+            "policy": policy, "kind": rs[0]["kind"], "law": law, "n_runs": len(rs), "n_ok": len(ok),
+            "n_failed": len(rs) - len(ok), "n_diverged": sum(bool(r["diverged"]) for r in ok),
+            "n_contours": len({r.get("contour") for r in rs}),
+            "final_rms_um_mean": mean, "final_rms_um_median": median, "final_rms_um_worst": worst,
+            "trials_to_mean": tt_mean, "trials_to_reached": tt_reached,
+        })
+    out.sort(key=lambda s: (s["kind"] == "reference", s["final_rms_um_mean"] is None, s["final_rms_um_mean"] or 0.0))
+    return out

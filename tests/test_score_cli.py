@@ -1,0 +1,191 @@
+"""The scorer's command line and output set: checked before any work, exit codes, all-or-nothing writes."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import pdilc_gym  # noqa: F401
+from baselines import policies as P
+from baselines import score as S
+from baselines.score import output, report, runner
+from pdilc_gym import _io
+from pdilc_gym.laws import gain_names
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--policies", "pid-only", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0", "--trials", "1",
+        "--no-reference", "--no-progress"]
+
+
+class _Broken(P.BaselinePolicy):
+    name = "broken"
+
+    def gains(self, trial):
+        raise RuntimeError("deliberately broken policy")
+
+
+def _no_runs(monkeypatch):
+    calls = []
+    monkeypatch.setattr(runner, "run_job", lambda job: calls.append(job) or {})
+    return calls
+
+
+def _hidden(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+# ---------------------------------------------------------------------------- output location first
+@pytest.mark.parametrize("case", ["file", "under-file", "unwritable"])
+def test_bad_output_location_is_refused_before_any_run(case, tmp_path, monkeypatch, capsys):
+    calls = _no_runs(monkeypatch)
+    (tmp_path / "f.txt").write_text("x")
+    out = {"file": tmp_path / "f.txt", "under-file": tmp_path / "f.txt" / "sub",
+           "unwritable": Path("/sys/pdilc-score-out")}[case]
+    if case == "unwritable" and os.access("/sys", os.W_OK) and not os.path.ismount("/sys"):
+        pytest.skip("/sys is writable here")
+    assert S.main(TINY + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: output directory"), err
+    assert {"file": "is a file", "under-file": "under the file", "unwritable": "not writable"}[case] in err[0]
+    assert calls == []  # nothing scored
+    assert (tmp_path / "f.txt").read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["f.txt"]
+
+
+def test_check_output_dir_accepts_new_and_existing_folders(tmp_path):
+    assert _io.check_output_dir(tmp_path / "a" / "b") == tmp_path / "a" / "b"
+    assert _io.check_output_dir(tmp_path) == tmp_path
+    assert not (tmp_path / "a").exists() and _hidden(tmp_path) == []  # the write probe leaves nothing
+
+
+# ---------------------------------------------------------------------------- parser and exit codes
+@pytest.mark.parametrize("seed", ["-1", "3-1", "0,-2"])
+def test_negative_or_empty_seeds_are_refused_by_the_parser(seed, tmp_path, monkeypatch, capsys):
+    calls = _no_runs(monkeypatch)
+    with pytest.raises(SystemExit) as exc:
+        S.main(["--seeds", seed, "--out", str(tmp_path / "o"), "--no-progress"])
+    assert exc.value.code == 2
+    assert "seed" in capsys.readouterr().err
+    assert calls == [] and not (tmp_path / "o").exists()
+
+
+def test_score_refuses_negative_seeds():
+    with pytest.raises(ValueError, match="non-negative"):
+        S.score(["pid-only"], ["parabola"], ["tdilc"], seeds=[-3], trials=1, reference=False)
+
+
+def test_a_failed_run_gives_exit_code_1_and_one_line(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(P.POLICIES, "broken", _Broken)
+    out = tmp_path / "o"
+    code = S.main(["--policies", "pid-only", "broken", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0",
+                   "--trials", "1", "--no-reference", "--no-progress", "--out", str(out)])
+    assert code == 1
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert errors == [f"error: 1 of 2 runs failed (listed under Failures in {out / 'SCORES.md'})"]
+    doc = json.loads((out / "scores.json").read_text())  # the outputs are still written
+    assert [r["status"] for r in doc["records"]] == ["ok", "failed"]
+
+
+def test_success_gives_exit_code_0(tmp_path, capsys):
+    assert S.main(TINY + ["--out", str(tmp_path / "o")]) == 0
+    assert "error" not in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- one output set
+def _old_set(out: Path) -> None:
+    (out / "figures").mkdir(parents=True)
+    for name in ("scores.json", "scores.csv", "SCORES.md", "figures/scores_rms_old.png"):
+        (out / name).write_text("old")
+    (out / "NOTES.md").write_text("not a scoring file")
+
+
+def _doc():
+    return S.score(["pid-only"], ["parabola"], ["tdilc"], seeds=[0], trials=1, reference=False)
+
+
+@pytest.mark.parametrize("exc", [RuntimeError, KeyboardInterrupt])
+def test_an_interrupt_between_two_files_leaves_the_old_set_and_no_temporaries(exc, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    _old_set(out)
+    doc = _doc()
+
+    def boom(*a, **k):  # scores.json, scores.csv and the figures are written by now; SCORES.md is not
+        raise exc("interrupted")
+
+    monkeypatch.setattr(report, "render_markdown", boom)
+    with pytest.raises(exc):
+        S.write_outputs(doc, out)
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*")) == [
+        "NOTES.md", "SCORES.md", "figures", "figures/scores_rms_old.png", "scores.csv", "scores.json"]
+    assert all((out / n).read_text() == "old" for n in ("scores.json", "scores.csv", "SCORES.md"))
+    assert _hidden(tmp_path) == []
+
+
+def test_a_new_set_replaces_the_old_one_as_a_whole_and_keeps_other_files(tmp_path):
+    out = tmp_path / "out"
+    _old_set(out)
+    written = S.write_outputs(_doc(), out)
+    files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    assert files == ["NOTES.md", "SCORES.md", "figures/scores_path_parabola.png", "figures/scores_rms_parabola.png",
+                     "scores.csv", "scores.json"]  # the old run's figure is gone with its set
+    assert sorted(written) == sorted(out / f for f in files if f != "NOTES.md")
+    assert (out / "NOTES.md").read_text() == "not a scoring file"
+    assert json.loads((out / "scores.json").read_text())["records"][0]["policy"] == "pid-only"
+    assert _hidden(tmp_path) == []
+
+
+def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)
+    (tmp_path / f".out.new-{pid}-abc").mkdir()
+    (tmp_path / f".out.new-{pid}-abc" / "scores.json").write_text("half")
+    (tmp_path / f".other.new-{pid}-abc").mkdir()  # another target's: not ours to remove
+    with _io.atomic_output_dir(tmp_path / "out") as stage:
+        (stage / "a").write_text("new")
+    assert _hidden(tmp_path) == [f".other.new-{pid}-abc"]
+
+
+# ---------------------------------------------------------------------------- a killed run
+_SLOW_WRITER = """
+import sys, time
+from baselines.score import output
+from baselines.score.cli import main
+orig = output.atomic_write_text
+def slow(path, text):
+    orig(path, text)
+    if path.name == "scores.json":
+        print("STAGED", flush=True)
+        time.sleep(60)
+output.atomic_write_text = slow
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_a_killed_run_leaves_the_old_set_and_no_hidden_files(sig, tmp_path):
+    out = tmp_path / "out"
+    _old_set(out)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_WRITER] + TINY + ["--out", str(out)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "STAGED"  # killed between scores.json and the next file
+        assert len(_hidden(tmp_path)) == 1  # the staging folder exists now
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert proc.returncode != 0
+    assert (out / "scores.json").read_text() == "old" and (out / "SCORES.md").read_text() == "old"
+    if sig == signal.SIGKILL:  # nothing can clean up after kill -9: the next run for the same output does
+        assert len(_hidden(tmp_path)) == 1
+        assert S.main(TINY + ["--out", str(out)]) == 0
+        assert (out / "scores.json").read_text() != "old"
+    assert _hidden(tmp_path) == []
