@@ -150,7 +150,7 @@ def _reconstructor(cls, base, state):
 
 class _AllowListUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str):
-        if (module, name) in _RECORD_CLASSES:
+        if (module, name) in _RECORD_CLASSES or module.startswith("numpy.random."):  # spaces' seeded generators
             return type(name, (_Record,), {"__module__": module})
         if (module, name) == ("copyreg", "_reconstructor"):
             return _reconstructor

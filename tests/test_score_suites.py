@@ -1,0 +1,101 @@
+"""Scoring suites (python -m baselines.score --suite paper | generalization | robust)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import pdilc_gym  # noqa: F401
+from baselines import score as S
+from baselines.score import runner, suites
+from pdilc_gym import contours as C
+
+TINY = ["--policies", "pid-only", "paper-tdilc", "--laws", "tdilc", "--seeds", "0", "1", "--trials", "3",
+        "--no-reference", "--no-progress"]
+
+
+def _short_named(monkeypatch):
+    resolve = runner.resolve_contour
+    monkeypatch.setattr(runner, "resolve_contour", lambda spec: C.make_contour(spec, duration_s=2.0)
+                        if isinstance(spec, str) and spec in C.CONTOURS else resolve(spec))
+
+
+def test_suite_summary_statistics_against_the_records(tmp_path, monkeypatch):
+    _short_named(monkeypatch)
+    out = tmp_path / "paper"
+    assert S.main(TINY + ["--suite", "paper", "--out", str(out)]) == 0
+    doc = json.loads((out / "scores.json").read_text())
+    assert doc["config"]["suite"] == "paper" and doc["config"]["contours"] == ["sector", "parabola"]
+    S.validate_scores(doc)
+    rows = {(s["policy"], s["law"]): s for s in doc["suite_summary"]}
+    for (policy, law), s in rows.items():
+        recs = [r for r in doc["records"] if r["policy"] == policy and r["law"] == law]
+        finals = np.array([r["final_rms_um"] for r in recs])
+        assert s["n_runs"] == len(recs) == 4 and s["n_contours"] == 2 and s["n_diverged"] == 0
+        assert s["final_rms_um_mean"] == pytest.approx(finals.mean(), rel=1e-12)
+        assert s["final_rms_um_median"] == pytest.approx(np.median(finals), rel=1e-12)
+        assert s["final_rms_um_worst"] == pytest.approx(finals.max(), rel=1e-12)
+        for p in ("90", "99", "99.9"):
+            hits = []
+            for r in recs:
+                c = r["contour_rms_um"]
+                j = next((j for j, v in enumerate(c) if v <= c[0] * (1 - float(p) / 100)), None)
+                if j is not None:
+                    hits.append(j)
+            assert s["trials_to_reached"][p] == len(hits)
+            assert s["trials_to_mean"][p] == (pytest.approx(np.mean(hits)) if hits else None)
+    assert rows[("pid-only", "tdilc")]["trials_to_reached"]["90"] == 0  # no learning, no reduction
+    md = (out / "SCORES.md").read_text()
+    assert "## Suite `paper`" in md and "| trials to 90 % | trials to 99 % | trials to 99.9 % |" in md
+
+
+def test_without_suite_the_report_is_todays(tmp_path, monkeypatch):
+    _short_named(monkeypatch)
+    assert S.main(TINY + ["--contours", "parabola", "--out", str(tmp_path / "o")]) == 0
+    doc = json.loads((tmp_path / "o" / "scores.json").read_text())
+    assert "suite_summary" not in doc and doc["config"]["suite"] is None
+    assert "## Suite" not in (tmp_path / "o" / "SCORES.md").read_text()
+
+
+def test_robust_suite_sets_the_stage_options(tmp_path, monkeypatch):
+    _short_named(monkeypatch)
+    out = tmp_path / "robust"
+    assert S.main(TINY + ["--suite", "robust", "--out", str(out)]) == 0
+    doc = json.loads((out / "scores.json").read_text())
+    assert doc["config"]["env_options"] == {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5,
+                                            "noise_std_um": 0.5}
+    kw = doc["records"][0]["env_spec_kwargs"]
+    assert kw["plant_perturbation"] == 0.2 and kw["encoder_resolution_um"] == 0.5 and kw["noise_std_um"] == 0.5
+    if not hasattr(C, "split_contours"):
+        assert doc["suite_notes"] and "test split left out" in doc["suite_notes"][0]
+        assert "test split left out" in (out / "SCORES.md").read_text()
+    # perturbed plants: the seeds differ (they did not on the nominal stage)
+    pid = [r["final_rms_um"] for r in doc["records"] if r["policy"] == "pid-only" and r["contour"] == "sector"]
+    assert pid[0] != pid[1]
+
+
+def test_suite_and_contours_are_exclusive(tmp_path, capsys):
+    assert S.main(TINY + ["--suite", "paper", "--contours", "sector", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip() == "error: --suite paper sets the contours; drop --contours"
+
+
+@pytest.mark.skipif(hasattr(C, "split_contours"), reason="the procedural generator is present")
+def test_generalization_without_the_generator_is_one_clear_error(tmp_path, capsys):
+    assert S.main(TINY + ["--suite", "generalization", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "split_contours('test')" in err[0] and err[0].startswith("error:")
+    assert not (tmp_path / "o").exists()
+
+
+def test_generalization_runs_the_test_split_through_the_adapter(tmp_path, monkeypatch):
+    test_split = [C.make_contour("line", duration_s=2.0, name="test/line/000"),
+                  C.make_contour("parabola", duration_s=2.0, name="test/smooth/001")]
+    monkeypatch.setattr(C, "split_contours", lambda split: list(test_split) if split == "test" else [], raising=False)
+    out = tmp_path / "gen"
+    assert S.main(TINY + ["--suite", "generalization", "--out", str(out)]) == 0
+    doc = json.loads((out / "scores.json").read_text())
+    assert doc["config"]["contours"] == ["test/line/000", "test/smooth/001"]
+    assert {r["contour"] for r in doc["records"]} == {"test/line/000", "test/smooth/001"}
+    assert all(s["n_contours"] == 2 and s["n_runs"] == 4 for s in doc["suite_summary"])
+    assert runner.contour_label("test/smooth/001") == "test/smooth/001"  # a split spec resolves by name
+    assert suites.suite_contours("robust")[0][2:] == test_split
