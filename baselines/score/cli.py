@@ -81,7 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 epilog="Outputs: scores.json, scores.csv, SCORES.md, figures/scores_*.png in --out.")
     p.add_argument("--policies", nargs="+", default=list(BASELINES), metavar="NAME",
                    help=f"baselines ({', '.join(POLICIES)}) and/or paths to SB3 model .zip files "
-                        "(optionally algo:path.zip); default: every baseline")
+                        "(optionally algo:path.zip); default: "
+                        f"{' '.join(BASELINES)} (tuned-extended and tuned-robust need --env-kwarg "
+                        "action_set=gains+filter)")
     p.add_argument("--suite", choices=SUITES,
                    help="a scoring suite: paper (the default contours), generalization (the test split of the "
                         "procedural contours), robust (paper contours and test split, perturbed plant, encoder "
