@@ -16,7 +16,7 @@ Layout (one module per concern; adding a segment type is one module of
 :mod:`pdilc_gym.contours.segments` plus its tests):
 
 * ``_checks`` input checks (leaf); ``timing`` the quintic rest-to-rest layout (D1, D3);
-* ``segments`` the segment types (line, arc, parabola, parametric, spline) and their registry;
+* ``segments`` the segment types (line, arc, parabola, parametric, spline, polyline) and their registry;
 * ``contour`` :class:`Contour`; ``estimates`` the CCILC contour-error estimates (Koren, Koren-Lo);
 * ``library`` the named contours (:data:`CONTOURS`, :func:`make_contour`); ``builders`` waypoint
   and parametric contours; ``files`` CSV input; ``catalog`` the registries;
@@ -55,7 +55,12 @@ from pdilc_gym.contours import catalog
 from pdilc_gym.contours.builders import from_parametric, from_waypoints
 from pdilc_gym.contours.contour import STROKE_MM, Contour
 from pdilc_gym.contours.files import from_csv
-from pdilc_gym.contours.info import ContourInfo, contour_info, contour_table, pdilc_contours
+from pdilc_gym.contours.info import (
+    ContourInfo,
+    contour_info,
+    contour_table,
+    pdilc_contours,
+)
 from pdilc_gym.contours.library import (
     CONTOURS,
     circle,

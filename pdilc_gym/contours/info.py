@@ -18,9 +18,16 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from pdilc_gym.contours import library  # noqa: F401  (registers the named contours)
-from pdilc_gym.contours import procedural  # noqa: F401  (registers the families)
-from pdilc_gym.contours.catalog import CONTOURS, FAMILIES, default_contour, pdilc_contours
+from pdilc_gym.contours import (
+    library,  # noqa: F401  (registers the named contours)
+    procedural,  # noqa: F401  (registers the families)
+)
+from pdilc_gym.contours.catalog import (
+    CONTOURS,
+    FAMILIES,
+    default_contour,
+    pdilc_contours,
+)
 
 __all__ = ["ContourInfo", "contour_info", "contour_table", "pdilc_contours"]
 
