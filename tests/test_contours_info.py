@@ -7,7 +7,14 @@ import math
 import pytest
 
 from pdilc_gym import run_ilc
-from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, make_contour, split_contours
+from pdilc_gym.contours import (
+    CONTOURS,
+    PROCEDURAL_FAMILIES,
+    contour_info,
+    contour_table,
+    make_contour,
+    split_contours,
+)
 
 
 def test_builtin_rows_match_the_contours():
