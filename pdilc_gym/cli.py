@@ -8,24 +8,33 @@ settings. ``python -m pdilc_gym sigma ...`` prints ``sigma_max`` alone (same opt
 
 ``--gains`` is ``paper`` (Table 1's gains for the contour and law; for ``tdilc`` the PDILC row's
 P, I, D on both axes) or ``kp_x=..,ki_x=..,...`` naming every gain of the law.
+
+Every argument is checked before any trial runs: a bad one prints a single ``error: ...`` line on
+stderr (naming the problem and the valid values) and exits with status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+from typing import NoReturn
 
 import numpy as np
 
-from pdilc_gym.contours import CONTOURS, make_contour
-from pdilc_gym.ilc import resolve_gains, run_ilc
-from pdilc_gym.laws import LAWS, gain_names
+from pdilc_gym.contours import CONTOURS, from_csv, make_contour
+from pdilc_gym.ilc import ILCBatch, resolve_gains, run_ilc
+from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.lifted import LiftedModel
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import Stage, StageConfig
 
-__all__ = ["main", "parse_gains"]
+__all__ = ["main", "parse_gains", "MAX_TRIALS"]
+
+#: Largest ``--trials`` accepted (a run of that many trials takes minutes).
+MAX_TRIALS = 100_000
 
 
 def parse_gains(text: str, law: str) -> str | dict[str, float]:
@@ -47,51 +56,127 @@ def parse_gains(text: str, law: str) -> str | dict[str, float]:
             gains[name.strip()] = float(value)
         except ValueError:
             raise ValueError(f"--gains value for {name.strip()!r} is not a number: {value!r}") from None
+        if not math.isfinite(gains[name.strip()]):
+            raise ValueError(f"--gains value for {name.strip()!r} must be finite, got {value!r}")
     resolve_gains(gains, "", law)
     return gains
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one ``error: ...`` line (no usage block) and exit status 2 on a bad argument."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {message}\n")
+
+
+def _int_at_least_zero(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pdilc_gym", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="python -m pdilc_gym", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     for name, help_text in (("run", "run one ILC run and print its learning curve"), ("sigma", "print sigma_max(M) of the lifted analysis")):
         s = sub.add_parser(name, help=help_text)
-        s.add_argument("--contour", default="sector", help=f"contour name ({', '.join(CONTOURS)}) or a CSV file of x,y [mm]")
-        s.add_argument("--law", default="pdilc", choices=LAWS)
+        s.add_argument("--contour", default="sector",
+                       help=f"contour name ({', '.join(CONTOURS)}) or a CSV file of x,y waypoints [mm]")
+        s.add_argument("--law", default="pdilc", choices=LAWS,
+                       help="learning law: pdilc (position domain; needs y to be a function of x), ccilc, tdilc")
         s.add_argument("--gains", default="paper", help="'paper' or kp_x=..,ki_x=..,kd_x=..,kp_y=..,ki_y=..,kd_y=..[,kp_c=..,kd_c=..]")
-        s.add_argument("--trials", type=int, default=20, help="learning trials after trial 0 (run only)")
-        s.add_argument("--q-filter", default="butter", choices=Q_FILTER_KINDS)
-        s.add_argument("--q-cutoff-hz", type=float, default=DEFAULT_Q_CUTOFF_HZ)
-        s.add_argument("--q-order", type=int, default=3)
-        s.add_argument("--lead", type=int, default=1, help="lead lambda [samples]")
-        s.add_argument("--encoder-resolution-um", type=float, default=0.0)
-        s.add_argument("--noise-std-um", type=float, default=0.0)
-        s.add_argument("--saturation-v", type=float, default=None)
-        s.add_argument("--plant-perturbation", type=float, default=0.0)
-        s.add_argument("--seed", type=int, default=0)
+        s.add_argument("--trials", type=_int_at_least_zero, default=20,
+                       help=f"learning trials after trial 0, 0 to {MAX_TRIALS} (run only)")
+        s.add_argument("--q-filter", default="butter", choices=Q_FILTER_KINDS, help="Q-filter of the learning update")
+        s.add_argument("--q-cutoff-hz", type=_finite_float, default=DEFAULT_Q_CUTOFF_HZ,
+                       help="Butterworth cutoff [Hz], above 0 and below the Nyquist rate (100 Hz at Ts = 5 ms)")
+        s.add_argument("--q-order", type=int, default=3, help="Butterworth order, 1 to 8")
+        s.add_argument("--lead", type=_int_at_least_zero, default=1,
+                       help="lead of the learning update [samples], from 0 to N - 1 and at most the core's limit")
+        s.add_argument("--encoder-resolution-um", type=_finite_float, default=0.0, help="encoder step [um]; 0 is ideal")
+        s.add_argument("--noise-std-um", type=_finite_float, default=0.0, help="measurement noise std [um]; 0 is none")
+        s.add_argument("--saturation-v", type=_finite_float, default=None, help="actuator limit [V]; default none")
+        s.add_argument("--plant-perturbation", type=_finite_float, default=0.0,
+                       help="relative plant spread in [0, 1); 0 is the nominal plant")
+        s.add_argument("--seed", type=_int_at_least_zero, default=0, help="seed of the noise and plant draw (>= 0)")
         s.add_argument("--no-sigma", action="store_true", help="skip the lifted analysis (run only)")
         s.add_argument("--json", action="store_true", help="print JSON (the default output is JSON too; kept for scripts)")
     return p
 
 
 def _contour(text: str, ts_s: float):
-    if text.endswith(".csv"):
-        from pdilc_gym.contours import from_csv
-
-        return from_csv(text, ts_s=ts_s)
+    if os.path.isdir(text):
+        raise ValueError(f"--contour {text!r} is a directory; give a contour name ({', '.join(CONTOURS)}) or a CSV file")
+    if text.lower().endswith(".csv") or os.path.isfile(text):
+        try:
+            return from_csv(text, ts_s=ts_s)
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{text}: not a UTF-8 text file of x,y values ({exc.reason} at byte {exc.start}); "
+                             "save it as UTF-8 CSV") from None
     return make_contour(text, ts_s=ts_s)
 
 
+def _usable_by(law: str, contour) -> None:
+    """Refuse a contour that ``law`` cannot learn on, naming the built-in contours it accepts."""
+    if law != "pdilc":
+        return
+    try:
+        contour.y_ref_of_x_mm(contour.x_mm)
+    except ValueError:
+        ok = []
+        for name in CONTOURS:
+            c = make_contour(name, ts_s=contour.ts_s)
+            try:
+                c.y_ref_of_x_mm(c.x_mm)
+                ok.append(name)
+            except ValueError:
+                continue
+        raise ValueError(
+            f"law pdilc cannot use contour {contour.name!r}: y is not a function of x on every segment; pdilc "
+            f"accepts contours whose y is a function of x (built in: {', '.join(ok)}); ccilc and tdilc accept every "
+            "contour"
+        ) from None
+
+
+def _validate(args: argparse.Namespace):
+    """Everything the run needs, checked before any trial: (stage, contour, q filter, gains)."""
+    if args.trials > MAX_TRIALS:
+        raise ValueError(f"--trials must be from 0 to {MAX_TRIALS}, got {args.trials}")
+    cfg = StageConfig(encoder_resolution_um=args.encoder_resolution_um, noise_std_um=args.noise_std_um,
+                      saturation_v=args.saturation_v, plant_perturbation=args.plant_perturbation)
+    stage = Stage(cfg)
+    contour = _contour(args.contour, stage.ts_s)
+    _usable_by(args.law, contour)
+    if args.lead > contour.n_samples - 1:
+        raise ValueError(f"--lead must be from 0 to N - 1 = {contour.n_samples - 1} samples for contour "
+                         f"{contour.name!r}, got {args.lead}")
+    qf = QFilter(args.q_filter, args.q_cutoff_hz, args.q_order)
+    qf.validate(stage.ts_s, n_samples=contour.n_samples)
+    gains = resolve_gains(parse_gains(args.gains, args.law), contour.name, args.law)
+    ILCBatch(stage, LearningLaw(args.law), contour, 1, qf, args.lead)  # the core's own checks (e.g. lead)
+    return stage, contour, qf, gains
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 done, 2 bad argument)."""
     args = _parser().parse_args(argv)
     try:
-        cfg = StageConfig(encoder_resolution_um=args.encoder_resolution_um, noise_std_um=args.noise_std_um,
-                          saturation_v=args.saturation_v, plant_perturbation=args.plant_perturbation)
-        stage = Stage(cfg)
-        contour = _contour(args.contour, stage.ts_s)
-        qf = QFilter(args.q_filter, args.q_cutoff_hz, args.q_order)
-        gains = resolve_gains(parse_gains(args.gains, args.law), contour.name, args.law)
-    except (ValueError, TypeError, OSError) as exc:
+        stage, contour, qf, gains = _validate(args)
+    except (ValueError, TypeError, OSError, UnicodeDecodeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out: dict = dict(contour=contour.name, law=args.law, gains=gains, q_filter=qf.label(), lead=args.lead,

@@ -590,7 +590,10 @@ class Stage:
         elif len(plants) != batch:
             raise ValueError(f"got {len(plants)} plants for a batch of {batch}")
         if not np.all(np.isfinite(u)):
-            raise ValueError("feedforward_v contains non-finite values")
+            raise ValueError("feedforward_v contains non-finite values (NaN or inf); the stage simulates finite "
+                             "voltages only")
+        if not np.all(np.isfinite(ref)):
+            raise ValueError("reference_mm contains non-finite values (NaN or inf)")
         if self.config.is_linear:
             if reference_response_mm is None:
                 reference_response_mm = self.reference_response(ref, plants)

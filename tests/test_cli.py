@@ -1,0 +1,157 @@
+"""Command line (python -m pdilc_gym run|sigma): every bad argument is one ``error:`` line and exit 2,
+checked before any work; good runs print JSON."""
+
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pdilc_gym import cli
+from pdilc_gym.ilc import ILCBatch
+from pdilc_gym.stage import Stage
+
+
+def _main(argv, capsys):
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail the test if a bad argument lets a trial or the lifted analysis start."""
+    def boom(*a, **k):
+        raise AssertionError("work started before the arguments were checked")
+    monkeypatch.setattr(cli, "run_ilc", boom)
+    monkeypatch.setattr(cli, "LiftedModel", boom)
+
+
+@pytest.fixture
+def csv_files(tmp_path):
+    (tmp_path / "huge.csv").write_text("x,y\n0,0\n1e9,1e9\n")
+    (tmp_path / "nan.csv").write_text("x,y\n0,0\nnan,1\n")
+    (tmp_path / "garbage.csv").write_bytes(b"garbage\n\x00\x01\x02")
+    (tmp_path / "utf16.csv").write_bytes("x,y\n0,0\n1,1\n".encode("utf-16"))
+    (tmp_path / "folder").mkdir()
+    return tmp_path
+
+
+BAD = [
+    (["run", "--trials", "-1"], r"--trials: must be >= 0, got -1"),
+    (["run", "--trials", "1e3"], r"--trials: '1e3' is not an integer"),
+    (["run", "--trials", "1000000"], r"--trials must be from 0 to 100000"),
+    (["run", "--lead", "-1"], r"--lead: must be >= 0, got -1"),
+    (["sigma", "--lead", "-3"], r"--lead: must be >= 0"),
+    (["run", "--lead", "2800"], r"--lead must be from 0 to N - 1 = 2799 samples for contour 'sector', got 2800"),
+    (["sigma", "--lead", "99999"], r"--lead must be from 0 to N - 1 = 2799"),
+    (["run", "--q-cutoff-hz", "0"], r"q_cutoff_hz must be a positive frequency in Hz, got 0.0"),
+    (["run", "--q-cutoff-hz", "-2"], r"q_cutoff_hz must be a positive"),
+    (["run", "--q-cutoff-hz", "150"], r"below the Nyquist rate 100.0 Hz \(valid: 0 < q_cutoff_hz < 100 Hz"),
+    (["run", "--q-cutoff-hz", "100"], r"below the Nyquist rate"),
+    (["run", "--q-cutoff-hz", "nan"], r"--q-cutoff-hz: must be a finite number, got 'nan'"),
+    (["run", "--q-cutoff-hz", "inf"], r"--q-cutoff-hz: must be a finite number"),
+    (["run", "--q-order", "9"], r"q_order must be an integer from 1 to 8, got 9"),
+    (["run", "--q-order", "x"], r"--q-order: invalid int value: 'x'"),
+    (["run", "--q-order", "8", "--q-cutoff-hz", "0.01"], r"numerically unsound .* valid at q_order=8: q_cutoff_hz from"),
+    (["run", "--contour", "bogus"], r"unknown contour 'bogus'; valid names: sector, parabola, circle"),
+    (["run", "--law", "bogus"], r"--law: invalid choice: 'bogus' \(choose from 'pdilc', 'ccilc', 'tdilc'\)"),
+    (["run", "--q-filter", "bessel"], r"--q-filter: invalid choice: 'bessel' \(choose from 'none'"),
+    (["run", "--contour", "circle", "--law", "pdilc"],
+     r"law pdilc cannot use contour 'circle'.*built in: sector, parabola, line, polygon, spline\); ccilc and tdilc"),
+    (["sigma", "--contour", "figure-eight"], r"law pdilc cannot use contour 'figure-eight'"),
+    (["run", "--seed", "-1"], r"--seed: must be >= 0, got -1"),
+    (["run", "--noise-std-um", "nan"], r"--noise-std-um: must be a finite number"),
+    (["run", "--noise-std-um", "-1"], r"noise_std_um must be finite and >= 0"),
+    (["run", "--encoder-resolution-um", "inf"], r"--encoder-resolution-um: must be a finite number"),
+    (["run", "--saturation-v", "-1"], r"saturation_v must be None or a positive number of volts"),
+    (["run", "--saturation-v", "nan"], r"--saturation-v: must be a finite number"),
+    (["run", "--plant-perturbation", "2"], r"plant_perturbation must be a relative spread in \[0, 1\)"),
+    (["run", "--gains", "kp_x=nan,ki_x=0,kd_x=0,kp_y=1,ki_y=0,kd_y=0", "--law", "tdilc"],
+     r"--gains value for 'kp_x' must be finite"),
+    (["run", "--gains", "kp_x=1", "--law", "tdilc"], r"kp_x|gain"),
+    (["run", "--gains", "kp_x:1"], r"is not name=value; valid names for pdilc"),
+    (["run", "--bogus-option", "1"], r"unrecognized arguments: --bogus-option 1"),
+    ([], r"the following arguments are required: command"),
+]
+
+
+@pytest.mark.parametrize("argv,message", BAD, ids=[" ".join(a) or "no-command" for a, _ in BAD])
+def test_bad_argument_is_one_error_line_and_exit_2(argv, message, capsys, no_work):
+    code, out, err = _main(argv, capsys)
+    assert code == 2
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert re.search(message, lines[0]), lines[0]
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("name,message", [
+    ("huge.csv", r"exceeds the 50 mm stroke"),
+    ("nan.csv", r"nan.csv: line 3: column 1 is not finite"),
+    ("garbage.csv", r"garbage.csv"),
+    ("utf16.csv", r"utf16.csv: not a UTF-8 text file"),
+    ("missing.csv", r"not found: .*missing.csv"),
+    ("folder", r"is a directory; give a contour name"),
+])
+def test_bad_contour_files(name, message, csv_files, capsys, no_work):
+    code, out, err = _main(["run", "--contour", str(csv_files / name)], capsys)
+    assert code == 2 and out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and re.search(message, lines[0]), err
+
+
+def test_lead_up_to_the_core_limit(capsys):
+    code, out, err = _main(["run", "--lead", "40", "--trials", "2", "--no-sigma"], capsys)
+    assert code == 0 and err == ""
+    res = json.loads(out)
+    assert res["lead"] == 40 and len(res["contour_rms_um"]) == 3 and all(np.isfinite(res["contour_rms_um"]))
+    # 300 samples (1.5 s): works where the core allows it, else one error line naming the core's limit
+    try:
+        ILCBatch(Stage(), "pdilc", "sector", 1, None, 300)
+        core_ok = True
+    except ValueError:
+        core_ok = False
+    code, out, err = _main(["sigma", "--lead", "300"], capsys)
+    if core_ok:
+        assert code == 0 and json.loads(out)["lead"] == 300
+    else:
+        assert code == 2 and err.startswith("error: lead must be") and len(err.splitlines()) == 1
+
+
+def test_good_run_prints_json_with_the_settings(capsys):
+    code, out, err = _main(["run", "--contour", "sector", "--law", "pdilc", "--trials", "3", "--q-order", "8",
+                            "--q-cutoff-hz", "0.3", "--lead", "2"], capsys)
+    assert code == 0 and err == ""
+    res = json.loads(out)
+    assert res["q_filter"] == "butter(8, 0.3 Hz, zero-phase, gust)" and res["lead"] == 2
+    assert len(res["contour_rms_um"]) == 4 and res["contour_rms_um"][3] < res["contour_rms_um"][0]
+    assert set(res["sigma_max"]) >= {"x", "y", "block"}
+
+
+def test_csv_contour_and_help_texts(tmp_path, capsys):
+    path = tmp_path / "path.txt"  # any existing file is read as CSV
+    path.write_text("x,y\n0,0\n5,2\n10,3\n")
+    code, out, err = _main(["run", "--contour", str(path), "--trials", "1", "--no-sigma"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["contour"] == "path"
+    with pytest.raises(SystemExit):
+        cli.main(["run", "--help"])
+    text = capsys.readouterr().out
+    for option in ("--lead", "--q-cutoff-hz", "--q-order", "--seed", "--trials"):
+        assert option in text
+    assert not re.search(r"\bD\d+\b|#\d+|issue", text)  # no decision codes or issue numbers
+
+
+def test_module_entry_point_exit_code_and_no_traceback():
+    proc = subprocess.run([sys.executable, "-m", "pdilc_gym", "run", "--q-cutoff-hz", "150"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith("error: q_cutoff_hz=150.0 Hz must be below the Nyquist rate")
+    assert len(proc.stderr.splitlines()) == 1
