@@ -372,7 +372,6 @@ def _fir_form(sos: np.ndarray, n: int) -> np.ndarray:
 def _modal_basis(poles: np.ndarray, n: int) -> np.ndarray:
     """(n, m) real basis of the filter's zero-input responses: Re/Im of p^k per pole pair, unit columns."""
     k = np.arange(n)
-    cols = []
     with np.errstate(under="ignore"):  # a fast pole's p^k underflows to 0 late in the trial: harmless
         obs = _modal_columns(poles, k)
         return obs / np.sqrt(np.einsum("ij,ij->j", obs, obs))

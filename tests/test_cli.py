@@ -151,7 +151,7 @@ def test_csv_contour_and_help_texts(tmp_path, capsys):
 
 def test_module_entry_point_exit_code_and_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "pdilc_gym", "run", "--q-cutoff-hz", "150"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.startswith("error: q_cutoff_hz=150.0 Hz must be below the Nyquist rate")
     assert len(proc.stderr.splitlines()) == 1

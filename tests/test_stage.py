@@ -162,3 +162,21 @@ def test_plant_perturbation_draws():
     res = stage.simulate(ref, u, plants=[a, c])
     single = stage.simulate(ref[:1], u[:1], plants=[a])
     np.testing.assert_allclose(res.position_mm[0], single.position_mm[0], atol=1e-12)
+
+
+def test_non_finite_inputs_are_refused():
+    ref, u = _inputs()
+    stage = Stage()
+    for bad in (np.nan, np.inf, -np.inf):
+        uu = u.copy()
+        uu[0, 1, 17] = bad
+        with pytest.raises(ValueError, match="feedforward_v contains non-finite values"):
+            stage.simulate(ref, uu)
+        rr = ref.copy()
+        rr[1, 0, 3] = bad
+        with pytest.raises(ValueError, match="reference_mm contains non-finite values"):
+            stage.simulate(rr, u)
+    with np.errstate(all="raise"):  # the linear and the nonlinear paths raise no floating-point warning
+        Stage().simulate(ref, u)
+        Stage(StageConfig(encoder_resolution_um=0.5, saturation_v=5.0, noise_std_um=0.3)).simulate(
+            ref, u, rng=np.random.default_rng(0))

@@ -57,7 +57,7 @@ def _closed_loops(plant, pid):
     pd = control.ss(plant)
     if pd.dt in (0, None):
         pd = control.c2d(pd, TS, "zoh")
-    b, a = pid_polynomials(pid, TS)
+    b, _ = pid_polynomials(pid, TS)
     c = control.ss(control.tf(b, [1.0, -1.0, 0.0], TS))  # (b0 z^2 + b1 z + b2) / (z^2 - z)
     return control.feedback(pd * c, 1), control.feedback(pd, c)
 
@@ -101,7 +101,7 @@ def test_linear_path_matches_forced_response(name, plant, pid):
 
 @pytest.mark.parametrize("name,plant,pid", FAMILY, ids=[f[0] for f in FAMILY])
 def test_nonlinear_path_with_inactive_nonlinearities_equals_linear_path(name, plant, pid):
-    t, ref_dev, u_ff = _inputs()
+    _, ref_dev, u_ff = _inputs()
     ref = np.zeros((2, 2, N))
     ref[:, 0] = 5.0 + ref_dev
     ref[:, 1] = -3.0 + 0.5 * ref_dev[::-1] - 0.5 * ref_dev[-1]
@@ -110,7 +110,7 @@ def test_nonlinear_path_with_inactive_nonlinearities_equals_linear_path(name, pl
     uu[1, 1] = -u_ff
     lin_stage, _ = _stage(plant, pid)
     lin = lin_stage.simulate(ref, uu).position_mm
-    for kw in (dict(saturation_v=1e9), dict(saturation_v=1e9, noise_std_um=0.0, encoder_resolution_um=0.0)):
+    for kw in ({"saturation_v": 1e9}, {"saturation_v": 1e9, "noise_std_um": 0.0, "encoder_resolution_um": 0.0}):
         nl_stage, _ = _stage(plant, pid, **kw)
         assert not nl_stage.config.is_linear
         with np.errstate(all="raise"):
@@ -122,7 +122,7 @@ def test_nonlinear_path_with_inactive_nonlinearities_equals_linear_path(name, pl
 
 def test_nonlinear_path_with_zero_noise_through_a_generator_equals_linear_path():
     """noise_std_um > 0 is needed to draw; a tiny noise changes the result by about its size only."""
-    t, ref_dev, u_ff = _inputs()
+    _, ref_dev, u_ff = _inputs()
     ref = np.stack([5.0 + ref_dev, -3.0 + 0 * ref_dev])[None]
     uu = np.stack([u_ff, -u_ff])[None]
     lin = Stage().simulate(ref, uu).position_mm
