@@ -69,6 +69,11 @@ Q_ORDERS = range(1, 9)
 #: second-order sections to this relative accuracy on a random probe, else the sections.
 BA_FORM_RTOL = 1e-9
 
+#: In the ``(b, a)`` form, the earlier edge-correction factors (scipy's state basis) are kept where
+#: they agree with the modal ones to this relative accuracy (bit-identical results where they were
+#: already right, e.g. the default order 3 at 0.5 Hz).
+LEGACY_RTOL = 2e-10
+
 #: Largest condition number of Gustafsson's least-squares matrix M (modal basis) that is
 #: accepted: the operator's error against an 80-digit reference grows about like
 #: 1e-18 x cond(M) (4e-11 at cond 3.5e7: order 8, 0.1 Hz, N = 2800).
@@ -163,7 +168,9 @@ class QOperator:
         unstable).
 
     Gustafsson's edge correction is computed in the filter's modal basis (see
-    :func:`_gust_low_rank`) in both forms.
+    :func:`_gust_low_rank`); in the ``"ba"`` form the earlier factors in scipy's state basis are
+    kept where they agree with it to :data:`LEGACY_RTOL` (so the default filter's numbers are
+    unchanged).
     """
 
     def __init__(self, kind: str, n: int, ts_s: float, b: np.ndarray | None, a: np.ndarray | None,
@@ -331,12 +338,18 @@ def _operator(kind: str, cutoff_hz: float, order: int, n: int, ts_s: float) -> Q
         a = np.atleast_1d(np.squeeze(ad))
         return QOperator(kind, n, ts_s, b / a[0], a / a[0], False, None)
     fs = 1.0 / ts_s
-    b, a = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs)
-    sos = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs, output="sos")
-    _, poles, _ = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs, output="zpk")
+    zeros, poles, gain = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs, output="zpk")
+    b, a = scipy.signal.zpk2tf(zeros, poles, gain)  # what butter(..., output="ba") returns
+    sos = scipy.signal.zpk2sos(zeros, poles, gain)  # what butter(..., output="sos") returns
     use_sos = _ba_form_error(b, a, sos, n) > BA_FORM_RTOL
     op = QOperator(kind, n, ts_s, b, a, True, None, sos, sos_passes=use_sos)
     u_mat, v_mat, cond = _gust_low_rank(op._fwd, poles, n)
+    if not use_sos:
+        # keep the earlier (b, a)-basis factors where they agree with the modal ones to the accuracy
+        # target, so results (and stored golden numbers) stay bit-identical with earlier versions
+        legacy = _gust_low_rank_ba(b, a, n)
+        if legacy is not None and _low_rank_gap(legacy, (u_mat, v_mat), n) <= LEGACY_RTOL:
+            u_mat, v_mat = legacy
     if not cond <= MAX_GUST_CONDITION:
         low = _lowest_sound_cutoff_hz(order, n, ts_s)
         raise ValueError(
@@ -356,6 +369,48 @@ def _ba_form_error(b: np.ndarray, a: np.ndarray, sos: np.ndarray, n: int) -> flo
         ref = scipy.signal.sosfilt(sos, probe)
         err = float(np.max(np.abs(scipy.signal.lfilter(b, a, probe) - ref)))
     return err / float(np.max(np.abs(ref))) if np.isfinite(err) else np.inf
+
+
+def _low_rank_gap(first: tuple, second: tuple, n: int) -> float:
+    """Relative max difference of two low-rank corrections ``U V x`` on a fixed random probe."""
+    probe = np.random.default_rng(1).normal(size=(2, n))
+    with np.errstate(all="ignore"):
+        gap = float(np.max(np.abs((probe @ first[1].T) @ first[0].T - (probe @ second[1].T) @ second[0].T)))
+    return gap / float(np.max(np.abs(probe))) if np.isfinite(gap) else np.inf
+
+
+def _gust_low_rank_ba(b: np.ndarray, a: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The earlier factors of :func:`_gust_low_rank`, in the unit-state basis of the ``(b, a)`` form
+    (scipy's basis): accurate at low order and high cutoff only. None if they are not finite."""
+    order = max(len(b), len(a)) - 1
+    with np.errstate(all="ignore"):
+        obs = np.zeros((n, order))
+        zi = np.zeros(order)
+        zi[0] = 1.0
+        obs[:, 0] = scipy.signal.lfilter(b, a, np.zeros(n), zi=zi)[0]
+        for k in range(1, order):
+            obs[k:, k] = obs[:-k, 0]
+        s = scipy.signal.lfilter(b, a, obs[::-1], axis=0)
+        m_mat = np.hstack((s[::-1] - obs, obs[::-1] - s))
+        w_mat = np.hstack((s[::-1], obs[::-1]))
+        if not (np.all(np.isfinite(m_mat)) and np.all(np.isfinite(w_mat))):
+            return None
+        q, r = np.linalg.qr(m_mat)
+
+        def fwd(x):
+            return scipy.signal.lfilter(b, a, x, axis=0)
+
+        def bwd(x):
+            return scipy.signal.lfilter(b, a, x[::-1], axis=0)[::-1]
+
+        cq = fwd(bwd(q)) - bwd(fwd(q))
+        try:
+            v = scipy.linalg.solve_triangular(r, cq.T)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+    if not np.all(np.isfinite(v)):
+        return None
+    return np.ascontiguousarray(w_mat), np.ascontiguousarray(v)
 
 
 def _fir_form(sos: np.ndarray, n: int) -> np.ndarray:
