@@ -596,7 +596,14 @@ class Stage:
                 model = draw.axes[ax]
                 a, b, c = _padded_ss(model, order)
                 a_mat[i, ax], b_vec[i, ax], c_vec[i, ax] = a, b, c
-                x0[i, ax], u_hold[i, ax] = _rest_state(a, b, c, float(start_mm[i, ax]), "xy"[ax])
+                y0 = float(start_mm[i, ax])
+                dc = model.dc_gain_mm_per_v
+                if np.isfinite(dc) and dc != 0:
+                    # equilibrium holding y0 with the constant input y0 / dc: x = (I - A)^-1 B uh
+                    u_hold[i, ax] = y0 / dc
+                    x0[i, ax] = np.linalg.solve(np.eye(order) - a, b * u_hold[i, ax])
+                else:  # integrating plant (or zero DC gain): the rest state from Rosenbrock's system
+                    x0[i, ax], u_hold[i, ax] = _rest_state(a, b, c, y0, "xy"[ax])
                 pid[i, ax] = (pid_gains[ax].kp, pid_gains[ax].ki, pid_gains[ax].kd)
         if len(cache) >= 8:
             cache.clear()
