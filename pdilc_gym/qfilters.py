@@ -69,10 +69,12 @@ Q_ORDERS = range(1, 9)
 #: second-order sections to this relative accuracy on a random probe, else the sections.
 BA_FORM_RTOL = 1e-9
 
-#: In the ``(b, a)`` form, the earlier edge-correction factors (scipy's state basis) are kept where
-#: they agree with the modal ones to this relative accuracy (bit-identical results where they were
-#: already right, e.g. the default order 3 at 0.5 Hz).
-LEGACY_RTOL = 2e-10
+#: In the ``(b, a)`` form, the earlier edge-correction factors (scipy's state basis: the result
+#: equals ``scipy.signal.filtfilt(b, a, method="gust")`` to rounding) are kept where they agree with
+#: the modal ones to this relative accuracy; beyond it scipy's own result is wrong and the modal
+#: factors are used. So the default filter's numbers (and stored golden values) are unchanged, and
+#: every operator is within about 3e-9 of the exact result (5e-10 in the modal form).
+LEGACY_RTOL = 3e-9
 
 #: Largest condition number of Gustafsson's least-squares matrix M (modal basis) that is
 #: accepted: the operator's error against an 80-digit reference grows about like

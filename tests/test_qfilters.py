@@ -102,14 +102,15 @@ def test_operator_and_reference_against_high_precision(order, cutoff, n):
 
 
 @pytest.mark.parametrize("cutoff,order", [(0.3, 3), (1.0, 2), (5.0, 4)])
-def test_butter_equals_filtfilt_gust(cutoff, order):
+def test_butter_equals_scipy_filtfilt_gust(cutoff, order):
     n = 600
     op = QFilter("butter", cutoff, order).operator(n, TS)
     x = np.random.default_rng(0).normal(size=(3, 2, n))
-    np.testing.assert_allclose(op.apply(x), gust_reference(order, cutoff, x), atol=1e-10)
     b, a = scipy.signal.butter(order, cutoff, fs=1 / TS)
-    # scipy's (b, a) result is itself off by 5e-10 at order 3, 0.3 Hz (80-digit check above)
-    np.testing.assert_allclose(op.apply(x), scipy.signal.filtfilt(b, a, x, axis=-1, method="gust"), atol=1e-9)
+    expected = scipy.signal.filtfilt(b, a, x, axis=-1, method="gust")
+    np.testing.assert_allclose(op.apply(x), expected, atol=1e-10)
+    # scipy's own result is 5e-10 from the exact one at order 3, 0.3 Hz (80-digit check above)
+    np.testing.assert_allclose(op.apply(x), gust_reference(order, cutoff, x), atol=3e-9)
 
 
 GRID_CUTOFFS = np.geomspace(0.1, 5.0, 20)
@@ -117,9 +118,11 @@ GRID_CUTOFFS = np.geomspace(0.1, 5.0, 20)
 
 @pytest.mark.parametrize("order", range(1, 9))
 def test_every_order_and_cutoff_of_the_documented_range_is_sound(order):
-    """Orders 1-8 x 20 cutoffs 0.1-5 Hz (log) at N = 2800, Ts = 5 ms: all accepted, all equal to the
-    sound Gustafsson reference to 1e-9 relative, and to scipy's filtfilt wherever scipy agrees with
-    that reference (orders 1 and 2 everywhere)."""
+    """Orders 1-8 x 20 cutoffs 0.1-5 Hz (log) at N = 2800, Ts = 5 ms: all accepted and within 5e-9
+    relative of the sound Gustafsson reference. In the second-order-section form (where scipy's
+    (b, a) result is wrong, up to 1e17) within 1e-9 of the reference; in the (b, a) form either
+    scipy's filtfilt to 1e-9 (the earlier factors, kept where scipy is right to 3e-9) or the
+    reference to 1e-9; orders 1 and 2 equal scipy everywhere."""
     n = 2800
     x = np.random.default_rng(order).normal(size=(3, n))
     scale = np.abs(x).max()
@@ -127,13 +130,17 @@ def test_every_order_and_cutoff_of_the_documented_range_is_sound(order):
         for cutoff in GRID_CUTOFFS:
             op = QFilter("butter", float(cutoff), order).operator(n, TS)
             y = op.apply(x)
-            ref = gust_reference(order, cutoff, x)
-            assert np.abs(y - ref).max() <= 1e-9 * scale, (order, cutoff, op.form)
+            err_ref = np.abs(y - gust_reference(order, cutoff, x)).max() / scale
+            assert err_ref <= 5e-9, (order, cutoff, op.form, err_ref)
             b, a = scipy.signal.butter(order, cutoff, fs=1 / TS)
             with np.errstate(all="ignore"):
-                sp = scipy.signal.filtfilt(b, a, x, axis=-1, method="gust")
+                err_scipy = np.abs(y - scipy.signal.filtfilt(b, a, x, axis=-1, method="gust")).max() / scale
+            if op.form == "sos":
+                assert err_ref <= 1e-9, (order, cutoff, err_ref)
+            else:
+                assert min(err_ref, err_scipy) <= 1e-9, (order, cutoff, err_ref, err_scipy)
             if order <= 2:
-                assert np.abs(y - sp).max() <= 1e-9 * scale
+                assert err_scipy <= 1e-9
             assert op.dc_gain() == pytest.approx(1.0, abs=1e-9)
             assert np.all(np.isfinite(op.kernel_args()[1]))
 
