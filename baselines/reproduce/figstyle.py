@@ -32,9 +32,15 @@ def plain(v, _pos=None) -> str:
     return f"{v:g}"
 
 
-def plain_log_ticks(ax, axis: str = "y", subs=(1.0, 2.0, 5.0)) -> None:
-    """Log-axis ticks labelled as plain numbers (1, 2, 5, 10, ...), no minor labels."""
+def plain_log_ticks(ax, axis: str = "y", subs=None) -> None:
+    """Log-axis ticks labelled as plain numbers, no minor labels.
+
+    ``subs`` None: 1, 2, 5 per decade when the axis spans at most three decades, else 1 per decade.
+    """
     target = ax.yaxis if axis == "y" else ax.xaxis
+    if subs is None:
+        lo, hi = ax.get_ylim() if axis == "y" else ax.get_xlim()
+        subs = (1.0, 2.0, 5.0) if lo > 0 and hi / lo <= 1e3 else (1.0,)
     target.set_major_locator(LogLocator(base=10, subs=subs))
     target.set_major_formatter(FuncFormatter(plain))
     target.set_minor_formatter(NullFormatter())

@@ -43,12 +43,12 @@ def _learning(res, path: Path) -> None:
         ax.axhline(claim, color="k", ls=":", lw=1, label="paper's claimed reduction (experiment)")
         ax.text(res.trials, claim * 1.08, f"−{PAPER_REDUCTION_PCT[cname]:.0f} %", ha="right", va="bottom", fontsize=8)
         ax.set_yscale("log")
-        plain_log_ticks(ax, "y")
         ax.set_xlabel("trial (0 = PID only)")
         ax.set_title(cname)
         ax.grid(True, which="both", alpha=0.3)
         ax.set_xlim(0, res.trials)
     axes[0].set_ylabel("contour RMS error [µm]")
+    plain_log_ticks(axes[0], "y")  # shared y: after both panels set their limits
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False, bbox_to_anchor=(0.5, -0.02))
     fig.suptitle(f"Contour RMS versus trial: Table 1 gains, Q {q_name(DEFAULT_Q)}, lead {LEAD} sample, simulation")
@@ -74,7 +74,7 @@ def _contour(res, cname: str, path: Path) -> None:
     k = int(np.argmax(pd_.last.contour_error_mm[0]))
     cx, cy = float(pd_.last.position_mm[0, 0, k]), float(pd_.last.position_mm[0, 1, k])
     half = max(0.5, 2.5e-3 * max(float(pd_.last.max_contour_error_um[0]), float(cc.last.max_contour_error_um[0])))
-    ins = ax0.inset_axes([0.33, 0.45, 0.34, 0.34] if cname == "parabola" else [0.38, 0.3, 0.26, 0.36])
+    ins = ax0.inset_axes([0.33, 0.45, 0.34, 0.34] if cname == "parabola" else [0.37, 0.45, 0.26, 0.32])
     ins.plot(c.x_mm, c.y_mm, color="k", lw=1.0, ls="--")
     for key, m in runs:
         ins.plot(m.position_mm[0, 0], m.position_mm[0, 1], color=COLOR[key], lw=1.0)
