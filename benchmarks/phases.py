@@ -283,19 +283,28 @@ def _kernel_pass(step: Callable[[], Any], steps: int, between: Callable[[], None
 
 
 def _profile_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None):
-    prof = cProfile.Profile()
-    wall = 0.0
+    """One profile per step; the steps hit by a preemption (as in the kernel pass) are dropped.
+
+    Returns the merged ``pstats`` table, the wall time of the kept steps and how many were kept.
+    """
+    profiles, walls = [], np.empty(steps)
     with kernel_timer() as acc:
-        for _ in range(steps):
+        for i in range(steps):
             if between is not None:
                 with acc.paused():
                     between()
+            prof = cProfile.Profile()
             t = time.perf_counter()
             prof.enable()
             step()
             prof.disable()
-            wall += time.perf_counter() - t
-    return pstats.Stats(prof).stats, wall, acc
+            walls[i] = time.perf_counter() - t
+            profiles.append(prof)
+    keep = np.flatnonzero(walls <= 3.0 * np.median(walls))
+    merged = pstats.Stats(profiles[keep[0]])
+    for i in keep[1:]:
+        merged.add(profiles[i])
+    return merged.stats, float(walls[keep].sum()), len(keep), acc
 
 
 def _backend(kernels: KernelTimes, backend_attr: str | None) -> str:
@@ -327,8 +336,9 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
     ``coverage``
         sum of the profiled shares: the part of the profiled wall time attributed to a layer
         (the rest is the profiler's enable/disable);
-    ``profiled_step_us_per_trial``
-        the step under the profiler (its overhead inflates the Python layers).
+    ``profiled_step_us_per_trial``, ``profiled_steps_kept``
+        the step under the profiler (its overhead inflates the Python layers), over the steps
+        kept (one profile per step; preempted steps dropped as in the kernel pass).
     """
     if steps < 1 or trials_per_step < 1:
         raise ValueError(f"steps and trials_per_step must be >= 1, got {steps} and {trials_per_step}")
@@ -337,15 +347,15 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
     n_kept = len(a["walls"])
     kernel_s = float(a["kern"].sum()) / n_kept
     step_s = float(a["walls"].sum()) / n_kept
-    raw, wall_b, acc_b = _profile_pass(step, steps, between)
+    raw, wall_b, n_b, acc_b = _profile_pass(step, steps, between)
     layers, funcs = _Attribution(raw, a["timer"].codes | acc_b.codes).per_layer()
     scale = 1e6 / trials_per_step
-    rows = _rows({k: v / steps for k, v in layers.items()}, funcs, kernel_s, max(step_s - kernel_s, 0.0),
-                 wall_b / steps, scale)
+    rows = _rows({k: v / n_b for k, v in layers.items()}, funcs, kernel_s, max(step_s - kernel_s, 0.0),
+                 wall_b / n_b, scale)
     return dict(backend=_backend(a["timer"], backend_attr), steps=steps, steps_kept=n_kept,
                 trials_per_step=trials_per_step, step_us_per_trial=step_s * scale,
                 kernel_us_per_trial=kernel_s * scale, kernel_share=kernel_s / step_s,
                 env_overhead_share=1.0 - kernel_s / step_s,
                 kernels_us_per_trial={k: v / n_kept * scale for k, v in a["kernels"].items()},
                 rows=rows, coverage=sum(r["profiled_share"] for r in rows),
-                profiled_step_us_per_trial=wall_b / steps * scale)
+                profiled_step_us_per_trial=wall_b / n_b * scale, profiled_steps_kept=n_b)

@@ -94,7 +94,8 @@ def breakdown_lines(breakdowns: dict) -> list[str]:
                   f"{'s' if bd['trials_per_step'] > 1 else ''}; preempted steps dropped), of which compiled kernels "
                   f"{bd['kernel_us_per_trial']:.1f} µs ({100 * bd['kernel_share']:.0f} %: "
                   f"{kernels or 'none'}), so the env overhead is {100 * bd['env_overhead_share']:.0f} %. "
-                  f"Under the profiler the step took {bd['profiled_step_us_per_trial']:.1f} µs per trial; "
+                  f"Under the profiler the step took {bd['profiled_step_us_per_trial']:.1f} µs per trial "
+                  f"({bd['profiled_steps_kept']} steps kept); "
                   f"{100 * bd['coverage']:.1f} % of it is attributed below.", "",
                   "| layer | µs per trial | share of the step | share under the profiler | top functions |",
                   "|---|---:|---:|---:|---|"]
