@@ -94,7 +94,8 @@ def breakdown_lines(breakdowns: dict) -> list[str]:
                   f"{'s' if bd['trials_per_step'] > 1 else ''}; preempted steps dropped), of which compiled kernels "
                   f"{bd['kernel_us_per_trial']:.1f} µs ({100 * bd['kernel_share']:.0f} %: "
                   f"{kernels or 'none'}), so the env overhead is {100 * bd['env_overhead_share']:.0f} %. "
-                  f"Under the profiler the step took {bd['profiled_step_us_per_trial']:.1f} µs per trial; "
+                  f"Under the profiler the step took {bd['profiled_step_us_per_trial']:.1f} µs per trial "
+                  f"({bd['profiled_steps_kept']} steps kept); "
                   f"{100 * bd['coverage']:.1f} % of it is attributed below.", "",
                   "| layer | µs per trial | share of the step | share under the profiler | top functions |",
                   "|---|---:|---:|---:|---|"]
@@ -150,7 +151,7 @@ def _setup_costs(report: dict) -> list[str]:
 def render_markdown(report: dict) -> str:
     """The whole PERFORMANCE.md of a finished report."""
     lines = _header(report) + _reference_check(report.get("reference_check") or {})
-    lines += ["## Targets of issue 13", "", f"Measured in this run on {report['machine']['logical_cpus']} CPUs at "
+    lines += ["## Targets (issue 13; sigma_max from issue 5)", "", f"Measured in this run on {report['machine']['logical_cpus']} CPUs at "
               f"load {report['load_start']} (start) to {report['load_end']} (end); ratios against references "
               "measured in the same run.", ""]
     lines += targets_table(report["targets"])
