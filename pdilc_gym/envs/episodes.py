@@ -96,8 +96,10 @@ class EpisodeBatch:
         self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead)
         self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
                                  max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1))
+        self._check_q_operator(None)  # the configured filter (and with "gains+filter" every cutoff of the action)
         if self.actions.with_filter:
-            self._check_cutoff_grid()
+            for cutoff in Q_CUTOFF_GRID_HZ:
+                self._check_q_operator(float(cutoff))
         self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names)
         self.contour_specs: list[Any] = [config.contour] * b
         self._contours: list[Contour] = [contour] * b
@@ -132,18 +134,20 @@ class EpisodeBatch:
     def observation_space(self):
         return self.features.space
 
-    def _check_cutoff_grid(self) -> None:
-        """Build the Q operator of every cutoff the action can choose, so that a setting the
-        filter cannot realise is refused at construction, not mid-episode (the operators are
+    def _check_q_operator(self, cutoff_hz: float | None) -> None:
+        """Build the Q operator of ``cutoff_hz`` (None: the configured one), so that a setting the
+        filter cannot realise is refused at construction, not at a step (the operators are
         cached per process: later environments reuse them)."""
-        for cutoff in Q_CUTOFF_GRID_HZ:
-            try:
-                self.ilc.q_operator(float(cutoff))
-            except (RuntimeError, ValueError) as err:
-                raise ValueError(
-                    f"action_set='gains+filter' with q_order={self.config.q_order}: the Q filter at the action's "
-                    f"cutoff {cutoff:.4g} Hz cannot be built ({err}); use a lower q_order"
-                ) from err
+        try:
+            self.ilc.q_operator(cutoff_hz)
+        except (RuntimeError, ValueError, FloatingPointError) as err:
+            cfg = self.config
+            where = "the configured cutoff" if cutoff_hz is None else "the action's cutoff"
+            cutoff = cfg.q_cutoff_hz if cutoff_hz is None else cutoff_hz
+            raise ValueError(
+                f"q_filter={cfg.q_filter!r}, q_order={cfg.q_order} at {where} {cutoff:.4g} Hz: the Q filter cannot "
+                f"be built for trials of {self.n_samples} samples ({err}); use a lower q_order"
+            ) from err
 
     # ------------------------------------------------------------------ contours
     def _contour(self, spec: Any) -> Contour:

@@ -138,17 +138,20 @@ class ActionMap:
     def to_params(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
         """Batched mapping of actions (B, dim) to (gains (B, G), cutoff_hz (B,) or None, lead (B,) or None, effective actions (B, dim)).
 
-        Actions are clipped to ``[-1, 1]``; non-finite actions raise ``ValueError``. The
-        effective action is the clipped one with the filter components snapped to their grids.
+        Actions are clipped to ``[-1, 1]`` (any real dtype; huge values clip to the ends);
+        non-finite actions or a wrong number of components raise ``ValueError``. The effective
+        action is the clipped one with the filter components snapped to their grids.
         """
-        a = np.asarray(actions, dtype=np.float32).astype(np.float64)  # the action space's precision
+        a = np.asarray(actions, dtype=np.float64)
         if a.ndim == 1:
             a = a[None]
-        if a.shape[-1] != self.dim:
+        if a.ndim != 2 or a.shape[-1] != self.dim:
             raise ValueError(f"actions must have {self.dim} components ({', '.join(self.names)}), got shape {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        # clip first (a float64 beyond float32's range must not overflow), then the action space's precision
+        with np.errstate(under="ignore"):  # a tiny float64 rounds to 0 in float32, as it should
+            a = np.minimum(np.maximum(a, -1.0), 1.0).astype(np.float32).astype(np.float64)
         ng = len(self.gain_names)
         gains = _round12(self.hi * (a[:, :ng] + 1.0) / 2.0)
         eff = a.astype(np.float32)

@@ -96,7 +96,8 @@ class PDILCStageEnv(_PDILCEnvBase):
     `Box(-1, 1, (n,), float32)`, one component per gain, affine on `[0, hi]`:
     `gain = hi * (a + 1) / 2` (float64, rounded to 12 decimals). Table 1's gains sit at dyadic
     actions, so `env.unwrapped.gains_to_action(gains)` and `action_to_gains(action)` invert each
-    other exactly for them. Actions outside `[-1, 1]` are clipped.
+    other exactly for them. Actions outside `[-1, 1]` are clipped (any real dtype); non-finite
+    actions or a wrong shape raise `ValueError` before anything runs.
 
     | Num | Gain    | Range `[0, hi]` | Table 1 (sector / parabola) | Action of Table 1 |
     |-----|---------|-----------------|-----------------------------|-------------------|

@@ -109,6 +109,8 @@ class BatchedEpisodesMixin(ActionNamesMixin):
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions must have shape {self.action_space.shape}, got {actions.shape}")
+        if not np.all(np.isfinite(actions.astype(np.float64))):  # every row, also of members being reset
+            raise ValueError("actions must be finite")
         reset_idx = np.flatnonzero(self._autoreset)
         step_idx = np.flatnonzero(~self._autoreset)
         rewards = np.zeros(n, dtype=np.float64)
