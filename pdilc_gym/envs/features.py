@@ -264,6 +264,7 @@ class FeatureMaker:
         if edges[-1] != freqs.size:
             raise ValueError("frequency bands must cover every rfft bin")  # pragma: no cover - fixed bands
         self._band_edges = np.asarray(edges)
+        self._float_band_starts = 2 * self._band_edges[:-1]  # band starts in the (re, im) float view of the rfft
         bounds = np.linspace(0, self.n_samples, N_PROFILE_CHUNKS + 1).round().astype(int)
         if np.any(np.diff(bounds) <= 0):
             raise ValueError(f"a trial of {self.n_samples} samples is too short for {N_PROFILE_CHUNKS} profile chunks")
@@ -316,10 +317,12 @@ class FeatureMaker:
             logs = np.log(np.maximum(num / den, RATIO_FLOOR))  # nan stays nan, +inf stays +inf
             obs[:, 1:6] = logs[:, :5]
             obs[:, 6 + nb : self._n_base] = logs[:, 5:]
-            spec = scipy.fft.rfft(metrics.learning_error_mm[idx], axis=-1)
-            power = (spec.real**2 + spec.imag**2).sum(axis=1)  # (k, bins), both axes
-            csum = np.concatenate([np.zeros((k, 1)), np.cumsum(power, axis=1)], axis=1)
-            energy = csum[:, self._band_edges[1:]] - csum[:, self._band_edges[:-1]]  # (k, bands); no BLAS call
+            spec = scipy.fft.rfft(metrics.learning_error_mm[idx], axis=-1, workers=_fft_workers(k))
+            # |X|^2 summed over both axes and over each band's bins in one pass: the complex bins viewed as
+            # adjacent (re, im) float pairs, so band j is the float range [2 e_j, 2 e_{j+1})
+            parts = spec.view(np.float64)
+            parts = parts * parts
+            energy = np.add.reduceat(parts[:, 0] + parts[:, 1], self._float_band_starts, axis=1)  # (k, bands)
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
         obs[:, self._n_base :] = last_action
@@ -328,6 +331,11 @@ class FeatureMaker:
             obs[bad] = self._nan_fill[np.nonzero(bad)[1]]
         np.minimum(np.maximum(obs, self._low, out=obs), self._high, out=obs)
         return obs.astype(np.float32)
+
+
+def _fft_workers(k: int) -> int:
+    """Threads of the batched rfft: all cores for a batch, 1 for a single member (no pool overhead)."""
+    return -1 if k >= 8 else 1
 
 
 def _band_name(lo: float, hi: float) -> str:
