@@ -226,7 +226,7 @@ class BatchedPDILCVecEnv(VecEnv):
         if render_mode is not None and render_mode not in _SINGLE_METADATA["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {tuple(_SINGLE_METADATA['render_modes'])}, "
                              f"got {render_mode!r}")
-        self.config = EnvConfig.from_kwargs(**env_kwargs)
+        self.config = EnvConfig.from_kwargs("BatchedPDILCVecEnv.__init__", **env_kwargs)
         self._episodes = EpisodeBatch(self.config, n_envs)
         n = self._episodes.batch_size
         if mixed_contours is not None:

@@ -113,15 +113,16 @@ class PDILCStageEnv(_PDILCEnvBase):
     With `action_set="gains+filter"` two components follow the gains (phase-lead ILC, beyond
     the paper; see the Version History):
 
-    | Num  | Component     | Range                    | Mapping                                              |
-    |------|---------------|--------------------------|------------------------------------------------------|
+    | Num  | Component     | Range                    | Mapping                                                  |
+    |------|---------------|--------------------------|----------------------------------------------------------|
     | n-2  | `q_cutoff_hz` | 0.0955 to 5 Hz, log      | `0.5 * 10**(k / 32)`, `k = round((a + 1) / 2 * 55) - 23` |
-    | n-1  | `lead`        | 0 to 300 samples (1.5 s) | `round((a + 1) / 2 * 300)`                           |
+    | n-1  | `lead`        | 0 to 300 samples (1.5 s) | `round((a + 1) / 2 * 300)` (N - 1 for trials below 301)  |
 
-    The cutoff is log-scaled and snapped to a grid of 1/32 of a decade (56 values, 7.5 % apart),
-    holding the default 0.5 Hz, so at most 56 Q operators are ever built (a few ms each, once per process; all of them at
-    construction, so an order/cutoff pair the filter cannot realise is refused there, not
-    mid-episode). `gains_to_action` maps a cutoff between grid points to the nearest one.
+    The cutoff is log-scaled and snapped to a grid of 1/32 of a decade (56 values, 7.5 % apart)
+    that holds the default 0.5 Hz, so at most 56 Q operators are ever built (a few ms each, once
+    per process; all of them at construction, so an order/cutoff pair the filter cannot realise
+    is refused there, not mid-episode). `gains_to_action` maps a cutoff between grid points to
+    the nearest one.
     Grid cutoffs and every lead round-trip exactly; `a = -1` and `a = 1` give the range ends.
     `action_set="gains"` with the default lead 1 and Q 0.5 Hz is the paper-faithful setting.
 
