@@ -290,6 +290,6 @@ def test_fuzz_vector_env(kw, n, seed, data):
 @given(kw=configs(), n=st.integers(1, 4), seed=st.integers(0, 2**32 - 1), data=st.data())
 def test_fuzz_slow_all_envs(kw, n, seed, data):
     dim = 6 + 2 * (kw["law"] == "ccilc") + 2 * (kw["action_set"] == "gains+filter")
-    _fuzz_single(kw, seed, data.draw(st.lists(actions(dim), min_size=1, max_size=8)))
+    _fuzz_single(kw, seed, _cap_lead(kw, data.draw(st.lists(actions(dim), min_size=1, max_size=8))))
     _fuzz_one_shot(kw, seed, _cap_lead(kw, [data.draw(actions(dim))])[0])
-    _fuzz_vector(kw, n, seed, data.draw(st.lists(actions(dim, rows=n), min_size=1, max_size=10)))
+    _fuzz_vector(kw, n, seed, _cap_lead(kw, data.draw(st.lists(actions(dim, rows=n), min_size=1, max_size=10))))
