@@ -138,17 +138,20 @@ class ActionMap:
     def to_params(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
         """Batched mapping of actions (B, dim) to (gains (B, G), cutoff_hz (B,) or None, lead (B,) or None, effective actions (B, dim)).
 
-        Actions are clipped to ``[-1, 1]``; non-finite actions raise ``ValueError``. The
-        effective action is the clipped one with the filter components snapped to their grids.
+        Actions are clipped to ``[-1, 1]`` (any real dtype; huge values clip to the ends);
+        non-finite actions or a wrong number of components raise ``ValueError``. The effective
+        action is the clipped one with the filter components snapped to their grids.
         """
-        a = np.asarray(actions, dtype=np.float32).astype(np.float64)  # the action space's precision
+        a = np.asarray(actions, dtype=np.float64)
         if a.ndim == 1:
             a = a[None]
-        if a.shape[-1] != self.dim:
+        if a.ndim != 2 or a.shape[-1] != self.dim:
             raise ValueError(f"actions must have {self.dim} components ({', '.join(self.names)}), got shape {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        # clip first (a float64 beyond float32's range must not overflow), then the action space's precision
+        with np.errstate(under="ignore"):  # a tiny float64 rounds to 0 in float32, as it should
+            a = np.minimum(np.maximum(a, -1.0), 1.0).astype(np.float32).astype(np.float64)
         ng = len(self.gain_names)
         gains = _round12(self.hi * (a[:, :ng] + 1.0) / 2.0)
         eff = a.astype(np.float32)
@@ -261,6 +264,7 @@ class FeatureMaker:
         if edges[-1] != freqs.size:
             raise ValueError("frequency bands must cover every rfft bin")  # pragma: no cover - fixed bands
         self._band_edges = np.asarray(edges)
+        self._float_band_starts = 2 * self._band_edges[:-1]  # band starts in the (re, im) float view of the rfft
         bounds = np.linspace(0, self.n_samples, N_PROFILE_CHUNKS + 1).round().astype(int)
         if np.any(np.diff(bounds) <= 0):
             raise ValueError(f"a trial of {self.n_samples} samples is too short for {N_PROFILE_CHUNKS} profile chunks")
@@ -313,10 +317,12 @@ class FeatureMaker:
             logs = np.log(np.maximum(num / den, RATIO_FLOOR))  # nan stays nan, +inf stays +inf
             obs[:, 1:6] = logs[:, :5]
             obs[:, 6 + nb : self._n_base] = logs[:, 5:]
-            spec = scipy.fft.rfft(metrics.learning_error_mm[idx], axis=-1)
-            power = (spec.real**2 + spec.imag**2).sum(axis=1)  # (k, bins), both axes
-            csum = np.concatenate([np.zeros((k, 1)), np.cumsum(power, axis=1)], axis=1)
-            energy = csum[:, self._band_edges[1:]] - csum[:, self._band_edges[:-1]]  # (k, bands); no BLAS call
+            spec = scipy.fft.rfft(metrics.learning_error_mm[idx], axis=-1, workers=_fft_workers(k))
+            # |X|^2 summed over both axes and over each band's bins in one pass: the complex bins viewed as
+            # adjacent (re, im) float pairs, so band j is the float range [2 e_j, 2 e_{j+1})
+            parts = spec.view(np.float64)
+            parts = parts * parts
+            energy = np.add.reduceat(parts[:, 0] + parts[:, 1], self._float_band_starts, axis=1)  # (k, bands)
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
         obs[:, self._n_base :] = last_action
@@ -325,6 +331,11 @@ class FeatureMaker:
             obs[bad] = self._nan_fill[np.nonzero(bad)[1]]
         np.minimum(np.maximum(obs, self._low, out=obs), self._high, out=obs)
         return obs.astype(np.float32)
+
+
+def _fft_workers(k: int) -> int:
+    """Threads of the batched rfft: all cores for a batch, 1 for a single member (no pool overhead)."""
+    return -1 if k >= 8 else 1
 
 
 def _band_name(lo: float, hi: float) -> str:
