@@ -203,7 +203,8 @@ class ILCBatch:
         if plants is not None:
             if len(plants) != self.batch_size:
                 raise ValueError(f"got {len(plants)} plants for a batch of {self.batch_size}")
-            new_plants = tuple(plants) if full else tuple(plants[i] if i in set(idx.tolist()) else p
+            chosen = set(idx.tolist())
+            new_plants = tuple(plants) if full else tuple(plants[i] if i in chosen else p
                                                           for i, p in enumerate(self.plants))
         ref_resp = self._ref_resp
         if self.stage.config.is_linear:

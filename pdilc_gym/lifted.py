@@ -7,10 +7,11 @@ learning law with lead lambda is
 .. math:: u_{j+1} = Q\\,(I - \\mathcal{L}\\, T\\, G)\\, u_j + \\text{const} = M u_j + \\text{const},
 
 with :math:`\\mathcal{L}` the learning operator (diagonal gains times clamped shifts, exactly the
-indexing of :mod:`pdilc_gym.laws`), T the error transform (identity, or for PDILC the
-linearised position-domain error :math:`\\tilde e_y = e_y - (dy/dx)\\, e_x`) and Q the very
-operator :class:`~pdilc_gym.qfilters.QOperator` that the simulation applies. Monotonic
-convergence in the 2-norm holds if :math:`\\bar\\sigma(M) < 1` (eq. 15).
+indexing of :mod:`pdilc_gym.laws`; each law builds its own, ``law.lifted_learning``), T the error
+transform (identity, or for PDILC the linearised position-domain error
+:math:`\\tilde e_y = e_y - (dy/dx)\\, e_x`) and Q the very operator
+:class:`~pdilc_gym.qfilters.QOperator` that the simulation applies. Monotonic convergence in the
+2-norm holds if :math:`\\bar\\sigma(M) < 1` (eq. 15).
 
 Reported (D8): ``x`` and ``y`` (the diagonal blocks M_x, M_y), ``block`` (the larger of the two:
 the block-diagonal combination), ``stacked`` (the 2N x N matrix [M_x; M_y] printed in eq. 15) and
