@@ -93,7 +93,8 @@ def update(members: np.ndarray, law: KernelLaw, state: LearningState, geo: Kerne
 
 
 def trial(members: np.ndarray, loop: ClosedLoop, u: np.ndarray, position_mm: np.ndarray) -> None:
-    """Linear trial of ``members``: ``position_mm[i] = ref_response[i] + lfilter(ff_b[i], cl_a[i], u[i]) + start[i]``."""
+    """Linear trial of ``members``: ``position_mm[i] = ref_response[i] + lfilter(ff_b[i], cl_a[i], u[i]) + start[i]``.
+    """
     _trial(members, u, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a, position_mm)
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from pdilc_gym import _kernel_api as kapi
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
-from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
+from pdilc_gym.laws import PAPER_GAINS, LawProtocol, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 from pdilc_gym.trial import MIN_TRAVEL_FRACTION, MIN_TRIAL0_CONTOUR_RMS_UM, TrialMetrics, check_trial0
@@ -40,7 +40,17 @@ BACKENDS = ("auto", "numpy", "numba")
 #: Whether ``backend="auto"`` may choose the compiled kernels (:mod:`pdilc_gym._kernels`). The
 #: environment variable ``PDILC_GYM_NO_KERNELS=1`` sets it to False at import; it is read when an
 #: :class:`ILCBatch` is built or given new contours (``set_contours``), never per trial.
-USE_KERNELS = os.environ.get("PDILC_GYM_NO_KERNELS", "").strip().lower() in ("", "0", "false", "no")
+def _kernels_allowed(value: str) -> bool:
+    """``PDILC_GYM_NO_KERNELS`` to USE_KERNELS: unset, 0, false, no -> True; 1, true, yes -> False."""
+    v = value.strip().lower()
+    if v in ("", "0", "false", "no"):
+        return True
+    if v in ("1", "true", "yes"):
+        return False
+    raise ValueError(f"PDILC_GYM_NO_KERNELS must be one of 0, 1, false, true, no, yes (or unset), got {value!r}")
+
+
+USE_KERNELS = _kernels_allowed(os.environ.get("PDILC_GYM_NO_KERNELS", ""))
 
 class ILCBatch:
     """B independent ILC runs advanced together, trial by trial.
@@ -380,7 +390,8 @@ class ILCBatch:
         if self._backend == "numba" and self.stage.config.is_linear:
             kapi.trial(idx, self._closed_loop(), np.ascontiguousarray(u), out.position_mm)
         else:
-            res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full), rng=_rngs(rng, idx, full, self.batch_size),
+            res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full),
+                                      rng=_rngs(rng, idx, full, self.batch_size),
                                       reference_response_mm=None if self._ref_resp is None else self._ref_resp[rows])
             out.position_mm[rows] = res.position_mm
             if out.measured_mm is not out.position_mm:
@@ -421,8 +432,7 @@ class ILCBatch:
         out = self._buffers(full) if linear else None
         loop = self._closed_loop() if linear else None
         one_group = len(self._groups) == 1
-        for k, (contour, grp) in enumerate(self._groups):
-            geo = self._kernel_geo[k]
+        for (_, grp), geo in zip(self._groups, self._kernel_geo, strict=True):
             for cut, sel in cut_groups:
                 rows = sel if one_group else np.intersect1d(grp, sel).astype(np.int64)
                 if rows.size == 0:
@@ -448,7 +458,7 @@ class ILCBatch:
         cached = self._loop
         if cached is not None and cached[1] is self._ref_resp:
             return cached[2]
-        if cached is not None and all(a is b for a, b in zip(cached[0], self.plants)):
+        if cached is not None and all(a is b for a, b in zip(cached[0], self.plants, strict=True)):
             ffb, cla = cached[2].ff_b, cached[2].cl_a
         else:
             m = max(max(ax.ff_b.size, ax.cl_a.size) for p in self.plants for ax in p.axes)
@@ -467,9 +477,10 @@ class ILCBatch:
 def _as_law(law):
     if isinstance(law, str):
         return LearningLaw(law)
-    missing = [a for a in ("name", "gain_names", "errors", "increment") if not hasattr(law, a)]
-    if missing:
-        raise TypeError(f"law must be a law name or an object with the law protocol; {law!r} lacks {missing}")
+    if not isinstance(law, LawProtocol):
+        missing = [a for a in ("name", "gain_names", "errors", "increment") if not hasattr(law, a)]
+        raise TypeError(f"law must be a law name or an object with the law protocol (LawProtocol); "
+                        f"{law!r} lacks {missing}")
     return law
 
 
@@ -488,7 +499,7 @@ def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | No
     if code is None:
         reasons.append(f"law {law.name!r} has no compiled kernel (kernel_code is None)")
     geos = [c.kernel_geometry() for c, _ in groups]
-    bad = [c.name for (c, _), geo in zip(groups, geos) if geo is None]
+    bad = [c.name for (c, _), geo in zip(groups, geos, strict=True) if geo is None]
     if bad:
         reasons.append(f"contour(s) {', '.join(map(repr, bad))} are not made of lines, arcs and parabolas only")
     if request == "numba" and reasons:

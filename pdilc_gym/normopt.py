@@ -79,7 +79,8 @@ class NormOptimalLaw:
 
     def __init__(self, stage: Stage, n_samples: int, weight: float = DEFAULT_NORM_OPTIMAL_WEIGHT) -> None:
         if not (np.isfinite(weight) and weight > 0):
-            raise ValueError(f"norm-optimal weight must be > 0 (plain inversion of a non-minimum-phase plant diverges), got {weight!r}")
+            raise ValueError("norm-optimal weight must be > 0 (plain inversion of a non-minimum-phase plant "
+                             f"diverges), got {weight!r}")
         self.weight = float(weight)
         self.n = int(n_samples)
         self._stage = stage

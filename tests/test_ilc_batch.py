@@ -105,9 +105,10 @@ def test_phase_lead_golden_values_of_issue_9(backend):
     """kp = 3 on both axes, Q 2 Hz: lead 100 learns 40x further than lead 1, lead 150 diverges."""
     g = dict(kp_x=3, ki_x=0, kd_x=0, kp_y=3, ki_y=0, kd_y=0)
     q2 = QFilter("butter", 2.0)
-    assert run_ilc("sector", "tdilc", g, 20, QFilter(), 1, backend=backend).contour_rms_um[-1] == pytest.approx(45.0, rel=2e-3)
-    assert run_ilc("sector", "tdilc", g, 20, q2, 100, backend=backend).contour_rms_um[-1] == pytest.approx(1.04, rel=5e-3)
-    assert run_ilc("sector", "pdilc", g, 20, q2, 100, backend=backend).contour_rms_um[-1] == pytest.approx(3.27, rel=5e-3)
+    for law, q, lead, final_um, rel in (("tdilc", QFilter(), 1, 45.0, 2e-3), ("tdilc", q2, 100, 1.04, 5e-3),
+                                        ("pdilc", q2, 100, 3.27, 5e-3)):
+        curve = run_ilc("sector", law, g, 20, q, lead, backend=backend)
+        assert curve.contour_rms_um[-1] == pytest.approx(final_um, rel=rel), (law, lead)
     far = run_ilc("sector", "tdilc", g, 60, q2, 150, backend=backend)
     # default: only the numerical blow-up (|u| >= MAX_FEEDFORWARD_V) ends the run, that trial left out
     assert far.diverged and 40 < far.contour_rms_um.size - 1 < 60 and far.contour_rms_um[-1] > 1e6
@@ -133,7 +134,8 @@ def test_stage_that_cannot_move_is_refused(backend):
         batch.step(G)
     with pytest.raises(ValueError, match="raise saturation_v"):
         run_ilc("sector", "pdilc", "paper", trials=2, stage=stage)
-    ILCBatch(Stage(StageConfig(saturation_v=3.0)), "pdilc", "sector", 1, backend=backend).reset()  # a real limit is fine
+    # a real limit is fine
+    ILCBatch(Stage(StageConfig(saturation_v=3.0)), "pdilc", "sector", 1, backend=backend).reset()
 
 
 @pytest.mark.parametrize("angle", [0.0, 90.0])

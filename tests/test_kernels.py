@@ -57,24 +57,24 @@ def _compare(monkeypatch, stage, law, contours, batch, expect_kernels=True, **kw
 LAWS = [LearningLaw("pdilc"), LearningLaw("tdilc"), LearningLaw("ccilc"), LearningLaw("ccilc", coupling="circular")]
 
 
-@pytest.mark.parametrize("law", LAWS, ids=lambda l: f"{l.name}-{l.coupling}")
+@pytest.mark.parametrize("law", LAWS, ids=lambda law: f"{law.name}-{law.coupling}")
 @pytest.mark.parametrize("contour", ["sector", "parabola", "line", "polygon"])
 def test_every_law_on_analytic_contours(monkeypatch, law, contour):
     _compare(monkeypatch, Stage(), law, contour, 2)
 
 
-@pytest.mark.parametrize("law", LAWS[1:], ids=lambda l: f"{l.name}-{l.coupling}")
+@pytest.mark.parametrize("law", LAWS[1:], ids=lambda law: f"{law.name}-{law.coupling}")
 def test_time_domain_laws_on_a_full_circle(monkeypatch, law):
     _compare(monkeypatch, Stage(), law, "circle", 2)
 
 
 @pytest.mark.parametrize("kind", ["none", "paper-eq17", "paper-eq17-dc", "butter"])
-@pytest.mark.parametrize("law", [LAWS[0], LAWS[1]], ids=lambda l: l.name)
+@pytest.mark.parametrize("law", [LAWS[0], LAWS[1]], ids=lambda law: law.name)
 def test_every_q_kind(monkeypatch, kind, law):
     _compare(monkeypatch, Stage(), law, "sector", 2, q=QFilter(kind))
 
 
-@pytest.mark.parametrize("law", LAWS, ids=lambda l: f"{l.name}-{l.coupling}")
+@pytest.mark.parametrize("law", LAWS, ids=lambda law: f"{law.name}-{law.coupling}")
 def test_per_member_leads_and_butter_cutoffs(monkeypatch, law):
     _compare(monkeypatch, Stage(), law, "sector", 4, lead=np.array([0, 1, 3, 8]),
              cutoff=np.array([0.3, 0.9, 0.3, 2.7]))
@@ -140,6 +140,9 @@ def test_environment_variable_disables_kernels():
     env = dict(os.environ, PDILC_GYM_NO_KERNELS="1")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False numpy numba"  # the variable steers "auto" only
+    env["PDILC_GYM_NO_KERNELS"] = "maybe"
+    bad = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert bad.returncode != 0 and "PDILC_GYM_NO_KERNELS must be one of 0, 1" in bad.stderr
 
 
 def test_duck_typed_law_takes_the_numpy_path():
@@ -173,7 +176,7 @@ def test_backend_is_chosen_once_with_clear_errors(monkeypatch):
 
 
 @pytest.mark.parametrize("lead", [0, 1, 100, 300])
-@pytest.mark.parametrize("law", [LAWS[0], LAWS[2]], ids=lambda l: l.name)
+@pytest.mark.parametrize("law", [LAWS[0], LAWS[2]], ids=lambda law: law.name)
 def test_backends_agree_at_large_leads(monkeypatch, law, lead):
     """Lead is a first-class parameter: both backends agree from 0 to 300 samples (default and per member)."""
     stage = Stage()

@@ -87,6 +87,11 @@ def test_toy_law_runs_through_ilcbatch_and_run_ilc(toy):
         FixedPType().lifted_learning(contour, np.zeros(0), 1, stage.ts_s)
 
 
+def test_objects_without_the_protocol_are_refused():
+    with pytest.raises(TypeError, match=r"law protocol \(LawProtocol\).*lacks \['gain_names', 'errors', 'increment'\]"):
+        ILCBatch(Stage(), law=type("NotALaw", (), {"name": "x"})())
+
+
 def test_toy_law_is_gone_after_unregister(toy):
     unregister_law("toy-fixed-p")
     with pytest.raises(ValueError, match="unknown law"):

@@ -29,7 +29,7 @@ import numpy as np
 
 from pdilc_gym import paper
 from pdilc_gym.laws.base import (
-    AXIS_GAINS, DEFAULT_DX_FLOOR_MM, ContourCoupling, LearningLaw, LiftedLearning, PIDLearning, PIDTypeLaw, Shift,
+    AXIS_GAINS, DEFAULT_DX_FLOOR_MM, ContourCoupling, LawProtocol, LearningLaw, LiftedLearning, PIDLearning, PIDTypeLaw, Shift,
     get_law, law_class, law_names, pid_learning_coefficients, pid_update, register_law, shifted, unregister_law,
 )
 
@@ -42,7 +42,7 @@ from pdilc_gym.laws.tdilc import TDILC
 
 __all__ = [
     "LAWS", "AXIS_GAINS", "CCILC_GAINS", "gain_names", "PAPER_GAINS", "paper_gains", "DEFAULT_DX_FLOOR_MM",
-    "pid_learning_coefficients", "shifted", "pid_update", "LearningLaw", "PIDTypeLaw", "gains_to_array",
+    "pid_learning_coefficients", "shifted", "pid_update", "LawProtocol", "LearningLaw", "PIDTypeLaw", "gains_to_array",
     "register_law", "unregister_law", "get_law", "law_class", "law_names", "LiftedLearning", "PIDLearning",
     "ContourCoupling", "Shift", "PDILC", "CCILC", "TDILC",
 ]

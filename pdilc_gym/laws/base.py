@@ -38,12 +38,12 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 __all__ = [
-    "AXIS_GAINS", "DEFAULT_DX_FLOOR_MM", "LearningLaw", "PIDTypeLaw", "LiftedLearning", "PIDLearning",
+    "AXIS_GAINS", "DEFAULT_DX_FLOOR_MM", "LawProtocol", "LearningLaw", "PIDTypeLaw", "LiftedLearning", "PIDLearning",
     "ContourCoupling", "Shift", "register_law", "unregister_law", "get_law", "law_class", "law_names",
     "pid_learning_coefficients", "shifted", "pid_update",
 ]
@@ -266,6 +266,24 @@ class LiftedLearning:
 
 
 # ------------------------------------------------------------------------------------ the protocol
+@runtime_checkable
+class LawProtocol(Protocol):
+    """What :class:`pdilc_gym.ilc.ILCBatch` needs of a law (registered or not, e.g. the norm-optimal one).
+
+    ``uses_position_domain``, ``kernel_code``, ``check_contour``, ``lifted_learning`` and
+    ``learning_response`` are optional: missing, they mean False, None (numpy backend), no
+    contour restriction, and no lifted or frequency-domain analysis.
+    """
+
+    name: str
+    gain_names: tuple[str, ...]
+
+    def errors(self, contour, measured_mm: np.ndarray) -> np.ndarray: ...
+
+    def increment(self, gains: np.ndarray, errors: np.ndarray, measured_mm: np.ndarray, contour,
+                  lead, ts_s: float) -> np.ndarray: ...
+
+
 @dataclass(frozen=True)
 class LearningLaw:
     """A learning law and its fixed options; ``LearningLaw("name", ...)`` builds the registered law.
