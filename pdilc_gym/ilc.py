@@ -117,7 +117,7 @@ class ILCBatch:
         self.last: TrialMetrics | None = None
         self._u = np.zeros((self.batch_size, 2, self.n_samples))
         self._ref_resp: np.ndarray | None = None
-        self._loop: tuple | None = None
+        self._loop: tuple | None = None  # (plants, reference response, ClosedLoop) of the numba backend
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -159,8 +159,7 @@ class ILCBatch:
         self._reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
         self._groups = groups
         self._kernel_q: dict = {}
-        self._ref_resp = None
-        self._loop = None
+        self._ref_stale = True  # the next reset recomputes every member's reference response
 
     @property
     def reference_mm(self) -> np.ndarray:
@@ -218,7 +217,7 @@ class ILCBatch:
                                                           for i, p in enumerate(self.plants))
         ref_resp = self._ref_resp
         if self.stage.config.is_linear:
-            if full or ref_resp is None:
+            if full or ref_resp is None or self._ref_stale:
                 ref_resp = self.stage.reference_response(self._reference, new_plants)
             else:
                 ref_resp = ref_resp.copy()
@@ -240,6 +239,7 @@ class ILCBatch:
             self.plants, self._ref_resp, self._loop = old
             raise
         self._u = u
+        self._ref_stale = False
         if full:
             self.trial = 0
         self.last = m

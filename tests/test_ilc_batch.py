@@ -79,6 +79,17 @@ def test_reset_members_keeps_the_others_bit_for_bit(backend):
     np.testing.assert_array_equal(merged.position_mm[1], first.position_mm[1])  # the same noise as the first reset
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_set_contours_takes_effect_at_the_next_reset(backend):
+    batch = ILCBatch(Stage(), "tdilc", "sector", 2, backend=backend)
+    batch.reset()
+    batch.set_contours(["sector", "parabola"])
+    assert np.all(np.isfinite(batch.step(G).contour_rms_um))  # no crash in between
+    m = batch.reset(members=[1])  # the partial reset recomputes the reference responses of all
+    fresh = ILCBatch(Stage(), "tdilc", "parabola", 1, backend=backend).reset()
+    np.testing.assert_allclose(m.contour_rms_um[1], fresh.contour_rms_um[0], rtol=1e-12)
+
+
 def test_members_and_lead_arguments_are_checked():
     batch = ILCBatch(Stage(), "tdilc", "sector", 2)
     batch.reset()
