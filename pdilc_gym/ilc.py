@@ -26,7 +26,9 @@ from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LawProtocol, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
-from pdilc_gym.trial import MIN_TRAVEL_FRACTION, MIN_TRIAL0_CONTOUR_RMS_UM, TrialMetrics, check_trial0
+from pdilc_gym.trial import (
+    MIN_TRAVEL_FRACTION, MIN_TRIAL0_CONTOUR_RMS_UM, TrialMetrics, check_trial0, reference_extent_mm,
+)
 
 #: Contours with a Table 1 row (``gains="paper"`` on any other contour uses the sector's).
 PAPER_CONTOURS = tuple(PAPER_GAINS)
@@ -157,6 +159,7 @@ class ILCBatch:
         self.contours = tuple(contours)
         self.n_samples = n_samples
         self._reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
+        self._extent_mm = reference_extent_mm(self._reference)
         self._groups = groups
         self._kernel_q: dict = {}
         self._ref_stale = True  # the next reset recomputes every member's reference response
@@ -217,7 +220,11 @@ class ILCBatch:
                                                           for i, p in enumerate(self.plants))
         ref_resp = self._ref_resp
         if self.stage.config.is_linear:
-            if full or ref_resp is None or self._ref_stale:
+            same = ref_resp is not None and not self._ref_stale and all(
+                a is b for a, b in zip(new_plants, self.plants, strict=True))
+            if same:
+                pass  # the same plants and references: the same reference responses
+            elif full or ref_resp is None or self._ref_stale:
                 ref_resp = self.stage.reference_response(self._reference, new_plants)
             else:
                 ref_resp = ref_resp.copy()
@@ -234,7 +241,7 @@ class ILCBatch:
         self.plants, self._ref_resp = new_plants, ref_resp
         try:
             m = self._simulate(u, finite, idx, full, rng, trial=0 if full else self.trial)
-            check_trial0(m, idx, self._reference, self.contours, self.stage.config.saturation_v)
+            check_trial0(m, None if full else idx, self._extent_mm, self.contours, self.stage.config.saturation_v)
         except Exception:
             self.plants, self._ref_resp, self._loop = old
             raise

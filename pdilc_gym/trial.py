@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TrialMetrics", "check_trial0", "MIN_TRIAL0_CONTOUR_RMS_UM", "MIN_TRAVEL_FRACTION"]
+__all__ = ["TrialMetrics", "check_trial0", "reference_extent_mm", "MIN_TRIAL0_CONTOUR_RMS_UM", "MIN_TRAVEL_FRACTION"]
 
 #: Trial 0 (PID only) with a contour RMS below this [µm] is refused: every later trial would read as
 #: divergence against it (a contour along one axis, or a reference the PID alone tracks exactly).
@@ -77,17 +77,22 @@ class TrialMetrics:
         return 1e3 * np.max(self.contour_error_mm, axis=-1)
 
 
-def check_trial0(m: TrialMetrics, members: np.ndarray, reference_mm: np.ndarray, contours, saturation_v) -> None:
+def reference_extent_mm(reference_mm: np.ndarray) -> np.ndarray:
+    """The diagonal of each reference's bounding box, (B,) [mm] (for :func:`check_trial0`)."""
+    return np.linalg.norm(np.ptp(reference_mm, axis=-1), axis=-1)
+
+
+def check_trial0(m: TrialMetrics, members: np.ndarray | None, extent_mm: np.ndarray, contours, saturation_v) -> None:
     """Refuse a degenerate trial 0 (PID only) of ``members``: a stage that cannot move, or no contour error.
 
     Parameters
     ----------
     m : TrialMetrics
         Trial 0 of the batch.
-    members : ndarray of int
-        The members to check (those just reset).
-    reference_mm : ndarray (B, 2, N)
-        The references.
+    members : ndarray of int or None
+        The members to check (those just reset; None: all).
+    extent_mm : ndarray (B,)
+        The references' extents (:func:`reference_extent_mm`).
     contours : sequence of B Contour
         For the message.
     saturation_v : float or None
@@ -99,20 +104,23 @@ def check_trial0(m: TrialMetrics, members: np.ndarray, reference_mm: np.ndarray,
         If the stage travelled less than :data:`MIN_TRAVEL_FRACTION` of the reference's extent, or
         the contour RMS is below :data:`MIN_TRIAL0_CONTOUR_RMS_UM`, naming the cause and the fix.
     """
-    rows = members
-    travel = np.linalg.norm(np.ptp(m.position_mm[rows], axis=-1), axis=-1)
-    extent = np.linalg.norm(np.ptp(reference_mm[rows], axis=-1), axis=-1)
+    rows = np.arange(extent_mm.size) if members is None else members
+    pos = m.position_mm if members is None else m.position_mm[members]
+    span = pos.max(axis=-1) - pos.min(axis=-1)
+    travel = np.sqrt(span[:, 0] ** 2 + span[:, 1] ** 2)
+    extent = extent_mm[rows]
     stuck = travel < MIN_TRAVEL_FRACTION * extent
     if np.any(stuck):
-        i = int(rows[np.flatnonzero(stuck)[0]])
-        k = int(np.flatnonzero(rows == i)[0])
+        k = int(np.flatnonzero(stuck)[0])
+        i = int(rows[k])
         raise ValueError(
             f"trial 0 of member {i}: the stage moved {travel[k]:.3g} mm of the reference's {extent[k]:.3g} mm "
             f"(axis RMS errors {m.axis_rms_um[i, 0]:.4g} and {m.axis_rms_um[i, 1]:.4g} µm, contour RMS only "
             f"{m.contour_rms_um[i]:.3g} µm: a stage resting on the start point is on the curve). The stage "
             f"cannot follow the reference (saturation_v={saturation_v!r}); raise "
             "saturation_v or check the plants and PID gains.")
-    rms0 = m.contour_rms_um[rows]
+    ce = m.contour_error_mm if members is None else m.contour_error_mm[members]
+    rms0 = 1e3 * np.sqrt(np.mean(ce**2, axis=-1))
     flat = ~(rms0 >= MIN_TRIAL0_CONTOUR_RMS_UM)
     if np.any(flat):
         i = int(rows[np.flatnonzero(flat)[0]])
