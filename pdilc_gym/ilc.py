@@ -388,7 +388,7 @@ class ILCBatch:
         pos = last.position_mm.copy()
         meas = pos if linear else last.measured_mm.copy()
         return kapi.TrialBuffers(pos, meas, last.contour_error_mm.copy(), last.learning_error_mm.copy(),
-                                     last.axis_error_mm.copy())
+                                 last.axis_error_mm.copy())
 
     def _simulate(self, u, finite, idx, full, rng, trial) -> TrialMetrics:
         """Trial of members ``idx`` with feedforward ``u`` (B, 2, N); the other rows come from the last trial."""
