@@ -400,9 +400,12 @@ class ILCBatch:
             res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full),
                                       rng=_rngs(rng, idx, full, self.batch_size),
                                       reference_response_mm=None if self._ref_resp is None else self._ref_resp[rows])
-            out.position_mm[rows] = res.position_mm
-            if out.measured_mm is not out.position_mm:
-                out.measured_mm[rows] = res.measured_mm
+            if full:  # the simulation's own arrays, no copy
+                out = out._replace(position_mm=res.position_mm, measured_mm=res.measured_mm)
+            else:
+                out.position_mm[rows] = res.position_mm
+                if out.measured_mm is not out.position_mm:
+                    out.measured_mm[rows] = res.measured_mm
         self._errors(out, idx, full)
         return self._metrics(trial, out, u, finite)
 
@@ -415,11 +418,16 @@ class ILCBatch:
             if self._backend == "numba":
                 kapi.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
                 continue
-            rows = slice(None) if sel.size == self.batch_size else sel
-            pos, meas = out.position_mm[rows], out.measured_mm[rows]
-            out.contour_error_mm[rows] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
-            out.learning_error_mm[rows] = self.law.errors(contour, meas)
-            out.axis_error_mm[rows] = self._reference[rows] - pos
+            if sel.size == self.batch_size:  # the whole batch on one contour
+                pos = out.position_mm
+                out.contour_error_mm[:] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
+                out.learning_error_mm[:] = self.law.errors(contour, out.measured_mm)
+                np.subtract(self._reference, pos, out=out.axis_error_mm)
+                continue
+            pos, meas = out.position_mm[sel], out.measured_mm[sel]
+            out.contour_error_mm[sel] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
+            out.learning_error_mm[sel] = self.law.errors(contour, meas)
+            out.axis_error_mm[sel] = self._reference[sel] - pos
 
     def _metrics(self, trial, out: kapi.TrialBuffers, u, finite) -> TrialMetrics:
         return TrialMetrics(trial=trial, position_mm=out.position_mm, measured_mm=out.measured_mm,
@@ -434,7 +442,7 @@ class ILCBatch:
         """:meth:`step` on the compiled kernels (same semantics as the numpy backend)."""
         last = self.last
         state = kapi.LearningState(np.ascontiguousarray(g), lead_arr, self._u, last.measured_mm,
-                                       last.learning_error_mm, float(self.stage.ts_s))
+                                   last.learning_error_mm, float(self.stage.ts_s))
         linear = self.stage.config.is_linear
         out = self._buffers(full) if linear else None
         loop = self._closed_loop() if linear else None
@@ -447,7 +455,7 @@ class ILCBatch:
                 q = self._q_args(cut)
                 if linear:
                     kapi.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
-                                         finite, out)
+                                     finite, out)
                 else:
                     kapi.update(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u, finite)
         if linear:
@@ -477,9 +485,10 @@ class ILCBatch:
                     ffb[i, a, : p.axes[a].ff_b.size] = p.axes[a].ff_b / a0
                     cla[i, a, : p.axes[a].cl_a.size] = p.axes[a].cl_a / a0
         loop = kapi.ClosedLoop(ffb, cla, np.ascontiguousarray(self._ref_resp, dtype=float),
-                                   np.ascontiguousarray(self._reference[:, :, 0]))
+                               np.ascontiguousarray(self._reference[:, :, 0]))
         self._loop = (self.plants, self._ref_resp, loop)
         return loop
+
 
 def _as_law(law):
     if isinstance(law, str):
@@ -514,7 +523,7 @@ def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | No
     if reasons or not USE_KERNELS and request == "auto":
         return "numpy", None, None
     klaw = kapi.KernelLaw(int(code), float(getattr(law, "dx_floor_mm", 0.0)),
-                              bool(getattr(law, "uses_position_domain", False)))
+                          bool(getattr(law, "uses_position_domain", False)))
     return "numba", klaw, [geo if isinstance(geo, kapi.KernelGeometry) else kapi.KernelGeometry(*geo)
                            for geo in geos]
 

@@ -17,7 +17,7 @@ time domain, per mm^2 in the position domain; V s/mm for ``kd`` in time, V/1 in 
 
 >>> LAWS
 ('pdilc', 'ccilc', 'tdilc')
->>> get_law("ccilc", coupling="circular").kernel_code == LearningLaw("ccilc", coupling="circular").kernel_code
+>>> get_law("ccilc", coupling="circular") == LearningLaw("ccilc", coupling="circular")
 True
 """
 
@@ -29,8 +29,9 @@ import numpy as np
 
 from pdilc_gym import paper
 from pdilc_gym.laws.base import (
-    AXIS_GAINS, DEFAULT_DX_FLOOR_MM, ContourCoupling, LawProtocol, LearningLaw, LiftedLearning, PIDLearning, PIDTypeLaw, Shift,
-    get_law, law_class, law_names, pid_learning_coefficients, pid_update, register_law, shifted, unregister_law,
+    AXIS_GAINS, DEFAULT_DX_FLOOR_MM, ContourCoupling, LawProtocol, LearningLaw, LiftedLearning, PIDLearning,
+    PIDTypeLaw, Shift, get_law, law_class, law_names, pid_learning_coefficients, pid_update, register_law, shifted,
+    unregister_law,
 )
 
 # isort: off
