@@ -23,10 +23,12 @@ import numpy as np
 from pdilc_gym import _kernel_api as kapi
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
-from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
+from pdilc_gym.laws import PAPER_GAINS, LawProtocol, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
-from pdilc_gym.trial import MIN_TRAVEL_FRACTION, MIN_TRIAL0_CONTOUR_RMS_UM, TrialMetrics, check_trial0
+from pdilc_gym.trial import (
+    MIN_TRAVEL_FRACTION, MIN_TRIAL0_CONTOUR_RMS_UM, TrialMetrics, check_trial0, reference_extent_mm,
+)
 
 #: Contours with a Table 1 row (``gains="paper"`` on any other contour uses the sector's).
 PAPER_CONTOURS = tuple(PAPER_GAINS)
@@ -40,7 +42,17 @@ BACKENDS = ("auto", "numpy", "numba")
 #: Whether ``backend="auto"`` may choose the compiled kernels (:mod:`pdilc_gym._kernels`). The
 #: environment variable ``PDILC_GYM_NO_KERNELS=1`` sets it to False at import; it is read when an
 #: :class:`ILCBatch` is built or given new contours (``set_contours``), never per trial.
-USE_KERNELS = os.environ.get("PDILC_GYM_NO_KERNELS", "").strip().lower() in ("", "0", "false", "no")
+def _kernels_allowed(value: str) -> bool:
+    """``PDILC_GYM_NO_KERNELS`` to USE_KERNELS: unset, 0, false, no -> True; 1, true, yes -> False."""
+    v = value.strip().lower()
+    if v in ("", "0", "false", "no"):
+        return True
+    if v in ("1", "true", "yes"):
+        return False
+    raise ValueError(f"PDILC_GYM_NO_KERNELS must be one of 0, 1, false, true, no, yes (or unset), got {value!r}")
+
+
+USE_KERNELS = _kernels_allowed(os.environ.get("PDILC_GYM_NO_KERNELS", ""))
 
 class ILCBatch:
     """B independent ILC runs advanced together, trial by trial.
@@ -107,7 +119,7 @@ class ILCBatch:
         self.last: TrialMetrics | None = None
         self._u = np.zeros((self.batch_size, 2, self.n_samples))
         self._ref_resp: np.ndarray | None = None
-        self._loop: tuple | None = None
+        self._loop: tuple | None = None  # (plants, reference response, ClosedLoop) of the numba backend
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -147,10 +159,10 @@ class ILCBatch:
         self.contours = tuple(contours)
         self.n_samples = n_samples
         self._reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
+        self._extent_mm = reference_extent_mm(self._reference)
         self._groups = groups
         self._kernel_q: dict = {}
-        self._ref_resp = None
-        self._loop = None
+        self._ref_stale = True  # the next reset recomputes every member's reference response
 
     @property
     def reference_mm(self) -> np.ndarray:
@@ -203,11 +215,16 @@ class ILCBatch:
         if plants is not None:
             if len(plants) != self.batch_size:
                 raise ValueError(f"got {len(plants)} plants for a batch of {self.batch_size}")
-            new_plants = tuple(plants) if full else tuple(plants[i] if i in set(idx.tolist()) else p
+            chosen = set(idx.tolist())
+            new_plants = tuple(plants) if full else tuple(plants[i] if i in chosen else p
                                                           for i, p in enumerate(self.plants))
         ref_resp = self._ref_resp
         if self.stage.config.is_linear:
-            if full or ref_resp is None:
+            same = ref_resp is not None and not self._ref_stale and all(
+                a is b for a, b in zip(new_plants, self.plants, strict=True))
+            if same:
+                pass  # the same plants and references: the same reference responses
+            elif full or ref_resp is None or self._ref_stale:
                 ref_resp = self.stage.reference_response(self._reference, new_plants)
             else:
                 ref_resp = ref_resp.copy()
@@ -224,11 +241,12 @@ class ILCBatch:
         self.plants, self._ref_resp = new_plants, ref_resp
         try:
             m = self._simulate(u, finite, idx, full, rng, trial=0 if full else self.trial)
-            check_trial0(m, idx, self._reference, self.contours, self.stage.config.saturation_v)
+            check_trial0(m, None if full else idx, self._extent_mm, self.contours, self.stage.config.saturation_v)
         except Exception:
             self.plants, self._ref_resp, self._loop = old
             raise
         self._u = u
+        self._ref_stale = False
         if full:
             self.trial = 0
         self.last = m
@@ -370,7 +388,7 @@ class ILCBatch:
         pos = last.position_mm.copy()
         meas = pos if linear else last.measured_mm.copy()
         return kapi.TrialBuffers(pos, meas, last.contour_error_mm.copy(), last.learning_error_mm.copy(),
-                                     last.axis_error_mm.copy())
+                                 last.axis_error_mm.copy())
 
     def _simulate(self, u, finite, idx, full, rng, trial) -> TrialMetrics:
         """Trial of members ``idx`` with feedforward ``u`` (B, 2, N); the other rows come from the last trial."""
@@ -379,11 +397,15 @@ class ILCBatch:
         if self._backend == "numba" and self.stage.config.is_linear:
             kapi.trial(idx, self._closed_loop(), np.ascontiguousarray(u), out.position_mm)
         else:
-            res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full), rng=_rngs(rng, idx, full, self.batch_size),
+            res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full),
+                                      rng=_rngs(rng, idx, full, self.batch_size),
                                       reference_response_mm=None if self._ref_resp is None else self._ref_resp[rows])
-            out.position_mm[rows] = res.position_mm
-            if out.measured_mm is not out.position_mm:
-                out.measured_mm[rows] = res.measured_mm
+            if full:  # the simulation's own arrays, no copy
+                out = out._replace(position_mm=res.position_mm, measured_mm=res.measured_mm)
+            else:
+                out.position_mm[rows] = res.position_mm
+                if out.measured_mm is not out.position_mm:
+                    out.measured_mm[rows] = res.measured_mm
         self._errors(out, idx, full)
         return self._metrics(trial, out, u, finite)
 
@@ -396,11 +418,16 @@ class ILCBatch:
             if self._backend == "numba":
                 kapi.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
                 continue
-            rows = slice(None) if sel.size == self.batch_size else sel
-            pos, meas = out.position_mm[rows], out.measured_mm[rows]
-            out.contour_error_mm[rows] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
-            out.learning_error_mm[rows] = self.law.errors(contour, meas)
-            out.axis_error_mm[rows] = self._reference[rows] - pos
+            if sel.size == self.batch_size:  # the whole batch on one contour
+                pos = out.position_mm
+                out.contour_error_mm[:] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
+                out.learning_error_mm[:] = self.law.errors(contour, out.measured_mm)
+                np.subtract(self._reference, pos, out=out.axis_error_mm)
+                continue
+            pos, meas = out.position_mm[sel], out.measured_mm[sel]
+            out.contour_error_mm[sel] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
+            out.learning_error_mm[sel] = self.law.errors(contour, meas)
+            out.axis_error_mm[sel] = self._reference[sel] - pos
 
     def _metrics(self, trial, out: kapi.TrialBuffers, u, finite) -> TrialMetrics:
         return TrialMetrics(trial=trial, position_mm=out.position_mm, measured_mm=out.measured_mm,
@@ -415,13 +442,12 @@ class ILCBatch:
         """:meth:`step` on the compiled kernels (same semantics as the numpy backend)."""
         last = self.last
         state = kapi.LearningState(np.ascontiguousarray(g), lead_arr, self._u, last.measured_mm,
-                                       last.learning_error_mm, float(self.stage.ts_s))
+                                   last.learning_error_mm, float(self.stage.ts_s))
         linear = self.stage.config.is_linear
         out = self._buffers(full) if linear else None
         loop = self._closed_loop() if linear else None
         one_group = len(self._groups) == 1
-        for k, (contour, grp) in enumerate(self._groups):
-            geo = self._kernel_geo[k]
+        for (_, grp), geo in zip(self._groups, self._kernel_geo, strict=True):
             for cut, sel in cut_groups:
                 rows = sel if one_group else np.intersect1d(grp, sel).astype(np.int64)
                 if rows.size == 0:
@@ -429,7 +455,7 @@ class ILCBatch:
                 q = self._q_args(cut)
                 if linear:
                     kapi.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
-                                         finite, out)
+                                     finite, out)
                 else:
                     kapi.update(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u, finite)
         if linear:
@@ -447,7 +473,7 @@ class ILCBatch:
         cached = self._loop
         if cached is not None and cached[1] is self._ref_resp:
             return cached[2]
-        if cached is not None and all(a is b for a, b in zip(cached[0], self.plants)):
+        if cached is not None and all(a is b for a, b in zip(cached[0], self.plants, strict=True)):
             ffb, cla = cached[2].ff_b, cached[2].cl_a
         else:
             m = max(max(ax.ff_b.size, ax.cl_a.size) for p in self.plants for ax in p.axes)
@@ -459,16 +485,18 @@ class ILCBatch:
                     ffb[i, a, : p.axes[a].ff_b.size] = p.axes[a].ff_b / a0
                     cla[i, a, : p.axes[a].cl_a.size] = p.axes[a].cl_a / a0
         loop = kapi.ClosedLoop(ffb, cla, np.ascontiguousarray(self._ref_resp, dtype=float),
-                                   np.ascontiguousarray(self._reference[:, :, 0]))
+                               np.ascontiguousarray(self._reference[:, :, 0]))
         self._loop = (self.plants, self._ref_resp, loop)
         return loop
+
 
 def _as_law(law):
     if isinstance(law, str):
         return LearningLaw(law)
-    missing = [a for a in ("name", "gain_names", "errors", "increment") if not hasattr(law, a)]
-    if missing:
-        raise TypeError(f"law must be a law name or an object with the law protocol; {law!r} lacks {missing}")
+    if not isinstance(law, LawProtocol):
+        missing = [a for a in ("name", "gain_names", "errors", "increment") if not hasattr(law, a)]
+        raise TypeError(f"law must be a law name or an object with the law protocol (LawProtocol); "
+                        f"{law!r} lacks {missing}")
     return law
 
 
@@ -487,7 +515,7 @@ def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | No
     if code is None:
         reasons.append(f"law {law.name!r} has no compiled kernel (kernel_code is None)")
     geos = [c.kernel_geometry() for c, _ in groups]
-    bad = [c.name for (c, _), geo in zip(groups, geos) if geo is None]
+    bad = [c.name for (c, _), geo in zip(groups, geos, strict=True) if geo is None]
     if bad:
         reasons.append(f"contour(s) {', '.join(map(repr, bad))} are not made of lines, arcs and parabolas only")
     if request == "numba" and reasons:
@@ -495,7 +523,7 @@ def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | No
     if reasons or not USE_KERNELS and request == "auto":
         return "numpy", None, None
     klaw = kapi.KernelLaw(int(code), float(getattr(law, "dx_floor_mm", 0.0)),
-                              bool(getattr(law, "uses_position_domain", False)))
+                          bool(getattr(law, "uses_position_domain", False)))
     return "numba", klaw, [geo if isinstance(geo, kapi.KernelGeometry) else kapi.KernelGeometry(*geo)
                            for geo in geos]
 
