@@ -24,7 +24,8 @@ environment applies.
   parameters of ``action_set="gains+filter"``. Budget 150 trials; the first candidates are the
   ``fixed`` result (lead 1, default cutoff) and kp = 3 on both axes at lead 100, 2 Hz.
 * ``robust`` (``tuned-robust``): the ``extended`` space, objective averaged over
-  :data:`ROBUST_DRAWS` perturbed stages (see below). Budget 150 trials, same first candidates.
+  :data:`ROBUST_DRAWS` perturbed stages (see below). Budget 150 trials, the same first candidates
+  and the ``extended`` result (so it is never worse than ``tuned-extended`` on this objective).
 
 Objective
 ---------
@@ -197,19 +198,26 @@ def _cutoff(value: float) -> float:
     return float(f"{float(value):.4g}")
 
 
-def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None) -> list[dict[str, Any]]:
+def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None,
+                      extended: dict[str, dict] | None = None) -> list[dict[str, Any]]:
     names = gain_names(law)
     start = dict(fixed[contour][law]["gains"]) if fixed and law in fixed.get(contour, {}) else paper_gains(contour, law)
     issue9 = {n: (3.0 if n in ("kp_x", "kp_y") else 0.0) for n in names}
-    return [dict(start, lead=1, q_cutoff_hz=DEFAULT_Q_CUTOFF_HZ), dict(issue9, lead=100, q_cutoff_hz=2.0)]
+    out = [dict(start, lead=1, q_cutoff_hz=DEFAULT_Q_CUTOFF_HZ), dict(issue9, lead=100, q_cutoff_hz=2.0)]
+    if extended and law in extended.get(contour, {}):
+        e = extended[contour][law]
+        out.append(dict(e["gains"], lead=int(e["lead"]), q_cutoff_hz=float(e["q_cutoff_hz"])))
+    return out
 
 
 def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: bool = False,
-                  trials: int = TRIALS, fixed: dict[str, dict] | None = None) -> dict:
+                  trials: int = TRIALS, fixed: dict[str, dict] | None = None,
+                  extended: dict[str, dict] | None = None) -> dict:
     """Seeded TPE search over gains, lead and cutoff for one (contour, law); its JSON entry.
 
     ``robust``: the objective is :func:`robust_objective` instead of the nominal run's final RMS.
-    ``fixed``: the ``results`` of ``tuned_gains.json`` (their gains are the first candidate).
+    ``fixed``: the ``results`` of ``tuned_gains.json`` (their gains are the first candidate);
+    ``extended``: those of ``tuned_extended.json`` (a candidate of the robust search).
     """
     names = gain_names(law)
     counts = {"diverged": 0, "failed": 0}
@@ -233,7 +241,7 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
         return value
 
     study = _study(seed)
-    for cand in _first_candidates(contour, law, fixed):
+    for cand in _first_candidates(contour, law, fixed, extended if robust else None):
         study.enqueue_trial(cand)
     study.optimize(fn, n_trials=n_trials)
     params = dict(study.best_params)
@@ -319,7 +327,8 @@ def _method_extended(space: str, n_trials: int, seed: int) -> dict[str, Any]:
         "n_trials_per_combination": n_trials,
         "seed": seed,
         "first_candidates": ["tuned-fixed gains (baselines/data/tuned_gains.json), lead 1, "
-                             f"{DEFAULT_Q_CUTOFF_HZ:g} Hz", "kp_x = kp_y = 3, other gains 0, lead 100, 2 Hz"],
+                             f"{DEFAULT_Q_CUTOFF_HZ:g} Hz", "kp_x = kp_y = 3, other gains 0, lead 100, 2 Hz"]
+        + (["the tuned-extended setting (baselines/data/tuned_extended.json)"] if robust else []),
         "search_space": dict({k: list(v) for k, v in SEARCH_SPACE.items()}, lead=[0, MAX_LEAD],
                              q_cutoff_hz=list(CUTOFF_RANGE_HZ)),
         "lead_integer": True,
@@ -350,9 +359,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     import pdilc_gym
 
-    fixed = None
+    fixed = extended = None
     if args.space != "fixed" and DEFAULT_OUT["fixed"].is_file():
         fixed = json.loads(DEFAULT_OUT["fixed"].read_text())["results"]
+    if args.space == "robust" and DEFAULT_OUT["extended"].is_file():
+        extended = json.loads(DEFAULT_OUT["extended"].read_text())["results"]
     t0 = time.perf_counter()
     results: dict[str, dict] = {}
     for contour in args.contours:
@@ -362,7 +373,8 @@ def main(argv: list[str] | None = None) -> int:
                 entry = tune(contour, law, n_trials, args.seed)
                 extra = f"(paper {entry['paper_final_rms_um']:9.3f} µm)"
             else:
-                entry = tune_extended(contour, law, n_trials, args.seed, robust=args.space == "robust", fixed=fixed)
+                entry = tune_extended(contour, law, n_trials, args.seed, robust=args.space == "robust", fixed=fixed,
+                                      extended=extended)
                 extra = (f"lead {entry['lead']:3d}, {entry['q_cutoff_hz']:.4g} Hz, "
                          f"robust mean {entry['robust_mean_final_rms_um']:9.3f} µm")
             results.setdefault(contour, {})[law] = entry
