@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -13,9 +12,8 @@ import pytest
 import pdilc_gym  # noqa: F401
 from baselines import policies as P
 from baselines import score as S
-from baselines.score import output, report, runner
+from baselines.score import report, runner
 from pdilc_gym import _io
-from pdilc_gym.laws import gain_names
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--policies", "pid-only", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0", "--trials", "1",

@@ -48,6 +48,7 @@ def test_data_file_is_complete_documented_and_inside_the_search_space(space):
         assert m["robust_stage"] == {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_std_um": 0.5}
         assert m["robust_draws"] == 5
     fixed = P.load_tuned_gains()["results"]
+    extended = P.load_tuned("extended")[0]["results"]
     for contour in ("sector", "parabola"):
         for law in LAWS:
             e = doc["results"][contour][law]
@@ -61,6 +62,8 @@ def test_data_file_is_complete_documented_and_inside_the_search_space(space):
                 assert e["objective"] == e["final_rms_um"] <= fixed[contour][law]["final_rms_um"]
             else:
                 assert e["objective"] == pytest.approx(e["robust_mean_final_rms_um"], rel=1e-12)
+                # the tuned-extended setting was a candidate: never worse than it on the robust objective
+                assert e["objective"] <= extended[contour][law]["robust_mean_final_rms_um"] * (1 + 1e-12)
                 assert e["robust_mean_final_rms_um"] == pytest.approx(np.mean(e["robust_final_rms_um"]), rel=1e-12)
 
 
