@@ -57,10 +57,10 @@ with ``ppo:path.zip``) is a policy too. A ``vecnormalize.pkl`` beside it (rl-zoo
 folder) is applied to the observations as SB3's ``VecNormalize`` does in evaluation mode. The
 statistics are read with an allow-list unpickler that builds only numpy arrays and plain records
 (no code from the file runs); a file that needs anything else is refused with a message naming
-``trust_model`` (the scorer's ``--trust-model``: full unpickling, which runs code from the file). Its law and contour are those of the environment it is
-scored on; its action space must match that environment's (:func:`model_laws`: a 6-component
-model applies to ``pdilc`` and ``tdilc``, an 8-component one to ``ccilc``; the scorer lists the
-other laws as n/a).
+``trust_model`` (the scorer's ``--trust-model``: full unpickling, which runs code from the file).
+Its law and contour are those of the environment it is scored on; its action space must match
+that environment's (:func:`model_laws`: a 6-component model applies to ``pdilc`` and ``tdilc``,
+an 8-component one to ``ccilc``; the scorer lists the other laws as n/a).
 
 >>> import gymnasium as gym, pdilc_gym
 >>> env = gym.make("PDILCStage-v0", contour="sector", law="pdilc")
@@ -79,7 +79,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 

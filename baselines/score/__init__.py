@@ -78,8 +78,8 @@ from baselines.score.plots import figure, plot_path, plot_rms, png, quiet
 from baselines.score.output import run_output_files, write_outputs
 from baselines.score.cli import build_parser, check_env_options, main, parse_key_value, parse_seeds
 from pdilc_gym._io import atomic_write_bytes, atomic_write_text
-from pdilc_gym._io import finite as _finite
-from pdilc_gym._io import json_safe as _json_safe
+from pdilc_gym._io import finite as _finite  # noqa: F401  (former private name)
+from pdilc_gym._io import json_safe as _json_safe  # noqa: F401  (former private name)
 
 # the former private names (agents.evaluate and older scripts import some of them)
 _figure, _png, _quiet = figure, png, quiet
