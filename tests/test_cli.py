@@ -96,7 +96,7 @@ def test_bad_argument_is_one_error_line_and_exit_2(argv, message, capsys, no_wor
     ("huge.csv", r"exceeds the 50 mm stroke"),
     ("nan.csv", r"nan.csv: line 3: column 1 is not finite"),
     ("garbage.csv", r"garbage.csv"),
-    ("utf16.csv", r"utf16.csv: not a UTF-8 text file"),
+    ("utf16.csv", r"utf16.csv: the file is UTF-16 text; save it as UTF-8"),
     ("missing.csv", r"not found: .*missing.csv"),
     ("folder", r"is a directory; give a contour name"),
 ])
