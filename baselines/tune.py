@@ -20,7 +20,7 @@ environment applies.
   Butterworth, order 3, :data:`~pdilc_gym.qfilters.DEFAULT_Q_CUTOFF_HZ`), as ``action_set="gains"``.
   Budget 100 trials; Table 1's gains are the first candidate.
 * ``extended`` (``tuned-extended``): the gains, the lead (integer, 0 to :data:`MAX_LEAD` samples)
-  and the Butterworth cutoff (log scale, 0.1 to 5 Hz, stored to 4 significant digits), the
+  and the Butterworth cutoff (the env's log grid of 1/32 decade, 0.0955 to 5 Hz), the
   parameters of ``action_set="gains+filter"``. Budget 150 trials; the first candidates are the
   ``fixed`` result (lead 1, default cutoff) and kp = 3 on both axes at lead 100, 2 Hz.
 * ``robust`` (``tuned-robust``): the ``extended`` space, objective averaged over
@@ -59,6 +59,7 @@ import numpy as np
 
 from pdilc_gym._io import atomic_write_text, dumps_compact, git_commit, git_dirty
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
+from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names, paper_gains
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
@@ -87,10 +88,12 @@ DEFAULT_OUT = {"fixed": DATA_DIR / "tuned_gains.json", "extended": DATA_DIR / "t
 COMMAND = "python -m baselines.tune --out baselines/data/tuned_gains.json"
 SCHEMA = "pdilc-gym/tuned-gains/1"
 SCHEMA_EXTENDED = "pdilc-gym/tuned-extended/1"
-#: Lead [samples] searched by ``extended`` / ``robust``: 0 to this (1.5 s at Ts = 5 ms).
-MAX_LEAD = 300
-#: Butterworth cutoff [Hz] searched by ``extended`` / ``robust`` (log scale).
-CUTOFF_RANGE_HZ = (0.1, 5.0)
+#: Lead [samples] searched by ``extended`` / ``robust``: 0 to this (1.5 s at Ts = 5 ms), the env's range.
+MAX_LEAD = LEAD_MAX_SAMPLES
+#: Butterworth cutoffs [Hz] searched by ``extended`` / ``robust``: the env's log grid (1/32 decade), so
+#: that every tuned setting is an action of ``action_set="gains+filter"``.
+CUTOFF_GRID_HZ = Q_CUTOFF_GRID_HZ
+CUTOFF_RANGE_HZ = (float(Q_CUTOFF_GRID_HZ[0]), float(Q_CUTOFF_GRID_HZ[-1]))
 #: Plant draws of the ``robust`` objective (seeds 0 .. ROBUST_DRAWS - 1).
 ROBUST_DRAWS = 5
 #: Stage options of the ``robust`` objective.
@@ -178,8 +181,6 @@ def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0
     best = _snap(dict(study.best_params), law)
     value, curve = objective(contour, law, best, trials)
     paper_value, paper_curve = objective(contour, law, paper, trials)
-    from pdilc_gym.envs.features import ActionMap
-
     return {
         "gains": best,
         "action": [float(a) for a in ActionMap(law).gains_to_action(best)],
@@ -193,9 +194,9 @@ def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0
     }
 
 
-def _cutoff(value: float) -> float:
-    """A cutoff [Hz] rounded to 4 significant digits (what is stored is what was evaluated)."""
-    return float(f"{float(value):.4g}")
+def _cutoff_index(value: float) -> int:
+    """Index of the grid cutoff nearest to ``value`` [Hz] on the log scale."""
+    return int(np.argmin(np.abs(np.log(CUTOFF_GRID_HZ) - math.log(float(value)))))
 
 
 def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None,
@@ -203,10 +204,11 @@ def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None,
     names = gain_names(law)
     start = dict(fixed[contour][law]["gains"]) if fixed and law in fixed.get(contour, {}) else paper_gains(contour, law)
     issue9 = {n: (3.0 if n in ("kp_x", "kp_y") else 0.0) for n in names}
-    out = [dict(start, lead=1, q_cutoff_hz=DEFAULT_Q_CUTOFF_HZ), dict(issue9, lead=100, q_cutoff_hz=2.0)]
+    out = [dict(start, lead=1, q_cutoff_index=_cutoff_index(DEFAULT_Q_CUTOFF_HZ)),
+           dict(issue9, lead=100, q_cutoff_index=_cutoff_index(2.0))]
     if extended and law in extended.get(contour, {}):
         e = extended[contour][law]
-        out.append(dict(e["gains"], lead=int(e["lead"]), q_cutoff_hz=float(e["q_cutoff_hz"])))
+        out.append(dict(e["gains"], lead=int(e["lead"]), q_cutoff_index=_cutoff_index(e["q_cutoff_hz"])))
     return out
 
 
@@ -230,7 +232,7 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
     def fn(trial) -> float:
         g = _snap({n: trial.suggest_float(n, *SEARCH_SPACE[n]) for n in names}, law)
         lead = trial.suggest_int("lead", 0, MAX_LEAD)
-        cut = _cutoff(trial.suggest_float("q_cutoff_hz", *CUTOFF_RANGE_HZ, log=True))
+        cut = float(CUTOFF_GRID_HZ[trial.suggest_int("q_cutoff_index", 0, CUTOFF_GRID_HZ.size - 1)])
         try:
             value, _ = evaluate(g, lead, cut)
         except (RuntimeError, FloatingPointError) as exc:  # a numerically unsound filter setting
@@ -245,12 +247,10 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
         study.enqueue_trial(cand)
     study.optimize(fn, n_trials=n_trials)
     params = dict(study.best_params)
-    lead, cut = int(params.pop("lead")), _cutoff(params.pop("q_cutoff_hz"))
+    lead, cut = int(params.pop("lead")), float(CUTOFF_GRID_HZ[int(params.pop("q_cutoff_index"))])
     best = _snap(params, law)
     nominal, curve = objective_extended(contour, law, best, lead, cut, trials)
     robust_mean, draws = robust_objective(contour, law, best, lead, cut, trials)
-    from pdilc_gym.envs.features import ActionMap
-
     return {
         "gains": best,
         "lead": lead,
@@ -332,8 +332,7 @@ def _method_extended(space: str, n_trials: int, seed: int) -> dict[str, Any]:
         "search_space": dict({k: list(v) for k, v in SEARCH_SPACE.items()}, lead=[0, MAX_LEAD],
                              q_cutoff_hz=list(CUTOFF_RANGE_HZ)),
         "lead_integer": True,
-        "q_cutoff_log": True,
-        "q_cutoff_significant_digits": 4,
+        "q_cutoff_grid": "the env's gains+filter grid, 0.5 * 10**(k / 32) Hz (pdilc_gym.envs.features.Q_CUTOFF_GRID_HZ)",
         "per_axis": True,
         "objective": (f"mean over {ROBUST_DRAWS} stage draws (seed 0..{ROBUST_DRAWS - 1}, {ROBUST_STAGE}) of the "
                       + nominal + "; any draw diverged = +inf" if robust else

@@ -151,7 +151,7 @@ GOLDEN_START_MM = (10.76647965034045, 1.1438011138537973)
 def test_pdilc_runs_on_the_compiled_path():
     c = procedural_contour("test/arcs/001")
     batch = ILCBatch(Stage(), "pdilc", c, 1, QFilter(), 1)
-    assert batch._use_kernels()
+    assert batch.backend == "numba"
     curve = run_ilc(c, "pdilc", "paper", trials=2)
     assert np.all(np.isfinite(curve.contour_rms_um)) and curve.contour_rms_um[0] > 0
 

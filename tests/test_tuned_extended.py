@@ -13,6 +13,7 @@ from baselines import policies as P
 from baselines import tune
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import LAWS, gain_names
+from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
 from pdilc_gym.qfilters import QFilter
 from pdilc_gym.stage import StageConfig
 
@@ -42,7 +43,7 @@ def test_data_file_is_complete_documented_and_inside_the_search_space(space):
     assert doc["space"] == space and doc["command"] == f"python -m baselines.tune --space {space}"
     m = doc["method"]
     assert m["n_trials_per_combination"] == tune.SPACES[space] == 150 and m["seed"] == 0 and m["trials"] == 20
-    assert m["search_space"]["lead"] == [0, 300] and m["search_space"]["q_cutoff_hz"] == [0.1, 5.0]
+    assert m["search_space"]["lead"] == [0, 300] and m["search_space"]["q_cutoff_hz"] == [float(Q_CUTOFF_GRID_HZ[0]), 5.0]
     assert doc["elapsed_s"] > 0 and isinstance(doc["git_commit"], str)
     if space == "robust":
         assert m["robust_stage"] == {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_std_um": 0.5}
@@ -55,7 +56,7 @@ def test_data_file_is_complete_documented_and_inside_the_search_space(space):
             assert set(e["gains"]) == set(gain_names(law))
             assert all(tune.SEARCH_SPACE[n][0] <= v <= tune.SEARCH_SPACE[n][1] for n, v in e["gains"].items())
             assert isinstance(e["lead"], int) and 0 <= e["lead"] <= 300
-            assert 0.1 <= e["q_cutoff_hz"] <= 5.0 and e["q_cutoff_hz"] == float(f"{e['q_cutoff_hz']:.4g}")
+            assert e["q_cutoff_hz"] in Q_CUTOFF_GRID_HZ.tolist()  # every tuned setting is an env action
             assert math.isfinite(e["objective"])
             if space == "extended":
                 # the tuned-fixed setting was the first candidate: never worse than it
@@ -126,7 +127,7 @@ def _tuned_file(tmp_path, space, lead, cutoff, law="tdilc"):
 
 @pytest.mark.parametrize("name,space", [("tuned-extended", "extended"), ("tuned-robust", "robust")])
 def test_tuned_extended_acts_through_the_action_space_and_reproduces_run_ilc(name, space, tmp_path):
-    path, gains = _tuned_file(tmp_path, space, lead=6, cutoff=1.0)  # representable by today's gains+filter
+    path, gains = _tuned_file(tmp_path, space, lead=6, cutoff=float(Q_CUTOFF_GRID_HZ[33]))  # on the env's grid
     env = _env(action_set="gains+filter")
     pol = P.make_policy(name, env, tuned=[path])
     rms, applied = _rollout(pol, env)
