@@ -6,7 +6,8 @@ dtype, wrong shapes), for the single env, the one-shot env and the vector env, a
 ``numpy.errstate(all="raise")``:
 
 * only the documented exceptions: ``ValueError`` for a bad action (non-finite, wrong shape) before
-  anything runs, ``ValueError`` at construction for a filter setting that cannot be built, and
+  anything runs, ``ValueError`` at construction for a filter setting that cannot be built or a stage
+  whose trial 0 is degenerate (it cannot move, e.g. a tiny saturation), and
   ``RuntimeError`` for a step after the end of an episode;
 * nothing non-finite: observations finite and inside the observation space (float32), rewards
   finite Python floats, flags Python bools, the info numbers finite;
@@ -162,7 +163,8 @@ def _make(env_id, kw, **extra):
     except ValueError as err:
         hypothesis.event("configuration refused at construction")
         msg = str(err)
-        assert ("q_cutoff_hz" in msg and "Nyquist" in msg) or "cannot be built" in msg or "contour" in msg, msg
+        assert (("q_cutoff_hz" in msg and "Nyquist" in msg) or "cannot be built" in msg or "contour" in msg
+                or msg.startswith("trial 0")), msg
         return None
 
 

@@ -94,6 +94,10 @@ class EpisodeBatch:
         contour = self._contour(config.contour)
         self.n_samples = contour.n_samples
         self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead)
+        # a degenerate stage (one that cannot move, or a contour with no error to learn) is refused
+        # here, by trial 0 of the nominal plant, not at the first reset
+        ILCBatch(self.stage, config.learning_law, contour, 1, config.q_filter_spec, config.lead).reset(
+            rng=np.random.default_rng(0))
         self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
                                  max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1))
         self._check_q_operator(None)  # the configured filter (and with "gains+filter" every cutoff of the action)
