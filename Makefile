@@ -17,19 +17,19 @@ $(STAMP): pyproject.toml constraints.txt
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m baselines.score --out results/demo
+	$(PY) -m pdilc_gym.baselines.score --out results/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 -q
 
 reproduce: $(STAMP)
-	$(PY) -m baselines.reproduce --out docs
+	$(PY) -m pdilc_gym.baselines.reproduce --out docs
 
 benchmark: $(STAMP)
-	$(PY) -m benchmarks.run --out results/benchmark
+	$(PY) -m pdilc_gym.benchmarks.run --out results/benchmark
 
 train: $(STAMP)
-	$(PY) -m agents.train --out results/agents
+	$(PY) -m pdilc_gym.agents.train --out results/agents
 
 clean:
 	rm -rf results .pytest_cache

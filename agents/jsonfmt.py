@@ -1,7 +1,7 @@
 """The JSON format of the agents' outputs (a leaf module): strict JSON, numeric lists on one line.
 
 >>> import numpy as np
->>> from agents.jsonfmt import dumps
+>>> from pdilc_gym.agents.jsonfmt import dumps
 >>> print(dumps({"a": [1.0, float("nan"), np.float64(2.5)], "b": np.arange(2)}), end="")
 {
  "a": [1.0, null, 2.5],

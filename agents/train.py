@@ -1,14 +1,14 @@
 """Train a Stable-Baselines3 agent that schedules the ILC learning gains of ``PDILCStage-v0``.
 
-``python -m agents.train --algo ppo --contour sector --law pdilc --timesteps 30000 --seed 0 --out
+``python -m pdilc_gym.agents.train --algo ppo --contour sector --law pdilc --timesteps 30000 --seed 0 --out
 results/agents`` (console command ``pdilc-train``) trains one agent and writes
 
 * ``<out>/<name>.zip``: the SB3 model (``name`` defaults to ``<algo>_<law>_<contour>_s<seed>``);
-  the scorer takes it as a policy (``python -m baselines.score --policies <out>/<name>.zip``);
+  the scorer takes it as a policy (``python -m pdilc_gym.baselines.score --policies <out>/<name>.zip``);
 * ``<out>/<name>.json``: the configuration, the hyper-parameters, the timesteps done, the wall
   times, the training curve and the final deterministic evaluation (contour RMS per trial,
   reduction, learned gains per trial) of the saved model next to the paper's gains (and
-  ``tuned-fixed``, ``pid-only``) on the same seeds, scored by :mod:`baselines.score`.
+  ``tuned-fixed``, ``pid-only``) on the same seeds, scored by :mod:`pdilc_gym.baselines.score`.
 
 The task
 --------
@@ -46,7 +46,7 @@ minibatches of 80, learning rate 5e-4, clip 0.2, no entropy bonus, a
 Compute
 -------
 ``torch.set_num_threads(1)`` (``--threads``), CPU only. ``--vec-env batched`` (default):
-:class:`agents.vec_env.BatchedPDILCVecEnv`, the ``n_envs`` stages stepped in one batched physics
+:class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`, the ``n_envs`` stages stepped in one batched physics
 call (the same observations, rewards, dones and infos as ``dummy``, faster); ``dummy``: SB3's
 ``DummyVecEnv`` over ``make_vec_env`` (one env after the other, each in a ``Monitor``); ``subproc``:
 ``SubprocVecEnv``, one worker process per env. ``--time-budget-s`` (default 900) stops the training
@@ -70,13 +70,13 @@ from typing import Any, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 
-from baselines.score import parse_key_value
+from pdilc_gym.baselines.score import parse_key_value
 
-from agents import ALGOS, CONTOUR_CHOICES, MIXED_CONTOURS
-from agents.evaluate import compact_summary, default_baselines, format_table, score_models
-from agents.jsonfmt import dumps
-from agents.vec_env import BatchedPDILCVecEnv
-from agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (EndOfRunTermination: re-exported)
+from pdilc_gym.agents import ALGOS, CONTOUR_CHOICES, MIXED_CONTOURS
+from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
+from pdilc_gym.agents.jsonfmt import dumps
+from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
+from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (EndOfRunTermination: re-exported)
 
 __all__ = [
     "ENV_ID",
@@ -138,7 +138,7 @@ class TrainConfig:
     n_envs : int
         Parallel environments (default 4).
     vec_env : str
-        ``"batched"`` (default, :class:`agents.vec_env.BatchedPDILCVecEnv`), ``"dummy"`` or ``"subproc"``.
+        ``"batched"`` (default, :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`), ``"dummy"`` or ``"subproc"``.
     max_trials : int
         Learning trials per episode (default 20; the model's observation encodes it).
     env_kwargs : dict
@@ -263,7 +263,7 @@ def make_vec(cfg: TrainConfig):
     """The training ``VecEnv``, seeded ``seed + i``, the end of the run a termination (the env
     option ``end_of_run``, default ``"terminate"``), with the ``Monitor`` episode statistics SB3 logs.
 
-    ``"batched"``: :class:`agents.vec_env.BatchedPDILCVecEnv` (``mixed_contours`` stands in for
+    ``"batched"``: :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (``mixed_contours`` stands in for
     :class:`MixedContour`); ``"dummy"`` / ``"subproc"``: SB3's ``make_vec_env`` (each env in a
     ``Monitor``). ``batched`` and ``dummy`` give exactly the same observations, rewards, dones and
     infos (``tests/test_agents_vec_env.py``)."""
@@ -411,7 +411,7 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
     import stable_baselines3 as sb3
     import torch
 
-    from baselines.tune import atomic_write_text, git_commit
+    from pdilc_gym.baselines.tune import atomic_write_text, git_commit
 
     torch.set_num_threads(int(cfg.threads))
     hp = hyperparams(cfg.algo, cfg.hyperparams)
@@ -436,7 +436,7 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
         "schema": SCHEMA_ID,
         "name": cfg.run_name,
         "model": str(cfg.model_path),
-        "command": command or f"agents.train.train({cfg.run_name!r})",
+        "command": command or f"pdilc_gym.agents.train.train({cfg.run_name!r})",
         "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "git_commit": git_commit(Path(__file__).resolve().parents[1]),
         "versions": _versions(),
@@ -474,7 +474,7 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
 def _parser() -> argparse.ArgumentParser:
     from pdilc_gym.laws import LAWS
 
-    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m pdilc_gym.agents.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--contour", choices=CONTOUR_CHOICES, default="sector",
                    help="training contour; 'mixed' draws sector or parabola per episode")
@@ -521,7 +521,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    command = "python -m agents.train" + (" " + shlex.join(argv) if argv else "")
+    command = "python -m pdilc_gym.agents.train" + (" " + shlex.join(argv) if argv else "")
     doc = train(cfg, command=command)
     tr = doc["training"]
     print(f"trained {cfg.run_name}: {tr['timesteps_done']} steps in {tr['wall_s']:.1f} s"

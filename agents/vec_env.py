@@ -1,8 +1,8 @@
 """An SB3 ``VecEnv`` over one batched ``PDILCStage-v0`` episode batch: n stages in one physics call.
 
 :class:`BatchedPDILCVecEnv` is what ``DummyVecEnv([lambda: gym.make("PDILCStage-v0", ...)] * n)``
-(with SB3's ``Monitor`` and, optionally, :class:`agents.wrappers.MixedContour` and
-:class:`agents.wrappers.EndOfRunTermination`) is, but the n members share one
+(with SB3's ``Monitor`` and, optionally, :class:`pdilc_gym.agents.wrappers.MixedContour` and
+:class:`pdilc_gym.agents.wrappers.EndOfRunTermination`) is, but the n members share one
 :class:`~pdilc_gym.envs.episodes.EpisodeBatch`, i.e. one :class:`~pdilc_gym.ilc.ILCBatch` of
 batch n, so a ``step`` is one batched simulation instead of n. The episode logic (trial
 counting, actions, observations, rewards, divergence, infos) is ``EpisodeBatch``'s, the one the
@@ -25,14 +25,14 @@ Every member has its own ``np_random`` (``numpy.random.Generator``), seeded like
 environment's, so member i reproduces a single environment reset with seed ``seed + i`` exactly
 (the tests compare obs, rewards, dones and infos with ``DummyVecEnv`` bit for bit).
 
-Options of the training (:mod:`agents.train`):
+Options of the training (:mod:`pdilc_gym.agents.train`):
 
 * ``mixed_contours=("sector", "parabola")``: every reset of a member draws its contour from its
-  own generator, exactly as :class:`agents.wrappers.MixedContour` (a seeded reset reseeds first; a
+  own generator, exactly as :class:`pdilc_gym.agents.wrappers.MixedContour` (a seeded reset reseeds first; a
   ``"contour"`` in the options of :meth:`set_options` wins). Members reset with different
   contours are reset in one batched call per contour.
 * ``end_of_run_termination=True``: the end of the run (truncation after ``max_trials``) is
-  reported as a termination, as :class:`agents.wrappers.EndOfRunTermination`. The env option
+  reported as a termination, as :class:`pdilc_gym.agents.wrappers.EndOfRunTermination`. The env option
   ``end_of_run="terminate"`` (the default of ``PDILCStage-v0``) already does so; the flag only
   matters with ``end_of_run="truncate"``.
 
@@ -52,7 +52,7 @@ Not supported: ``env_method("reset")`` / ``("step")`` of single members (the bat
 one), ``render_mode="human"`` (``render()`` tiles the ``"rgb_array"`` frames, as SB3 does).
 
 >>> import numpy as np
->>> from agents.vec_env import BatchedPDILCVecEnv
+>>> from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 >>> venv = BatchedPDILCVecEnv(3, seed=0, max_trials=2)
 >>> obs = venv.reset()
 >>> obs.shape, venv.reset_infos[2]["trial"]
@@ -80,7 +80,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agents.wrappers import EndOfRunTermination, MixedContour
+from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour
 from pdilc_gym.envs.config import EnvConfig
 from pdilc_gym.envs.episodes import EpisodeBatch, info_for_member
 
@@ -113,7 +113,7 @@ class _Member:
     def __getattr__(self, name: str):  # only called for names not found normally
         raise AttributeError(
             f"BatchedPDILCVecEnv members have no attribute {name!r}; supported attributes: "
-            f"{', '.join(MEMBER_ATTRIBUTES)}; methods: {', '.join(MEMBER_METHODS)} (see agents.vec_env)"
+            f"{', '.join(MEMBER_ATTRIBUTES)}; methods: {', '.join(MEMBER_METHODS)} (see pdilc_gym.agents.vec_env)"
         )
 
     # ---------------------------------------------------------------- shared, read-only
@@ -203,9 +203,9 @@ class BatchedPDILCVecEnv(VecEnv):
         ``None``: unseeded. SB3 models with a ``seed`` reseed it anyway (``VecEnv.seed``).
     mixed_contours : sequence of str or Contour, optional
         Draw each episode's contour from these with the member's own generator (see
-        :class:`agents.wrappers.MixedContour`); the configured ``contour`` defaults to the first.
+        :class:`pdilc_gym.agents.wrappers.MixedContour`); the configured ``contour`` defaults to the first.
     end_of_run_termination : bool
-        Report the end of the run as a termination (:class:`agents.wrappers.EndOfRunTermination`).
+        Report the end of the run as a termination (:class:`pdilc_gym.agents.wrappers.EndOfRunTermination`).
     monitor : bool
         Add the ``Monitor`` episode statistics ``infos[i]["episode"]`` on done (default True).
     render_mode : str or None
@@ -330,13 +330,13 @@ class BatchedPDILCVecEnv(VecEnv):
         """Call a member method (:data:`MEMBER_METHODS`) for each of ``indices``."""
         if method_name not in MEMBER_METHODS and not callable(getattr(self._members[0], method_name, None)):
             raise AttributeError(f"BatchedPDILCVecEnv supports env_method of {', '.join(MEMBER_METHODS)}, "
-                                 f"not {method_name!r} (see agents.vec_env)")
+                                 f"not {method_name!r} (see pdilc_gym.agents.vec_env)")
         return [getattr(self._members[i], method_name)(*method_args, **method_kwargs)
                 for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """True for the wrappers this class stands in for: SB3's ``Monitor`` (with ``monitor=True``),
-        :class:`agents.wrappers.MixedContour` and :class:`agents.wrappers.EndOfRunTermination` (when on)."""
+        :class:`pdilc_gym.agents.wrappers.MixedContour` and :class:`pdilc_gym.agents.wrappers.EndOfRunTermination` (when on)."""
         emulated = ([Monitor] if self.monitor else []) + ([MixedContour] if self.mixed_contours else []) \
             + ([EndOfRunTermination] if self.end_of_run_termination else [])
         wrapped = any(issubclass(w, wrapper_class) for w in emulated)

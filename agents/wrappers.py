@@ -8,7 +8,7 @@
 >>> import gymnasium as gym
 >>> import numpy as np
 >>> import pdilc_gym
->>> from agents.wrappers import EndOfRunTermination
+>>> from pdilc_gym.agents.wrappers import EndOfRunTermination
 >>> env = EndOfRunTermination(gym.make("PDILCStage-v0", max_trials=1, end_of_run="truncate"))
 >>> _ = env.reset(seed=0)
 >>> env.step(np.zeros(6, dtype=np.float32))[2:4]
@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 import gymnasium as gym
 from gymnasium.utils import seeding
 
-from agents import MIXED_CONTOURS
+from pdilc_gym.agents import MIXED_CONTOURS
 
 __all__ = ["MixedContour", "EndOfRunTermination"]
 

@@ -33,7 +33,7 @@ try:  # numpy >= 2
 except ImportError:  # pragma: no cover - numpy 1.x
     from numpy.core import multiarray as _multiarray
 
-from baselines.settings import env_settings
+from pdilc_gym.baselines.settings import env_settings
 from pdilc_gym.laws import LAWS, gain_names
 
 __all__ = ["SB3_ALGOS", "SB3Policy", "is_model_path", "detect_sb3_algo", "model_action_shape", "model_laws",

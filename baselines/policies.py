@@ -6,7 +6,7 @@ interface,
 
 ``predict(observation, state=None, episode_start=None, deterministic=True) -> (action, state)``,
 
-so the scorer (:mod:`baselines.score`) treats baselines and trained agents alike. A policy is built
+so the scorer (:mod:`pdilc_gym.baselines.score`) treats baselines and trained agents alike. A policy is built
 for one environment by :func:`make_policy`; it may read the environment's *configuration* (law,
 contour name, trial budget, action set) and its documented ``gains_to_action`` mapping, never its
 internal state. A policy that needs to know which trial comes next (``schedule``) reads it from the
@@ -24,7 +24,7 @@ paper-pdilc   pdilc               Table 1, PDILC row for the contour
 paper-ccilc   ccilc               Table 1, CCILC row (individual-axis + cross-coupled P, D)
 paper-tdilc   tdilc               Table 1's PDILC P, I, D used as individual-axis time-domain learning
 tuned-fixed   pdilc ccilc tdilc   the best fixed gains per (contour, law) of the documented search in
-                                  :mod:`baselines.tune`, stored in ``baselines/data/tuned_gains.json``
+                                  :mod:`pdilc_gym.baselines.tune`, stored in ``baselines/data/tuned_gains.json``
 schedule      pdilc ccilc tdilc   :data:`SCHEDULE`: high gains early, lower later (hand-written)
 ============  ==================  =====================================================================
 
@@ -33,7 +33,7 @@ too, so they need an env made with ``action_set="gains+filter"``:
 
 ==============  ==================  ===================================================================
 tuned-extended  pdilc ccilc tdilc   gains, lead (0-300 samples) and Butterworth cutoff (0.1-5 Hz) of the
-                                    search ``python -m baselines.tune --space extended``, stored in
+                                    search ``python -m pdilc_gym.baselines.tune --space extended``, stored in
                                     ``baselines/data/tuned_extended.json`` (nominal stage)
 tuned-robust    pdilc ccilc tdilc   the same space, best mean final RMS over 5 perturbed stages
                                     (``--space robust``, ``baselines/data/tuned_robust.json``)
@@ -44,7 +44,7 @@ space cannot represent them (a lead or a cutoff outside its ranges or grid) make
 fail with a message saying so: nothing is clamped or rounded silently.
 
 The tuned baselines read the packaged data files; :func:`make_policy`'s ``tuned`` argument (the
-scorer's ``--tuned FILE``) replaces them with other outputs of :mod:`baselines.tune`, each file
+scorer's ``--tuned FILE``) replaces them with other outputs of :mod:`pdilc_gym.baselines.tune`, each file
 standing in for the one of its search space.
 
 Contours without a row of their own (anything but ``sector`` and ``parabola``, e.g. a user's CSV
@@ -83,10 +83,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from baselines.models import (SB3_ALGOS, SB3Policy, UnsafeFileError, VecNormalizeStats, detect_sb3_algo,
+from pdilc_gym.baselines.models import (SB3_ALGOS, SB3Policy, UnsafeFileError, VecNormalizeStats, detect_sb3_algo,
                               find_vecnormalize, is_model_path, load_vecnormalize_stats, model_action_shape,
                               model_laws)
-from baselines.settings import EnvSettings, env_settings
+from pdilc_gym.baselines.settings import EnvSettings, env_settings
 from pdilc_gym.laws import LAWS, PAPER_GAINS, gain_names
 
 __all__ = [
@@ -125,9 +125,9 @@ __all__ = [
     "model_laws",
 ]
 
-#: Where :mod:`baselines.tune` writes, and ``tuned-fixed`` reads, the tuned gains.
+#: Where :mod:`pdilc_gym.baselines.tune` writes, and ``tuned-fixed`` reads, the tuned gains.
 TUNED_GAINS_PATH = Path(__file__).resolve().parent / "data" / "tuned_gains.json"
-#: The packaged data file of each search space of :mod:`baselines.tune`.
+#: The packaged data file of each search space of :mod:`pdilc_gym.baselines.tune`.
 TUNED_PATHS = {"fixed": TUNED_GAINS_PATH, "extended": TUNED_GAINS_PATH.with_name("tuned_extended.json"),
                "robust": TUNED_GAINS_PATH.with_name("tuned_robust.json")}
 
@@ -280,18 +280,18 @@ class PaperTDILC(PaperPolicy):
 
 
 def load_tuned_gains(path: str | os.PathLike | None = None) -> dict:
-    """The JSON document written by :mod:`baselines.tune` (default :data:`TUNED_GAINS_PATH`)."""
+    """The JSON document written by :mod:`pdilc_gym.baselines.tune` (default :data:`TUNED_GAINS_PATH`)."""
     p = Path(path) if path is not None else TUNED_GAINS_PATH
     if not p.is_file():
         space = next((k for k, v in TUNED_PATHS.items() if v == p), None)
-        how = ("`python -m baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}") + "`")
+        how = ("`python -m pdilc_gym.baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}") + "`")
         raise FileNotFoundError(f"tuned data not found at {p}; regenerate it with {how}")
     with open(p, encoding="utf-8") as fh:
         return json.load(fh)
 
 
 def load_tuned(space: str = "fixed", files: Sequence[str | os.PathLike] = ()) -> tuple[dict, Path]:
-    """The data document of a search space of :mod:`baselines.tune`, and its path.
+    """The data document of a search space of :mod:`pdilc_gym.baselines.tune`, and its path.
 
     The first of ``files`` whose ``space`` (``fixed`` for ``tuned_gains.json`` files, which have
     none) is ``space``; else the packaged file :data:`TUNED_PATHS` ``[space]``.
@@ -308,7 +308,7 @@ def load_tuned(space: str = "fixed", files: Sequence[str | os.PathLike] = ()) ->
 class TunedFixedPolicy(FixedGainPolicy):
     name = "tuned-fixed"
     description = "best fixed gains of the documented optuna search (baselines/data/tuned_gains.json)"
-    #: The search space of :mod:`baselines.tune` whose data the policy reads.
+    #: The search space of :mod:`pdilc_gym.baselines.tune` whose data the policy reads.
     space = "fixed"
 
     def __init__(self, env, tuned: Sequence[str | os.PathLike] = ()) -> None:
@@ -325,7 +325,7 @@ class TunedFixedPolicy(FixedGainPolicy):
                 entry = doc["results"][contour][self.settings.law]
             except KeyError:
                 raise KeyError(f"{path} has no entry for contour {contour!r} and law {self.settings.law!r}; "
-                               f"rerun `python -m baselines.tune`") from None
+                               f"rerun `python -m pdilc_gym.baselines.tune`") from None
             self._entry_cache = (entry, path)
         return self._entry_cache
 
@@ -339,7 +339,7 @@ class UnsupportedActionSetError(ValueError):
 
 
 class TunedExtendedPolicy(TunedFixedPolicy):
-    """Tuned gains, lead and Q cutoff (:mod:`baselines.tune` ``--space extended``), as one fixed action."""
+    """Tuned gains, lead and Q cutoff (:mod:`pdilc_gym.baselines.tune` ``--space extended``), as one fixed action."""
 
     name = "tuned-extended"
     description = ("best fixed gains, lead and Q cutoff of the documented optuna search, nominal stage "
@@ -435,7 +435,7 @@ def make_policy(name: str, env, tuned: Sequence[str | os.PathLike] = (),
                 trust_model: bool = False) -> BaselinePolicy | SB3Policy:
     """Build the policy ``name`` (a baseline or a model path) for ``env``.
 
-    ``tuned``: data files of :mod:`baselines.tune` replacing the packaged ones (``tuned-*`` only);
+    ``tuned``: data files of :mod:`pdilc_gym.baselines.tune` replacing the packaged ones (``tuned-*`` only);
     ``trust_model``: read a model's ``vecnormalize.pkl`` with full unpickling (runs code from it).
 
     Raises

@@ -1,6 +1,6 @@
 """The searches behind the ``tuned-*`` baselines: the best fixed settings per contour and law.
 
-``python -m baselines.tune`` (``--space fixed``, about 10 s) regenerates
+``python -m pdilc_gym.baselines.tune`` (``--space fixed``, about 10 s) regenerates
 ``baselines/data/tuned_gains.json``; ``--space extended`` and ``--space robust`` regenerate
 ``baselines/data/tuned_extended.json`` and ``baselines/data/tuned_robust.json``. The default
 output is the file the policies read (next to this module, whatever the working directory).
@@ -79,13 +79,13 @@ TRIALS = 20
 DEFAULT_N_TRIALS = 100
 #: The search spaces and their budgets (objective evaluations per contour x law).
 SPACES = {"fixed": 100, "extended": 150, "robust": 150}
-#: Where the data files live (the package's ``data`` folder, read by :mod:`baselines.policies`).
+#: Where the data files live (the package's ``data`` folder, read by :mod:`pdilc_gym.baselines.policies`).
 DATA_DIR = Path(__file__).resolve().parent / "data"
 #: Default output per space.
 DEFAULT_OUT = {"fixed": DATA_DIR / "tuned_gains.json", "extended": DATA_DIR / "tuned_extended.json",
                "robust": DATA_DIR / "tuned_robust.json"}
 #: The command that regenerates ``baselines/data/tuned_gains.json``.
-COMMAND = "python -m baselines.tune --out baselines/data/tuned_gains.json"
+COMMAND = "python -m pdilc_gym.baselines.tune --out baselines/data/tuned_gains.json"
 SCHEMA = "pdilc-gym/tuned-gains/1"
 SCHEMA_EXTENDED = "pdilc-gym/tuned-extended/1"
 #: Lead [samples] searched by ``extended`` / ``robust``: 0 to this (1.5 s at Ts = 5 ms), the env's range.
@@ -269,7 +269,7 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m baselines.tune", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m pdilc_gym.baselines.tune", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--space", choices=tuple(SPACES), default="fixed",
                    help="fixed: gains (tuned-fixed); extended: gains, lead, cutoff (tuned-extended); "
@@ -290,7 +290,7 @@ def _command(args, n_trials: int) -> str:
     default_sel = (tuple(args.contours), tuple(args.laws)) == (CONTOURS, LAWS)
     if args.space == "fixed" and default_out and default_sel and (n_trials, args.seed) == (DEFAULT_N_TRIALS, 0):
         return COMMAND
-    cmd = "python -m baselines.tune" + ("" if args.space == "fixed" else f" --space {args.space}")
+    cmd = "python -m pdilc_gym.baselines.tune" + ("" if args.space == "fixed" else f" --space {args.space}")
     cmd += "" if default_out else f" --out {args.out}"
     cmd += "" if n_trials == SPACES[args.space] else f" --n-trials {n_trials}"
     cmd += "" if args.seed == 0 else f" --seed {args.seed}"

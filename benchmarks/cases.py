@@ -1,9 +1,9 @@
 """The measured cases ("figures") of the benchmark, each ``spec -> {"rows": [...], ...}``.
 
-Every figure runs in its own process (:func:`benchmarks.timing.run_isolated`) and returns rows
+Every figure runs in its own process (:func:`pdilc_gym.benchmarks.timing.run_isolated`) and returns rows
 of raw measurements: ``key``, ``figure``, ``size``, ``unit`` and ``stats`` (median, min, max of
-the repeats, :func:`benchmarks.timing.rate`), plus memory peaks; ratios and targets are computed
-afterwards from all rows together (:mod:`benchmarks.targets`). Only public APIs are used:
+the repeats, :func:`pdilc_gym.benchmarks.timing.rate`), plus memory peaks; ratios and targets are computed
+afterwards from all rows together (:mod:`pdilc_gym.benchmarks.targets`). Only public APIs are used:
 ``gym.make``, ``gym.make_vec``, :class:`~pdilc_gym.ilc.ILCBatch`, :class:`~pdilc_gym.stage.Stage`,
 :class:`~pdilc_gym.lifted.LiftedModel`.
 """
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.phases import breakdown
-from benchmarks.timing import Clock, rate, traced
+from pdilc_gym.benchmarks.phases import breakdown
+from pdilc_gym.benchmarks.timing import Clock, rate, traced
 
 __all__ = ["ENV_ID", "LAWS", "NONLINEAR_KW", "fig_baseline", "fig_reference_check", "fig_reference", "fig_single_env",
            "fig_vector_env", "fig_nonlinear", "fig_sigma", "contour_of", "paper_action", "find_batch"]
@@ -124,7 +124,7 @@ def _core_rate(spec: dict, contour, n: int, **stage_kw) -> dict:
 
 
 def _single_breakdown(env, action, steps: int) -> dict:
-    """:func:`benchmarks.phases.breakdown` of single-env steps, resets (every 20 trials) outside."""
+    """:func:`pdilc_gym.benchmarks.phases.breakdown` of single-env steps, resets (every 20 trials) outside."""
     env.reset(seed=0)
     state = {"n": 0}
 
@@ -152,7 +152,7 @@ def fig_baseline(spec: dict) -> dict:
 
 def fig_reference_check(spec: dict) -> dict:
     """The python-control reference trial against ``run_ilc`` (contour RMS per trial)."""
-    from benchmarks.reference import check_against_core
+    from pdilc_gym.benchmarks.reference import check_against_core
 
     t = time.perf_counter()
     res = check_against_core(spec["reference_check_trials"], LAWS, duration_s=spec["reference_check_duration_s"])
@@ -162,7 +162,7 @@ def fig_reference_check(spec: dict) -> dict:
 
 def fig_reference(spec: dict) -> dict:
     """Trials per second of the python-control reference (the yardstick of every ratio)."""
-    from benchmarks.reference import ReferenceTrial
+    from pdilc_gym.benchmarks.reference import ReferenceTrial
 
     mem: dict = {}
     with traced(mem, "py_peak_build_mb"):
@@ -276,7 +276,7 @@ def _svds_top(op) -> float:
 
 
 def _sigma_law(spec: dict, stage, contour, law: str, dense_mem: dict | None) -> dict:
-    from benchmarks.reference import ReferenceTrial, dense_axis_matrix
+    from pdilc_gym.benchmarks.reference import ReferenceTrial, dense_axis_matrix
     from pdilc_gym.ilc import resolve_gains
     from pdilc_gym.lifted import LiftedModel
 

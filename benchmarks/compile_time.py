@@ -1,6 +1,6 @@
 """First-use time of the compiled (numba) kernels: a fresh process with an empty cache, then warm.
 
-``python -m benchmarks.compile_time`` (run by :func:`fig_compile` in a fresh process with
+``python -m pdilc_gym.benchmarks.compile_time`` (run by :func:`fig_compile` in a fresh process with
 ``NUMBA_CACHE_DIR`` pointing at a new, empty directory) imports the package and makes the first
 step of every path the envs use: the linear single env, the nonlinear single env (encoder and
 saturation in the loop) and a vector env. It prints one JSON line: the import time and the time
@@ -31,7 +31,7 @@ def first_use(duration_s: float = 1.0) -> dict[str, float]:
 
     out = dict(import_s=time.perf_counter() - t)
     contour = make_contour("sector", duration_s=duration_s)
-    from benchmarks.cases import NONLINEAR_KW  # noqa: E402  (after the timed imports on purpose)
+    from pdilc_gym.benchmarks.cases import NONLINEAR_KW  # noqa: E402  (after the timed imports on purpose)
 
     probe = gym.make("PDILCStage-v0", contour=contour)  # no step: compiles nothing
     base = np.asarray(probe.unwrapped.gains_to_action(paper_gains("sector", "pdilc")), dtype=np.float32)
@@ -55,16 +55,16 @@ def fig_compile(spec: dict) -> dict:
     ``spec["compile_cold"]`` False (quick runs) measures only the warm case, with the default
     cache, so that the test suite does not pay the compilation.
     """
-    from benchmarks.timing import run_python
+    from pdilc_gym.benchmarks.timing import run_python
 
     args = ["--duration-s", str(spec["duration_s"])]
     out: dict = {}
     if spec.get("compile_cold", True):
         with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
-            out["cold"] = run_python("benchmarks.compile_time", args, {"NUMBA_CACHE_DIR": cache})
-            out["warm"] = run_python("benchmarks.compile_time", args, {"NUMBA_CACHE_DIR": cache})
+            out["cold"] = run_python("pdilc_gym.benchmarks.compile_time", args, {"NUMBA_CACHE_DIR": cache})
+            out["warm"] = run_python("pdilc_gym.benchmarks.compile_time", args, {"NUMBA_CACHE_DIR": cache})
     else:
-        out["warm"] = run_python("benchmarks.compile_time", args)
+        out["warm"] = run_python("pdilc_gym.benchmarks.compile_time", args)
     rows = []
     for case in ("cold", "warm"):
         if case in out:
@@ -79,7 +79,7 @@ def fig_compile(spec: dict) -> dict:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.compile_time", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m pdilc_gym.benchmarks.compile_time", description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration-s", type=float, default=1.0, help="contour duration [s] (default 1)")
     args = parser.parse_args(argv)
     if not args.duration_s > 0:

@@ -48,10 +48,10 @@ __all__ = ["KernelTimes", "kernel_timer", "breakdown", "LAYERS", "KERNELS", "lay
 KERNELS = "compiled kernels (numba)"
 #: (module prefix, layer label), first match wins; ``None`` = the measurement harness (dropped).
 LAYERS: tuple[tuple[str, str | None], ...] = (
-    ("benchmarks", None),
+    ("pdilc_gym.benchmarks", None),
     ("pdilc_gym.envs.features", "observation features (pdilc_gym.envs.features)"),
     ("pdilc_gym.envs", "env episode logic (pdilc_gym.envs: actions, rewards, resets)"),
-    ("agents", "env episode logic (pdilc_gym.envs: actions, rewards, resets)"),
+    ("pdilc_gym.agents", "env episode logic (pdilc_gym.envs: actions, rewards, resets)"),
     ("pdilc_gym", "core (pdilc_gym outside envs: ILCBatch, stage, laws, Q, contours)"),
     ("gymnasium", "gymnasium env class and wrappers"),
 )
@@ -72,7 +72,7 @@ def layer_of(module: str, func: str) -> str | None | bool:
         return KERNELS
     for prefix, label in LAYERS:
         if module == prefix or module.startswith(prefix + "."):
-            if label is not None and prefix in ("pdilc_gym.envs", "agents") and "info" in func.lower():
+            if label is not None and prefix in ("pdilc_gym.envs", "pdilc_gym.agents") and "info" in func.lower():
                 return INFOS
             return label
     return False

@@ -6,7 +6,7 @@ the training time the env takes. Two cases:
 
 * ``ppo``: PPO on ``gym.make("PDILCStage-v0")`` against :func:`null_env` (a single env, as
   ``PPO("MlpPolicy", env)`` wraps it in a ``DummyVecEnv`` of one);
-* ``ppo_vec``: PPO on :class:`agents.vec_env.BatchedPDILCVecEnv` (n members stepped in one
+* ``ppo_vec``: PPO on :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (n members stepped in one
   batched core call) against :func:`null_vec_env` with n members (the target of issue 13).
 
 Without stable-baselines3 (the ``rl`` extra) both figures return no rows and a ``skipped`` note.
@@ -25,8 +25,8 @@ import time
 
 import numpy as np
 
-from benchmarks.cases import ENV_ID, contour_of
-from benchmarks.timing import stats, traced
+from pdilc_gym.benchmarks.cases import ENV_ID, contour_of
+from pdilc_gym.benchmarks.timing import stats, traced
 
 __all__ = ["null_env", "null_vec_env", "fig_ppo", "fig_ppo_vec", "HAVE_SB3"]
 
@@ -163,7 +163,7 @@ def fig_ppo_vec(spec: dict) -> dict:
         return dict(rows=[], skipped=_SKIPPED)
     import torch
 
-    from agents.vec_env import BatchedPDILCVecEnv
+    from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 
     torch.set_num_threads(1)
     p = spec["ppo_vec"]

@@ -1,12 +1,12 @@
-"""One command for all benchmarks of issues 5 and 13: ``python -m benchmarks.run --out DIR``.
+"""One command for all benchmarks of issues 5 and 13: ``python -m pdilc_gym.benchmarks.run --out DIR``.
 
 Measures, in one run, each figure a median of repeated runs and each speed also as a ratio
 against a reference measured in the same run:
 
-* ``reference``: the straightforward python-control trial of :mod:`benchmarks.reference`
+* ``reference``: the straightforward python-control trial of :mod:`pdilc_gym.benchmarks.reference`
   (checked first to give the same contour RMS per trial as :func:`pdilc_gym.ilc.run_ilc`);
 * ``single_env``: ``gym.make("PDILCStage-v0")`` steps per second, the bare core (``ILCBatch.step``,
-  batch 1), and where the time of a step goes (:mod:`benchmarks.phases`);
+  batch 1), and where the time of a step goes (:mod:`pdilc_gym.benchmarks.phases`);
 * ``vector_env``: ``gym.make_vec("PDILCStage-v0", num_envs=n)`` trials per second in total for
   each n of the sizes (autoreset steps included), the core, and the breakdown at the target batch;
 * ``nonlinear``, ``nonlinear_vector``: the single and vector envs with encoder quantisation
@@ -14,13 +14,13 @@ against a reference measured in the same run:
 * ``sigma``: sigma_max(M) per law (ARPACK on the structured per-axis operator) against
   ``numpy.linalg.norm(M, 2)`` of the dense per-axis matrix;
 * ``ppo``, ``ppo_vec``: stable-baselines3 PPO training steps per second on the single env and on
-  the batched SB3 VecEnv, against PPO on zero-cost envs with the same spaces (:mod:`benchmarks.ppo`);
+  the batched SB3 VecEnv, against PPO on zero-cost envs with the same spaces (:mod:`pdilc_gym.benchmarks.ppo`);
 * ``compile``: first use of the compiled kernels in a fresh process with an empty numba cache,
-  and with a warm one (:mod:`benchmarks.compile_time`).
+  and with a warm one (:mod:`pdilc_gym.benchmarks.compile_time`).
 
-Each figure runs in its own subprocess (:mod:`benchmarks.timing`), so each reports its own peak
-resident memory. Ratios and the targets of issue 13 are computed in :mod:`benchmarks.targets`, the
-text rendered by :mod:`benchmarks.report`. Writes ``DIR/benchmark.json`` and ``DIR/PERFORMANCE.md``
+Each figure runs in its own subprocess (:mod:`pdilc_gym.benchmarks.timing`), so each reports its own peak
+resident memory. Ratios and the targets of issue 13 are computed in :mod:`pdilc_gym.benchmarks.targets`, the
+text rendered by :mod:`pdilc_gym.benchmarks.report`. Writes ``DIR/benchmark.json`` and ``DIR/PERFORMANCE.md``
 (atomically) and prints the tables.
 
 ``--quick`` runs tiny sizes (N = 200, few steps) for the test suite; its timings mean nothing.
@@ -37,10 +37,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from benchmarks import cases, compile_time, ppo
-from benchmarks.report import render_markdown, rows_table, targets_table
-from benchmarks.targets import TARGETS, evaluate, finish_rows
-from benchmarks.timing import json_default, load, machine, run_child, run_isolated
+from pdilc_gym.benchmarks import cases, compile_time, ppo
+from pdilc_gym.benchmarks.report import render_markdown, rows_table, targets_table
+from pdilc_gym.benchmarks.targets import TARGETS, evaluate, finish_rows
+from pdilc_gym.benchmarks.timing import json_default, load, machine, run_child, run_isolated
 from pdilc_gym._io import atomic_write
 
 __all__ = ["main", "run_all", "SIZES", "TARGETS", "FIGURES", "render_markdown"]
@@ -134,7 +134,7 @@ def run_all(mode: str, repeats: int | None, only: list[str] | None, subprocess_m
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m pdilc_gym.benchmarks.run", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/benchmark", help="output directory (default results/benchmark)")
     parser.add_argument("--quick", action="store_true", help="tiny sizes (for the test suite; timings meaningless)")
     parser.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 5; quick 2)")
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             parser.error(f"unknown figure(s) {unknown}; valid: {', '.join(FIGURES)}")
     mode = "quick" if args.quick else "full"
-    command = "python -m benchmarks.run " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = "python -m pdilc_gym.benchmarks.run " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"benchmarks ({mode}), load {load()}", flush=True)
     isolation = args.isolation or SIZES[mode]["isolation"]
     report = run_all(mode, args.repeats, only, isolation == "subprocess", lambda s: print(s, flush=True))

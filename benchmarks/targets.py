@@ -2,7 +2,7 @@
 sigma_max target).
 
 All numbers of the report are computed here (:func:`finish_rows`, :func:`evaluate`); the report
-(:mod:`benchmarks.report`) only formats them.
+(:mod:`pdilc_gym.benchmarks.report`) only formats them.
 
 >>> rows = [dict(key="reference", unit="trials/s", stats=dict(median=20.0)),
 ...         dict(key="single_env", unit="trials/s", stats=dict(median=5000.0))]

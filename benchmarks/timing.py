@@ -2,7 +2,7 @@
 and running one figure in its own subprocess (so that each reports its own peak resident memory).
 
 Nothing here knows what is measured: a figure is a function ``spec -> {"rows": [...], ...}``
-(:mod:`benchmarks.cases`) and this module times it, isolates it and describes the machine.
+(:mod:`pdilc_gym.benchmarks.cases`) and this module times it, isolates it and describes the machine.
 
 >>> s = stats([3.0, 1.0, 2.0])
 >>> s["median"], s["min"], s["max"], s["n"]
@@ -177,12 +177,12 @@ def _child_env(extra: Mapping[str, str] | None = None) -> dict[str, str]:
 
 
 def run_isolated(name: str, spec: dict, figures: Mapping[str, Callable[[dict], dict]], subprocess_mode: bool) -> dict:
-    """Run figure ``name`` in a fresh ``python -m benchmarks.run --_child`` process (or here)."""
+    """Run figure ``name`` in a fresh ``python -m pdilc_gym.benchmarks.run --_child`` process (or here)."""
     if not subprocess_mode:
         return run_child(figures[name], spec)
     with tempfile.TemporaryDirectory() as tmp:
         result_path = Path(tmp) / "result.json"
-        cmd = [sys.executable, "-m", "benchmarks.run", "--_child", name, "--_spec", json.dumps(spec),
+        cmd = [sys.executable, "-m", "pdilc_gym.benchmarks.run", "--_child", name, "--_spec", json.dumps(spec),
                "--_result", str(result_path)]
         proc = subprocess.run(cmd, cwd=str(ROOT), env=_child_env(), capture_output=True, text=True)
         if proc.returncode != 0 or not result_path.exists():

@@ -1,4 +1,4 @@
-"""agents.train / agents.evaluate: a tiny PPO run end to end, the wrappers, and clear errors for bad arguments.
+"""pdilc_gym.agents.train / pdilc_gym.agents.evaluate: a tiny PPO run end to end, the wrappers, and clear errors for bad arguments.
 
 The whole module runs in well under a minute (one 128-step PPO training on 4-trial episodes).
 """
@@ -14,8 +14,8 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
 
 import pdilc_gym  # noqa: F401
-from agents import evaluate as E
-from agents import train as T
+from pdilc_gym.agents import evaluate as E
+from pdilc_gym.agents import train as T
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +55,7 @@ def test_model_loads_and_scores_like_the_scorer(tiny_model):
     """The zip loads back in SB3, and the scorer scores it (as a path) with finite RMS values."""
     from stable_baselines3 import PPO
 
-    from baselines import score as S
+    from pdilc_gym.baselines import score as S
 
     model = PPO.load(str(tiny_model), device="cpu")
     env = gym.make("PDILCStage-v0", contour="sector", law="pdilc", max_trials=4)
@@ -81,7 +81,7 @@ def test_evaluate_cli(tiny_model, tmp_path, capsys):
     assert all(math.isfinite(v) for v in agent["per_seed"][0]["contour_rms_um"])
     assert (out / "scores.json").is_file()
     text = report.read_text()
-    assert "| **tiny** (agent)" in text and "python -m agents.evaluate" in text
+    assert "| **tiny** (agent)" in text and "python -m pdilc_gym.agents.evaluate" in text
     assert (report.parent / "figures" / "agents_rms.png").is_file()
 
 

@@ -1,4 +1,4 @@
-"""agents.vec_env.BatchedPDILCVecEnv: the same numbers as SB3's DummyVecEnv, PPO on it, the member API.
+"""pdilc_gym.agents.vec_env.BatchedPDILCVecEnv: the same numbers as SB3's DummyVecEnv, PPO on it, the member API.
 
 Short episodes (``max_trials`` 3-4) on the 1 s sector without a Q-filter (no Q operator to build),
 sensor and plant randomness on; the whole module runs in well under a minute.
@@ -18,8 +18,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import pdilc_gym  # noqa: F401  (registers the ids)
-from agents import train as T
-from agents.vec_env import MEMBER_ATTRIBUTES, BatchedPDILCVecEnv
+from pdilc_gym.agents import train as T
+from pdilc_gym.agents.vec_env import MEMBER_ATTRIBUTES, BatchedPDILCVecEnv
 from pdilc_gym.contours import make_contour
 from pdilc_gym.laws import paper_gains
 
@@ -99,7 +99,7 @@ def test_equals_dummy_vec_env(monitor):
 
 
 def test_equals_train_dummy_with_mixed_contours_and_end_of_run():
-    """agents.train's batched VecEnv equals its dummy one: MixedContour draws, EndOfRunTermination, Monitor."""
+    """pdilc_gym.agents.train's batched VecEnv equals its dummy one: MixedContour draws, EndOfRunTermination, Monitor."""
     cfg = dict(contour="mixed", n_envs=3, max_trials=3, seed=3, env_kwargs=dict(q_filter="none", divergence_factor=2.0,
                                                                                   **NOISY))
     vec = T.make_vec(T.TrainConfig(vec_env="batched", **cfg))
@@ -149,7 +149,7 @@ def _ppo(vec_env):
 
 
 def test_ppo_learns_on_it_like_on_dummy():
-    """PPO with agents.train's settings: it runs, logs ep_rew_mean, and learns exactly what it learns on DummyVecEnv."""
+    """PPO with pdilc_gym.agents.train's settings: it runs, logs ep_rew_mean, and learns exactly what it learns on DummyVecEnv."""
     model, rows = _ppo("batched")
     assert model.num_timesteps == 256
     assert rows and all("rollout/ep_rew_mean" in r and r["rollout/ep_len_mean"] == 4 for r in rows)

@@ -1,4 +1,4 @@
-"""Baseline policies (baselines.policies) and the tuned-gain data (baselines.tune)."""
+"""Baseline policies (pdilc_gym.baselines.policies) and the tuned-gain data (pdilc_gym.baselines.tune)."""
 
 import json
 
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import pdilc_gym  # noqa: F401  (registers the envs)
-from baselines import policies as P
-from baselines import tune
+from pdilc_gym.baselines import policies as P
+from pdilc_gym.baselines import tune
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import LAWS, gain_names, paper_gains
 
@@ -168,6 +168,7 @@ def test_tuned_fixed_applies_the_stored_gains_and_reproduces_the_objective():
     assert rms[-1] == pytest.approx(stored["final_rms_um"], rel=1e-9)
 
 
+@pytest.mark.tune
 def test_tune_objective_and_a_tiny_search(tmp_path):
     value, curve = tune.objective("parabola", "pdilc", paper_gains("parabola", "pdilc"), trials=3)
     np.testing.assert_allclose(curve, run_ilc("parabola", "pdilc", "paper", 3).contour_rms_um)

@@ -1,6 +1,6 @@
 """The benchmark command runs (tiny sizes) and its python-control reference gives the core's numbers.
 
-No timing is asserted here: the speeds are in docs/PERFORMANCE.md (``python -m benchmarks.run``).
+No timing is asserted here: the speeds are in docs/PERFORMANCE.md (``python -m pdilc_gym.benchmarks.run``).
 What is asserted: the reference agrees with ``run_ilc``; the quick run writes a well-formed
 report with every target of issue 13; the per-layer breakdown covers the whole step (shares and
 the attributed part of the profile sum to 100 % +- 5 %) with no row for a layer that did not run;
@@ -15,10 +15,10 @@ import pytest
 
 pytest.importorskip("control")
 
-from benchmarks import phases, targets  # noqa: E402
-from benchmarks import run as bench
-from benchmarks.ppo import HAVE_SB3  # noqa: E402
-from benchmarks.reference import ReferenceTrial, check_against_core, dense_axis_matrix  # noqa: E402
+from pdilc_gym.benchmarks import phases, targets  # noqa: E402
+from pdilc_gym.benchmarks import run as bench
+from pdilc_gym.benchmarks.ppo import HAVE_SB3  # noqa: E402
+from pdilc_gym.benchmarks.reference import ReferenceTrial, check_against_core, dense_axis_matrix  # noqa: E402
 from pdilc_gym.contours import make_contour  # noqa: E402
 from pdilc_gym.ilc import resolve_gains  # noqa: E402
 from pdilc_gym.lifted import LiftedModel  # noqa: E402

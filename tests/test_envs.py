@@ -181,13 +181,16 @@ def test_config_is_frozen_with_defaults_from_the_stage():
 
 # ---------------------------------------------------------------------- checkers
 def _check_both(env):
+    """Gymnasium's checker, then SB3's (the test is reported skipped after the first without the rl extra)."""
     from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
-        sb3_check_env(env.unwrapped)
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker", reason="SB3's checker needs the rl extra")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(env.unwrapped)
 
 
 BASIC_IDS = [i for i in ENV_IDS if i != "PDILCBench-v0"]

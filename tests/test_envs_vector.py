@@ -93,6 +93,7 @@ def test_vector_env_default_is_the_batched_class_and_renders():
     assert len(frames) == 2 and frames[0].dtype == np.uint8 and frames[0].shape[2] == 3
 
 
+@pytest.mark.rl
 def test_sb3_ppo_trains_on_subproc_vec_env():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env

@@ -1,4 +1,4 @@
-"""The scoring command (baselines.score): schema, seeding, reproduction, failure isolation, CLI errors."""
+"""The scoring command (pdilc_gym.baselines.score): schema, seeding, reproduction, failure isolation, CLI errors."""
 
 import copy
 import csv
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import pdilc_gym  # noqa: F401
-from baselines import policies as P
-from baselines import score as S
-from baselines.score import cli, runner
+from pdilc_gym.baselines import policies as P
+from pdilc_gym.baselines import score as S
+from pdilc_gym.baselines.score import cli, runner
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names
 
@@ -105,7 +105,7 @@ def test_markdown_table(default_like):
     out, doc = default_like
     md = (out / "SCORES.md").read_text()
     assert md.startswith("# Scores")
-    assert "python -m baselines.score --policies pid-only" in md
+    assert "python -m pdilc_gym.baselines.score --policies pid-only" in md
     assert "| policy | law | final RMS [µm] |" in md
     assert S.REFERENCE_LABEL in md
     assert "figures/scores_rms_parabola.png" in md

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 import pdilc_gym  # noqa: F401
-from baselines import policies as P
-from baselines import score as S
-from baselines.score import report, runner
+from pdilc_gym.baselines import policies as P
+from pdilc_gym.baselines import score as S
+from pdilc_gym.baselines.score import report, runner
 from pdilc_gym import _io
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -150,8 +150,8 @@ def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path):
 # ---------------------------------------------------------------------------- a killed run
 _SLOW_WRITER = """
 import sys, time
-from baselines.score import output
-from baselines.score.cli import main
+from pdilc_gym.baselines.score import output
+from pdilc_gym.baselines.score.cli import main
 orig = output.atomic_write_text
 def slow(path, text):
     orig(path, text)

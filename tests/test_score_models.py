@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import pdilc_gym  # noqa: F401
-from baselines import models as M
-from baselines import policies as P
-from baselines import score as S
+from pdilc_gym.baselines import models as M
+from pdilc_gym.baselines import policies as P
+from pdilc_gym.baselines import score as S
 
 sb3 = pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
@@ -118,7 +118,7 @@ def test_the_rms_legend_has_one_entry_per_model(tmp_path, monkeypatch):
     b, _ = _zoo_model(tmp_path, 2, with_stats=False)
     doc = S.score([str(a), str(b)], ["parabola"], ["tdilc"], seeds=[0], trials=1, reference=False)
     seen = {}
-    from baselines.score import plots
+    from pdilc_gym.baselines.score import plots
 
     real = plots.figure
 

@@ -1,4 +1,4 @@
-"""Scoring suites (python -m baselines.score --suite paper | generalization | robust)."""
+"""Scoring suites (python -m pdilc_gym.baselines.score --suite paper | generalization | robust)."""
 
 import json
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import pdilc_gym  # noqa: F401
-from baselines import score as S
-from baselines.score import runner, suites
+from pdilc_gym.baselines import score as S
+from pdilc_gym.baselines.score import runner, suites
 from pdilc_gym import contours as C
 
 TINY = ["--policies", "pid-only", "paper-tdilc", "--laws", "tdilc", "--seeds", "0", "1", "--trials", "3",

@@ -1,4 +1,4 @@
-"""The extended tuned baselines: data files of ``baselines.tune --space extended|robust`` and their policies."""
+"""The extended tuned baselines: data files of ``pdilc_gym.baselines.tune --space extended|robust`` and their policies."""
 
 import json
 import math
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import pdilc_gym  # noqa: F401
-from baselines import policies as P
-from baselines import tune
+from pdilc_gym.baselines import policies as P
+from pdilc_gym.baselines import tune
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import LAWS, gain_names
 from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
@@ -40,7 +40,7 @@ def _rollout(policy, env, seed=0):
 def test_data_file_is_complete_documented_and_inside_the_search_space(space):
     doc, path = P.load_tuned(space)
     assert path == P.TUNED_PATHS[space] == tune.DEFAULT_OUT[space]
-    assert doc["space"] == space and doc["command"] == f"python -m baselines.tune --space {space}"
+    assert doc["space"] == space and doc["command"] == f"python -m pdilc_gym.baselines.tune --space {space}"
     m = doc["method"]
     assert m["n_trials_per_combination"] == tune.SPACES[space] == 150 and m["seed"] == 0 and m["trials"] == 20
     assert m["search_space"]["lead"] == [0, 300] and m["search_space"]["q_cutoff_hz"] == [float(Q_CUTOFF_GRID_HZ[0]), 5.0]
@@ -97,12 +97,13 @@ def test_divergence_scores_inf_by_the_one_rule():
     assert good == pytest.approx(1.0437, rel=1e-3)  # issue 9's table: sector, TDILC, Q 2 Hz, lead 100
 
 
+@pytest.mark.tune
 def test_tune_extended_tiny_search_and_its_command(tmp_path):
     out = tmp_path / "ext.json"
     assert tune.main(["--space", "extended", "--n-trials", "3", "--contours", "parabola", "--laws", "tdilc",
                       "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert doc["command"] == (f"python -m baselines.tune --space extended --out {out} --n-trials 3 "
+    assert doc["command"] == (f"python -m pdilc_gym.baselines.tune --space extended --out {out} --n-trials 3 "
                               "--contours parabola --laws tdilc")
     e = doc["results"]["parabola"]["tdilc"]
     assert set(e) >= {"gains", "lead", "q_cutoff_hz", "final_rms_um", "robust_mean_final_rms_um"}

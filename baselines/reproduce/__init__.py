@@ -14,24 +14,24 @@ Runs the paper's setting on the simulated stage and writes ``DIR/REPRODUCTION.md
 7. what differs from the paper and why, with a Q-cutoff sweep;
 8. beyond the paper: phase-lead learning over (lead, Q cutoff).
 
-Layout: :mod:`~baselines.reproduce.compute` (every number, one :class:`Results`; section 8 in
-:mod:`~baselines.reproduce.phaselead`), ``render_*`` (text, one function per section),
-:mod:`~baselines.reproduce.plots` and :mod:`~baselines.reproduce.plots_phaselead` (figures, helpers
-in :mod:`~baselines.reproduce.figstyle`), :mod:`~baselines.reproduce.cli`.
+Layout: :mod:`~pdilc_gym.baselines.reproduce.compute` (every number, one :class:`Results`; section 8 in
+:mod:`~pdilc_gym.baselines.reproduce.phaselead`), ``render_*`` (text, one function per section),
+:mod:`~pdilc_gym.baselines.reproduce.plots` and :mod:`~pdilc_gym.baselines.reproduce.plots_phaselead` (figures, helpers
+in :mod:`~pdilc_gym.baselines.reproduce.figstyle`), :mod:`~pdilc_gym.baselines.reproduce.cli`.
 
 Usage::
 
-    python -m baselines.reproduce --out docs              # the committed copy (docs/REPRODUCTION.md)
-    python -m baselines.reproduce --out /tmp/r --quick    # 10 trials, no norm-optimal, coarse grids
+    python -m pdilc_gym.baselines.reproduce --out docs              # the committed copy (docs/REPRODUCTION.md)
+    python -m pdilc_gym.baselines.reproduce --out /tmp/r --quick    # 10 trials, no norm-optimal, coarse grids
 
 Every file is written atomically (a temporary file in the same directory, then ``os.replace``).
 Progress goes to stderr (tqdm).
 """
 
-from baselines.reproduce._common import PAPER_REDUCTION_PCT, PAPER_TABLE2
-from baselines.reproduce.cli import build_parser, main
-from baselines.reproduce.compute import Results, compute
-from baselines.reproduce.numerics import top_sv as _top_sv  # noqa: F401 - kept for callers of the old module
-from baselines.reproduce.render import render
+from pdilc_gym.baselines.reproduce._common import PAPER_REDUCTION_PCT, PAPER_TABLE2
+from pdilc_gym.baselines.reproduce.cli import build_parser, main
+from pdilc_gym.baselines.reproduce.compute import Results, compute
+from pdilc_gym.baselines.reproduce.numerics import top_sv as _top_sv  # noqa: F401 - kept for callers of the old module
+from pdilc_gym.baselines.reproduce.render import render
 
 __all__ = ["PAPER_REDUCTION_PCT", "PAPER_TABLE2", "Results", "build_parser", "compute", "main", "render"]

@@ -1,7 +1,7 @@
-"""``python -m baselines.reproduce``."""
+"""``python -m pdilc_gym.baselines.reproduce``."""
 
 import sys
 
-from baselines.reproduce.cli import main
+from pdilc_gym.baselines.reproduce.cli import main
 
 sys.exit(main())

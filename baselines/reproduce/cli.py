@@ -1,4 +1,4 @@
-"""Command line of the reproduction report: ``python -m baselines.reproduce --out DIR [--quick]``."""
+"""Command line of the reproduction report: ``python -m pdilc_gym.baselines.reproduce --out DIR [--quick]``."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import time
 from pathlib import Path
 
 import pdilc_gym
-from baselines.reproduce._common import REPO
-from baselines.reproduce.compute import compute
-from baselines.reproduce.plots import make_figures
-from baselines.reproduce.render import render
-from baselines.tune import git_commit, git_dirty
+from pdilc_gym.baselines.reproduce._common import REPO
+from pdilc_gym.baselines.reproduce.compute import compute
+from pdilc_gym.baselines.reproduce.plots import make_figures
+from pdilc_gym.baselines.reproduce.render import render
+from pdilc_gym.baselines.tune import git_commit, git_dirty
 from pdilc_gym._io import atomic_write
 
 __all__ = ["build_parser", "git_label", "main"]
@@ -28,7 +28,7 @@ def git_label() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The report's argument parser."""
-    p = argparse.ArgumentParser(prog="python -m baselines.reproduce",
+    p = argparse.ArgumentParser(prog="python -m pdilc_gym.baselines.reproduce",
                                 description="Paper reproduction report: Ling et al. (2018), PID + PDILC versus PID + "
                                             "CCILC, and phase-lead learning beyond the paper.")
     p.add_argument("--out", required=True, help="output directory (REPRODUCTION.md and figures/)")
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     figdir.mkdir(parents=True, exist_ok=True)
     res = compute(trials, args.quick)
     figs = make_figures(res, figdir)
-    text = render(res, figs, "python -m baselines.reproduce " + " ".join(argv), git_label(), pdilc_gym.__version__,
+    text = render(res, figs, "python -m pdilc_gym.baselines.reproduce " + " ".join(argv), git_label(), pdilc_gym.__version__,
                   time.perf_counter() - t0)
     atomic_write(out / "REPRODUCTION.md", text.encode("utf-8"))
     print(f"wrote {out / 'REPRODUCTION.md'} and {len(figs)} figures in {time.perf_counter() - t0:.1f} s", file=sys.stderr)

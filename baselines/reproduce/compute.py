@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from baselines.reproduce import phaselead
-from baselines.reproduce._common import (
+from pdilc_gym.baselines.reproduce import phaselead
+from pdilc_gym.baselines.reproduce._common import (
     CONTOURS,
     COUPLING_ABLATION,
     DEFAULT_Q,
@@ -29,7 +29,7 @@ from baselines.reproduce._common import (
     TAIL_S,
     q_name,
 )
-from baselines.reproduce.numerics import (
+from pdilc_gym.baselines.reproduce.numerics import (
     ff_response,
     first_markov,
     operator_of,

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.signal
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, svds
 
-from baselines.reproduce._common import LEAD, causal
+from pdilc_gym.baselines.reproduce._common import LEAD, causal
 from pdilc_gym.ilc import ILCBatch, LearningCurve
 from pdilc_gym.laws import paper_gains
 from pdilc_gym.lifted import LiftedModel

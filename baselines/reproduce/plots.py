@@ -1,5 +1,5 @@
 """Figures of the reproduction report (``DIR/figures/reproduction_*.png``), at print resolution
-(sections 3, 4, 6 here; section 8 in :mod:`baselines.reproduce.plots_phaselead`)."""
+(sections 3, 4, 6 here; section 8 in :mod:`pdilc_gym.baselines.reproduce.plots_phaselead`)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.reproduce import plots_phaselead
-from baselines.reproduce._common import (
+from pdilc_gym.baselines.reproduce import plots_phaselead
+from pdilc_gym.baselines.reproduce._common import (
     COLOR,
     CONTOURS,
     D7_ESTIMATE_HZ,
@@ -20,7 +20,7 @@ from baselines.reproduce._common import (
     q_name,
     um,
 )
-from baselines.reproduce.figstyle import STYLE, mark_inset, plain_log_ticks, plt, save_fig
+from pdilc_gym.baselines.reproduce.figstyle import STYLE, mark_inset, plain_log_ticks, plt, save_fig
 
 __all__ = ["make_figures"]
 

@@ -10,9 +10,9 @@ from matplotlib.colors import BoundaryNorm, LogNorm
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter, NullLocator
 
-from baselines.reproduce._common import LABEL
-from baselines.reproduce.figstyle import plain, plt, save_fig
-from baselines.reproduce.phaselead import COND_TOL
+from pdilc_gym.baselines.reproduce._common import LABEL
+from pdilc_gym.baselines.reproduce.figstyle import plain, plt, save_fig
+from pdilc_gym.baselines.reproduce.phaselead import COND_TOL
 
 __all__ = ["make_phaselead_figures"]
 

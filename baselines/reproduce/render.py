@@ -1,17 +1,17 @@
-"""The whole report text, section by section, from :class:`~baselines.reproduce.compute.Results`."""
+"""The whole report text, section by section, from :class:`~pdilc_gym.baselines.reproduce.compute.Results`."""
 
 from __future__ import annotations
 
-from baselines.reproduce.render_differences import section_differences, section_sweep, section_trailer
-from baselines.reproduce.render_paper import (
+from pdilc_gym.baselines.reproduce.render_differences import section_differences, section_sweep, section_trailer
+from pdilc_gym.baselines.reproduce.render_paper import (
     section_frequency,
     section_header,
     section_qfilter,
     section_setup,
     section_table2,
 )
-from baselines.reproduce.render_phaselead import section_phaselead
-from baselines.reproduce.render_results import section_contours, section_learning, section_versus, section_why_slow
+from pdilc_gym.baselines.reproduce.render_phaselead import section_phaselead
+from pdilc_gym.baselines.reproduce.render_results import section_contours, section_learning, section_versus, section_why_slow
 
 __all__ = ["render"]
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from baselines.reproduce._common import DEFAULT_Q, LABEL, LEAD, PAPER_BANDWIDTH_HZ, q_name, rms_at, s4, table, um
+from pdilc_gym.baselines.reproduce._common import DEFAULT_Q, LABEL, LEAD, PAPER_BANDWIDTH_HZ, q_name, rms_at, s4, table, um
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
 
 __all__ = ["section_differences", "section_sweep", "section_trailer"]

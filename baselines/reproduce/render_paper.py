@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.reproduce._common import (
+from pdilc_gym.baselines.reproduce._common import (
     CONTOURS,
     D7_ESTIMATE_HZ,
     DEFAULT_Q,

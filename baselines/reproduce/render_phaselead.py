@@ -1,12 +1,12 @@
 """Report text for section 8, beyond the paper: phase-lead learning (PAPER-NOTES D9).
-Text only, from :class:`baselines.reproduce.phaselead.PhaseLeadResult`."""
+Text only, from :class:`pdilc_gym.baselines.reproduce.phaselead.PhaseLeadResult`."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from baselines.reproduce._common import LABEL, s4, table, um
-from baselines.reproduce.phaselead import CHECK_POINTS, PHASE_TABLE_HZ, Q_ORDER
+from pdilc_gym.baselines.reproduce._common import LABEL, s4, table, um
+from pdilc_gym.baselines.reproduce.phaselead import CHECK_POINTS, PHASE_TABLE_HZ, Q_ORDER
 
 __all__ = ["section_phaselead"]
 
@@ -20,7 +20,7 @@ def _intro(pl) -> list[str]:
             "time-invariant part of PDILC is TDILC's), a zero-phase Butterworth Q of order "
             f"{Q_ORDER} at the given cutoff, {pl.trials} learning trials, the nominal plant and an ideal sensor. Leads "
             f"run from 0 to {pl.max_lead} samples ({pl.max_lead * pl.ts_s:g} s): the core's `run_ilc` refuses longer "
-            "leads today (`baselines.reproduce.phaselead.MAX_LEAD_SAMPLES` follows that bound).", ""]
+            "leads today (`pdilc_gym.baselines.reproduce.phaselead.MAX_LEAD_SAMPLES` follows that bound).", ""]
 
 
 def _phase(pl, figs: dict) -> list[str]:

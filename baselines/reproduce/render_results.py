@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.reproduce._common import (
+from pdilc_gym.baselines.reproduce._common import (
     CHECKPOINTS,
     CONTOURS,
     COUPLING_ABLATION,

@@ -1,7 +1,7 @@
 """Score policies on ``PDILCStage-v0``: one command, fixed seeds and contours, a table and plots.
 
-``python -m baselines.score`` (console command ``pdilc-score``) with no arguments scores every
-baseline of :mod:`baselines.policies` on the paper's contours (``sector``, ``parabola``), each on
+``python -m pdilc_gym.baselines.score`` (console command ``pdilc-score``) with no arguments scores every
+baseline of :mod:`pdilc_gym.baselines.policies` on the paper's contours (``sector``, ``parabola``), each on
 the law(s) it applies to, with seeds 0, 1, 2 and the default 20 trials, adds the norm-optimal ILC
 reference line and writes to ``results/score``:
 
@@ -24,7 +24,7 @@ first trial at which the RMS is at least 90 / 95 / 99 % below trial 0's (null if
 divergence flag (the env terminated the episode: RMS above ``divergence_factor`` times trial 0's
 or non-finite; such a run's final RMS and reduction are null).
 
-A baseline applies to the laws listed in :data:`baselines.policies.POLICIES` (``paper-pdilc`` to
+A baseline applies to the laws listed in :data:`pdilc_gym.baselines.policies.POLICIES` (``paper-pdilc`` to
 ``pdilc`` only, ...); other (policy, law) pairs are skipped and listed as *n/a*, not as failures. A
 model file (SB3 ``.zip``) is scored on the laws of ``--laws`` whose action space has its shape
 (the others are n/a too). A run that raises is recorded with
@@ -35,7 +35,7 @@ environment: :class:`pdilc_gym.normopt.NormOptimalLaw` (lifted model of the nomi
 Q-filter) in :class:`pdilc_gym.ilc.ILCBatch`, on the same stage options, seeded with the run's seed.
 It needs the plant model, so it is *outside the action space* and is labelled so everywhere.
 
-A run's outputs are written as one set (:mod:`baselines.score.output`): built in a hidden folder
+A run's outputs are written as one set (:mod:`pdilc_gym.baselines.score.output`): built in a hidden folder
 beside ``--out`` and swapped in, so a reader sees the previous run's files or the new run's, and an
 interrupted run leaves neither a mix nor temporary files. JSON is written with ``allow_nan=False``:
 non-finite values are null. ``--out docs`` (the repository's ``docs``
@@ -43,9 +43,9 @@ directory: the committed report) writes only ``SCORES.md`` and ``figures/scores_
 ``--data`` is given.
 
 ``--suite paper | generalization | robust`` runs a fixed suite and adds its summary
-(:mod:`baselines.score.suites`); ``--tuned FILE`` scores the ``tuned-*`` baselines from another
-data file of :mod:`baselines.tune`; model files with an rl-zoo ``vecnormalize.pkl`` beside them
-are scored with its observation statistics (:mod:`baselines.policies`).
+(:mod:`pdilc_gym.baselines.score.suites`); ``--tuned FILE`` scores the ``tuned-*`` baselines from another
+data file of :mod:`pdilc_gym.baselines.tune`; model files with an rl-zoo ``vecnormalize.pkl`` beside them
+are scored with its observation statistics (:mod:`pdilc_gym.baselines.policies`).
 
 Modules
 -------
@@ -65,23 +65,23 @@ Every name of the former single module ``baselines/score.py`` is importable from
 
 from __future__ import annotations
 
-from baselines.score.config import (DEFAULT_CONTOURS, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_ID, ENV_OPTIONS,
+from pdilc_gym.baselines.score.config import (DEFAULT_CONTOURS, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_ID, ENV_OPTIONS,
                                     REFERENCE_LABEL, REFERENCE_NAME, REPO_ROOT, ROBUST_OPTIONS, SCHEMA_ID, SUITES,
                                     SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT)
-from baselines.score.schema import SCORES_SCHEMA, validate, validate_scores
-from baselines.score.runner import (check_args, contour_label, curve_metrics, make_env, policy_kind, resolve_contour,
+from pdilc_gym.baselines.score.schema import SCORES_SCHEMA, validate, validate_scores
+from pdilc_gym.baselines.score.runner import (check_args, contour_label, curve_metrics, make_env, policy_kind, resolve_contour,
                                     run_job, score, summarise)
-from baselines.score.suites import suite_contours, suite_env_options, suite_summary, test_split_contours
-from baselines.score.report import (best_policies, dumps_scores, fmt_value, policy_label, policy_labels,
+from pdilc_gym.baselines.score.suites import suite_contours, suite_env_options, suite_summary, test_split_contours
+from pdilc_gym.baselines.score.report import (best_policies, dumps_scores, fmt_value, policy_label, policy_labels,
                                     render_markdown, render_suite, slug, to_csv)
-from baselines.score.plots import figure, plot_path, plot_rms, png, quiet
-from baselines.score.output import run_output_files, write_outputs
-from baselines.score.cli import build_parser, check_env_options, main, parse_key_value, parse_seeds
+from pdilc_gym.baselines.score.plots import figure, plot_path, plot_rms, png, quiet
+from pdilc_gym.baselines.score.output import run_output_files, write_outputs
+from pdilc_gym.baselines.score.cli import build_parser, check_env_options, main, parse_key_value, parse_seeds
 from pdilc_gym._io import atomic_write_bytes, atomic_write_text
 from pdilc_gym._io import finite as _finite  # noqa: F401  (former private name)
 from pdilc_gym._io import json_safe as _json_safe  # noqa: F401  (former private name)
 
-# the former private names (agents.evaluate and older scripts import some of them)
+# the former private names (pdilc_gym.agents.evaluate and older scripts import some of them)
 _figure, _png, _quiet = figure, png, quiet
 _seeds, _parser, _check_args, _check_env_options = parse_seeds, build_parser, check_args, check_env_options
 _policy_label, _slug, _fmt, _policy_kind = policy_label, slug, fmt_value, policy_kind

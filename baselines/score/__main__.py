@@ -1,8 +1,8 @@
-"""``python -m baselines.score``: see :mod:`baselines.score.cli`."""
+"""``python -m pdilc_gym.baselines.score``: see :mod:`pdilc_gym.baselines.score.cli`."""
 
 import sys
 
-from baselines.score.cli import main
+from pdilc_gym.baselines.score.cli import main
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -1,4 +1,4 @@
-"""The scorer's command line: ``python -m baselines.score`` (console command ``pdilc-score``).
+"""The scorer's command line: ``python -m pdilc_gym.baselines.score`` (console command ``pdilc-score``).
 
 Every argument and the output location are checked before any run (one ``error:`` line, exit
 code 2); the exit code is 1 when any run failed (the outputs are still written, the failures
@@ -18,11 +18,11 @@ import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from baselines.policies import BASELINES, POLICIES
-from baselines.score.config import DEFAULT_CONTOURS, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_OPTIONS, REPO_ROOT, SUITES
-from baselines.score.output import write_outputs
-from baselines.score.runner import check_args, score
-from baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
+from pdilc_gym.baselines.policies import BASELINES, POLICIES
+from pdilc_gym.baselines.score.config import DEFAULT_CONTOURS, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_OPTIONS, REPO_ROOT, SUITES
+from pdilc_gym.baselines.score.output import write_outputs
+from pdilc_gym.baselines.score.runner import check_args, score
+from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 from pdilc_gym._io import OutputLocationError, check_output_dir
 
 __all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options"]
@@ -74,10 +74,10 @@ def parse_key_value(text: str) -> tuple[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command line of ``python -m baselines.score``."""
+    """The command line of ``python -m pdilc_gym.baselines.score``."""
     from pdilc_gym.laws import LAWS
 
-    p = argparse.ArgumentParser(prog="python -m baselines.score", description=_DESCRIPTION,
+    p = argparse.ArgumentParser(prog="python -m pdilc_gym.baselines.score", description=_DESCRIPTION,
                                 epilog="Outputs: scores.json, scores.csv, SCORES.md, figures/scores_*.png in --out.")
     p.add_argument("--policies", nargs="+", default=list(BASELINES), metavar="NAME",
                    help=f"baselines ({', '.join(POLICIES)}) and/or paths to SB3 model .zip files "
@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], metavar="SEED",
                    help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'); default: 0 1 2")
     p.add_argument("--tuned", nargs="+", default=[], metavar="FILE",
-                   help="data files of python -m baselines.tune to use instead of the packaged ones (each replaces "
+                   help="data files of python -m pdilc_gym.baselines.tune to use instead of the packaged ones (each replaces "
                         "the file of its search space: tuned-fixed, tuned-extended or tuned-robust)")
     p.add_argument("--trust-model", action="store_true",
                    help="load model files and their vecnormalize.pkl with full unpickling: this RUNS CODE FROM THE "
@@ -140,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, TypeError, OutputLocationError, SuiteUnavailableError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    command = "python -m baselines.score" + (" " + shlex.join(argv) if argv else "")
+    command = "python -m pdilc_gym.baselines.score" + (" " + shlex.join(argv) if argv else "")
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         t0 = time.perf_counter()

@@ -15,9 +15,9 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from baselines.score import plots
-from baselines.score import report
-from baselines.score.schema import validate_scores
+from pdilc_gym.baselines.score import plots
+from pdilc_gym.baselines.score import report
+from pdilc_gym.baselines.score.schema import validate_scores
 from pdilc_gym._io import atomic_output_dir, atomic_write_bytes, atomic_write_text, check_output_dir
 
 __all__ = ["write_outputs", "run_output_files"]

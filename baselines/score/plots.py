@@ -11,8 +11,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME
-from baselines.score.report import policy_labels
+from pdilc_gym.baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME
+from pdilc_gym.baselines.score.report import policy_labels
 
 __all__ = ["figure", "png", "plot_rms", "plot_path", "quiet", "COLORS"]
 
@@ -141,5 +141,5 @@ class quiet:
         self._w.__exit__(*exc)
 
 
-#: Old private names (``agents.evaluate`` imports them).
+#: Old private names (``pdilc_gym.agents.evaluate`` imports them).
 _figure, _png, _quiet = figure, png, quiet

@@ -9,8 +9,8 @@ import os
 import re
 from typing import Any, Mapping, Sequence
 
-from baselines.policies import POLICIES, is_model_path
-from baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME, SUITE_DESCRIPTIONS, SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT
+from pdilc_gym.baselines.policies import POLICIES, is_model_path
+from pdilc_gym.baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME, SUITE_DESCRIPTIONS, SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT
 
 __all__ = ["dumps_scores", "to_csv", "render_markdown", "best_policies", "policy_label", "policy_labels", "slug",
            "fmt_value", "render_suite"]
@@ -221,7 +221,7 @@ def _table_row(s: Mapping[str, Any], labels: Mapping[str, str]) -> str:
 
 def render_suite(suite: str, summary: Sequence[Mapping[str, Any]], labels: Mapping[str, str],
                  notes: Sequence[str] = (), thresholds: Sequence[float] = SUITE_THRESHOLDS_PCT) -> list[str]:
-    """The ``SCORES.md`` lines of a suite's summary table (:func:`baselines.score.suites.suite_summary`)."""
+    """The ``SCORES.md`` lines of a suite's summary table (:func:`pdilc_gym.baselines.score.suites.suite_summary`)."""
     what = SUITE_DESCRIPTIONS.get(suite, suite)
     heads = " | ".join(f"trials to {p:g} %" for p in thresholds)
     lines = [f"## Suite `{suite}`", "", f"{what}. Per policy and law over every contour and seed: final RMS of the "

@@ -1,7 +1,7 @@
 """The scorer's runner: one job per (policy, contour, law, seed), episodes and failures isolated.
 
 :func:`score` builds the jobs, runs them (in-process or in worker processes), and returns the
-``scores.json`` document (:mod:`baselines.score.schema`); :func:`run_job` runs one and never
+``scores.json`` document (:mod:`pdilc_gym.baselines.score.schema`); :func:`run_job` runs one and never
 raises: a failing run is a record with status ``failed`` and its error.
 """
 
@@ -19,8 +19,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
-from baselines.score.config import (DEFAULT_CONTOURS, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_ID, REFERENCE_NAME,
+from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
+from pdilc_gym.baselines.score.config import (DEFAULT_CONTOURS, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_ID, REFERENCE_NAME,
                                     REPO_ROOT, SCHEMA_ID, THRESHOLDS_PCT)
 from pdilc_gym._io import finite as _finite
 from pdilc_gym._io import git_commit, git_dirty
@@ -339,11 +339,11 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
 def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT_CONTOURS,
           laws: Sequence[str] | None = None, seeds: Sequence[int] = DEFAULT_SEEDS, trials: int = DEFAULT_TRIALS,
           env_options: Mapping[str, Any] | None = None, workers: int = 1, reference: bool = True,
-          progress: bool = False, command: str = "baselines.score.score(...)", tuned: Sequence[str] = (),
+          progress: bool = False, command: str = "pdilc_gym.baselines.score.score(...)", tuned: Sequence[str] = (),
           trust_model: bool = False, suite: str | None = None) -> dict[str, Any]:
     """Run every (policy, contour, law, seed) and return the ``scores.json`` document.
 
-    ``tuned``: data files of :mod:`baselines.tune` to use instead of the packaged ones (each
+    ``tuned``: data files of :mod:`pdilc_gym.baselines.tune` to use instead of the packaged ones (each
     replaces the file of its search space); ``trust_model``: load model files with full
     unpickling (runs code from the file). Path-plot data of the first seed's runs is returned
     under the private key ``_paths`` (removed before writing).

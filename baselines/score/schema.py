@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
-from baselines.score.config import SCHEMA_ID, SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT
+from pdilc_gym.baselines.score.config import SCHEMA_ID, SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT
 
 __all__ = ["SCORES_SCHEMA", "validate", "validate_scores"]
 

@@ -1,4 +1,4 @@
-"""Scoring suites (``python -m baselines.score --suite paper | generalization | robust``).
+"""Scoring suites (``python -m pdilc_gym.baselines.score --suite paper | generalization | robust``).
 
 * ``paper``: today's default run: the paper's contours (sector, parabola), nominal stage.
 * ``generalization``: the *test* split of the procedural contours
@@ -19,8 +19,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from baselines.score.config import DEFAULT_CONTOURS, ROBUST_OPTIONS, SUITE_THRESHOLDS_PCT, SUITES
-from baselines.score.runner import curve_metrics
+from pdilc_gym.baselines.score.config import DEFAULT_CONTOURS, ROBUST_OPTIONS, SUITE_THRESHOLDS_PCT, SUITES
+from pdilc_gym.baselines.score.runner import curve_metrics
 
 __all__ = ["SUITES", "ROBUST_OPTIONS", "SuiteUnavailableError", "suite_contours", "suite_env_options",
            "test_split_contours", "suite_summary"]
