@@ -128,12 +128,13 @@ def _tuned_file(tmp_path, space, lead, cutoff, law="tdilc"):
 
 @pytest.mark.parametrize("name,space", [("tuned-extended", "extended"), ("tuned-robust", "robust")])
 def test_tuned_extended_acts_through_the_action_space_and_reproduces_run_ilc(name, space, tmp_path):
-    path, gains = _tuned_file(tmp_path, space, lead=6, cutoff=float(Q_CUTOFF_GRID_HZ[33]))  # on the env's grid
+    cut = float(Q_CUTOFF_GRID_HZ[33])  # 1.0268 Hz, on the env's grid
+    path, gains = _tuned_file(tmp_path, space, lead=6, cutoff=cut)
     env = _env(action_set="gains+filter")
     pol = P.make_policy(name, env, tuned=[path])
     rms, applied = _rollout(pol, env)
-    assert applied[0] == pytest.approx(dict(gains, lead=6, q_cutoff_hz=1.0), abs=1e-12)
-    ref = run_ilc("parabola", "tdilc", gains, 20, q_filter=QFilter("butter", 1.0), lead=6)
+    assert applied[0] == pytest.approx(dict(gains, lead=6, q_cutoff_hz=cut), abs=1e-12)
+    ref = run_ilc("parabola", "tdilc", gains, 20, q_filter=QFilter("butter", cut), lead=6)
     np.testing.assert_allclose(rms, ref.contour_rms_um, rtol=1e-9)
 
 
