@@ -30,16 +30,16 @@ import os
 import shlex
 import sys
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
+from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.baselines.score import _figure as score_figure
 from pdilc_gym.baselines.score import _png as score_png
 from pdilc_gym.baselines.score import parse_key_value
-
-from pdilc_gym.agents.jsonfmt import dumps
 
 __all__ = [
     "PERTURBED_ENV",

@@ -62,21 +62,21 @@ import os
 import shlex
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
-
-from pdilc_gym.baselines.score import parse_key_value
 
 from pdilc_gym.agents import ALGOS, CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (EndOfRunTermination: re-exported)
+from pdilc_gym.baselines.score import parse_key_value
 
 __all__ = [
     "ENV_ID",
@@ -178,7 +178,7 @@ class TrainConfig:
     threads: int = 1
     progress: bool = True
 
-    def validate(self) -> "TrainConfig":
+    def validate(self) -> TrainConfig:
         from pdilc_gym.envs.config import EnvConfig
         from pdilc_gym.laws import LAWS
 

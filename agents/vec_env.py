@@ -71,8 +71,8 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Sequence
-from typing import Any, Mapping
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -100,7 +100,7 @@ class _Member:
 
     _read_only = frozenset(MEMBER_ATTRIBUTES) - {"np_random"} | frozenset(MEMBER_METHODS)
 
-    def __init__(self, venv: "BatchedPDILCVecEnv", i: int) -> None:
+    def __init__(self, venv: BatchedPDILCVecEnv, i: int) -> None:
         object.__setattr__(self, "_venv", venv)
         object.__setattr__(self, "_i", i)
 

@@ -78,14 +78,24 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from pdilc_gym.baselines.models import (SB3_ALGOS, SB3Policy, UnsafeFileError, VecNormalizeStats, detect_sb3_algo,
-                              find_vecnormalize, is_model_path, load_vecnormalize_stats, model_action_shape,
-                              model_laws)
+from pdilc_gym.baselines.models import (
+    SB3_ALGOS,
+    SB3Policy,
+    UnsafeFileError,
+    VecNormalizeStats,
+    detect_sb3_algo,
+    find_vecnormalize,
+    is_model_path,
+    load_vecnormalize_stats,
+    model_action_shape,
+    model_laws,
+)
 from pdilc_gym.baselines.settings import EnvSettings, env_settings
 from pdilc_gym.laws import LAWS, PAPER_GAINS, gain_names
 

@@ -37,11 +37,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from pdilc_gym._io import atomic_write
 from pdilc_gym.benchmarks import cases, compile_time, ppo
 from pdilc_gym.benchmarks.report import render_markdown, rows_table, targets_table
 from pdilc_gym.benchmarks.targets import TARGETS, evaluate, finish_rows
 from pdilc_gym.benchmarks.timing import json_default, load, machine, run_child, run_isolated
-from pdilc_gym._io import atomic_write
 
 __all__ = ["main", "run_all", "SIZES", "TARGETS", "FIGURES", "render_markdown"]
 

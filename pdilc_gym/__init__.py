@@ -14,7 +14,8 @@ batched trial simulator), :mod:`pdilc_gym.contours` (references and exact contou
 :mod:`pdilc_gym.lifted` (lifted convergence analysis).
 """
 
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
 try:
     __version__ = _version("pdilc-gym")

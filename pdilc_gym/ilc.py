@@ -15,8 +15,8 @@ True
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -27,7 +27,11 @@ from pdilc_gym.laws import PAPER_GAINS, LawProtocol, LearningLaw, gain_names, ga
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 from pdilc_gym.trial import (
-    MIN_TRAVEL_FRACTION, MIN_TRIAL0_CONTOUR_RMS_UM, TrialMetrics, check_trial0, reference_extent_mm,
+    MIN_TRAVEL_FRACTION,
+    MIN_TRIAL0_CONTOUR_RMS_UM,
+    TrialMetrics,
+    check_trial0,
+    reference_extent_mm,
 )
 
 #: Contours with a Table 1 row (``gains="paper"`` on any other contour uses the sector's).

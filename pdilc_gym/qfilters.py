@@ -135,7 +135,7 @@ class QFilter:
         if n_samples is not None:
             self.operator(n_samples, ts_s)
 
-    def operator(self, n: int, ts_s: float) -> "QOperator":
+    def operator(self, n: int, ts_s: float) -> QOperator:
         """The exact linear operator on length-``n`` trials sampled at ``ts_s`` (cached).
 
         Raises ``ValueError`` for a cutoff at or above the Nyquist rate, or an (order, cutoff)

@@ -37,8 +37,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import scipy.signal
@@ -162,7 +163,7 @@ class StageConfig:
         """True when the loop is linear: ideal encoder, no noise, no saturation."""
         return self.encoder_resolution_um == 0 and self.noise_std_um == 0 and self.saturation_v is None
 
-    def replace(self, **changes: Any) -> "StageConfig":
+    def replace(self, **changes: Any) -> StageConfig:
         """A copy with some fields changed (unknown names raise ``TypeError``)."""
         valid = {f.name for f in dataclasses.fields(self)}
         unknown = set(changes) - valid
@@ -171,7 +172,7 @@ class StageConfig:
         return dataclasses.replace(self, **changes)
 
 
-def _nominal_axes(config: "StageConfig") -> tuple[list, list]:
+def _nominal_axes(config: StageConfig) -> tuple[list, list]:
     """Discretised nominal axis models of ``config`` and the continuous plants (None if discrete).
 
     Refuses (``ValueError``) an unstable closed loop and a closed loop whose transfer-function
@@ -193,7 +194,7 @@ def _nominal_axes(config: "StageConfig") -> tuple[list, list]:
 
 
 @functools.lru_cache(maxsize=64)
-def _checked_axis(num: tuple, den: tuple, discrete: bool, pid: PIDGains, ts: float, name: str) -> "AxisModel":
+def _checked_axis(num: tuple, den: tuple, discrete: bool, pid: PIDGains, ts: float, name: str) -> AxisModel:
     """Discretisation, :meth:`AxisModel.build` and the soundness check of the closed loop (cached:
     configs repeat, and the matrix exponential of the ZOH is the costly part)."""
     if discrete:
@@ -256,7 +257,7 @@ class AxisModel:
     ts_s: float
 
     @classmethod
-    def build(cls, plant_b: np.ndarray, plant_a: np.ndarray, pid: PIDGains, ts_s: float, axis: str = "x") -> "AxisModel":
+    def build(cls, plant_b: np.ndarray, plant_a: np.ndarray, pid: PIDGains, ts_s: float, axis: str = "x") -> AxisModel:
         pid_b, pid_a = pid_polynomials(pid, ts_s)
         if pid.ki == 0:
             # a PD controller: the integrator's pole at z = 1 cancels the numerator's zero there;
@@ -323,7 +324,7 @@ class AxisModel:
 CLOSED_LOOP_RTOL = 1e-9
 
 
-def closed_loop_tf_error(model: "AxisModel", pid: PIDGains, n: int = 4000) -> float:
+def closed_loop_tf_error(model: AxisModel, pid: PIDGains, n: int = 4000) -> float:
     """Relative l1 error of the closed loop's ``(b, a)`` form against its state-space form.
 
     Both use the same discrete plant; the state-space loop iterates ``x+ = A x + B v`` with the

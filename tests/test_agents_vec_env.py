@@ -16,14 +16,13 @@ pytest.importorskip("torch")
 from stable_baselines3.common.logger import KVWriter
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
+from test_envs import NOISY, SHORT, assert_same
 
 import pdilc_gym  # noqa: F401  (registers the ids)
 from pdilc_gym.agents import train as T
 from pdilc_gym.agents.vec_env import MEMBER_ATTRIBUTES, BatchedPDILCVecEnv
 from pdilc_gym.contours import make_contour
 from pdilc_gym.laws import paper_gains
-
-from test_envs import NOISY, SHORT, assert_same
 
 #: Noisy, perturbed, short; ``divergence_factor=2`` and no Q-filter let full gains diverge at trial 3.
 #: ``end_of_run="truncate"``: the budget's end as a truncation (``TimeLimit.truncated``), the harder path.

@@ -12,13 +12,12 @@ import re
 import gymnasium as gym
 import numpy as np
 import pytest
+from test_envs import SHORT
 
 import pdilc_gym  # noqa: F401  (registers the ids)
 from pdilc_gym.envs import BENCH_KWARGS, ENV_IDS
 from pdilc_gym.envs.config import EnvConfig
 from pdilc_gym.laws import paper_gains
-
-from test_envs import SHORT
 
 #: torchrl's ``GymEnv`` (``torchrl/envs/libs/gym.py``, ``ACCEPTED_TYPE_ERRORS`` and ``_build_env``)
 #: retries ``make`` without ``frameskip`` only when the TypeError's text contains this.

@@ -30,12 +30,11 @@ import pytest
 hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+from test_envs import CORE_LONG_LEADS  # noqa: E402
 
 import pdilc_gym  # noqa: F401,E402  (registers the ids)
 from pdilc_gym.contours import make_contour  # noqa: E402
 from pdilc_gym.envs.config import ACTION_SETS, END_OF_RUN_MODES, REWARDS  # noqa: E402
-
-from test_envs import CORE_LONG_LEADS  # noqa: E402
 
 SLOW = os.environ.get("PDILC_GYM_SLOW", "").strip() not in ("", "0")
 slow = pytest.mark.skipif(not SLOW, reason="slow fuzz: set PDILC_GYM_SLOW=1")

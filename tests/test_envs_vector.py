@@ -5,12 +5,11 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from test_envs import NOISY, SHORT, assert_same
 
 import pdilc_gym  # noqa: F401  (registers the ids)
 from pdilc_gym.contours import make_contour
 from pdilc_gym.laws import paper_gains
-
-from test_envs import NOISY, SHORT, assert_same
 
 
 def _sync(env_id, n, **kwargs):

@@ -9,7 +9,15 @@ import pytest
 from pdilc_gym.contours import make_contour
 from pdilc_gym.ilc import ILCBatch, run_ilc
 from pdilc_gym.laws import (
-    LAWS, LearningLaw, gain_names, get_law, law_class, law_names, register_law, shifted, unregister_law,
+    LAWS,
+    LearningLaw,
+    gain_names,
+    get_law,
+    law_class,
+    law_names,
+    register_law,
+    shifted,
+    unregister_law,
 )
 from pdilc_gym.qfilters import QFilter
 from pdilc_gym.stage import Stage

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 import pdilc_gym  # noqa: F401
+from pdilc_gym import _io
 from pdilc_gym.baselines import policies as P
 from pdilc_gym.baselines import score as S
 from pdilc_gym.baselines.score import report, runner
-from pdilc_gym import _io
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--policies", "pid-only", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0", "--trials", "1",

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import pdilc_gym  # noqa: F401
+from pdilc_gym import contours as C
 from pdilc_gym.baselines import score as S
 from pdilc_gym.baselines.score import runner, suites
-from pdilc_gym import contours as C
 
 TINY = ["--policies", "pid-only", "paper-tdilc", "--laws", "tdilc", "--seeds", "0", "1", "--trials", "3",
         "--no-reference", "--no-progress"]

@@ -11,9 +11,9 @@ import pytest
 import pdilc_gym  # noqa: F401
 from pdilc_gym.baselines import policies as P
 from pdilc_gym.baselines import tune
+from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import LAWS, gain_names
-from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
 from pdilc_gym.qfilters import QFilter
 from pdilc_gym.stage import StageConfig
 

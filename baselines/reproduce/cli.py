@@ -8,12 +8,12 @@ import time
 from pathlib import Path
 
 import pdilc_gym
+from pdilc_gym._io import atomic_write
 from pdilc_gym.baselines.reproduce._common import REPO
 from pdilc_gym.baselines.reproduce.compute import compute
 from pdilc_gym.baselines.reproduce.plots import make_figures
 from pdilc_gym.baselines.reproduce.render import render
 from pdilc_gym.baselines.tune import git_commit, git_dirty
-from pdilc_gym._io import atomic_write
 
 __all__ = ["build_parser", "git_label", "main"]
 

@@ -65,21 +65,52 @@ Every name of the former single module ``baselines/score.py`` is importable from
 
 from __future__ import annotations
 
-from pdilc_gym.baselines.score.config import (DEFAULT_CONTOURS, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_ID, ENV_OPTIONS,
-                                    REFERENCE_LABEL, REFERENCE_NAME, REPO_ROOT, ROBUST_OPTIONS, SCHEMA_ID, SUITES,
-                                    SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT)
-from pdilc_gym.baselines.score.schema import SCORES_SCHEMA, validate, validate_scores
-from pdilc_gym.baselines.score.runner import (check_args, contour_label, curve_metrics, make_env, policy_kind, resolve_contour,
-                                    run_job, score, summarise)
-from pdilc_gym.baselines.score.suites import suite_contours, suite_env_options, suite_summary, test_split_contours
-from pdilc_gym.baselines.score.report import (best_policies, dumps_scores, fmt_value, policy_label, policy_labels,
-                                    render_markdown, render_suite, slug, to_csv)
-from pdilc_gym.baselines.score.plots import figure, plot_path, plot_rms, png, quiet
-from pdilc_gym.baselines.score.output import run_output_files, write_outputs
-from pdilc_gym.baselines.score.cli import build_parser, check_env_options, main, parse_key_value, parse_seeds
 from pdilc_gym._io import atomic_write_bytes, atomic_write_text
 from pdilc_gym._io import finite as _finite  # noqa: F401  (former private name)
 from pdilc_gym._io import json_safe as _json_safe  # noqa: F401  (former private name)
+from pdilc_gym.baselines.score.cli import build_parser, check_env_options, main, parse_key_value, parse_seeds
+from pdilc_gym.baselines.score.config import (
+                                    DEFAULT_CONTOURS,
+                                    DEFAULT_OUT,
+                                    DEFAULT_SEEDS,
+                                    DEFAULT_TRIALS,
+                                    ENV_ID,
+                                    ENV_OPTIONS,
+                                    REFERENCE_LABEL,
+                                    REFERENCE_NAME,
+                                    REPO_ROOT,
+                                    ROBUST_OPTIONS,
+                                    SCHEMA_ID,
+                                    SUITE_THRESHOLDS_PCT,
+                                    SUITES,
+                                    THRESHOLDS_PCT,
+)
+from pdilc_gym.baselines.score.output import run_output_files, write_outputs
+from pdilc_gym.baselines.score.plots import figure, plot_path, plot_rms, png, quiet
+from pdilc_gym.baselines.score.report import (
+                                    best_policies,
+                                    dumps_scores,
+                                    fmt_value,
+                                    policy_label,
+                                    policy_labels,
+                                    render_markdown,
+                                    render_suite,
+                                    slug,
+                                    to_csv,
+)
+from pdilc_gym.baselines.score.runner import (
+                                    check_args,
+                                    contour_label,
+                                    curve_metrics,
+                                    make_env,
+                                    policy_kind,
+                                    resolve_contour,
+                                    run_job,
+                                    score,
+                                    summarise,
+)
+from pdilc_gym.baselines.score.schema import SCORES_SCHEMA, validate, validate_scores
+from pdilc_gym.baselines.score.suites import suite_contours, suite_env_options, suite_summary, test_split_contours
 
 # the former private names (pdilc_gym.agents.evaluate and older scripts import some of them)
 _figure, _png, _quiet = figure, png, quiet

@@ -15,15 +15,24 @@ import shlex
 import signal
 import sys
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
+from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.baselines.policies import BASELINES, POLICIES
-from pdilc_gym.baselines.score.config import DEFAULT_CONTOURS, DEFAULT_OUT, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_OPTIONS, REPO_ROOT, SUITES
+from pdilc_gym.baselines.score.config import (
+    DEFAULT_CONTOURS,
+    DEFAULT_OUT,
+    DEFAULT_SEEDS,
+    DEFAULT_TRIALS,
+    ENV_OPTIONS,
+    REPO_ROOT,
+    SUITES,
+)
 from pdilc_gym.baselines.score.output import write_outputs
 from pdilc_gym.baselines.score.runner import check_args, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
-from pdilc_gym._io import OutputLocationError, check_output_dir
 
 __all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options"]
 

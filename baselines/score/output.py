@@ -12,13 +12,13 @@ from __future__ import annotations
 import os
 import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-from pdilc_gym.baselines.score import plots
-from pdilc_gym.baselines.score import report
-from pdilc_gym.baselines.score.schema import validate_scores
 from pdilc_gym._io import atomic_output_dir, atomic_write_bytes, atomic_write_text, check_output_dir
+from pdilc_gym.baselines.score import plots, report
+from pdilc_gym.baselines.score.schema import validate_scores
 
 __all__ = ["write_outputs", "run_output_files"]
 

@@ -7,10 +7,17 @@ import io
 import json
 import os
 import re
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from pdilc_gym.baselines.policies import POLICIES, is_model_path
-from pdilc_gym.baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME, SUITE_DESCRIPTIONS, SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT
+from pdilc_gym.baselines.score.config import (
+    REFERENCE_LABEL,
+    REFERENCE_NAME,
+    SUITE_DESCRIPTIONS,
+    SUITE_THRESHOLDS_PCT,
+    THRESHOLDS_PCT,
+)
 
 __all__ = ["dumps_scores", "to_csv", "render_markdown", "best_policies", "policy_label", "policy_labels", "slug",
            "fmt_value", "render_suite"]

@@ -13,18 +13,27 @@ import platform
 import sys
 import time
 import traceback
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import datetime, timezone
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
-from pdilc_gym.baselines.score.config import (DEFAULT_CONTOURS, DEFAULT_SEEDS, DEFAULT_TRIALS, ENV_ID, REFERENCE_NAME,
-                                    REPO_ROOT, SCHEMA_ID, THRESHOLDS_PCT)
 from pdilc_gym._io import finite as _finite
 from pdilc_gym._io import git_commit, git_dirty
 from pdilc_gym._io import json_safe as _json_safe
+from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
+from pdilc_gym.baselines.score.config import (
+    DEFAULT_CONTOURS,
+    DEFAULT_SEEDS,
+    DEFAULT_TRIALS,
+    ENV_ID,
+    REFERENCE_NAME,
+    REPO_ROOT,
+    SCHEMA_ID,
+    THRESHOLDS_PCT,
+)
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 
 __all__ = ["score", "run_job", "make_env", "resolve_contour", "contour_label", "curve_metrics", "summarise",
@@ -348,9 +357,8 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
     unpickling (runs code from the file). Path-plot data of the first seed's runs is returned
     under the private key ``_paths`` (removed before writing).
     """
-    from pdilc_gym.laws import LAWS
-
     import pdilc_gym
+    from pdilc_gym.laws import LAWS
 
     laws = list(LAWS if laws is None else laws)
     env_options = dict(env_options or {})

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from pdilc_gym.baselines.score.config import SCHEMA_ID, SUITE_THRESHOLDS_PCT, THRESHOLDS_PCT
 

@@ -15,7 +15,8 @@ divergence and failure counts, and the trials needed for 90 / 99 / 99.9 % reduct
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 

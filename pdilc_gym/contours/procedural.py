@@ -230,7 +230,7 @@ def _check_split(split):
         raise ValueError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fixed_specs(split: str, family: str) -> tuple:
     fi = PROCEDURAL_FAMILIES.index(family)
     return tuple(geometry_spec(np.random.default_rng([SPLIT_KEYS[split], fi, j]), family)

@@ -38,7 +38,7 @@ every lead, and ``a = -1`` / ``a = 1`` give the ends of the ranges.
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import scipy.fft

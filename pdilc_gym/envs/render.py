@@ -13,7 +13,7 @@ Drawn with matplotlib's Agg canvas directly (no pyplot, no global state, no disp
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

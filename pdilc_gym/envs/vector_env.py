@@ -26,7 +26,8 @@ seeded ``seed + i``, infos as dicts of arrays with ``_key`` masks), and give the
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from gymnasium.utils import seeding

@@ -23,14 +23,28 @@ True
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
 from pdilc_gym import paper
 from pdilc_gym.laws.base import (
-    AXIS_GAINS, DEFAULT_DX_FLOOR_MM, ContourCoupling, LawProtocol, LearningLaw, LiftedLearning, PIDLearning,
-    PIDTypeLaw, Shift, get_law, law_class, law_names, pid_learning_coefficients, pid_update, register_law, shifted,
+    AXIS_GAINS,
+    DEFAULT_DX_FLOOR_MM,
+    ContourCoupling,
+    LawProtocol,
+    LearningLaw,
+    LiftedLearning,
+    PIDLearning,
+    PIDTypeLaw,
+    Shift,
+    get_law,
+    law_class,
+    law_names,
+    pid_learning_coefficients,
+    pid_update,
+    register_law,
+    shifted,
     unregister_law,
 )
 

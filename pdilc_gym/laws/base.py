@@ -56,11 +56,11 @@ AXIS_GAINS = ("kp_x", "ki_x", "kd_x", "kp_y", "ki_y", "kd_y")
 #: It bounds the kd/dx term while the master is at rest (start, corners, end).
 DEFAULT_DX_FLOOR_MM = 2e-3
 
-_REGISTRY: dict[str, type["LearningLaw"]] = {}
+_REGISTRY: dict[str, type[LearningLaw]] = {}
 
 
 # ------------------------------------------------------------------------------------ registry
-def register_law(cls: type["LearningLaw"], *, replace: bool = False) -> type["LearningLaw"]:
+def register_law(cls: type[LearningLaw], *, replace: bool = False) -> type[LearningLaw]:
     """Register a :class:`LearningLaw` subclass under its ``name`` (usable as a class decorator).
 
     Parameters
@@ -101,7 +101,7 @@ def law_names() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
-def law_class(name: str) -> type["LearningLaw"]:
+def law_class(name: str) -> type[LearningLaw]:
     """The registered class of law ``name``; unknown names raise ``ValueError`` listing the valid ones."""
     try:
         return _REGISTRY[name]
@@ -109,7 +109,7 @@ def law_class(name: str) -> type["LearningLaw"]:
         raise ValueError(f"unknown law {name!r}; valid: {', '.join(_REGISTRY)}") from None
 
 
-def get_law(name: str, **options) -> "LearningLaw":
+def get_law(name: str, **options) -> LearningLaw:
     """An instance of the registered law ``name`` with ``options`` (its dataclass fields)."""
     return law_class(name)(**options)
 

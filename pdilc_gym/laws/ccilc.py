@@ -19,7 +19,14 @@ import numpy as np
 
 from pdilc_gym._kernels import LAW_CCILC_CIRCULAR, LAW_CCILC_TANGENT
 from pdilc_gym.laws.base import (
-    AXIS_GAINS, ContourCoupling, PIDLearning, PIDTypeLaw, pid_learning_coefficients, pid_update, register_law, shifted,
+    AXIS_GAINS,
+    ContourCoupling,
+    PIDLearning,
+    PIDTypeLaw,
+    pid_learning_coefficients,
+    pid_update,
+    register_law,
+    shifted,
 )
 
 __all__ = ["CCILC", "CCILC_GAINS"]
