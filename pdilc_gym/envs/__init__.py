@@ -6,7 +6,8 @@
   one step per episode; the action fixes the gains of a whole run of ``max_trials`` trials.
 * ``PDILCBench-v0``: the benchmark preset to start from (``PDILCStage-v0`` with the keywords of
   :data:`BENCH_KWARGS`: the extended action set, lead and Q cutoff included, on a perturbed plant
-  with a real sensor), where fixed gains leave room for a learned schedule.
+  with a real sensor and a new procedural train contour at every reset), where fixed gains leave
+  room for a learned schedule. Score it on contours it never saw with ``contour_split="test"``.
 
 ``import pdilc_gym`` registers them (idempotently); ``gym.make("pdilc_gym:PDILCStage-v0")`` works
 without the import.
@@ -24,8 +25,8 @@ True
 True
 >>> gym.make("PDILCStage-v0", max_trials=7).spec.max_episode_steps
 7
->>> gym.spec("PDILCBench-v0").kwargs["action_set"]
-'gains+filter'
+>>> gym.spec("PDILCBench-v0").kwargs["action_set"], gym.spec("PDILCBench-v0").kwargs["contour"]
+('gains+filter', 'random')
 """
 
 from __future__ import annotations
@@ -59,9 +60,11 @@ _SPECS = {
 ENV_IDS = tuple(_SPECS)
 
 #: The keywords of the benchmark preset ``PDILCBench-v0`` (issue 9): phase-lead ILC with the Q
-#: cutoff and the lead in the action, a plant drawn within +-20 % at each reset, a 0.5 µm encoder
-#: and 0.5 µm measurement noise, PDILC, 20 trials.
+#: cutoff and the lead in the action, a new procedural contour of the train split and a plant
+#: drawn within +-20 % at each reset, a 0.5 µm encoder and 0.5 µm measurement noise, PDILC, 20 trials.
 BENCH_KWARGS: dict = {
+    "contour": "random",
+    "contour_split": "train",
     "action_set": "gains+filter",
     "plant_perturbation": 0.2,
     "encoder_resolution_um": 0.5,

@@ -13,7 +13,7 @@ parameters (sensor, noise, saturation, plant spread) take their defaults from
 >>> EnvConfig.from_kwargs(max_trial=5)
 Traceback (most recent call last):
 ...
-TypeError: EnvConfig.__init__() got an unexpected keyword argument 'max_trial'; valid: action_set, contour, coupling, divergence_factor, encoder_resolution_um, end_of_run, law, lead, max_trials, noise_std_um, plant_perturbation, q_cutoff_hz, q_filter, q_order, reward, saturation_v
+TypeError: EnvConfig.__init__() got an unexpected keyword argument 'max_trial'; valid: action_set, contour, contour_split, coupling, divergence_factor, encoder_resolution_um, end_of_run, law, lead, max_trials, noise_std_um, plant_perturbation, q_cutoff_hz, q_filter, q_order, reward, saturation_v
 
 Unknown keywords raise ``TypeError`` in Python's own wording (``... got an unexpected keyword
 argument 'name'``), so clients that probe optional keywords and retry without them (torchrl's
@@ -29,13 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from pdilc_gym.contours import Contour
+from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
+from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
-__all__ = ["EnvConfig", "default_config", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES"]
+__all__ = ["EnvConfig", "default_config", "random_family", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES"]
 
 #: Valid ``reward`` values (see the env docstring, "Rewards").
 REWARDS = ("log_improvement", "neg_log_rms")
@@ -57,8 +58,17 @@ class EnvConfig:
     Parameters
     ----------
     contour : str or Contour
-        Reference contour: a name of :data:`pdilc_gym.contours.CONTOURS` or a Contour object
-        sampled at the stage's ``ts_s``. Default ``"sector"``.
+        Reference contour: a name of :data:`pdilc_gym.contours.CONTOURS`, a fixed procedural
+        contour such as ``"test/smooth/007"``, ``"random"`` or ``"random:<family>"`` (a new
+        procedural contour at every reset, drawn from the env's ``np_random``, see
+        ``contour_split``), or a Contour object sampled at the stage's ``ts_s``. Default
+        ``"sector"``.
+    contour_split : str
+        The split a ``"random"`` contour is drawn from (:data:`pdilc_gym.contours.SPLITS`):
+        ``"train"`` (default) draws a new geometry at every reset, never one of the fixed lists';
+        ``"validation"`` and ``"test"`` draw a member of the fixed list uniformly (from the
+        env's generator, so a seed reproduces the sequence). Other values than ``"train"`` need
+        a ``"random"`` contour.
     law : str
         Learning law: ``"pdilc"`` (default), ``"ccilc"`` or ``"tdilc"``.
     max_trials : int
@@ -105,6 +115,7 @@ class EnvConfig:
     """
 
     contour: Any = "sector"                                       # name or Contour
+    contour_split: str = "train"                                  # SPLITS, for contour="random..."
     law: str = "pdilc"                                            # pdilc | ccilc | tdilc
     max_trials: int = 20                                          # [trials] after trial 0
     q_filter: str = "butter"                                      # Q_FILTER_KINDS
@@ -126,6 +137,7 @@ class EnvConfig:
             raise TypeError(f"contour must be a contour name (str) or a Contour, got {type(self.contour).__name__}")
         if self.law not in LAWS:
             raise ValueError(f"unknown law {self.law!r}; valid: {', '.join(LAWS)}")
+        self._check_random_contour()
         if not (_is_int(self.max_trials) and self.max_trials >= 1):
             raise ValueError(f"max_trials must be a positive integer, got {self.max_trials!r}")
         object.__setattr__(self, "max_trials", int(self.max_trials))
@@ -162,6 +174,23 @@ class EnvConfig:
         # the stage, the filter and the law validate their own parameters
         self.stage_config  # noqa: B018
         self.q_filter_spec.validate(_STAGE.ts_s)
+
+    def _check_random_contour(self) -> None:
+        if self.contour_split not in SPLITS:
+            raise ValueError(f"unknown contour_split {self.contour_split!r}; valid: {', '.join(SPLITS)}")
+        family = self.random_family
+        if family is None:
+            if self.contour_split != "train":
+                raise ValueError(f"contour_split={self.contour_split!r} needs contour='random' or 'random:<family>', "
+                                 f"got contour={self.contour_label!r}")
+            return
+        valid = ("any",) + PROCEDURAL_FAMILIES
+        if family not in valid:
+            raise ValueError(f"unknown procedural family in contour={self.contour!r}; valid: 'random' or "
+                             f"{', '.join(f'random:{f}' for f in PROCEDURAL_FAMILIES)}")
+        if self.law == "pdilc" and not all(FAMILIES[f].function_of_x for f in self.random_families):
+            raise ValueError(f"law pdilc cannot use contour={self.contour!r}: y is not a function of x on every "
+                             f"contour of it; {pdilc_hint()}")
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -224,6 +253,29 @@ class EnvConfig:
         return self.gain_names + extra
 
     @property
+    def random_family(self) -> str | None:
+        """For ``contour="random"`` ``"any"``, for ``"random:<family>"`` the family, else None."""
+        return random_family(self.contour)
+
+    @property
+    def random_families(self) -> tuple[str, ...]:
+        """The procedural families a ``"random..."`` contour draws from (empty for any other contour)."""
+        family = self.random_family
+        if family is None:
+            return ()
+        return PROCEDURAL_FAMILIES if family == "any" else (family,)
+
+    @property
+    def core_backend(self) -> str:
+        """The core's backend: ``"numpy"`` when a random draw may give a contour the compiled
+        kernels cannot run (``"random"``, ``"random:smooth"``), so that every member runs the same
+        arithmetic whatever the others drew (the vector env then equals n single envs bit for
+        bit); ``"auto"`` otherwise."""
+        if all(FAMILIES[f].kernels for f in self.random_families):
+            return "auto"
+        return "numpy"
+
+    @property
     def contour_label(self) -> str:
         """The contour's name (for infos and plots)."""
         return self.contour if isinstance(self.contour, str) else self.contour.name
@@ -237,6 +289,20 @@ class EnvConfig:
     def log_divergence_factor(self) -> float:
         """ln(divergence_factor)."""
         return math.log(self.divergence_factor)
+
+
+def random_family(contour: Any) -> str | None:
+    """The family a ``"random"`` / ``"random:<family>"`` contour names (``"any"`` for ``"random"``), else None.
+
+    >>> random_family("random"), random_family("random:arcs"), random_family("sector")
+    ('any', 'arcs', None)
+    """
+    if not isinstance(contour, str):
+        return None
+    key = contour.strip().lower()
+    if key == "random":
+        return "any"
+    return key.partition(":")[2] if key.startswith("random:") else None
 
 
 def _is_int(value: Any) -> bool:

@@ -18,9 +18,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from pdilc_gym.contours import Contour, make_contour
+from pdilc_gym.contours import PROCEDURAL_FAMILIES, Contour, make_contour, procedural_contour, sample_contour
 from pdilc_gym.divergence import is_diverged
-from pdilc_gym.envs.config import EnvConfig
+from pdilc_gym.envs.config import EnvConfig, random_family
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
@@ -93,7 +93,8 @@ class EpisodeBatch:
         self.n_samples: int | None = None
         contour = self._contour(config.contour)
         self.n_samples = contour.n_samples
-        self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead)
+        self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead,
+                            backend=config.core_backend)
         self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
                                  max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1))
         self._check_q_operator(None)  # the configured filter (and with "gains+filter" every cutoff of the action)
@@ -150,8 +151,20 @@ class EpisodeBatch:
             ) from err
 
     # ------------------------------------------------------------------ contours
-    def _contour(self, spec: Any) -> Contour:
-        if isinstance(spec, str):
+    def _contour(self, spec: Any, generator: np.random.Generator | None = None) -> Contour:
+        """The contour of ``spec``; a ``"random..."`` one is drawn from ``generator`` (at construction,
+        without one, the family's first validation contour stands in until the first reset)."""
+        family = random_family(spec)
+        if family is not None:
+            if family != "any" and family not in PROCEDURAL_FAMILIES:
+                raise ValueError(f"unknown procedural family in contour {spec!r}; valid: 'random' or "
+                                 f"{', '.join(f'random:{f}' for f in PROCEDURAL_FAMILIES)}")
+            if generator is None:
+                name = f"validation/{PROCEDURAL_FAMILIES[0] if family == 'any' else family}/000"
+                c = procedural_contour(name, ts_s=self.stage.ts_s)
+            else:
+                c = sample_contour(generator, family, self.config.contour_split, ts_s=self.stage.ts_s)
+        elif isinstance(spec, str):
             c = self._contour_cache.get(spec)
             if c is None:
                 c = make_contour(spec, ts_s=self.stage.ts_s)
@@ -182,12 +195,16 @@ class EpisodeBatch:
         if opts:
             raise ValueError(f"unknown reset option(s) {sorted(opts)}; valid: {', '.join(RESET_OPTIONS)}")
         spec = self.config.contour if contour_opt is None else contour_opt
-        contour = self._contour(spec)
         if plant_opt is not None and not (isinstance(plant_opt, PlantDraw) or plant_opt == "nominal"):
             raise ValueError(f"options['plant'] must be 'nominal' or a PlantDraw, got {plant_opt!r}")
         contours = list(self._contours)
-        for i in idx:
-            contours[i] = contour
+        if random_family(spec) is None:
+            contour = self._contour(spec)
+            for i in idx:
+                contours[i] = contour
+        else:  # a new contour per member, drawn first from the member's generator
+            for i, gen in zip(idx, generators):
+                contours[i] = self._contour(spec, gen)
         if any(a is not b for a, b in zip(contours, self._contours)) or not self.started.any():
             self.ilc.set_contours(contours)  # validates (e.g. PDILC needs y as a function of x)
         self._contours = contours

@@ -170,6 +170,23 @@ class PDILCStageEnv(_PDILCEnvBase):
     `reset(options={"contour": name_or_Contour, "plant": "nominal" | PlantDraw})` picks the
     contour (same number of samples) or the plant for that episode only; the spaces never change.
 
+    Procedural contours (`pdilc_gym.contours.procedural`; `python -m pdilc_gym contours` lists
+    which contours each law accepts): with `contour="random"` (any family) or
+    `"random:<family>"` (`smooth`, `polyline`, `arcs`, `mixed`) every reset draws a new contour
+    from `np_random`, before the plant and noise seeds, with
+    `pdilc_gym.contours.sample_contour(np_random, family, contour_split)`. `contour_split="train"`
+    draws a new geometry, never one of the fixed validation or test lists';
+    `"validation"` (20 per family) and `"test"` (50 per family) draw a member of the fixed list
+    uniformly from `np_random` (so a seed reproduces the sequence; with replacement: to score
+    every test contour once, pass `reset(options={"contour": "test/arcs/007"})` or build the env
+    per contour of `split_contours("test")`). `info["contour"]` names the episode's contour
+    (`"train/<family>/<hash>"`, `"test/<family>/<index>"`), so results group by family. Every
+    family is a function of x, so PDILC uses them all; all have N = 2800 samples. In the vector
+    env member i draws from its own generator, so it equals a single env seeded `seed + i`. The
+    `smooth` family (splines) has no compiled kernel, so with `"random"` and `"random:smooth"`
+    the core runs its numpy path for every draw (the same arithmetic whatever a member drew;
+    about 1.6 ms instead of 0.3 ms per trial of one member).
+
     ## Episode End
 
     1. Termination: the run diverges: contour RMS above `divergence_factor` (default 10) times
@@ -209,7 +226,11 @@ class PDILCStageEnv(_PDILCEnvBase):
 
     | Parameter               | Type            | Default             | Description                                               |
     |-------------------------|-----------------|---------------------|-----------------------------------------------------------|
-    | `contour`               | str or Contour  | `"sector"`          | reference: a name of `pdilc_gym.contours.CONTOURS` or a Contour |
+    | `contour`               | str or Contour  | `"sector"`          | reference: a name of `pdilc_gym.contours.CONTOURS`, a fixed |
+    |                         |                 |                     | procedural name (`"test/smooth/007"`), `"random"` or        |
+    |                         |                 |                     | `"random:<family>"` (a new contour at each reset), a Contour |
+    | `contour_split`         | str             | `"train"`           | split of `"random"` contours: `"train"`, `"validation"`,    |
+    |                         |                 |                     | `"test"` (the last two need a `"random"` contour)          |
     | `law`                   | str             | `"pdilc"`           | `"pdilc"`, `"ccilc"` or `"tdilc"`                         |
     | `max_trials`            | int             | `20`                | learning trials per episode (the trial budget)            |
     | `q_filter`              | str             | `"butter"`          | `"butter"`, `"none"`, `"paper-eq17"`, `"paper-eq17-dc"`   |
@@ -244,7 +265,9 @@ class PDILCStageEnv(_PDILCEnvBase):
 
     `PDILCBench-v0` is the benchmark preset RL users should start from: this environment with
     `action_set="gains+filter"`, `plant_perturbation=0.2`, `encoder_resolution_um=0.5`,
-    `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20` (any keyword may still be overridden).
+    `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20`, `contour="random"`,
+    `contour_split="train"` (any keyword may still be overridden; evaluate with
+    `contour_split="test"`).
 
     ```python
     >>> envs = gym.make_vec("PDILCStage-v0", num_envs=3, max_trials=2)
@@ -265,7 +288,11 @@ class PDILCStageEnv(_PDILCEnvBase):
       policies trained on the former `gains+filter` mapping must be retrained; the end of the
       trial budget is a termination by default (was a truncation; `end_of_run="truncate"`
       restores it); `spec.max_episode_steps` reports `max_trials`; `step` after the end
-      raises.
+      raises; `contour="random"` / `"random:<family>"` with `contour_split` (procedural
+      contours drawn at each reset) and fixed procedural names such as `"test/smooth/007"`;
+      `PDILCBench-v0` draws a train contour at every reset (`contour="random"`,
+      `contour_split="train"`; was the sector), so its scores are not comparable with earlier
+      ones on the sector.
     """
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
