@@ -1,4 +1,4 @@
-"""Command line: one ILC run, or the lifted sigma_max, as JSON.
+"""Command line: one ILC run, or the lifted sigma_max, as JSON; or the list of contours.
 
 ``python -m pdilc_gym run --contour sector --law pdilc --gains paper --trials 20 --json``
 prints one JSON object with ``contour_rms_um`` (one value per trial, trial 0 the PID-only pass,
@@ -6,11 +6,17 @@ first), ``axis_rms_um``, ``max_contour_error_um``, ``reduction_pct``, ``trials_t
 ``sigma_max`` (``x``, ``y``, ``block``, ``stacked``, ``coupled``, ``spectral_radius``) and the
 settings. ``python -m pdilc_gym sigma ...`` prints ``sigma_max`` alone (same options).
 
+``python -m pdilc_gym contours`` prints which contours each learning law accepts (the built-in
+contours and the procedural families; ``--json`` for a list of objects). ``--contour`` takes a
+built-in name, a fixed procedural contour (``test/smooth/007``), ``random`` or ``random:<family>``
+(one procedural train contour drawn from ``--seed``) or a CSV file.
+
 ``--gains`` is ``paper`` (Table 1's gains for the contour and law; for ``tdilc`` the PDILC row's
 P, I, D on both axes) or ``kp_x=..,ki_x=..,...`` naming every gain of the law.
 
 Every argument is checked before any trial runs: a bad one prints a single ``error: ...`` line on
-stderr (naming the problem and the valid values) and exits with status 2.
+stderr (naming the problem and the valid values) and exits with status 2; so does an error the run
+itself raises (no traceback).
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ from typing import NoReturn
 
 import numpy as np
 
-from pdilc_gym.contours import CONTOURS, from_csv, make_contour
+from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, from_csv, make_contour
+from pdilc_gym.contours.catalog import FAMILIES
 from pdilc_gym.ilc import ILCBatch, resolve_gains, run_ilc
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.lifted import LiftedModel
@@ -92,10 +99,14 @@ def _finite_float(text: str) -> float:
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m pdilc_gym", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("contours", help="list the contours and which learning laws accept each")
+    c.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
     for name, help_text in (("run", "run one ILC run and print its learning curve"), ("sigma", "print sigma_max(M) of the lifted analysis")):
         s = sub.add_parser(name, help=help_text)
         s.add_argument("--contour", default="sector",
-                       help=f"contour name ({', '.join(CONTOURS)}) or a CSV file of x,y waypoints [mm]")
+                       help=f"contour name ({', '.join(CONTOURS)}), a fixed procedural contour (test/smooth/007), "
+                            f"random or random:<family> ({', '.join(PROCEDURAL_FAMILIES)}; drawn from --seed), or "
+                            "a CSV file of x,y waypoints [mm]; 'python -m pdilc_gym contours' lists them")
         s.add_argument("--law", default="pdilc", choices=LAWS,
                        help="learning law: pdilc (position domain; needs y to be a function of x), ccilc, tdilc")
         s.add_argument("--gains", default="paper", help="'paper' or kp_x=..,ki_x=..,kd_x=..,kp_y=..,ki_y=..,kd_y=..[,kp_c=..,kd_c=..]")
@@ -118,7 +129,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _contour(text: str, ts_s: float):
+def _contour(text: str, ts_s: float, seed: int = 0):
     if os.path.isdir(text):
         raise ValueError(f"--contour {text!r} is a directory; give a contour name ({', '.join(CONTOURS)}) or a CSV file")
     if text.lower().endswith(".csv") or os.path.isfile(text):
@@ -127,6 +138,9 @@ def _contour(text: str, ts_s: float):
         except UnicodeDecodeError as exc:
             raise ValueError(f"{text}: not a UTF-8 text file of x,y values ({exc.reason} at byte {exc.start}); "
                              "save it as UTF-8 CSV") from None
+    key = text.strip().lower()
+    if key == "random" or key.startswith("random:"):  # one procedural train contour drawn from --seed
+        return make_contour(text, ts_s=ts_s, seed=seed)
     return make_contour(text, ts_s=ts_s)
 
 
@@ -145,10 +159,12 @@ def _usable_by(law: str, contour) -> None:
                 ok.append(name)
             except ValueError:
                 continue
+        fams = ", ".join(f"random:{n}" for n, f in FAMILIES.items() if f.function_of_x)
         raise ValueError(
             f"law pdilc cannot use contour {contour.name!r}: y is not a function of x on every segment; pdilc "
             f"accepts contours whose y is a function of x (built in: {', '.join(ok)}); ccilc and tdilc accept every "
-            "contour"
+            f"contour; pdilc also accepts every contour of the procedural families {fams}; "
+            "'python -m pdilc_gym contours' lists them"
         ) from None
 
 
@@ -159,7 +175,7 @@ def _validate(args: argparse.Namespace):
     cfg = StageConfig(encoder_resolution_um=args.encoder_resolution_um, noise_std_um=args.noise_std_um,
                       saturation_v=args.saturation_v, plant_perturbation=args.plant_perturbation)
     stage = Stage(cfg)
-    contour = _contour(args.contour, stage.ts_s)
+    contour = _contour(args.contour, stage.ts_s, args.seed)
     _usable_by(args.law, contour)
     if args.lead > contour.n_samples - 1:
         raise ValueError(f"--lead must be from 0 to N - 1 = {contour.n_samples - 1} samples for contour "
@@ -174,11 +190,26 @@ def _validate(args: argparse.Namespace):
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 done, 2 bad argument)."""
     args = _parser().parse_args(argv)
+    if args.command == "contours":
+        if args.json:
+            json.dump([r.as_dict() for r in contour_info()], sys.stdout, allow_nan=False)
+            sys.stdout.write("\n")
+        else:
+            print(contour_table())
+        return 0
     try:
         stage, contour, qf, gains = _validate(args)
-    except (ValueError, TypeError, OSError, UnicodeDecodeError) as exc:
+        out = _work(args, stage, contour, qf, gains)
+    except (ValueError, TypeError, OSError, UnicodeDecodeError, FloatingPointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    json.dump(out, sys.stdout, allow_nan=False, default=_json_default)
+    sys.stdout.write("\n")
+    return 0
+
+
+def _work(args: argparse.Namespace, stage, contour, qf, gains) -> dict:
+    """The run and/or the lifted analysis of checked arguments, as the output dict."""
     out: dict = dict(contour=contour.name, law=args.law, gains=gains, q_filter=qf.label(), lead=args.lead,
                      ts_s=stage.ts_s, n_samples=contour.n_samples)
     if args.command == "run":
@@ -197,9 +228,7 @@ def main(argv: list[str] | None = None) -> int:
                             if k in ("x", "y", "block", "stacked", "coupled", "spectral_radius")}
     if args.command == "sigma":
         out = {"sigma_max": out["sigma_max"], **{k: out[k] for k in ("contour", "law", "gains", "q_filter", "lead")}}
-    json.dump(out, sys.stdout, allow_nan=False, default=_json_default)
-    sys.stdout.write("\n")
-    return 0
+    return out
 
 
 def _json_default(obj):

@@ -96,7 +96,7 @@ def test_bad_argument_is_one_error_line_and_exit_2(argv, message, capsys, no_wor
     ("huge.csv", r"exceeds the 50 mm stroke"),
     ("nan.csv", r"nan.csv: line 3: column 1 is not finite"),
     ("garbage.csv", r"garbage.csv"),
-    ("utf16.csv", r"utf16.csv: not a UTF-8 text file"),
+    ("utf16.csv", r"utf16.csv: the file is UTF-16 text; save it as UTF-8"),  # the CSV reader names the encoding
     ("missing.csv", r"not found: .*missing.csv"),
     ("folder", r"is a directory; give a contour name"),
 ])
@@ -155,3 +155,57 @@ def test_module_entry_point_exit_code_and_no_traceback():
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.startswith("error: q_cutoff_hz=150.0 Hz must be below the Nyquist rate")
     assert len(proc.stderr.splitlines()) == 1
+
+
+# ---------------------------------------------------------------------- contours
+def test_contours_command_prints_the_table_and_json(capsys):
+    from pdilc_gym.contours import contour_info, contour_table
+
+    code, out, err = _main(["contours"], capsys)
+    assert code == 0 and err == "" and out == contour_table() + "\n"
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[1:]}
+    assert rows["circle"][1] == "no" and rows["circle"][-2:] == ["tdilc,", "ccilc"]  # PDILC cannot use it
+    assert rows["sector"][-3:] == ["pdilc,", "tdilc,", "ccilc"]
+    assert {"random:smooth", "random:polyline", "random:arcs", "random:mixed"} <= set(rows)
+    code, out, err = _main(["contours", "--json"], capsys)
+    data = json.loads(out)
+    assert code == 0 and [d["name"] for d in data] == [r.name for r in contour_info()]
+    by_name = {d["name"]: d for d in data}
+    assert by_name["figure-eight"]["laws"] == ["tdilc", "ccilc"] and not by_name["figure-eight"]["pdilc_usable"]
+    assert by_name["random:mixed"]["source"] == "procedural" and by_name["random:mixed"]["kernels"]
+
+
+def test_pdilc_on_a_closed_contour_names_what_it_can_use(capsys, no_work):
+    code, out, err = _main(["run", "--contour", "circle", "--trials", "2"], capsys)
+    assert code == 2 and out == "" and len(err.splitlines()) == 1
+    assert "built in: sector, parabola, line, polygon, spline" in err
+    assert "random:smooth, random:polyline, random:arcs, random:mixed" in err
+    assert "python -m pdilc_gym contours" in err
+
+
+def test_an_error_inside_the_run_is_one_error_line(monkeypatch, capsys):
+    def fails(*a, **k):
+        raise ValueError("the core refused it")
+    monkeypatch.setattr(cli, "run_ilc", fails)
+    code, out, err = _main(["run", "--trials", "1", "--no-sigma"], capsys)
+    assert (code, out, err) == (2, "", "error: the core refused it\n")
+    monkeypatch.setattr(cli, "LiftedModel", fails)
+    code, out, err = _main(["sigma"], capsys)
+    assert (code, out, err) == (2, "", "error: the core refused it\n")
+
+
+def test_procedural_contours_on_the_command_line(capsys):
+    from pdilc_gym.contours import sample_contour
+    from pdilc_gym.ilc import run_ilc
+
+    code, out, err = _main(["run", "--contour", "random:arcs", "--seed", "3", "--trials", "1", "--no-sigma"], capsys)
+    assert code == 0, err
+    res = json.loads(out)
+    c = sample_contour(np.random.default_rng(3), "arcs")
+    assert res["contour"] == c.name
+    ref = run_ilc(c, "pdilc", res["gains"], 1, seed=3)
+    assert res["contour_rms_um"] == ref.contour_rms_um.tolist()
+    code, out, err = _main(["run", "--contour", "test/smooth/007", "--trials", "0", "--no-sigma"], capsys)
+    assert code == 0 and json.loads(out)["contour"] == "test/smooth/007"
+    code, out, err = _main(["run", "--contour", "random:spiral"], capsys)
+    assert code == 2 and err.startswith("error: unknown procedural family 'spiral'") and len(err.splitlines()) == 1
