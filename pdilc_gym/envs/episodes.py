@@ -7,7 +7,8 @@ the vector environment one of ``num_envs``, the one-shot tuning environment step
 ``max_trials`` times with a fixed action. None of them holds any physics of its own.
 
 Randomness: every member's episode is seeded from a generator the caller passes at reset (the
-env's ``np_random``). Two child seeds are drawn from it, one for the plant draw and one for the
+env's ``np_random``). A ``"random"`` contour is drawn from it first
+(:func:`pdilc_gym.contours.sample_contour`), then two child seeds, one for the plant draw and one for the
 measurement noise, so an episode depends only on that generator's state, never on what other
 members (or earlier episodes) did.
 """
