@@ -8,14 +8,13 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from test_envs import assert_same, random_actions, rollout
+from test_envs_vector import _compare_runs, _sync
 
 import pdilc_gym  # noqa: F401  (registers the ids)
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, procedural_contour, sample_contour, split_contours
 from pdilc_gym.envs import BENCH_KWARGS
 from pdilc_gym.envs.config import EnvConfig
-
-from test_envs import assert_same, random_actions, rollout
-from test_envs_vector import _compare_runs, _sync
 
 
 def _geometry_key(contour) -> bytes:

@@ -199,7 +199,7 @@ class EnvConfig:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
-    def from_kwargs(cls, owner: str | None = None, /, **kwargs: Any) -> "EnvConfig":
+    def from_kwargs(cls, owner: str | None = None, /, **kwargs: Any) -> EnvConfig:
         """Defaults merged with ``kwargs``; unknown names raise ``TypeError`` listing the valid ones.
 
         The message is Python's own for an unexpected keyword of ``<owner>()`` (``owner``
@@ -214,7 +214,7 @@ class EnvConfig:
                             f"{also}; valid: {', '.join(sorted(valid))}")
         return cls(**kwargs)
 
-    def replace(self, **changes: Any) -> "EnvConfig":
+    def replace(self, **changes: Any) -> EnvConfig:
         """A copy with some fields changed (unknown names raise ``TypeError``)."""
         return EnvConfig.from_kwargs("EnvConfig.replace", **{**self.to_kwargs(), **changes})
 

@@ -15,7 +15,8 @@ members (or earlier episodes) did.
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class ActionNamesMixin:
     """
 
     config: EnvConfig
-    _episodes: "EpisodeBatch"
+    _episodes: EpisodeBatch
 
     def gains_to_action(self, gains) -> np.ndarray:
         """Gains (dict by name, or a sequence in action order) to the float32 action that applies them.

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
-
 import dataclasses
+from collections.abc import Mapping
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
