@@ -101,7 +101,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     c = sub.add_parser("contours", help="list the contours and which learning laws accept each")
     c.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
-    for name, help_text in (("run", "run one ILC run and print its learning curve"), ("sigma", "print sigma_max(M) of the lifted analysis")):
+    for name, help_text in (("run", "run one ILC run and print its learning curve"),
+                            ("sigma", "print sigma_max(M) of the lifted analysis")):
         s = sub.add_parser(name, help=help_text)
         s.add_argument("--contour", default="sector",
                        help=f"contour name ({', '.join(CONTOURS)}), a fixed procedural contour (test/smooth/007), "
@@ -109,7 +110,8 @@ def _parser() -> argparse.ArgumentParser:
                             "a CSV file of x,y waypoints [mm]; 'python -m pdilc_gym contours' lists them")
         s.add_argument("--law", default="pdilc", choices=LAWS,
                        help="learning law: pdilc (position domain; needs y to be a function of x), ccilc, tdilc")
-        s.add_argument("--gains", default="paper", help="'paper' or kp_x=..,ki_x=..,kd_x=..,kp_y=..,ki_y=..,kd_y=..[,kp_c=..,kd_c=..]")
+        s.add_argument("--gains", default="paper",
+                       help="'paper' or kp_x=..,ki_x=..,kd_x=..,kp_y=..,ki_y=..,kd_y=..[,kp_c=..,kd_c=..]")
         s.add_argument("--trials", type=_int_at_least_zero, default=20,
                        help=f"learning trials after trial 0, 0 to {MAX_TRIALS} (run only)")
         s.add_argument("--q-filter", default="butter", choices=Q_FILTER_KINDS, help="Q-filter of the learning update")

@@ -109,3 +109,24 @@ def test_sb3_ppo_trains_on_subproc_vec_env():
         assert venv.env_method("action_to_gains", action[0], indices=0)[0].keys() == set(paper_gains("sector", "pdilc"))
     finally:
         venv.close()
+
+
+def test_one_shot_vector_members_not_stepped_keep_their_last_trial():
+    """A member that stops early (divergence) is not simulated again while the others go on, so its
+    last trial (what render() draws) equals the single one-shot env's."""
+    kw = dict(contour="sector", law="tdilc", max_trials=12, action_set="gains+filter", divergence_factor=1.5)
+    envs = gym.make_vec("PDILCGainTuning-v0", num_envs=2, **kw)
+    single = gym.make("PDILCGainTuning-v0", **kw).unwrapped
+    envs.reset(seed=[3, 4])
+    single.reset(seed=3)
+    wild = np.ones(envs.single_action_space.shape, dtype=np.float32)  # top gains, lead 300, 5 Hz: diverges
+    calm = np.full(envs.single_action_space.shape, -0.9, dtype=np.float32)
+    calm[-2:] = -1.0  # 0.0955 Hz, lead 0: learns slowly, never diverges
+    _, _, _, _, info = envs.step(np.stack([wild, calm]))
+    _, _, _, _, info1 = single.step(wild)
+    assert info1["diverged"] and bool(info["diverged"][0]) and not bool(info["diverged"][1])
+    assert len(info1["learning_curve_um"]) < kw["max_trials"] + 1  # member 0 stopped while member 1 ran on
+    ref_v, pos_v, curve_v, _ = envs.unwrapped._episodes.render_data(0)
+    ref_s, pos_s, curve_s, _ = single._episodes.render_data(0)
+    np.testing.assert_array_equal(pos_v, pos_s)
+    assert curve_v == curve_s

@@ -10,10 +10,10 @@ parameters (sensor, noise, saturation, plant spread) take their defaults from
 20
 >>> EnvConfig(law="ccilc").gain_names[-2:]
 ('kp_c', 'kd_c')
->>> EnvConfig.from_kwargs(max_trial=5)
+>>> EnvConfig.from_kwargs(max_trial=5)  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-TypeError: EnvConfig.__init__() got an unexpected keyword argument 'max_trial'; valid: action_set, contour, contour_split, coupling, divergence_factor, encoder_resolution_um, end_of_run, law, lead, max_trials, noise_std_um, plant_perturbation, q_cutoff_hz, q_filter, q_order, reward, saturation_v
+TypeError: EnvConfig.__init__() got an unexpected keyword argument 'max_trial'; valid: action_set, contour, ...
 
 Unknown keywords raise ``TypeError`` in Python's own wording (``... got an unexpected keyword
 argument 'name'``), so clients that probe optional keywords and retry without them (torchrl's
@@ -132,17 +132,23 @@ class EnvConfig:
     coupling: str = "tangent"                                     # CCILC coupling gains
     end_of_run: str = "terminate"                                 # END_OF_RUN_MODES
 
+    def _check_choices(self) -> None:
+        """Each option with a fixed set of values names the valid ones."""
+        for name, valid in (("law", LAWS), ("q_filter", Q_FILTER_KINDS), ("reward", REWARDS),
+                            ("action_set", ACTION_SETS), ("coupling", ("tangent", "circular")),
+                            ("end_of_run", END_OF_RUN_MODES)):
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in valid:
+                raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+
     def __post_init__(self) -> None:
         if not isinstance(self.contour, (str, Contour)):
             raise TypeError(f"contour must be a contour name (str) or a Contour, got {type(self.contour).__name__}")
-        if self.law not in LAWS:
-            raise ValueError(f"unknown law {self.law!r}; valid: {', '.join(LAWS)}")
+        self._check_choices()
         self._check_random_contour()
         if not (_is_int(self.max_trials) and self.max_trials >= 1):
             raise ValueError(f"max_trials must be a positive integer, got {self.max_trials!r}")
         object.__setattr__(self, "max_trials", int(self.max_trials))
-        if self.q_filter not in Q_FILTER_KINDS:
-            raise ValueError(f"unknown q_filter {self.q_filter!r}; valid: {', '.join(Q_FILTER_KINDS)}")
         if not (_is_int(self.q_order)):
             raise ValueError(f"q_order must be an integer from 1 to 8, got {self.q_order!r}")
         object.__setattr__(self, "q_order", int(self.q_order))
@@ -156,10 +162,6 @@ class EnvConfig:
             object.__setattr__(self, name, float(value))
         if self.saturation_v is not None:
             object.__setattr__(self, "saturation_v", float(self.saturation_v))
-        if self.reward not in REWARDS:
-            raise ValueError(f"unknown reward {self.reward!r}; valid: {', '.join(REWARDS)}")
-        if self.action_set not in ACTION_SETS:
-            raise ValueError(f"unknown action_set {self.action_set!r}; valid: {', '.join(ACTION_SETS)}")
         if self.action_set == "gains+filter" and self.q_filter != "butter":
             raise ValueError(
                 f"action_set='gains+filter' chooses a Butterworth cutoff, so it needs q_filter='butter', "
@@ -167,10 +169,6 @@ class EnvConfig:
             )
         if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
             raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
-        if self.coupling not in ("tangent", "circular"):
-            raise ValueError(f"coupling must be 'tangent' or 'circular', got {self.coupling!r}")
-        if self.end_of_run not in END_OF_RUN_MODES:
-            raise ValueError(f"unknown end_of_run {self.end_of_run!r}; valid: {', '.join(END_OF_RUN_MODES)}")
         # the stage, the filter and the law validate their own parameters
         self.stage_config  # noqa: B018
         self.q_filter_spec.validate(_STAGE.ts_s)

@@ -129,7 +129,7 @@ class EpisodeBatch:
         self.history: list[list[float]] = [[] for _ in range(b)]  # contour RMS per trial [µm]
         self.axis_history: list[list[list[float]]] = [[] for _ in range(b)]  # [x, y] per trial [µm]
         self.peak_history: list[list[float]] = [[] for _ in range(b)]  # peak contour error per trial [µm]
-        self._spare = np.random.default_rng(0)  # noise for members whose result is discarded
+        self._spare = np.random.default_rng(0)  # stands in for members not stepped (never drawn from)
         self._base_name = "log_improvement" if config.reward == "log_improvement" else "neg_log_rms"
 
     # ------------------------------------------------------------------ spaces
@@ -251,11 +251,12 @@ class EpisodeBatch:
         return obs, self._info(idx, rms, axis, peak, zeros, zeros)
 
     # ------------------------------------------------------------------ step
-    def step(self, actions: np.ndarray, idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(self, actions: np.ndarray,
+             idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One learning update and trial for members ``idx`` with their rows of ``actions`` (B, dim).
 
-        The other members are simulated too (the batch runs as one) with zero gains and spare
-        noise; their results are discarded. Returns obs (k, D), rewards, terminated, truncated
+        Only those members are simulated (``ILCBatch.step(members=...)``): the others keep their
+        feedforward, last trial and noise state. Returns obs (k, D), rewards, terminated, truncated
         (k,) and the batched info of the members ``idx``.
         """
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
@@ -280,7 +281,8 @@ class EpisodeBatch:
         noise: list[np.random.Generator] = [self._spare] * self.batch_size
         for i in idx:
             noise[i] = self.noise_rngs[i]
-        m = self.ilc.step(gains, rng=noise, q_cutoff_hz=cut, lead=lead)
+        members = None if np.unique(idx).size == self.batch_size else idx  # only these are simulated
+        m = self.ilc.step(gains, rng=noise, q_cutoff_hz=cut, lead=lead, members=members)
 
         cfg = self.config
         self.trial[idx] += 1
@@ -350,7 +352,8 @@ class EpisodeBatch:
         peak = np.array([self.peak_history[i][-1] for i in idx])
         if cfg.reward == "log_improvement":
             with np.errstate(invalid="ignore", divide="ignore"):
-                total = np.log(np.maximum(self.rms0[idx], _RMS_FLOOR_UM) / np.maximum(np.nan_to_num(rms, nan=np.inf), _RMS_FLOOR_UM))
+                final = np.maximum(np.nan_to_num(rms, nan=np.inf), _RMS_FLOOR_UM)
+                total = np.log(np.maximum(self.rms0[idx], _RMS_FLOOR_UM) / final)
             reward = np.where(div, -(cfg.log_divergence_factor + 1.0), total)
         else:
             reward = self.ret[idx].copy()
