@@ -11,8 +11,8 @@ content the one-sample law cannot. This module computes, for kp = 3 on both axes
 * sigma_max of the lifted M at the best cell of each map (:func:`pdilc_gym.lifted.sigma_max`).
 
 Everything goes through the core's public API (``run_ilc``, ``lifted.frequency_check``,
-``lifted.sigma_max``). The core refuses leads above :data:`MAX_LEAD_SAMPLES` today; the grids
-reach that bound and follow it when it is raised.
+``lifted.sigma_max``). The grids reach :data:`MAX_LEAD_SAMPLES`, the largest lead of the env's
+``action_set="gains+filter"``.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pdilc_gym.divergence import is_diverged
+from pdilc_gym.envs.features import LEAD_MAX_SAMPLES
 from pdilc_gym.ilc import LearningCurve, run_ilc
 from pdilc_gym.laws import gain_names
 from pdilc_gym.lifted import frequency_check, sigma_max
@@ -31,9 +32,8 @@ from pdilc_gym.stage import Stage
 __all__ = ["CHECK_POINTS", "MAP_TRIALS", "MAX_LEAD_SAMPLES", "PHASE_LAWS", "PhaseLeadResult", "compute_phaselead",
            "condition_cell", "kp_only_gains", "map_run", "q_of", "run_diverged"]
 
-#: The largest lead [samples] the core's ``run_ilc`` accepts today (``pdilc_gym.ilc._check_lead``).
-#: The one place to raise when the core's bound is lifted (to N - 1).
-MAX_LEAD_SAMPLES = 50
+#: The largest lead [samples] of the maps: the env's ``gains+filter`` range (1.5 s at 5 ms).
+MAX_LEAD_SAMPLES = LEAD_MAX_SAMPLES
 #: Proportional learning gain on both axes for this section [V/mm] (ki = kd = 0).
 KP = 3.0
 #: Learning trials per map cell.

@@ -19,8 +19,8 @@ def _intro(pl) -> list[str]:
             f"{pl.kp:g} V/mm on both axes (ki = kd = 0, so L(z) = kp: α = kp, β = 0; PDILC's α_y(k) = kp as well, so the "
             "time-invariant part of PDILC is TDILC's), a zero-phase Butterworth Q of order "
             f"{Q_ORDER} at the given cutoff, {pl.trials} learning trials, the nominal plant and an ideal sensor. Leads "
-            f"run from 0 to {pl.max_lead} samples ({pl.max_lead * pl.ts_s:g} s): the core's `run_ilc` refuses longer "
-            "leads today (`pdilc_gym.baselines.reproduce.phaselead.MAX_LEAD_SAMPLES` follows that bound).", ""]
+            f"run from 0 to {pl.max_lead} samples ({pl.max_lead * pl.ts_s:g} s), the range of the environment's "
+            "`action_set=\"gains+filter\"`.", ""]
 
 
 def _phase(pl, figs: dict) -> list[str]:
