@@ -1,8 +1,10 @@
 """Two-axis precision stage: plants, discrete PID feedback and the batched trial simulator.
 
-This module is the one physics core of pdilc-gym. The single environment, the vector
-environment, the baselines, the command line and the lifted analysis all simulate through
-:class:`Stage`.
+This module owns the stage's physics: the plants, the PID, the closed loops and the trial
+simulator. :class:`pdilc_gym.ilc.ILCBatch` (which the environments, the baselines, the command line
+and the reports drive) simulates through :meth:`Stage.simulate` on its numpy backend and on the
+nonlinear path; its compiled backend runs the same closed-loop recursion, built from
+:class:`AxisModel`'s coefficients, inside its fused trial kernel (an equivalence test guards the two).
 
 The model (PAPER-NOTES D1, D2):
 
