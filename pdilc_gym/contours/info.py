@@ -105,11 +105,13 @@ def contour_table() -> str:
     Examples
     --------
     >>> print(contour_table().splitlines()[0])
-    contour        PDILC  closed  kernels  segments               laws
+    contour          PDILC  closed  kernels  segments               laws
     """
-    head = f"{'contour':<14} {'PDILC':<6} {'closed':<7} {'kernels':<8} {'segments':<22} laws"
+    rows = contour_info()
+    w = max(len("contour"), *(len(r.name) for r in rows)) + 1
+    head = f"{'contour':<{w}} {'PDILC':<6} {'closed':<7} {'kernels':<8} {'segments':<22} laws"
     lines = [head]
-    for r in contour_info():
-        lines.append(f"{r.name:<14} {'yes' if r.pdilc_usable else 'no':<6} {'yes' if r.closed else 'no':<7} "
+    for r in rows:
+        lines.append(f"{r.name:<{w}} {'yes' if r.pdilc_usable else 'no':<6} {'yes' if r.closed else 'no':<7} "
                      f"{'yes' if r.kernels else 'no':<8} {', '.join(r.segment_kinds):<22} {', '.join(r.laws)}")
     return "\n".join(lines)
