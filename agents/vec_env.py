@@ -313,7 +313,7 @@ class BatchedPDILCVecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         if self.render_mode != "rgb_array":
             warnings.warn(f"The render mode is {self.render_mode}, but this method assumes it is `rgb_array` "
-                          "to obtain images.")
+                          "to obtain images.", stacklevel=2)
             return [None] * self.num_envs
         return [m.render() for m in self._members]
 

@@ -151,7 +151,8 @@ def _setup_costs(report: dict) -> list[str]:
 def render_markdown(report: dict) -> str:
     """The whole PERFORMANCE.md of a finished report."""
     lines = _header(report) + _reference_check(report.get("reference_check") or {})
-    lines += ["## Targets (issue 13; sigma_max from issue 5)", "", f"Measured in this run on {report['machine']['logical_cpus']} CPUs at "
+    lines += ["## Targets (issue 13; sigma_max from issue 5)", "",
+              f"Measured in this run on {report['machine']['logical_cpus']} CPUs at "
               f"load {report['load_start']} (start) to {report['load_end']} (end); ratios against references "
               "measured in the same run.", ""]
     lines += targets_table(report["targets"])

@@ -469,9 +469,11 @@ def _y_ref_into(stype, spar, seg_start, seg_stop, px, py, out):
 
 
 
+# one fused numba loop over the samples for every law and Q-filter mode: splitting it into helper
+# kernels would add a call per sample to the compiled hot path, so the branch count is accepted here
 @numba.njit(cache=True, fastmath=False)
-def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
-                   max_ff, new_u, finite, raw, tmp):
+def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT,  # noqa: C901
+                   qV, max_ff, new_u, finite, raw, tmp):
     n = u.shape[2]
     kp_x, ki_x, kd_x, kp_y, ki_y, kd_y = g[i, 0], g[i, 1], g[i, 2], g[i, 3], g[i, 4], g[i, 5]
     ax_ = kp_x + 0.5 * ts * ki_x + kd_x / ts

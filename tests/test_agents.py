@@ -1,4 +1,5 @@
-"""pdilc_gym.agents.train / pdilc_gym.agents.evaluate: a tiny PPO run end to end, the wrappers, and clear errors for bad arguments.
+"""pdilc_gym.agents.train / pdilc_gym.agents.evaluate: a tiny PPO run end to end, the wrappers, and clear errors for bad
+arguments.
 
 The whole module runs in well under a minute (one 128-step PPO training on 4-trial episodes).
 """

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import pickle
@@ -173,7 +174,7 @@ def test_config_is_frozen_with_defaults_from_the_stage():
     assert default_config() == cfg.to_kwargs()
     assert cfg.stage_config == pdilc_gym.StageConfig()
     assert cfg.q_filter_spec == pdilc_gym.QFilter()
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.law = "ccilc"
     assert cfg.replace(law="ccilc").action_names[-1] == "kd_c"
     assert EnvConfig(action_set="gains+filter").action_names[-2:] == ("q_cutoff_hz", "lead")

@@ -21,7 +21,8 @@ def _difference_items(res) -> list[str]:
         "- **Plants' units.** Eq. 16 gives no units; we read input volts, output mm (PAPER-NOTES). The -3 dB "
         f"bandwidths of eq. 16 as printed are {bws[0]:.3f} Hz (x) and {bws[1]:.3f} Hz (y), beside the paper's "
         f"{PAPER_BANDWIDTH_HZ[0]:.3f} / {PAPER_BANDWIDTH_HZ[1]:.3f} Hz (sec. 4.1; "
-        f"{round(100 * (bws[0] / PAPER_BANDWIDTH_HZ[0] - 1)):+d} % and {round(100 * (bws[1] / PAPER_BANDWIDTH_HZ[1] - 1)):+d} %): "
+        f"{round(100 * (bws[0] / PAPER_BANDWIDTH_HZ[0] - 1)):+d} % and "
+        f"{round(100 * (bws[1] / PAPER_BANDWIDTH_HZ[1] - 1)):+d} %): "
         "the coefficients are used as printed (the paper's x value may be read off its Bode plot or use another "
         "definition). The RHP zeros make the first Markov parameter negative (section 2).",
         "- **Q-filter.** Eq. 17 as printed has no constant term in its numerator, so Q(0) = 0: a high-pass filter, "

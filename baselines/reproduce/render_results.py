@@ -110,7 +110,7 @@ def _nonmonotone_text(res) -> str:
     coupled = {(r.contour, r.law): r.coupled for r in res.sigma if r.q == DEFAULT_Q}
     return (" Not every curve is monotone: " + "; ".join(nonmono) + ". σ̄(M) < 1 bounds the feedforward's "
             "distance to its limit, not the contour RMS (a nonlinear function of the position), and the coupled "
-            "σ̄ with the default Q is " + ", ".join(f"{v:.4f} ({c} {LABEL[l]})" for (c, l), v in coupled.items()) + ".")
+            "σ̄ with the default Q is " + ", ".join(f"{v:.4f} ({c} {LABEL[law]})" for (c, law), v in coupled.items()) + ".")
 
 
 def section_why_slow(res) -> list[str]:

@@ -9,6 +9,7 @@ kept.
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import sys
@@ -62,7 +63,7 @@ def _write_files(doc: dict[str, Any], stage: Path, data: bool) -> list[str]:
     for contour in doc["config"]["contours"]:
         slug = report.slug(contour)
         name = f"figures/scores_rms_{slug}.png"
-        if _figure(stage / name, lambda: plots.plot_rms(doc, contour), f"RMS plot for {contour}"):
+        if _figure(stage / name, functools.partial(plots.plot_rms, doc, contour), f"RMS plot for {contour}"):
             figures.setdefault(contour, {})["rms"] = name
             written.append(name)
         b = best.get(contour)
@@ -70,8 +71,8 @@ def _write_files(doc: dict[str, Any], stage: Path, data: bool) -> list[str]:
         if p is not None:
             name = f"figures/scores_path_{slug}.png"
             label = f"{labels.get(b['policy'], b['policy'])} ({b['law']}), seed {doc['config']['seeds'][0]}"
-            if _figure(stage / name, lambda: plots.plot_path(p, contour, label, doc["config"]["trials"]),
-                       f"path plot for {contour}"):
+            draw = functools.partial(plots.plot_path, p, contour, label, doc["config"]["trials"])
+            if _figure(stage / name, draw, f"path plot for {contour}"):
                 figures.setdefault(contour, {})["path"] = name
                 written.append(name)
     md = report.render_markdown(doc, figures, ["scores.json", "scores.csv"] if data else [])

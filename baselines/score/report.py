@@ -171,7 +171,8 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         if "rms" in figs:
             lines += [f"![contour RMS versus trial on {contour}]({figs['rms']})", ""]
         lines += [
-            "| policy | law | final RMS [µm] | reduction [%] | trials to 90 % | trials to 95 % | trials to 99 % | diverged | failed |",
+            "| policy | law | final RMS [µm] | reduction [%] | trials to 90 % | trials to 95 % | trials to 99 % "
+            "| diverged | failed |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         ref = [s for s in rows if s["kind"] == "reference"]
@@ -186,7 +187,8 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
                          f"{fmt_value(b['final_rms_um_mean'])} µm after {cfg['trials']} trials.")
             lines.append("")
             if "path" in figs:
-                lines += [f"![contour error along the path, {labels.get(b['policy'], b['policy'])} on {contour}]({figs['path']})", ""]
+                who = labels.get(b["policy"], b["policy"])
+                lines += [f"![contour error along the path, {who} on {contour}]({figs['path']})", ""]
     if doc["not_applicable"]:
         byp: dict[str, list[str]] = {}
         for n in doc["not_applicable"]:

@@ -501,7 +501,10 @@ class Contour:
 
     # ---- contour-error estimates for CCILC (pdilc_gym.contours.estimates) -----------------------
     def coupling_gains(self, ex_mm=None, ey_mm=None, kind="tangent"):
-        """Cross-coupling gains ``(Cx, Cy)`` with ``eps = -Cx ex + Cy ey``; see :func:`pdilc_gym.contours.estimates.coupling_gains`."""
+        """Cross-coupling gains ``(Cx, Cy)`` with ``eps = -Cx ex + Cy ey``.
+
+        See :func:`pdilc_gym.contours.estimates.coupling_gains`.
+        """
         if kind == "circular" and ex_mm is not None and ey_mm is not None:
             ex_mm, ey_mm = self._errors(ex_mm, ey_mm)
         return est.coupling_gains(self.tangent_rad, self.curvature_per_mm, ex_mm, ey_mm, kind=kind)

@@ -36,8 +36,8 @@ _TWO_PI = 2.0 * math.pi
 
 
 @register_contour("sector")
-def sector(radius_mm=paper.SECTOR_RADIUS_MM, theta0_deg=paper.SECTOR_THETA0_DEG, theta1_deg=paper.SECTOR_THETA1_DEG, duration_s=DEFAULT_DURATION_S,
-           ts_s=DEFAULT_TS_S, name="sector"):
+def sector(radius_mm=paper.SECTOR_RADIUS_MM, theta0_deg=paper.SECTOR_THETA0_DEG, theta1_deg=paper.SECTOR_THETA1_DEG,
+           duration_s=DEFAULT_DURATION_S, ts_s=DEFAULT_TS_S, name="sector"):
     """The paper's sector contour (PAPER-NOTES D3).
 
     From the apex (0, 0) along the ``theta0`` radius to the arc, along the arc (counter-clockwise if
@@ -75,8 +75,8 @@ def sector(radius_mm=paper.SECTOR_RADIUS_MM, theta0_deg=paper.SECTOR_THETA0_DEG,
 
 
 @register_contour("parabola")
-def parabola(a_per_mm=paper.PARABOLA_A_PER_MM, x0_mm=paper.PARABOLA_X0_MM, x1_mm=paper.PARABOLA_X1_MM, duration_s=DEFAULT_DURATION_S, ts_s=DEFAULT_TS_S,
-             name="parabola"):
+def parabola(a_per_mm=paper.PARABOLA_A_PER_MM, x0_mm=paper.PARABOLA_X0_MM, x1_mm=paper.PARABOLA_X1_MM,
+             duration_s=DEFAULT_DURATION_S, ts_s=DEFAULT_TS_S, name="parabola"):
     """The paper's parabola ``y = a x^2``, x from ``x0_mm`` to ``x1_mm`` in one rest-to-rest quintic (D3).
 
     Examples
@@ -244,8 +244,9 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
         ``"random"`` / ``"random:<family>"`` (a procedural contour, :func:`sample_contour`, with
         keyword arguments ``seed`` or ``rng``, ``split``, ``ts_s``, ``duration_s``, and ``family``
         for ``"random"``); or the name of a fixed-split contour such as ``"test/smooth/007"``
-        (keyword arguments ``ts_s``, ``duration_s``); or a Contour.  With a Contour only ``duration_s`` and ``ts_s`` may be given (re-timed with
-        :meth:`Contour.with_timing`); without them it is returned unchanged.
+        (keyword arguments ``ts_s``, ``duration_s``); or a Contour.  With a Contour only
+        ``duration_s`` and ``ts_s`` may be given (re-timed with :meth:`Contour.with_timing`);
+        without them it is returned unchanged.
     **kwargs
         Keyword arguments of the factory.
 
@@ -260,10 +261,12 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
     --------
     >>> make_contour("parabola", a_per_mm=0.03).end_mm
     (20.0, 12.0)
-    >>> make_contour("hexagon")
+    >>> make_contour("hexagon")  # doctest: +NORMALIZE_WHITESPACE
     Traceback (most recent call last):
     ...
-    ValueError: unknown contour 'hexagon'; valid names: sector, parabola, circle, line, figure-eight, polygon, spline; or 'random', 'random:<family>' (families: smooth, polyline, arcs, mixed) with seed=..., or a fixed-split name such as 'test/smooth/007'
+    ValueError: unknown contour 'hexagon'; valid names: sector, parabola, circle, line, figure-eight, polygon,
+    spline; or 'random', 'random:<family>' (families: smooth, polyline, arcs, mixed) with seed=..., or a
+    fixed-split name such as 'test/smooth/007'
     >>> make_contour("random:arcs", seed=1, split="test").name.startswith("test/arcs/")
     True
     """

@@ -136,7 +136,9 @@ class ActionMap:
 
     # ------------------------------------------------------------------ action -> physical
     def to_params(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
-        """Batched mapping of actions (B, dim) to (gains (B, G), cutoff_hz (B,) or None, lead (B,) or None, effective actions (B, dim)).
+        """Batched mapping of actions (B, dim) to (gains, cutoff_hz, lead, effective actions).
+
+        The result: gains (B, G), cutoff_hz (B,) or None, lead (B,) or None, the effective actions (B, dim).
 
         Actions are clipped to ``[-1, 1]`` (any real dtype; huge values clip to the ends);
         non-finite actions or a wrong number of components raise ``ValueError``. The effective
