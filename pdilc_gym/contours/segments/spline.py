@@ -54,75 +54,14 @@ class SplineSegment(ParametricSegment):
     def __init__(self, waypoints_mm, param="auto", bc_type=None, closed=False, sag_tol_mm=SAG_TOL_MM):
         spline_args = (np.array(waypoints_mm, dtype=float) if not isinstance(waypoints_mm, np.ndarray)
                        else waypoints_mm.copy(), param, bc_type, closed, sag_tol_mm)
-        pts = as_points(waypoints_mm, "waypoints_mm", 2)
-        if param not in ("auto", "x", "chord"):
-            raise ValueError(f"param must be one of 'auto', 'x', 'chord', got {param!r}")
-        if not isinstance(closed, (bool, np.bool_)):
-            raise TypeError(f"closed must be a bool, got {closed!r}")
-        steps = np.hypot(*np.diff(pts, axis=0).T)
-        if np.any(steps == 0.0):
-            i = int(np.argmin(steps))
-            raise ValueError(f"waypoints_mm {i} and {i + 1} coincide at {tuple(pts[i])}; remove duplicates")
-        if closed:
-            if np.array_equal(pts[0], pts[-1]):
-                pts = pts[:-1]
-            if pts.shape[0] < 3:
-                raise ValueError(f"a closed spline needs at least 3 distinct waypoints, got {pts.shape[0]}")
-            pts = np.vstack([pts, pts[:1]])
-        dxw = np.diff(pts[:, 0])
-        monotone = bool(np.all(dxw > 0) or np.all(dxw < 0))
-        if param == "auto":
-            param = "x" if (monotone and not closed) else "chord"
-        if param == "x":
-            if closed or not monotone:
-                raise ValueError("param='x' needs an open curve with strictly monotone waypoint x")
-        elif pts.shape[0] < 3:
-            raise ValueError(
-                f"a chord-parametrised spline needs at least 3 waypoints, got {pts.shape[0]} (use a line)"
-            )
+        pts, param = _checked_waypoints(waypoints_mm, param, closed)
         if bc_type is None:
             bc_type = "periodic" if closed else "not-a-knot"
         self._param = param
         self._pts = pts
         self._closed = bool(closed)
         try:
-            if param == "x":
-                order = np.argsort(pts[:, 0])
-                self._sx0, self._sx1 = float(pts[0, 0]), float(pts[-1, 0])
-                self._spl = CubicSpline(pts[order, 0], pts[order, 1], bc_type=bc_type)
-                self._dspl = self._spl.derivative(1)
-                self._d2spl = self._spl.derivative(2)
-                L = self._sx1 - self._sx0
-
-                def f(u):
-                    x = self._sx0 + u * L
-                    return x, self._spl(x)
-
-                def d1(u):
-                    x = self._sx0 + u * L
-                    return np.full_like(x, L), self._dspl(x) * L
-
-                def d2(u):
-                    x = self._sx0 + u * L
-                    return np.zeros_like(x), self._d2spl(x) * L * L
-            else:
-                s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-                s /= s[-1]
-                self._spl = CubicSpline(s, pts, axis=0, bc_type=bc_type)
-                self._dspl = self._spl.derivative(1)
-                self._d2spl = self._spl.derivative(2)
-
-                def f(u):
-                    v = self._spl(u)
-                    return v[..., 0], v[..., 1]
-
-                def d1(u):
-                    v = self._dspl(u)
-                    return v[..., 0], v[..., 1]
-
-                def d2(u):
-                    v = self._d2spl(u)
-                    return v[..., 0], v[..., 1]
+            f, d1, d2 = self._build_x(pts, bc_type) if param == "x" else self._build_chord(pts, bc_type)
         except ValueError as exc:
             raise ValueError(f"SplineSegment: cannot build the spline ({exc}); bc_type={bc_type!r}") from exc
         self._bc_type = bc_type
@@ -130,6 +69,51 @@ class SplineSegment(ParametricSegment):
         self._init_args = spline_args
         if param == "x":
             self._func_of_x = True
+
+    def _build_x(self, pts, bc_type):
+        """``y(x)``: the spline through the waypoints against x, the curve and its derivatives in ``u``."""
+        order = np.argsort(pts[:, 0])
+        self._sx0, self._sx1 = float(pts[0, 0]), float(pts[-1, 0])
+        self._spl = CubicSpline(pts[order, 0], pts[order, 1], bc_type=bc_type)
+        self._dspl = self._spl.derivative(1)
+        self._d2spl = self._spl.derivative(2)
+        L = self._sx1 - self._sx0
+
+        def f(u):
+            x = self._sx0 + u * L
+            return x, self._spl(x)
+
+        def d1(u):
+            x = self._sx0 + u * L
+            return np.full_like(x, L), self._dspl(x) * L
+
+        def d2(u):
+            x = self._sx0 + u * L
+            return np.zeros_like(x), self._d2spl(x) * L * L
+
+        return f, d1, d2
+
+    def _build_chord(self, pts, bc_type):
+        """``(x, y)(s)``: the spline against the normalised chord length, the curve and its derivatives."""
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        s /= s[-1]
+        self._spl = CubicSpline(s, pts, axis=0, bc_type=bc_type)
+        self._dspl = self._spl.derivative(1)
+        self._d2spl = self._spl.derivative(2)
+
+        def f(u):
+            v = self._spl(u)
+            return v[..., 0], v[..., 1]
+
+        def d1(u):
+            v = self._dspl(u)
+            return v[..., 0], v[..., 1]
+
+        def d2(u):
+            v = self._d2spl(u)
+            return v[..., 0], v[..., 1]
+
+        return f, d1, d2
 
     def __repr__(self) -> str:
         return (
@@ -162,3 +146,38 @@ class SplineSegment(ParametricSegment):
         if self._param == "x":
             return self._dspl(x)
         return super()._dydx_inside(x)
+
+
+def _checked_waypoints(waypoints_mm, param, closed):
+    """The waypoints as an (N, 2) array (closed: the first repeated at the end) and the resolved ``param``.
+
+    Raises ``ValueError`` / ``TypeError`` for a bad ``param``, a non-bool ``closed``, coinciding
+    neighbours, too few waypoints, or ``param='x'`` on a closed or non-monotone curve.
+    """
+    pts = as_points(waypoints_mm, "waypoints_mm", 2)
+    if param not in ("auto", "x", "chord"):
+        raise ValueError(f"param must be one of 'auto', 'x', 'chord', got {param!r}")
+    if not isinstance(closed, (bool, np.bool_)):
+        raise TypeError(f"closed must be a bool, got {closed!r}")
+    steps = np.hypot(*np.diff(pts, axis=0).T)
+    if np.any(steps == 0.0):
+        i = int(np.argmin(steps))
+        raise ValueError(f"waypoints_mm {i} and {i + 1} coincide at {tuple(pts[i])}; remove duplicates")
+    if closed:
+        if np.array_equal(pts[0], pts[-1]):
+            pts = pts[:-1]
+        if pts.shape[0] < 3:
+            raise ValueError(f"a closed spline needs at least 3 distinct waypoints, got {pts.shape[0]}")
+        pts = np.vstack([pts, pts[:1]])
+    dxw = np.diff(pts[:, 0])
+    monotone = bool(np.all(dxw > 0) or np.all(dxw < 0))
+    if param == "auto":
+        param = "x" if (monotone and not closed) else "chord"
+    if param == "x":
+        if closed or not monotone:
+            raise ValueError("param='x' needs an open curve with strictly monotone waypoint x")
+    elif pts.shape[0] < 3:
+        raise ValueError(
+            f"a chord-parametrised spline needs at least 3 waypoints, got {pts.shape[0]} (use a line)"
+        )
+    return pts, param
