@@ -283,6 +283,95 @@ def make_vec(cfg: TrainConfig):
 
 
 # ---------------------------------------------------------------------------- callbacks
+class _EpisodeStats:
+    """Episode ends of the training envs (stochastic actions) since the last flush."""
+
+    def __init__(self, default_contour: str) -> None:
+        self.default_contour = default_contour
+        self.clear()
+
+    def clear(self) -> None:
+        self.returns: list[float] = []
+        self.finals: dict[str, list[float]] = {}
+        self.diverged = 0
+        self.episodes = 0
+
+    def add(self, infos: Sequence[Mapping[str, Any]], dones: Sequence[bool]) -> None:
+        for info, done in zip(infos, dones):
+            if not done:
+                continue
+            self.episodes += 1
+            ep = info.get("episode")
+            if ep is not None:
+                self.returns.append(float(ep["r"]))
+            if info.get("diverged"):
+                self.diverged += 1
+            else:
+                contour = str(info.get("contour", self.default_contour))
+                self.finals.setdefault(contour, []).append(float(info["contour_rms_um"]))
+
+    def row(self, timesteps: int, wall_s: float) -> dict[str, Any]:
+        return {
+            "timesteps": int(timesteps),
+            "wall_s": round(wall_s, 2),
+            "episodes": self.episodes,
+            "ep_return_mean": float(np.mean(self.returns)) if self.returns else None,
+            "final_rms_um_mean": {c: float(np.mean(v)) for c, v in sorted(self.finals.items())},
+            "diverged_fraction": self.diverged / self.episodes,
+        }
+
+
+def _eval_episode(model, env: gym.Env, seed: int) -> float | None:
+    """The contour RMS at the last trial of one deterministic episode (None if it diverged)."""
+    obs, info = env.reset(seed=seed)
+    done = False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    return None if info["diverged"] else float(info["contour_rms_um"])
+
+
+def _eval_row(model, cfg: TrainConfig, envs: dict[str, gym.Env], timesteps: int, wall_s: float) -> dict[str, Any]:
+    """One deterministic evaluation episode per contour of ``cfg`` (the envs made once, kept in ``envs``)."""
+    row: dict[str, Any] = {"timesteps": int(timesteps), "wall_s": round(wall_s, 2)}
+    for c in eval_contours(cfg.contour):
+        env = envs.get(c)
+        if env is None:
+            env = envs[c] = make_env(c, cfg.law, cfg.max_trials, cfg.env_kwargs)
+        row[c] = _eval_episode(model, env, int(cfg.eval_seeds[0]))
+    return row
+
+
+def _show_eval(cfg: TrainConfig, row: Mapping[str, Any], bar) -> None:
+    """The evaluation's RMS in the progress bar, or on stderr without one."""
+    text = ", ".join(f"{c} {row[c]:.1f} um" if row[c] is not None else f"{c} diverged"
+                     for c in eval_contours(cfg.contour))
+    if bar is not None and not bar.disable:
+        bar.set_postfix_str(f"eval trial {cfg.max_trials}: {text}", refresh=False)
+    else:
+        print(f"[{cfg.run_name}] {row['timesteps']} steps, {row['wall_s']:.0f} s: deterministic eval, "
+              f"contour RMS at trial {cfg.max_trials}: {text}", file=sys.stderr, flush=True)
+
+
+def _progress_bar(cfg: TrainConfig):
+    """A tqdm bar over the training steps, or None (no ``progress`` or no tqdm)."""
+    if not cfg.progress:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return None
+    return tqdm(total=cfg.timesteps, desc=cfg.run_name, unit="step", file=sys.stderr, dynamic_ncols=True, disable=None)
+
+
+def _close(bar, envs: Mapping[str, gym.Env]) -> None:
+    if bar is not None:
+        bar.close()
+    for env in envs.values():
+        env.close()
+
+
 def _callbacks(cfg: TrainConfig, log: dict[str, Any]):
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -296,37 +385,17 @@ def _callbacks(cfg: TrainConfig, log: dict[str, Any]):
             self.every = max(cfg.n_envs * cfg.max_trials * 8, 1)
             self._next_flush = self.every
             self._next_eval = cfg.eval_freq if cfg.eval_freq else math.inf
-            self._returns: list[float] = []
-            self._finals: dict[str, list[float]] = {}
-            self._diverged = 0
-            self._episodes = 0
+            self._stats = _EpisodeStats(cfg.contour)
             self._eval_envs: dict[str, gym.Env] = {}
             self.t0 = time.perf_counter()
             self.bar = None
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
-            if cfg.progress:
-                try:
-                    from tqdm import tqdm
-
-                    self.bar = tqdm(total=cfg.timesteps, desc=cfg.run_name, unit="step", file=sys.stderr,
-                                    dynamic_ncols=True, disable=None)
-                except ImportError:  # pragma: no cover
-                    self.bar = None
+            self.bar = _progress_bar(cfg)
 
         def _on_step(self) -> bool:
-            for info, done in zip(self.locals["infos"], self.locals["dones"]):
-                if not done:
-                    continue
-                self._episodes += 1
-                ep = info.get("episode")
-                if ep is not None:
-                    self._returns.append(float(ep["r"]))
-                if info.get("diverged"):
-                    self._diverged += 1
-                else:
-                    self._finals.setdefault(str(info.get("contour", cfg.contour)), []).append(float(info["contour_rms_um"]))
+            self._stats.add(self.locals["infos"], self.locals["dones"])
             if self.bar is not None:
                 self.bar.update(self.training_env.num_envs)
             if self.num_timesteps >= self._next_flush:
@@ -341,41 +410,16 @@ def _callbacks(cfg: TrainConfig, log: dict[str, Any]):
             return True
 
         def _flush(self) -> None:
-            if not self._episodes:
+            if not self._stats.episodes:
                 return
-            row = {
-                "timesteps": int(self.num_timesteps),
-                "wall_s": round(time.perf_counter() - self.t0, 2),
-                "episodes": self._episodes,
-                "ep_return_mean": float(np.mean(self._returns)) if self._returns else None,
-                "final_rms_um_mean": {c: float(np.mean(v)) for c, v in sorted(self._finals.items())},
-                "diverged_fraction": self._diverged / self._episodes,
-            }
-            log["curve"].append(row)
-            log["episodes"] += self._episodes
-            self._returns, self._finals, self._diverged, self._episodes = [], {}, 0, 0
+            log["curve"].append(self._stats.row(self.num_timesteps, time.perf_counter() - self.t0))
+            log["episodes"] += self._stats.episodes
+            self._stats.clear()
 
         def _evaluate(self) -> None:
-            row: dict[str, Any] = {"timesteps": int(self.num_timesteps), "wall_s": round(time.perf_counter() - self.t0, 2)}
-            for c in eval_contours(cfg.contour):
-                env = self._eval_envs.get(c)
-                if env is None:
-                    env = self._eval_envs[c] = make_env(c, cfg.law, cfg.max_trials, cfg.env_kwargs)
-                obs, info = env.reset(seed=int(cfg.eval_seeds[0]))
-                done = False
-                while not done:
-                    action, _ = self.model.predict(obs, deterministic=True)
-                    obs, _, terminated, truncated, info = env.step(action)
-                    done = terminated or truncated
-                row[c] = None if info["diverged"] else float(info["contour_rms_um"])
+            row = _eval_row(self.model, cfg, self._eval_envs, self.num_timesteps, time.perf_counter() - self.t0)
             log["eval_curve"].append(row)
-            text = ", ".join(f"{c} {row[c]:.1f} um" if row[c] is not None else f"{c} diverged"
-                             for c in eval_contours(cfg.contour))
-            if self.bar is not None and not self.bar.disable:
-                self.bar.set_postfix_str(f"eval trial {cfg.max_trials}: {text}", refresh=False)
-            else:
-                print(f"[{cfg.run_name}] {self.num_timesteps} steps, {row['wall_s']:.0f} s: deterministic eval, "
-                      f"contour RMS at trial {cfg.max_trials}: {text}", file=sys.stderr, flush=True)
+            _show_eval(cfg, row, self.bar)
 
         def _on_training_end(self) -> None:
             self._flush()
@@ -383,10 +427,7 @@ def _callbacks(cfg: TrainConfig, log: dict[str, Any]):
                 if log["eval_curve"] and log["eval_curve"][-1]["timesteps"] == self.num_timesteps:
                     log["eval_curve"].pop()
                 self._evaluate()
-            if self.bar is not None:
-                self.bar.close()
-            for env in self._eval_envs.values():
-                env.close()
+            _close(self.bar, self._eval_envs)
 
     return TrainingLog()
 
