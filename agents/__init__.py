@@ -7,7 +7,7 @@
 * :mod:`pdilc_gym.agents.evaluate` (``python -m pdilc_gym.agents.evaluate MODEL.zip ...``): score trained models with
   the project's one scorer (:mod:`pdilc_gym.baselines.score`, numbers from ``info``, never from the reward)
   next to ``paper-*``, ``tuned-fixed``, ``schedule`` and ``pid-only``, and (``--report``) write
-  ``docs/AGENTS.md`` with its figures.
+  ``docs/AGENTS.md`` with its figures (drawn by :mod:`pdilc_gym.agents.figures`).
 
 Nothing heavy is imported here: ``import agents`` does not import torch.
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shlex
 import sys
@@ -34,12 +33,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from pdilc_gym.agents.figures import plot_rms, plot_schedule, plot_training
 from pdilc_gym.agents.jsonfmt import dumps
-from pdilc_gym.baselines.score import _figure as score_figure
-from pdilc_gym.baselines.score import _png as score_png
-from pdilc_gym.baselines.score import parse_key_value
+from pdilc_gym.baselines.score import parse_key_value, parse_seeds
+from pdilc_gym.envs.config import EnvConfig, default_config
 
 __all__ = [
     "PERTURBED_ENV",
@@ -221,103 +218,6 @@ def format_table(summary: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-# ---------------------------------------------------------------------------- figures
-_COLORS = {"paper": "tab:blue", "tuned-fixed": "tab:red", "schedule": "tab:purple", "pid-only": "0.45"}
-_MODEL_COLORS = ("tab:green", "tab:orange", "tab:brown", "tab:cyan", "tab:pink", "tab:olive")
-
-
-def _figure(size):
-    return score_figure(size, dpi=80)
-
-
-def _png(fig) -> bytes:
-    return score_png(fig, dpi=80)
-
-
-def _color(policy: str, models: Sequence[str]) -> str:
-    if policy.startswith("paper-"):
-        return _COLORS["paper"]
-    if policy in _COLORS:
-        return _COLORS[policy]
-    return _MODEL_COLORS[models.index(policy) % len(_MODEL_COLORS)] if policy in models else "k"
-
-
-def plot_rms(summary: Mapping[str, Any], models: Sequence[str]) -> bytes:
-    """Mean contour RMS versus trial (log scale), one panel per contour: models and baselines."""
-    contours = summary["contours"]
-    fig = _figure((4.0 * len(contours), 3.1))
-    axes = fig.subplots(1, len(contours), squeeze=False)[0]
-    for ax, contour in zip(axes, contours):
-        for r in summary["results"]:
-            if r["contour"] != contour or not r["mean_curve_um"]:
-                continue
-            y = np.array([np.nan if v is None else v for v in r["mean_curve_um"]], float)
-            is_model = r["kind"] == "model"
-            ax.plot(np.arange(y.size), y, "-o" if is_model else "-", ms=2.5, lw=1.8 if is_model else 1.2,
-                    color=_color(r["policy"], models), label=f"{r['policy']} ({r['law']})" if len(summary["laws"]) > 1 else r["policy"])
-        ax.set_yscale("log")
-        ax.set_title(contour, fontsize=10)
-        ax.set_xlabel("trial")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6.5, loc="upper right")
-    axes[0].set_ylabel("contour RMS [µm]")
-    return _png(fig)
-
-
-def plot_training(metas: Mapping[str, Mapping[str, Any]], summary: Mapping[str, Any]) -> bytes:
-    """Deterministic-evaluation contour RMS at the last trial versus training steps, per contour,
-    with the paper's and ``tuned-fixed``'s final RMS as horizontal lines."""
-    contours = summary["contours"]
-    models = list(metas)
-    fig = _figure((4.0 * len(contours), 3.0))
-    axes = fig.subplots(1, len(contours), squeeze=False)[0]
-    for ax, contour in zip(axes, contours):
-        for name, meta in metas.items():
-            curve = (meta.get("training") or {}).get("eval_curve") or []
-            pts = [(row["timesteps"], row.get(contour)) for row in curve if contour in row]
-            if not pts:
-                continue
-            x = np.array([p[0] for p in pts], float)
-            y = np.array([np.nan if p[1] is None else p[1] for p in pts], float)
-            ax.plot(x, y, "-", lw=1.5, color=_color(name, models), label=name)
-        for r in summary["results"]:
-            if r["contour"] == contour and (r["policy"].startswith("paper-") or r["policy"] == "tuned-fixed") \
-                    and r["final_rms_um_mean"] is not None:
-                ax.axhline(r["final_rms_um_mean"], ls="--", lw=1, color=_color(r["policy"], models), label=r["policy"])
-        ax.set_yscale("log")
-        ax.set_title(f"{contour}: RMS at trial {summary['trials']} (deterministic)", fontsize=9)
-        ax.set_xlabel("training steps (ILC trials)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6.5)
-    axes[0].set_ylabel("contour RMS [µm]")
-    return _png(fig)
-
-
-def plot_schedule(summary: Mapping[str, Any], models: Sequence[str]) -> bytes:
-    """The learned gains per trial (seed of the first record), one panel per (model, contour)."""
-    rows = [r for r in summary["results"] if r["kind"] == "model" and r.get("gains_per_trial")]
-    n = max(len(rows), 1)
-    fig = _figure((3.6 * min(n, 3), 2.8 * math.ceil(n / 3)))
-    axes = fig.subplots(math.ceil(n / 3), min(n, 3), squeeze=False).ravel()
-    styles = {"kp": "-", "ki": "--", "kd": ":"}
-    for ax, r in zip(axes, rows):
-        seed = sorted(r["gains_per_trial"], key=int)[0]
-        g = np.array([[np.nan if v is None else v for v in t] for t in r["gains_per_trial"][seed]], float)
-        trials = np.arange(1, g.shape[0] + 1)
-        for j, name in enumerate(r["gain_names"]):
-            kind, _, axis = name.partition("_")
-            color = {"x": "tab:blue", "y": "tab:red", "c": "tab:green"}.get(axis, "k")
-            ax.plot(trials, g[:, j], styles.get(kind, "-."), color=color, lw=1.4, label=name)
-        ax.set_title(f"{r['policy']} on {r['contour']}", fontsize=9)
-        ax.set_xlabel("trial")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=6, ncol=2)
-    axes[0].set_ylabel("gain")
-    for ax in axes[len(rows):]:
-        ax.set_visible(False)
-    return _png(fig)
-
-
 # ---------------------------------------------------------------------------- report
 def _fmt_hp(v: Any) -> str:
     return f"`{json.dumps(v)}`"
@@ -327,9 +227,25 @@ def render_report(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, A
                   figures: Mapping[str, str], perturbed: Mapping[str, Any] | None = None,
                   eval_wall_s: float | None = None) -> str:
     """The text of ``docs/AGENTS.md``."""
-    t = summary["trials"]
-    seeds = ", ".join(str(s) for s in summary["seeds"])
-    L = [
+    L = _section_intro(command)
+    L += _section_scoring(summary, metas)
+    L += _section_training(summary, metas, figures, perturbed, eval_wall_s)
+    L += _section_hyperparams(summary, metas)
+    L += _section_env_options(summary.get("env_options") or {})
+    L += _result_tables(summary, "Results (nominal stage, as trained)", figures.get("rms"))
+    if perturbed is not None:
+        opts = ", ".join(f"`{k}={v}`" for k, v in PERTURBED_ENV.items())
+        L += _result_tables(perturbed, f"Results on a perturbed stage (not trained on: {opts})",
+                            figures.get("rms_perturbed"),
+                            note="Each seed draws its own plant (±10 % spread) and noise; the agents were trained on "
+                                 "the nominal stage, so this is a robustness check, not a tuned result.")
+    L += _section_schedules(summary, figures)
+    L += _section_reproduce(metas, command)
+    return "\n".join(L)
+
+
+def _section_intro(command: str) -> list[str]:
+    return [
         "# Agents: learned ILC gain schedules",
         "",
         "<!-- Generated; do not edit by hand. Regenerate with the commands under \"Reproduce\". -->",
@@ -345,6 +261,22 @@ def render_report(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, A
         command,
         "```",
         "",
+    ]
+
+
+def _one_training_seed_each(metas: Mapping[str, Mapping[str, Any]]) -> bool:
+    """True if every (algo, law, contour) was trained with a single seed."""
+    n_train: dict[tuple, set] = {}
+    for m in metas.values():
+        c = m.get("config", {})
+        n_train.setdefault((c.get("algo"), c.get("law"), c.get("contour")), set()).add(c.get("seed"))
+    return all(len(v) == 1 for v in n_train.values())
+
+
+def _section_scoring(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    t = summary["trials"]
+    seeds = ", ".join(str(s) for s in summary["seeds"])
+    L = [
         "## How it is scored",
         "",
         f"* The project's scorer (`pdilc_gym.baselines.score`), the same for agents and baselines: `PDILCStage-v0`, {t} "
@@ -359,20 +291,24 @@ def render_report(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, A
         L.append("* The default stage is nominal and noise-free, so every seed runs the same episode and the standard "
                  "deviations over seeds are 0 there. The perturbed table below (if present) draws a plant and noise "
                  "per seed, so its spread is real.")
-    n_train = {}
-    for m in metas.values():
-        c = m.get("config", {})
-        n_train.setdefault((c.get("algo"), c.get("law"), c.get("contour")), set()).add(c.get("seed"))
-    if all(len(v) == 1 for v in n_train.values()):
+    if _one_training_seed_each(metas):
         L.append("* Each model is **one training seed**: the variance over training seeds is not measured here "
                  "(another seed may learn a better or worse schedule).")
     L += [f"* `max-gains` (every gain at the top of its action range in every trial) is the divergence check of "
           "the evaluated Q-filter: it shows whether the highest gains the agent can pick diverge within "
           f"{t} trials.", ""]
-    # training runs
-    L += ["## Training runs", "",
-          "| model | algo | law | trained on | steps done | training wall [s] | steps/s | final eval wall [s] | stopped by budget |",
-          "|---|---|---|---|---|---|---|---|---|"]
+    return L
+
+
+def _section_training(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, Any]],
+                      figures: Mapping[str, str], perturbed: Mapping[str, Any] | None,
+                      eval_wall_s: float | None) -> list[str]:
+    t = summary["trials"]
+    seeds = ", ".join(str(s) for s in summary["seeds"])
+    L = ["## Training runs", "",
+         "| model | algo | law | trained on | steps done | training wall [s] | steps/s | final eval wall [s] "
+         "| stopped by budget |",
+         "|---|---|---|---|---|---|---|---|---|"]
     for name, m in metas.items():
         cfg, tr = m.get("config", {}), m.get("training", {})
         ev = m.get("eval") or {}
@@ -389,52 +325,71 @@ def render_report(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, A
         L += [f"![training curves]({figures['training']})", "",
               f"Deterministic evaluation during training (seed {seeds.split(',')[0]}): contour RMS at trial {t}; "
               "dashed: the paper's gains and `tuned-fixed`.", ""]
-    # hyper-parameters
-    hps = {name: m.get("hyperparams") for name, m in metas.items() if m.get("hyperparams")}
-    if hps:
-        keys = list(dict.fromkeys(k for hp in hps.values() for k in hp))
-        L += ["## Hyper-parameters", "", "| | " + " | ".join(hps) + " |", "|---|" + "---|" * len(hps)]
-        for k in keys:
-            L.append(f"| `{k}` | " + " | ".join(_fmt_hp(hp[k]) if k in hp else "—" for hp in hps.values()) + " |")
-        n_envs = {m.get("config", {}).get("n_envs") for m in metas.values()}
-        vec = sorted({str(m.get("config", {}).get("vec_env", "dummy")) for m in metas.values()})
-        vec_text = {"batched": "`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`: the envs stepped in one batched physics call",
-                    "dummy": "`make_vec_env`, `DummyVecEnv`, each env in a `Monitor`",
-                    "subproc": "`make_vec_env`, `SubprocVecEnv`, each env in a `Monitor`"}
-        L += ["", f"`n_envs` = {', '.join(str(n) for n in sorted(x for x in n_envs if x is not None))} "
-              f"(`--vec-env {'/'.join(vec)}`: {'; '.join(vec_text.get(v, v) for v in vec)}), `MlpPolicy`, `torch.set_num_threads(1)`, "
-              "CPU. `gamma = 1` for PPO: the per-trial reward `log(RMS_{j-1}/RMS_j)` telescopes, so the undiscounted "
-              f"return is `log(RMS_0/RMS_{t})`, exactly the objective at the last trial. The end of the run is "
-              "passed to SB3 as a termination (the observation's `trial_fraction` encodes the horizon), so no value "
-              "is bootstrapped after the last trial. No `VecNormalize`: the observations are scale-free, and the "
-              "`.zip` alone is the policy the scorer loads.", ""]
-    if opts:
-        from pdilc_gym.envs.config import default_config
+    return L
 
-        d = default_config()
-        L += ["Environment options of this evaluation (the models' training configuration where it differs from "
-              "the current defaults): " + ", ".join(f"`{k}={v!r}` (current default `{d.get(k)!r}`)" for k, v in opts.items())
-              + ". Models trained under another default must be retrained (same commands) to be scored on it.", ""]
-    L += _result_tables(summary, "Results (nominal stage, as trained)", figures.get("rms"))
-    if perturbed is not None:
-        opts = ", ".join(f"`{k}={v}`" for k, v in PERTURBED_ENV.items())
-        L += _result_tables(perturbed, f"Results on a perturbed stage (not trained on: {opts})", figures.get("rms_perturbed"),
-                            note="Each seed draws its own plant (±10 % spread) and noise; the agents were trained on "
-                                 "the nominal stage, so this is a robustness check, not a tuned result.")
-    # schedules
-    L += ["## Learned gain schedules", "",
-          f"Gains applied in each trial (from `info[\"gains\"]`, seed {summary['seeds'][0]} of the nominal "
-          "evaluation; units of `pdilc_gym.laws`: V/mm, V/(mm s), V s/mm; the action range is kp in [0, 3.2], "
-          "ki in [0, 1.6], kd in [0, 0.05]). The paper's gains for comparison: kp = 0.2 (sector) / 0.3 (parabola), "
-          "ki = 0.1, kd = 0 on both axes.", ""]
+
+_VEC_TEXT = {"batched": "`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`: the envs stepped in one batched physics call",
+             "dummy": "`make_vec_env`, `DummyVecEnv`, each env in a `Monitor`",
+             "subproc": "`make_vec_env`, `SubprocVecEnv`, each env in a `Monitor`"}
+
+
+def _vec_settings(metas: Mapping[str, Mapping[str, Any]]) -> tuple[list[int], list[str]]:
+    """The sorted distinct ``n_envs`` and ``vec_env`` values of the training runs."""
+    n_envs = {m.get("config", {}).get("n_envs") for m in metas.values()}
+    vec = sorted({str(m.get("config", {}).get("vec_env", "dummy")) for m in metas.values()})
+    return sorted(x for x in n_envs if x is not None), vec
+
+
+def _section_hyperparams(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    hps = {name: m.get("hyperparams") for name, m in metas.items() if m.get("hyperparams")}
+    if not hps:
+        return []
+    t = summary["trials"]
+    keys = list(dict.fromkeys(k for hp in hps.values() for k in hp))
+    L = ["## Hyper-parameters", "", "| | " + " | ".join(hps) + " |", "|---|" + "---|" * len(hps)]
+    for k in keys:
+        L.append(f"| `{k}` | " + " | ".join(_fmt_hp(hp[k]) if k in hp else "—" for hp in hps.values()) + " |")
+    n_envs, vec = _vec_settings(metas)
+    L += ["", f"`n_envs` = {', '.join(str(n) for n in n_envs)} "
+          f"(`--vec-env {'/'.join(vec)}`: {'; '.join(_VEC_TEXT.get(v, v) for v in vec)}), `MlpPolicy`, "
+          "`torch.set_num_threads(1)`, "
+          "CPU. `gamma = 1` for PPO: the per-trial reward `log(RMS_{j-1}/RMS_j)` telescopes, so the undiscounted "
+          f"return is `log(RMS_0/RMS_{t})`, exactly the objective at the last trial. The end of the run is "
+          "passed to SB3 as a termination (the observation's `trial_fraction` encodes the horizon), so no value "
+          "is bootstrapped after the last trial. No `VecNormalize`: the observations are scale-free, and the "
+          "`.zip` alone is the policy the scorer loads.", ""]
+    return L
+
+
+def _section_env_options(opts: Mapping[str, Any]) -> list[str]:
+    if not opts:
+        return []
+    d = default_config()
+    return ["Environment options of this evaluation (the models' training configuration where it differs from "
+            "the current defaults): "
+            + ", ".join(f"`{k}={v!r}` (current default `{d.get(k)!r}`)" for k, v in opts.items())
+            + ". Models trained under another default must be retrained (same commands) to be scored on it.", ""]
+
+
+def _first_seed_schedule(r: Mapping[str, Any]) -> tuple[list, list]:
+    """The gains per trial and the contour RMS curve of a model's first seed."""
+    seed = sorted(r["gains_per_trial"], key=int)[0]
+    curve = next((p["contour_rms_um"] for p in r["per_seed"] if str(p["seed"]) == seed), [])
+    return r["gains_per_trial"][seed], curve
+
+
+def _section_schedules(summary: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
+    L = ["## Learned gain schedules", "",
+         f"Gains applied in each trial (from `info[\"gains\"]`, seed {summary['seeds'][0]} of the nominal "
+         "evaluation; units of `pdilc_gym.laws`: V/mm, V/(mm s), V s/mm; the action range is kp in [0, 3.2], "
+         "ki in [0, 1.6], kd in [0, 0.05]). The paper's gains for comparison: kp = 0.2 (sector) / 0.3 (parabola), "
+         "ki = 0.1, kd = 0 on both axes.", ""]
     if "schedule" in figures:
         L += [f"![learned gain schedules]({figures['schedule']})", ""]
     for r in summary["results"]:
         if r["kind"] != "model" or not r.get("gains_per_trial"):
             continue
-        seed = sorted(r["gains_per_trial"], key=int)[0]
-        g = r["gains_per_trial"][seed]
-        curve = next((p["contour_rms_um"] for p in r["per_seed"] if str(p["seed"]) == seed), [])
+        g, curve = _first_seed_schedule(r)
         L += [f"### {r['policy']} on {r['contour']} ({r['law']})", "",
               "| trial | " + " | ".join(r["gain_names"]) + " | contour RMS [µm] |",
               "|---|" + "---|" * (len(r["gain_names"]) + 1)]
@@ -443,16 +398,19 @@ def render_report(summary: Mapping[str, Any], metas: Mapping[str, Mapping[str, A
             L.append(f"| {j} | " + " | ".join("—" if v is None else f"{v:.3f}" for v in row)
                      + f" | {'—' if rms is None else f'{rms:.1f}'} |")
         L.append("")
-    L += ["## Reproduce", "",
-          "```",
-          *[m.get("command", "?") for m in metas.values()],
-          command,
-          "```", "",
-          "Models and their JSON go to `results/agents/` (not committed). `python -m pdilc_gym.baselines.score --policies "
-          "results/agents/<name>.zip ...` scores a model with the baselines' own command. Training is seeded but "
-          "PyTorch on another machine or thread count may not reproduce the exact same weights; the evaluation of a "
-          "given `.zip` is deterministic.", ""]
-    return "\n".join(L)
+    return L
+
+
+def _section_reproduce(metas: Mapping[str, Mapping[str, Any]], command: str) -> list[str]:
+    return ["## Reproduce", "",
+            "```",
+            *[m.get("command", "?") for m in metas.values()],
+            command,
+            "```", "",
+            "Models and their JSON go to `results/agents/` (not committed). `python -m pdilc_gym.baselines.score "
+            "--policies results/agents/<name>.zip ...` scores a model with the baselines' own command. Training is "
+            "seeded but PyTorch on another machine or thread count may not reproduce the exact same weights; the "
+            "evaluation of a given `.zip` is deterministic.", ""]
 
 
 def _result_tables(summary, title, figure, note=None) -> list[str]:
@@ -499,9 +457,7 @@ def _result_tables(summary, title, figure, note=None) -> list[str]:
 
 # ---------------------------------------------------------------------------- command line
 def _seeds(tokens: Iterable[str]) -> list[int]:
-    from pdilc_gym.baselines.score import _seeds as parse
-
-    return parse(tokens)
+    return parse_seeds(tokens)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -533,9 +489,27 @@ def _resolve(args, parser) -> tuple[list[str], dict[str, dict], list[str], list[
     from pdilc_gym.baselines.policies import model_laws
     from pdilc_gym.baselines.score import resolve_contour
 
+    models, metas = _resolve_models(args.models)
+    contours = args.contours
+    if contours is None:
+        contours = list(dict.fromkeys(c for m in metas.values()
+                                      for c in (m.get("eval_contours") or ["sector", "parabola"])))
+    for c in contours:
+        resolve_contour(c)  # raises ValueError listing the valid names
+    laws = args.laws
+    if laws is None:
+        laws = list(dict.fromkeys(m.get("config", {}).get("law") or model_laws(p)[0] for p, m in metas.items()))
+    trials = _resolve_trials(args.trials, metas)
+    env_options = _resolve_env_options(dict(args.env_kwarg), metas)
+    return models, metas, contours, laws, trials, env_options
+
+
+def _resolve_models(names: Sequence[str]) -> tuple[list[str], dict[str, dict]]:
+    """The model arguments (``[algo:]path.zip``), checked, and their training JSON (``{}`` if none)."""
     models, metas = [], {}
-    for m in args.models:
-        path = m.split(":", 1)[1] if ":" in m and not os.path.isfile(m) and m.split(":", 1)[0] in ("ppo", "sac", "td3", "a2c") else m
+    for m in names:
+        algo, sep, rest = m.partition(":")
+        path = rest if sep and not os.path.isfile(m) and algo in ("ppo", "sac", "td3", "a2c") else m
         if not path.endswith(".zip"):
             raise ValueError(f"{m!r} is not a model .zip (pdilc_gym.agents.train writes <out>/<name>.zip)")
         if not os.path.isfile(path):
@@ -543,26 +517,25 @@ def _resolve(args, parser) -> tuple[list[str], dict[str, dict], list[str], list[
         meta = load_training_json(path) or {}
         models.append(m)
         metas[m] = meta
-    contours = args.contours
-    if contours is None:
-        contours = list(dict.fromkeys(c for m in metas.values() for c in (m.get("eval_contours") or ["sector", "parabola"])))
-    for c in contours:
-        resolve_contour(c)  # raises ValueError listing the valid names
-    laws = args.laws
-    if laws is None:
-        laws = list(dict.fromkeys(m.get("config", {}).get("law") or model_laws(p)[0] for p, m in metas.items()))
+    return models, metas
+
+
+def _resolve_trials(trials: int | None, metas: Mapping[str, Mapping[str, Any]]) -> int:
+    """``--trials``, or the models' common ``max_trials``."""
     trials_all = {int(m.get("config", {}).get("max_trials", 20)) for m in metas.values()}
-    trials = args.trials
     if trials is None:
         if len(trials_all) > 1:
             raise ValueError(f"the models were trained with different max_trials {sorted(trials_all)}; give --trials")
         trials = trials_all.pop()
     if trials < 1:
         raise ValueError(f"--trials must be a positive integer, got {trials}")
-    # the models' full training configuration, pinned where it differs from today's defaults (a
-    # default that changed since the training must not silently change the evaluation env)
-    from pdilc_gym.envs.config import default_config
+    return trials
 
+
+def _resolve_env_options(given: Mapping[str, Any], metas: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The env options: the models' full training configuration, pinned where it differs from today's
+    defaults (a default that changed since the training must not silently change the evaluation env),
+    under the ``--env-kwarg`` ones; checked by :class:`EnvConfig`."""
     defaults = default_config()
     env_all = set()
     for m in metas.values():
@@ -576,17 +549,15 @@ def _resolve(args, parser) -> tuple[list[str], dict[str, dict], list[str], list[
                          "score them separately")
     trained = json.loads(env_all.pop())
     for k, v in trained.items():
-        if k not in dict(args.env_kwarg) and defaults.get(k) != v:
+        if k not in given and defaults.get(k) != v:
             print(f"note: evaluating with {k}={v!r}, the models' training value (current default {defaults.get(k)!r})",
                   file=sys.stderr)
-    env_options = {**trained, **dict(args.env_kwarg)}
+    env_options = {**trained, **given}
     for bad in ("contour", "law", "max_trials"):
         if bad in env_options:
             raise ValueError(f"set {bad} with --contours/--laws/--trials, not --env-kwarg")
-    from pdilc_gym.envs.config import EnvConfig
-
     EnvConfig.from_kwargs(**env_options)
-    return models, metas, contours, laws, trials, env_options
+    return env_options
 
 
 def main(argv: Sequence[str] | None = None) -> int:
