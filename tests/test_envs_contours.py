@@ -152,7 +152,6 @@ def test_vector_env_with_random_contours_equals_n_single_envs():
 # ---------------------------------------------------------------------- the benchmark preset
 def test_bench_preset_draws_train_contours_and_passes_the_checkers():
     from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     assert BENCH_KWARGS["contour"] == "random" and BENCH_KWARGS["contour_split"] == "train"
     env = gym.make("PDILCBench-v0", max_trials=3)
@@ -161,9 +160,12 @@ def test_bench_preset_draws_train_contours_and_passes_the_checkers():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
-        sb3_check_env(env.unwrapped)
     test_env = gym.make("PDILCBench-v0", contour_split="test", max_trials=3)
     assert test_env.reset(seed=0)[1]["contour"].startswith("test/")
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker", reason="SB3's checker needs the rl extra")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(env.unwrapped)
 
 
 def test_bench_preset_is_deterministic_and_pickles():

@@ -19,6 +19,14 @@ SCRIPTS = {"pdilc-gym", "pdilc-score", "pdilc-reproduce", "pdilc-tune", "pdilc-t
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> zipfile.ZipFile:
+    try:
+        from importlib.metadata import version
+
+        major = int(version("setuptools").split(".")[0])
+    except Exception:  # noqa: BLE001 - no usable setuptools in this environment
+        major = 0
+    if major < 77:  # pyproject.toml's build-system requirement (SPDX license string)
+        pytest.skip("building the wheel here needs setuptools >= 77 in this environment (pyproject's build-system)")
     src = tmp_path_factory.mktemp("src")
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
@@ -27,8 +35,6 @@ def wheel(tmp_path_factory) -> zipfile.ZipFile:
     out = tmp_path_factory.mktemp("wheel")
     proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
                            "-w", str(out), str(src)], capture_output=True, text=True)
-    if proc.returncode != 0 and "No module named" in proc.stderr and "setuptools" in proc.stderr:
-        pytest.skip("setuptools is not installed in this environment")
     assert proc.returncode == 0, proc.stderr
     (path,) = out.glob("pdilc_gym-*.whl")
     return zipfile.ZipFile(path)
