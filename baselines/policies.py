@@ -175,6 +175,9 @@ class BaselinePolicy:
     laws: tuple[str, ...] = LAWS
     #: One line for reports.
     description: str = ""
+    #: The env's ``action_set`` the policy needs (None: any); the scorer makes its envs with it unless
+    #: the user sets ``action_set`` explicitly.
+    action_set: str | None = None
 
     def __init__(self, env) -> None:
         self.settings = env_settings(env)
@@ -355,6 +358,7 @@ class TunedExtendedPolicy(TunedFixedPolicy):
     description = ("best fixed gains, lead and Q cutoff of the documented optuna search, nominal stage "
                    "(baselines/data/tuned_extended.json); needs action_set='gains+filter'")
     space = "extended"
+    action_set = "gains+filter"
 
     def __init__(self, env, tuned: Sequence[str | os.PathLike] = ()) -> None:
         super().__init__(env, tuned)
@@ -417,8 +421,10 @@ POLICIES: dict[str, type[BaselinePolicy]] = {
                               TunedExtendedPolicy, TunedRobustPolicy)
 }
 
-#: The names of the default baselines (the scorer's default ``--policies``; the paper's action space).
-BASELINES: tuple[str, ...] = ("pid-only", "paper-pdilc", "paper-ccilc", "paper-tdilc", "tuned-fixed", "schedule")
+#: The names of the default baselines (the scorer's default ``--policies``): the paper's action space, then the
+#: tuned settings of the extended space (scored in envs made with ``action_set="gains+filter"``).
+BASELINES: tuple[str, ...] = ("pid-only", "paper-pdilc", "paper-ccilc", "paper-tdilc", "tuned-fixed", "schedule",
+                              "tuned-extended", "tuned-robust")
 #: Every built-in baseline (:data:`BASELINES` and those that need ``action_set="gains+filter"``).
 BUILTIN: tuple[str, ...] = tuple(POLICIES)
 

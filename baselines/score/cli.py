@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policies", nargs="+", default=list(BASELINES), metavar="NAME",
                    help=f"baselines ({', '.join(POLICIES)}) and/or paths to SB3 model .zip files "
                         "(optionally algo:path.zip); default: "
-                        f"{' '.join(BASELINES)} (tuned-extended and tuned-robust need --env-kwarg "
+                        f"{' '.join(BASELINES)} (tuned-extended and tuned-robust run in envs made with "
                         "action_set=gains+filter)")
     p.add_argument("--suite", choices=SUITES,
                    help="a scoring suite: paper (the default contours), generalization (the test split of the "

@@ -316,6 +316,15 @@ def _laws_of(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
     return supported_laws(name)
 
 
+def _policy_env_options(name: str, env_options: Mapping[str, Any]) -> dict[str, Any]:
+    """The env options of a policy's runs: the user's, plus the action set the policy needs if unset."""
+    opts = dict(env_options)
+    need = getattr(POLICIES.get(name), "action_set", None)
+    if need is not None and "action_set" not in opts:
+        opts["action_set"] = need
+    return opts
+
+
 def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
           extra: Mapping[str, Any] | None = None) -> tuple[list[dict], list[dict]]:
     jobs, na = [], []
@@ -336,8 +345,8 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
                     continue
                 for i, seed in enumerate(seeds):
                     jobs.append(dict(policy=name, contour=c, contour_label=labels[c], law=law, seed=int(seed),
-                                     trials=int(trials), env_options=dict(env_options), capture_path=i == 0,
-                                     **extra))
+                                     trials=int(trials), env_options=_policy_env_options(name, env_options),
+                                     capture_path=i == 0, **extra))
         if reference:
             for i, seed in enumerate(seeds):
                 jobs.append(dict(policy=REFERENCE_NAME, contour=c, contour_label=labels[c], law=REFERENCE_NAME,
