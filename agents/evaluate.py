@@ -33,6 +33,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.agents.figures import plot_rms, plot_schedule, plot_training
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.baselines.score import parse_key_value, parse_seeds
@@ -561,7 +562,7 @@ def _resolve_env_options(given: Mapping[str, Any], metas: Mapping[str, Mapping[s
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit code (2 for bad arguments)."""
+    """Command-line entry point; returns the exit code (0 ok, 1 a run failed, 2 bad arguments)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
     args = parser.parse_args(argv)
@@ -577,7 +578,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         unknown = [b for b in baselines if b not in POLICIES]
         if unknown:
             raise ValueError(f"unknown baseline(s) {unknown}; valid: {', '.join(POLICIES)}")
-    except (ValueError, TypeError, argparse.ArgumentTypeError) as exc:
+        check_output_dir(Path(args.out))  # before any run: a file, a path under a file, an unwritable place
+        if args.report:
+            check_output_dir(Path(args.report).parent)
+    except (ValueError, TypeError, argparse.ArgumentTypeError, OutputLocationError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     from pdilc_gym.baselines.score import write_outputs
@@ -629,6 +633,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         atomic_write_text(report, render_report(summary, named_metas, command, figures, perturbed, eval_wall_s=wall))
         print(f"wrote {report} and {', '.join(str(figdir / Path(f).name) for f in figures.values())}", file=sys.stderr)
     print(f"evaluated {len(models)} model(s) in {wall:.1f} s; wrote {out}/", file=sys.stderr)
+    records = list(doc["records"]) + (list(pdoc["records"]) if args.perturbed else [])
+    n_fail = sum(r["status"] == "failed" for r in records)
+    if n_fail:
+        print(f"error: {n_fail} of {len(records)} runs failed (listed under Failures in {out / 'SCORES.md'})",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -174,3 +174,36 @@ def test_train_config_validate_and_hyperparams():
     assert T.DEFAULT_HYPERPARAMS["ppo"]["policy_kwargs"]["net_arch"] == [64, 64]  # defaults untouched
     with pytest.raises(ValueError, match="unknown algo"):
         T.TrainConfig(algo="td3").validate()
+
+
+def test_evaluate_refuses_a_bad_out_before_any_run(tiny_model, tmp_path, capsys, monkeypatch):
+    calls = []
+    monkeypatch.setattr(E, "score_models", lambda *a, **k: calls.append(1))
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    for out in (blocker, blocker / "under"):
+        assert E.main([str(tiny_model), "--out", str(out), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and len(err.strip().splitlines()) == 1
+    assert calls == []  # nothing was scored
+
+
+def test_evaluate_exits_non_zero_when_a_run_failed(tiny_model, tmp_path, capsys):
+    from pdilc_gym.baselines import policies as P
+
+    class Boom(P.PIDOnlyPolicy):
+        name = "boom-test"
+
+        def predict(self, *args, **kwargs):
+            raise RuntimeError("boom")
+
+    P.register_policy(Boom)
+    try:
+        code = E.main([str(tiny_model), "--baselines", "boom-test", "--contours", "sector", "--seeds", "0",
+                       "--trials", "2", "--out", str(tmp_path / "eval"), "--no-progress"])
+    finally:
+        P.POLICIES.pop("boom-test", None)
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "runs failed" in err.strip().splitlines()[-1]
+    assert (tmp_path / "eval" / "SCORES.md").exists()  # the outputs are still written
