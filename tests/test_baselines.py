@@ -32,7 +32,7 @@ def _rollout(policy, env, seed=0):
 
 # ---------------------------------------------------------------------------- registry
 def test_registry_and_supported_laws():
-    assert P.BASELINES == ("pid-only", "paper-pdilc", "paper-ccilc", "paper-tdilc", "tuned-fixed", "schedule")
+    assert P.BASELINES[:6] == ("pid-only", "paper-pdilc", "paper-ccilc", "paper-tdilc", "tuned-fixed", "schedule")
     assert P.supported_laws("paper-pdilc") == ("pdilc",)
     assert P.supported_laws("paper-ccilc") == ("ccilc",)
     assert P.supported_laws("paper-tdilc") == ("tdilc",)

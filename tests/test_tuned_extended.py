@@ -174,6 +174,9 @@ def test_tuned_fixed_reads_a_given_file(tmp_path):
     assert env.unwrapped.action_to_gains(pol.action(1)) == pytest.approx(gains, abs=1e-12)
 
 
-def test_default_baselines_do_not_change():
-    assert P.BASELINES == ("pid-only", "paper-pdilc", "paper-ccilc", "paper-tdilc", "tuned-fixed", "schedule")
-    assert set(P.BUILTIN) == set(P.BASELINES) | {"tuned-extended", "tuned-robust"}
+def test_default_baselines_include_the_extended_bars():
+    assert P.BASELINES == ("pid-only", "paper-pdilc", "paper-ccilc", "paper-tdilc", "tuned-fixed", "schedule",
+                           "tuned-extended", "tuned-robust")
+    assert set(P.BUILTIN) == set(P.BASELINES)
+    assert P.POLICIES["tuned-extended"].action_set == P.POLICIES["tuned-robust"].action_set == "gains+filter"
+    assert P.POLICIES["tuned-fixed"].action_set is None

@@ -6,7 +6,7 @@ from pathlib import Path
 
 __all__ = ["ENV_ID", "SCHEMA_ID", "DEFAULT_CONTOURS", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "DEFAULT_OUT",
            "THRESHOLDS_PCT", "SUITE_THRESHOLDS_PCT", "REFERENCE_NAME", "REFERENCE_LABEL", "ENV_OPTIONS", "REPO_ROOT",
-           "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS"]
+           "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS", "MAX_DETAILED_CONTOURS"]
 
 ENV_ID = "PDILCStage-v0"
 SCHEMA_ID = "pdilc-gym/scores/1"
@@ -25,6 +25,10 @@ ENV_OPTIONS = ("noise_std_um", "encoder_resolution_um", "plant_perturbation", "s
                "q_cutoff_hz", "q_order", "lead", "coupling", "divergence_factor")
 #: The repository root (``--out docs`` there is the committed report).
 REPO_ROOT = Path(__file__).resolve().parents[2]
+
+#: Above this many contours a report shows the summary only: no per-contour sections or figures (the
+#: per-run numbers stay in scores.json / scores.csv).
+MAX_DETAILED_CONTOURS = 8
 
 #: The scoring suites (``--suite``).
 SUITES = ("paper", "generalization", "robust")

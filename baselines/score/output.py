@@ -19,6 +19,7 @@ from typing import Any
 
 from pdilc_gym._io import atomic_output_dir, atomic_write_bytes, atomic_write_text, check_output_dir
 from pdilc_gym.baselines.score import plots, report
+from pdilc_gym.baselines.score.config import MAX_DETAILED_CONTOURS
 from pdilc_gym.baselines.score.schema import validate_scores
 
 __all__ = ["write_outputs", "run_output_files"]
@@ -60,7 +61,8 @@ def _write_files(doc: dict[str, Any], stage: Path, data: bool) -> list[str]:
     paths = doc.get("_paths", {})
     best = report.best_policies(doc["summary"])
     labels = report.policy_labels(list(doc["config"]["policies"]))
-    for contour in doc["config"]["contours"]:
+    detailed = doc["config"]["contours"] if len(doc["config"]["contours"]) <= MAX_DETAILED_CONTOURS else []
+    for contour in detailed:
         slug = report.slug(contour)
         name = f"figures/scores_rms_{slug}.png"
         if _figure(stage / name, functools.partial(plots.plot_rms, doc, contour), f"RMS plot for {contour}"):

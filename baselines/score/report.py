@@ -12,6 +12,7 @@ from typing import Any
 
 from pdilc_gym.baselines.policies import POLICIES, is_model_path
 from pdilc_gym.baselines.score.config import (
+    MAX_DETAILED_CONTOURS,
     REFERENCE_LABEL,
     REFERENCE_NAME,
     SUITE_DESCRIPTIONS,
@@ -164,6 +165,10 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         lines += render_suite(cfg["suite"], doc["suite_summary"], labels, doc.get("suite_notes", ()))
     contours = cfg["contours"]
     best = best_policies(summary)
+    if len(contours) > MAX_DETAILED_CONTOURS:
+        lines += [f"The {len(contours)} contours' own tables are left out (more than {MAX_DETAILED_CONTOURS}); "
+                  "every run's numbers are in scores.json and scores.csv.", ""]
+        contours = []
     for contour in contours:
         rows = [s for s in summary if s["contour"] == contour]
         lines += [f"## {contour}", ""]
