@@ -13,6 +13,7 @@ import numpy as np
 
 from pdilc_gym.baselines.score import figure as score_figure
 from pdilc_gym.baselines.score import png as score_png
+from pdilc_gym.baselines.score.plots import plain_log_ticks
 
 __all__ = ["plot_rms", "plot_training", "plot_schedule"]
 
@@ -22,11 +23,13 @@ _MODEL_COLORS = ("tab:green", "tab:orange", "tab:brown", "tab:cyan", "tab:pink",
 
 
 def _figure(size):
-    return score_figure(size, dpi=80)
+    fig = score_figure(size)
+    fig.set_layout_engine("constrained")  # titles, labels and legends do not overlap
+    return fig
 
 
 def _png(fig) -> bytes:
-    return score_png(fig, dpi=80)
+    return score_png(fig)  # print resolution (pdilc_gym.baselines.score.plots.DPI)
 
 
 def _color(policy: str, models: Sequence[str]) -> str:
@@ -52,6 +55,7 @@ def plot_rms(summary: Mapping[str, Any], models: Sequence[str]) -> bytes:
             ax.plot(np.arange(y.size), y, "-o" if is_model else "-", ms=2.5, lw=1.8 if is_model else 1.2,
                     color=_color(r["policy"], models), label=label)
         ax.set_yscale("log")
+        plain_log_ticks(ax.yaxis)
         ax.set_title(contour, fontsize=10)
         ax.set_xlabel("trial")
         ax.grid(True, which="both", alpha=0.3)
@@ -81,6 +85,7 @@ def plot_training(metas: Mapping[str, Mapping[str, Any]], summary: Mapping[str, 
                     and r["final_rms_um_mean"] is not None:
                 ax.axhline(r["final_rms_um_mean"], ls="--", lw=1, color=_color(r["policy"], models), label=r["policy"])
         ax.set_yscale("log")
+        plain_log_ticks(ax.yaxis)
         ax.set_title(f"{contour}: RMS at trial {summary['trials']} (deterministic)", fontsize=9)
         ax.set_xlabel("training steps (ILC trials)")
         ax.grid(True, which="both", alpha=0.3)
@@ -108,7 +113,7 @@ def plot_schedule(summary: Mapping[str, Any], models: Sequence[str]) -> bytes:
         ax.set_xlabel("trial")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=6, ncol=2)
-    axes[0].set_ylabel("gain")
+    axes[0].set_ylabel("learning gain\n(kp [V/mm], ki [V/(mm s)], kd [V s/mm])")
     for ax in axes[len(rows):]:
         ax.set_visible(False)
     return _png(fig)

@@ -15,12 +15,14 @@ import numpy as np
 from pdilc_gym.baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME
 from pdilc_gym.baselines.score.report import policy_labels
 
-__all__ = ["figure", "png", "plot_rms", "plot_path", "quiet", "COLORS"]
+__all__ = ["figure", "png", "plot_rms", "plot_path", "plain_log_ticks", "quiet", "COLORS", "DPI"]
 
 #: Fixed colours of the built-in baselines (others get the next of :data:`_EXTRA`).
 COLORS = {"pid-only": "0.45", "paper-pdilc": "tab:blue", "paper-ccilc": "tab:orange", "paper-tdilc": "tab:green",
-           "tuned-fixed": "tab:red", "schedule": "tab:purple"}
-_EXTRA = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "gold", "navy")
+           "tuned-fixed": "tab:red", "schedule": "tab:purple", "tuned-extended": "tab:brown", "tuned-robust": "tab:pink"}
+_EXTRA = ("tab:olive", "tab:cyan", "gold", "navy", "teal", "crimson")
+#: Resolution of the saved figures [dpi] (print quality).
+DPI = 200
 
 
 def figure(size, dpi: int = 90):
@@ -33,7 +35,16 @@ def figure(size, dpi: int = 90):
     return fig
 
 
-def png(fig, dpi: int = 90) -> bytes:
+def plain_log_ticks(axis, numticks: int = 8) -> None:
+    """Label a log axis with plain numbers (0.1, 1, 10, 1000), decades only, no minor labels."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(LogLocator(base=10.0, numticks=numticks))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def png(fig, dpi: int = DPI) -> bytes:
     """The figure as PNG bytes (tight bounding box)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
@@ -76,6 +87,7 @@ def plot_rms(doc: Mapping[str, Any], contour: str) -> bytes:
                     j = len(r["contour_rms_um"]) - 1
                     ax.plot(j, arr[rs.index(r), j], "x", color=c, ms=8)
         ax.set_yscale("log")
+        plain_log_ticks(ax.yaxis)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_title(f"{contour}, {law}", fontsize=10)
         ax.set_xlabel("trial")
@@ -117,11 +129,13 @@ def plot_path(path: Mapping[str, np.ndarray], contour: str, label: str, trials: 
     ax_xy.set_xlabel("x [mm]")
     ax_xy.set_ylabel("y [mm]")
     ax_xy.set_title(f"{contour}: contour error, trial {trials}", fontsize=10)
-    fig.colorbar(lc, ax=ax_xy, label=f"contour error in trial {trials} [µm]", orientation="horizontal",
-                 fraction=0.06, pad=0.12)
+    cb = fig.colorbar(lc, ax=ax_xy, label=f"contour error in trial {trials} [µm]", orientation="horizontal",
+                      fraction=0.06, pad=0.12)
+    plain_log_ticks(cb.ax.xaxis, numticks=5)
     ax_t.semilogy(t, np.maximum(e0, floor), color="0.5", lw=1, label="trial 0 (PID only)")
     ax_t.semilogy(t, np.maximum(e, floor), color="tab:red", lw=1, label=f"trial {trials}")
     ax_t.set_ylim(floor, 2 * peak)
+    plain_log_ticks(ax_t.yaxis)
     ax_t.set_xlabel("t [s]")
     ax_t.set_ylabel("contour error [µm]")
     ax_t.set_title(f"best in the action space: {label}", fontsize=10)
