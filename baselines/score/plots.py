@@ -35,11 +35,11 @@ def figure(size, dpi: int = 90):
     return fig
 
 
-def plain_log_ticks(axis, numticks: int = 8) -> None:
-    """Label a log axis with plain numbers (0.1, 1, 10, 1000), decades only, no minor labels."""
+def plain_log_ticks(axis, numticks: int = 8, subs=(1.0,)) -> None:
+    """Label a log axis with plain numbers (0.1, 1, 10, 1000) at ``subs`` x the decades, no minor labels."""
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-    axis.set_major_locator(LogLocator(base=10.0, numticks=numticks))
+    axis.set_major_locator(LogLocator(base=10.0, subs=subs, numticks=numticks))
     axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
     axis.set_minor_formatter(NullFormatter())
 
@@ -117,7 +117,9 @@ def plot_path(path: Mapping[str, np.ndarray], contour: str, label: str, trials: 
     pts = ref.T.reshape(-1, 1, 2)
     segs = np.concatenate([pts[:-1], pts[1:]], axis=1)
     peak = float(max(np.nanmax(e), np.nanmax(e0), 1e-3))
-    floor = 1e-4 * peak  # the log scales show four decades below the peak
+    # the log scales reach down to the last trial's typical error (at most six decades below the peak)
+    low = float(np.nanpercentile(e, 5)) if np.any(e > 0) else peak
+    floor = min(1e-4 * peak, max(0.5 * low, 1e-6 * peak))
     ev = np.maximum(0.5 * (e[:-1] + e[1:]), floor)
     vmax = max(float(ev.max()), 2 * floor)
     lc = LineCollection(segs, cmap="plasma", norm=LogNorm(vmin=max(float(np.percentile(ev, 2)), vmax * 1e-3), vmax=vmax), lw=3)
@@ -131,7 +133,8 @@ def plot_path(path: Mapping[str, np.ndarray], contour: str, label: str, trials: 
     ax_xy.set_title(f"{contour}: contour error, trial {trials}", fontsize=10)
     cb = fig.colorbar(lc, ax=ax_xy, label=f"contour error in trial {trials} [µm]", orientation="horizontal",
                       fraction=0.06, pad=0.12)
-    plain_log_ticks(cb.ax.xaxis, numticks=5)
+    lo, hi = lc.norm.vmin, lc.norm.vmax
+    plain_log_ticks(cb.ax.xaxis, numticks=5, subs=(1.0, 2.0, 5.0) if hi / lo < 100 else (1.0,))
     ax_t.semilogy(t, np.maximum(e0, floor), color="0.5", lw=1, label="trial 0 (PID only)")
     ax_t.semilogy(t, np.maximum(e, floor), color="tab:red", lw=1, label=f"trial {trials}")
     ax_t.set_ylim(floor, 2 * peak)
