@@ -354,3 +354,38 @@ def test_whole_report_renders_from_a_hand_built_result():
     text = reproduce.render(_hand_built(False), FIGS, "python -m pdilc_gym.baselines.reproduce --out x", "abc", "0.1.0", 1.0)
     positions = [text.find(h) for h in HEADINGS]
     assert all(p >= 0 for p in positions) and positions == sorted(positions)
+
+
+def test_cli_refuses_a_bad_out_before_any_work(tmp_path, capsys, monkeypatch):
+    from pdilc_gym.baselines.reproduce import cli
+
+    monkeypatch.setattr(cli, "compute", lambda *a, **k: pytest.fail("computed before checking --out"))
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert cli.main(["--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "under the file" in err
+    assert cli.main(["--out", str(tmp_path), "--trials", "0"]) == 2
+
+
+def test_cli_interrupted_run_keeps_the_previous_report_whole(tmp_path, monkeypatch):
+    from pdilc_gym.baselines.reproduce import cli
+
+    out = tmp_path / "docs"
+    (out / "figures").mkdir(parents=True)
+    (out / "REPRODUCTION.md").write_text("old report")
+    (out / "figures" / "reproduction_phase.png").write_bytes(b"old figure")
+    (out / "OTHER.md").write_text("not ours")
+
+    def figures_then_crash(res, figdir):
+        (figdir / "reproduction_phase.png").write_bytes(b"new figure")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "compute", lambda *a, **k: object())
+    monkeypatch.setattr(cli, "make_figures", figures_then_crash)
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(["--out", str(out), "--quick"])
+    assert (out / "REPRODUCTION.md").read_text() == "old report"
+    assert (out / "figures" / "reproduction_phase.png").read_bytes() == b"old figure"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["docs"]  # no staging folder left behind
+    assert (out / "OTHER.md").read_text() == "not ours"

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import pdilc_gym
-from pdilc_gym._io import atomic_write
+from pdilc_gym._io import OutputLocationError, atomic_output_dir, atomic_write, check_output_dir
 from pdilc_gym.baselines.reproduce._common import REPO
 from pdilc_gym.baselines.reproduce.compute import compute
 from pdilc_gym.baselines.reproduce.plots import make_figures
@@ -39,21 +39,35 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _ours(rel: str) -> bool:
+    """The files of a previous report in the output folder (the rest of the folder is kept)."""
+    return rel == "REPRODUCTION.md" or (rel.startswith("figures/reproduction_") and rel.endswith(".png"))
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Compute, plot and write ``OUT/REPRODUCTION.md`` and ``OUT/figures/reproduction_*.png``."""
+    """Compute, plot and write ``OUT/REPRODUCTION.md`` and ``OUT/figures/reproduction_*.png``.
+
+    The output folder is checked before any work; the report and its figures are written as one set
+    (built beside ``OUT`` and swapped in), so an interrupted run leaves the previous report whole.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     trials = args.trials if args.trials is not None else (10 if args.quick else 100)
-    if trials < 1:
-        raise SystemExit("--trials must be at least 1")
+    try:
+        if trials < 1:
+            raise ValueError(f"--trials must be at least 1, got {trials}")
+        out = check_output_dir(Path(args.out))
+    except (ValueError, OutputLocationError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
-    out = Path(args.out)
-    figdir = out / "figures"
-    figdir.mkdir(parents=True, exist_ok=True)
     res = compute(trials, args.quick)
-    figs = make_figures(res, figdir)
-    text = render(res, figs, "python -m pdilc_gym.baselines.reproduce " + " ".join(argv), git_label(), pdilc_gym.__version__,
-                  time.perf_counter() - t0)
-    atomic_write(out / "REPRODUCTION.md", text.encode("utf-8"))
+    with atomic_output_dir(out, replaces=_ours) as stage:
+        figdir = stage / "figures"
+        figdir.mkdir(parents=True, exist_ok=True)
+        figs = make_figures(res, figdir)
+        text = render(res, figs, "python -m pdilc_gym.baselines.reproduce " + " ".join(argv), git_label(),
+                      pdilc_gym.__version__, time.perf_counter() - t0)
+        atomic_write(stage / "REPRODUCTION.md", text.encode("utf-8"))
     print(f"wrote {out / 'REPRODUCTION.md'} and {len(figs)} figures in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
