@@ -444,7 +444,7 @@ class Contour:
         if bad:
             desc = "; ".join(f"segment {i}: {self._segments[i]!r}" for i in bad)
             raise ValueError(
-                f"contour {self._name!r} is not usable by the position-domain law (PAPER-NOTES D6): y is not "
+                f"contour {self._name!r} is not usable by the position-domain law: y is not "
                 f"a function of x (with finite slope) on {desc}. Use a time-domain/CCILC law, or a contour "
                 f"whose every segment is a function of x ({pdilc_hint()})"
             )
