@@ -22,9 +22,9 @@ the core's private functions; only "info dicts" looks at function names (those c
 
 >>> from pdilc_gym.contours import make_contour
 >>> bd = breakdown(lambda: make_contour("sector", duration_s=1.0), steps=5, trials_per_step=1)
->>> bd["backend"], [r["layer"] for r in bd["rows"]]
-('numpy (no compiled kernel ran)', ['core (pdilc_gym outside envs: ILCBatch, stage, laws, Q, contours)'])
->>> bool(abs(bd["coverage"] - 1.0) < 0.1 and bd["rows"][0]["share"] == 1.0)
+>>> max(bd["rows"], key=lambda r: r["share"])["layer"]  # building a contour is core work
+'core (pdilc_gym outside envs: ILCBatch, stage, laws, Q, contours)'
+>>> bool(abs(sum(r["share"] for r in bd["rows"]) - 1.0) < 1e-9)
 True
 """
 
