@@ -65,17 +65,18 @@ def soak(episodes: int, seed: int = 0) -> dict[str, float]:
             "step_ms_start": float(step_ms[:tenth].mean()), "step_ms_end": float(step_ms[-tenth:].mean())}
 
 
-def _check(res: dict[str, float]) -> None:
+def _check(res: dict[str, float], timing: bool = True) -> None:
     print(f"\nsoak: {res['episodes']} episodes ({res['diverged']} diverged); RSS {res['rss_start_mb']:.1f} MB after "
           f"10 % -> {res['rss_end_mb']:.1f} MB at the end; mean step {res['step_ms_start']:.3f} ms (first 10 %) -> "
           f"{res['step_ms_end']:.3f} ms (last 10 %)")
     assert res["diverged"] > 0  # the wild actions did reach the divergence path
     assert res["rss_end_mb"] - res["rss_start_mb"] < 30.0, res  # no leak (the caches are bounded)
-    assert res["step_ms_end"] < 1.5 * res["step_ms_start"] + 0.2, res  # no slowdown
+    if timing:  # only in the dedicated (slow) run: under a parallel test suite the machine's load decides
+        assert res["step_ms_end"] < 1.5 * res["step_ms_start"] + 0.2, res  # no slowdown
 
 
 def test_soak_reduced():
-    _check(soak(300))
+    _check(soak(300), timing=False)
 
 
 @pytest.mark.slow
