@@ -1,6 +1,5 @@
 """Q-filters (D7): exact operators, transposes, DC gains, validation."""
 
-import time
 
 import numpy as np
 import pytest
@@ -189,16 +188,16 @@ def test_unsound_settings_are_refused_with_the_valid_range():
         QFilter("butter", 100.0).validate(TS)
 
 
-def test_operator_build_is_fast_and_the_cache_is_bounded():
+def test_operator_cache_is_bounded_and_reused():
+    """Operators are cached (bounded); the build time itself is measured in benchmarks/, not here."""
     from pdilc_gym.qfilters import _operator
 
     assert _operator.cache_info().maxsize == 64
-    times = []
-    for cutoff in np.geomspace(0.1, 5.0, 12) * 1.0001:  # fresh cutoffs: cache misses
-        t0 = time.perf_counter()
-        QFilter("butter", float(cutoff), 8).operator(2800, TS)
-        times.append(time.perf_counter() - t0)
-    assert np.median(times) < 0.25  # ~4 ms single-threaded; generous for a loaded machine
+    first = QFilter("butter", 0.7, 8).operator(2800, TS)
+    assert QFilter("butter", 0.7, 8).operator(2800, TS) is first  # a hit, not a rebuild
+    for cutoff in np.geomspace(0.1, 5.0, 70) * 1.0001:  # more fresh cutoffs than the cache holds
+        QFilter("butter", float(cutoff), 3).operator(2800, TS)
+    assert _operator.cache_info().currsize <= 64
 
 
 @pytest.mark.parametrize("kind", ["none", "paper-eq17", "paper-eq17-dc", "butter"])
