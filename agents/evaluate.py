@@ -33,6 +33,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.agents.figures import plot_rms, plot_schedule, plot_training
 from pdilc_gym.agents.jsonfmt import dumps
@@ -464,7 +465,7 @@ def _seeds(tokens: Iterable[str]) -> list[int]:
 def _parser() -> argparse.ArgumentParser:
     from pdilc_gym.laws import LAWS
 
-    p = argparse.ArgumentParser(prog="python -m pdilc_gym.agents.evaluate", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m pdilc_gym.agents.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("models", nargs="+", metavar="MODEL.zip", help="trained SB3 models (pdilc_gym.agents.train outputs)")
     p.add_argument("--contours", nargs="+", default=None,
                    help="contours to score on (default: those the models were trained for, from MODEL.json)")

@@ -71,6 +71,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym.agents import ALGOS, CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
 from pdilc_gym.agents.jsonfmt import dumps
@@ -515,7 +516,7 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
 def _parser() -> argparse.ArgumentParser:
     from pdilc_gym.laws import LAWS
 
-    p = argparse.ArgumentParser(prog="python -m pdilc_gym.agents.train", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m pdilc_gym.agents.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--contour", choices=CONTOUR_CHOICES, default="sector",
                    help="training contour; 'mixed' draws sector or parabola per episode")

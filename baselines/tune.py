@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import atomic_write_text, dumps_compact, git_commit, git_dirty
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap
@@ -269,7 +270,7 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pdilc_gym.baselines.tune", description=__doc__.split("\n\n")[0],
+    p = ArgumentParser(prog="python -m pdilc_gym.baselines.tune", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--space", choices=tuple(SPACES), default="fixed",
                    help="fixed: gains (tuned-fixed); extended: gains, lead, cutoff (tuned-extended); "

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import atomic_write
 from pdilc_gym.benchmarks import cases, compile_time, ppo
 from pdilc_gym.benchmarks.report import render_markdown, rows_table, targets_table
@@ -134,7 +135,7 @@ def run_all(mode: str, repeats: int | None, only: list[str] | None, subprocess_m
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m pdilc_gym.benchmarks.run", description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="python -m pdilc_gym.benchmarks.run", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/benchmark", help="output directory (default results/benchmark)")
     parser.add_argument("--quick", action="store_true", help="tiny sizes (for the test suite; timings meaningless)")
     parser.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 5; quick 2)")

@@ -26,10 +26,10 @@ import json
 import math
 import os
 import sys
-from typing import NoReturn
 
 import numpy as np
 
+from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, from_csv, make_contour
 from pdilc_gym.contours.catalog import FAMILIES
 from pdilc_gym.ilc import ILCBatch, resolve_gains, run_ilc
@@ -69,11 +69,7 @@ def parse_gains(text: str, law: str) -> str | dict[str, float]:
     return gains
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one ``error: ...`` line (no usage block) and exit status 2 on a bad argument."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"error: {message}\n")
+_Parser = ArgumentParser
 
 
 def _int_at_least_zero(text: str) -> int:

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import pdilc_gym
+from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import OutputLocationError, atomic_output_dir, atomic_write, check_output_dir
 from pdilc_gym.baselines.reproduce._common import REPO
 from pdilc_gym.baselines.reproduce.compute import compute
@@ -28,7 +29,7 @@ def git_label() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The report's argument parser."""
-    p = argparse.ArgumentParser(prog="python -m pdilc_gym.baselines.reproduce",
+    p = ArgumentParser(prog="python -m pdilc_gym.baselines.reproduce",
                                 description="Paper reproduction report: Ling et al. (2018), PID + PDILC versus PID + "
                                             "CCILC, and phase-lead learning beyond the paper.")
     p.add_argument("--out", required=True, help="output directory (REPRODUCTION.md and figures/)")

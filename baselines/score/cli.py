@@ -19,6 +19,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.baselines.policies import BASELINES, POLICIES
 from pdilc_gym.baselines.score.config import (
@@ -86,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The command line of ``python -m pdilc_gym.baselines.score``."""
     from pdilc_gym.laws import LAWS
 
-    p = argparse.ArgumentParser(prog="python -m pdilc_gym.baselines.score", description=_DESCRIPTION,
+    p = ArgumentParser(prog="python -m pdilc_gym.baselines.score", description=_DESCRIPTION,
                                 epilog="Outputs: scores.json, scores.csv, SCORES.md, figures/scores_*.png in --out.")
     p.add_argument("--policies", nargs="+", default=list(BASELINES), metavar="NAME",
                    help=f"baselines ({', '.join(POLICIES)}) and/or paths to SB3 model .zip files "
