@@ -195,11 +195,13 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
                 who = labels.get(b["policy"], b["policy"])
                 lines += [f"![contour error along the path, {who} on {contour}]({figs['path']})", ""]
     if doc["not_applicable"]:
-        byp: dict[str, list[str]] = {}
+        byr: dict[str, list[str]] = {}
         for n in doc["not_applicable"]:
-            byp.setdefault(n["policy"], []).append(n["law"])
-        lines += ["## n/a", "", "Pairs skipped because the policy does not apply to the law (not failures): "
-                  + "; ".join(f"{p} × {', '.join(ls)}" for p, ls in byp.items()) + ".", ""]
+            pair = f"{n['policy']} × {n['law']}"
+            if pair not in byr.setdefault(n["reason"], []):
+                byr[n["reason"]].append(pair)
+        lines += ["## n/a", "", "Runs skipped before they started (not failures):", ""]
+        lines += [f"* {', '.join(pairs)}: {reason}." for reason, pairs in byr.items()] + [""]
     failed = [r for r in doc["records"] if r["status"] == "failed"]
     if failed:
         lines += ["## Failures", "", "| policy | contour | law | seed | error |", "|---|---|---|---|---|"]

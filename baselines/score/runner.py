@@ -35,6 +35,7 @@ from pdilc_gym.baselines.score.config import (
     THRESHOLDS_PCT,
 )
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
+from pdilc_gym.laws import LearningLaw
 
 __all__ = ["score", "run_job", "make_env", "resolve_contour", "contour_label", "curve_metrics", "summarise",
            "check_args", "policy_kind"]
@@ -325,6 +326,18 @@ def _policy_env_options(name: str, env_options: Mapping[str, Any]) -> dict[str, 
     return opts
 
 
+def _laws_refusing(contour, laws: Sequence[str]) -> dict[str, str]:
+    """The laws that cannot learn on ``contour`` (e.g. PDILC where y is not a function of x), with why."""
+    obj = _contour_object(contour)
+    out = {}
+    for law in laws:
+        try:
+            LearningLaw(law).check_contour(obj)
+        except ValueError as exc:  # the law's own message, up to its first detail
+            out[law] = str(exc).split(" on segment")[0].split(". ")[0]
+    return out
+
+
 def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
           extra: Mapping[str, Any] | None = None) -> tuple[list[dict], list[dict]]:
     jobs, na = [], []
@@ -338,10 +351,15 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
                        else f"{name} applies to {', '.join(ok_laws)} only")
                 na.append({"policy": name, "law": law, "reason": why})
     for c in contours:
+        unusable = _laws_refusing(c, laws)
         for name in policies:
             ok_laws = _laws_of(name, env_options)
             for law in laws:
                 if law not in ok_laws:
+                    continue
+                if law in unusable:
+                    na.append({"policy": name, "law": law,
+                               "reason": f"{law} cannot use the contour {labels[c]} ({unusable[law]})"})
                     continue
                 for i, seed in enumerate(seeds):
                     jobs.append(dict(policy=name, contour=c, contour_label=labels[c], law=law, seed=int(seed),
