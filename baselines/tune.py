@@ -40,9 +40,10 @@ contour RMS above 10 x trial 0's) scores +inf. For ``robust``: the mean over the
 Search
 ------
 Optuna's TPE sampler (multivariate, seeded) with a budget of ``--n-trials`` objective
-evaluations per (contour, law). The output JSON holds the setting, its action (gains part), the
-objective, the comparison values, the budget, the seed, the wall time, the package version, the
-git commit and the command.
+evaluations per (contour, law); the searches are independent (each its own seeded sampler), so
+``--ray`` runs them as parallel Ray tasks (:func:`search`) with the same results. The output JSON
+holds the setting, its action (gains part), the objective, the comparison values, the budget, the
+seed, the wall time, the package version, the git commit and the command.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym import _ray
 from pdilc_gym._io import atomic_write_text, dumps_compact, git_commit, git_dirty
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap
@@ -65,7 +67,7 @@ from pdilc_gym.laws import gain_names, paper_gains
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
 from pdilc_gym.stage import StageConfig
 
-__all__ = ["main", "tune", "tune_extended", "objective", "objective_extended", "SEARCH_SPACE", "CONTOURS", "LAWS",
+__all__ = ["main", "search", "tune", "tune_extended", "objective", "objective_extended", "SEARCH_SPACE", "CONTOURS", "LAWS",
            "DEFAULT_N_TRIALS", "TRIALS", "COMMAND", "SPACES", "DATA_DIR", "DEFAULT_OUT", "MAX_LEAD",
            "CUTOFF_RANGE_HZ", "ROBUST_DRAWS", "ROBUST_STAGE", "DIVERGENCE_FACTOR",
            "git_commit", "git_dirty", "atomic_write_text", "dumps_compact"]
@@ -281,6 +283,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the TPE sampler")
     p.add_argument("--contours", nargs="+", default=list(CONTOURS), choices=CONTOURS)
     p.add_argument("--laws", nargs="+", default=list(LAWS), choices=LAWS)
+    p.add_argument("--ray", action="store_true",
+                   help="run the (contour, law) searches as parallel Ray tasks (each its own seeded sampler, so "
+                        "the same results as a local run): start a local Ray, or join the cluster named by "
+                        "RAY_ADDRESS or --ray-address (needs the ray extra: pip install -e '.[ray]')")
+    p.add_argument("--ray-address", metavar="ADDRESS",
+                   help="the Ray cluster to join with --ray (default: RAY_ADDRESS, else a local Ray is started)")
     return p
 
 
@@ -345,12 +353,43 @@ def _method_extended(space: str, n_trials: int, seed: int) -> dict[str, Any]:
     }
 
 
+def search(job: dict[str, Any]) -> tuple[dict, float]:
+    """One (contour, law) search of :func:`main` (a pure function of ``job``, the unit of ``--ray``).
+
+    ``job``: ``space`` (``fixed``, ``extended``, ``robust``), ``contour``, ``law``, ``n_trials``,
+    ``seed``, and for the extended spaces ``fixed`` and ``extended`` (the first candidates' data, or
+    ``None``). Returns the JSON entry and the wall time [s].
+    """
+    t = time.perf_counter()
+    if job["space"] == "fixed":
+        entry = tune(job["contour"], job["law"], job["n_trials"], job["seed"])
+    else:
+        entry = tune_extended(job["contour"], job["law"], job["n_trials"], job["seed"], robust=job["space"] == "robust",
+                              fixed=job.get("fixed"), extended=job.get("extended"))
+    return entry, time.perf_counter() - t
+
+
+def _line(job: dict[str, Any], entry: dict, elapsed_s: float) -> str:
+    if job["space"] == "fixed":
+        extra = f"(paper {entry['paper_final_rms_um']:9.3f} µm)"
+    else:
+        extra = (f"lead {entry['lead']:3d}, {entry['q_cutoff_hz']:.4g} Hz, "
+                 f"robust mean {entry['robust_mean_final_rms_um']:9.3f} µm")
+    return f"{job['contour']:8s} {job['law']:5s} final RMS {entry['final_rms_um']:9.3f} µm {extra} in {elapsed_s:5.1f} s"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
     args = _parser().parse_args(argv)
     n_trials = SPACES[args.space] if args.n_trials is None else args.n_trials
     if n_trials < 1:
         print("error: --n-trials must be at least 1", file=sys.stderr)
+        return 2
+    if args.ray_address is not None and not args.ray:
+        print("error: --ray-address needs --ray", file=sys.stderr)
+        return 2
+    if args.ray and not _ray.available():
+        print(f"error: {_ray.RAY_MISSING}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out is not None else DEFAULT_OUT[args.space]
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
@@ -364,21 +403,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.space == "robust" and DEFAULT_OUT["extended"].is_file():
         extended = json.loads(DEFAULT_OUT["extended"].read_text())["results"]
     t0 = time.perf_counter()
+    jobs = [{"space": args.space, "contour": contour, "law": law, "n_trials": n_trials, "seed": args.seed,
+             "fixed": fixed, "extended": extended} for contour in args.contours for law in args.laws]
+
+    def report(i: int, result: tuple[dict, float]) -> None:
+        print(_line(jobs[i], *result), file=sys.stderr)
+
+    if args.ray:  # the searches as parallel Ray tasks, reported as they finish, collected in job order
+        done = _ray.map_jobs(search, jobs, address=args.ray_address, on_result=report)
+    else:
+        done = []
+        for i, job in enumerate(jobs):
+            done.append(search(job))
+            report(i, done[-1])
     results: dict[str, dict] = {}
-    for contour in args.contours:
-        for law in args.laws:
-            t = time.perf_counter()
-            if args.space == "fixed":
-                entry = tune(contour, law, n_trials, args.seed)
-                extra = f"(paper {entry['paper_final_rms_um']:9.3f} µm)"
-            else:
-                entry = tune_extended(contour, law, n_trials, args.seed, robust=args.space == "robust", fixed=fixed,
-                                      extended=extended)
-                extra = (f"lead {entry['lead']:3d}, {entry['q_cutoff_hz']:.4g} Hz, "
-                         f"robust mean {entry['robust_mean_final_rms_um']:9.3f} µm")
-            results.setdefault(contour, {})[law] = entry
-            print(f"{contour:8s} {law:5s} final RMS {entry['final_rms_um']:9.3f} µm {extra} "
-                  f"in {time.perf_counter() - t:5.1f} s", file=sys.stderr)
+    for job, (entry, _) in zip(jobs, done):
+        results.setdefault(job["contour"], {})[job["law"]] = entry
     doc = {
         "schema": SCHEMA if args.space == "fixed" else SCHEMA_EXTENDED,
         "space": args.space,

@@ -19,6 +19,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pdilc_gym import _ray
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.baselines.policies import BASELINES, POLICIES
 from pdilc_gym.baselines.score.config import (
@@ -34,7 +35,7 @@ from pdilc_gym.baselines.score.output import write_outputs
 from pdilc_gym.baselines.score.runner import check_args, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 
-__all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options"]
+__all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options", "check_ray"]
 
 _DESCRIPTION = "Score policies on PDILCStage-v0: one command, fixed seeds and contours, a table and plots."
 
@@ -127,6 +128,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="any other gym.make keyword argument (VALUE parsed as JSON when it can be)")
     p.add_argument("--no-reference", action="store_true", help="skip the norm-optimal reference line")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--ray", action="store_true",
+                   help="run the jobs as Ray tasks instead of --workers processes: start a local Ray, or join the "
+                        "cluster named by RAY_ADDRESS or --ray-address; the same records as a local run (needs the "
+                        "ray extra: pip install -e '.[ray]')")
+    p.add_argument("--ray-address", metavar="ADDRESS",
+                   help="the Ray cluster to join with --ray (e.g. ray://head:10001 or auto; default: RAY_ADDRESS, "
+                        "else a local Ray is started)")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT}); its previous "
                                                       "scoring files are replaced as a whole, other files are kept")
     p.add_argument("--data", action=argparse.BooleanOptionalAction, default=None,
@@ -146,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(str(exc))
     try:
         plan = _plan(args, seeds)
-    except (ValueError, TypeError, OutputLocationError, SuiteUnavailableError) as exc:
+    except (ValueError, TypeError, OutputLocationError, SuiteUnavailableError, _ray.RayMissingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     command = "python -m pdilc_gym.baselines.score" + (" " + shlex.join(argv) if argv else "")
@@ -155,7 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         t0 = time.perf_counter()
         doc = score(args.policies, plan["contours"], args.laws, seeds, args.trials, plan["env_options"], args.workers,
                     reference=not args.no_reference, progress=not args.no_progress, command=command,
-                    tuned=args.tuned, trust_model=args.trust_model, suite=args.suite)
+                    tuned=args.tuned, trust_model=args.trust_model, suite=args.suite, ray=args.ray,
+                    ray_address=args.ray_address)
         if args.suite:
             doc["suite_summary"] = suite_summary(doc["records"])
             doc["suite_notes"] = plan["notes"]
@@ -195,12 +204,23 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
         if not Path(path).is_file():
             raise ValueError(f"--tuned file not found: {path!r}")
     check_args(args.policies, contours, args.laws, seeds, args.trials, args.workers)
+    check_ray(args.ray, args.ray_address, args.workers)
     check_env_options(env_options)
     return {"out": out, "data": data, "env_options": env_options, "contours": contours, "notes": notes}
 
 
 def _interrupt(signum, frame):  # pragma: no cover - exercised by the subprocess test
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+def check_ray(ray: bool, address: str | None, workers: int) -> None:
+    """``--ray`` needs the ray extra; ``--ray-address`` needs ``--ray``; ``--workers`` is the local alternative."""
+    if address is not None and not ray:
+        raise ValueError("--ray-address needs --ray")
+    if ray and workers > 1:
+        raise ValueError("--ray and --workers are alternatives: drop --workers (Ray uses the cluster's CPUs)")
+    if ray:
+        _ray.require()
 
 
 def check_env_options(env_options: Mapping[str, Any]) -> None:

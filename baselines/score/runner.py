@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym import _ray
 from pdilc_gym._io import finite as _finite
 from pdilc_gym._io import git_commit, git_dirty
 from pdilc_gym._io import json_safe as _json_safe
@@ -358,8 +359,13 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
           laws: Sequence[str] | None = None, seeds: Sequence[int] = DEFAULT_SEEDS, trials: int = DEFAULT_TRIALS,
           env_options: Mapping[str, Any] | None = None, workers: int = 1, reference: bool = True,
           progress: bool = False, command: str = "pdilc_gym.baselines.score.score(...)", tuned: Sequence[str] = (),
-          trust_model: bool = False, suite: str | None = None) -> dict[str, Any]:
+          trust_model: bool = False, suite: str | None = None, ray: bool = False,
+          ray_address: str | None = None) -> dict[str, Any]:
     """Run every (policy, contour, law, seed) and return the ``scores.json`` document.
+
+    ``ray``: run the jobs as Ray tasks (:func:`pdilc_gym._ray.map_jobs`: a local Ray, or the
+    cluster ``ray_address``, else ``RAY_ADDRESS``) instead of ``workers`` processes; the records
+    are those of a local run.
 
     ``tuned``: data files of :mod:`pdilc_gym.baselines.tune` to use instead of the packaged ones (each
     replaces the file of its search space); ``trust_model``: load model files with full
@@ -372,11 +378,13 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
     laws = list(LAWS if laws is None else laws)
     env_options = dict(env_options or {})
     check_args(policies, contours, laws, seeds, trials, workers)
+    if ray:
+        _ray.require()
     t0 = time.perf_counter()
     extra = {"tuned": [str(t) for t in tuned], "trust_model": bool(trust_model)}
     jobs, na = _jobs(policies, contours, laws, seeds, trials, env_options, reference, extra)
     results: list[dict | None] = [None] * len(jobs)
-    _run_all(jobs, results, workers, progress)
+    _run_all(jobs, results, workers, progress, ray_address if ray else False)
     records = [r for r in results if r is not None]
     paths = {}
     for r in records:
@@ -400,7 +408,7 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
         "config": {
             "policies": list(policies), "contours": [contour_label(c) for c in contours], "laws": laws,
             "trials": int(trials), "seeds": [int(s) for s in seeds], "env_options": _json_safe(env_options),
-            "workers": int(workers), "reference": bool(reference), "suite": suite,
+            "workers": int(workers), "ray": bool(ray), "reference": bool(reference), "suite": suite,
             "tuned": ", ".join(str(t) for t in tuned) or None,
         },
         "thresholds_pct": list(THRESHOLDS_PCT),
@@ -412,10 +420,24 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
     return doc
 
 
-def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool) -> None:
-    """Run ``jobs`` into ``results`` (same order), in-process or in ``workers`` processes."""
+def _failed(job: Mapping[str, Any], exc: BaseException) -> dict[str, Any]:
+    """The record of a job whose worker failed (e.g. died) outside :func:`run_job`."""
+    rec = _empty_record(job)
+    rec["error"] = f"{type(exc).__name__}: {exc}"
+    return rec
+
+
+def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool,
+             ray_address: str | None | bool = False) -> None:
+    """Run ``jobs`` into ``results`` (same order), in-process, in ``workers`` processes, or as Ray
+    tasks (``ray_address`` not ``False``: ``None`` for a local Ray or ``RAY_ADDRESS``)."""
     bar = _progress(len(jobs), progress)
     try:
+        if ray_address is not False:
+            results[:] = _ray.map_jobs(run_job, jobs, address=ray_address or None,
+                                       on_result=lambda i, r: bar.update(1),
+                                       on_error=lambda i, exc: _failed(jobs[i], exc))
+            return
         if workers <= 1:
             for i, job in enumerate(jobs):
                 bar.set_postfix_str(f"{job['policy']} {job['contour_label']} {job['law']} s{job['seed']}", refresh=False)
@@ -431,9 +453,7 @@ def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool) 
                 try:
                     results[i] = fut.result()
                 except Exception as exc:  # noqa: BLE001 - e.g. a worker process died
-                    rec = _empty_record(jobs[i])
-                    rec["error"] = f"{type(exc).__name__}: {exc}"
-                    results[i] = rec
+                    results[i] = _failed(jobs[i], exc)
                 bar.update(1)
     finally:
         bar.close()

@@ -45,6 +45,7 @@ SCORES_SCHEMA: dict[str, Any] = {
                 "seeds": {"type": "array", "items": {"type": "integer"}, "minItems": 1},
                 "env_options": {"type": "object"},  # the gym.make keyword arguments given (besides contour, law, max_trials)
                 "workers": {"type": "integer"},
+                "ray": {"type": "boolean"},  # --ray: the jobs ran as Ray tasks (absent before --ray existed)
                 "reference": {"type": "boolean"},
                 "suite": {"type": ["string", "null"]},  # --suite (absent before suites existed)
                 "tuned": {"type": ["string", "null"]},  # --tuned FILE of tuned-fixed (null: the packaged data)
