@@ -18,8 +18,8 @@ from pdilc_gym.baselines.score import runner
 pytestmark = pytest.mark.ray
 
 #: 2 policies x 2 contours x 1 law x 1 seed, 3 trials.
-JOBS = dict(policies=["pid-only", "paper-pdilc"], contours=["sector", "parabola"], laws=["tdilc"], seeds=[0], trials=3)
-CLI = ["--policies", "pid-only", "paper-pdilc", "--contours", "sector", "parabola", "--laws", "tdilc", "--seeds", "0",
+JOBS = dict(policies=["pid-only", "paper-pdilc"], contours=["sector", "parabola"], laws=["pdilc"], seeds=[0], trials=3)
+CLI = ["--policies", "pid-only", "paper-pdilc", "--contours", "sector", "parabola", "--laws", "pdilc", "--seeds", "0",
        "--trials", "3", "--no-reference", "--no-progress"]
 MISSING = "error: --ray needs the ray extra: pip install -e '.[ray]'"
 
@@ -52,7 +52,7 @@ def test_scorer_on_ray_equals_the_local_run(local_ray):
     local = runner.score(**JOBS, reference=False)
     remote = runner.score(**JOBS, reference=False, ray=True)
     assert [(r["policy"], r["contour"]) for r in remote["records"]] == [
-        ("pid-only", "sector"), ("pid-only", "parabola"), ("paper-pdilc", "sector"), ("paper-pdilc", "parabola")]
+        ("pid-only", "sector"), ("paper-pdilc", "sector"), ("pid-only", "parabola"), ("paper-pdilc", "parabola")]
     assert all(r["status"] == "ok" for r in remote["records"])
     assert _comparable(remote["records"]) == _comparable(local["records"])
     assert remote["summary"] == local["summary"] and remote["config"]["ray"] and not local["config"]["ray"]
