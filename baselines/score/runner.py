@@ -87,7 +87,9 @@ def resolve_contour(spec):
     split = _split_contour(spec)
     if split is not None:
         return split
-    raise ValueError(f"unknown contour {spec!r}; valid: {', '.join(CONTOURS)}, or a CSV file of x, y [mm]")
+    raise ValueError(f"unknown contour {spec!r}; valid: {', '.join(CONTOURS)}, a procedural contour "
+                     "(test/<family>/<index>, validation/<family>/<index>; python -m pdilc_gym contours), "
+                     "or a CSV file of x, y [mm]")
 
 
 def _split_contour(spec: str):
