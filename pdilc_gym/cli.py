@@ -69,9 +69,6 @@ def parse_gains(text: str, law: str) -> str | dict[str, float]:
     return gains
 
 
-_Parser = ArgumentParser
-
-
 def _int_at_least_zero(text: str) -> int:
     try:
         value = int(text)
@@ -93,7 +90,7 @@ def _finite_float(text: str) -> float:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m pdilc_gym", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m pdilc_gym", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     c = sub.add_parser("contours", help="list the contours and which learning laws accept each")
     c.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
