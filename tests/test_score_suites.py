@@ -66,9 +66,6 @@ def test_robust_suite_sets_the_stage_options(tmp_path, monkeypatch):
                                             "noise_std_um": 0.5}
     kw = doc["records"][0]["env_spec_kwargs"]
     assert kw["plant_perturbation"] == 0.2 and kw["encoder_resolution_um"] == 0.5 and kw["noise_std_um"] == 0.5
-    if not hasattr(C, "split_contours"):
-        assert doc["suite_notes"] and "test split left out" in doc["suite_notes"][0]
-        assert "test split left out" in (out / "SCORES.md").read_text()
     # perturbed plants: the seeds differ (they did not on the nominal stage)
     pid = [r["final_rms_um"] for r in doc["records"] if r["policy"] == "pid-only" and r["contour"] == "sector"]
     assert pid[0] != pid[1]
@@ -77,14 +74,6 @@ def test_robust_suite_sets_the_stage_options(tmp_path, monkeypatch):
 def test_suite_and_contours_are_exclusive(tmp_path, capsys):
     assert S.main(TINY + ["--suite", "paper", "--contours", "sector", "--out", str(tmp_path / "o")]) == 2
     assert capsys.readouterr().err.strip() == "error: --suite paper sets the contours; drop --contours"
-
-
-@pytest.mark.skipif(hasattr(C, "split_contours"), reason="the procedural generator is present")
-def test_generalization_without_the_generator_is_one_clear_error(tmp_path, capsys):
-    assert S.main(TINY + ["--suite", "generalization", "--out", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "split_contours('test')" in err[0] and err[0].startswith("error:")
-    assert not (tmp_path / "o").exists()
 
 
 def test_generalization_runs_the_test_split_through_the_adapter(tmp_path, monkeypatch):

@@ -3,7 +3,7 @@
 * ``paper``: today's default run: the paper's contours (sector, parabola), nominal stage.
 * ``generalization``: the *test* split of the procedural contours
   (``pdilc_gym.contours.split_contours("test")``), nominal stage: contours a policy never saw.
-* ``robust``: the paper's contours and (when the generator is there) the test split, on a stage
+* ``robust``: the paper's contours and the test split, on a stage
   with :data:`ROBUST_OPTIONS` (plant perturbation 0.2 drawn at each reset, encoder 0.5 µm, noise
   0.5 µm).
 
@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym import contours as _contours
 from pdilc_gym.baselines.score.config import DEFAULT_CONTOURS, ROBUST_OPTIONS, SUITE_THRESHOLDS_PCT, SUITES
 from pdilc_gym.baselines.score.runner import curve_metrics
 
@@ -29,39 +30,25 @@ __all__ = ["SUITES", "ROBUST_OPTIONS", "SuiteUnavailableError", "suite_contours"
 
 
 class SuiteUnavailableError(RuntimeError):
-    """The suite needs a part of the package this version does not have (the contour generator)."""
+    """The suite's contours cannot be had (the test split came back empty)."""
 
 
 def test_split_contours() -> list[Any]:
-    """The fixed test split of the procedural contours (specs or Contour objects), via the adapter.
-
-    Raises :class:`SuiteUnavailableError` when ``pdilc_gym.contours.split_contours`` is missing.
-    """
-    try:
-        from pdilc_gym.contours import split_contours  # type: ignore[attr-defined]
-    except ImportError:
-        raise SuiteUnavailableError(
-            "the generalization suite needs the procedural contours' test split "
-            "(pdilc_gym.contours.split_contours('test')), which this version of pdilc_gym does not have; "
-            "use --suite paper or robust, or --contours NAME ..."
-        ) from None
-    contours = list(split_contours("test"))
+    """The fixed test split of the procedural contours (:func:`pdilc_gym.contours.split_contours`)."""
+    contours = list(_contours.split_contours("test"))
     if not contours:
         raise SuiteUnavailableError("pdilc_gym.contours.split_contours('test') returned no contours")
     return contours
 
 
 def suite_contours(suite: str) -> tuple[list[Any], list[str]]:
-    """The contours of ``suite`` and notes on what was left out (e.g. the test split, if unavailable)."""
+    """The contours of ``suite`` and notes on what was left out (none today; the report prints them)."""
     if suite == "paper":
         return list(DEFAULT_CONTOURS), []
     if suite == "generalization":
         return test_split_contours(), []
     if suite == "robust":
-        try:
-            return list(DEFAULT_CONTOURS) + test_split_contours(), []
-        except SuiteUnavailableError as exc:
-            return list(DEFAULT_CONTOURS), [f"test split left out: {exc}"]
+        return list(DEFAULT_CONTOURS) + test_split_contours(), []
     raise ValueError(f"unknown suite {suite!r}; valid: {', '.join(SUITES)}")
 
 
