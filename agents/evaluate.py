@@ -37,6 +37,7 @@ from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.agents.figures import plot_rms, plot_schedule, plot_training
 from pdilc_gym.agents.jsonfmt import dumps
+from pdilc_gym.baselines.model_loading import check_model_env
 from pdilc_gym.baselines.score import parse_key_value, parse_seeds
 from pdilc_gym.envs.config import EnvConfig, default_config
 
@@ -107,7 +108,7 @@ def _model_name(path: str, meta: Mapping[str, Any] | None) -> str:
 def score_models(models: Sequence[str], contours: Sequence[str], laws: Sequence[str], seeds: Sequence[int],
                  trials: int = 20, env_options: Mapping[str, Any] | None = None,
                  baselines: Sequence[str] | None = None, progress: bool = True,
-                 reference: bool = False) -> dict[str, Any]:
+                 reference: bool = False, trust_model: bool = False) -> dict[str, Any]:
     """The scorer's document (:func:`pdilc_gym.baselines.score.score`) for ``models`` + ``baselines``."""
     import torch
 
@@ -118,7 +119,7 @@ def score_models(models: Sequence[str], contours: Sequence[str], laws: Sequence[
     policies = list(models) + [b for b in (baselines if baselines is not None else default_baselines(laws))
                                if b not in models]
     return S.score(policies, list(contours), list(laws), [int(s) for s in seeds], int(trials), dict(env_options or {}),
-                   workers=1, reference=reference, progress=progress,
+                   workers=1, reference=reference, progress=progress, trust_model=trust_model,
                    command="pdilc_gym.agents.evaluate.score_models(...)")
 
 
@@ -484,6 +485,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--report", default=None, metavar="AGENTS.md",
                    help="also write this report (figures in <its dir>/figures/agents_*.png)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--trust-model", action="store_true", help="load the models with SB3's full load (RUNS CODE FROM "
+                   "THE FILES; default: nothing unpickled, see pdilc_gym.baselines.model_loading)")
     return p
 
 
@@ -572,6 +575,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not seeds:
             raise ValueError("no seeds given")
         models, metas, contours, laws, trials, env_options = _resolve(args, parser)
+        for m in models:  # a model whose spaces fit none of the laws' envs: refused before any run
+            check_model_env(m, laws, env_options, trust=args.trust_model)
         baselines = default_baselines(laws) if args.baselines is None else list(args.baselines)
         from pdilc_gym.baselines.policies import POLICIES
 
@@ -592,7 +597,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = {m: _model_name(m, metas[m]) for m in models}
     t0 = time.perf_counter()
     doc = score_models(models, contours, laws, seeds, trials, env_options, baselines, progress=not args.no_progress,
-                       reference=args.reference)
+                       reference=args.reference, trust_model=args.trust_model)
     doc["command"] = command
     out = Path(args.out)
     write_outputs(doc, out, data=True)
@@ -601,7 +606,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     perturbed = None
     if args.perturbed:
         pdoc = score_models(models, contours, laws, seeds, trials, {**env_options, **PERTURBED_ENV}, baselines,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, trust_model=args.trust_model)
         pdoc["command"] = command + "  # --perturbed part"
         write_outputs(pdoc, out / "perturbed", data=True)
         perturbed = compact_summary(pdoc, names)

@@ -13,6 +13,12 @@ file that needs any other callable is refused (:class:`UnsafeFileError`) with a 
 ``trust_model`` (the scorer's ``--trust-model``), which loads it with plain :mod:`pickle` and so
 runs whatever code it holds. A file that cannot be read at all is refused too: scoring a model
 without the normalisation it was trained with gives different numbers.
+
+The model ``.zip`` itself is loaded by :func:`~pdilc_gym.baselines.model_loading.load_sb3_model`:
+by default without unpickling anything (the policy rebuilt from the environment's spaces and the
+saved configuration, the weights read with ``torch.load(..., weights_only=True)``), after checking
+the model's observation and action spaces against the environment's (:class:`SpaceMismatchError`
+before any episode); ``trust_model`` is SB3's plain ``load`` (runs code from the file).
 """
 
 from __future__ import annotations
@@ -33,47 +39,34 @@ try:  # numpy >= 2
 except ImportError:  # pragma: no cover - numpy 1.x
     from numpy.core import multiarray as _multiarray
 
+from pdilc_gym.baselines.model_loading import (
+    MODEL_ALGOS,
+    SB3_ALGOS,
+    SpaceMismatchError,
+    UnsafeFileError,
+    detect_sb3_algo,
+    load_sb3_model,
+)
 from pdilc_gym.baselines.settings import env_settings
 from pdilc_gym.laws import LAWS, gain_names
 
-__all__ = ["SB3_ALGOS", "SB3Policy", "is_model_path", "detect_sb3_algo", "model_action_shape", "model_laws",
-           "find_vecnormalize", "load_vecnormalize_stats", "VecNormalizeStats", "UnsafeFileError",
-           "split_model_name"]
-
-
-#: SB3 algorithms a model file may hold.
-SB3_ALGOS = ("ppo", "sac", "td3", "a2c")
+__all__ = ["SB3_ALGOS", "MODEL_ALGOS", "SB3Policy", "is_model_path", "detect_sb3_algo", "model_action_shape",
+           "model_laws", "find_vecnormalize", "load_vecnormalize_stats", "VecNormalizeStats", "UnsafeFileError",
+           "SpaceMismatchError", "load_sb3_model", "split_model_name"]
 
 
 def is_model_path(name: str) -> bool:
     """True when ``name`` names a model file (``*.zip``, optionally ``algo:`` prefixed)."""
     algo, _, rest = name.partition(":")
-    path = rest if algo.lower() in SB3_ALGOS and rest else name
+    path = rest if algo.lower() in MODEL_ALGOS and rest else name
     return path.endswith(".zip") or os.path.isfile(path)
 
 
 def _split_model_name(name: str) -> tuple[str | None, str]:
     algo, _, rest = name.partition(":")
-    if algo.lower() in SB3_ALGOS and rest:
+    if algo.lower() in MODEL_ALGOS and rest:
         return algo.lower(), rest
     return None, name
-
-
-def detect_sb3_algo(path: str | os.PathLike) -> str:
-    """The algorithm of an SB3 ``.zip``, from the saved ``data`` (policy class and hyper-parameters)."""
-    with zipfile.ZipFile(path) as zf:
-        data = json.loads(zf.read("data").decode())
-    module = str(data.get("policy_class", {}).get("__module__", "")) if isinstance(data.get("policy_class"), dict) else ""
-    for algo in ("sac", "td3"):
-        if f".{algo}." in module:
-            return algo
-    if "policy_delay" in data or "target_policy_noise" in data:
-        return "td3"
-    if "target_entropy" in data or "ent_coef_optimizer" in data:
-        return "sac"
-    if "clip_range" in data or "n_epochs" in data:
-        return "ppo"
-    return "a2c"
 
 
 def model_action_shape(path: str) -> tuple[int, ...] | None:
@@ -102,10 +95,6 @@ def split_model_name(name: str) -> tuple[str | None, str]:
 
 
 # ---------------------------------------------------------------------------- VecNormalize
-class UnsafeFileError(ValueError):
-    """A pickle that cannot be read without running code from it."""
-
-
 class _Record:
     """What the allow-list unpickler builds for an allowed class: its pickled state, nothing else."""
 
@@ -237,15 +226,23 @@ class SB3Policy:
     path : str
         The model ``.zip`` (``algo:path.zip`` forces the algorithm).
     env : gymnasium.Env
-        The environment it is scored on (law and contour come from it); the action spaces must
-        have the same shape.
+        The environment it is scored on (law and contour come from it); the model's observation
+        and action spaces must be the environment's (checked before anything is loaded).
     trust_model : bool
-        Read a ``vecnormalize.pkl`` beside the model with full unpickling (runs code from it).
+        Load the model and a ``vecnormalize.pkl`` beside it with full unpickling (runs code from
+        them); by default neither is unpickled (:func:`load_sb3_model`, :func:`load_vecnormalize_stats`).
 
     Attributes
     ----------
     vecnormalize : VecNormalizeStats or None
         The observation statistics applied before the model's ``predict``.
+
+    Raises
+    ------
+    SpaceMismatchError
+        The model's observation or action space is not the environment's.
+    UnsafeFileError
+        The model or its statistics cannot be read without running code (names ``--trust-model``).
     """
 
     laws = LAWS
@@ -255,27 +252,19 @@ class SB3Policy:
         algo, file = _split_model_name(path)
         if not os.path.isfile(file):
             raise FileNotFoundError(f"model file not found: {file!r}")
-        import stable_baselines3 as sb3
-
-        algo = algo or detect_sb3_algo(file)
-        cls = getattr(sb3, algo.upper())
+        self.settings = env_settings(env)
+        self.algo = algo or detect_sb3_algo(file)
         stats = find_vecnormalize(file)
         self.vecnormalize = load_vecnormalize_stats(stats, trust=trust_model) if stats is not None else None
-        self.model = cls.load(file, device="cpu")
+        obs_shape = tuple(env.observation_space.shape)
+        if self.vecnormalize is not None and self.vecnormalize.norm_obs and self.vecnormalize.mean.shape != obs_shape:
+            raise SpaceMismatchError(f"{stats}: statistics of shape {self.vecnormalize.mean.shape} for the environment's "
+                                     f"observations of shape {obs_shape}")
+        self.model = load_sb3_model(file, env, algo=self.algo, trust=trust_model)
         self.name = path
-        self.algo = algo
-        self.settings = env_settings(env)
-        shape = tuple(self.model.action_space.shape)
-        if shape != self.settings.action_shape:
-            raise ValueError(
-                f"model {file!r} acts in a space of shape {shape}, the environment (law "
-                f"{self.settings.law!r}, action_set {self.settings.action_set!r}) in {self.settings.action_shape}"
-            )
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """The model's ``predict`` on the (normalised, when a ``vecnormalize.pkl`` was found) observation."""
         if self.vecnormalize is not None:
             observation = self.vecnormalize.normalize(observation)
         return self.model.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
-
-

@@ -111,9 +111,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="data files of python -m pdilc_gym.baselines.tune to use instead of the packaged ones (each replaces "
                         "the file of its search space: tuned-fixed, tuned-extended or tuned-robust)")
     p.add_argument("--trust-model", action="store_true",
-                   help="load model files and their vecnormalize.pkl with full unpickling: this RUNS CODE FROM THE "
-                        "FILES; only for files you made or trust (default: statistics read without unpickling, "
-                        "refused if that is not possible)")
+                   help="load model .zip files (SB3's full load) and their vecnormalize.pkl with full unpickling: "
+                        "this RUNS CODE FROM THE FILES; only for files you made or trust (default: nothing is "
+                        "unpickled: the policy is rebuilt from the environment's spaces and the saved configuration, "
+                        "the weights read with torch.load(weights_only=True), the statistics by an allow-list; a file "
+                        "that cannot be read that way is refused)")
     g = p.add_argument_group("environment options (gym.make keyword arguments)")
     g.add_argument("--noise-std-um", type=float, help="measurement noise std [µm]")
     g.add_argument("--encoder-resolution-um", type=float, help="encoder quantisation step [µm] (paper stage: 0.5)")

@@ -1,0 +1,558 @@
+"""Load Stable-Baselines3 model files without unpickling anything (the default), or with SB3's own ``load``.
+
+An SB3 ``.zip`` holds a ``data`` JSON and the weights (``*.pth``). Every ``data`` entry that is not
+plain JSON is a cloudpickle (``{":serialized:": ...}``), and SB3's ``load`` unpickles them: loading a
+model runs any code inside the file. :func:`load_sb3_model` (used by the scorer's model policies,
+:class:`~pdilc_gym.baselines.models.SB3Policy`, so by ``baselines.score --policies X.zip`` and
+``agents.evaluate X.zip``) never does. It reads the ``data`` JSON, finds the algorithm
+(:func:`detect_sb3_algo`: ``ppo``, ``sac``, ``td3``, ``a2c`` and, with ``sb3_contrib``, ``tqc``,
+``trpo``, ``ars``, ``crossq``) and hands SB3 a safe replacement for EVERY serialized entry through
+``custom_objects``, so SB3 never unpickles one:
+
+* ``policy_class``: the algorithm's ``MlpPolicy`` class. The pickled entry is only *parsed*
+  (:mod:`pickletools` opcodes, nothing executed) and must be a plain reference to that class; any
+  other policy (a CNN or custom one) is refused.
+* ``observation_space`` / ``action_space``: the environment's, after a check against the readable
+  parts of the JSON (shape, dtype, and ``low``/``high`` where stored in full): a model whose spaces
+  do not match is refused (:class:`SpaceMismatchError`) before anything runs, naming both shapes or
+  bounds and, from the model's training configuration or its action size, what it was trained for.
+* schedules (``lr_schedule``, ``clip_range``, ...): constants, with the value the JSON shows
+  (``ConstantSchedule(val=...)``) where it shows one; they are used in training only.
+* training state (``_last_obs``, the episode buffers, the buffer classes, ``train_freq``,
+  ``target_entropy``, ...): placeholders that SB3 rebuilds or that only training uses. A model
+  loaded this way is for prediction; to continue training a file you trust, use ``trust=True``.
+* ``policy_kwargs``: as saved when it is plain JSON; otherwise from the training configuration
+  beside the model (``<stem>.json`` or ``config.json`` in the model's folder, key
+  ``hyperparams.policy_kwargs``, plain JSON), else from the readable first-level items of the JSON
+  entry. ``activation_fn`` (``"tanh"``, ``"nn.ReLU"``, ``"<class 'torch.nn...Tanh'>"``) and
+  ``optimizer_class`` are mapped through allow-lists (:data:`ACTIVATIONS`, :data:`OPTIMIZERS`).
+* anything else: refused.
+
+The weights are read with ``torch.load(..., weights_only=True)``: here first, for every ``.pth``
+of the file (so the safety does not hang on SB3's choice), and by SB3 2.9's ``load_from_zip_file``
+itself, from the same bytes in memory. A model that cannot be loaded this way is refused with
+:class:`UnsafeFileError`, whose message names ``--trust-model``: ``trust=True`` (the scorer's and
+``agents.evaluate``'s ``--trust-model``) is SB3's plain ``load``, which RUNS CODE FROM THE FILE, for
+files you made or trust.
+
+>>> sorted(ACTIVATIONS)[:3]
+['elu', 'gelu', 'identity']
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import io
+import json
+import math
+import os
+import pickletools
+import re
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pdilc_gym.laws import LAWS, gain_names
+
+__all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
+           "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
+           "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model"]
+
+#: SB3 algorithms a model file may hold.
+SB3_ALGOS = ("ppo", "sac", "td3", "a2c")
+#: sb3-contrib algorithms a model file may hold (when ``sb3_contrib`` is installed).
+CONTRIB_ALGOS = ("tqc", "trpo", "ars", "crossq")
+#: Every algorithm :func:`load_sb3_model` knows.
+MODEL_ALGOS = SB3_ALGOS + CONTRIB_ALGOS
+
+_TRUST_HINT = ("pass --trust-model (trust_model=True) to load it with SB3's full load, which RUNS CODE FROM THE "
+               "FILE, if you trust the file")
+
+#: ``activation_fn`` names (lower case, no underscores) and the ``torch.nn`` class they stand for.
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leakyrelu": "LeakyReLU", "gelu": "GELU",
+               "silu": "SiLU", "selu": "SELU", "sigmoid": "Sigmoid", "softplus": "Softplus", "identity": "Identity"}
+#: ``optimizer_class`` names and the ``torch.optim`` class they stand for.
+OPTIMIZERS = {"adam": "Adam", "adamw": "AdamW", "rmsprop": "RMSprop", "sgd": "SGD"}
+_CLASS_KEYS = {"activation_fn": ("torch.nn", ACTIVATIONS), "optimizer_class": ("torch.optim", OPTIMIZERS)}
+
+#: Serialized entries that are schedules (used in training only): replaced by constants.
+_SCHEDULES = {"lr_schedule": "learning_rate", "learning_rate": "learning_rate", "clip_range": None,
+              "clip_range_vf": None, "delta_std_schedule": None, "delta_std": None}
+#: Serialized entries of training state: placeholders SB3 rebuilds (None) or that only training reads.
+_STATE = ("_last_obs", "_last_original_obs", "_last_episode_starts", "ep_info_buffer", "ep_success_buffer",
+          "action_noise", "replay_buffer_class", "rollout_buffer_class", "weights", "train_freq", "target_entropy")
+
+
+class UnsafeFileError(ValueError):
+    """A file that cannot be read without running code from it."""
+
+
+class SpaceMismatchError(ValueError):
+    """A model whose observation or action space is not the environment's."""
+
+
+# ---------------------------------------------------------------------------- reading the file
+def read_model_data(path: str | os.PathLike | bytes) -> dict[str, Any]:
+    """The ``data`` JSON of an SB3 ``.zip`` (a path or its bytes), parsed as JSON only.
+
+    Raises
+    ------
+    ValueError
+        Not a zip, or no readable ``data`` JSON in it.
+    """
+    src = io.BytesIO(path) if isinstance(path, bytes) else path
+    try:
+        with zipfile.ZipFile(src) as zf:
+            data = json.loads(zf.read("data").decode())
+    except (KeyError, UnicodeDecodeError, json.JSONDecodeError, zipfile.BadZipFile) as exc:
+        name = "the model" if isinstance(path, bytes) else repr(str(path))
+        raise ValueError(f"{name} is not an SB3 model file (no readable 'data' JSON): {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError("the model's 'data' JSON is not an object")
+    return data
+
+
+def _serialized(entry: Any) -> bool:
+    return isinstance(entry, dict) and ":serialized:" in entry
+
+
+def pickled_global(entry: Any) -> tuple[str, str] | None:
+    """``(module, name)`` when a ``:serialized:`` entry is a plain reference to one class, else None.
+
+    The pickle is parsed (:func:`pickletools.genops`), never executed.
+
+    >>> import pickle, base64, collections
+    >>> pickled_global({":serialized:": base64.b64encode(pickle.dumps(collections.OrderedDict)).decode()})
+    ('collections', 'OrderedDict')
+    >>> pickled_global({":serialized:": base64.b64encode(pickle.dumps([1])).decode()}) is None
+    True
+    """
+    try:
+        raw = base64.b64decode(str(entry[":serialized:"]).encode(), validate=True)
+        ops = [(op.name, arg) for op, arg, _ in pickletools.genops(raw)]
+    except (KeyError, TypeError, ValueError, binascii.Error):
+        return None
+    ops = [(name, arg) for name, arg in ops if name not in ("PROTO", "FRAME", "MEMOIZE", "BINPUT", "LONG_BINPUT", "PUT")]
+    names = [name for name, _ in ops]
+    if names == ["GLOBAL", "STOP"]:  # protocol 0-3: "module name"
+        module, _, qual = str(ops[0][1]).partition(" ")
+        return module, qual
+    unicode = ("SHORT_BINUNICODE", "BINUNICODE", "BINUNICODE8", "UNICODE")
+    if len(names) == 4 and names[0] in unicode and names[1] in unicode and names[2:] == ["STACK_GLOBAL", "STOP"]:
+        return str(ops[0][1]), str(ops[1][1])
+    return None
+
+
+def detect_sb3_algo(path: str | os.PathLike | Mapping[str, Any]) -> str:
+    """The algorithm of an SB3 ``.zip`` (or of its ``data``), from the policy class and the hyper-parameters."""
+    data = path if isinstance(path, Mapping) else read_model_data(path)
+    pc = data.get("policy_class")
+    module = str(pc.get("__module__", "")) if isinstance(pc, dict) else ""
+    for algo in ("sac", "td3", "tqc", "crossq", "ars"):
+        if f".{algo}." in module:
+            return algo
+    if "policy_delay" in data or "target_policy_noise" in data:
+        return "td3"
+    if "target_entropy" in data or "ent_coef_optimizer" in data:
+        return "sac"
+    if "cg_max_steps" in data or "n_critic_updates" in data:
+        return "trpo"
+    if "clip_range" in data or "n_epochs" in data:
+        return "ppo"
+    return "a2c"
+
+
+def algo_class(algo: str) -> type:
+    """The algorithm class of ``algo`` (:data:`MODEL_ALGOS`)."""
+    name = str(algo).lower()
+    if name in SB3_ALGOS:
+        import stable_baselines3
+
+        return getattr(stable_baselines3, name.upper())
+    if name in CONTRIB_ALGOS:
+        try:
+            import sb3_contrib
+        except ImportError:
+            raise ValueError(f"the model is a {name.upper()} model: that needs sb3-contrib "
+                             "(pip install sb3-contrib, or the rl extra)") from None
+        return getattr(sb3_contrib, {"crossq": "CrossQ"}.get(name, name.upper()))
+    raise ValueError(f"unknown algorithm {algo!r}; valid: {', '.join(MODEL_ALGOS)}")
+
+
+def _allowed_policies(cls: type) -> dict[tuple[str, str], type]:
+    aliases = getattr(cls, "policy_aliases", {})
+    names = ("MlpPolicy", "LinearPolicy") if cls.__name__ == "ARS" else ("MlpPolicy",)
+    return {(p.__module__, p.__qualname__): p for n, p in aliases.items() if n in names}
+
+
+def find_model_config(path: str | os.PathLike) -> tuple[dict[str, Any] | None, Path | None]:
+    """The training configuration beside a model: ``<stem>.json``, else ``config.json`` in its folder.
+
+    Returns ``(None, None)`` when there is none; plain JSON only (an unreadable file is an error).
+    """
+    p = Path(path)
+    for cand in (p.with_suffix(".json"), p.parent / "config.json"):
+        if cand.is_file():
+            try:
+                doc = json.loads(cand.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise ValueError(f"{cand}: the model's training configuration is not readable JSON: {exc}") from None
+            return (doc if isinstance(doc, dict) else None), cand
+    return None, None
+
+
+# ---------------------------------------------------------------------------- spaces
+def _parse_array(text: Any, shape: tuple[int, ...]) -> np.ndarray | None:
+    """``str(ndarray)`` back to an array (None when summarised with ``...`` or not of ``shape``)."""
+    if not isinstance(text, str) or "..." in text:
+        return None
+    try:
+        vals = np.array([float(t) for t in text.replace("[", " ").replace("]", " ").split()])
+    except ValueError:
+        return None
+    n = int(np.prod(shape)) if shape else 1
+    if vals.size == 1 and n > 1:
+        vals = np.full(n, vals[0])
+    return vals.reshape(shape) if vals.size == n else None
+
+
+def _json_space(entry: Any) -> dict[str, Any] | None:
+    """What the JSON shows of a saved space: type, shape, dtype, low, high (None if no shape)."""
+    if not isinstance(entry, dict) or not isinstance(entry.get("_shape"), list):
+        return None
+    shape = tuple(int(n) for n in entry["_shape"])
+    return {"type": str(entry.get(":type:", "")).split("'")[1] if "'" in str(entry.get(":type:", "")) else "",
+            "shape": shape, "dtype": str(entry.get("dtype", "")) or None,
+            "low": _parse_array(entry.get("low", entry.get("low_repr")), shape),
+            "high": _parse_array(entry.get("high", entry.get("high_repr")), shape)}
+
+
+def _space(space) -> dict[str, Any]:
+    kind = f"{type(space).__module__}.{type(space).__qualname__}"
+    low, high = getattr(space, "low", None), getattr(space, "high", None)
+    return {"type": kind, "shape": tuple(space.shape or ()), "dtype": str(getattr(space, "dtype", None)),
+            "low": None if low is None else np.asarray(low, dtype=np.float64),
+            "high": None if high is None else np.asarray(high, dtype=np.float64)}
+
+
+def _env_label(env) -> str:
+    cfg = getattr(getattr(env, "unwrapped", None), "config", None)
+    if cfg is not None and hasattr(cfg, "law"):
+        return f"the environment (law {cfg.law!r}, action_set {getattr(cfg, 'action_set', 'gains')!r})"
+    return "the environment"
+
+
+def _fits(n_actions: int) -> str:
+    fits = [f"law={law!r} with action_set={aset!r}" for aset, extra in (("gains", 0), ("gains+filter", 2))
+            for law in LAWS if len(gain_names(law)) + extra == n_actions]
+    return f"a model with {n_actions} action components fits {' or '.join(fits) if fits else 'no PDILC setting'}"
+
+
+def _training_hint(path: str | os.PathLike, n_actions: int | None) -> str:
+    """What the model was trained for: from its training configuration, else from its action size."""
+    try:
+        doc, where = find_model_config(path)
+    except ValueError:
+        doc, where = None, None
+    if doc:
+        cfg = doc.get("config") if isinstance(doc.get("config"), dict) else {}
+        places = [doc.get("env_spec_kwargs"), cfg.get("env_kwargs"), cfg, doc.get("env_kwargs"), doc]
+        found = {}
+        for key in ("law", "action_set"):
+            for place in places:
+                if isinstance(place, dict) and isinstance(place.get(key), str):
+                    found[key] = place[key]
+                    break
+        if found:
+            found.setdefault("action_set", "gains")
+            return ("the model was trained with " + ", ".join(f"{k}={v!r}" for k, v in found.items())
+                    + f" ({where.name})")
+    return _fits(n_actions) if n_actions is not None else ""
+
+
+def _mismatch(which: str, model: dict[str, Any], env: dict[str, Any], names=()) -> str | None:
+    """How the model's space differs from the env's (None when it does not)."""
+    if model["type"] and env["type"] and model["type"].rsplit(".", 1)[-1] != env["type"].rsplit(".", 1)[-1]:
+        return f"is a {model['type'].rsplit('.', 1)[-1]} space, the environment's a {env['type'].rsplit('.', 1)[-1]}"
+    if model["shape"] != env["shape"]:
+        verb = "acts in" if which == "action" else "observes"
+        return f"{verb} a space of shape {model['shape']}, {{env}} in {env['shape']}"
+    if model["dtype"] and env["dtype"] and model["dtype"] != env["dtype"]:
+        return f"has {which} dtype {model['dtype']}, {{env}} {env['dtype']}"
+    for bound in ("low", "high"):
+        m, e = model[bound], env[bound]
+        if m is None or e is None:
+            continue
+        close = np.isclose(m, e, rtol=1e-6, atol=1e-12, equal_nan=True)
+        if not np.all(close):
+            i = tuple(int(k) for k in np.argwhere(~close)[0])
+            idx = i[0] if len(i) == 1 else i
+            name = f" ({names[i[0]]!r})" if names and len(i) == 1 and i[0] < len(names) else ""
+            return (f"has {which} bound {bound}[{idx}]{name} = {m[i]:g}, {{env}} {e[i]:g} "
+                    f"({int(np.sum(~close))} of {m.size} bounds differ)")
+    return None
+
+
+def _check(path, which: str, model: dict[str, Any] | None, env_space, env, n_actions, require: bool = True) -> None:
+    if model is None:
+        if not require:
+            return
+        raise UnsafeFileError(f"model {str(path)!r}: its {which} space cannot be read from the file's JSON, so it "
+                              f"cannot be checked against the environment; {_TRUST_HINT}")
+    base = getattr(env, "unwrapped", None)
+    names = tuple(getattr(base, "observation_names" if which == "observation" else "action_names", ()) or ())
+    why = _mismatch(which, model, _space(env_space), names)
+    if why is not None:
+        hint = _training_hint(path, n_actions)
+        raise SpaceMismatchError(f"model {str(path)!r} {why.format(env=_env_label(env))}"
+                                 + (f"; {hint}" if hint else ""))
+
+
+def _spaces_of(env_or_spaces) -> tuple[Any, Any, Any]:
+    if isinstance(env_or_spaces, (tuple, list)) and len(env_or_spaces) == 2:
+        return env_or_spaces[0], env_or_spaces[1], None
+    try:
+        return env_or_spaces.observation_space, env_or_spaces.action_space, env_or_spaces
+    except AttributeError:
+        raise TypeError("env_or_spaces must be an environment or an (observation_space, action_space) pair, "
+                        f"not {type(env_or_spaces).__name__}") from None
+
+
+def check_model_spaces(path: str | os.PathLike, env_or_spaces, data: Mapping[str, Any] | None = None,
+                       require: bool = True) -> None:
+    """Refuse a model whose saved spaces (read from the JSON, nothing unpickled) are not the env's.
+
+    The action space is checked first, then the observation space: type, shape, dtype, and the
+    bounds where the file stores them in full. ``require=False`` skips a space the JSON does not
+    describe (a trusted load checks the loaded spaces instead).
+
+    Raises
+    ------
+    SpaceMismatchError
+        Which space, the model's shape (or bound) and the environment's, and what the model was
+        trained for (its training configuration, else the settings its action size fits).
+    UnsafeFileError
+        A space the JSON does not describe (only a full, trusted load could check it).
+    """
+    obs_space, act_space, env = _spaces_of(env_or_spaces)
+    data = read_model_data(path) if data is None else data
+    act = _json_space(data.get("action_space"))
+    n_actions = int(np.prod(act["shape"])) if act is not None else None
+    _check(path, "action", act, act_space, env, n_actions, require)
+    _check(path, "observation", _json_space(data.get("observation_space")), obs_space, env, n_actions, require)
+
+
+def check_model_env(path: str, laws, env_options: Mapping[str, Any] | None = None,
+                    env_id: str = "PDILCStage-v0", trust: bool = False) -> tuple[str, ...]:
+    """The laws of ``laws`` whose environment (``gym.make(env_id, law=law, **env_options)``) fits the model.
+
+    ``path`` may be ``algo:path.zip``; ``trust``: a space the JSON does not describe is not an error
+    (the trusted load checks it).
+
+    Raises
+    ------
+    SpaceMismatchError
+        The model fits none of them (the message of the first law's mismatch).
+    """
+    import gymnasium as gym
+
+    file = path.partition(":")[2] if path.partition(":")[0].lower() in MODEL_ALGOS and not os.path.isfile(path) else path
+    data = read_model_data(file)
+    ok, first = [], None
+    for law in laws:
+        env = gym.make(env_id, law=law, **dict(env_options or {}))
+        try:
+            check_model_spaces(file, env, data, require=not trust)
+            ok.append(law)
+        except SpaceMismatchError as exc:
+            first = first or exc
+        finally:
+            env.close()
+    if not ok and first is not None:
+        raise first
+    return tuple(ok)
+
+
+# ---------------------------------------------------------------------------- replacements
+def _named_class(key: str, value: Any):
+    """An allow-listed class for ``activation_fn`` / ``optimizer_class`` given by name (None if not allowed)."""
+    if isinstance(value, type):
+        value = value.__name__
+    if not isinstance(value, str):
+        return None
+    module, table = _CLASS_KEYS[key]
+    name = value.strip().strip("<>").replace("class ", "").strip("'\"").rsplit(".", 1)[-1]
+    attr = table.get(name.lower().replace("_", ""))
+    if attr is None:
+        return None
+    import torch
+
+    return getattr(torch.nn if module == "torch.nn" else torch.optim, attr)
+
+
+def _policy_kwargs_from(source: Mapping[str, Any], readable: bool, where: str) -> dict[str, Any]:
+    """Policy keyword arguments with class names mapped; ``readable``: the JSON's first-level items,
+    where every string stands for an object (refused unless it is an allowed class)."""
+    out = {}
+    for key, value in source.items():
+        if str(key).startswith(":"):
+            continue
+        if key in _CLASS_KEYS:
+            cls = _named_class(key, value)
+            if cls is None:
+                valid = ", ".join(sorted(_CLASS_KEYS[key][1]))
+                raise UnsafeFileError(f"{where}: policy_kwargs[{key!r}] = {value!r} is not an allowed class "
+                                      f"(valid: {valid}); {_TRUST_HINT}")
+            out[key] = cls
+        elif readable and isinstance(value, str):
+            raise UnsafeFileError(f"{where}: policy_kwargs[{key!r}] is an object ({value[:80]}) that only "
+                                  f"unpickling can rebuild; {_TRUST_HINT}")
+        else:
+            out[key] = value
+    return out
+
+
+def _policy_kwargs(entry: Any, path, config: Mapping[str, Any] | None, config_path) -> dict[str, Any]:
+    if not _serialized(entry):
+        return _policy_kwargs_from(dict(entry or {}), False, str(path))
+    hp = (config or {}).get("hyperparams")
+    side = hp.get("policy_kwargs") if isinstance(hp, dict) else None
+    if isinstance(side, dict):
+        return _policy_kwargs_from(side, False, str(config_path))
+    if isinstance(side, str):
+        raise UnsafeFileError(f"{config_path}: hyperparams.policy_kwargs is a string ({side[:80]!r}), not a JSON "
+                              f"object; {_TRUST_HINT}")
+    return _policy_kwargs_from(entry, True, f"model {str(path)!r} (no hyperparams.policy_kwargs beside it)")
+
+
+def _constant(value: float):
+    try:
+        from stable_baselines3.common.utils import ConstantSchedule
+
+        return ConstantSchedule(float(value))
+    except ImportError:  # pragma: no cover - SB3 < 2.4
+        from stable_baselines3.common.utils import get_schedule_fn
+
+        return get_schedule_fn(float(value))
+
+
+def _schedule_value(entry: Any, data: Mapping[str, Any], fallback_key: str | None) -> float:
+    """The constant a saved schedule shows (``ConstantSchedule(val=...)``), else a plain fallback, else 0."""
+    for text in (entry.get("value_schedule"), entry.get("val")) if isinstance(entry, dict) else ():
+        if isinstance(text, (int, float)) and not isinstance(text, bool):
+            return float(text)
+        m = re.search(r"ConstantSchedule\(val=([^)]+)\)", str(text or ""))
+        if m:
+            try:
+                return float(m.group(1))
+            except ValueError:
+                pass
+    fb = data.get(fallback_key) if fallback_key else None
+    return float(fb) if isinstance(fb, (int, float)) and not isinstance(fb, bool) and math.isfinite(fb) else 0.0
+
+
+def _state_placeholder(key: str, act_space, config: Mapping[str, Any] | None):
+    if key == "target_entropy":  # SAC/TQC's "auto" value (used in training only)
+        return float(-np.prod(act_space.shape))
+    if key == "train_freq":
+        hp = (config or {}).get("hyperparams") or {}
+        tf = hp.get("train_freq", 1) if isinstance(hp, dict) else 1
+        if isinstance(tf, list) and len(tf) == 2 and isinstance(tf[0], int) and tf[1] in ("step", "episode"):
+            return tuple(tf)
+        return (tf, "step") if isinstance(tf, int) and not isinstance(tf, bool) and tf > 0 else (1, "step")
+    return None
+
+
+def _custom_objects(path, data: Mapping[str, Any], cls: type, obs_space, act_space) -> dict[str, Any]:
+    """A safe replacement for every serialized entry of ``data`` (refusing one it does not know)."""
+    config, config_path = find_model_config(path)
+    custom: dict[str, Any] = {"observation_space": obs_space, "action_space": act_space}
+    allowed = _allowed_policies(cls)
+    ref = pickled_global(data.get("policy_class")) if _serialized(data.get("policy_class")) else None
+    if ref not in allowed:
+        what = f"{ref[0]}.{ref[1]}" if ref else "not a plain class reference"
+        raise UnsafeFileError(f"model {str(path)!r}: its policy class ({what}) is not the {cls.__name__} MlpPolicy "
+                              f"({', '.join(f'{m}.{n}' for m, n in allowed)}); {_TRUST_HINT}")
+    custom["policy_class"] = allowed[ref]
+    custom["policy_kwargs"] = _policy_kwargs(data.get("policy_kwargs"), path, config, config_path)
+    for key, entry in data.items():
+        if key in custom or not _serialized(entry):
+            continue
+        if key in _SCHEDULES:
+            custom[key] = _constant(_schedule_value(entry, data, _SCHEDULES[key]))
+        elif key in _STATE:
+            custom[key] = _state_placeholder(key, act_space, config)
+        else:
+            raise UnsafeFileError(f"model {str(path)!r}: the entry {key!r} ({entry.get(':type:', 'a pickle')}) can "
+                                  f"only be rebuilt by unpickling it; {_TRUST_HINT}")
+    return custom
+
+
+def _check_weights(blob: bytes, path) -> None:
+    """Read every ``.pth`` of the file with ``torch.load(weights_only=True)`` (tensors and plain data only)."""
+    import torch
+
+    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+        for name in zf.namelist():
+            if os.path.splitext(name)[1] != ".pth":
+                continue
+            try:
+                with zf.open(name) as fh:
+                    torch.load(io.BytesIO(fh.read()), map_location="cpu", weights_only=True)
+            except Exception as exc:  # noqa: BLE001 - any weights file that is not plain data is refused
+                raise UnsafeFileError(f"model {str(path)!r}: {name} is not plain weights (torch.load with "
+                                      f"weights_only=True refused it: {type(exc).__name__}: "
+                                      f"{str(exc).splitlines()[0] if str(exc) else ''}); {_TRUST_HINT}") from None
+
+
+# ---------------------------------------------------------------------------- loading
+def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = None, trust: bool = False,
+                   device: str = "cpu"):
+    """An SB3 model from its ``.zip``, by default without unpickling anything (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The model file.
+    env_or_spaces : gymnasium.Env, VecEnv or (observation_space, action_space)
+        Where the model will act: its spaces replace the saved ones, after the check.
+    algo : str, optional
+        The algorithm (:data:`MODEL_ALGOS`); default: :func:`detect_sb3_algo`.
+    trust : bool
+        SB3's plain ``load`` (unpickles the file: RUNS CODE FROM IT); the spaces are still checked.
+    device : str
+        Torch device.
+
+    Raises
+    ------
+    SpaceMismatchError
+        The model's observation or action space is not the environment's (before loading anything).
+    UnsafeFileError
+        The file cannot be loaded without unpickling (the message names ``--trust-model``).
+    ValueError
+        Not a model file, an unknown algorithm, or weights that do not fit the rebuilt policy.
+    """
+    blob = Path(path).read_bytes()
+    data = read_model_data(blob)
+    algo = (algo or detect_sb3_algo(data)).lower()
+    cls = algo_class(algo)
+    obs_space, act_space, _env = _spaces_of(env_or_spaces)
+    check_model_spaces(path, env_or_spaces, data, require=not trust)
+    if trust:
+        model = cls.load(path, device=device)
+        n_actions = int(np.prod(model.action_space.shape or ()))
+        _check(path, "action", _space(model.action_space), act_space, _env, n_actions)
+        _check(path, "observation", _space(model.observation_space), obs_space, _env, n_actions)
+        return model
+    custom = _custom_objects(path, data, cls, obs_space, act_space)
+    _check_weights(blob, path)
+    try:
+        return cls.load(io.BytesIO(blob), device=device, custom_objects=custom)
+    except (RuntimeError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"model {str(path)!r} ({algo}): the saved weights do not fit the policy rebuilt from the "
+                         f"environment's spaces and policy_kwargs={custom['policy_kwargs']!r}: "
+                         f"{type(exc).__name__}: {str(exc)[:300]}") from None
