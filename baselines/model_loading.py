@@ -492,21 +492,45 @@ def _custom_objects(path, data: Mapping[str, Any], cls: type, obs_space, act_spa
     return custom
 
 
+#: Names ``pytorch_variables.pth`` may hold (SB3 sets ``model.<name>.data`` from each).
+_TORCH_VARIABLES = {"log_ent_coef", "ent_coef_tensor"}
+#: The first torch whose ``weights_only=True`` loader is safe (CVE-2025-32434 affects 2.5.1 and older).
+_SAFE_TORCH = (2, 6)
+
+
+def _torch_version(version: str) -> tuple[int, int]:
+    """``"2.13.0+cpu"`` to ``(2, 13)``.
+
+    >>> _torch_version("2.5.1+cu121"), _torch_version("2.13.0")
+    ((2, 5), (2, 13))
+    """
+    m = re.match(r"(\d+)(?:\.(\d+))?", version)
+    return (int(m.group(1)), int(m.group(2) or 0)) if m else (0, 0)
+
+
 def _check_weights(blob: bytes, path) -> None:
     """Read every ``.pth`` of the file with ``torch.load(weights_only=True)`` (tensors and plain data only)."""
     import torch
 
+    if _torch_version(torch.__version__) < _SAFE_TORCH:
+        raise UnsafeFileError(f"torch {torch.__version__}'s weights_only loader can run code (CVE-2025-32434): "
+                              f"install torch >= {'.'.join(map(str, _SAFE_TORCH))} to load model files safely, or "
+                              f"{_TRUST_HINT}")
     with zipfile.ZipFile(io.BytesIO(blob)) as zf:
         for name in zf.namelist():
             if os.path.splitext(name)[1] != ".pth":
                 continue
             try:
                 with zf.open(name) as fh:
-                    torch.load(io.BytesIO(fh.read()), map_location="cpu", weights_only=True)
+                    obj = torch.load(io.BytesIO(fh.read()), map_location="cpu", weights_only=True)
             except Exception as exc:  # noqa: BLE001 - any weights file that is not plain data is refused
                 raise UnsafeFileError(f"model {str(path)!r}: {name} is not plain weights (torch.load with "
                                       f"weights_only=True refused it: {type(exc).__name__}: "
                                       f"{str(exc).splitlines()[0] if str(exc) else ''}); {_TRUST_HINT}") from None
+            odd = sorted(set(obj or {}) - _TORCH_VARIABLES) if name == "pytorch_variables.pth" else []
+            if odd or (name == "pytorch_variables.pth" and not isinstance(obj, (dict, type(None)))):
+                raise UnsafeFileError(f"model {str(path)!r}: pytorch_variables.pth names {odd or type(obj).__name__} "
+                                      f"(valid: {', '.join(sorted(_TORCH_VARIABLES))}); {_TRUST_HINT}")
 
 
 # ---------------------------------------------------------------------------- loading

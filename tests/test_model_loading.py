@@ -148,6 +148,18 @@ def test_a_payload_in_the_weights_is_refused_and_not_run(ppo_zip, tmp_path):
     assert not marker.exists()
 
 
+def test_odd_pytorch_variables_and_an_unsafe_torch_are_refused(ppo_zip, tmp_path, monkeypatch):
+    path, _, _ = ppo_zip
+    buf = io.BytesIO()
+    torch.save({"policy": torch.zeros(1)}, buf)  # SB3 would set model.policy.data from it
+    bad = _rewrite(path, tmp_path / "vars.zip", files={"pytorch_variables.pth": buf.getvalue()})
+    with pytest.raises(M.UnsafeFileError, match=r"pytorch_variables.pth names \['policy'\] \(valid: ent_coef_tensor"):
+        L.load_sb3_model(bad, _env())
+    monkeypatch.setattr(torch, "__version__", "2.5.1+cpu")
+    with pytest.raises(M.UnsafeFileError, match="CVE-2025-32434.*torch >= 2.6.*--trust-model"):
+        L.load_sb3_model(path, _env())
+
+
 def test_schedules_and_training_state_are_replaced_not_unpickled(ppo_zip, tmp_path, monkeypatch):
     import cloudpickle
 
