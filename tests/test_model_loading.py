@@ -195,11 +195,11 @@ for path in sys.argv[2:]:
 def _trained(algo, folder):
     venv = VecNormalize(DummyVecEnv([_env]), norm_obs=True, norm_reward=True, clip_obs=5.0)
     venv.seed(1)
-    kw = {"ppo": dict(n_steps=16, batch_size=8, n_epochs=1),
-          "sac": dict(learning_starts=4, batch_size=8, buffer_size=64),
-          "td3": dict(learning_starts=4, batch_size=8, buffer_size=64)}[algo]
+    kw = {"ppo": dict(n_steps=8, batch_size=8, n_epochs=1),
+          "sac": dict(learning_starts=2, batch_size=8, buffer_size=16),
+          "td3": dict(learning_starts=2, batch_size=8, buffer_size=16)}[algo]
     model = getattr(sb3, algo.upper())("MlpPolicy", venv, seed=0, device="cpu", **kw)
-    model.learn(16)
+    model.learn(8)  # a few updates: the weights and the statistics move away from their start
     folder.mkdir(parents=True)
     model.save(folder / "model.zip")
     venv.save(str(folder / "vecnormalize.pkl"))
