@@ -42,7 +42,6 @@ files you made or trust.
 from __future__ import annotations
 
 import base64
-import binascii
 import io
 import json
 import math
@@ -134,7 +133,7 @@ def pickled_global(entry: Any) -> tuple[str, str] | None:
     try:
         raw = base64.b64decode(str(entry[":serialized:"]).encode(), validate=True)
         ops = [(op.name, arg) for op, arg, _ in pickletools.genops(raw)]
-    except (KeyError, TypeError, ValueError, binascii.Error):
+    except Exception:  # noqa: BLE001 - a pickle that does not even parse is no class reference
         return None
     ops = [(name, arg) for name, arg in ops if name not in ("PROTO", "FRAME", "MEMOIZE", "BINPUT", "LONG_BINPUT", "PUT")]
     names = [name for name, _ in ops]
@@ -268,16 +267,18 @@ def _training_hint(path: str | os.PathLike, n_actions: int | None) -> str:
                     found[key] = place[key]
                     break
         if found:
-            found.setdefault("action_set", "gains")
-            return ("the model was trained with " + ", ".join(f"{k}={v!r}" for k, v in found.items())
-                    + f" ({where.name})")
+            said = "the model was trained with " + ", ".join(f"{k}={v!r}" for k, v in found.items()) + f" ({where.name})"
+            if "action_set" in found or n_actions is None:
+                return said
+            return f"{said}; {_fits(n_actions)}"
     return _fits(n_actions) if n_actions is not None else ""
 
 
 def _mismatch(which: str, model: dict[str, Any], env: dict[str, Any], names=()) -> str | None:
     """How the model's space differs from the env's (None when it does not)."""
     if model["type"] and env["type"] and model["type"].rsplit(".", 1)[-1] != env["type"].rsplit(".", 1)[-1]:
-        return f"is a {model['type'].rsplit('.', 1)[-1]} space, the environment's a {env['type'].rsplit('.', 1)[-1]}"
+        return (f"has a {which} space of type {model['type'].rsplit('.', 1)[-1]}, {{env}} one of type "
+                f"{env['type'].rsplit('.', 1)[-1]}")
     if model["shape"] != env["shape"]:
         verb = "acts in" if which == "action" else "observes"
         return f"{verb} a space of shape {model['shape']}, {{env}} in {env['shape']}"
