@@ -10,9 +10,11 @@ are tested in ``tests/test_ray.py``.
 
 from __future__ import annotations
 
-import argparse
 import csv
+import importlib.util
+import json
 import pathlib
+import subprocess
 import sys
 
 import gymnasium as gym
@@ -78,43 +80,56 @@ def test_sb3_contrib_time_feature_reads_the_budget_and_tqc_learns():
 
 
 # ---------------------------------------------------------------------- rl-baselines3-zoo
-def _zoo_manager(config: pathlib.Path, env_id: str, folder: pathlib.Path):
-    from rl_zoo3.exp_manager import ExperimentManager
+# In a subprocess, as a user runs it: ``import rl_zoo3`` replaces gymnasium's TimeLimit for the whole
+# process (rl_zoo3.gym_patches), which would change other tests' episodes.
+def _need_zoo() -> None:
+    if importlib.util.find_spec("rl_zoo3") is None:
+        pytest.skip("needs rl_zoo3: pip install -e '.[zoo]'")
 
-    return ExperimentManager(argparse.Namespace(), "ppo", env_id, str(folder), config=str(config), verbose=0)
+
+def _run(args: list[str], cwd: pathlib.Path) -> subprocess.CompletedProcess:
+    done = subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
 
 
-def test_rl_zoo3_train_cli_with_gym_packages(tmp_path, monkeypatch):
-    _need("rl_zoo3", "pip install -e '.[zoo]'")
-    from rl_zoo3.train import train
-
+def test_rl_zoo3_train_cli_with_gym_packages(tmp_path):
+    _need_zoo()
     conf = tmp_path / "ppo.yml"
     conf.write_text("PDILCStage-v0:\n  n_envs: 2\n  n_timesteps: 12\n  policy: 'MlpPolicy'\n  n_steps: 6\n"
-                    "  batch_size: 12\n  n_epochs: 1\n  gamma: 1.0\n  env_wrapper: null\n", encoding="utf-8")
-    monkeypatch.setattr(sys, "argv", [
-        "rl_zoo3.train", "--algo", "ppo", "--env", "PDILCStage-v0", "--gym-packages", "pdilc_gym", "-conf", str(conf),
-        "-f", str(tmp_path / "logs"), "--seed", "0", "--eval-freq", "-1", "--verbose", "0",
-        "--env-kwargs", "max_trials:3", "q_filter:'none'"])
-    train()
+                    "  batch_size: 12\n  n_epochs: 1\n  gamma: 1.0\n", encoding="utf-8")
+    _run(["-m", "rl_zoo3.train", "--algo", "ppo", "--env", "PDILCStage-v0", "--gym-packages", "pdilc_gym", "-conf", str(conf),
+          "-f", "logs", "--seed", "0", "--eval-freq", "-1", "--verbose", "0",
+          "--env-kwargs", "max_trials:3", "q_filter:'none'"], cwd=tmp_path)
     run = tmp_path / "logs" / "ppo" / "PDILCStage-v0_1"
     assert (run / "PDILCStage-v0.zip").is_file()
-    for member in (0, 1):  # rl-zoo's Monitor files: every run is one episode of max_trials steps
+    for member in (0, 1):  # rl-zoo's Monitor files: 6 steps per env are two runs of max_trials = 3 trials
         rows = list(csv.DictReader((run / f"{member}.monitor.csv").read_text().splitlines()[1:]))
         assert [int(r["l"]) for r in rows] == [3, 3]
     saved = (run / "PDILCStage-v0" / "config.yml").read_text()
     assert "gamma" in saved and "1.0" in saved
 
 
+_READ_HYPERPARAMS = """
+import argparse, json, sys
+import pdilc_gym  # noqa: F401  (what --gym-packages pdilc_gym does)
+from rl_zoo3.exp_manager import ExperimentManager
+manager = ExperimentManager(argparse.Namespace(), "ppo", "PDILCBench-v0", sys.argv[2], config=sys.argv[1], verbose=0)
+hyperparams, _ = manager.read_hyperparameters()
+kwargs = manager._preprocess_hyperparams(hyperparams)[0]  # what rl-zoo passes to PPO(...)
+print(json.dumps({"n_envs": manager.n_envs, "n_timesteps": manager.n_timesteps, "policy": kwargs["policy"],
+                  "policy_kwargs": type(kwargs.get("policy_kwargs", {})).__name__}))
+"""
+
+
 def test_rl_zoo3_reads_the_project_hyperparameters(tmp_path):
-    _need("rl_zoo3", "pip install -e '.[zoo]'")
+    _need_zoo()
     if not ZOO_HYPERPARAMS.is_file():
         pytest.skip(f"{ZOO_HYPERPARAMS.relative_to(ROOT)} is not in this tree")
-    manager = _zoo_manager(ZOO_HYPERPARAMS, "PDILCBench-v0", tmp_path)
-    hyperparams, _ = manager.read_hyperparameters()
-    assert hyperparams["policy"] == "MlpPolicy" and int(hyperparams["n_envs"]) >= 1
-    kwargs = manager._preprocess_hyperparams(hyperparams)[0]  # what rl-zoo passes to PPO(...)
-    assert isinstance(kwargs.get("policy_kwargs", {}), dict)
-    assert int(manager.n_timesteps) > 0
+    out = _run(["-c", _READ_HYPERPARAMS, str(ZOO_HYPERPARAMS), str(tmp_path)], cwd=tmp_path).stdout
+    read = json.loads(out.strip().splitlines()[-1])
+    assert read["policy"] == "MlpPolicy" and read["policy_kwargs"] == "dict"
+    assert read["n_envs"] >= 1 and read["n_timesteps"] > 0
 
 
 # ---------------------------------------------------------------------- skrl
