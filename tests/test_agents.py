@@ -74,16 +74,21 @@ def test_model_loads_and_scores_like_the_scorer(tiny_model):
 def test_evaluate_cli(tiny_model, tmp_path, capsys):
     out = tmp_path / "eval"
     report = tmp_path / "docs" / "AGENTS.md"
-    assert E.main([str(tiny_model), "--seeds", "0", "--baselines", "paper-pdilc", "pid-only", "--out", str(out),
-                   "--report", str(report), "--no-progress"]) == 0
-    summary = json.loads((out / "agents_eval.json").read_text())["nominal"]
-    assert summary["trials"] == 4 and summary["contours"] == ["sector"]  # defaults from tiny.json
-    agent = next(r for r in summary["results"] if r["policy"] == "tiny")
-    assert all(math.isfinite(v) for v in agent["per_seed"][0]["contour_rms_um"])
-    assert (out / "scores.json").is_file()
+    assert E.main([str(tiny_model), "--suites", "paper", "--seeds", "0", "--trials", "4", "--baselines", "paper-pdilc",
+                   "pid-only", "--out", str(out), "--report", str(report), "--no-progress"]) == 0
+    result = json.loads((out / "agents_eval.json").read_text())
+    summary = result["suites"]["paper"]
+    assert result["trials"] == 4 and summary["contours"] == ["sector", "parabola"]  # the paper suite
+    assert result["agents"][0]["runs"][0]["layout"] == "file"  # tiny.zip + tiny.json: the older layout
+    seed = next(r for r in summary["rows"] if r["kind"] == "seed" and r["path"] == str(tiny_model))
+    assert seed["name"] == "tiny" and seed["n_runs"] == 2 and math.isfinite(seed["median_um"])
+    doc = json.loads((out / "paper" / "scores.json").read_text())
+    recs = [r for r in doc["records"] if r["policy"] == str(tiny_model)]
+    assert len(recs) == 2 and all(len(r["contour_rms_um"]) == 5 and all(math.isfinite(v) for v in r["contour_rms_um"])
+                                  for r in recs)
     text = report.read_text()
-    assert "| **tiny** (agent)" in text and "python -m pdilc_gym.agents.evaluate" in text
-    assert (report.parent / "figures" / "agents_rms.png").is_file()
+    assert "| **PPO** (median of 1 seed(s))" in text and "python -m pdilc_gym.agents.evaluate" in text
+    assert (report.parent / "figures" / "agents_curves_paper.png").is_file()
 
 
 def test_mixed_contour_draw_reproduces_and_alternates():
@@ -157,8 +162,8 @@ def test_evaluate_bad_args(tiny_model, tmp_path, capsys):
     assert "model file not found" in capsys.readouterr().err
     assert E.main([str(tiny_model.with_suffix(".json")), "--out", str(tmp_path)]) == 2
     assert "is not a model .zip" in capsys.readouterr().err
-    assert E.main([str(tiny_model), "--contours", "nowhere", "--out", str(tmp_path)]) == 2
-    assert "unknown contour 'nowhere'" in capsys.readouterr().err
+    assert E.main([str(tiny_model), "--suites", "nowhere", "--out", str(tmp_path)]) == 2
+    assert "unknown suite(s) ['nowhere']" in capsys.readouterr().err
     assert E.main([str(tiny_model), "--baselines", "paper", "--out", str(tmp_path)]) == 2
     assert "unknown baseline(s) ['paper']" in capsys.readouterr().err
     assert E.main([str(tiny_model), "--seeds", "x", "--out", str(tmp_path)]) == 2
@@ -178,7 +183,7 @@ def test_train_config_validate_and_hyperparams():
 
 def test_evaluate_refuses_a_bad_out_before_any_run(tiny_model, tmp_path, capsys, monkeypatch):
     calls = []
-    monkeypatch.setattr(E, "score_models", lambda *a, **k: calls.append(1))
+    monkeypatch.setattr(E, "score_suites", lambda *a, **k: calls.append(1))
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
     for out in (blocker, blocker / "under"):
@@ -199,11 +204,11 @@ def test_evaluate_exits_non_zero_when_a_run_failed(tiny_model, tmp_path, capsys)
 
     P.register_policy(Boom)
     try:
-        code = E.main([str(tiny_model), "--baselines", "boom-test", "--contours", "sector", "--seeds", "0",
+        code = E.main([str(tiny_model), "--baselines", "boom-test", "--suites", "paper", "--seeds", "0",
                        "--trials", "2", "--out", str(tmp_path / "eval"), "--no-progress"])
     finally:
         P.POLICIES.pop("boom-test", None)
     err = capsys.readouterr().err
     assert code == 1
     assert "runs failed" in err.strip().splitlines()[-1]
-    assert (tmp_path / "eval" / "SCORES.md").exists()  # the outputs are still written
+    assert (tmp_path / "eval" / "paper" / "SCORES.md").exists()  # the outputs are still written

@@ -26,9 +26,10 @@ or non-finite; such a run's final RMS and reduction are null).
 
 A baseline applies to the laws listed in :data:`pdilc_gym.baselines.policies.POLICIES` (``paper-pdilc`` to
 ``pdilc`` only, ...); other (policy, law) pairs are skipped and listed as *n/a*, not as failures. A
-model file (SB3 ``.zip``) is scored on the laws of ``--laws`` whose action space has its shape
-(the others are n/a too). A run that raises is recorded with
-its error (status ``failed``); the other runs carry on and every output is still written.
+model file (SB3 ``.zip``) is scored on the laws of ``--laws`` whose action space has its shape,
+in an env made with the action set of that shape (``gains``, else ``gains+filter``: an 8-component
+PDILC model runs with ``action_set="gains+filter"``; :func:`model_action_sets`); the others are n/a too.
+A run that raises is recorded with its error (status ``failed``); the other runs carry on and every output is still written.
 
 The norm-optimal reference (``--no-reference`` to skip) runs on the physics core, not in the
 environment: :class:`pdilc_gym.normopt.NormOptimalLaw` (lifted model of the nominal plant, no
@@ -103,6 +104,7 @@ from pdilc_gym.baselines.score.runner import (
                                     contour_label,
                                     curve_metrics,
                                     make_env,
+                                    model_action_sets,
                                     policy_kind,
                                     resolve_contour,
                                     run_job,
@@ -126,5 +128,5 @@ __all__ = [
     "render_markdown", "render_suite", "best_policies", "policy_label", "policy_labels", "slug", "fmt_value",
     "figure", "png", "plot_rms", "plot_path", "quiet", "parse_seeds", "parse_key_value", "build_parser",
     "check_args", "check_env_options", "policy_kind", "suite_contours", "suite_env_options", "suite_summary",
-    "test_split_contours", "atomic_write_bytes", "atomic_write_text",
+    "test_split_contours", "atomic_write_bytes", "atomic_write_text", "model_action_sets",
 ]

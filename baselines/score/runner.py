@@ -36,10 +36,10 @@ from pdilc_gym.baselines.score.config import (
     THRESHOLDS_PCT,
 )
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
-from pdilc_gym.laws import LearningLaw
+from pdilc_gym.laws import LAWS, LearningLaw
 
 __all__ = ["score", "run_job", "make_env", "resolve_contour", "contour_label", "curve_metrics", "summarise",
-           "check_args", "policy_kind"]
+           "check_args", "policy_kind", "model_action_sets"]
 
 
 def curve_metrics(rms: Sequence[float | None], diverged: bool,
@@ -314,16 +314,35 @@ def summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
 
 # ---------------------------------------------------------------------------- scoring
+def model_action_sets(name: str, env_options: Mapping[str, Any]) -> dict[str, str]:
+    """The laws a model file is scored on, each with the action set whose action shape is the model's.
+
+    With ``action_set`` among the env options only that set is tried; otherwise ``gains`` first, then
+    ``gains+filter`` (a PDILC model with 8 actions gets ``gains+filter``, a CCILC one with 8 ``gains``).
+    """
+    if "action_set" in env_options:
+        aset = str(env_options["action_set"])
+        return {law: aset for law in model_laws(name, aset)}
+    out = {law: "gains" for law in model_laws(name, "gains")}
+    for law in model_laws(name, "gains+filter"):
+        out.setdefault(law, "gains+filter")
+    return out
+
+
 def _laws_of(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
     if name not in POLICIES and is_model_path(name):
-        return model_laws(name, str(env_options.get("action_set", "gains")))
+        sets = model_action_sets(name, env_options)
+        return tuple(law for law in LAWS if law in sets)
     return supported_laws(name)
 
 
-def _policy_env_options(name: str, env_options: Mapping[str, Any]) -> dict[str, Any]:
-    """The env options of a policy's runs: the user's, plus the action set the policy needs if unset."""
+def _policy_env_options(name: str, env_options: Mapping[str, Any], law: str | None = None) -> dict[str, Any]:
+    """The env options of a policy's runs: the user's, plus the action set the policy needs if unset
+    (a model file's: the set whose shape is the model's for ``law``)."""
     opts = dict(env_options)
     need = getattr(POLICIES.get(name), "action_set", None)
+    if need is None and law is not None and name not in POLICIES and is_model_path(name):
+        need = model_action_sets(name, env_options).get(law)
     if need is not None and "action_set" not in opts:
         opts["action_set"] = need
     return opts
@@ -366,7 +385,7 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
                     continue
                 for i, seed in enumerate(seeds):
                     jobs.append(dict(policy=name, contour=c, contour_label=labels[c], law=law, seed=int(seed),
-                                     trials=int(trials), env_options=_policy_env_options(name, env_options),
+                                     trials=int(trials), env_options=_policy_env_options(name, env_options, law),
                                      capture_path=i == 0, **extra))
         if reference:
             for i, seed in enumerate(seeds):

@@ -1,0 +1,314 @@
+"""The numbers of ``docs/AGENTS.md``, computed from the scorer's documents (one per suite): per-policy
+suite statistics, the agents' spread over training seeds, the issue's targets (PASS / MISS), the
+per-family breakdown, the mean RMS per trial and the worst episodes.
+
+Every number comes from the scorer's records (``contour_rms_um`` of ``info``) and its suite summary
+(:func:`pdilc_gym.baselines.score.suite_summary`); nothing is re-measured here. An agent's value of a
+metric is the **median over its training seeds** of that seed's value, with the min-max over seeds.
+
+>>> final_stats([3.0, 1.0, 2.0, 10.0])["p90_um"]
+7.6
+>>> family("test/arcs/007"), family("sector")
+('arcs', 'paper')
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from pdilc_gym.agents.runs import Agent
+
+__all__ = ["TARGETS", "family", "final_stats", "policy_row", "suite_rows", "evaluate_targets", "paper_finals",
+           "family_breakdown", "mean_curves", "worst_episodes", "contour_losses", "seed_spread"]
+
+#: The issue's targets: (suite, key, text); ``key`` picks the rule in :func:`evaluate_targets`.
+TARGETS = (
+    ("generalization", "vs_tuned_robust", "median final RMS ≤ 0.5 × tuned-robust's"),
+    ("generalization", "vs_tuned_fixed", "median final RMS ≤ 0.1 × tuned-fixed's"),
+    ("generalization", "divergences", "0 divergences over ≥ 100 test episodes"),
+    ("robust", "vs_tuned_robust", "median final RMS ≤ 0.5 × tuned-robust's"),
+    ("robust", "vs_tuned_fixed", "median final RMS ≤ 0.1 × tuned-fixed's"),
+    ("robust", "divergences", "0 divergences over ≥ 100 test episodes"),
+    ("paper", "paper_sector", "≤ 2 µm on the sector after 20 trials (PDILC)"),
+    ("paper", "paper_parabola", "≤ 2 µm on the parabola after 20 trials (PDILC)"),
+)
+_FACTORS = {"vs_tuned_robust": ("tuned-robust", 0.5), "vs_tuned_fixed": ("tuned-fixed", 0.1)}
+PAPER_BOUND_UM = 2.0
+MIN_EPISODES = 100
+#: Metrics of a row that get a seed spread.
+_METRICS = ("median_um", "p90_um", "worst_um", "mean_um", "tt99", "tt999")
+
+
+def family(contour: str) -> str:
+    """The family of a contour name: ``<split>/<family>/<index>`` gives the family, a named contour ``paper``."""
+    parts = str(contour).split("/")
+    return parts[1] if len(parts) == 3 else "paper"
+
+
+def final_stats(finals: Sequence[float]) -> dict[str, float | None]:
+    """Median, 90th percentile (linear), worst and mean of final RMS values [µm] (None for none)."""
+    if not finals:
+        return {"median_um": None, "p90_um": None, "worst_um": None, "mean_um": None}
+    a = np.asarray(finals, dtype=float)
+    return {"median_um": float(np.median(a)), "p90_um": float(np.percentile(a, 90)), "worst_um": float(a.max()),
+            "mean_um": float(a.mean())}
+
+
+def _ok(records, policy: str, law: str) -> list[Mapping[str, Any]]:
+    return [r for r in records if r["policy"] == policy and r["law"] == law]
+
+
+def _finals(recs) -> list[float]:
+    return [r["final_rms_um"] for r in recs if r["status"] == "ok" and not r["diverged"] and r["final_rms_um"] is not None]
+
+
+def policy_row(doc: Mapping[str, Any], policy: str, law: str) -> dict[str, Any] | None:
+    """One policy's suite statistics: the scorer's suite summary (median, worst, mean, trials to 99 /
+    99.9 %, counts) and the 90th percentile of the same final RMS values; None if it has no runs."""
+    s = next((x for x in doc.get("suite_summary") or [] if x["policy"] == policy and x["law"] == law), None)
+    if s is None:
+        return None
+    stats = final_stats(_finals(_ok(doc["records"], policy, law)))
+    return {
+        "policy": policy, "n_runs": s["n_runs"], "n_ok": s["n_ok"], "n_failed": s["n_failed"],
+        "n_diverged": s["n_diverged"], "median_um": s["final_rms_um_median"], "p90_um": stats["p90_um"],
+        "worst_um": s["final_rms_um_worst"], "mean_um": s["final_rms_um_mean"],
+        "tt99": s["trials_to_mean"].get("99"), "tt999": s["trials_to_mean"].get("99.9"),
+        "tt99_reached": s["trials_to_reached"].get("99"), "tt999_reached": s["trials_to_reached"].get("99.9"),
+    }
+
+
+def seed_spread(values: Sequence[float | None]) -> tuple[float | None, float | None, float | None]:
+    """(median, min, max) of the non-None values.
+
+    >>> seed_spread([3.0, None, 1.0, 2.0])
+    (2.0, 1.0, 3.0)
+    """
+    v = [float(x) for x in values if x is not None]
+    if not v:
+        return None, None, None
+    return float(np.median(v)), min(v), max(v)
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or b <= 0:
+        return None
+    return a / b
+
+
+def suite_rows(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Sequence[str], law: str) -> list[dict[str, Any]]:
+    """The rows of a suite's table: per agent the median over seeds (``spread``: min-max), then its
+    seeds, then the baselines; each with its ratio to tuned-robust's and tuned-fixed's median."""
+    base = {b: policy_row(doc, b, law) for b in baselines}
+    refs = {k: (base.get(name) or {}).get("median_um") for k, (name, _) in _FACTORS.items()}
+    rows = []
+    for a in agents:
+        seeds = [(r, policy_row(doc, r.path, law)) for r in a.runs]
+        seeds = [(r, row) for r, row in seeds if row is not None]
+        if not seeds:
+            continue
+        agg: dict[str, Any] = {"policy": a.label, "kind": "agent", "agent": a.label, "seed": None, "path": None,
+                               "n_seeds": len(seeds), "spread": {}}
+        for k in ("n_runs", "n_ok", "n_failed", "n_diverged"):
+            agg[k] = sum(row[k] for _, row in seeds)
+        for k in _METRICS:
+            med, lo, hi = seed_spread([row[k] for _, row in seeds])
+            agg[k] = med
+            agg["spread"][k] = [lo, hi]
+        rows.append(agg)
+        for r, row in seeds:
+            rows.append({**row, "policy": f"{a.label} seed {r.seed}" if r.seed is not None else r.name, "kind": "seed",
+                         "agent": a.label, "seed": r.seed, "path": r.path, "name": r.name})
+    for b in baselines:
+        if base[b] is not None:
+            rows.append({**base[b], "kind": "baseline", "agent": None, "seed": None, "path": None})
+    for row in rows:
+        for k in _FACTORS:
+            row[k] = _ratio(row["median_um"], refs[k])
+    return rows
+
+
+def paper_finals(doc: Mapping[str, Any], agents: Sequence[Agent], law: str) -> dict[str, dict[str, Any]]:
+    """Per agent and paper contour: each seed's final RMS (mean over the evaluation seeds; inf if any
+    diverged), the median over seeds and the min-max."""
+    out: dict[str, dict[str, Any]] = {}
+    for a in agents:
+        per: dict[str, Any] = {}
+        for contour in doc["config"]["contours"]:
+            vals = []
+            for r in a.runs:
+                s = next((x for x in doc["summary"] if x["policy"] == r.path and x["contour"] == contour
+                          and x["law"] == law), None)
+                if s is None:
+                    continue
+                bad = s["n_diverged"] or s["n_failed"] or s["final_rms_um_mean"] is None
+                vals.append(math.inf if bad else s["final_rms_um_mean"])
+            if vals:
+                per[contour] = {"seeds": vals, "median_um": float(np.median(vals)), "min_um": min(vals),
+                                "max_um": max(vals)}
+        out[a.label] = per
+    return out
+
+
+def _status(ok: bool | None) -> str:
+    return "not measured" if ok is None else ("PASS" if ok else "MISS")
+
+
+def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Mapping[str, Mapping[str, Any]] | None,
+                     agents: Sequence[str], trials: int, law: str) -> list[dict[str, Any]]:
+    """Each agent against :data:`TARGETS`: PASS, MISS or ``not measured`` (suite not run, baseline
+    missing, fewer than 100 episodes, not 20 trials or not PDILC), with the value and the bound.
+
+    ``rows``: :func:`suite_rows` per suite; ``paper``: :func:`paper_finals` of the paper suite.
+    """
+    out = []
+    for label in agents:
+        for suite, key, text in TARGETS:
+            res = {"agent": label, "suite": suite, "target": text, "key": key, "value": None, "bound": None,
+                   "status": "not measured", "note": ""}
+            if suite == "paper":
+                contour = key.split("_", 1)[1]
+                v = ((paper or {}).get(label) or {}).get(contour)
+                if v is None:
+                    res["note"] = "paper suite not run" if paper is None else f"{contour} not scored"
+                elif trials != 20 or law != "pdilc":
+                    res["value"], res["note"] = v["median_um"], f"scored with {trials} trials, law {law}"
+                else:
+                    res.update(value=v["median_um"], bound=PAPER_BOUND_UM,
+                               status=_status(v["median_um"] <= PAPER_BOUND_UM))
+                out.append(res)
+                continue
+            srows = rows.get(suite)
+            agent = next((r for r in srows or () if r["kind"] == "agent" and r["agent"] == label), None)
+            if agent is None:
+                res["note"] = "suite not run"
+            elif key == "divergences":
+                n, d = agent["n_runs"], agent["n_diverged"]
+                res.update(value=d, bound=0)
+                if d > 0:
+                    res["status"] = "MISS"
+                elif n < MIN_EPISODES:
+                    res["note"] = f"only {n} episodes"
+                else:
+                    res["status"] = "PASS"
+                res["note"] = res["note"] or f"{n} episodes"
+            else:
+                name, factor = _FACTORS[key]
+                ref = next((r for r in srows if r["kind"] == "baseline" and r["policy"] == name), None)
+                if ref is None or ref["median_um"] is None:
+                    res["note"] = f"{name} not scored"
+                else:
+                    bound = factor * ref["median_um"]
+                    res.update(value=agent["median_um"], bound=bound,
+                               status=_status(agent["median_um"] is not None and agent["median_um"] <= bound))
+                    if agent["median_um"] is None:
+                        res["note"] = "every run diverged or failed"
+            out.append(res)
+    return out
+
+
+# ---------------------------------------------------------------------------- where the agent loses
+def _final(r: Mapping[str, Any]) -> float:
+    if r["status"] != "ok" or r["diverged"] or r["final_rms_um"] is None:
+        return math.inf
+    return float(r["final_rms_um"])
+
+
+def _episodes(doc, policy: str, law: str) -> dict[tuple[str, int], float]:
+    return {(r["contour"], r["seed"]): _final(r) for r in _ok(doc["records"], policy, law)}
+
+
+def _agent_episodes(doc, agent: Agent, law: str) -> dict[tuple[str, int], float]:
+    """Per (contour, evaluation seed): the median over training seeds of the final RMS (inf: diverged)."""
+    per = [_episodes(doc, r.path, law) for r in agent.runs]
+    keys = sorted(set().union(*per)) if per else []
+    return {k: float(np.median([p[k] for p in per if k in p])) for k in keys}
+
+
+def family_breakdown(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "tuned-robust") -> list[dict[str, Any]]:
+    """Per contour family: the agent's median final RMS (median over seeds of the seed's family median)
+    and min-max over seeds, ``ref``'s median, their ratio, divergences and contour counts."""
+    fams: dict[str, None] = {}
+    for c in doc["config"]["contours"]:
+        fams.setdefault(family(c), None)
+    out = []
+    ref_recs = _ok(doc["records"], ref, law)
+    for f in fams:
+        seed_meds, div, n = [], 0, 0
+        for r in agent.runs:
+            recs = [x for x in _ok(doc["records"], r.path, law) if family(x["contour"]) == f]
+            n += len(recs)
+            div += sum(bool(x["diverged"]) for x in recs)
+            seed_meds.append(final_stats(_finals(recs))["median_um"])
+        med, lo, hi = seed_spread(seed_meds)
+        ref_med = final_stats(_finals([x for x in ref_recs if family(x["contour"]) == f]))["median_um"]
+        n_contours = len({c for c in doc["config"]["contours"] if family(c) == f})
+        out.append({"family": f, "n_contours": n_contours, "n_runs": n, "n_diverged": div, "median_um": med,
+                    "min_um": lo, "max_um": hi, "ref_median_um": ref_med, "ratio": _ratio(med, ref_med)})
+    return out
+
+
+def contour_losses(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "tuned-robust",
+                   n: int = 5) -> dict[str, Any]:
+    """Episodes (contour, evaluation seed: on ``robust`` the seed draws the plant and the noise, the same
+    for every policy) where the agent ends above ``ref``: their count and the ``n`` worst by ratio."""
+    mine, theirs = _agent_episodes(doc, agent, law), _episodes(doc, ref, law)
+    both = [(k, mine[k], theirs[k]) for k in mine if k in theirs]
+    worse = [(k, a, b) for k, a, b in both if a > b]
+
+    def ratio(a, b):
+        return math.inf if not math.isfinite(a) or b <= 0 else a / b
+
+    worse.sort(key=lambda t: -ratio(t[1], t[2]))
+    worst = sorted(both, key=lambda t: -t[1])[:n]
+    return {
+        "n_episodes": len(both), "n_worse": len(worse),
+        "worst_ratio": [{"contour": k[0], "seed": k[1], "agent_um": a, "ref_um": b, "ratio": ratio(a, b)}
+                        for k, a, b in worse[:n]],
+        "worst_final": [{"contour": k[0], "seed": k[1], "agent_um": a, "ref_um": b, "ratio": ratio(a, b)}
+                        for k, a, b in worst],
+    }
+
+
+def worst_episodes(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "tuned-robust", n: int = 5):
+    """The ``n`` episodes with the agent's highest final RMS (see :func:`contour_losses`)."""
+    return contour_losses(doc, agent, law, ref, n)["worst_final"]
+
+
+def _mean_curve(recs) -> list[float | None]:
+    recs = [r for r in recs if r["status"] == "ok"]
+    length = max((len(r["contour_rms_um"]) for r in recs), default=0)
+    out = []
+    for j in range(length):
+        v = [r["contour_rms_um"][j] for r in recs if j < len(r["contour_rms_um"]) and r["contour_rms_um"][j] is not None]
+        out.append(float(np.mean(v)) if v else None)
+    return out
+
+
+def mean_curves(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Sequence[str], law: str,
+                contour: str | None = None) -> dict[str, dict[str, Any]]:
+    """Mean contour RMS per trial over the suite's episodes (or one ``contour``'s): per baseline, and
+    per agent the median over seeds with the min-max band."""
+    def recs(policy):
+        return [r for r in _ok(doc["records"], policy, law) if contour is None or r["contour"] == contour]
+
+    out: dict[str, dict[str, Any]] = {}
+    for a in agents:
+        curves = [_mean_curve(recs(r.path)) for r in a.runs]
+        length = max((len(c) for c in curves), default=0)
+        med, lo, hi = [], [], []
+        for j in range(length):
+            m, mn, mx = seed_spread([c[j] if j < len(c) else None for c in curves])
+            med.append(m)
+            lo.append(mn)
+            hi.append(mx)
+        out[a.label] = {"kind": "agent", "curve": med, "min": lo, "max": hi}
+    for b in baselines:
+        c = _mean_curve(recs(b))
+        if c:
+            out[b] = {"kind": "baseline", "curve": c}
+    return out
