@@ -243,7 +243,7 @@ def _f0(v: Any) -> str:
     if v is None:
         return "—"
     if isinstance(v, float):
-        return f"{v:.0f}" if abs(v) >= 10 else f"{v:.3g}"
+        return fmt_value(v)
     return str(v)
 
 
