@@ -101,8 +101,12 @@ def score_suites(runs: Sequence[ModelRun], suites: Sequence[str], baselines: Seq
                  seeds: Sequence[int], trials: int, *, contours_limit: int | None = None,
                  env_options: Mapping[str, Any] | None = None, workers: int = 1, ray: bool = False,
                  ray_address: str | None = None, trust_model: bool = False, tuned: Sequence[str] = (),
-                 reference: bool = False, progress: bool = True, command: str = "") -> dict[str, dict[str, Any]]:
-    """The scorer's document of each suite (with its ``suite_summary`` and ``suite_notes``)."""
+                 reference: bool = False, progress: bool = True, command: str = "",
+                 robust_seeds: Sequence[int] | None = None) -> dict[str, dict[str, Any]]:
+    """The scorer's document of each suite (with its ``suite_summary`` and ``suite_notes``).
+
+    ``robust_seeds``: the seeds of the ``robust`` suite (default ``seeds``). The reset seed draws the
+    plant, so each seed is one plant draw shared by every contour of the suite."""
     import torch
 
     from pdilc_gym.baselines import score as S
@@ -111,7 +115,8 @@ def score_suites(runs: Sequence[ModelRun], suites: Sequence[str], baselines: Seq
     docs = {}
     for suite in suites:
         contours, opts, notes = _suite_plan(suite, contours_limit, env_options or {})
-        doc = S.score([r.path for r in runs] + list(baselines), contours, [law], list(seeds), int(trials), opts,
+        suite_seeds = list(robust_seeds if suite == "robust" and robust_seeds else seeds)
+        doc = S.score([r.path for r in runs] + list(baselines), contours, [law], suite_seeds, int(trials), opts,
                       workers=workers, reference=reference, progress=progress,
                       command=f"{command}  # suite {suite}", tuned=tuned, trust_model=trust_model, suite=suite,
                       ray=ray, ray_address=ray_address)
@@ -156,6 +161,9 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"baselines scored beside the agents (default: {' '.join(DEFAULT_BASELINES)})")
     p.add_argument("--seeds", nargs="+", default=["0"], metavar="SEED",
                    help="seeds passed to every reset (integers, 'a,b' or 'a-b'; default 0, as the suites' reports)")
+    p.add_argument("--robust-seeds", nargs="+", default=None, metavar="SEED",
+                   help="seeds of the robust suite (default: --seeds); each seed draws one plant (and noise) shared "
+                        "by every contour, so N seeds test N plant draws")
     p.add_argument("--trials", type=int, default=20, help="learning trials per episode (default 20)")
     p.add_argument("--contours-limit", type=int, default=None, metavar="N",
                    help="quick run: only N contours of each suite (round-robin over the families)")
@@ -188,7 +196,8 @@ def _check(args) -> dict[str, Any]:
         raise ValueError(f"unknown suite(s) {bad}; valid: {', '.join(S.SUITES)}")
     suites = list(dict.fromkeys(args.suites))
     seeds = S.parse_seeds(args.seeds)
-    if not seeds:
+    robust_seeds = S.parse_seeds(args.robust_seeds) if args.robust_seeds is not None else None
+    if not seeds or robust_seeds == []:
         raise ValueError("no seeds given")
     if args.trials < 1:
         raise ValueError(f"--trials must be a positive integer, got {args.trials}")
@@ -223,7 +232,7 @@ def _check(args) -> dict[str, Any]:
         R.readme_block_bounds(Path(args.readme).read_text(encoding="utf-8") if Path(args.readme).is_file() else None,
                               args.readme)
         check_output_dir(Path(args.readme).parent)
-    return {"suites": suites, "seeds": seeds, "runs": runs, "agents": agents, "law": laws[0],
+    return {"suites": suites, "seeds": seeds, "robust_seeds": robust_seeds, "runs": runs, "agents": agents, "law": laws[0],
             "env_options": env_options}
 
 
@@ -257,7 +266,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     docs = score_suites(plan["runs"], plan["suites"], args.baselines, plan["law"], plan["seeds"], args.trials,
                         contours_limit=args.contours_limit, env_options=plan["env_options"], workers=args.workers,
                         ray=args.ray, ray_address=args.ray_address, trust_model=args.trust_model, tuned=args.tuned,
-                        reference=args.reference, progress=not args.no_progress, command=command)
+                        reference=args.reference, progress=not args.no_progress, command=command,
+                        robust_seeds=plan["robust_seeds"])
     out = Path(args.out)
     for suite, doc in docs.items():
         S.write_outputs(doc, out / suite, data=True)

@@ -147,7 +147,15 @@ def _section_suite(suite: str, s: Mapping[str, Any], figures: Mapping[str, str])
          f"evaluation seed(s) {', '.join(map(str, s['seeds']))}; env options {opts}. The agents' rows: median over "
          "training seeds (min–max in brackets), then each seed. Trials to 99 / 99.9 %: mean over the episodes that "
          "reached it [how many did]. Scored in {:.0f} s.".format(s["elapsed_s"]), ""]
-    L += [f"* {n}" for n in s["notes"]] + ([""] if s["notes"] else [])
+    notes = list(s["notes"])
+    opts = s["env_options"]
+    if opts.get("plant_perturbation"):
+        n = len(s["seeds"])
+        notes.append(f"{n} evaluation seed(s), so {n} plant draw(s): the reset seed draws the plant and the noise, "
+                     "the same for every contour and every policy (`--robust-seeds` adds draws)")
+    elif not (opts.get("noise_std_um") or opts.get("encoder_resolution_um")):
+        notes.append("nominal, noise-free stage: every seed gives the same episode")
+    L += [f"* {n}" for n in notes] + ([""] if notes else [])
     L += _suite_table(s["rows"])
     if f"curves_{suite}" in figures:
         L += [f"![mean contour RMS per trial, {suite}]({figures[f'curves_{suite}']})", ""]

@@ -60,7 +60,7 @@ def evaluated(tmp_path_factory):
     readme = root / "README.md"
     readme.write_text(README_TEXT, encoding="utf-8")
     out, report = root / "eval", root / "docs" / "AGENTS.md"
-    argv = [str(runs[0] / "model.zip"), str(runs[1]), "--contours-limit", "3", "--trials", "2",
+    argv = [str(runs[0] / "model.zip"), str(runs[1]), "--contours-limit", "3", "--trials", "2", "--robust-seeds", "0", "1",
             "--baselines", *BASELINES, "--out", str(out), "--report", str(report), "--readme", str(readme),
             "--no-progress"]
     assert E.main(argv) == 0
@@ -70,12 +70,13 @@ def evaluated(tmp_path_factory):
 
 def test_every_suite_is_scored_with_the_models_action_set(evaluated):
     out, runs = evaluated["out"], evaluated["runs"]
-    for suite, n_contours in (("generalization", 3), ("robust", 3), ("paper", 2)):
+    for suite, n_contours, seeds in (("generalization", 3, [0]), ("robust", 3, [0, 1]), ("paper", 2, [0])):
         doc = json.loads((out / suite / "scores.json").read_text())
         assert doc["config"]["suite"] == suite and len(doc["config"]["contours"]) == n_contours
+        assert doc["config"]["seeds"] == seeds
         S.validate_scores(doc)
         models = [r for r in doc["records"] if r["kind"] == "model"]
-        assert len(models) == 2 * n_contours and all(r["status"] == "ok" for r in models)
+        assert len(models) == 2 * n_contours * len(seeds) and all(r["status"] == "ok" for r in models)
         assert {r["policy"] for r in models} == {str(run / "model.zip") for run in runs}
         assert all(r["env_spec_kwargs"]["action_set"] == "gains+filter" for r in models)  # 8 actions, PDILC
         tf = [r for r in doc["records"] if r["policy"] == "tuned-fixed"]
@@ -86,6 +87,8 @@ def test_every_suite_is_scored_with_the_models_action_set(evaluated):
     assert len({A.family(c) for c in gen["config"]["contours"]}) == 3  # round-robin over the families
     rob = json.loads((out / "robust" / "scores.json").read_text())
     assert rob["config"]["env_options"] == S.ROBUST_OPTIONS and "sector" in rob["config"]["contours"]
+    tr = {(r["contour"], r["seed"]): r["contour_rms_um"][0] for r in rob["records"] if r["policy"] == "tuned-robust"}
+    assert tr[("sector", 0)] != tr[("sector", 1)]  # another seed, another plant draw
 
 
 def test_report_numbers_equal_the_scorers(evaluated):
@@ -134,6 +137,7 @@ def test_report_has_every_section(evaluated):
     for seed in (0, 1):
         assert f"python -m pdilc_gym.agents.train --algo ppo --seed {seed}" in text
     assert "quick run: 3 of the suite's 200 contours" in text
+    assert "2 evaluation seed(s), so 2 plant draw(s)" in text
     # the targets are stated and, with 2 trials and 6 episodes, honestly not measured where they cannot be
     targets = evaluated["result"]["targets"]
     assert len(targets) == len(A.TARGETS)
