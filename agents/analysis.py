@@ -6,8 +6,8 @@ Every number comes from the scorer's records (``contour_rms_um`` of ``info``) an
 (:func:`pdilc_gym.baselines.score.suite_summary`); nothing is re-measured here. An agent's value of a
 metric is the **median over its training seeds** of that seed's value, with the min-max over seeds.
 
->>> final_stats([3.0, 1.0, 2.0, 10.0])["p90_um"]
-7.6
+>>> round(final_stats([3.0, 1.0, 2.0, 10.0])["p90_um"], 9)  # 3 + 0.7 * (10 - 3)
+7.9
 >>> family("test/arcs/007"), family("sector")
 ('arcs', 'paper')
 """
