@@ -27,7 +27,7 @@ from pdilc_gym.agents.runs import Agent
 from pdilc_gym.baselines.score.config import SUITE_DESCRIPTIONS
 from pdilc_gym.baselines.score.report import fmt_value
 
-__all__ = ["README_START", "README_END", "render_report", "readme_table", "replace_readme_block",
+__all__ = ["README_START", "README_END", "render_report", "loss_summary", "readme_table", "replace_readme_block",
            "readme_block_bounds", "write_readme_block", "format_targets", "agent_records", "training_facts"]
 
 README_START = "<!-- agents-table:start -->"
@@ -44,7 +44,12 @@ def _f(v: Any) -> str:
 
 
 def _ratio(v: float | None) -> str:
-    return "—" if v is None else f"{v:.3g}"
+    """A ratio: 3 decimals between 0.1 and 10 (1.004 is a loss, not a tie), else 3 significant digits."""
+    if v is None:
+        return "—"
+    if math.isinf(v):
+        return "inf"
+    return f"{v:.3f}" if 0.1 <= abs(v) < 10 else f"{v:.3g}"
 
 
 def _tt(v: float | None) -> str:
@@ -178,6 +183,7 @@ def _losses(suite: str, s: Mapping[str, Any], figures: Mapping[str, str]) -> lis
     if not s.get("families"):
         return []
     L = [f"### Where the agents lose to tuned-robust on `{suite}`", ""]
+    L += [f"* {line}" for line in loss_summary(s)] + [""]
     if f"families_{suite}" in figures:
         L += [f"![median final RMS per family, {suite}]({figures[f'families_{suite}']})", ""]
     several = any(len(fams) > 1 for fams in s["families"].values())
@@ -205,6 +211,24 @@ def _losses(suite: str, s: Mapping[str, Any], figures: Mapping[str, str]) -> lis
         L.append("")
     L += _first_trials(s)
     return L
+
+
+def loss_summary(s: Mapping[str, Any]) -> list[str]:
+    """One line per agent: the families, trials and episodes where it ends above tuned-robust."""
+    out = []
+    ref = (s["curves"].get("tuned-robust") or {}).get("curve") or []
+    for label, fams in s["families"].items():
+        bad = [f"{f['family']} ({_f(f['median_um'])} vs {_f(f['ref_median_um'])} µm, x{_ratio(f['ratio'])})"
+               for f in fams if f["ratio"] is not None and f["ratio"] > 1]
+        bad += [f"{f['family']} (every run diverged)" for f in fams if f["median_um"] is None and f["n_runs"]]
+        c = (s["curves"].get(label) or {}).get("curve") or []
+        trials = [j for j in range(1, min(len(c), len(ref))) if c[j] is not None and ref[j] is not None and c[j] > ref[j]]
+        loss = s["losses"][label]
+        out.append(f"{label}: median above tuned-robust's in {len(bad)} of {len(fams)} families"
+                   + (f": {'; '.join(bad)}" if bad else "") + "; mean RMS above tuned-robust's in "
+                   + (f"trials {', '.join(map(str, trials))}" if trials else "no trial")
+                   + f"; final RMS above tuned-robust's in {loss['n_worse']} of {loss['n_episodes']} episodes.")
+    return out
 
 
 def _first_trials(s: Mapping[str, Any], n: int = 6) -> list[str]:

@@ -132,6 +132,7 @@ def test_report_has_every_section(evaluated):
     assert 'info["contour_rms_um"]' in text and "deterministic" in text and "test" in text
     assert "| policy | median final RMS [µm] | p90 [µm] | worst [µm] | divergences / episodes |" in text
     assert "| agent | family | contours |" in text and "Mean contour RMS over the suite's episodes" in text
+    assert "* PPO: median above tuned-robust's in " in text
     assert "| PPO | ppo_s0 | ppo | 0 | 16 | 2.00 | 8.00 | 20.00 | 16 |" in text  # from config.json
     assert "`learning_rate` | `0.0003` / `0.0006` (differs between seeds)" in text
     for seed in (0, 1):
@@ -371,3 +372,10 @@ def test_suite_rows_median_over_seeds_and_family_losses():
     loss = A.contour_losses(doc, agent, "pdilc")
     # per contour, median over seeds: smooth/000 2.0 (= 2.0, not worse), smooth/001 3.0 > 2.0, arcs/000 7.0 > 4.0
     assert loss["n_worse"] == 2 and loss["worst_ratio"][0]["contour"] == "test/arcs/000"
+    s = {"families": {"PPO": list(fams.values())}, "losses": {"PPO": loss},
+         "curves": A.mean_curves(doc, [agent], ["tuned-robust"], "pdilc")}
+    # trial 1: seed a1's mean includes its diverged run (2000 µm); trial 2: medians 4.0 vs 8 / 3
+    assert s["curves"]["PPO"]["curve"][2] == pytest.approx(4.0)
+    (line,) = R.loss_summary(s)
+    assert ("in 2 of 2 families: smooth (2.50 vs 2.00 µm, x1.250); arcs (7.00 vs 4.00 µm, x1.750); "
+            "mean RMS above tuned-robust's in trials 1, 2; final RMS above tuned-robust's in 2 of 3 episodes.") in line
