@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -254,8 +255,8 @@ def _first_trials(s: Mapping[str, Any], n: int = 6) -> list[str]:
 def _section_training(agents: Sequence[Agent], figures: Mapping[str, str]) -> list[str]:
     L = ["## Training runs", "", "From each run's training record (`config.json`, or `<name>.json` of the older "
          "layout); — where the record has no such entry.", "",
-         "| agent | run | algo | seed | steps | wall [s] | steps/s | best validation metric | at step | model |",
-         "|---|---|---|---|---|---|---|---|---|---|"]
+         "| agent | run | algo | seed | steps | wall [s] | steps/s | best validation metric | at step | model "
+         "[size] |", "|---|---|---|---|---|---|---|---|---|---|"]
     for a in agents:
         for r in a.runs:
             t = training_facts(r)
@@ -264,11 +265,36 @@ def _section_training(agents: Sequence[Agent], figures: Mapping[str, str]) -> li
             if t["metric_name"] and best != "—":
                 best += f" ({t['metric_name']})"
             L.append(f"| {a.label} | {r.name} | {r.algo} | {_f0(r.seed)} | {_f0(t['steps'])} | {_f0(t['wall_s'])} | "
-                     f"{_f0(t['steps_per_s'])} | {best} | {_f0(t['best_step'])} | `{r.path}` ({r.action_set}) |")
+                     f"{_f0(t['steps_per_s'])} | {best} | {_f0(t['best_step'])} | `{r.path}` ({r.action_set}; "
+                     f"{_size(r.path)}) |")
     L.append("")
     if "training" in figures:
         L += [f"![training curves]({figures['training']})", ""]
     return L
+
+
+def _size(path: str) -> str:
+    try:
+        n = os.path.getsize(path)
+    except OSError:
+        return "size —"
+    return f"{n / 1e6:.2f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB"
+
+
+def _yaml_hyperparams(path: Any, env_id: Any) -> dict[str, Any] | None:
+    """The hyper-parameters of ``env_id`` in an rl-zoo YAML file (None if it cannot be read)."""
+    try:
+        import yaml
+
+        with open(str(path), encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except Exception:  # noqa: BLE001 - optional: pyyaml missing, file moved, bad YAML
+        return None
+    if isinstance(doc, Mapping) and env_id in doc and isinstance(doc[env_id], Mapping):
+        return dict(doc[env_id])
+    if isinstance(doc, Mapping) and len(doc) == 1 and isinstance(next(iter(doc.values())), Mapping):
+        return dict(next(iter(doc.values())))
+    return None
 
 
 def _f0(v: Any) -> str:
@@ -283,7 +309,9 @@ def _section_hyperparams(agents: Sequence[Agent]) -> list[str]:
     L = ["## Hyper-parameters", ""]
     for a in agents:
         facts = [training_facts(r) for r in a.runs]
-        hps = [f["hyperparams"] for f in facts if f["hyperparams"]]
+        hps = [f["hyperparams"] or (_yaml_hyperparams(f["hyperparams_file"], f["env_id"]) if f["hyperparams_file"]
+                                    else None) for f in facts]
+        hps = [hp for hp in hps if hp]
         files = sorted({str(f["hyperparams_file"]) for f in facts if f["hyperparams_file"]})
         L.append(f"### {a.label}" + (f" (from {', '.join(f'`{x}`' for x in files)})" if files else ""))
         L.append("")

@@ -134,6 +134,7 @@ def test_report_has_every_section(evaluated):
     assert "| agent | family | contours |" in text and "Mean contour RMS over the suite's episodes" in text
     assert "* PPO: median above tuned-robust's in " in text
     assert "| PPO | ppo_s0 | ppo | 0 | 16 | 2.00 | 8.00 | 20.00 | 16 |" in text  # from config.json
+    assert "(gains+filter; " in text and " kB) |" in text  # the model's action set and size
     assert "`learning_rate` | `0.0003` / `0.0006` (differs between seeds)" in text
     for seed in (0, 1):
         assert f"python -m pdilc_gym.agents.train --algo ppo --seed {seed}" in text
@@ -379,3 +380,13 @@ def test_suite_rows_median_over_seeds_and_family_losses():
     (line,) = R.loss_summary(s)
     assert ("in 2 of 2 families: smooth (2.50 vs 2.00 µm, x1.250); arcs (7.00 vs 4.00 µm, x1.750); "
             "mean RMS above tuned-robust's in trials 1, 2; final RMS above tuned-robust's in 2 of 3 episodes.") in line
+
+
+def test_hyperparameters_from_the_zoo_yaml_when_the_record_has_none(tmp_path):
+    pytest.importorskip("yaml")
+    (tmp_path / "ppo.yml").write_text("PDILCBench-v0:\n  policy: MlpPolicy\n  n_steps: 320\n  learning_rate: 0.0005\n")
+    run = _run("ppo", 0)
+    run.record = {"config": {"env_id": "PDILCBench-v0", "hyperparams_file": str(tmp_path / "ppo.yml")}}
+    text = "\n".join(R._section_hyperparams([RU.Agent("PPO", "ppo", "x", [run])]))
+    assert f"### PPO (from `{tmp_path / 'ppo.yml'}`)" in text
+    assert '| `policy` | `"MlpPolicy"` |' in text and "| `n_steps` | `320` |" in text
