@@ -199,10 +199,10 @@ def _check(args) -> dict[str, Any]:
     robust_seeds = S.parse_seeds(args.robust_seeds) if args.robust_seeds is not None else None
     if not seeds or robust_seeds == []:
         raise ValueError("no seeds given")
-    if args.trials < 1:
-        raise ValueError(f"--trials must be a positive integer, got {args.trials}")
-    if args.contours_limit is not None and args.contours_limit < 1:
-        raise ValueError(f"--contours-limit must be a positive integer, got {args.contours_limit}")
+    for name in ("trials", "workers", "contours_limit"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
     unknown = [b for b in args.baselines if b not in POLICIES]
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; valid: {', '.join(POLICIES)}")
