@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from pdilc_gym.agents.runs import Agent
+from pdilc_gym.agents.trained import Agent
 
 __all__ = ["TARGETS", "family", "final_stats", "policy_row", "suite_rows", "evaluate_targets", "paper_finals",
            "family_breakdown", "mean_curves", "worst_episodes", "contour_losses", "seed_spread"]

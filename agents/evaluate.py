@@ -9,7 +9,7 @@ every number from ``info["contour_rms_um"]``, never from the reward): ``generali
 contours of the procedural *test* split, nominal stage), ``robust`` (the paper's contours and the
 test split on a perturbed plant with encoder and noise) and ``paper`` (sector and parabola, nominal).
 
-Models (:mod:`pdilc_gym.agents.runs`): ``<run>/model.zip`` with ``<run>/config.json`` (the trainer's
+Models (:mod:`pdilc_gym.agents.trained`): ``<run>/model.zip`` with ``<run>/config.json`` (the trainer's
 run directory; a directory argument means its ``model.zip``), or the older ``<name>.zip`` with
 ``<name>.json``. They are grouped into *agents* by (algorithm, setting); an agent's value of a
 metric is the median over its training seeds (min-max beside it). Each model is scored in an env made
@@ -51,7 +51,7 @@ from pdilc_gym.agents.compact import (  # re-exported: pdilc_gym.agents.train sc
     score_models,
 )
 from pdilc_gym.agents.jsonfmt import dumps
-from pdilc_gym.agents.runs import Agent, ModelRun, check_model_env, group_agents, resolve_run
+from pdilc_gym.agents.trained import Agent, ModelRun, check_model_env, group_agents, resolve_run
 
 __all__ = [
     "PERTURBED_ENV", "OTHER_BASELINES", "DEFAULT_SUITES", "DEFAULT_BASELINES", "default_baselines",

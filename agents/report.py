@@ -24,7 +24,7 @@ from typing import Any
 
 from pdilc_gym._io import atomic_write_text
 from pdilc_gym.agents.analysis import MIN_EPISODES
-from pdilc_gym.agents.runs import Agent
+from pdilc_gym.agents.trained import Agent
 from pdilc_gym.baselines.score.config import SUITE_DESCRIPTIONS
 from pdilc_gym.baselines.score.report import fmt_value
 
@@ -78,13 +78,14 @@ def training_facts(run) -> dict[str, Any]:
     best = g("best.metric", "best.value", "best.median_final_rms_um", "best_validation.metric",
              "best_validation.value", "best_validation_metric", "best_metric", "validation.best")
     best_step = g("best.timesteps", "best.step", "best_validation.timesteps", "best_validation.step")
-    hp = g("config.hyperparams", "hyperparams", "config.hyperparameters", "hyperparameters")
+    hp = g("hyperparams", "hyperparameters", "config.hyperparams", "config.hyperparameters")  # the full set first
     return {"name": run.name, "algo": run.algo, "seed": run.seed, "steps": steps, "wall_s": wall, "steps_per_s": sps,
             "best_metric": best, "best_step": best_step, "hyperparams": hp if isinstance(hp, Mapping) else None,
-            "hyperparams_file": g("config.hyperparams_file", "config.conf_file", "config.yaml", "hyperparams_file"),
-            "command": g("command", "config.command"), "env_id": g("config.env_id", "env_id"),
+            "hyperparams_file": g("hyperparams_file", "config.hyperparams_file", "config.conf_file", "config.yaml"),
+            "command": g("command", "config.command"), "env_id": g("env_id", "config.env_id", "config.env"),
             "env_options": g("config.env_kwargs", "config.env_options", "env_kwargs", "env_options"),
-            "metric_name": g("best.metric_name", "best_validation.metric_name", "config.eval_metric")}
+            "metric_name": g("best.metric_name", "best_validation.metric_name", "validation.metric", "config.eval_metric"),
+            "validation": g("validation")}
 
 
 def agent_records(agents: Sequence[Agent]) -> list[dict[str, Any]]:
@@ -262,12 +263,13 @@ def _section_training(agents: Sequence[Agent], figures: Mapping[str, str]) -> li
             t = training_facts(r)
             best = "—" if t["best_metric"] is None else (_f(t["best_metric"]) if isinstance(t["best_metric"], (int, float))
                                                           else str(t["best_metric"]))
-            if t["metric_name"] and best != "—":
-                best += f" ({t['metric_name']})"
             L.append(f"| {a.label} | {r.name} | {r.algo} | {_f0(r.seed)} | {_f0(t['steps'])} | {_f0(t['wall_s'])} | "
                      f"{_f0(t['steps_per_s'])} | {best} | {_f0(t['best_step'])} | `{r.path}` ({r.action_set}; "
                      f"{_size(r.path)}) |")
     L.append("")
+    metrics = {str(training_facts(r)["metric_name"]) for a in agents for r in a.runs if training_facts(r)["metric_name"]}
+    if metrics:
+        L += [f"Best validation metric: {'; '.join(sorted(metrics))} (the validation split, never the test split).", ""]
     if "training" in figures:
         L += [f"![training curves]({figures['training']})", ""]
     return L

@@ -24,7 +24,7 @@ import pdilc_gym  # noqa: E402,F401
 from pdilc_gym.agents import analysis as A  # noqa: E402
 from pdilc_gym.agents import evaluate as E  # noqa: E402
 from pdilc_gym.agents import report as R  # noqa: E402
-from pdilc_gym.agents import runs as RU  # noqa: E402
+from pdilc_gym.agents import trained as RU  # noqa: E402
 from pdilc_gym.baselines import score as S  # noqa: E402
 
 BASELINES = ["tuned-robust", "tuned-fixed", "pid-only"]
@@ -37,17 +37,22 @@ def _ppo(action_set="gains+filter", law="pdilc", seed=0):
 
 
 def _run_dir(root, name, seed, **extra):
+    """A run directory as pdilc_gym.agents.train writes it (the keys its config.json has)."""
     run = root / name
     run.mkdir(parents=True)
     _ppo(seed=seed).save(run / "model.zip")
-    cfg = {"config": {"algo": "ppo", "seed": seed, "env_id": "PDILCBench-v0", "law": "pdilc",
-                      "env_kwargs": {"action_set": "gains+filter"},
-                      "hyperparams": {"n_steps": 8, "batch_size": 8, "learning_rate": 3e-4 * (1 + seed)}},
+    cfg = {"schema": "pdilc-gym/agents/train/2", "name": name, "env_id": "PDILCBench-v0", "algo": "ppo",
+           "model": "model.zip", "vecnormalize": None,
            "command": f"python -m pdilc_gym.agents.train --algo ppo --seed {seed} --out {root}",
-           "timings": {"train_s": 2.0}, "training": {"timesteps_done": 16},
-           "curves": {"validation": [{"timesteps": 8, "median_final_rms_um": 30.0 + seed},
-                                     {"timesteps": 16, "median_final_rms_um": 20.0 + seed}]},
-           "best": {"metric": 20.0 + seed, "timesteps": 16}, **extra}
+           "config": {"algo": "ppo", "seed": seed, "env": "PDILCBench-v0", "law": "pdilc",
+                      "env_kwargs": {"action_set": "gains+filter", "contour_split": "train"}, "hyperparams": {}},
+           "hyperparams_file": "ppo.yml",
+           "hyperparams": {"n_steps": 8, "batch_size": 8, "learning_rate": 3e-4 * (1 + seed), "n_envs": 2},
+           "validation": {"split": "validation", "episodes": 4, "metric": "median final contour RMS [um] (diverged = inf)"},
+           "training": {"timesteps_requested": 16, "timesteps_done": 16, "wall_s": 2.0, "steps_per_s": 8.0,
+                        "eval_curve": [{"timesteps": 8, "wall_s": 1.0, "median_final_rms_um": 30.0 + seed},
+                                       {"timesteps": 16, "wall_s": 2.0, "median_final_rms_um": 20.0 + seed}]},
+           "best": {"timesteps": 16, "median_final_rms_um": 20.0 + seed, "path": "best/model.zip"}, **extra}
     (run / "config.json").write_text(json.dumps(cfg))
     return run
 
@@ -135,7 +140,9 @@ def test_report_has_every_section(evaluated):
     assert "* PPO: median above tuned-robust's in " in text
     assert "| PPO | ppo_s0 | ppo | 0 | 16 | 2.00 | 8.00 | 20.00 | 16 |" in text  # from config.json
     assert "(gains+filter; " in text and " kB) |" in text  # the model's action set and size
-    assert "`learning_rate` | `0.0003` / `0.0006` (differs between seeds)" in text
+    assert "`learning_rate` | `0.0003` / `0.0006` (differs between seeds)" in text and "| `n_envs` | `2` |" in text
+    assert "### PPO (from `ppo.yml`)" in text
+    assert "Best validation metric: median final contour RMS [um] (diverged = inf)" in text
     for seed in (0, 1):
         assert f"python -m pdilc_gym.agents.train --algo ppo --seed {seed}" in text
     assert "quick run: 3 of the suite's 200 contours" in text
@@ -283,10 +290,10 @@ def test_best_model_reads_the_runs_record(evaluated):
     assert r.record_path == str(run / "config.json") and r.seed == 1 and r.name == "ppo_s1/best"
 
 
-def _run(algo, seed, setting="PDILCBench-v0", name=None):
+def _run(algo, seed, setting="PDILCBench-v0", name=None, variant="{}"):
     return RU.ModelRun(path=f"{name or algo}_{seed}/model.zip", name=name or f"{algo}_s{seed}", record={},
                        record_path=None, layout="run", algo=algo, seed=seed, law="pdilc", setting=setting,
-                       obs_shape=(27,), action_shape=(8,))
+                       variant=variant, obs_shape=(27,), action_shape=(8,))
 
 
 def test_models_are_grouped_by_algo_and_setting_with_their_seeds():
@@ -294,6 +301,8 @@ def test_models_are_grouped_by_algo_and_setting_with_their_seeds():
     assert [(a.label, a.seeds) for a in agents] == [("PPO", [0, 1, 2]), ("SAC", [0])]
     agents = RU.group_agents([_run("ppo", 0), _run("ppo", 1, setting="other")])
     assert [a.label for a in agents] == ["PPO (PDILCBench-v0)", "PPO (other)"]
+    agents = RU.group_agents([_run("ppo", 0), _run("ppo", 1, variant='{"noise_std_um": 1.0}'), _run("ppo", 2)])
+    assert [(a.label, a.seeds) for a in agents] == [("PPO", [0, 2]), ("PPO variant 2", [1])]
     with pytest.raises(ValueError, match="given twice"):
         RU.group_agents([_run("ppo", 0, name="same"), _run("ppo", 1, name="same")])
 

@@ -35,12 +35,13 @@ __all__ = ["ModelRun", "Agent", "lookup", "read_record", "model_spaces", "resolv
 #: Where a record may keep a value, most specific first (new trainer layout, then the old JSON).
 _KEYS = {
     "algo": ("config.algo", "algo"),
+    "env_kwargs": ("config.env_kwargs", "config.env_options", "env_kwargs", "env_options"),
     "seed": ("config.seed", "seed"),
     "law": ("config.law", "config.env_kwargs.law", "config.env_options.law", "env_kwargs.law", "env_options.law",
             "env_spec_kwargs.law", "law"),
     "action_set": ("config.action_set", "config.env_kwargs.action_set", "config.env_options.action_set",
                    "env_kwargs.action_set", "env_options.action_set", "env_spec_kwargs.action_set"),
-    "env_id": ("config.env_id", "config.env", "env_id"),
+    "env_id": ("env_id", "config.env_id", "config.env"),
     "setting": ("config.setting", "setting"),
     "max_trials": ("config.max_trials", "config.env_kwargs.max_trials", "env_spec_kwargs.max_trials"),
 }
@@ -109,6 +110,7 @@ class ModelRun:
     seed: int | None
     law: str
     setting: str
+    variant: str
     obs_shape: tuple[int, ...] | None
     action_shape: tuple[int, ...] | None
     action_set: str | None = None
@@ -166,22 +168,31 @@ def resolve_run(spec: str) -> ModelRun:
     return ModelRun(path=str(p), name=_run_name(p, record, layout), record=record,
                     record_path=None if record_path is None else str(record_path), layout=layout,
                     algo=str(algo).lower(), seed=None if seed is None else int(seed), law=str(law),
-                    setting=str(setting), obs_shape=obs_shape, action_shape=action_shape,
+                    setting=str(setting), variant=_variant(record), obs_shape=obs_shape, action_shape=action_shape,
                     action_set=lookup(record, *_KEYS["action_set"]))
 
 
-def group_agents(runs: Sequence[ModelRun]) -> list[Agent]:
-    """Group runs into agents by (algorithm, setting), in the order first seen; runs sorted by seed.
+def _variant(record: Mapping[str, Any]) -> str:
+    """The training env options (JSON): runs of one algorithm and env id that differ in them are other agents."""
+    opts = lookup(record, *_KEYS["env_kwargs"])
+    return json.dumps(opts if isinstance(opts, Mapping) else {}, sort_keys=True, default=str)
 
-    The label is the algorithm (upper case), with the setting when the runs hold more than one.
+
+def group_agents(runs: Sequence[ModelRun]) -> list[Agent]:
+    """Group runs into agents by (algorithm, setting, training env options), in the order first seen; runs
+    sorted by seed.
+
+    The label is the algorithm (upper case), with the setting when the runs hold more than one, and
+    ``variant k`` when one algorithm and setting were trained with different env options.
     """
-    groups: dict[tuple[str, str], Agent] = {}
+    groups: dict[tuple[str, str, str], Agent] = {}
     settings = {r.setting for r in runs}
     for r in runs:
-        key = (r.algo, r.setting)
+        key = (r.algo, r.setting, r.variant)
         if key not in groups:
             label = r.algo.upper() + (f" ({r.setting})" if len(settings) > 1 else "")
-            groups[key] = Agent(label=label, algo=r.algo, setting=r.setting)
+            k = sum(1 for g in groups if g[:2] == key[:2])
+            groups[key] = Agent(label=label + (f" variant {k + 1}" if k else ""), algo=r.algo, setting=r.setting)
         groups[key].runs.append(r)
     for a in groups.values():
         a.runs.sort(key=lambda r: (r.seed is None, r.seed if r.seed is not None else 0, r.name))
