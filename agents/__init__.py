@@ -4,11 +4,10 @@
   Stable-Baselines3 PPO or SAC agent for one law on one contour (or on both paper contours,
   ``--contour mixed``), evaluate it deterministically at the end against the paper's gains on the
   same seeds, save ``<out>/<name>.zip`` and ``<out>/<name>.json``.
-* :mod:`pdilc_gym.agents.evaluate` (``python -m pdilc_gym.agents.evaluate RUN/model.zip ...``): score trained
-  models with the project's one scorer on its suites (``generalization``, ``robust``, ``paper``; numbers from
-  ``info``, never from the reward) next to ``tuned-robust``, ``tuned-extended``, ``tuned-fixed``, ``paper-pdilc``
-  and ``pid-only``, group them into agents by training seed, and (``--report``, ``--readme``) write
-  ``docs/AGENTS.md`` with its figures (:mod:`pdilc_gym.agents.figures`) and the README's results table.
+* :mod:`pdilc_gym.agents.evaluate` (``python -m pdilc_gym.agents.evaluate MODEL.zip ...``): score trained models with
+  the project's one scorer (:mod:`pdilc_gym.baselines.score`, numbers from ``info``, never from the reward)
+  next to ``paper-*``, ``tuned-fixed``, ``schedule`` and ``pid-only``, and (``--report``) write
+  ``docs/AGENTS.md`` with its figures (drawn by :mod:`pdilc_gym.agents.figures`).
 
 Nothing heavy is imported here: ``import agents`` does not import torch.
 

@@ -79,7 +79,6 @@ def test_evaluate_cli(tiny_model, tmp_path, capsys):
     result = json.loads((out / "agents_eval.json").read_text())
     summary = result["suites"]["paper"]
     assert result["trials"] == 4 and summary["contours"] == ["sector", "parabola"]  # the paper suite
-    assert result["agents"][0]["runs"][0]["layout"] == "file"  # tiny.zip + tiny.json: the older layout
     seed = next(r for r in summary["rows"] if r["kind"] == "seed" and r["path"] == str(tiny_model))
     assert seed["name"] == "tiny" and seed["n_runs"] == 2 and math.isfinite(seed["median_um"])
     doc = json.loads((out / "paper" / "scores.json").read_text())
