@@ -276,11 +276,13 @@ def _section_training(agents: Sequence[Agent], figures: Mapping[str, str]) -> li
 
 
 def _size(path: str) -> str:
+    """The model file's size, and whether observation statistics (``vecnormalize.pkl``) come with it."""
     try:
         n = os.path.getsize(path)
     except OSError:
         return "size —"
-    return f"{n / 1e6:.2f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB"
+    norm = "; VecNormalize" if (Path(path).parent / "vecnormalize.pkl").is_file() else ""
+    return (f"{n / 1e6:.2f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB") + norm
 
 
 def _yaml_hyperparams(path: Any, env_id: Any) -> dict[str, Any] | None:
@@ -332,8 +334,10 @@ def _section_hyperparams(agents: Sequence[Agent]) -> list[str]:
 
 def _section_commands(result: Mapping[str, Any], agents: Sequence[Agent]) -> list[str]:
     cmds = [training_facts(r)["command"] for a in agents for r in a.runs]
-    L = ["## Commands", "", "Training (each run's `command` from its record):", "", "```"]
-    L += [c if isinstance(c, str) else ("—" if c is None else shlex_join(c)) for c in cmds]
+    cmds = list(dict.fromkeys(c if isinstance(c, str) else ("—" if c is None else shlex_join(c)) for c in cmds))
+    L = ["## Commands", "", "Training (each run's `command` from its record; one command may train several seeds):",
+         "", "```"]
+    L += cmds
     L += ["```", "", "This report (scores every suite, writes the tables, figures and the README's table):", "", "```",
           result["command"], "```", ""]
     return L
