@@ -237,6 +237,8 @@ def _check(args) -> dict[str, Any]:
 
 
 def _write_figures(result: Mapping[str, Any], agents: Sequence[Agent], figdir: Path) -> dict[str, str]:
+    """Write the report's figures; remove the ``agents_*.png`` of an earlier report that this one does not
+    draw (the report owns that name pattern in its figure folder), so no stale figure is left beside it."""
     figures: dict[str, str] = {}
     for key, make in F.report_figures(result, agents).items():
         try:
@@ -244,6 +246,10 @@ def _write_figures(result: Mapping[str, Any], agents: Sequence[Agent], figdir: P
             figures[key] = f"figures/agents_{key}.png"
         except Exception as exc:  # noqa: BLE001 - a figure must not lose the report
             print(f"warning: figure {key} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+    keep = {Path(f).name for f in figures.values()}
+    for old in figdir.glob("agents_*.png"):
+        if old.name not in keep:
+            old.unlink()
     return figures
 
 

@@ -65,6 +65,9 @@ def evaluated(tmp_path_factory):
     readme = root / "README.md"
     readme.write_text(README_TEXT, encoding="utf-8")
     out, report = root / "eval", root / "docs" / "AGENTS.md"
+    (root / "docs" / "figures").mkdir(parents=True)
+    (root / "docs" / "figures" / "agents_schedule.png").write_bytes(b"an older report's figure")
+    (root / "docs" / "figures" / "scores_rms_sector.png").write_bytes(b"not the report's")
     argv = [str(runs[0] / "model.zip"), str(runs[1]), "--contours-limit", "3", "--trials", "2", "--robust-seeds", "0", "1",
             "--baselines", *BASELINES, "--out", str(out), "--report", str(report), "--readme", str(readme),
             "--no-progress"]
@@ -167,6 +170,7 @@ def _png_dpi(path):
 def test_figures_exist_at_print_resolution(evaluated):
     figdir = evaluated["report"].parent / "figures"
     names = {p.name for p in figdir.glob("agents_*.png")}
+    assert "agents_schedule.png" not in names and (figdir / "scores_rms_sector.png").is_file()  # stale one removed
     assert {"agents_curves_generalization.png", "agents_curves_robust.png", "agents_curves_paper.png",
             "agents_families_generalization.png", "agents_families_robust.png", "agents_training.png"} <= names
     text = evaluated["report"].read_text()
