@@ -113,7 +113,7 @@ def suite_rows(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Seque
             continue
         agg: dict[str, Any] = {"policy": a.label, "kind": "agent", "agent": a.label, "seed": None, "path": None,
                                "n_seeds": len(seeds), "spread": {}}
-        for k in ("n_runs", "n_ok", "n_failed", "n_diverged"):
+        for k in ("n_runs", "n_ok", "n_failed", "n_diverged", "tt99_reached", "tt999_reached"):
             agg[k] = sum(row[k] for _, row in seeds)
         for k in _METRICS:
             med, lo, hi = seed_spread([row[k] for _, row in seeds])

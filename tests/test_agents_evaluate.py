@@ -382,6 +382,7 @@ def test_suite_rows_median_over_seeds_and_family_losses():
     assert ag["kind"] == "agent" and ag["median_um"] == pytest.approx(np.median([2.0, 4.0]))  # seeds' medians 2 and 4
     assert ag["spread"]["median_um"] == [2.0, 4.0] and ag["n_diverged"] == 1 and ag["n_runs"] == 7
     assert ag["spread"]["worst_um"] == [5.0, 9.0]
+    assert ag["tt99_reached"] == 1 and ag["tt99"] == 2.0  # 99 % of 100 µm: only a0's 1.0 µm run, in trial 2
     assert ag["vs_tuned_robust"] == pytest.approx(3.0 / 2.0) and ag["vs_tuned_fixed"] == pytest.approx(3.0 / 50.0)
     fams = {f["family"]: f for f in A.family_breakdown(doc, agent, "pdilc")}
     assert fams["smooth"]["median_um"] == pytest.approx(np.median([1.5, 3.5])) and fams["smooth"]["ref_median_um"] == 2.0
