@@ -407,3 +407,24 @@ def test_hyperparameters_from_the_zoo_yaml_when_the_record_has_none(tmp_path):
     text = "\n".join(R._section_hyperparams([RU.Agent("PPO", "ppo", "x", [run])]))
     assert f"### PPO (from `{tmp_path / 'ppo.yml'}`)" in text
     assert '| `policy` | `"MlpPolicy"` |' in text and "| `n_steps` | `320` |" in text
+
+
+def test_ray_workers_and_seeds_pass_through_to_the_scorer(monkeypatch):
+    calls = []
+
+    def fake_score(policies, contours, laws, seeds, trials, env_options, **kw):
+        calls.append(dict(policies=policies, contours=contours, laws=laws, seeds=seeds, trials=trials,
+                          env_options=env_options, **kw))
+        return {"records": [], "config": {"contours": contours}}
+
+    monkeypatch.setattr(S, "score", fake_score)
+    docs = E.score_suites([_run("ppo", 0)], ["robust", "paper"], ["tuned-robust"], "pdilc", [0], 3, ray=True,
+                          ray_address="auto", trust_model=True, contours_limit=4, robust_seeds=[0, 1, 2])
+    assert list(docs) == ["robust", "paper"] and docs["robust"]["suite_summary"] == []
+    rob, pap = calls
+    assert rob["ray"] is True and rob["ray_address"] == "auto" and rob["trust_model"] is True
+    assert rob["suite"] == "robust" and rob["seeds"] == [0, 1, 2] and pap["seeds"] == [0]
+    assert rob["policies"] == ["ppo_0/model.zip", "tuned-robust"] and rob["laws"] == ["pdilc"] and rob["trials"] == 3
+    assert rob["env_options"] == S.ROBUST_OPTIONS and pap["env_options"] == {}
+    assert len(rob["contours"]) == 4 and rob["contours"][0] == "sector"  # round-robin: paper family first
+    assert "quick run: 4 of the suite's 202 contours" in docs["robust"]["suite_notes"][0]
