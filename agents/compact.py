@@ -62,7 +62,7 @@ def load_training_json(model: str) -> dict[str, Any] | None:
 def score_models(models: Sequence[str], contours: Sequence[str], laws: Sequence[str], seeds: Sequence[int],
                  trials: int = 20, env_options: Mapping[str, Any] | None = None,
                  baselines: Sequence[str] | None = None, progress: bool = True,
-                 reference: bool = False) -> dict[str, Any]:
+                 reference: bool = False, trust_model: bool = False) -> dict[str, Any]:
     """The scorer's document (:func:`pdilc_gym.baselines.score.score`) for ``models`` + ``baselines``."""
     import torch
 
@@ -73,7 +73,7 @@ def score_models(models: Sequence[str], contours: Sequence[str], laws: Sequence[
     policies = list(models) + [b for b in (baselines if baselines is not None else default_baselines(laws))
                                if b not in models]
     return S.score(policies, list(contours), list(laws), [int(s) for s in seeds], int(trials), dict(env_options or {}),
-                   workers=1, reference=reference, progress=progress,
+                   workers=1, reference=reference, progress=progress, trust_model=trust_model,
                    command="pdilc_gym.agents.evaluate.score_models(...)")
 
 
