@@ -1,64 +1,76 @@
-"""Train a Stable-Baselines3 agent that schedules the ILC learning gains of ``PDILCStage-v0``.
+"""Train a Stable-Baselines3 agent that schedules the ILC learning of ``PDILCBench-v0`` (or ``PDILCStage-v0``).
 
-``python -m pdilc_gym.agents.train --algo ppo --contour sector --law pdilc --timesteps 30000 --seed 0 --out
-results/agents`` (console command ``pdilc-train``) trains one agent and writes
+``python -m pdilc_gym.agents.train`` (console command ``pdilc-train``). A full benchmark run::
 
-* ``<out>/<name>.zip``: the SB3 model (``name`` defaults to ``<algo>_<law>_<contour>_s<seed>``);
-  the scorer takes it as a policy (``python -m pdilc_gym.baselines.score --policies <out>/<name>.zip``);
-* ``<out>/<name>.json``: the configuration, the hyper-parameters, the timesteps done, the wall
-  times, the training curve and the final deterministic evaluation (contour RMS per trial,
-  reduction, learned gains per trial) of the saved model next to the paper's gains (and
-  ``tuned-fixed``, ``pid-only``) on the same seeds, scored by :mod:`pdilc_gym.baselines.score`.
+    python -m pdilc_gym.agents.train --algo ppo --seeds 0 1 2 --tensorboard results/tb --out results/agents
+
+trains PPO on the benchmark setting (``PDILCBench-v0``: a new procedural contour of the TRAIN split
+at every reset, plant perturbation 0.2, a 0.5 um encoder, 0.5 um noise, the ``gains+filter``
+action set, PDILC, 20 trials) in :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (the
+``n_envs`` stages stepped in one batched physics call), one run per seed, one after the other.
+Each run writes its directory ``<out>/<name>/`` (``name`` defaults to
+``<algo>_<law>_<bench|contour>_s<seed>``; files: :mod:`pdilc_gym.agents.runs`):
+
+* ``model.zip``, ``vecnormalize.pkl`` (only when normalizing) and ``config.json``: the final model
+  and its full configuration (versions, git commit, command line, the hyper-parameters as used,
+  the env options, timings, the training curve and the validation curve);
+* ``best/``: the same three files for the model with the best validation score;
+* ``checkpoints/<steps>/``: the model, ``vecnormalize.pkl``, the replay buffer (off-policy
+  algorithms, latest checkpoint only) and the configuration, every ``--checkpoint-freq`` steps.
+
+Options
+-------
+``--algo``: ``ppo``, ``sac``, ``td3`` (Stable-Baselines3) or an sb3-contrib algorithm if installed
+(``tqc``, ``trpo``, ``crossq``, ``ars``). ``--env PDILCBench-v0`` (default) or ``PDILCStage-v0``
+(the paper's nominal stage on ``--contour sector|parabola|mixed``, gains only); ``--env-kwarg
+KEY=VALUE`` overrides an env option (e.g. ``plant_perturbation=0.1``, ``contour=random:arcs``;
+training always draws from the train split); ``--law``, ``--max-trials``.
+
+Hyper-parameters are data: ``--hyperparams-file FILE`` (default the packaged
+``agents/hyperparams/<algo>.yml``), rl-baselines3-zoo's format, the entry of the env id
+(:mod:`pdilc_gym.agents.hparams`; the same file works with ``python -m rl_zoo3.train --algo ppo
+--env PDILCBench-v0 --gym-packages pdilc_gym -conf FILE``). Its ``n_envs`` and ``n_timesteps`` are
+the defaults of ``--n-envs`` and ``--timesteps``, its ``normalize`` that of ``--normalize`` /
+``--no-normalize``; ``--hp KEY=VALUE`` overrides a constructor argument (VALUE parsed as JSON, or
+zoo's string form for ``policy_kwargs``: ``--hp 'policy_kwargs=dict(net_arch=[32, 32])'``).
+
+Validation: every ``--eval-freq`` steps (and at the end) the model plays ``--eval-episodes``
+(default 16) deterministic episodes on the VALIDATION split (never the test split), always the same
+seeds (``--eval-seed`` ..), with the training's plant perturbation and sensor settings and
+``VecNormalize`` in eval mode; the score is the median final contour RMS (a diverged episode counts
+as infinite) and the best model is kept in ``best/``. ``PDILCStage-v0`` evaluates on its own
+contour(s) (its named contours have no split).
+
+Checkpoints and resume: ``--checkpoint-freq K`` (steps); ``--resume`` continues a run from its
+latest checkpoint (its weights, ``VecNormalize`` statistics, replay buffer, curves and step
+count: ``--timesteps`` is the run's total, the model's ``num_timesteps`` goes on from the
+checkpoint's step; the checkpoint's hyper-parameters are used). A run directory that exists is
+refused without ``--resume`` or ``--overwrite``.
+
+``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_1``) plus ``pdilc/train_final_rms_um_median``,
+``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``.
+``--time-budget-s`` (default 3600) stops a run early (saved anyway, the configuration says so).
+``--final-eval`` (``PDILCStage-v0`` only) scores the final model against the baselines with
+:func:`pdilc_gym.agents.evaluate.score_models`; the benchmark's suites are scored by
+``python -m pdilc_gym.agents.evaluate``.
 
 The task
 --------
-One episode is one ILC run of ``max_trials`` (default 20) learning trials after the PID-only
-trial 0; each step the agent picks the six (PDILC, TDILC) or eight (CCILC) learning gains of the
-next update, so a policy is a gain *schedule* that may react to the observed errors. The default
-reward ``log(RMS_{j-1} / RMS_j)`` telescopes: the undiscounted return is ``log(RMS_0 /
-RMS_final)``, exactly the score at the last trial. Hence:
-
-* ``gamma = 1.0`` for PPO (the objective is the final RMS, not an early one; with 20 steps the
-  variance cost is small and GAE ``lambda = 0.95`` tempers it). SAC keeps ``gamma = 0.99`` (its
-  soft values add an entropy term per step, which ``gamma = 1`` would accumulate undamped).
-* The end of the run is a *termination*, not a time-limit truncation (the env's own
-  ``end_of_run="terminate"``, its default; :class:`EndOfRunTermination` is kept as an equivalent
-  wrapper): the observation holds ``trial_fraction = j / max_trials``, the horizon is part of the
-  task, and nothing follows the last trial. SB3 would otherwise bootstrap the return with the
-  value of the final observation, a state it never trains on.
-* Observations are scale-free (log RMS ratios, energy shares, the last action), rewards are
-  ``O(0.1-1)``: no ``VecNormalize`` (so the model ``.zip`` alone is the policy the scorer loads).
-
-``--contour mixed`` draws ``sector`` or ``parabola`` at every reset (wrapper :class:`MixedContour`,
-``reset(options={"contour": ...})`` with the environment's own ``np_random``; a seeded reset
-reseeds it first, so the draw reproduces) and is evaluated on both.
-
-Hyper-parameters
-----------------
-:data:`DEFAULT_HYPERPARAMS`; ``--hp KEY=VALUE`` overrides one (JSON values, e.g. ``--hp
-learning_rate=1e-4 --hp 'policy_kwargs={"net_arch": [32, 32]}'``); unknown keys are an error.
-PPO: ``n_envs=4`` environments x ``n_steps=80`` (4 episodes each) = 320 steps (16 episodes) per
-update (many small updates: the budget is a few tens of thousands of steps), 10 epochs of
-minibatches of 80, learning rate 5e-4, clip 0.2, no entropy bonus, a
-64-64 tanh MLP for the policy and the value, initial action std ``exp(-0.5) = 0.61`` (on the
-``[-1, 1]`` action scale; the mean starts at 0, the middle of every gain range).
-
-Compute
--------
-``torch.set_num_threads(1)`` (``--threads``), CPU only. ``--vec-env batched`` (default):
-:class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`, the ``n_envs`` stages stepped in one batched physics
-call (the same observations, rewards, dones and infos as ``dummy``, faster); ``dummy``: SB3's
-``DummyVecEnv`` over ``make_vec_env`` (one env after the other, each in a ``Monitor``); ``subproc``:
-``SubprocVecEnv``, one worker process per env. ``--time-budget-s`` (default 900) stops the training
-early, the model is saved anyway and the JSON says so. A progress bar (tqdm) is drawn on a terminal.
+One episode is one ILC run of ``max_trials`` trials after the PID-only trial 0; each step the
+agent picks the gains (and, in ``gains+filter``, the Q cutoff and the lead) of the next update.
+The reward ``log(RMS_{j-1} / RMS_j)`` telescopes: the undiscounted return is ``log(RMS_0 /
+RMS_final)``, hence ``gamma = 1.0`` for PPO; SAC/TD3 keep ``gamma = 0.99`` (soft values add an
+entropy term per step). The end of the run is a termination (the env's ``end_of_run="terminate"``).
+Compute: ``torch.set_num_threads(1)`` (``--threads``), CPU only; ``--vec-env dummy|subproc`` for
+SB3's own VecEnvs (``PDILCStage-v0``).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
+import dataclasses
 import os
+import platform
 import shlex
 import sys
 import time
@@ -72,47 +84,49 @@ import gymnasium as gym
 import numpy as np
 
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym.agents import ALGOS, CONTOUR_CHOICES, MIXED_CONTOURS
+from pdilc_gym._io import OutputLocationError, check_output_dir, git_commit, git_dirty
+from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
+from pdilc_gym.agents import hparams as H
+from pdilc_gym.agents import runs as R
+from pdilc_gym.agents.callbacks import ValidationEval, make_callback
 from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
-from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (EndOfRunTermination: re-exported)
+from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
 from pdilc_gym.baselines.score import parse_key_value
 
 __all__ = [
     "ENV_ID",
+    "ENV_IDS",
+    "BENCH_ID",
     "SCHEMA_ID",
-    "DEFAULT_HYPERPARAMS",
     "DEFAULT_OUT",
     "TrainConfig",
     "MixedContour",
     "EndOfRunTermination",
     "make_env",
     "make_vec",
+    "env_options",
     "eval_contours",
+    "hyperparams",
     "dumps",
     "train",
     "main",
 ]
 
 ENV_ID = "PDILCStage-v0"
-SCHEMA_ID = "pdilc-gym/agent/1"
+BENCH_ID = "PDILCBench-v0"
+ENV_IDS = (BENCH_ID, ENV_ID)
+SCHEMA_ID = "pdilc-gym/agent/2"
 DEFAULT_OUT = "results/agents"
 VEC_ENVS = ("batched", "dummy", "subproc")
+_OWN_OPTIONS = ("law", "max_trials")  # set with their own options, never in env_kwargs
 
-#: Hyper-parameters per algorithm (SB3 constructor keyword arguments), see the module docstring.
-DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "ppo": dict(
-        learning_rate=5e-4, n_steps=80, batch_size=80, n_epochs=10, gamma=1.0, gae_lambda=0.95,
-        clip_range=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5,
-        policy_kwargs=dict(net_arch=[64, 64], log_std_init=-0.5),
-    ),
-    "sac": dict(
-        learning_rate=3e-4, buffer_size=50_000, learning_starts=400, batch_size=256, tau=0.005, gamma=0.99,
-        train_freq=1, gradient_steps=1, ent_coef="auto",
-        policy_kwargs=dict(net_arch=[64, 64]),
-    ),
-}
+
+def _bench_kwargs() -> dict[str, Any]:
+    from pdilc_gym.envs import BENCH_KWARGS
+
+    return dict(BENCH_KWARGS)
 
 
 # ---------------------------------------------------------------------------- configuration
@@ -120,132 +134,215 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
 class TrainConfig:
     """One training run (frozen; :meth:`validate` raises ``ValueError`` with a clear message).
 
+    ``None`` fields take their value from the env preset or the hyper-parameter file
+    (:meth:`resolved`). See the module docstring for the meaning of each option.
+
     Parameters
     ----------
     algo : str
-        ``"ppo"`` or ``"sac"``.
-    contour : str
-        ``"sector"``, ``"parabola"`` or ``"mixed"`` (both, drawn per episode).
-    law : str
-        ``"pdilc"``, ``"ccilc"`` or ``"tdilc"``.
-    timesteps : int
-        Environment steps (one step = one ILC trial) to train for (PPO rounds up to whole rollouts).
-    seed : int
-        Seed of the model, the environments' first resets and the action spaces.
-    out : str
-        Output directory.
-    name : str or None
-        File stem; default ``<algo>_<law>_<contour>_s<seed>``.
-    n_envs : int
-        Parallel environments (default 4).
-    vec_env : str
-        ``"batched"`` (default, :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`), ``"dummy"`` or ``"subproc"``.
-    max_trials : int
-        Learning trials per episode (default 20; the model's observation encodes it).
-    env_kwargs : dict
-        Other ``gym.make`` keyword arguments (e.g. ``plant_perturbation``), recorded in the JSON.
-    hyperparams : dict
-        Overrides of :data:`DEFAULT_HYPERPARAMS`.
+        A name of :func:`pdilc_gym.agents.hparams.available_algos`.
+    env_id : str
+        ``"PDILCBench-v0"`` (default) or ``"PDILCStage-v0"``.
+    contour : str or None
+        ``PDILCStage-v0`` only: ``"sector"`` (default), ``"parabola"`` or ``"mixed"``.
+    law : str or None
+        Learning law (default: the preset's, ``"pdilc"``).
+    timesteps, n_envs : int or None
+        Total environment steps of the run and parallel envs (default: the YAML's ``n_timesteps``, ``n_envs``).
+    max_trials : int or None
+        Learning trials per episode (default 20).
+    env_kwargs : mapping
+        Other env options (``contour`` too for ``PDILCBench-v0``).
+    hyperparams : mapping
+        ``--hp`` overrides of the YAML entry.
+    hyperparams_file : str or None
+        The zoo YAML file (default the packaged one of ``algo``).
+    normalize : bool or None
+        ``VecNormalize`` (observations and rewards); None: the YAML's ``normalize``.
+    eval_freq, eval_episodes, eval_seed : int
+        Validation evaluations every ``eval_freq`` steps and at the end (``eval_freq=0``: none), of
+        ``eval_episodes`` episodes seeded ``eval_seed + i``.
+    checkpoint_freq : int
+        Steps between checkpoints (0: none).
+    tensorboard : str or None
+        SB3's ``tensorboard_log`` directory.
+    resume, overwrite : bool
+        Continue the run from its latest checkpoint / remove an existing run directory first.
     eval_seeds : tuple of int
-        Seeds of the final evaluation (each passed to ``reset``).
-    eval_freq : int
-        Steps between the deterministic evaluations of the training curve (0: none).
+        Seeds of the optional final scorer evaluation (``final_eval``).
     time_budget_s : float
-        Wall-clock limit of the training [s] (the evaluation comes on top).
-    final_eval : bool
-        Score the saved model against the baselines at the end.
-    threads : int
-        ``torch.set_num_threads``.
-    progress : bool
-        Draw a tqdm progress bar (on a terminal).
+        Wall-clock limit of this invocation's training [s].
     """
 
     algo: str = "ppo"
-    contour: str = "sector"
-    law: str = "pdilc"
-    timesteps: int = 30_000
+    env_id: str = BENCH_ID
+    contour: str | None = None
+    law: str | None = None
+    timesteps: int | None = None
     seed: int = 0
     out: str = DEFAULT_OUT
     name: str | None = None
-    n_envs: int = 4
+    n_envs: int | None = None
     vec_env: str = "batched"
-    max_trials: int = 20
+    max_trials: int | None = None
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
+    hyperparams_file: str | None = None
+    normalize: bool | None = None
+    eval_freq: int = 10_000
+    eval_episodes: int = 16
+    eval_seed: int = 1000
+    checkpoint_freq: int = 50_000
+    tensorboard: str | None = None
+    resume: bool = False
+    overwrite: bool = False
     eval_seeds: tuple[int, ...] = (0, 1, 2)
-    eval_freq: int = 2000
-    time_budget_s: float = 900.0
-    final_eval: bool = True
+    time_budget_s: float = 3600.0
+    final_eval: bool = False
     threads: int = 1
     progress: bool = True
 
-    def validate(self) -> TrainConfig:
-        from pdilc_gym.envs.config import EnvConfig
-        from pdilc_gym.laws import LAWS
-
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; valid: {', '.join(ALGOS)}")
-        if self.contour not in CONTOUR_CHOICES:
-            raise ValueError(f"unknown contour {self.contour!r}; valid: {', '.join(CONTOUR_CHOICES)}")
-        if self.law not in LAWS:
-            raise ValueError(f"unknown law {self.law!r}; valid: {', '.join(LAWS)}")
-        for name, lo in (("timesteps", 1), ("n_envs", 1), ("max_trials", 1), ("threads", 1), ("eval_freq", 0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if self.vec_env not in VEC_ENVS:
-            raise ValueError(f"unknown vec_env {self.vec_env!r}; valid: {', '.join(VEC_ENVS)}")
-        if not (isinstance(self.time_budget_s, (int, float)) and self.time_budget_s > 0):
-            raise ValueError(f"time_budget_s must be a positive number of seconds, got {self.time_budget_s!r}")
-        if not self.eval_seeds or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0
-                                      for s in self.eval_seeds):
-            raise ValueError(f"eval_seeds must be one or more non-negative integers, got {self.eval_seeds!r}")
-        for bad in ("contour", "law", "max_trials"):
-            if bad in self.env_kwargs:
-                raise ValueError(f"set {bad} with its own option, not in env_kwargs")
-        EnvConfig.from_kwargs(**dict(self.env_kwargs))  # unknown or bad env options raise here
-        hyperparams(self.algo, self.hyperparams)  # unknown hyper-parameters raise here
-        if self.name is not None and (not self.name or os.sep in self.name or self.name.endswith(".zip")):
-            raise ValueError(f"name must be a plain file stem (no directory, no .zip), got {self.name!r}")
-        return self
+    # ------------------------------------------------------------------ derived
+    @property
+    def is_bench(self) -> bool:
+        return self.env_id == BENCH_ID
 
     @property
     def run_name(self) -> str:
-        return self.name or f"{self.algo}_{self.law}_{self.contour}_s{self.seed}"
+        where = "bench" if self.is_bench else (self.contour or "sector")
+        return self.name or f"{self.algo}_{self.law or 'pdilc'}_{where}_s{self.seed}"
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.out) / self.run_name
 
     @property
     def model_path(self) -> Path:
-        return Path(self.out) / f"{self.run_name}.zip"
+        return self.run_dir / R.MODEL_FILE
 
     @property
     def json_path(self) -> Path:
-        return Path(self.out) / f"{self.run_name}.json"
+        return self.run_dir / R.CONFIG_FILE
+
+    def hyperparams_used(self) -> dict[str, Any]:
+        """The YAML entry of ``env_id`` with the ``--hp`` overrides and ``normalize`` (checked)."""
+        hp = H.load_hyperparams(self.algo, self.env_id, self.hyperparams_file)
+        if self.hyperparams:
+            hp = H.merge_overrides(hp, self.hyperparams, self.algo)
+        if self.normalize is not None:
+            hp["normalize"] = H.normalize_options(self.normalize) or False
+        return hp
+
+    def resolved(self) -> TrainConfig:
+        """The configuration with every ``None`` filled in (preset, YAML)."""
+        hp = self.hyperparams_used()
+        return dataclasses.replace(
+            self,
+            contour=self.contour if self.contour is not None or self.is_bench else "sector",
+            law=self.law or (_bench_kwargs()["law"] if self.is_bench else "pdilc"),
+            max_trials=int(self.max_trials or (_bench_kwargs()["max_trials"] if self.is_bench else 20)),
+            timesteps=int(self.timesteps or hp.get("n_timesteps", 30_000)),
+            n_envs=int(self.n_envs or hp.get("n_envs", 4)),
+        )
+
+    def validate(self) -> TrainConfig:
+        """Check every option (before any work); returns ``self``."""
+        from pdilc_gym.envs.config import EnvConfig
+        from pdilc_gym.laws import LAWS
+
+        algos = H.available_algos()
+        if self.algo not in algos:
+            raise ValueError(f"unknown algo {self.algo!r}; valid: {', '.join(algos)}")
+        if self.env_id not in ENV_IDS:
+            raise ValueError(f"unknown env {self.env_id!r}; valid: {', '.join(ENV_IDS)}")
+        if self.contour is not None and self.is_bench:
+            raise ValueError(f"--contour is for {ENV_ID}; {BENCH_ID} draws contour='random' from the train split "
+                             "(override with --env-kwarg contour=random:<family>)")
+        if self.contour is not None and self.contour not in CONTOUR_CHOICES:
+            raise ValueError(f"unknown contour {self.contour!r}; valid: {', '.join(CONTOUR_CHOICES)}")
+        if self.law is not None and self.law not in LAWS:
+            raise ValueError(f"unknown law {self.law!r}; valid: {', '.join(LAWS)}")
+        _check_ints(self)
+        _check_env_options(self)
+        if self.name is not None and (not self.name or os.sep in self.name or self.name.endswith(".zip")
+                                      or self.name in (".", "..")):
+            raise ValueError(f"name must be a plain directory name (no '/', no .zip), got {self.name!r}")
+        if self.resume and self.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other")
+        res = self.resolved()  # the YAML file and the --hp overrides raise here
+        EnvConfig.from_kwargs(**env_options(res))  # unknown or bad env options raise here
+        _check_run_dir(res)
+        return self
 
 
-def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """:data:`DEFAULT_HYPERPARAMS` of ``algo`` with ``overrides``; unknown names raise ``ValueError``."""
-    import inspect
+def _check_env_options(cfg: TrainConfig) -> None:
+    """The env, vec_env, budget and seed options of ``cfg``."""
+    if cfg.vec_env not in VEC_ENVS:
+        raise ValueError(f"unknown vec_env {cfg.vec_env!r}; valid: {', '.join(VEC_ENVS)}")
+    if cfg.vec_env != "batched" and cfg.is_bench:
+        raise ValueError(f"vec_env {cfg.vec_env!r} is for {ENV_ID}; {BENCH_ID} trains in the batched VecEnv")
+    if isinstance(cfg.time_budget_s, bool) or not (isinstance(cfg.time_budget_s, (int, float))
+                                                   and cfg.time_budget_s > 0):
+        raise ValueError(f"time_budget_s must be a positive number of seconds, got {cfg.time_budget_s!r}")
+    if not cfg.eval_seeds or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0
+                                  for s in cfg.eval_seeds):
+        raise ValueError(f"eval_seeds must be one or more non-negative integers, got {cfg.eval_seeds!r}")
+    for bad in _OWN_OPTIONS + (() if cfg.is_bench else ("contour",)):
+        if bad in cfg.env_kwargs:
+            raise ValueError(f"set {bad} with its own option, not in env_kwargs")
+    if cfg.env_kwargs.get("contour_split", "train") != "train":
+        raise ValueError("training draws its contours from the train split: contour_split must be 'train', "
+                         f"got {cfg.env_kwargs['contour_split']!r} (validation is the evaluation's, test the score's)")
+    if cfg.final_eval and cfg.is_bench:
+        raise ValueError(f"--final-eval scores {ENV_ID} runs; score {BENCH_ID} models with "
+                         "python -m pdilc_gym.agents.evaluate")
 
-    import stable_baselines3 as sb3
 
-    hp = json.loads(json.dumps(DEFAULT_HYPERPARAMS[algo]))  # deep copy
-    overrides = dict(overrides or {})
-    valid = set(inspect.signature(getattr(sb3, algo.upper()).__init__).parameters) - {
-        "self", "policy", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model"}
-    unknown = sorted(set(overrides) - valid)
-    if unknown:
-        raise ValueError(f"unknown {algo.upper()} hyper-parameter(s) {unknown}; valid: {', '.join(sorted(valid))}")
-    if "policy_kwargs" in overrides and isinstance(overrides["policy_kwargs"], Mapping):
-        hp["policy_kwargs"] = {**hp.get("policy_kwargs", {}), **overrides.pop("policy_kwargs")}
-    hp.update(overrides)
-    return hp
+def _check_ints(cfg: TrainConfig) -> None:
+    for name, lo in (("timesteps", 1), ("n_envs", 1), ("max_trials", 1), ("threads", 1), ("eval_freq", 0),
+                     ("eval_episodes", 1), ("checkpoint_freq", 0), ("seed", 0), ("eval_seed", 0)):
+        v = getattr(cfg, name)
+        if v is None and name in ("timesteps", "n_envs", "max_trials"):
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+
+
+def _check_run_dir(cfg: TrainConfig) -> None:
+    """The output location is writable; an existing run needs ``resume`` or ``overwrite``; ``resume`` a checkpoint."""
+    try:
+        check_output_dir(cfg.out)
+        if cfg.tensorboard:
+            check_output_dir(cfg.tensorboard)
+    except OutputLocationError as exc:
+        raise ValueError(str(exc)) from None
+    d = cfg.run_dir
+    if cfg.resume:
+        if R.latest_checkpoint(d) is None:
+            raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r}")
+    elif d.exists() and any(d.iterdir()) and not cfg.overwrite:
+        raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")
+
+
+def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None, env_id: str = BENCH_ID,
+                path: str | None = None) -> dict[str, Any]:
+    """The YAML entry of ``env_id`` for ``algo`` (zoo keys included) with ``overrides``; unknown names raise."""
+    hp = H.load_hyperparams(algo, env_id, path)
+    return H.merge_overrides(hp, overrides, algo) if overrides else hp
 
 
 def eval_contours(contour: str) -> tuple[str, ...]:
-    """The contours a model trained on ``contour`` is evaluated on (both for ``"mixed"``)."""
+    """The contours a ``PDILCStage-v0`` model trained on ``contour`` is evaluated on (both for ``"mixed"``)."""
     return MIXED_CONTOURS if contour == "mixed" else (contour,)
+
+
+def env_options(cfg: TrainConfig) -> dict[str, Any]:
+    """The env keywords of a resolved ``cfg`` (``contour`` of ``"mixed"``: its first contour)."""
+    base = dict(_bench_kwargs()) if cfg.is_bench else {}
+    contour = cfg.contour if not cfg.is_bench else base.get("contour")
+    if contour == "mixed":
+        contour = MIXED_CONTOURS[0]
+    return {**base, "contour": contour, **dict(cfg.env_kwargs), "law": cfg.law, "max_trials": int(cfg.max_trials)}
 
 
 # ---------------------------------------------------------------------------- environments
@@ -260,317 +357,322 @@ def make_env(contour: str, law: str, max_trials: int = 20, env_kwargs: Mapping[s
     return env
 
 
-def make_vec(cfg: TrainConfig):
-    """The training ``VecEnv``, seeded ``seed + i``, the end of the run a termination (the env
-    option ``end_of_run``, default ``"terminate"``), with the ``Monitor`` episode statistics SB3 logs.
+def make_vec(cfg: TrainConfig, seed: int | None = None):
+    """The training ``VecEnv`` of a resolved ``cfg``, member ``i`` seeded ``seed + i`` (default ``cfg.seed``).
 
     ``"batched"``: :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (``mixed_contours`` stands in for
-    :class:`MixedContour`); ``"dummy"`` / ``"subproc"``: SB3's ``make_vec_env`` (each env in a
-    ``Monitor``). ``batched`` and ``dummy`` give exactly the same observations, rewards, dones and
-    infos (``tests/test_agents_vec_env.py``)."""
+    :class:`MixedContour`, with the ``Monitor`` statistics); ``"dummy"`` / ``"subproc"``
+    (``PDILCStage-v0``): SB3's ``make_vec_env`` (each env in a ``Monitor``). ``batched`` and ``dummy``
+    give exactly the same observations, rewards, dones and infos (``tests/test_agents_vec_env.py``)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    seed = cfg.seed if seed is None else int(seed)
+    mixed = MIXED_CONTOURS if cfg.contour == "mixed" else None
     if cfg.vec_env == "batched":
-        base = MIXED_CONTOURS[0] if cfg.contour == "mixed" else cfg.contour
-        return BatchedPDILCVecEnv(cfg.n_envs, seed=cfg.seed, contour=base, law=cfg.law, max_trials=cfg.max_trials,
-                                  mixed_contours=MIXED_CONTOURS if cfg.contour == "mixed" else None,
-                                  **dict(cfg.env_kwargs))
+        return BatchedPDILCVecEnv(int(cfg.n_envs), seed=seed, mixed_contours=mixed, **env_options(cfg))
     kwargs = dict(contour=cfg.contour, law=cfg.law, max_trials=cfg.max_trials, env_kwargs=dict(cfg.env_kwargs))
     if cfg.vec_env == "subproc":
-        return make_vec_env(make_env, n_envs=cfg.n_envs, seed=cfg.seed, env_kwargs=kwargs, vec_env_cls=SubprocVecEnv,
+        return make_vec_env(make_env, n_envs=cfg.n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=SubprocVecEnv,
                             vec_env_kwargs=dict(start_method="fork" if hasattr(os, "fork") else "spawn"))
-    return make_vec_env(make_env, n_envs=cfg.n_envs, seed=cfg.seed, env_kwargs=kwargs, vec_env_cls=DummyVecEnv)
+    return make_vec_env(make_env, n_envs=cfg.n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=DummyVecEnv)
 
 
-# ---------------------------------------------------------------------------- callbacks
-class _EpisodeStats:
-    """Episode ends of the training envs (stochastic actions) since the last flush."""
-
-    def __init__(self, default_contour: str) -> None:
-        self.default_contour = default_contour
-        self.clear()
-
-    def clear(self) -> None:
-        self.returns: list[float] = []
-        self.finals: dict[str, list[float]] = {}
-        self.diverged = 0
-        self.episodes = 0
-
-    def add(self, infos: Sequence[Mapping[str, Any]], dones: Sequence[bool]) -> None:
-        for info, done in zip(infos, dones):
-            if not done:
-                continue
-            self.episodes += 1
-            ep = info.get("episode")
-            if ep is not None:
-                self.returns.append(float(ep["r"]))
-            if info.get("diverged"):
-                self.diverged += 1
-            else:
-                contour = str(info.get("contour", self.default_contour))
-                self.finals.setdefault(contour, []).append(float(info["contour_rms_um"]))
-
-    def row(self, timesteps: int, wall_s: float) -> dict[str, Any]:
-        return {
-            "timesteps": int(timesteps),
-            "wall_s": round(wall_s, 2),
-            "episodes": self.episodes,
-            "ep_return_mean": float(np.mean(self.returns)) if self.returns else None,
-            "final_rms_um_mean": {c: float(np.mean(v)) for c, v in sorted(self.finals.items())},
-            "diverged_fraction": self.diverged / self.episodes,
-        }
-
-
-def _eval_episode(model, env: gym.Env, seed: int) -> float | None:
-    """The contour RMS at the last trial of one deterministic episode (None if it diverged)."""
-    obs, info = env.reset(seed=seed)
-    done = False
-    while not done:
-        action, _ = model.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    return None if info["diverged"] else float(info["contour_rms_um"])
-
-
-def _eval_row(model, cfg: TrainConfig, envs: dict[str, gym.Env], timesteps: int, wall_s: float) -> dict[str, Any]:
-    """One deterministic evaluation episode per contour of ``cfg`` (the envs made once, kept in ``envs``)."""
-    row: dict[str, Any] = {"timesteps": int(timesteps), "wall_s": round(wall_s, 2)}
-    for c in eval_contours(cfg.contour):
-        env = envs.get(c)
-        if env is None:
-            env = envs[c] = make_env(c, cfg.law, cfg.max_trials, cfg.env_kwargs)
-        row[c] = _eval_episode(model, env, int(cfg.eval_seeds[0]))
-    return row
-
-
-def _show_eval(cfg: TrainConfig, row: Mapping[str, Any], bar) -> None:
-    """The evaluation's RMS in the progress bar, or on stderr without one."""
-    text = ", ".join(f"{c} {row[c]:.1f} um" if row[c] is not None else f"{c} diverged"
-                     for c in eval_contours(cfg.contour))
-    if bar is not None and not bar.disable:
-        bar.set_postfix_str(f"eval trial {cfg.max_trials}: {text}", refresh=False)
-    else:
-        print(f"[{cfg.run_name}] {row['timesteps']} steps, {row['wall_s']:.0f} s: deterministic eval, "
-              f"contour RMS at trial {cfg.max_trials}: {text}", file=sys.stderr, flush=True)
-
-
-def _progress_bar(cfg: TrainConfig):
-    """A tqdm bar over the training steps, or None (no ``progress`` or no tqdm)."""
-    if not cfg.progress:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover
-        return None
-    return tqdm(total=cfg.timesteps, desc=cfg.run_name, unit="step", file=sys.stderr, dynamic_ncols=True, disable=None)
-
-
-def _close(bar, envs: Mapping[str, gym.Env]) -> None:
-    if bar is not None:
-        bar.close()
-    for env in envs.values():
-        env.close()
-
-
-def _callbacks(cfg: TrainConfig, log: dict[str, Any]):
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class TrainingLog(BaseCallback):
-        """Episode ends of the training envs (stochastic actions), flushed every ``every`` steps,
-        and a deterministic evaluation episode per contour every ``eval_freq`` steps; stops the
-        training when the wall-clock budget is spent."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            self.every = max(cfg.n_envs * cfg.max_trials * 8, 1)
-            self._next_flush = self.every
-            self._next_eval = cfg.eval_freq if cfg.eval_freq else math.inf
-            self._stats = _EpisodeStats(cfg.contour)
-            self._eval_envs: dict[str, gym.Env] = {}
-            self.t0 = time.perf_counter()
-            self.bar = None
-
-        def _on_training_start(self) -> None:
-            self.t0 = time.perf_counter()
-            self.bar = _progress_bar(cfg)
-
-        def _on_step(self) -> bool:
-            self._stats.add(self.locals["infos"], self.locals["dones"])
-            if self.bar is not None:
-                self.bar.update(self.training_env.num_envs)
-            if self.num_timesteps >= self._next_flush:
-                self._flush()
-                self._next_flush += self.every
-            if self.num_timesteps >= self._next_eval:
-                self._evaluate()
-                self._next_eval += cfg.eval_freq
-            if time.perf_counter() - self.t0 > cfg.time_budget_s:
-                log["stopped_by_budget"] = True
-                return False
-            return True
-
-        def _flush(self) -> None:
-            if not self._stats.episodes:
-                return
-            log["curve"].append(self._stats.row(self.num_timesteps, time.perf_counter() - self.t0))
-            log["episodes"] += self._stats.episodes
-            self._stats.clear()
-
-        def _evaluate(self) -> None:
-            row = _eval_row(self.model, cfg, self._eval_envs, self.num_timesteps, time.perf_counter() - self.t0)
-            log["eval_curve"].append(row)
-            _show_eval(cfg, row, self.bar)
-
-        def _on_training_end(self) -> None:
-            self._flush()
-            if cfg.eval_freq:  # the saved model: after the last update (an eval at the same step came before it)
-                if log["eval_curve"] and log["eval_curve"][-1]["timesteps"] == self.num_timesteps:
-                    log["eval_curve"].pop()
-                self._evaluate()
-            _close(self.bar, self._eval_envs)
-
-    return TrainingLog()
-
-
-# ---------------------------------------------------------------------------- training
+# ---------------------------------------------------------------------------- the run's document
 def _versions() -> dict[str, str]:
-    import platform
-
     import stable_baselines3
     import torch
 
     import pdilc_gym
 
-    return {"python": platform.python_version(), "numpy": np.__version__, "gymnasium": gym.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-            "pdilc_gym": pdilc_gym.__version__}
-
-
-def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
-    """Train, save ``cfg.model_path``, evaluate (``cfg.final_eval``), write ``cfg.json_path``; return the JSON document."""
-    cfg.validate()
-    import stable_baselines3 as sb3
-    import torch
-
-    from pdilc_gym.baselines.tune import atomic_write_text, git_commit
-
-    torch.set_num_threads(int(cfg.threads))
-    hp = hyperparams(cfg.algo, cfg.hyperparams)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    log: dict[str, Any] = {"curve": [], "eval_curve": [], "episodes": 0, "stopped_by_budget": False}
-    t_start = time.perf_counter()
-    venv = make_vec(cfg)
-    try:  # the full env configuration (for "mixed": that of the first contour; resets switch it)
-        env_spec_kwargs = venv.get_attr("config", indices=[0])[0].to_kwargs()
-    except Exception:  # noqa: BLE001 - informative only
-        env_spec_kwargs = None
-    model = getattr(sb3, cfg.algo.upper())("MlpPolicy", venv, seed=int(cfg.seed), device="cpu", verbose=0, **hp)
-    t_train = time.perf_counter()
+    v = {"python": platform.python_version(), "numpy": np.__version__, "gymnasium": gym.__version__,
+         "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+         "pdilc_gym": pdilc_gym.__version__}
     try:
-        model.learn(total_timesteps=int(cfg.timesteps), callback=_callbacks(cfg, log), progress_bar=False)
-    finally:
-        venv.close()
-    train_wall = time.perf_counter() - t_train
-    model.save(cfg.model_path)
-    doc: dict[str, Any] = {
+        import sb3_contrib
+
+        v["sb3_contrib"] = sb3_contrib.__version__
+    except ImportError:  # pragma: no cover
+        pass
+    return v
+
+
+def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], model, log: Mapping[str, Any]):
+    """The ``config.json`` of the run now (also written beside each checkpoint and the best model)."""
+    wall = log.get("wall_offset_s", 0.0) + (time.perf_counter() - run["t_train"] if run.get("t_train") else 0.0)
+    done = int(model.num_timesteps)
+    env_kw = {k: v for k, v in env_options(cfg).items() if k not in ("contour", "law", "max_trials")}
+    return {
         "schema": SCHEMA_ID,
         "name": cfg.run_name,
-        "model": str(cfg.model_path),
-        "command": command or f"pdilc_gym.agents.train.train({cfg.run_name!r})",
+        "env_id": cfg.env_id,
+        "algo": cfg.algo,
+        "model": R.MODEL_FILE,
+        "vecnormalize": R.VECNORM_FILE if hp.get("normalize") else None,
+        "command": run["command"],
         "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "git_commit": git_commit(Path(__file__).resolve().parents[1]),
-        "versions": _versions(),
-        "env_id": ENV_ID,
-        "config": {**asdict(cfg), "env_kwargs": dict(cfg.env_kwargs), "hyperparams": dict(cfg.hyperparams),
+        "git_commit": run["git_commit"],
+        "git_dirty": run["git_dirty"],
+        "versions": run["versions"],
+        "config": {**asdict(cfg), "env_kwargs": env_kw, "hyperparams": dict(cfg.hyperparams),
                    "eval_seeds": [int(s) for s in cfg.eval_seeds]},
-        "eval_contours": list(eval_contours(cfg.contour)),
-        "hyperparams": hp,
-        "env_spec_kwargs": env_spec_kwargs,
+        "eval_contours": list(eval_contours(cfg.contour)) if not cfg.is_bench else [],
+        "hyperparams_file": run["hyperparams_file"],
+        "hyperparams": {**dict(hp), "n_envs": int(cfg.n_envs), "n_timesteps": int(cfg.timesteps)},
+        "policy_kwargs": dict(hp.get("policy_kwargs") or {}),
+        "env_spec_kwargs": run["env_spec_kwargs"],
+        "validation": {"split": "validation" if cfg.is_bench or str(cfg.contour).startswith("random") else None,
+                       "episodes": int(cfg.eval_episodes), "seeds": [cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes - 1],
+                       "metric": "median final contour RMS [um] (diverged = inf)",
+                       "contours": list(log.get("eval_contours") or [])},
         "training": {
             "timesteps_requested": int(cfg.timesteps),
-            "timesteps_done": int(model.num_timesteps),
+            "timesteps_done": done,
             "episodes": int(log["episodes"]),
-            "wall_s": round(train_wall, 2),
-            "setup_s": round(t_train - t_start, 2),
-            "steps_per_s": round(model.num_timesteps / max(train_wall, 1e-9), 1),
+            "wall_s": round(wall, 2),
+            "setup_s": round(run.get("setup_s", 0.0), 2),
+            "steps_per_s": round((done - run["start_step"]) / max(wall - log.get("wall_offset_s", 0.0), 1e-9), 1),
             "stopped_by_budget": bool(log["stopped_by_budget"]),
+            "resumed_from": list(log.get("resumed_from", [])),
             "curve": log["curve"],
             "eval_curve": log["eval_curve"],
         },
+        "best": dict(log["best"], path="best/model.zip") if log.get("best") else None,
+        "checkpoints": list(log["checkpoints"]),
         "eval": None,
     }
+
+
+# ---------------------------------------------------------------------------- training
+def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, Any]):
+    """A new model (and ``VecNormalize``), or the latest checkpoint's with ``cfg.resume``."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    cls = H.algo_class(cfg.algo)
+    tb = str(cfg.tensorboard) if cfg.tensorboard else None
+    norm = hp.get("normalize") or None
+    if cfg.resume:
+        ckpt = R.latest_checkpoint(cfg.run_dir)
+        prev = R.read_config(ckpt)
+        for k in ("curve", "eval_curve", "checkpoints", "best", "episodes", "eval_contours"):
+            if k in ("curve", "eval_curve"):
+                log[k] = list(prev["training"][k])
+            elif k == "episodes":
+                log[k] = int(prev["training"]["episodes"])
+            elif k == "checkpoints":
+                log[k] = list(prev.get("checkpoints", []))
+            elif k == "best":
+                log[k] = {kk: vv for kk, vv in prev["best"].items() if kk != "path"} if prev.get("best") else None
+            else:
+                log[k] = list(prev["validation"].get("contours") or [])
+        log["wall_offset_s"] = float(prev["training"]["wall_s"])
+        vecnorm = None
+        if (ckpt / R.VECNORM_FILE).is_file():
+            vecnorm = VecNormalize.load(str(ckpt / R.VECNORM_FILE), venv)
+            vecnorm.training = True
+        model = cls.load(str(ckpt / R.MODEL_FILE), env=vecnorm or venv, device="cpu", tensorboard_log=tb,
+                         print_system_info=False)
+        if (ckpt / R.REPLAY_FILE).is_file() and hasattr(model, "load_replay_buffer"):
+            model.load_replay_buffer(str(ckpt / R.REPLAY_FILE))
+        log["resumed_from"] = [*prev["training"].get("resumed_from", []),
+                               {"step": int(model.num_timesteps), "checkpoint": str(ckpt),
+                                "params_sha256": params_sha256(model)}]
+        return model, vecnorm, prev["hyperparams"]
+    vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm) if norm else None
+    kwargs = H.sb3_kwargs(hp, int(venv.action_space.shape[0]))
+    model = cls("MlpPolicy", vecnorm or venv, seed=int(cfg.seed), device="cpu", verbose=0, tensorboard_log=tb, **kwargs)
+    return model, vecnorm, None
+
+
+def params_sha256(model) -> str:
+    """SHA-256 of the policy's parameters (names, shapes and bytes, in order): equal weights, equal hash."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name, p in model.policy.state_dict().items():
+        a = p.detach().cpu().numpy()
+        h.update(name.encode() + str(a.shape).encode() + str(a.dtype).encode() + a.tobytes())
+    return h.hexdigest()
+
+
+def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
+    """Train one run (see the module docstring); returns the final ``config.json`` document."""
+    import torch
+
+    cfg.validate()
+    cfg = cfg.resolved()
+    torch.set_num_threads(int(cfg.threads))
+    hp = cfg.hyperparams_used()
+    if cfg.overwrite:
+        R.remove_run(cfg.run_dir)
+    cfg.run_dir.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    log: dict[str, Any] = {"curve": [], "eval_curve": [], "episodes": 0, "stopped_by_budget": False,
+                           "best": None, "checkpoints": []}
+    start_step = R.checkpoint_steps(cfg.run_dir)[-1] if cfg.resume else 0
+    venv = make_vec(cfg, seed=cfg.seed + start_step)  # a resumed run does not replay the first episodes
+    try:
+        env_spec_kwargs = venv.get_attr("config", indices=[0])[0].to_kwargs()
+    except Exception:  # noqa: BLE001 - informative only
+        env_spec_kwargs = None
+    model, vecnorm, hp_saved = _build_model(cfg, hp, venv, log)
+    if hp_saved is not None:
+        hp_saved = {k: v for k, v in hp_saved.items() if k not in ("n_envs", "n_timesteps")}
+        if hp_saved != {k: v for k, v in hp.items() if k not in ("n_envs", "n_timesteps")}:
+            print(f"note: resuming {cfg.run_name} with the checkpoint's hyper-parameters (the file or --hp differ)",
+                  file=sys.stderr)
+        hp = hp_saved
+    run = {"command": command or f"pdilc_gym.agents.train.train({cfg.run_name!r})",
+           "git_commit": git_commit(Path(__file__).resolve().parents[1]), "git_dirty": git_dirty(),
+           "versions": _versions(), "env_spec_kwargs": env_spec_kwargs, "start_step": int(model.num_timesteps),
+           "hyperparams_file": str(cfg.hyperparams_file or H.default_hyperparams_file(cfg.algo))}
+    evaluator = None
+    if cfg.eval_freq:
+        evaluator = ValidationEval(env_options(cfg), cfg.eval_episodes, cfg.eval_seed,
+                                   mixed_contours=MIXED_CONTOURS if cfg.contour == "mixed" else None)
+
+    def snapshot() -> dict[str, Any]:
+        return _document(cfg, hp, run, model, log)
+
+    opts = dict(name=cfg.run_name, n_envs=cfg.n_envs, max_trials=cfg.max_trials, eval_freq=cfg.eval_freq,
+                checkpoint_freq=cfg.checkpoint_freq, time_budget_s=cfg.time_budget_s, timesteps=cfg.timesteps,
+                progress=cfg.progress, replay_buffer=hasattr(model, "replay_buffer"))
+    callback = make_callback(opts, log, cfg.run_dir, vecnorm, evaluator, snapshot)
+    remaining = int(cfg.timesteps) - int(model.num_timesteps)
+    run["setup_s"] = time.perf_counter() - t_start
+    run["t_train"] = time.perf_counter()
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=callback, progress_bar=False, tb_log_name=cfg.run_name,
+                        reset_num_timesteps=not cfg.resume)
+        doc = snapshot()
+        run["t_train"] = None
+        log["wall_offset_s"] = doc["training"]["wall_s"]
+        R.write_bundle_files(cfg.run_dir, model, vecnorm, doc)
+    finally:
+        venv.close()
+        if evaluator is not None:
+            evaluator.close()
     if cfg.final_eval:
-        t_eval = time.perf_counter()
-        score_doc = score_models([str(cfg.model_path)], contours=eval_contours(cfg.contour), laws=[cfg.law],
-                                 seeds=cfg.eval_seeds, trials=cfg.max_trials, env_options=dict(cfg.env_kwargs),
-                                 baselines=default_baselines([cfg.law]), progress=False)
-        doc["eval"] = compact_summary(score_doc, names={str(cfg.model_path): cfg.run_name})
-        doc["eval"]["wall_s"] = round(time.perf_counter() - t_eval, 2)
-    atomic_write_text(cfg.json_path, dumps(doc))
+        doc["eval"] = _final_eval(cfg)
+        R.write_bundle_files(cfg.run_dir, model, vecnorm, doc)
     return doc
 
 
+def _final_eval(cfg: TrainConfig) -> dict[str, Any]:
+    """The saved model scored against the baselines (``PDILCStage-v0``, :func:`pdilc_gym.agents.evaluate.score_models`)."""
+    t_eval = time.perf_counter()
+    env_kw = {k: v for k, v in env_options(cfg).items() if k not in ("contour", "law", "max_trials")}
+    score_doc = score_models([str(cfg.model_path)], contours=eval_contours(cfg.contour), laws=[cfg.law],
+                             seeds=cfg.eval_seeds, trials=cfg.max_trials, env_options=env_kw,
+                             baselines=default_baselines([cfg.law]), progress=False)
+    ev = compact_summary(score_doc, names={str(cfg.model_path): cfg.run_name})
+    ev["wall_s"] = round(time.perf_counter() - t_eval, 2)
+    return ev
+
+
 # ---------------------------------------------------------------------------- command line
+def _algo(name: str) -> str:
+    valid = H.available_algos()
+    if name not in valid:
+        raise argparse.ArgumentTypeError(f"invalid algo {name!r}; valid: {', '.join(valid)}")
+    return name
+
+
 def _parser() -> argparse.ArgumentParser:
     from pdilc_gym.laws import LAWS
 
     p = ArgumentParser(prog="python -m pdilc_gym.agents.train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--algo", choices=ALGOS, default="ppo")
-    p.add_argument("--contour", choices=CONTOUR_CHOICES, default="sector",
-                   help="training contour; 'mixed' draws sector or parabola per episode")
-    p.add_argument("--law", choices=LAWS, default="pdilc")
-    p.add_argument("--timesteps", type=int, default=30_000, help="environment steps (ILC trials) to train for")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--algo", type=_algo, default="ppo", help="ppo, sac, td3 or an sb3-contrib algorithm")
+    p.add_argument("--env", choices=ENV_IDS, default=BENCH_ID, dest="env_id",
+                   help=f"{BENCH_ID} (default, the benchmark setting) or {ENV_ID} (paper contours)")
+    p.add_argument("--contour", choices=CONTOUR_CHOICES, default=None,
+                   help=f"{ENV_ID} only: training contour (default sector); 'mixed' draws sector or parabola per episode")
+    p.add_argument("--law", choices=LAWS, default=None, help="learning law (default pdilc)")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="total environment steps of the run (default: the YAML's n_timesteps)")
+    seeds = p.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
+    seeds.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                       help="train one run per seed, one after the other")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
-    p.add_argument("--name", default=None, help="file stem (default <algo>_<law>_<contour>_s<seed>)")
-    p.add_argument("--n-envs", type=int, default=4)
+    p.add_argument("--name", default=None, help="run directory name (default <algo>_<law>_<bench|contour>_s<seed>; "
+                                                "with several --seeds, <name>_s<seed>)")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the YAML's n_envs)")
     p.add_argument("--vec-env", choices=VEC_ENVS, default="batched",
-                   help="batched (default): all envs in one batched physics call; dummy: SB3 DummyVecEnv; "
-                        "subproc: SubprocVecEnv")
-    p.add_argument("--max-trials", type=int, default=20, help="learning trials per episode")
+                   help=f"batched (default): all envs in one batched physics call; dummy / subproc ({ENV_ID} only)")
+    p.add_argument("--max-trials", type=int, default=None, help="learning trials per episode (default 20)")
     p.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
-                   help="other gym.make keyword argument, e.g. plant_perturbation=0.1 (VALUE parsed as JSON)")
+                   help="other env option, e.g. plant_perturbation=0.1 (VALUE parsed as JSON)")
+    p.add_argument("--hyperparams-file", default=None, metavar="FILE.yml",
+                   help="rl-baselines3-zoo YAML file (default: the packaged agents/hyperparams/<algo>.yml)")
     p.add_argument("--hp", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="hyper-parameter override (SB3 constructor argument, VALUE parsed as JSON)")
-    p.add_argument("--eval-seeds", type=int, nargs="+", default=[0, 1, 2], metavar="SEED")
-    p.add_argument("--eval-freq", type=int, default=2000, help="steps between training-curve evaluations (0: none)")
-    p.add_argument("--time-budget-s", type=float, default=900.0, help="wall-clock limit of the training [s]")
-    p.add_argument("--no-eval", action="store_true", help="skip the final evaluation against the baselines")
+    norm = p.add_mutually_exclusive_group()
+    norm.add_argument("--normalize", action="store_true", default=None, help="VecNormalize observations and rewards")
+    norm.add_argument("--no-normalize", action="store_false", dest="normalize", help="no VecNormalize")
+    p.add_argument("--eval-freq", type=int, default=10_000, help="steps between validation evaluations (0: none)")
+    p.add_argument("--eval-episodes", type=int, default=16, help="validation episodes per evaluation (default 16)")
+    p.add_argument("--eval-seed", type=int, default=1000, help="first seed of the validation episodes (default 1000)")
+    p.add_argument("--checkpoint-freq", type=int, default=50_000, help="steps between checkpoints (0: none)")
+    p.add_argument("--tensorboard", default=None, metavar="DIR", help="TensorBoard log directory")
+    p.add_argument("--resume", action="store_true", help="continue the run from its latest checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="remove an existing run directory first")
+    p.add_argument("--time-budget-s", type=float, default=3600.0, help="wall-clock limit of each run's training [s]")
+    p.add_argument("--final-eval", action="store_true",
+                   help=f"{ENV_ID}: score the final model against the baselines on --eval-seeds")
+    p.add_argument("--no-eval", action="store_true", help="no final scorer evaluation (the default; kept for old scripts)")
+    p.add_argument("--eval-seeds", type=int, nargs="+", default=[0, 1, 2], metavar="SEED",
+                   help="seeds of --final-eval")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
 
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(
-        algo=args.algo, contour=args.contour, law=args.law, timesteps=args.timesteps, seed=args.seed, out=args.out,
-        name=args.name, n_envs=args.n_envs, vec_env=args.vec_env, max_trials=args.max_trials,
-        env_kwargs=dict(args.env_kwarg), hyperparams=dict(args.hp), eval_seeds=tuple(args.eval_seeds),
-        eval_freq=args.eval_freq, time_budget_s=args.time_budget_s, final_eval=not args.no_eval,
-        threads=args.threads, progress=not args.no_progress,
+def configs_from_args(args: argparse.Namespace) -> list[TrainConfig]:
+    """One :class:`TrainConfig` per seed of the parsed command line."""
+    seeds = args.seeds if args.seeds is not None else [0 if args.seed is None else args.seed]
+    base = dict(
+        algo=args.algo, env_id=args.env_id, contour=args.contour, law=args.law, timesteps=args.timesteps,
+        out=args.out, n_envs=args.n_envs, vec_env=args.vec_env, max_trials=args.max_trials,
+        env_kwargs=dict(args.env_kwarg), hyperparams=dict(args.hp), hyperparams_file=args.hyperparams_file,
+        normalize=args.normalize, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed, checkpoint_freq=args.checkpoint_freq, tensorboard=args.tensorboard,
+        resume=args.resume, overwrite=args.overwrite, eval_seeds=tuple(args.eval_seeds),
+        time_budget_s=args.time_budget_s, final_eval=args.final_eval and not args.no_eval, threads=args.threads,
+        progress=not args.no_progress,
     )
+    if len(seeds) != len(set(seeds)):
+        raise ValueError(f"--seeds must differ, got {seeds}")
+    name = (lambda s: f"{args.name}_s{s}") if args.name and len(seeds) > 1 else (lambda s: args.name)
+    return [TrainConfig(seed=s, name=name(s), **base) for s in seeds]
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The (first) :class:`TrainConfig` of the parsed command line."""
+    return configs_from_args(args)[0]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (``pdilc-train``); returns the exit code (2 for bad arguments)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = _parser()
-    args = parser.parse_args(argv)
+    args = _parser().parse_args(argv)
     try:
-        cfg = config_from_args(args).validate()
+        cfgs = [c.validate() for c in configs_from_args(args)]
     except (ValueError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     command = "python -m pdilc_gym.agents.train" + (" " + shlex.join(argv) if argv else "")
-    doc = train(cfg, command=command)
-    tr = doc["training"]
-    print(f"trained {cfg.run_name}: {tr['timesteps_done']} steps in {tr['wall_s']:.1f} s"
-          + (" (stopped by the time budget)" if tr["stopped_by_budget"] else "")
-          + f"; wrote {cfg.model_path}, {cfg.json_path}", file=sys.stderr)
-    if doc["eval"]:
-        print(format_table(doc["eval"]), file=sys.stderr)
+    for cfg in cfgs:
+        doc = train(cfg, command=command)
+        tr = doc["training"]
+        best = doc["best"]
+        print(f"trained {cfg.run_name}: {tr['timesteps_done']} steps in {tr['wall_s']:.1f} s "
+              f"({tr['steps_per_s']:.0f} steps/s)" + (" (stopped by the time budget)" if tr["stopped_by_budget"] else "")
+              + (f"; best validation median {best['median_final_rms_um']:.3g} um at {best['timesteps']} steps"
+                 if best else "") + f"; wrote {cfg.run_dir}", file=sys.stderr)
+        if doc["eval"]:
+            print(format_table(doc["eval"]), file=sys.stderr)
     return 0
 
 

@@ -1,0 +1,261 @@
+"""Hyper-parameters as data: rl-baselines3-zoo YAML files, read without ``eval``.
+
+One file per algorithm, ``agents/hyperparams/<algo>.yml`` (packaged as
+``pdilc_gym/agents/hyperparams/``), in rl-baselines3-zoo's format: the top-level key is the
+environment id (``PDILCBench-v0``, ``PDILCStage-v0``), the entry holds zoo's keys (``n_envs``,
+``n_timesteps``, ``policy``, ``normalize``) and the SB3 constructor arguments; ``policy_kwargs``
+may be zoo's string form ``"dict(net_arch=[64, 64], log_std_init=-0.5)"``. The same file works
+with ``python -m rl_zoo3.train --algo ppo --env PDILCBench-v0 --gym-packages pdilc_gym -conf FILE``.
+
+Zoo evaluates its strings with ``eval``; here they are parsed with :mod:`ast`: only literals,
+``dict(...)`` calls, lists/tuples/dicts of them and the names of :data:`ALLOWED_NAMES` (the
+``torch.nn`` activation classes, e.g. ``nn.ReLU``) are accepted; anything else is an error.
+
+>>> parse_zoo_string("dict(net_arch=[64, 64], log_std_init=-0.5)")
+{'net_arch': [64, 64], 'log_std_init': -0.5}
+>>> parse_zoo_string("dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.Tanh)")
+{'net_arch': {'pi': [32], 'vf': [32]}, 'activation_fn': 'nn.Tanh'}
+>>> parse_zoo_string("__import__('os').system('true')")  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+ValueError: policy_kwargs: only literals, dict(...) and the names nn.ELU, ... are allowed, got "__import__('os')..."
+>>> normalize_options(True), normalize_options("{'norm_obs': True, 'norm_reward': False}")
+({'norm_obs': True, 'norm_reward': True}, {'norm_obs': True, 'norm_reward': False})
+
+Activation names stay strings in :func:`load_hyperparams`' result (so the configuration and the
+model's saved ``policy_kwargs`` stay JSON); :func:`sb3_kwargs` turns them into the ``torch.nn``
+classes only for the constructor.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import importlib.util
+import inspect
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pdilc_gym.agents import ALGOS, CONTRIB_ALGOS
+
+__all__ = [
+    "HYPERPARAMS_DIR",
+    "ZOO_KEYS",
+    "NOISE_TYPES",
+    "ALLOWED_NAMES",
+    "available_algos",
+    "algo_class",
+    "constructor_args",
+    "default_hyperparams_file",
+    "parse_zoo_string",
+    "normalize_options",
+    "load_hyperparams",
+    "check_hyperparams",
+    "merge_overrides",
+    "sb3_kwargs",
+]
+
+#: The packaged YAML files, one per algorithm.
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+#: rl-baselines3-zoo keys that are not constructor arguments (read by the trainer or refused).
+ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "normalize_kwargs", "env_wrapper", "vec_env_wrapper",
+            "frame_stack", "callback", "monitor_kwargs", "env_kwargs", "noise_type", "noise_std")
+#: zoo's trainer-level keys this trainer understands (the others are refused with a message).
+_SUPPORTED_ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "normalize_kwargs", "noise_type", "noise_std")
+#: zoo's ``noise_type`` values (action noise of the off-policy algorithms).
+NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
+#: Names a zoo string may use (activation functions), mapped to their ``torch.nn`` attribute.
+ALLOWED_NAMES = {f"nn.{n}": n for n in ("ELU", "GELU", "LeakyReLU", "ReLU", "SELU", "SiLU", "Tanh")}
+#: Constructor arguments that are not hyper-parameters (the trainer sets them).
+_RESERVED = {"self", "policy", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model"}
+
+
+def available_algos() -> tuple[str, ...]:
+    """:data:`pdilc_gym.agents.ALGOS`, then the :data:`pdilc_gym.agents.CONTRIB_ALGOS` whose package
+    (sb3-contrib) is installed."""
+    contrib = importlib.util.find_spec("sb3_contrib") is not None
+    return tuple(ALGOS) + (tuple(CONTRIB_ALGOS) if contrib else ())
+
+
+def algo_class(algo: str):
+    """The SB3 / sb3-contrib class of ``algo`` (``"ppo"`` -> ``stable_baselines3.PPO``, ``"crossq"`` -> ``CrossQ``)."""
+    valid = available_algos()
+    if algo not in valid:
+        raise ValueError(f"unknown algo {algo!r}; valid: {', '.join(valid)}")
+    module = importlib.import_module("stable_baselines3" if algo in ALGOS else "sb3_contrib")
+    (cls,) = [getattr(module, n) for n in dir(module) if n.lower() == algo and inspect.isclass(getattr(module, n))]
+    return cls
+
+
+def constructor_args(algo: str) -> set[str]:
+    """The hyper-parameters ``algo``'s constructor accepts (without policy, env, seed, device, ...)."""
+    return set(inspect.signature(algo_class(algo).__init__).parameters) - _RESERVED
+
+
+def default_hyperparams_file(algo: str) -> Path:
+    """The packaged ``hyperparams/<algo>.yml``."""
+    return HYPERPARAMS_DIR / f"{algo}.yml"
+
+
+# ---------------------------------------------------------------------------- zoo strings
+def _literal(node: ast.AST, what: str) -> Any:
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
+        return node.value
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        v = _literal(node.operand, what)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, (ast.List, ast.Tuple)):
+        return [_literal(e, what) for e in node.elts]
+    if isinstance(node, ast.Dict) and all(k is not None for k in node.keys):
+        return {_key(k, what): _literal(v, what) for k, v in zip(node.keys, node.values)}
+    if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict"
+            and not node.args and all(k.arg is not None for k in node.keywords)):
+        return {k.arg: _literal(k.value, what) for k in node.keywords}
+    if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+        name = f"{node.value.id}.{node.attr}"
+        if name in ALLOWED_NAMES:
+            return name
+    raise ValueError(f"{what}: only literals, dict(...) and the names {', '.join(sorted(ALLOWED_NAMES))} "
+                     f"are allowed, got {ast.unparse(node)!r}")
+
+
+def _key(node: ast.AST, what: str) -> str:
+    k = _literal(node, what)
+    if not isinstance(k, str):
+        raise ValueError(f"{what}: dictionary keys must be strings, got {k!r}")
+    return k
+
+
+def parse_zoo_string(text: str, what: str = "policy_kwargs") -> Any:
+    """A zoo string (``"dict(net_arch=[64, 64])"``) as plain data, parsed with :mod:`ast` (never ``eval``)."""
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ValueError(f"{what}: cannot parse {text!r} ({exc.msg})") from None
+    return _literal(tree.body, what)
+
+
+def normalize_options(value: Any) -> dict[str, Any] | None:
+    """Zoo's ``normalize`` (``False``, ``True`` or a string / mapping of ``VecNormalize`` options) as
+    ``VecNormalize`` keyword arguments, or None (no normalization). ``True`` is zoo's default:
+    observations and rewards."""
+    if isinstance(value, str):
+        value = parse_zoo_string(value, "normalize")
+    if value is None or value is False:
+        return None
+    if value is True:
+        return {"norm_obs": True, "norm_reward": True}
+    if isinstance(value, Mapping):
+        allowed = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
+        bad = sorted(set(value) - allowed)
+        if bad:
+            raise ValueError(f"normalize: unknown VecNormalize option(s) {bad}; valid: {', '.join(sorted(allowed))}")
+        return {"norm_obs": True, "norm_reward": True, **dict(value)}
+    raise ValueError(f"normalize must be a bool or a dict of VecNormalize options, got {value!r}")
+
+
+# ---------------------------------------------------------------------------- files
+def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
+    """The entry ``env_id`` of the zoo YAML file ``path`` (default the packaged one), checked.
+
+    Returns a plain (JSON) dict: zoo's keys as given (``normalize`` as :func:`normalize_options`
+    returns it, ``n_timesteps`` / ``n_envs`` as ints), ``policy_kwargs`` parsed, every other key a
+    constructor argument of ``algo``. Unknown keys, a missing env entry or a policy other than
+    ``MlpPolicy`` raise ``ValueError`` naming the problem.
+    """
+    import yaml
+
+    path = Path(path) if path is not None else default_hyperparams_file(algo)
+    if not path.is_file():
+        raise ValueError(f"hyper-parameter file not found: {str(path)!r}")
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(doc, Mapping) or env_id not in doc:
+        keys = ", ".join(map(str, doc)) if isinstance(doc, Mapping) else "none"
+        raise ValueError(f"{path} has no entry for {env_id!r} (entries: {keys})")
+    entry = dict(doc[env_id] or {})
+    return check_hyperparams(algo, entry, where=f"{path}[{env_id}]")
+
+
+def check_hyperparams(algo: str, entry: Mapping[str, Any], where: str = "hyper-parameters") -> dict[str, Any]:
+    """``entry`` (zoo keys and constructor arguments) checked and parsed (see :func:`load_hyperparams`)."""
+    hp = dict(entry)
+    unsupported = sorted(k for k in hp if k in ZOO_KEYS and k not in _SUPPORTED_ZOO_KEYS)
+    if unsupported:
+        raise ValueError(f"{where}: zoo key(s) {unsupported} are not supported by pdilc_gym.agents.train")
+    valid = constructor_args(algo)
+    unknown = sorted(set(hp) - valid - set(_SUPPORTED_ZOO_KEYS))
+    if unknown:
+        raise ValueError(f"{where}: unknown {algo.upper()} hyper-parameter(s) {unknown}; valid: "
+                         f"{', '.join(sorted(valid | set(_SUPPORTED_ZOO_KEYS)))}")
+    if hp.get("policy", "MlpPolicy") != "MlpPolicy":
+        raise ValueError(f"{where}: policy must be 'MlpPolicy', got {hp['policy']!r}")
+    hp["policy"] = "MlpPolicy"
+    if isinstance(hp.get("policy_kwargs"), str):
+        hp["policy_kwargs"] = parse_zoo_string(hp["policy_kwargs"])
+    if "policy_kwargs" in hp and not isinstance(hp["policy_kwargs"], Mapping):
+        raise ValueError(f"{where}: policy_kwargs must be a dict, got {hp['policy_kwargs']!r}")
+    for k in ("n_envs", "n_timesteps"):
+        if k in hp:
+            v = hp[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 1 or v != int(v):
+                raise ValueError(f"{where}: {k} must be a positive integer, got {v!r}")
+            hp[k] = int(v)
+    norm = normalize_options(hp.get("normalize", False))
+    if "normalize_kwargs" in hp:
+        norm = {**(norm or {}), **normalize_options(dict(hp.pop("normalize_kwargs")))}
+    hp["normalize"] = norm if norm is not None else False
+    _check_noise(algo, hp, where)
+    for k, v in list(hp.items()):  # zoo writes some schedules as strings: "lin_3e-4"
+        if isinstance(v, str) and v.startswith("lin_") and k in ("learning_rate", "clip_range"):
+            raise ValueError(f"{where}: {k}={v!r}: linear schedules are not supported here; give a number")
+    return hp
+
+
+def _check_noise(algo: str, hp: Mapping[str, Any], where: str) -> None:
+    """zoo's ``noise_type`` / ``noise_std`` (off-policy action noise)."""
+    if "noise_type" not in hp and "noise_std" not in hp:
+        return
+    if hp.get("noise_type") not in NOISE_TYPES:
+        raise ValueError(f"{where}: noise_type must be one of {', '.join(NOISE_TYPES)}, got {hp.get('noise_type')!r}")
+    std = hp.get("noise_std")
+    if isinstance(std, bool) or not isinstance(std, (int, float)) or not std > 0:
+        raise ValueError(f"{where}: noise_std must be a positive number, got {std!r}")
+    if "action_noise" not in constructor_args(algo):
+        raise ValueError(f"{where}: {algo.upper()} takes no action noise (noise_type/noise_std)")
+
+
+def merge_overrides(hp: Mapping[str, Any], overrides: Mapping[str, Any], algo: str) -> dict[str, Any]:
+    """``hp`` with ``--hp`` ``overrides`` (``policy_kwargs`` merged key by key), checked again."""
+    out = {**hp}
+    over = dict(overrides)
+    if isinstance(over.get("policy_kwargs"), str):
+        over["policy_kwargs"] = parse_zoo_string(over["policy_kwargs"])
+    if isinstance(over.get("policy_kwargs"), Mapping):
+        out["policy_kwargs"] = {**dict(out.get("policy_kwargs") or {}), **over.pop("policy_kwargs")}
+    out.update(over)
+    return check_hyperparams(algo, out, where="--hp")
+
+
+def sb3_kwargs(hp: Mapping[str, Any], n_actions: int) -> dict[str, Any]:
+    """The constructor keyword arguments of ``hp`` (zoo keys dropped; activation names -> ``torch.nn``
+    classes; zoo's ``noise_type`` / ``noise_std`` -> an ``action_noise`` of ``n_actions`` components)."""
+    kw = {k: v for k, v in hp.items() if k not in ZOO_KEYS}
+    if "noise_type" in hp:
+        import numpy as np
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+        cls = NormalActionNoise if hp["noise_type"] == "normal" else OrnsteinUhlenbeckActionNoise
+        kw["action_noise"] = cls(np.zeros(n_actions), float(hp["noise_std"]) * np.ones(n_actions))
+    pk = dict(kw.get("policy_kwargs") or {})
+    if isinstance(pk.get("activation_fn"), str):
+        from torch import nn
+
+        pk["activation_fn"] = getattr(nn, ALLOWED_NAMES[pk["activation_fn"]])
+    if "policy_kwargs" in kw:
+        kw["policy_kwargs"] = pk
+    return kw

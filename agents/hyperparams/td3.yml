@@ -1,0 +1,37 @@
+# TD3 hyper-parameters for pdilc-gym, in rl-baselines3-zoo's format (one entry per env id).
+# Read by `python -m pdilc_gym.agents.train --algo td3` and by `python -m rl_zoo3.train --algo td3
+# --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`. Gaussian exploration noise on the
+# [-1, 1] action scale (zoo's noise_type / noise_std keys).
+PDILCBench-v0:
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: !!float 1e-3
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+PDILCStage-v0:
+  n_envs: 4
+  n_timesteps: !!float 3e4
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: !!float 1e-3
+  buffer_size: 50000
+  learning_starts: 400
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[64, 64])"

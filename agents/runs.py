@@ -1,0 +1,125 @@
+"""The files of a training run, written atomically (a leaf module of ``agents``: it imports no other).
+
+A run directory ``<out>/<name>/`` holds
+
+* ``model.zip``, ``vecnormalize.pkl`` (only when the run normalizes), ``config.json``: the final model;
+* ``best/{model.zip,vecnormalize.pkl,config.json}``: the model with the best validation score;
+* ``checkpoints/<steps>/{model.zip,vecnormalize.pkl,replay_buffer.pkl,config.json}``: every
+  ``checkpoint_freq`` steps (the replay buffer of an off-policy algorithm is kept in the latest
+  checkpoint only: resuming needs no other, and each is tens of MB).
+
+A bundle (``best/``, a checkpoint) is built in a hidden folder and swapped in as a whole
+(:func:`pdilc_gym._io.atomic_output_dir`); the files at the run's root are each written to a
+temporary file and renamed, the ``config.json`` last. ``model.json`` is a copy of ``config.json``
+under the name ``MODEL.json`` beside ``MODEL.zip`` that :mod:`pdilc_gym.agents.evaluate` and the
+scorer read today.
+
+>>> import tempfile, pathlib
+>>> run = pathlib.Path(tempfile.mkdtemp())
+>>> for step in (100, 20, 300):
+...     (run / "checkpoints" / str(step)).mkdir(parents=True)
+...     _ = (run / "checkpoints" / str(step) / "model.zip").write_bytes(b"")
+>>> latest_checkpoint(run).name, checkpoint_steps(run)
+('300', [20, 100, 300])
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import pickle
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pdilc_gym._io import atomic_output_dir, atomic_write_bytes, atomic_write_text
+from pdilc_gym.agents.jsonfmt import dumps
+
+__all__ = [
+    "MODEL_FILE",
+    "VECNORM_FILE",
+    "REPLAY_FILE",
+    "CONFIG_FILE",
+    "save_bundle",
+    "write_bundle_files",
+    "checkpoint_steps",
+    "latest_checkpoint",
+    "read_config",
+    "drop_old_replay_buffers",
+]
+
+MODEL_FILE = "model.zip"
+VECNORM_FILE = "vecnormalize.pkl"
+REPLAY_FILE = "replay_buffer.pkl"
+CONFIG_FILE = "config.json"
+_EVALUATE_JSON = "model.json"  # MODEL.json beside MODEL.zip (what agents.evaluate reads today)
+
+
+def _model_bytes(model) -> bytes:
+    buf = io.BytesIO()
+    model.save(buf)
+    return buf.getvalue()
+
+
+def _replay_bytes(model) -> bytes:
+    buf = io.BytesIO()
+    model.save_replay_buffer(buf)
+    return buf.getvalue()
+
+
+def write_bundle_files(folder: str | Path, model, vecnorm, doc: Mapping[str, Any], replay_buffer: bool = False) -> None:
+    """Write ``model.zip``, ``vecnormalize.pkl`` (if ``vecnorm``), ``replay_buffer.pkl`` (if asked
+    and the model has one) and ``config.json`` (+ ``model.json``) into ``folder``, each atomically,
+    the configuration last."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(folder / MODEL_FILE, _model_bytes(model))
+    if vecnorm is not None:
+        atomic_write_bytes(folder / VECNORM_FILE, pickle.dumps(vecnorm))  # what VecNormalize.save writes
+    if replay_buffer and getattr(model, "replay_buffer", None) is not None:
+        atomic_write_bytes(folder / REPLAY_FILE, _replay_bytes(model))
+    text = dumps(dict(doc))
+    atomic_write_text(folder / _EVALUATE_JSON, text)
+    atomic_write_text(folder / CONFIG_FILE, text)
+
+
+def save_bundle(folder: str | Path, model, vecnorm, doc: Mapping[str, Any], replay_buffer: bool = False) -> Path:
+    """:func:`write_bundle_files` into a fresh hidden folder swapped in as ``folder`` as a whole."""
+    with atomic_output_dir(folder) as tmp:
+        write_bundle_files(tmp, model, vecnorm, doc, replay_buffer=replay_buffer)
+    return Path(folder)
+
+
+def checkpoint_steps(run_dir: str | Path) -> list[int]:
+    """The steps of the complete checkpoints (those with a ``model.zip``) of ``run_dir``, ascending."""
+    root = Path(run_dir) / "checkpoints"
+    if not root.is_dir():
+        return []
+    return sorted(int(p.name) for p in root.iterdir() if p.name.isdigit() and (p / MODEL_FILE).is_file())
+
+
+def latest_checkpoint(run_dir: str | Path) -> Path | None:
+    """The folder of the latest checkpoint of ``run_dir``, or None."""
+    steps = checkpoint_steps(run_dir)
+    return Path(run_dir) / "checkpoints" / str(steps[-1]) if steps else None
+
+
+def read_config(folder: str | Path) -> dict[str, Any]:
+    """The ``config.json`` of a bundle folder."""
+    with open(Path(folder) / CONFIG_FILE, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def drop_old_replay_buffers(run_dir: str | Path) -> None:
+    """Remove the replay buffers of every checkpoint but the latest."""
+    steps = checkpoint_steps(run_dir)
+    for s in steps[:-1]:
+        p = Path(run_dir) / "checkpoints" / str(s) / REPLAY_FILE
+        if p.is_file():
+            p.unlink()
+
+
+def remove_run(run_dir: str | Path) -> None:
+    """Remove a previous run's files (``--overwrite``)."""
+    shutil.rmtree(run_dir, ignore_errors=True)
