@@ -11,7 +11,9 @@
   the run log and TensorBoard: ``pdilc/train_final_rms_um_median``,
   ``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um``, ``eval/diverged_fraction``),
   evaluates every ``eval_freq`` steps and keeps the best model, checkpoints every
-  ``checkpoint_freq`` steps and stops the training when the wall-clock budget is spent.
+  ``checkpoint_freq`` steps (both after the update that follows the rollout in which the step
+  count crossed the multiple: a checkpoint holds the weights of its step count and, off-policy,
+  every transition up to it; the evaluation scores those weights) and stops the training when the wall-clock budget is spent.
 
 The run's files are written through :mod:`pdilc_gym.agents.runs`; what goes into each
 ``config.json`` comes from the ``snapshot`` function the trainer passes in.
@@ -189,6 +191,17 @@ class _TrainingCallback(BaseCallback):
         self._next_eval = self._next(start, int(self.opts["eval_freq"])) if self.evaluator is not None else math.inf
         self._next_ckpt = self._next(start, int(self.opts["checkpoint_freq"]))
         self.bar = _progress_bar(int(self.opts["timesteps"]), start, self.opts["name"], bool(self.opts["progress"]))
+        self._pending_eval = self._pending_ckpt = False
+
+    def _on_rollout_start(self) -> None:
+        """Evaluations and checkpoints that fell due in the last rollout, now that its update is done
+        (and, off-policy, its transitions are in the replay buffer)."""
+        if self._pending_eval:
+            self._pending_eval = False
+            self.evaluate()
+        if self._pending_ckpt:
+            self._pending_ckpt = False
+            self.checkpoint()
 
     def _on_step(self) -> bool:
         self._stats.add(self.locals["infos"], self.locals["dones"])
@@ -198,11 +211,11 @@ class _TrainingCallback(BaseCallback):
         if n >= self._next_flush:
             self._flush()
             self._next_flush = self._next(n, self.every)
-        if n >= self._next_eval:
-            self.evaluate()
+        if n >= self._next_eval:  # done after the update that follows this rollout (_on_rollout_start)
+            self._pending_eval = True
             self._next_eval = self._next(n, int(self.opts["eval_freq"]))
         if n >= self._next_ckpt:
-            self.checkpoint()
+            self._pending_ckpt = True
             self._next_ckpt = self._next(n, int(self.opts["checkpoint_freq"]))
         if time.perf_counter() - self.t0 > float(self.opts["time_budget_s"]):
             self.log["stopped_by_budget"] = True
@@ -226,7 +239,7 @@ class _TrainingCallback(BaseCallback):
     def evaluate(self) -> dict[str, Any]:
         """One validation evaluation now; saves ``best/`` when it is the best so far."""
         res = self.evaluator.run(self.model, self.vecnorm)
-        row = {"timesteps": int(self.num_timesteps), "wall_s": round(self._wall(), 2),
+        row = {"timesteps": int(self.model.num_timesteps), "wall_s": round(self._wall(), 2),
                **{k: v for k, v in res.items() if k != "contours"}}
         if not self.log.get("eval_contours"):
             self.log["eval_contours"] = res["contours"]
@@ -234,13 +247,13 @@ class _TrainingCallback(BaseCallback):
         score = res["median_final_rms_um"]
         best = self.log.get("best")
         if math.isfinite(score) and (best is None or score < best["median_final_rms_um"]):
-            self.log["best"] = {"timesteps": int(self.num_timesteps), "median_final_rms_um": score,
+            self.log["best"] = {"timesteps": int(self.model.num_timesteps), "median_final_rms_um": score,
                                 "diverged_fraction": res["diverged_fraction"]}
             save_bundle(self.run_dir / "best", self.model, self.vecnorm, self.snapshot())
         if math.isfinite(score):
             self.logger.record("eval/median_final_rms_um", score)
         self.logger.record("eval/diverged_fraction", res["diverged_fraction"])
-        self.logger.dump(self.num_timesteps)
+        self.logger.dump(self.model.num_timesteps)
         self._show(row)
         return row
 
@@ -254,7 +267,7 @@ class _TrainingCallback(BaseCallback):
 
     def checkpoint(self) -> Path:
         """Save ``checkpoints/<steps>/`` now (the replay buffer only in the latest)."""
-        step = int(self.num_timesteps)
+        step = int(self.model.num_timesteps)
         if step not in self.log["checkpoints"]:
             self.log["checkpoints"].append(step)
         folder = save_bundle(self.run_dir / "checkpoints" / str(step), self.model, self.vecnorm, self.snapshot(),
@@ -264,10 +277,9 @@ class _TrainingCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         self._flush()
+        self._pending_ckpt = False  # the trainer checkpoints the end itself
         if self.evaluator is not None and int(self.opts["eval_freq"]):
-            # the final model, after the last update (an evaluation at the same step came before it)
-            if self.log["eval_curve"] and self.log["eval_curve"][-1]["timesteps"] == self.num_timesteps:
-                self.log["eval_curve"].pop()
-            self.evaluate()
+            if not self.log["eval_curve"] or self.log["eval_curve"][-1]["timesteps"] != self.model.num_timesteps:
+                self.evaluate()  # the final model, after its last update
         if self.bar is not None:
             self.bar.close()

@@ -141,8 +141,8 @@ class TrainConfig:
     ----------
     algo : str
         A name of :func:`pdilc_gym.agents.hparams.available_algos`.
-    env_id : str
-        ``"PDILCBench-v0"`` (default) or ``"PDILCStage-v0"``.
+    env_id : str or None
+        ``"PDILCBench-v0"`` or ``"PDILCStage-v0"``; None: ``PDILCStage-v0`` if ``contour`` is given, else the benchmark.
     contour : str or None
         ``PDILCStage-v0`` only: ``"sector"`` (default), ``"parabola"`` or ``"mixed"``.
     law : str or None
@@ -175,7 +175,7 @@ class TrainConfig:
     """
 
     algo: str = "ppo"
-    env_id: str = BENCH_ID
+    env_id: str | None = None
     contour: str | None = None
     law: str | None = None
     timesteps: int | None = None
@@ -204,8 +204,13 @@ class TrainConfig:
 
     # ------------------------------------------------------------------ derived
     @property
+    def env(self) -> str:
+        """``env_id``, or (None) ``PDILCStage-v0`` when a ``contour`` is given (the old command lines), else the benchmark."""
+        return self.env_id or (ENV_ID if self.contour is not None else BENCH_ID)
+
+    @property
     def is_bench(self) -> bool:
-        return self.env_id == BENCH_ID
+        return self.env == BENCH_ID
 
     @property
     def run_name(self) -> str:
@@ -226,7 +231,7 @@ class TrainConfig:
 
     def hyperparams_used(self) -> dict[str, Any]:
         """The YAML entry of ``env_id`` with the ``--hp`` overrides and ``normalize`` (checked)."""
-        hp = H.load_hyperparams(self.algo, self.env_id, self.hyperparams_file)
+        hp = H.load_hyperparams(self.algo, self.env, self.hyperparams_file)
         if self.hyperparams:
             hp = H.merge_overrides(hp, self.hyperparams, self.algo)
         if self.normalize is not None:
@@ -238,6 +243,7 @@ class TrainConfig:
         hp = self.hyperparams_used()
         return dataclasses.replace(
             self,
+            env_id=self.env,
             contour=self.contour if self.contour is not None or self.is_bench else "sector",
             law=self.law or (_bench_kwargs()["law"] if self.is_bench else "pdilc"),
             max_trials=int(self.max_trials or (_bench_kwargs()["max_trials"] if self.is_bench else 20)),
@@ -253,7 +259,7 @@ class TrainConfig:
         algos = H.available_algos()
         if self.algo not in algos:
             raise ValueError(f"unknown algo {self.algo!r}; valid: {', '.join(algos)}")
-        if self.env_id not in ENV_IDS:
+        if self.env not in ENV_IDS:
             raise ValueError(f"unknown env {self.env_id!r}; valid: {', '.join(ENV_IDS)}")
         if self.contour is not None and self.is_bench:
             raise ValueError(f"--contour is for {ENV_ID}; {BENCH_ID} draws contour='random' from the train split "
@@ -266,7 +272,7 @@ class TrainConfig:
         _check_env_options(self)
         if self.name is not None and (not self.name or os.sep in self.name or self.name.endswith(".zip")
                                       or self.name in (".", "..")):
-            raise ValueError(f"name must be a plain directory name (no '/', no .zip), got {self.name!r}")
+            raise ValueError(f"name must be a plain file stem (a directory name: no '/', no .zip), got {self.name!r}")
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
         res = self.resolved()  # the YAML file and the --hp overrides raise here
@@ -324,11 +330,17 @@ def _check_run_dir(cfg: TrainConfig) -> None:
         raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")
 
 
-def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None, env_id: str = BENCH_ID,
+def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None, env_id: str = ENV_ID,
                 path: str | None = None) -> dict[str, Any]:
-    """The YAML entry of ``env_id`` for ``algo`` (zoo keys included) with ``overrides``; unknown names raise."""
+    """The SB3 constructor arguments of the YAML entry ``env_id`` for ``algo`` with ``overrides``
+    (zoo's own keys ``n_envs``, ``normalize``, ``noise_*``, ... left out); unknown names raise ``ValueError``.
+
+    >>> hyperparams("ppo", {"n_steps": 32})["n_steps"], "n_envs" in hyperparams("ppo")
+    (32, False)
+    """
     hp = H.load_hyperparams(algo, env_id, path)
-    return H.merge_overrides(hp, overrides, algo) if overrides else hp
+    hp = H.merge_overrides(hp, overrides, algo) if overrides else hp
+    return {k: v for k, v in hp.items() if k not in H.ZOO_KEYS}
 
 
 def eval_contours(contour: str) -> tuple[str, ...]:
@@ -367,6 +379,7 @@ def make_vec(cfg: TrainConfig, seed: int | None = None):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    cfg = cfg.resolved()
     seed = cfg.seed if seed is None else int(seed)
     mixed = MIXED_CONTOURS if cfg.contour == "mixed" else None
     if cfg.vec_env == "batched":
@@ -405,7 +418,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
     return {
         "schema": SCHEMA_ID,
         "name": cfg.run_name,
-        "env_id": cfg.env_id,
+        "env_id": cfg.env,
         "algo": cfg.algo,
         "model": R.MODEL_FILE,
         "vecnormalize": R.VECNORM_FILE if hp.get("normalize") else None,
@@ -545,6 +558,8 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=callback, progress_bar=False, tb_log_name=cfg.run_name,
                         reset_num_timesteps=not cfg.resume)
+        if cfg.checkpoint_freq and int(model.num_timesteps) not in log["checkpoints"]:
+            callback.checkpoint()  # the end (of the budget) too: --resume goes on from here
         doc = snapshot()
         run["t_train"] = None
         log["wall_offset_s"] = doc["training"]["wall_s"]
@@ -584,8 +599,9 @@ def _parser() -> argparse.ArgumentParser:
 
     p = ArgumentParser(prog="python -m pdilc_gym.agents.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", type=_algo, default="ppo", help="ppo, sac, td3 or an sb3-contrib algorithm")
-    p.add_argument("--env", choices=ENV_IDS, default=BENCH_ID, dest="env_id",
-                   help=f"{BENCH_ID} (default, the benchmark setting) or {ENV_ID} (paper contours)")
+    p.add_argument("--env", choices=ENV_IDS, default=None, dest="env_id",
+                   help=f"{BENCH_ID} (default, the benchmark setting) or {ENV_ID} (paper contours; the default "
+                        "when --contour is given)")
     p.add_argument("--contour", choices=CONTOUR_CHOICES, default=None,
                    help=f"{ENV_ID} only: training contour (default sector); 'mixed' draws sector or parabola per episode")
     p.add_argument("--law", choices=LAWS, default=None, help="learning law (default pdilc)")

@@ -21,19 +21,21 @@ from pdilc_gym.agents import train as T
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
-    """One tiny PPO training (128 steps, 2 envs, 4-trial episodes), with its final evaluation."""
+    """One tiny PPO training on PDILCStage-v0 (128 steps, 2 envs, 4-trial episodes), with its final evaluation."""
     out = tmp_path_factory.mktemp("agents")
     argv = ["--algo", "ppo", "--contour", "sector", "--law", "pdilc", "--timesteps", "128", "--seed", "0",
             "--n-envs", "2", "--max-trials", "4", "--hp", "n_steps=32", "--hp", "batch_size=32",
-            "--eval-freq", "64", "--eval-seeds", "0", "--out", str(out), "--name", "tiny", "--no-progress"]
+            "--eval-freq", "64", "--eval-episodes", "2", "--final-eval", "--eval-seeds", "0", "--out", str(out),
+            "--name", "tiny", "--no-progress"]
     assert T.main(argv) == 0
-    return out / "tiny.zip"
+    return out / "tiny" / "model.zip"
 
 
 def test_train_writes_model_and_json(tiny_model):
     assert tiny_model.is_file()
     doc = json.loads(tiny_model.with_suffix(".json").read_text())
-    assert doc["schema"] == T.SCHEMA_ID
+    assert doc == json.loads((tiny_model.parent / "config.json").read_text())
+    assert doc["schema"] == T.SCHEMA_ID and doc["env_id"] == "PDILCStage-v0"
     assert doc["config"]["algo"] == "ppo" and doc["config"]["max_trials"] == 4
     assert doc["hyperparams"]["gamma"] == 1.0 and doc["hyperparams"]["n_steps"] == 32
     assert doc["training"]["timesteps_done"] >= 128
@@ -165,15 +167,16 @@ def test_evaluate_bad_args(tiny_model, tmp_path, capsys):
     assert "is not an integer" in capsys.readouterr().err
 
 
-def test_train_config_validate_and_hyperparams():
-    cfg = T.TrainConfig(contour="mixed").validate()
-    assert cfg.run_name == "ppo_pdilc_mixed_s0"
+def test_train_config_validate_and_hyperparams(tmp_path):
+    cfg = T.TrainConfig(contour="mixed", out=str(tmp_path)).validate()
+    assert cfg.run_name == "ppo_pdilc_mixed_s0" and cfg.env == "PDILCStage-v0"  # --contour: the paper contours
+    assert T.TrainConfig(out=str(tmp_path)).validate().run_name == "ppo_pdilc_bench_s0"  # default: the benchmark
     assert T.eval_contours("mixed") == ("sector", "parabola")
     hp = T.hyperparams("ppo", {"policy_kwargs": {"net_arch": [8]}})
     assert hp["policy_kwargs"] == {"net_arch": [8], "log_std_init": -0.5}
-    assert T.DEFAULT_HYPERPARAMS["ppo"]["policy_kwargs"]["net_arch"] == [64, 64]  # defaults untouched
+    assert T.hyperparams("ppo")["policy_kwargs"]["net_arch"] == [64, 64]  # the file's values untouched
     with pytest.raises(ValueError, match="unknown algo"):
-        T.TrainConfig(algo="td3").validate()
+        T.TrainConfig(algo="dqn", out=str(tmp_path)).validate()
 
 
 def test_evaluate_refuses_a_bad_out_before_any_run(tiny_model, tmp_path, capsys, monkeypatch):

@@ -101,8 +101,8 @@ def test_equals_train_dummy_with_mixed_contours_and_end_of_run():
     """pdilc_gym.agents.train's batched VecEnv equals its dummy one: MixedContour draws, EndOfRunTermination, Monitor."""
     cfg = dict(contour="mixed", n_envs=3, max_trials=3, seed=3, env_kwargs=dict(q_filter="none", divergence_factor=2.0,
                                                                                   **NOISY))
-    vec = T.make_vec(T.TrainConfig(vec_env="batched", **cfg))
-    ref = T.make_vec(T.TrainConfig(vec_env="dummy", **cfg))
+    vec = T.make_vec(T.TrainConfig(env_id=T.ENV_ID, vec_env="batched", **cfg))
+    ref = T.make_vec(T.TrainConfig(env_id=T.ENV_ID, vec_env="dummy", **cfg))
     assert isinstance(vec, BatchedPDILCVecEnv) and isinstance(ref, DummyVecEnv)
     for w in (Monitor, T.MixedContour):
         assert vec.env_is_wrapped(w) == ref.env_is_wrapped(w) == [True] * 3
@@ -136,7 +136,8 @@ def _ppo(vec_env):
     from stable_baselines3.common.logger import Logger
 
     torch.set_num_threads(1)
-    cfg = T.TrainConfig(n_envs=2, max_trials=4, seed=0, vec_env=vec_env, env_kwargs=dict(NOISY, q_filter="none"))
+    cfg = T.TrainConfig(env_id=T.ENV_ID, n_envs=2, max_trials=4, seed=0, vec_env=vec_env,
+                        env_kwargs=dict(NOISY, q_filter="none"))
     venv = T.make_vec(cfg)
     hp = T.hyperparams("ppo", {"n_steps": 32, "batch_size": 32, "n_epochs": 2})
     model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **hp)

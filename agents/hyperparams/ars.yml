@@ -1,0 +1,27 @@
+# ARS (sb3-contrib): augmented random search of a small policy; each candidate plays whole episodes.
+# rl-baselines3-zoo format: read by `python -m pdilc_gym.agents.train --algo ars` and by
+# `python -m rl_zoo3.train --algo ars --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`.
+# Untuned starting values.
+PDILCBench-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: 0.02
+  n_delta: 8
+  n_top: 4
+  delta_std: 0.05
+  zero_policy: true
+  policy_kwargs: "dict(net_arch=[16])"
+
+PDILCStage-v0:
+  n_envs: 4
+  n_timesteps: !!float 3e4
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: 0.02
+  n_delta: 8
+  n_top: 4
+  delta_std: 0.05
+  zero_policy: true
+  policy_kwargs: "dict(net_arch=[16])"

@@ -1,0 +1,269 @@
+"""pdilc_gym.agents.train on the benchmark setting: every algorithm trains without NaN, checkpoints and
+``--resume`` (step count, weights, VecNormalize statistics), the validation evaluation (never the test
+split, the same episodes each time), the zoo YAML files, and bad options refused before any work.
+
+Tiny budgets: 2 envs, 3-trial episodes, a few hundred steps per training.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("torch")
+
+from pdilc_gym.agents import hparams as H  # noqa: E402
+from pdilc_gym.agents import runs as R  # noqa: E402
+from pdilc_gym.agents import train as T  # noqa: E402
+from pdilc_gym.agents.callbacks import ValidationEval  # noqa: E402
+from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv  # noqa: E402
+from pdilc_gym.envs import BENCH_KWARGS  # noqa: E402
+
+pytestmark = pytest.mark.rl
+
+TINY = ["--n-envs", "2", "--max-trials", "3", "--eval-episodes", "2", "--no-progress"]
+#: Per-algorithm overrides that make a few hundred steps do some updates.
+TINY_HP = {
+    "ppo": ["--hp", "n_steps=30", "--hp", "batch_size=30", "--hp", "n_epochs=2"],
+    "sac": ["--hp", "learning_starts=30", "--hp", "buffer_size=1000", "--hp", "batch_size=32"],
+    "td3": ["--hp", "learning_starts=30", "--hp", "buffer_size=1000", "--hp", "batch_size=32"],
+    "tqc": ["--hp", "learning_starts=30", "--hp", "buffer_size=1000", "--hp", "batch_size=32"],
+}
+
+
+def _train(tmp_path, algo, *extra, steps=120, name=None):
+    argv = ["--algo", algo, "--timesteps", str(steps), "--out", str(tmp_path), *TINY, *TINY_HP.get(algo, []), *extra]
+    if name:
+        argv += ["--name", name]
+    assert T.main(argv) == 0
+    return tmp_path / (name or f"{algo}_pdilc_bench_s0")
+
+
+def _params(model):
+    return {k: v.detach().cpu().numpy().copy() for k, v in model.policy.state_dict().items()}
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "tqc"])
+def test_each_algorithm_trains_on_the_benchmark_without_nan(tmp_path, algo):
+    if algo not in H.available_algos():
+        pytest.skip("sb3-contrib is not installed")
+    run = _train(tmp_path, algo, "--eval-freq", "60", "--checkpoint-freq", "0", steps=120)
+    doc = json.loads((run / "config.json").read_text())
+    assert doc["env_id"] == "PDILCBench-v0" and doc["algo"] == algo
+    assert doc["env_spec_kwargs"]["contour"] == "random" and doc["env_spec_kwargs"]["plant_perturbation"] == 0.2
+    assert doc["env_spec_kwargs"]["action_set"] == "gains+filter" and doc["env_spec_kwargs"]["noise_std_um"] == 0.5
+    assert doc["training"]["timesteps_done"] >= 120
+    model = H.algo_class(algo).load(str(run / "model.zip"), device="cpu")
+    params = _params(model)
+    assert params and all(np.isfinite(v).all() for v in params.values())
+    obs = np.random.default_rng(0).normal(size=(5,) + model.observation_space.shape).astype(np.float32)
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (5, 8) and np.isfinite(action).all()
+    ev = doc["training"]["eval_curve"]
+    assert ev and ev[-1]["timesteps"] == doc["training"]["timesteps_done"]
+    assert all(r["median_final_rms_um"] is None or r["median_final_rms_um"] > 0 for r in ev)
+    assert (run / "best" / "model.zip").is_file() == (doc["best"] is not None)
+
+
+def test_checkpoints_resume_and_vecnormalize(tmp_path):
+    """A normalizing PPO run checkpoints at 120 and 240; resuming from 240 continues the step count,
+    starts from the checkpoint's weights and VecNormalize statistics, and keeps the earlier curves."""
+    from stable_baselines3 import PPO
+
+    common = ["--eval-freq", "120", "--checkpoint-freq", "120", "--normalize"]
+    run = _train(tmp_path, "ppo", *common, steps=240)
+    assert R.checkpoint_steps(run) == [120, 240]
+    for step in (120, 240):
+        files = {p.name for p in (run / "checkpoints" / str(step)).iterdir()}
+        assert {"model.zip", "vecnormalize.pkl", "config.json"} <= files
+    first = json.loads((run / "config.json").read_text())
+    assert first["vecnormalize"] == "vecnormalize.pkl" and first["hyperparams"]["normalize"]["norm_obs"] is True
+    stats = {s: pickle.loads((run / "checkpoints" / str(s) / "vecnormalize.pkl").read_bytes()) for s in (120, 240)}
+    assert stats[240].obs_rms.count > stats[120].obs_rms.count > 1  # saved as it was at each step
+    ckpt_params = _params(PPO.load(str(run / "checkpoints" / "240" / "model.zip"), device="cpu"))
+
+    cfg = T.TrainConfig(timesteps=360, out=str(tmp_path), resume=True, n_envs=2, max_trials=3,
+                        hyperparams={"n_steps": 30, "batch_size": 30, "n_epochs": 2}, normalize=True).resolved()
+    venv = T.make_vec(cfg)
+    model, vecnorm, _ = T._build_model(cfg, cfg.hyperparams_used(), venv, {})
+    assert model.num_timesteps == 240
+    resumed = _params(model)
+    assert all(np.array_equal(resumed[k], ckpt_params[k]) for k in ckpt_params)
+    assert np.array_equal(vecnorm.obs_rms.mean, stats[240].obs_rms.mean)
+    assert np.array_equal(vecnorm.obs_rms.var, stats[240].obs_rms.var) and vecnorm.obs_rms.count == stats[240].obs_rms.count
+    assert np.array_equal(vecnorm.ret_rms.var, stats[240].ret_rms.var) and vecnorm.training
+    venv.close()
+
+    _train(tmp_path, "ppo", *common, "--resume", steps=360)
+    doc = json.loads((run / "config.json").read_text())
+    assert doc["training"]["timesteps_done"] == 360  # 240 + 120 new steps
+    (res,) = doc["training"]["resumed_from"]
+    assert res["step"] == 240 and res["params_sha256"] == T.params_sha256(PPO.load(
+        str(run / "checkpoints" / "240" / "model.zip"), device="cpu"))
+    assert [r["timesteps"] for r in doc["training"]["eval_curve"]] == [120, 240, 360]
+    assert R.checkpoint_steps(run) == [120, 240, 360]
+    final = pickle.loads((run / "vecnormalize.pkl").read_bytes())
+    assert final.obs_rms.count > stats[240].obs_rms.count
+    model = PPO.load(str(run / "model.zip"), device="cpu")
+    assert model.num_timesteps == 360
+
+
+def test_off_policy_checkpoint_keeps_the_replay_buffer_of_the_latest_only(tmp_path):
+    from stable_baselines3 import SAC
+
+    run = _train(tmp_path, "sac", "--eval-freq", "0", "--checkpoint-freq", "60", steps=120)
+    assert R.checkpoint_steps(run) == [60, 120]
+    assert not (run / "checkpoints" / "60" / "replay_buffer.pkl").exists()
+    model = SAC.load(str(run / "checkpoints" / "120" / "model.zip"), device="cpu")
+    model.load_replay_buffer(str(run / "checkpoints" / "120" / "replay_buffer.pkl"))
+    assert model.replay_buffer.size() * 2 == 120  # 2 envs x 60 steps each
+    _train(tmp_path, "sac", "--eval-freq", "0", "--checkpoint-freq", "60", "--resume", steps=180)
+    doc = json.loads((run / "config.json").read_text())
+    assert doc["training"]["timesteps_done"] == 180 and doc["training"]["resumed_from"][0]["step"] == 120
+
+
+class _ZeroPolicy:
+    def predict(self, obs, deterministic=True):
+        assert deterministic
+        return np.zeros((len(obs), 8), dtype=np.float32), None
+
+
+def test_validation_eval_draws_validation_contours_the_same_each_time():
+
+
+    ev = ValidationEval({**BENCH_KWARGS, "max_trials": 2}, n_episodes=4, seed=1000)
+    assert ev.env_kwargs["contour_split"] == "validation" and ev.env_kwargs["plant_perturbation"] == 0.2
+    a, b = ev.run(_ZeroPolicy()), ev.run(_ZeroPolicy())
+    assert all(c.startswith("validation/") for c in a["contours"]) and len(set(a["contours"])) > 1
+    assert a == b  # the same seeds, episodes and results every time
+    finals = np.asarray(a["final_rms_um"])
+    assert a["median_final_rms_um"] == float(np.median(finals)) and np.isfinite(finals).all() and (finals > 0).all()
+    ev.close()
+
+
+def test_a_training_run_validates_on_validation_contours_only(tmp_path):
+    run = _train(tmp_path, "ppo", "--eval-freq", "60", "--checkpoint-freq", "0", "--eval-episodes", "3", steps=60)
+    doc = json.loads((run / "config.json").read_text())
+    val = doc["validation"]
+    assert val["split"] == "validation" and len(val["contours"]) == 3
+    assert all(c.startswith("validation/") for c in val["contours"])
+    assert all(not c.startswith("test/") for c in val["contours"])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--algo", "dqn"], "invalid algo 'dqn'; valid: ppo, sac, td3"),
+    (["--env", "PDILCBench-v0", "--contour", "sector"], "--contour is for PDILCStage-v0"),
+    (["--env-kwarg", "contour_split=test"], "contour_split must be 'train'"),
+    (["--hp", "learning_rat=1"], "unknown PPO hyper-parameter(s) ['learning_rat']"),
+    (["--hp", "policy_kwargs=__import__('os').getcwd()"], "policy_kwargs: only literals"),
+    (["--hyperparams-file", "missing.yml"], "hyper-parameter file not found"),
+    (["--resume"], "--resume: no checkpoint under"),
+    (["--seeds", "0", "0"], "--seeds must differ"),
+    (["--final-eval"], "--final-eval scores PDILCStage-v0 runs"),
+    (["--vec-env", "dummy"], "is for PDILCStage-v0"),
+    (["--eval-episodes", "0"], "eval_episodes must be an integer >= 1"),
+])
+def test_bad_options_exit_2_with_one_line_before_any_work(argv, message, tmp_path, capsys):
+    try:
+        code = T.main(argv + ["--out", str(tmp_path / "out")])
+    except SystemExit as exc:  # argparse's own checks (the parser prints one line too)
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err and err.startswith("error: ") and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # nothing trained, nothing written
+
+
+def test_an_existing_run_needs_resume_or_overwrite(tmp_path, capsys):
+    (tmp_path / "ppo_pdilc_bench_s0").mkdir()
+    (tmp_path / "ppo_pdilc_bench_s0" / "config.json").write_text("{}")
+    assert T.main(["--out", str(tmp_path)]) == 2
+    assert "exists; use --resume to continue it or --overwrite" in capsys.readouterr().err
+
+
+def test_several_seeds_one_run_each(tmp_path):
+    assert T.main(["--seeds", "0", "1", "--timesteps", "60", "--out", str(tmp_path), "--name", "x", "--eval-freq", "0",
+                   "--checkpoint-freq", "0", *TINY, *TINY_HP["ppo"]]) == 0
+    docs = {s: json.loads((tmp_path / f"x_s{s}" / "config.json").read_text()) for s in (0, 1)}
+    assert [docs[s]["config"]["seed"] for s in (0, 1)] == [0, 1]
+    p0 = _params(H.algo_class("ppo").load(str(tmp_path / "x_s0" / "model.zip"), device="cpu"))
+    p1 = _params(H.algo_class("ppo").load(str(tmp_path / "x_s1" / "model.zip"), device="cpu"))
+    assert any(not np.array_equal(p0[k], p1[k]) for k in p0)  # different seeds, different models
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_yaml_files_parse_and_their_keys_are_constructor_arguments(algo):
+    import yaml
+
+    raw = yaml.safe_load(H.default_hyperparams_file(algo).read_text())
+    assert set(raw) == {"PDILCBench-v0", "PDILCStage-v0"}
+    params = set(inspect.signature(H.algo_class(algo).__init__).parameters)
+    for env_id, entry in raw.items():
+        assert entry["policy"] == "MlpPolicy" and isinstance(entry["policy_kwargs"], str)
+        for key in entry:
+            assert key in params or key in H.ZOO_KEYS, (algo, env_id, key)
+        hp = H.load_hyperparams(algo, env_id)
+        assert hp["policy_kwargs"]["net_arch"] == [64, 64]
+        assert hp["gamma"] == (1.0 if algo == "ppo" else 0.99)
+        json.dumps(hp)  # plain data: what the model and config.json keep
+    bench = H.load_hyperparams(algo, "PDILCBench-v0")
+    if algo == "ppo":
+        assert (bench["n_envs"], bench["n_steps"], bench["batch_size"], bench["learning_rate"]) == (8, 160, 160, 3e-4)
+        assert bench["policy_kwargs"]["log_std_init"] == -0.5 and bench["normalize"] is False
+    else:
+        assert (bench["buffer_size"], bench["learning_starts"]) == (100_000, 1000)
+
+
+def test_zoo_strings_are_parsed_without_eval(tmp_path):
+    marker = tmp_path / "ran"
+    for text in (f"open({str(marker)!r}, 'w')", "dict(a=__import__('os'))", "dict(**x)", "nn.Module", "lambda: 1"):
+        with pytest.raises(ValueError, match="only literals"):
+            H.parse_zoo_string(text)
+    assert not marker.exists()
+    assert H.parse_zoo_string("dict(net_arch=dict(pi=[8], vf=[8]), activation_fn=nn.ReLU, ortho_init=False)") == {
+        "net_arch": {"pi": [8], "vf": [8]}, "activation_fn": "nn.ReLU", "ortho_init": False}
+    kw = H.sb3_kwargs({"policy_kwargs": {"activation_fn": "nn.ReLU"}, "n_envs": 2, "noise_type": "normal",
+                       "noise_std": 0.2}, n_actions=3)
+    import torch
+
+    assert kw["policy_kwargs"]["activation_fn"] is torch.nn.ReLU and "n_envs" not in kw
+    assert np.allclose(kw["action_noise"]._sigma, 0.2) and kw["action_noise"]._sigma.shape == (3,)
+
+
+def test_zoo_reads_the_same_yaml(tmp_path):
+    """rl_zoo3's own hyper-parameter reading and preprocessing of each file, and a short PPO run."""
+    pytest.importorskip("rl_zoo3")
+    import argparse
+
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    for algo in ("ppo", "sac", "td3"):
+        args = argparse.Namespace(gym_packages=["pdilc_gym"])
+        em = ExperimentManager(args, algo, "PDILCBench-v0", str(tmp_path / algo), n_timesteps=60 if algo == "ppo" else 0,
+                               eval_freq=-1, config=str(H.default_hyperparams_file(algo)), device="cpu", verbose=0,
+                               seed=0)
+        hp, saved = em.read_hyperparameters()
+        hp = em._preprocess_hyperparams(hp)[0]
+        ours = H.load_hyperparams(algo, "PDILCBench-v0")
+        assert hp["policy_kwargs"] == ours["policy_kwargs"] and hp["gamma"] == ours["gamma"]
+        assert em.n_envs == ours["n_envs"]
+        hp = em._preprocess_action_noise(hp, saved, BatchedPDILCVecEnv(1, seed=0, **BENCH_KWARGS))
+        if algo == "td3":
+            assert np.allclose(hp["action_noise"]._sigma, ours["noise_std"] * np.ones(8))
+        else:
+            assert "action_noise" not in hp
+    args = argparse.Namespace(gym_packages=["pdilc_gym"])
+    em = ExperimentManager(args, "ppo", "PDILCBench-v0", str(tmp_path / "run"), n_timesteps=64, eval_freq=-1,
+                           config=str(H.default_hyperparams_file("ppo")), device="cpu", verbose=0, seed=0,
+                           hyperparams={"n_envs": 2, "n_steps": 32, "batch_size": 32, "n_epochs": 1},
+                           env_kwargs={"max_trials": 3}, log_interval=-1)
+    model, _ = em.setup_experiment()
+    em.learn(model)
+    assert model.num_timesteps == 64
+    assert all(math.isfinite(float(v.abs().sum())) for v in model.policy.state_dict().values())
