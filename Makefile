@@ -32,7 +32,7 @@ benchmark: $(STAMP)
 	$(PY) -m pdilc_gym.benchmarks.run --out results/benchmark
 
 train: $(STAMP)
-	$(PY) -m pdilc_gym.agents.train --out results/agents
+	$(PY) -m pdilc_gym.agents.train --seeds 0 1 2 --tensorboard results/tb --out results/agents
 
 clean:
 	rm -rf results .pytest_cache

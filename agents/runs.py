@@ -1,4 +1,4 @@
-"""The files of a training run, written atomically (a leaf module of ``agents``: it imports no other).
+"""The files of a training run, written atomically (it imports only ``pdilc_gym._io`` and ``agents.jsonfmt``).
 
 A run directory ``<out>/<name>/`` holds
 
@@ -25,9 +25,11 @@ scorer read today.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import pickle
+import platform
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
@@ -47,6 +49,11 @@ __all__ = [
     "latest_checkpoint",
     "read_config",
     "drop_old_replay_buffers",
+    "params_sha256",
+    "versions",
+    "restore_log",
+    "sources_dirty",
+    "remove_run",
 ]
 
 MODEL_FILE = "model.zip"
@@ -118,6 +125,61 @@ def drop_old_replay_buffers(run_dir: str | Path) -> None:
         p = Path(run_dir) / "checkpoints" / str(s) / REPLAY_FILE
         if p.is_file():
             p.unlink()
+
+
+def params_sha256(model) -> str:
+    """SHA-256 of the policy's parameters (names, shapes and bytes, in order): equal weights, equal hash."""
+    h = hashlib.sha256()
+    for name, p in model.policy.state_dict().items():
+        a = p.detach().cpu().numpy()
+        h.update(name.encode() + str(a.shape).encode() + str(a.dtype).encode() + a.tobytes())
+    return h.hexdigest()
+
+
+def versions() -> dict[str, str]:
+    """The versions of Python and the packages a model depends on."""
+    import gymnasium as gym
+    import numpy as np
+    import stable_baselines3
+    import torch
+
+    import pdilc_gym
+
+    v = {"python": platform.python_version(), "numpy": np.__version__, "gymnasium": gym.__version__,
+         "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+         "pdilc_gym": pdilc_gym.__version__}
+    try:
+        import sb3_contrib
+
+        v["sb3_contrib"] = sb3_contrib.__version__
+    except ImportError:  # pragma: no cover
+        pass
+    return v
+
+
+def sources_dirty() -> bool | None:
+    """True when the package, baseline or agent sources differ from the commit (None if git cannot tell)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "--", "pdilc_gym", "baselines", "agents"], cwd=root,
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(out.stdout.strip()) if out.returncode == 0 else None
+
+
+def restore_log(prev: Mapping[str, Any], log: dict[str, Any]) -> None:
+    """Put a checkpoint's curves, episodes, checkpoints, best score, validation contours and
+    training time (``prev``, its ``config.json``) into the run ``log`` of a resumed run."""
+    tr = prev["training"]
+    log["curve"], log["eval_curve"] = list(tr["curve"]), list(tr["eval_curve"])
+    log["episodes"] = int(tr["episodes"])
+    log["checkpoints"] = list(prev.get("checkpoints", []))
+    log["best"] = {k: v for k, v in prev["best"].items() if k != "path"} if prev.get("best") else None
+    log["eval_contours"] = list(prev["validation"].get("contours") or [])
+    log["wall_offset_s"] = float(tr["wall_s"])
 
 
 def remove_run(run_dir: str | Path) -> None:

@@ -44,8 +44,9 @@ contour(s) (its named contours have no split).
 Checkpoints and resume: ``--checkpoint-freq K`` (steps); ``--resume`` continues a run from its
 latest checkpoint (its weights, ``VecNormalize`` statistics, replay buffer, curves and step
 count: ``--timesteps`` is the run's total, the model's ``num_timesteps`` goes on from the
-checkpoint's step; the checkpoint's hyper-parameters are used). A run directory that exists is
-refused without ``--resume`` or ``--overwrite``.
+checkpoint's step; the checkpoint's hyper-parameters are used). The end of a run (its budget
+of steps or of time) is checkpointed too, so ``--resume --timesteps <more>`` extends a finished
+run. A run directory that exists is refused without ``--resume`` or ``--overwrite``.
 
 ``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_1``) plus ``pdilc/train_final_rms_um_median``,
 ``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``.
@@ -70,7 +71,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import platform
 import shlex
 import sys
 import time
@@ -84,7 +84,7 @@ import gymnasium as gym
 import numpy as np
 
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym._io import OutputLocationError, check_output_dir, git_commit, git_dirty
+from pdilc_gym._io import OutputLocationError, check_output_dir, git_commit
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import hparams as H
 from pdilc_gym.agents import runs as R
@@ -392,24 +392,6 @@ def make_vec(cfg: TrainConfig, seed: int | None = None):
 
 
 # ---------------------------------------------------------------------------- the run's document
-def _versions() -> dict[str, str]:
-    import stable_baselines3
-    import torch
-
-    import pdilc_gym
-
-    v = {"python": platform.python_version(), "numpy": np.__version__, "gymnasium": gym.__version__,
-         "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-         "pdilc_gym": pdilc_gym.__version__}
-    try:
-        import sb3_contrib
-
-        v["sb3_contrib"] = sb3_contrib.__version__
-    except ImportError:  # pragma: no cover
-        pass
-    return v
-
-
 def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], model, log: Mapping[str, Any]):
     """The ``config.json`` of the run now (also written beside each checkpoint and the best model)."""
     wall = log.get("wall_offset_s", 0.0) + (time.perf_counter() - run["t_train"] if run.get("t_train") else 0.0)
@@ -467,18 +449,7 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
     if cfg.resume:
         ckpt = R.latest_checkpoint(cfg.run_dir)
         prev = R.read_config(ckpt)
-        for k in ("curve", "eval_curve", "checkpoints", "best", "episodes", "eval_contours"):
-            if k in ("curve", "eval_curve"):
-                log[k] = list(prev["training"][k])
-            elif k == "episodes":
-                log[k] = int(prev["training"]["episodes"])
-            elif k == "checkpoints":
-                log[k] = list(prev.get("checkpoints", []))
-            elif k == "best":
-                log[k] = {kk: vv for kk, vv in prev["best"].items() if kk != "path"} if prev.get("best") else None
-            else:
-                log[k] = list(prev["validation"].get("contours") or [])
-        log["wall_offset_s"] = float(prev["training"]["wall_s"])
+        R.restore_log(prev, log)
         vecnorm = None
         if (ckpt / R.VECNORM_FILE).is_file():
             vecnorm = VecNormalize.load(str(ckpt / R.VECNORM_FILE), venv)
@@ -489,23 +460,12 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
             model.load_replay_buffer(str(ckpt / R.REPLAY_FILE))
         log["resumed_from"] = [*prev["training"].get("resumed_from", []),
                                {"step": int(model.num_timesteps), "checkpoint": str(ckpt),
-                                "params_sha256": params_sha256(model)}]
+                                "params_sha256": R.params_sha256(model)}]
         return model, vecnorm, prev["hyperparams"]
     vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm) if norm else None
     kwargs = H.sb3_kwargs(hp, int(venv.action_space.shape[0]))
     model = cls("MlpPolicy", vecnorm or venv, seed=int(cfg.seed), device="cpu", verbose=0, tensorboard_log=tb, **kwargs)
     return model, vecnorm, None
-
-
-def params_sha256(model) -> str:
-    """SHA-256 of the policy's parameters (names, shapes and bytes, in order): equal weights, equal hash."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for name, p in model.policy.state_dict().items():
-        a = p.detach().cpu().numpy()
-        h.update(name.encode() + str(a.shape).encode() + str(a.dtype).encode() + a.tobytes())
-    return h.hexdigest()
 
 
 def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
@@ -536,8 +496,8 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
                   file=sys.stderr)
         hp = hp_saved
     run = {"command": command or f"pdilc_gym.agents.train.train({cfg.run_name!r})",
-           "git_commit": git_commit(Path(__file__).resolve().parents[1]), "git_dirty": git_dirty(),
-           "versions": _versions(), "env_spec_kwargs": env_spec_kwargs, "start_step": int(model.num_timesteps),
+           "git_commit": git_commit(Path(__file__).resolve().parents[1]), "git_dirty": R.sources_dirty(),
+           "versions": R.versions(), "env_spec_kwargs": env_spec_kwargs, "start_step": int(model.num_timesteps),
            "hyperparams_file": str(cfg.hyperparams_file or H.default_hyperparams_file(cfg.algo))}
     evaluator = None
     if cfg.eval_freq:

@@ -104,7 +104,7 @@ def test_checkpoints_resume_and_vecnormalize(tmp_path):
     doc = json.loads((run / "config.json").read_text())
     assert doc["training"]["timesteps_done"] == 360  # 240 + 120 new steps
     (res,) = doc["training"]["resumed_from"]
-    assert res["step"] == 240 and res["params_sha256"] == T.params_sha256(PPO.load(
+    assert res["step"] == 240 and res["params_sha256"] == R.params_sha256(PPO.load(
         str(run / "checkpoints" / "240" / "model.zip"), device="cpu"))
     assert [r["timesteps"] for r in doc["training"]["eval_curve"]] == [120, 240, 360]
     assert R.checkpoint_steps(run) == [120, 240, 360]

@@ -47,6 +47,8 @@ def test_only_pdilc_gym_is_installed(wheel):
     names = set(wheel.namelist())
     for module in ("pdilc_gym/baselines/score/cli.py", "pdilc_gym/baselines/reproduce/cli.py",
                    "pdilc_gym/agents/train.py", "pdilc_gym/benchmarks/run.py", "pdilc_gym/baselines/data/tuned_gains.json",
+                   "pdilc_gym/agents/hyperparams/ppo.yml", "pdilc_gym/agents/hyperparams/sac.yml",
+                   "pdilc_gym/agents/hyperparams/td3.yml",
                    "pdilc_gym/contours/segments/line.py", "pdilc_gym/laws/pdilc.py", "pdilc_gym/envs/stage_env.py"):
         assert module in names, module
 
