@@ -204,7 +204,8 @@ class _TrainingCallback(BaseCallback):
             self.checkpoint()
 
     def _on_step(self) -> bool:
-        self._stats.add(self.locals["infos"], self.locals["dones"])
+        if "infos" in self.locals and "dones" in self.locals:  # (ARS calls back from its own evaluation loop)
+            self._stats.add(self.locals["infos"], self.locals["dones"])
         if self.bar is not None:
             self.bar.update(self.training_env.num_envs)
         n = self.num_timesteps
