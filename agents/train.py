@@ -326,6 +326,10 @@ def _check_run_dir(cfg: TrainConfig) -> None:
     if cfg.resume:
         if R.latest_checkpoint(d) is None:
             raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r}")
+        step = R.checkpoint_steps(d)[-1]
+        if step >= int(cfg.timesteps):
+            raise ValueError(f"--resume: the latest checkpoint of {cfg.run_name} is at {step} steps already; "
+                             f"give --timesteps above {step} (the run's total)")
     elif d.exists() and any(d.iterdir()) and not cfg.overwrite:
         raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")
 

@@ -147,13 +147,31 @@ def test_validation_eval_draws_validation_contours_the_same_each_time():
     ev.close()
 
 
-def test_a_training_run_validates_on_validation_contours_only(tmp_path):
-    run = _train(tmp_path, "ppo", "--eval-freq", "60", "--checkpoint-freq", "0", "--eval-episodes", "3", steps=60)
+def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
+    run = _train(tmp_path, "ppo", "--eval-freq", "60", "--checkpoint-freq", "60", "--eval-episodes", "3",
+                 "--tensorboard", str(tmp_path / "tb"), steps=60)
     doc = json.loads((run / "config.json").read_text())
     val = doc["validation"]
     assert val["split"] == "validation" and len(val["contours"]) == 3
     assert all(c.startswith("validation/") for c in val["contours"])
     assert all(not c.startswith("test/") for c in val["contours"])
+    # the best model is the one evaluated, its config says so
+    best = json.loads((run / "best" / "config.json").read_text())
+    assert best["best"]["median_final_rms_um"] == doc["training"]["eval_curve"][-1]["median_final_rms_um"]
+    capsys.readouterr()
+    assert T.main(["--out", str(tmp_path), "--resume", "--timesteps", "60"]) == 2  # nothing left to train
+    assert "is at 60 steps already" in capsys.readouterr().err
+    try:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    except ImportError:
+        return
+    (events,) = (tmp_path / "tb").iterdir()
+    acc = EventAccumulator(str(events))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"eval/median_final_rms_um", "eval/diverged_fraction", "pdilc/train_diverged_fraction"} <= tags
+    (last,) = acc.Scalars("eval/median_final_rms_um")
+    assert last.step == 60 and last.value == pytest.approx(doc["training"]["eval_curve"][-1]["median_final_rms_um"])
 
 
 @pytest.mark.parametrize("argv, message", [
