@@ -44,7 +44,8 @@ contour(s) (its named contours have no split).
 Checkpoints and resume: ``--checkpoint-freq K`` (steps); ``--resume`` continues a run from its
 latest checkpoint (its weights, ``VecNormalize`` statistics, replay buffer, curves and step
 count: ``--timesteps`` is the run's total, the model's ``num_timesteps`` goes on from the
-checkpoint's step; the checkpoint's hyper-parameters are used). The end of a run (its budget
+checkpoint's step; the checkpoint's hyper-parameters are used; the algorithm, env options and
+``n_envs`` must be the run's own, checked before any work). The end of a run (its budget
 of steps or of time) is checkpointed too, so ``--resume --timesteps <more>`` extends a finished
 run. A run directory that exists is refused without ``--resume`` or ``--overwrite``.
 
@@ -326,12 +327,24 @@ def _check_run_dir(cfg: TrainConfig) -> None:
     if cfg.resume:
         if R.latest_checkpoint(d) is None:
             raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r}")
+        _check_same_run(cfg, R.read_config(R.latest_checkpoint(d)))
         step = R.checkpoint_steps(d)[-1]
         if step >= int(cfg.timesteps):
             raise ValueError(f"--resume: the latest checkpoint of {cfg.run_name} is at {step} steps already; "
                              f"give --timesteps above {step} (the run's total)")
     elif d.exists() and any(d.iterdir()) and not cfg.overwrite:
         raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")
+
+
+def _check_same_run(cfg: TrainConfig, prev: Mapping[str, Any]) -> None:
+    """``--resume`` continues the same run: the algorithm, env and its options, ``n_envs`` as the checkpoint's."""
+    was = prev.get("config", {})
+    now = {"algo": cfg.algo, "env_id": cfg.env, "contour": cfg.contour, "law": cfg.law, "max_trials": cfg.max_trials,
+           "n_envs": cfg.n_envs, "env_kwargs": {k: v for k, v in env_options(cfg).items()
+                                                 if k not in ("contour", "law", "max_trials")}}
+    diff = [f"{k}={was.get(k)!r} (now {v!r})" for k, v in now.items() if was.get(k) != v]
+    if diff:
+        raise ValueError(f"--resume: {cfg.run_name} was trained with {', '.join(diff)}; give the run's own options")
 
 
 def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None, env_id: str = ENV_ID,
@@ -462,6 +475,7 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
                          print_system_info=False)
         if (ckpt / R.REPLAY_FILE).is_file() and hasattr(model, "load_replay_buffer"):
             model.load_replay_buffer(str(ckpt / R.REPLAY_FILE))
+        model.set_random_seed(int(cfg.seed) + int(model.num_timesteps))  # a new stream, reproducible
         log["resumed_from"] = [*prev["training"].get("resumed_from", []),
                                {"step": int(model.num_timesteps), "checkpoint": str(ckpt),
                                 "params_sha256": R.params_sha256(model)}]

@@ -71,7 +71,7 @@ def test_each_algorithm_trains_on_the_benchmark_without_nan(tmp_path, algo):
     assert (run / "best" / "model.zip").is_file() == (doc["best"] is not None)
 
 
-def test_checkpoints_resume_and_vecnormalize(tmp_path):
+def test_checkpoints_resume_and_vecnormalize(tmp_path, capsys):
     """A normalizing PPO run checkpoints at 120 and 240; resuming from 240 continues the step count,
     starts from the checkpoint's weights and VecNormalize statistics, and keeps the earlier curves."""
     from stable_baselines3 import PPO
@@ -100,6 +100,10 @@ def test_checkpoints_resume_and_vecnormalize(tmp_path):
     assert np.array_equal(vecnorm.ret_rms.var, stats[240].ret_rms.var) and vecnorm.training
     venv.close()
 
+    capsys.readouterr()
+    assert T.main(["--out", str(tmp_path), "--resume", "--timesteps", "360", "--max-trials", "4"]) == 2
+    err = capsys.readouterr().err
+    assert "was trained with max_trials=3 (now 4), n_envs=2 (now 8)" in err and not R.checkpoint_steps(run)[-1] > 240
     _train(tmp_path, "ppo", *common, "--resume", steps=360)
     doc = json.loads((run / "config.json").read_text())
     assert doc["training"]["timesteps_done"] == 360  # 240 + 120 new steps
