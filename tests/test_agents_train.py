@@ -163,7 +163,7 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     best = json.loads((run / "best" / "config.json").read_text())
     assert best["best"]["median_final_rms_um"] == doc["training"]["eval_curve"][-1]["median_final_rms_um"]
     capsys.readouterr()
-    assert T.main(["--out", str(tmp_path), "--resume", "--timesteps", "60"]) == 2  # nothing left to train
+    assert T.main(["--out", str(tmp_path), "--resume", "--timesteps", "60", *TINY]) == 2  # nothing left to train
     assert "is at 60 steps already" in capsys.readouterr().err
     try:
         from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
