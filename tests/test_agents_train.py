@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import inspect
 import json
-import math
 import pickle
 
 import numpy as np
@@ -22,7 +21,6 @@ from pdilc_gym.agents import hparams as H  # noqa: E402
 from pdilc_gym.agents import runs as R  # noqa: E402
 from pdilc_gym.agents import train as T  # noqa: E402
 from pdilc_gym.agents.callbacks import ValidationEval  # noqa: E402
-from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv  # noqa: E402
 from pdilc_gym.envs import BENCH_KWARGS  # noqa: E402
 
 pytestmark = pytest.mark.rl
@@ -258,34 +256,49 @@ def test_zoo_strings_are_parsed_without_eval(tmp_path):
     assert np.allclose(kw["action_noise"]._sigma, 0.2) and kw["action_noise"]._sigma.shape == (3,)
 
 
+#: Run in a fresh interpreter: importing rl_zoo3 monkeypatches Gymnasium's TimeLimit for the whole process.
+ZOO_CHECK = """
+import argparse, sys
+import numpy as np
+from rl_zoo3.exp_manager import ExperimentManager
+from pdilc_gym.agents import hparams as H
+from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
+from pdilc_gym.envs import BENCH_KWARGS
+
+out = sys.argv[1]
+for algo in ("ppo", "sac", "td3"):
+    em = ExperimentManager(argparse.Namespace(gym_packages=["pdilc_gym"]), algo, "PDILCBench-v0", f"{out}/{algo}",
+                           eval_freq=-1, config=str(H.default_hyperparams_file(algo)), device="cpu", verbose=0, seed=0)
+    hp, saved = em.read_hyperparameters()
+    hp = em._preprocess_hyperparams(hp)[0]
+    ours = H.load_hyperparams(algo, "PDILCBench-v0")
+    assert hp["policy_kwargs"] == ours["policy_kwargs"] and hp["gamma"] == ours["gamma"], (hp, ours)
+    assert em.n_envs == ours["n_envs"] and hp["policy"] == "MlpPolicy"
+    hp = em._preprocess_action_noise(hp, saved, BatchedPDILCVecEnv(1, seed=0, **BENCH_KWARGS))
+    if algo == "td3":
+        assert np.allclose(hp["action_noise"]._sigma, ours["noise_std"] * np.ones(8))
+    else:
+        assert "action_noise" not in hp
+em = ExperimentManager(argparse.Namespace(gym_packages=["pdilc_gym"]), "ppo", "PDILCBench-v0", f"{out}/run",
+                       n_timesteps=64, eval_freq=-1, config=str(H.default_hyperparams_file("ppo")), device="cpu",
+                       verbose=0, seed=0, hyperparams={"n_envs": 2, "n_steps": 32, "batch_size": 32, "n_epochs": 1},
+                       env_kwargs={"max_trials": 3}, log_interval=-1)
+model, _ = em.setup_experiment()
+em.learn(model)
+assert model.num_timesteps == 64, model.num_timesteps
+assert all(np.isfinite(v.numpy()).all() for v in model.policy.state_dict().values())
+print("zoo ok")
+"""
+
+
 def test_zoo_reads_the_same_yaml(tmp_path):
     """rl_zoo3's own hyper-parameter reading and preprocessing of each file, and a short PPO run."""
-    pytest.importorskip("rl_zoo3")
-    import argparse
+    import importlib.util
+    import subprocess
+    import sys
 
-    from rl_zoo3.exp_manager import ExperimentManager
-
-    for algo in ("ppo", "sac", "td3"):
-        args = argparse.Namespace(gym_packages=["pdilc_gym"])
-        em = ExperimentManager(args, algo, "PDILCBench-v0", str(tmp_path / algo), n_timesteps=60 if algo == "ppo" else 0,
-                               eval_freq=-1, config=str(H.default_hyperparams_file(algo)), device="cpu", verbose=0,
-                               seed=0)
-        hp, saved = em.read_hyperparameters()
-        hp = em._preprocess_hyperparams(hp)[0]
-        ours = H.load_hyperparams(algo, "PDILCBench-v0")
-        assert hp["policy_kwargs"] == ours["policy_kwargs"] and hp["gamma"] == ours["gamma"]
-        assert em.n_envs == ours["n_envs"]
-        hp = em._preprocess_action_noise(hp, saved, BatchedPDILCVecEnv(1, seed=0, **BENCH_KWARGS))
-        if algo == "td3":
-            assert np.allclose(hp["action_noise"]._sigma, ours["noise_std"] * np.ones(8))
-        else:
-            assert "action_noise" not in hp
-    args = argparse.Namespace(gym_packages=["pdilc_gym"])
-    em = ExperimentManager(args, "ppo", "PDILCBench-v0", str(tmp_path / "run"), n_timesteps=64, eval_freq=-1,
-                           config=str(H.default_hyperparams_file("ppo")), device="cpu", verbose=0, seed=0,
-                           hyperparams={"n_envs": 2, "n_steps": 32, "batch_size": 32, "n_epochs": 1},
-                           env_kwargs={"max_trials": 3}, log_interval=-1)
-    model, _ = em.setup_experiment()
-    em.learn(model)
-    assert model.num_timesteps == 64
-    assert all(math.isfinite(float(v.abs().sum())) for v in model.policy.state_dict().values())
+    if importlib.util.find_spec("rl_zoo3") is None:
+        pytest.skip("rl_zoo3 is not installed (the zoo extra)")
+    proc = subprocess.run([sys.executable, "-c", ZOO_CHECK, str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip().endswith("zoo ok")
