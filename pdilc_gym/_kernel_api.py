@@ -29,11 +29,12 @@ class KernelLaw(NamedTuple):
 class KernelQ(NamedTuple):
     """A Q-filter operator (:meth:`pdilc_gym.qfilters.QOperator.kernel_args`)."""
 
-    mode: int  #: 0 identity, 1 causal lfilter(b, a), 2 zero-phase (forward-backward + low rank)
+    mode: int  #: 0 identity, 1 causal lfilter(b, a), 2 zero-phase (forward-backward + low rank), 3 the same on sos
     b: np.ndarray  #: numerator, padded to len(a), a[0] = 1
     a: np.ndarray  #: denominator
     ut: np.ndarray  #: low-rank edge correction U^T (r, N)
     v: np.ndarray  #: low-rank edge correction V (r, N)
+    sos: np.ndarray = np.zeros((0, 6))  #: second-order sections (S, 6) of mode 3 (``scipy.signal.sosfilt``)
 
 
 class KernelGeometry(NamedTuple):
@@ -89,7 +90,7 @@ def update(members: np.ndarray, law: KernelLaw, state: LearningState, geo: Kerne
     """
     _update(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
             state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a, q.ut, q.v,
-            max_feedforward_v, new_u, finite)
+            q.sos, max_feedforward_v, new_u, finite)
 
 
 def trial(members: np.ndarray, loop: ClosedLoop, u: np.ndarray, position_mm: np.ndarray) -> None:
@@ -110,6 +111,6 @@ def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: 
     """:func:`update`, :func:`trial` and :func:`metrics` fused: one compiled pass per member (linear stage)."""
     _step_linear(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
                  state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a, q.ut,
-                 q.v, max_feedforward_v, new_u, finite, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a,
+                 q.v, q.sos, max_feedforward_v, new_u, finite, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a,
                  law.position_domain, geo.types, geo.params, geo.seg_start, geo.seg_stop, geo.ref,
                  out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)

@@ -353,6 +353,70 @@ def _iir_pair(b, a, c, d, x, xx, y, yy, reverse):
         _iir(c, d, xx, yy, reverse)
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _sos_generic(sos, x, y, reverse):
+    """scipy.signal.sosfilt (its loop: direct form II transposed per section), zero initial state."""
+    n = x.size
+    m = sos.shape[0]
+    z = np.zeros((m, 2))
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        x_cur = x[k]
+        for s in range(m):
+            x_new = sos[s, 0] * x_cur + z[s, 0]
+            z[s, 0] = sos[s, 1] * x_cur - sos[s, 4] * x_new + z[s, 1]
+            z[s, 1] = sos[s, 2] * x_cur - sos[s, 5] * x_new
+            x_cur = x_new
+        y[k] = x_cur
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _sos2_pair(sos, x, xx, y, yy, reverse):
+    """two sections (orders 3 and 4) on x -> y and xx -> yy, interleaved, state in registers;
+    the operations of scipy.signal.sosfilt in its order"""
+    n = x.size
+    b00, b01, b02, a01, a02 = sos[0, 0], sos[0, 1], sos[0, 2], sos[0, 4], sos[0, 5]
+    b10, b11, b12, a11, a12 = sos[1, 0], sos[1, 1], sos[1, 2], sos[1, 4], sos[1, 5]
+    z00 = 0.0
+    z01 = 0.0
+    z10 = 0.0
+    z11 = 0.0
+    w00 = 0.0
+    w01 = 0.0
+    w10 = 0.0
+    w11 = 0.0
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        xc = x[k]
+        vc = xx[k]
+        xn = b00 * xc + z00
+        vn = b00 * vc + w00
+        z00 = b01 * xc - a01 * xn + z01
+        w00 = b01 * vc - a01 * vn + w01
+        z01 = b02 * xc - a02 * xn
+        w01 = b02 * vc - a02 * vn
+        xc = xn
+        vc = vn
+        xn = b10 * xc + z10
+        vn = b10 * vc + w10
+        z10 = b11 * xc - a11 * xn + z11
+        w10 = b11 * vc - a11 * vn + w11
+        z11 = b12 * xc - a12 * xn
+        w11 = b12 * vc - a12 * vn
+        y[k] = xn
+        yy[k] = vn
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _sos_pair(sos, x, xx, y, yy, reverse):
+    """scipy.signal.sosfilt of x -> y and xx -> yy (the same sections), zero initial state."""
+    if sos.shape[0] == 2:
+        _sos2_pair(sos, x, xx, y, yy, reverse)
+    else:
+        _sos_generic(sos, x, y, reverse)
+        _sos_generic(sos, xx, yy, reverse)
+
+
 @numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _lowrank_add(UT, V, x, y):
     """y += U (V x), U given transposed (r, N); reassociated dot products (SIMD)."""
@@ -473,7 +537,7 @@ def _y_ref_into(stype, spar, seg_start, seg_stop, px, py, out):
 # kernels would add a call per sample to the compiled hot path, so the branch count is accepted here
 @numba.njit(cache=True, fastmath=False)
 def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT,  # noqa: C901
-                   qV, max_ff, new_u, finite, raw, tmp):
+                   qV, qsos, max_ff, new_u, finite, raw, tmp):
     n = u.shape[2]
     kp_x, ki_x, kd_x, kp_y, ki_y, kd_y = g[i, 0], g[i, 1], g[i, 2], g[i, 3], g[i, 4], g[i, 5]
     ax_ = kp_x + 0.5 * ts * ki_x + kd_x / ts
@@ -521,9 +585,14 @@ def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, 
                 new_u[i, ax, k] = raw[ax, k]
     elif qmode == 1:
         _iir_pair(qb, qa, qb, qa, raw[0], raw[1], new_u[i, 0], new_u[i, 1], False)
-    else:
+    elif qmode == 2:
         _iir_pair(qb, qa, qb, qa, raw[0], raw[1], tmp[0], tmp[1], False)
         _iir_pair(qb, qa, qb, qa, tmp[0], tmp[1], new_u[i, 0], new_u[i, 1], True)
+        for ax in range(2):
+            _lowrank_add(qUT, qV, raw[ax], new_u[i, ax])
+    else:  # zero-phase on second-order sections
+        _sos_pair(qsos, raw[0], raw[1], tmp[0], tmp[1], False)
+        _sos_pair(qsos, tmp[0], tmp[1], new_u[i, 0], new_u[i, 1], True)
         for ax in range(2):
             _lowrank_add(qUT, qV, raw[ax], new_u[i, ax])
     ok = True
@@ -571,13 +640,13 @@ def _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, 
 # ---- compiled drivers (serial: numba's parallel pool spin-waits on small batches, see module notes)
 @numba.njit(cache=True, fastmath=False)
 def _update(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
-            max_ff, new_u, finite):  # pragma: no cover - compiled
+            qsos, max_ff, new_u, finite):  # pragma: no cover - compiled
     n = u.shape[2]
     raw = np.empty((2, n))
     tmp = np.empty((2, n))
     for j in range(members.size):
         _update_member(members[j], law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
-                       qUT, qV, max_ff, new_u, finite, raw, tmp)
+                       qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -595,7 +664,7 @@ def _metrics(members, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, c
 
 @numba.njit(cache=True, fastmath=False)
 def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
-                 max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, seg_start, seg_stop, ref,
+                 qsos, max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, seg_start, seg_stop, ref,
                  pos, ce, learn_out, axerr):  # pragma: no cover - compiled
     n = u.shape[2]
     raw = np.empty((2, n))
@@ -603,6 +672,6 @@ def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos
     for j in range(members.size):
         i = members[j]
         _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
-                       qUT, qV, max_ff, new_u, finite, raw, tmp)
+                       qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
         _trial_member(i, new_u, refresp, ref0, ffb, cla, pos, tmp)
         _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr)

@@ -279,35 +279,34 @@ class QOperator:
         Returns
         -------
         tuple
-            ``(mode, b, a, ut, v)``: mode 0 = identity, 1 = causal ``lfilter(b, a)``, 2 = zero-phase
-            (forward-backward plus the low-rank correction ``ut.T @ (v @ x)``); ``b`` and ``a`` are
-            padded to one length and normalised to ``a[0] = 1``. Where :attr:`form` is ``"sos"``
-            the kernels' single ``(b, a)`` pass gets the exact FIR form of the causal filter on
-            N samples (its first Markov parameters, ``a = [1, 0, ...]``, cut where the tail is
-            below 1e-17 of the total): the same operator as the sections, slower (N x L per pass).
+            ``(mode, b, a, ut, v, sos)``: mode 0 = identity, 1 = causal ``lfilter(b, a)``, 2 = zero-phase
+            on ``(b, a)`` (forward-backward plus the low-rank correction ``ut.T @ (v @ x)``), 3 =
+            zero-phase on the second-order sections ``sos`` (where :attr:`form` is ``"sos"``: the
+            kernels run ``scipy.signal.sosfilt``'s recursion each way, then the same correction);
+            ``b`` and ``a`` are padded to one length and normalised to ``a[0] = 1`` (``[1], [1]`` in
+            mode 3); ``sos`` is ``(S, 6)``, empty outside mode 3.
         """
         cached = getattr(self, "_kernel_args", None)
         if cached is not None:
             return cached
         empty = np.zeros((0, self.n))
+        no_sos = np.zeros((0, 6))
         if self._b is None:
-            cached = (0, np.ones(1), np.ones(1), empty, empty)
+            cached = (0, np.ones(1), np.ones(1), empty, empty, no_sos)
+        elif self._sos_passes:  # only a zero-phase Butterworth has the sections form
+            cached = (3, np.ones(1), np.ones(1), np.ascontiguousarray(self._low_rank[0].T, dtype=float),
+                      np.ascontiguousarray(self._low_rank[1], dtype=float), np.ascontiguousarray(self._sos, dtype=float))
         else:
-            if self._sos_passes:
-                b = _fir_form(self._sos, self.n)
-                a = np.zeros(b.size)
-                a[0] = 1.0
-            else:
-                m = max(self._b.size, self._a.size)
-                b = np.pad(np.asarray(self._b, dtype=float), (0, m - self._b.size)) / self._a[0]
-                a = np.pad(np.asarray(self._a, dtype=float), (0, m - self._a.size)) / self._a[0]
+            m = max(self._b.size, self._a.size)
+            b = np.pad(np.asarray(self._b, dtype=float), (0, m - self._b.size)) / self._a[0]
+            a = np.pad(np.asarray(self._a, dtype=float), (0, m - self._a.size)) / self._a[0]
             if not self.zero_phase:
-                cached = (1, b, a, empty, empty)
+                cached = (1, b, a, empty, empty, no_sos)
             elif self._low_rank is None:
-                cached = (2, b, a, empty, empty)
+                cached = (2, b, a, empty, empty, no_sos)
             else:
                 cached = (2, b, a, np.ascontiguousarray(self._low_rank[0].T, dtype=float),
-                          np.ascontiguousarray(self._low_rank[1], dtype=float))
+                          np.ascontiguousarray(self._low_rank[1], dtype=float), no_sos)
         self._kernel_args = cached
         return cached
 
@@ -413,17 +412,6 @@ def _gust_low_rank_ba(b: np.ndarray, a: np.ndarray, n: int) -> tuple[np.ndarray,
     if not np.all(np.isfinite(v)):
         return None
     return np.ascontiguousarray(w_mat), np.ascontiguousarray(v)
-
-
-def _fir_form(sos: np.ndarray, n: int) -> np.ndarray:
-    """First Markov parameters of the causal filter, cut where the tail is below 1e-17 of the total."""
-    impulse = np.zeros(n)
-    impulse[0] = 1.0
-    h = scipy.signal.sosfilt(sos, impulse)
-    tail = np.cumsum(np.abs(h[::-1]))[::-1]  # tail[k] = sum_{j >= k} |h_j|
-    keep = np.flatnonzero(tail > 1e-17 * tail[0])
-    length = max(int(keep[-1]) + 1 if keep.size else 1, 2)
-    return np.ascontiguousarray(h[:length])
 
 
 def _modal_basis(poles: np.ndarray, n: int) -> np.ndarray:

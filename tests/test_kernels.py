@@ -188,3 +188,33 @@ def test_backends_agree_at_large_leads(monkeypatch, law, lead):
     ref = _run("numpy", stage, law, "parabola", 2, q=q, lead=per, trials=3)[1]
     fast = _run("numba", stage, law, "parabola", 2, q=q, lead=per, trials=3)[1]
     _assert_agree(ref, fast)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
+def test_every_grid_cutoff_and_low_order_agrees(order):
+    """The Q-cutoff grid of action_set="gains+filter" (56 cutoffs, 0.0955-5 Hz), one member per cutoff:
+    the kernels' second-order-section passes (mode 3) agree with QOperator.apply per member to 1e-10,
+    their (b, a) passes to RTOL. Exception, measured and bounded: where order 4's (b, a) form is
+    within a factor 10 of its conditioning limit (BA_FORM_RTOL; 0.54-0.62 Hz), that form amplifies the
+    rounding differences of the two backends' law arithmetic to 1.4e-9 over 3 trials (2e-9 over 6)."""
+    from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
+    from pdilc_gym.qfilters import BA_FORM_RTOL, _ba_form_error
+
+    cut = np.asarray(Q_CUTOFF_GRID_HZ, dtype=float)
+    ops = [QFilter("butter", float(c), order).operator(2800, 0.005) for c in cut]
+    forms = np.array([op.form for op in ops])
+    assert set(forms) == ({"ba"} if order <= 2 else {"ba", "sos"})  # both kernel modes are exercised
+    tol = np.where(forms == "sos", 1e-10, RTOL)
+    for k, op in enumerate(ops):
+        if order >= 4 and forms[k] == "ba" and _ba_form_error(*op.filter_ba, op.sos, 2800) > 0.1 * BA_FORM_RTOL:
+            tol[k] = 3e-9
+    q = QFilter("butter", 0.5, order)
+    ref = _run("numpy", Stage(), LAWS[0], "sector", cut.size, q=q, cutoff=cut, trials=3)[1]
+    fast = _run("numba", Stage(), LAWS[0], "sector", cut.size, q=q, cutoff=cut, trials=3)[1]
+    for ma, mb in zip(ref, fast, strict=True):
+        np.testing.assert_array_equal(ma.finite, mb.finite)
+        for name in FIELDS:
+            x, y = getattr(ma, name), getattr(mb, name)
+            scale = np.maximum(np.abs(x).max(axis=tuple(range(1, x.ndim))), 1e-300)  # per member
+            err = np.abs(x - y).max(axis=tuple(range(1, x.ndim))) / scale
+            assert np.all(err <= tol), (name, cut[err > tol], err[err > tol])

@@ -141,23 +141,27 @@ def test_every_order_and_cutoff_of_the_documented_range_is_sound(order):
             if order <= 2:
                 assert err_scipy <= 1e-9
             assert op.dc_gain() == pytest.approx(1.0, abs=1e-9)
-            assert np.all(np.isfinite(op.kernel_args()[1]))
+            assert all(np.all(np.isfinite(np.asarray(arr))) for arr in op.kernel_args()[1:])
 
 
 def test_form_choice_and_kernel_args_reproduce_apply():
     n = 2800
     x = np.random.default_rng(3).normal(size=n)
-    for order, cutoff, form in [(3, 0.5, "ba"), (8, 0.3, "sos"), (5, 0.2, "sos"), (2, 0.1, "ba")]:
+    for order, cutoff, form in [(3, 0.5, "ba"), (8, 0.3, "sos"), (5, 0.2, "sos"), (2, 0.1, "ba"),
+                               (3, round(0.5 * 10 ** (-23 / 32), 12), "sos")]:
         op = QFilter("butter", cutoff, order).operator(n, TS)
         assert op.form == form
-        mode, b, a, ut, v = op.kernel_args()
-        assert mode == 2 and b.size == a.size and a[0] == 1.0
-        # what the compiled update kernel does with them: one (b, a) pass each way plus ut.T @ (v @ x)
-        y = scipy.signal.lfilter(b, a, x)
-        y = scipy.signal.lfilter(b, a, y[::-1])[::-1] + ut.T @ (v @ x)
-        np.testing.assert_allclose(y, op.apply(x), rtol=0, atol=1e-12 * np.abs(x).max())
+        mode, b, a, ut, v, sos = op.kernel_args()
+        # what the compiled update kernel does with them: one pass each way plus ut.T @ (v @ x)
         if form == "sos":
-            assert np.all(a[1:] == 0) and b.size <= n  # the exact FIR form of the sections
+            assert mode == 3 and sos.shape == (op.sos.shape[0], 6) and np.all(sos[:, 3] == 1.0)
+            y = scipy.signal.sosfilt(sos, x)
+            y = scipy.signal.sosfilt(sos, y[::-1])[::-1] + ut.T @ (v @ x)
+        else:
+            assert mode == 2 and b.size == a.size and a[0] == 1.0 and sos.shape == (0, 6)
+            y = scipy.signal.lfilter(b, a, x)
+            y = scipy.signal.lfilter(b, a, y[::-1])[::-1] + ut.T @ (v @ x)
+        np.testing.assert_allclose(y, op.apply(x), rtol=0, atol=1e-12 * np.abs(x).max())
     assert QFilter("none").operator(n, TS).kernel_args()[0] == 0
     assert QFilter("paper-eq17").operator(n, TS).kernel_args()[0] == 1
 
