@@ -40,7 +40,7 @@ class KernelQ(NamedTuple):
 class KernelGeometry(NamedTuple):
     """A contour as the kernels see it (:meth:`pdilc_gym.contours.Contour.kernel_geometry`)."""
 
-    types: np.ndarray  #: segment type codes (S,) int64: LINE, ARC, PARA
+    types: np.ndarray  #: segment type codes (S,) int64: LINE, ARC, PARA, MONO
     params: np.ndarray  #: per-segment parameters (S, N_PARAMS)
     seg_start: np.ndarray  #: first sample of each segment (S,) int64
     seg_stop: np.ndarray  #: one past the last sample (S,) int64
@@ -48,6 +48,8 @@ class KernelGeometry(NamedTuple):
     cos_t: np.ndarray  #: cos of the reference tangent (N,)
     kappa: np.ndarray  #: reference curvature (N,) [1/mm]
     ref: np.ndarray  #: reference [x_mm, y_mm] (2, N)
+    aux: np.ndarray = np.zeros(0)  #: variable-length segment data (MONO: vertices, breaks, coefficients)
+    aux_start: np.ndarray = np.zeros(0, dtype=np.int64)  #: first entry of each segment's block in aux (S,)
 
 
 class ClosedLoop(NamedTuple):
@@ -101,7 +103,7 @@ def trial(members: np.ndarray, loop: ClosedLoop, u: np.ndarray, position_mm: np.
 
 def metrics(members: np.ndarray, law: KernelLaw, geo: KernelGeometry, out: TrialBuffers) -> None:
     """Contour, learning and axis errors of ``members`` (all on the contour ``geo``) from ``out``'s positions."""
-    _metrics(members, law.position_domain, geo.types, geo.params, geo.seg_start, geo.seg_stop, geo.ref,
+    _metrics(members, law.position_domain, geo.types, geo.params, geo.aux, geo.aux_start, geo.seg_start, geo.seg_stop, geo.ref,
              out.position_mm, out.measured_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)
 
 
@@ -112,5 +114,5 @@ def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: 
     _step_linear(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
                  state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a, q.ut,
                  q.v, q.sos, max_feedforward_v, new_u, finite, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a,
-                 law.position_domain, geo.types, geo.params, geo.seg_start, geo.seg_stop, geo.ref,
+                 law.position_domain, geo.types, geo.params, geo.aux, geo.aux_start, geo.seg_start, geo.seg_stop, geo.ref,
                  out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)

@@ -17,8 +17,9 @@ use them through :mod:`pdilc_gym._kernel_api` (named tuples of the inputs, no po
     :meth:`pdilc_gym.stage.Stage.simulate` on a linear stage).
 ``metrics``
     exact contour error (:meth:`pdilc_gym.contours.Contour.contour_error_mm`), learning errors
-    (the law's ``errors``) and axis errors, for contours whose segments are
-    lines, arcs and parabolas (geometry from :meth:`pdilc_gym.contours.Contour.kernel_geometry`).
+    (the law's ``errors``) and axis errors, for contours whose segments are lines, arcs, parabolas
+    and monotone-x polylines with polynomial pieces (splines ``y = S(x)``; geometry from
+    :meth:`pdilc_gym.contours.Contour.kernel_geometry`, distances in :mod:`pdilc_gym._kernels_geometry`).
 
 The numpy implementation stays the reference; these kernels agree with it to rounding (about
 1e-9 relative over a run; ``tests/test_kernels.py``).
@@ -34,6 +35,18 @@ import math
 
 import numba
 import numpy as np
+
+from pdilc_gym._kernels_geometry import (  # noqa: F401  (re-exported: segment codes and the row layout)
+    ARC,
+    LINE,
+    MONO,
+    MONO_CHUNK,
+    N_PARAMS,
+    PARA,
+    _contour_error_into,
+    _y_ref_into,
+    mono_row,
+)
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -96,121 +109,9 @@ def simulate_loop(a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, re
     return pos, meas, volt
 
 
-#: Segment type codes of :meth:`pdilc_gym.contours.Contour.kernel_geometry`.
-LINE, ARC, PARA = 0, 1, 2
-#: Parameters per segment row in the geometry table.
-N_PARAMS = 20
 #: Law codes of the update kernel (each law's ``kernel_code``, :mod:`pdilc_gym.laws`): the
 #: position-domain law, the time-domain law, and the cross-coupled law with tangent or circular gains.
 LAW_PDILC, LAW_TDILC, LAW_CCILC_TANGENT, LAW_CCILC_CIRCULAR = 0, 1, 2, 3
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _pd2(P, Q, a, X):
-    ex = P - X
-    ey = Q - a * X * X
-    return ex * ex + ey * ey
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2_line(px, py, p, s_):
-    qx = px - p[s_, 0]
-    qy = py - p[s_, 1]
-    t = qx * p[s_, 2]
-    t += qy * p[s_, 3]
-    t *= p[s_, 4]
-    t = min(max(t, 0.0), 1.0)
-    qx -= t * p[s_, 2]
-    qy -= t * p[s_, 3]
-    return qx * qx + qy * qy
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2_arc(px, py, p, s_):
-    rx = px - p[s_, 0]
-    ry = py - p[s_, 1]
-    d_in = math.sqrt(rx * rx + ry * ry) - p[s_, 2]
-    d_in *= d_in
-    if p[s_, 3] != 0.0:
-        return d_in
-    ca = p[s_, 4] * ry - p[s_, 5] * rx
-    cb = p[s_, 7] * rx - p[s_, 6] * ry
-    if p[s_, 8] != 0.0:
-        inside = ca >= 0.0 and cb >= 0.0
-    else:
-        inside = ca >= 0.0 or cb >= 0.0
-    if inside:
-        return d_in
-    ux = px - p[s_, 9]
-    uy = py - p[s_, 10]
-    vx = px - p[s_, 11]
-    vy = py - p[s_, 12]
-    return min(ux * ux + uy * uy, vx * vx + vy * vy)
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2_para(px, py, p, s_):
-    a = p[s_, 0]
-    P = px - p[s_, 3]
-    Q = py - p[s_, 4]
-    X0 = p[s_, 5]
-    X1 = p[s_, 6]
-    inv = 1.0 / (2.0 * a * a)
-    p3 = Q * (-2.0 * a * inv / 3.0) + inv / 3.0
-    hq = P * (-0.5 * inv)
-    D = hq * hq + p3 * p3 * p3
-
-    best = min(_pd2(P, Q, a, X0), _pd2(P, Q, a, X1))
-    w = math.sqrt(max(D, 0.0)) + abs(hq)
-    A = np.cbrt(w) + 1e-300
-    A = -math.copysign(A, hq)
-    r = A - p3 / A
-    rr = r * -0.5
-    r = min(max(r, X0), X1)
-    rr = min(max(rr, X0), X1)
-    best = min(best, _pd2(P, Q, a, r))
-    best = min(best, _pd2(P, Q, a, rr))
-    if D < 0.0:
-        sq = math.sqrt(-p3)
-        m = 2.0 * sq
-        c = math.cos(math.acos(min(max(hq / (p3 * sq), -1.0), 1.0)) / 3.0)
-        sn = math.sqrt(max(1.0 - c * c, 0.0)) * (math.sqrt(3.0) / 2.0)
-        best = min(best, _pd2(P, Q, a, min(max(m * c, X0), X1)))
-        best = min(best, _pd2(P, Q, a, min(max(m * (-0.5 * c + sn), X0), X1)))
-        best = min(best, _pd2(P, Q, a, min(max(m * (-0.5 * c - sn), X0), X1)))
-    return best
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2(typ, p, s_, px, py):
-    if typ == 0:
-        return _d2_line(px, py, p, s_)
-    if typ == 1:
-        return _d2_arc(px, py, p, s_)
-    return _d2_para(px, py, p, s_)
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _y_and_slope_inside(typ, p, s_, x):
-    if typ == 0:
-        return p[s_, 1] + (x - p[s_, 0]) * p[s_, 5], p[s_, 5]
-    if typ == 1:
-        dx = x - p[s_, 0]
-        up = p[s_, 13]
-        y = p[s_, 1] + up * math.sqrt(max(p[s_, 2] * p[s_, 2] - dx * dx, 0.0))
-        s = -dx / (up * math.sqrt(max(p[s_, 2] * p[s_, 2] - dx * dx, 1e-300)))
-        return y, s
-    y = (p[s_, 0] * x + p[s_, 1]) * x + p[s_, 2]
-    return y, 2.0 * p[s_, 0] * x + p[s_, 1]
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _y_of_x(typ, p, s_, x):
-    lo = p[s_, 18]
-    hi = p[s_, 19]
-    xc = min(max(x, lo), hi)
-    y, s = _y_and_slope_inside(typ, p, s_, xc)
-    return y + s * (x - xc)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -430,109 +331,6 @@ def _lowrank_add(UT, V, x, y):
             y[k] += UT[j, k] * s
 
 
-@numba.njit(cache=True, fastmath=False)
-def _ce_line(px, py, p, s_, out):
-    ax, ay, dx, dy, il = p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 3], p[s_, 4]
-    for k in range(px.size):
-        qx = px[k] - ax
-        qy = py[k] - ay
-        t = (qx * dx + qy * dy) * il
-        t = min(max(t, 0.0), 1.0)
-        qx -= t * dx
-        qy -= t * dy
-        out[k] = min(out[k], qx * qx + qy * qy)
-
-
-@numba.njit(cache=True, fastmath=False)
-def _ce_arc(px, py, p, s_, out):
-    cx, cy, r = p[s_, 0], p[s_, 1], p[s_, 2]
-    full = p[s_, 3] != 0.0
-    lo_x, lo_y, hi_x, hi_y = p[s_, 4], p[s_, 5], p[s_, 6], p[s_, 7]
-    small = p[s_, 8] != 0.0
-    e0x, e0y, e1x, e1y = p[s_, 9], p[s_, 10], p[s_, 11], p[s_, 12]
-    if full:
-        for k in range(px.size):
-            rx = px[k] - cx
-            ry = py[k] - cy
-            d = math.sqrt(rx * rx + ry * ry) - r
-            out[k] = min(out[k], d * d)
-        return
-    for k in range(px.size):
-        rx = px[k] - cx
-        ry = py[k] - cy
-        d = math.sqrt(rx * rx + ry * ry) - r
-        d *= d
-        ca = lo_x * ry - lo_y * rx
-        cb = hi_y * rx - hi_x * ry
-        inside = ((ca >= 0.0) & (cb >= 0.0)) if small else ((ca >= 0.0) | (cb >= 0.0))
-        ux = px[k] - e0x
-        uy = py[k] - e0y
-        vx = px[k] - e1x
-        vy = py[k] - e1y
-        e = min(ux * ux + uy * uy, vx * vx + vy * vy)
-        out[k] = min(out[k], d if inside else e)
-
-
-@numba.njit(cache=True, fastmath=False)
-def _ce_para(px, py, p, s_, out):
-    for k in range(px.size):
-        out[k] = min(out[k], _d2_para(px[k], py[k], p, s_))
-
-
-@numba.njit(cache=True, fastmath=False)
-def _contour_error_into(stype, spar, px, py, out):
-    n = px.size
-    for k in range(n):
-        out[k] = np.inf
-    for s in range(stype.size):
-        t = stype[s]
-        if t == 0:
-            _ce_line(px, py, spar, s, out)
-        elif t == 1:
-            _ce_arc(px, py, spar, s, out)
-        else:
-            _ce_para(px, py, spar, s, out)
-    for k in range(n):
-        out[k] = math.sqrt(out[k])
-
-
-@numba.njit(cache=True, fastmath=False)
-def _yref_line(px, py, p, s_, out, k0, k1):
-    x0, y0, slope = p[s_, 0], p[s_, 1], p[s_, 5]
-    for k in range(k0, k1):
-        out[k] = (y0 + (px[k] - x0) * slope) - py[k]
-
-
-@numba.njit(cache=True, fastmath=False)
-def _yref_arc(px, py, p, s_, out, k0, k1):
-    cx, cy, r, up, lo, hi = p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 13], p[s_, 18], p[s_, 19]
-    r2 = r * r
-    for k in range(k0, k1):
-        x = px[k]
-        xc = min(max(x, lo), hi)
-        dx = xc - cx
-        h = r2 - dx * dx
-        y = cy + up * math.sqrt(max(h, 0.0))
-        sl = -dx / (up * math.sqrt(max(h, 1e-300)))
-        out[k] = (y + sl * (x - xc)) - py[k]
-
-
-@numba.njit(cache=True, fastmath=False)
-def _y_ref_into(stype, spar, seg_start, seg_stop, px, py, out):
-    """out = y_ref(px) - py over contiguous segment slices"""
-    for s in range(stype.size):
-        t = stype[s]
-        if t == 0:
-            _yref_line(px, py, spar, s, out, seg_start[s], seg_stop[s])
-        elif t == 1:
-            _yref_arc(px, py, spar, s, out, seg_start[s], seg_stop[s])
-        else:
-            for k in range(seg_start[s], seg_stop[s]):
-                out[k] = _y_of_x(t, spar, s, px[k]) - py[k]
-
-
-
-
 # one fused numba loop over the samples for every law and Q-filter mode: splitting it into helper
 # kernels would add a call per sample to the compiled hot path, so the branch count is accepted here
 @numba.njit(cache=True, fastmath=False)
@@ -622,16 +420,16 @@ def _trial_member(i, u, refresp, ref0, ffb, cla, pos, tmp):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):
+def _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):
     n = pos.shape[2]
-    _contour_error_into(stype, spar, pos[i, 0], pos[i, 1], ce[i])
+    _contour_error_into(stype, spar, aux, aux_start, pos[i, 0], pos[i, 1], ce[i])
     for ax in range(2):
         for k in range(n):
             axerr[i, ax, k] = ref[ax, k] - pos[i, ax, k]
     for k in range(n):
         learn[i, 0, k] = ref[0, k] - meas[i, 0, k]
     if pdilc:
-        _y_ref_into(stype, spar, seg_start, seg_stop, meas[i, 0], meas[i, 1], learn[i, 1])
+        _y_ref_into(stype, spar, aux, aux_start, seg_start, seg_stop, meas[i, 0], meas[i, 1], learn[i, 1])
     else:
         for k in range(n):
             learn[i, 1, k] = ref[1, k] - meas[i, 1, k]
@@ -657,15 +455,17 @@ def _trial(members, u, refresp, ref0, ffb, cla, pos):  # pragma: no cover - comp
 
 
 @numba.njit(cache=True, fastmath=False)
-def _metrics(members, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):  # pragma: no cover
+def _metrics(members, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn,
+             axerr):  # pragma: no cover
     for j in range(members.size):
-        _metrics_member(members[j], pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr)
+        _metrics_member(members[j], pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn,
+                        axerr)
 
 
 @numba.njit(cache=True, fastmath=False)
 def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
-                 qsos, max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, seg_start, seg_stop, ref,
-                 pos, ce, learn_out, axerr):  # pragma: no cover - compiled
+                 qsos, max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, aux, aux_start, seg_start,
+                 seg_stop, ref, pos, ce, learn_out, axerr):  # pragma: no cover - compiled
     n = u.shape[2]
     raw = np.empty((2, n))
     tmp = np.empty((2, n))
@@ -674,4 +474,4 @@ def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos
         _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
                        qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
         _trial_member(i, new_u, refresp, ref0, ffb, cla, pos, tmp)
-        _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr)
+        _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr)

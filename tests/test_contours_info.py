@@ -30,7 +30,7 @@ def test_builtin_rows_match_the_contours():
         assert ("pdilc" in r.laws) == r.pdilc_usable and {"tdilc", "ccilc"} <= set(r.laws)
     assert [n for n in CONTOURS if rows[n].pdilc_usable] == ["sector", "parabola", "line", "polygon", "spline"]
     assert [n for n in CONTOURS if rows[n].closed] == ["sector", "circle", "figure-eight", "polygon"]
-    assert [n for n in CONTOURS if not rows[n].kernels] == ["figure-eight", "spline"]
+    assert [n for n in CONTOURS if not rows[n].kernels] == ["figure-eight"]
     assert rows["sector"].as_dict()["laws"] == ["pdilc", "tdilc", "ccilc"]
 
 

@@ -76,7 +76,7 @@ def test_kernel_geometry_for_the_analytic_families(train):
         for c in cs[:10] + list(split_contours("test", f)[:10]):
             kinds = {g.kind for g in c.segments}
             if f == "smooth":
-                assert kinds == {"spline"} and c.kernel_geometry() is None
+                assert kinds == {"spline"} and c.kernel_geometry() is not None  # a MONO row
             else:
                 assert kinds <= {"line", "arc", "parabola"} and c.kernel_geometry() is not None, c.name
     assert all(len({g.kind for g in c.segments}) >= 2 for c in split_contours("test", "mixed"))

@@ -71,7 +71,7 @@ def test_parabola_row_and_degenerate_parabola():
 
 def test_contour_table_is_the_stack_of_rows():
     c = sector()
-    types, params, start, stop, sin_t, cos_t, kappa, ref = c.kernel_geometry()
+    types, params, start, stop, sin_t, cos_t, kappa, ref, aux, aux_start = c.kernel_geometry()
     rows = [g.kernel_row() for g in c.segments]
     np.testing.assert_array_equal(types, [r[0] for r in rows])
     np.testing.assert_array_equal(params, np.stack([r[1] for r in rows]))
@@ -79,7 +79,17 @@ def test_contour_table_is_the_stack_of_rows():
     np.testing.assert_array_equal(start, [sl.start for sl in c.segment_slices])
     np.testing.assert_array_equal(sin_t, np.sin(c.tangent_rad))
     np.testing.assert_array_equal(ref, np.stack([c.x_mm, c.y_mm]))
-    assert make_contour("spline").kernel_geometry() is None  # spline segments: numpy path
+    assert aux.size == 0 and aux_start.tolist() == [0, 0, 0]  # lines and arcs have no aux data
+    spline = make_contour("spline")  # y = S(x): a MONO row, its polyline and pieces in aux
+    types, params, *_, aux, aux_start = spline.kernel_geometry()
+    seg = spline.segments[0]
+    vx, vy = seg.polyline_mm()
+    n_chunks = -(-(vx.size - 1) // 8)
+    direction = 1.0 if vx[-1] > vx[0] else -1.0
+    assert types.tolist() == [3] and params[0, :5].tolist() == [vx.size, direction, 4.0, 8.0, n_chunks]
+    np.testing.assert_array_equal(aux[: 2 * vx.size], np.concatenate([vx, vy]))
+    assert aux.size == 2 * vx.size + 5 + 4 * 4 + 3 * 4 + 4 * n_chunks + 3 * (vx.size - 1) and aux_start.tolist() == [0]
+    np.testing.assert_array_equal(params[0, 18:], seg.x_range_mm)
 
 
 def test_a_new_segment_type_needs_no_change_in_contour():

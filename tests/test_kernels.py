@@ -100,7 +100,7 @@ def test_mixed_contours_in_one_batch(monkeypatch):
              lead=np.array([2, 1, 0, 5]), cutoff=np.array([1.0, 0.5, 1.0, 0.5]))
 
 
-@pytest.mark.parametrize("name", ["figure-eight", "spline"])
+@pytest.mark.parametrize("name", ["figure-eight"])
 def test_parametric_contour_falls_back_to_numpy(monkeypatch, name):
     c = make_contour(name)
     assert c.kernel_geometry() is None
@@ -120,7 +120,7 @@ def test_kernel_geometry_is_cached_and_describes_the_segments():
     c = make_contour("sector")
     geo = c.kernel_geometry()
     assert geo is c.kernel_geometry()
-    types, params, start, stop, sin_t, cos_t, kappa, ref = geo
+    types, params, start, stop, sin_t, cos_t, kappa, ref, aux, aux_start = geo
     assert types.tolist() == [0, 1, 0]
     assert params.shape == (3, 20)
     assert start.tolist() == [sl.start for sl in c.segment_slices]
@@ -218,3 +218,64 @@ def test_every_grid_cutoff_and_low_order_agrees(order):
             scale = np.maximum(np.abs(x).max(axis=tuple(range(1, x.ndim))), 1e-300)  # per member
             err = np.abs(x - y).max(axis=tuple(range(1, x.ndim))) / scale
             assert np.all(err <= tol), (name, cut[err > tol], err[err > tol])
+
+
+def _brute_polyline_distance(vx, vy, px, py):
+    """Distance from every point to every edge of a polyline (dense, no search)."""
+    ex, ey = np.diff(vx), np.diff(vy)
+    qx, qy = px[:, None] - vx[None, :-1], py[:, None] - vy[None, :-1]
+    t = np.clip((qx * ex + qy * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+    return np.sqrt(((qx - t * ex) ** 2 + (qy - t * ey) ** 2).min(axis=1))
+
+
+def _smooth_sample():
+    from pdilc_gym.contours import sample_contour, split_contours
+
+    rng = np.random.default_rng(21)
+    return ([sample_contour(rng, family="smooth") for _ in range(3)] + list(split_contours("test", "smooth")[:3])
+            + [make_contour("spline")])
+
+
+def test_spline_rows_give_the_exact_polyline_distance_and_the_spline():
+    """MONO rows: the kernel's distance equals a brute-force distance to every polyline edge and
+    Contour.contour_error_mm (near the curve, far from it, beyond its ends, in both x directions);
+    its y_ref(x) equals Contour.y_ref_of_x_mm, inside the x range and on the tangent-line extension."""
+    from pdilc_gym import _kernels
+
+    rng = np.random.default_rng(4)
+    directions = set()
+    for c in _smooth_sample():
+        geo = c.kernel_geometry()
+        assert geo is not None and geo[0].tolist() == [_kernels.MONO], c.name
+        types, params, start, stop, _, _, _, ref, aux, aux_start = geo
+        vx, vy = c.segments[0].polyline_mm()
+        directions.add(bool(vx[-1] > vx[0]))
+        k = rng.integers(0, c.n_samples, 600)
+        scale = np.concatenate([np.full(200, 1e-3), np.full(200, 0.3), np.full(200, 8.0)])  # mm
+        px = np.concatenate([ref[0, k] + scale * rng.normal(size=600), [vx.min() - 3.0, vx.max() + 2.0]])
+        py = np.concatenate([ref[1, k] + scale * rng.normal(size=600), [0.0, -4.0]])
+        out = np.empty(px.size)
+        _kernels._contour_error_into(types, params, aux, aux_start, px, py, out)
+        np.testing.assert_allclose(out, _brute_polyline_distance(vx, vy, px, py), rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(out, c.contour_error_mm(px, py))  # the same edges, the same operations
+        xs = np.linspace(vx.min() - 5.0, vx.max() + 5.0, c.n_samples)  # beyond both ends too
+        ys = rng.normal(size=c.n_samples)
+        got = np.empty(c.n_samples)
+        _kernels._y_ref_into(types, params, aux, aux_start, start, stop, xs, ys, got)
+        np.testing.assert_allclose(got, c.y_ref_of_x_mm(xs) - ys, rtol=0, atol=1e-12)
+    assert directions == {True, False}  # the sample has splines run in both x directions
+
+
+@pytest.mark.parametrize("family", ["smooth", "polyline", "arcs", "mixed"])
+def test_every_procedural_family_runs_on_the_kernels(monkeypatch, family):
+    """A sample of train and test contours of each family (one per member): numba agrees with numpy at
+    RTOL, on the linear stage and on the benchmark's (0.5 µm encoder and noise, perturbed plants)."""
+    from pdilc_gym.contours import sample_contour, split_contours
+
+    rng = np.random.default_rng(8)
+    cs = [sample_contour(rng, family=family) for _ in range(2)] + list(split_contours("test", family)[5:7])
+    _compare(monkeypatch, Stage(), LAWS[0], cs, len(cs), trials=3)
+    bench = Stage(StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5, plant_perturbation=0.2))
+    _compare(monkeypatch, bench, LAWS[0], cs, len(cs), perturbed=True, trials=3,
+             cutoff=np.array([0.0955, 0.5, 1.3, 4.6]), lead=np.array([0, 40, 150, 300]))
+    _compare(monkeypatch, Stage(), LAWS[2], cs, len(cs), trials=2)

@@ -406,12 +406,14 @@ class Contour:
         Returns
         -------
         tuple or None
-            ``(types, params, seg_start, seg_stop, sin_t, cos_t, kappa, ref)``: segment type codes
-            (S,) int64 (line 0, arc 1, parabola 2), per-segment parameters (S, 20), sample slice
-            bounds (S,) int64 of each segment, ``sin``/``cos`` of :attr:`tangent_rad` (N,),
-            :attr:`curvature_per_mm` (N,) and the reference ``[x_mm, y_mm]`` (2, N). None when a
-            segment is not a line, arc or (non-degenerate) parabola, e.g. parametric or spline
-            segments: the caller then uses the numpy path.
+            ``(types, params, seg_start, seg_stop, sin_t, cos_t, kappa, ref, aux, aux_start)``:
+            segment type codes (S,) int64 (line 0, arc 1, parabola 2, monotone-x polyline with
+            polynomial pieces 3), per-segment parameters (S, 20), sample slice bounds (S,) int64
+            of each segment, ``sin``/``cos`` of :attr:`tangent_rad` (N,), :attr:`curvature_per_mm`
+            (N,), the reference ``[x_mm, y_mm]`` (2, N), and the segments' variable-length data
+            (:meth:`Segment.kernel_data`, concatenated) with each segment's first index (S,) int64.
+            None when a segment has no kernel row (parametric segments, chord-parametrised
+            splines, degenerate parabolas): the caller then uses the numpy path.
         """
         try:
             return self._kernel_geo
@@ -429,10 +431,13 @@ class Contour:
         params = np.stack([row for _, row in rows])
         seg_start = np.array([sl.start for sl in self._slices], dtype=np.int64)
         seg_stop = np.array([sl.stop for sl in self._slices], dtype=np.int64)
+        data = [np.asarray(g.kernel_data(), dtype=float) for g in self._segments]
+        aux_start = np.cumsum([0] + [d.size for d in data[:-1]]).astype(np.int64)
         t = np.asarray(self.tangent_rad)
         return (types, params, seg_start, seg_stop, np.ascontiguousarray(np.sin(t)),
                 np.ascontiguousarray(np.cos(t)), np.ascontiguousarray(self.curvature_per_mm, dtype=float),
-                np.ascontiguousarray(np.stack([self.x_mm, self.y_mm])))
+                np.ascontiguousarray(np.stack([self.x_mm, self.y_mm])), np.ascontiguousarray(np.concatenate(data)),
+                aux_start)
 
     # ---- position-domain reference (D6) ---------------------------------------------------------
     def _check_last_axis(self, arr, name):

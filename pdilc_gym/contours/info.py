@@ -2,7 +2,8 @@
 
 The position-domain law (PDILC, PAPER-NOTES D6) needs y as a function of x on every segment; the
 time-domain (TDILC) and cross-coupled (CCILC) laws accept every contour. The compiled trial
-kernels run contours made of lines, arcs and parabolas; others use the numpy path (same numbers).
+kernels run contours made of lines, arcs, parabolas and splines ``y = S(x)``; others use the numpy
+path (same numbers).
 
 Examples
 --------
@@ -10,7 +11,7 @@ Examples
 >>> rows["sector"].pdilc_usable, rows["circle"].pdilc_usable, rows["circle"].closed
 (True, False, True)
 >>> rows["random:smooth"].kernels, rows["random:mixed"].segment_kinds
-(False, ('line', 'arc', 'parabola'))
+(True, ('line', 'arc', 'parabola'))
 """
 
 from __future__ import annotations

@@ -15,7 +15,8 @@ Families (:data:`PROCEDURAL_FAMILIES`):
 
 ``smooth``
     one cubic spline ``y = S(x)`` through 4-7 waypoints of increasing (or decreasing) x, one
-    rest-to-rest move (spline segment: numpy path, no compiled kernels).
+    rest-to-rest move (spline segment; the compiled kernels run it as a ``MONO`` row: its
+    distance polyline, monotone in x, and its cubic pieces).
 ``polyline``
     2-6 straight edges with corners (x may reverse at a corner, like the sector).
 ``arcs``
@@ -23,8 +24,7 @@ Families (:data:`PROCEDURAL_FAMILIES`):
 ``mixed``
     3-5 segments of at least two kinds among lines, arcs and parabolas.
 
-``polyline``, ``arcs`` and ``mixed`` are made of lines, arcs and parabolas only, so the compiled
-kernels run them (:meth:`Contour.kernel_geometry` is not None).
+The compiled kernels run every family (:meth:`Contour.kernel_geometry` is not None).
 
 Splits. ``split="test"`` and ``split="validation"`` are fixed lists per family
 (:data:`SPLIT_SIZES`: 50 and 20), contour ``j`` of family ``f`` drawn from the reserved seed
@@ -83,7 +83,7 @@ _MIN_ANGLE = math.atan(1.0 / MAX_SLOPE)  # |cot(theta)| <= MAX_SLOPE on [_MIN_AN
 _MAX_TRIES = 10_000
 
 for _name, _desc, _kinds, _kern in (
-    ("smooth", "one cubic spline y = S(x), one rest-to-rest move", ("spline",), False),
+    ("smooth", "one cubic spline y = S(x), one rest-to-rest move", ("spline",), True),
     ("polyline", "2-6 straight edges with corners", ("line",), True),
     ("arcs", "2-4 circular arcs", ("arc",), True),
     ("mixed", "3-5 lines, arcs and parabolas", ("line", "arc", "parabola"), True),

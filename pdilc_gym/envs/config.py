@@ -266,7 +266,8 @@ class EnvConfig:
     @property
     def core_backend(self) -> str:
         """The core's backend: ``"numpy"`` when a random draw may give a contour the compiled
-        kernels cannot run (``"random"``, ``"random:smooth"``), so that every member runs the same
+        kernels cannot run (a family whose ``FamilySpec.kernels`` is False; none of the built-in
+        families since the splines have a kernel row), so that every member runs the same
         arithmetic whatever the others drew (the vector env then equals n single envs bit for
         bit); ``"auto"`` otherwise."""
         if all(FAMILIES[f].kernels for f in self.random_families):

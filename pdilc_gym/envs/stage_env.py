@@ -182,10 +182,9 @@ class PDILCStageEnv(_PDILCEnvBase):
     per contour of `split_contours("test")`). `info["contour"]` names the episode's contour
     (`"train/<family>/<hash>"`, `"test/<family>/<index>"`), so results group by family. Every
     family is a function of x, so PDILC uses them all; all have N = 2800 samples. In the vector
-    env member i draws from its own generator, so it equals a single env seeded `seed + i`. The
-    `smooth` family (splines) has no compiled kernel, so with `"random"` and `"random:smooth"`
-    the core runs its numpy path for every draw (the same arithmetic whatever a member drew;
-    about 1.6 ms instead of 0.3 ms per trial of one member).
+    env member i draws from its own generator, so it equals a single env seeded `seed + i`. Every
+    family runs on the compiled kernels (the `smooth` splines as a monotone-x polyline with their
+    cubic pieces), the same arithmetic whatever a member drew.
 
     ## Episode End
 

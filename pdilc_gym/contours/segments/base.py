@@ -159,14 +159,19 @@ class Segment(abc.ABC):
         """``(type code, leading parameters)`` of the compiled kernels' row, or None (default)."""
         return None
 
+    def kernel_data(self) -> np.ndarray:
+        """This segment's variable-length block of the kernels' ``aux`` table (empty by default;
+        a ``MONO`` row's vertices and polynomial pieces, :func:`pdilc_gym._kernels.mono_row`)."""
+        return np.zeros(0)
+
     def kernel_row(self) -> tuple[int, np.ndarray] | None:
         """This segment's row of the compiled kernels' geometry table, or None if they lack it.
 
         Returns
         -------
         (int, ndarray of shape (N_PARAMS,)) or None
-            The type code of :mod:`pdilc_gym._kernels` (``LINE``, ``ARC``, ``PARA``) and the row:
-            the type's parameters from column 0, and in the last two columns the x range
+            The type code of :mod:`pdilc_gym._kernels` (``LINE``, ``ARC``, ``PARA``, ``MONO``) and
+            the row: the type's parameters from column 0, and in the last two columns the x range
             ``(lo, hi)`` (mm) when the segment is a function of x, else ``(0, 0)``.
         """
         spec = self._kernel_params()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from pdilc_gym._kernels import MONO, mono_row
 from pdilc_gym.contours._checks import as_points
 from pdilc_gym.contours.segments.base import register_segment
 from pdilc_gym.contours.segments.parametric import SAG_TOL_MM, ParametricSegment
@@ -26,7 +27,8 @@ class SplineSegment(ParametricSegment):
 
     ``param="auto"`` (default) takes ``"x"`` when the curve is open and the waypoint x are strictly
     monotone, else ``"chord"``.  The distance is that of :class:`ParametricSegment` (dense polyline,
-    sag below ``sag_tol_mm``).
+    sag below ``sag_tol_mm``). With ``param="x"`` the compiled kernels have the segment
+    (kernel type ``MONO``: the same polyline, whose x is monotone, and the spline's pieces).
 
     Parameters
     ----------
@@ -136,6 +138,17 @@ class SplineSegment(ParametricSegment):
         if self._param == "x":
             return min(self._sx0, self._sx1), max(self._sx0, self._sx1)
         return super().x_range_mm
+
+    def _kernel_params(self):
+        if self._param != "x":  # a chord spline's polyline is not monotone in x: numpy path
+            return None
+        lead, self._kernel_aux = mono_row(self._vx, self._vy, self._spl.x, self._spl.c, self._dspl.c)
+        return MONO, lead
+
+    def kernel_data(self) -> np.ndarray:
+        if self._kernel_params() is None:
+            return np.zeros(0)
+        return self._kernel_aux
 
     def _y_inside(self, x):
         if self._param == "x":
