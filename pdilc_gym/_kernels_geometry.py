@@ -63,10 +63,11 @@ def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray
         raise ValueError("a MONO segment needs increasing breaks (P + 1,), coef (4, P) and dcoef (3, P)")
     n_edges = vx.size - 1
     nch = -(-n_edges // MONO_CHUNK)
+    starts = np.arange(nch) * MONO_CHUNK  # chunk c: vertices c * MONO_CHUNK to its last edge's end
     box = np.empty((nch, 4))
-    for c in range(nch):  # bounding box of the vertices of each chunk of MONO_CHUNK edges
-        sl = slice(c * MONO_CHUNK, min((c + 1) * MONO_CHUNK, n_edges) + 1)
-        box[c] = vx[sl].min(), vx[sl].max(), vy[sl].min(), vy[sl].max()
+    for col, (v, red) in enumerate(((vx, np.minimum), (vx, np.maximum), (vy, np.minimum), (vy, np.maximum))):
+        box[:, col] = red.reduceat(v, starts)
+        box[:-1, col] = red(box[:-1, col], v[starts[1:]])  # the vertex shared with the next chunk
     ex, ey = np.diff(vx), np.diff(vy)  # as PolylineDistance: the same numbers, so the same distances
     edges = np.column_stack([ex, ey, 1.0 / (ex * ex + ey * ey)])
     aux = np.concatenate([vx, vy, breaks, coef.T.ravel(), dcoef.T.ravel(), box.ravel(), edges.ravel()])

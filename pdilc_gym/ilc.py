@@ -165,6 +165,9 @@ class ILCBatch:
         self._reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
         self._extent_mm = reference_extent_mm(self._reference)
         self._groups = groups
+        self._member_group = np.empty(self.batch_size, dtype=np.int64)  # member -> its contour group
+        for k, (_, grp) in enumerate(groups):
+            self._member_group[grp] = k
         self._kernel_q: dict = {}
         self._ref_stale = True  # the next reset recomputes every member's reference response
 
@@ -415,10 +418,8 @@ class ILCBatch:
 
     def _errors(self, out: kapi.TrialBuffers, idx, full) -> None:
         """Contour, learning and axis errors of members ``idx`` from ``out``'s positions."""
-        for k, (contour, grp) in enumerate(self._groups):
-            sel = grp if full else np.intersect1d(grp, idx)
-            if sel.size == 0:
-                continue
+        for k, sel in self._group_rows(idx, full):
+            contour = self._groups[k][0]
             if self._backend == "numba":
                 kapi.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
                 continue
@@ -450,12 +451,9 @@ class ILCBatch:
         linear = self.stage.config.is_linear
         out = self._buffers(full) if linear else None
         loop = self._closed_loop() if linear else None
-        one_group = len(self._groups) == 1
-        for (_, grp), geo in zip(self._groups, self._kernel_geo, strict=True):
-            for cut, sel in cut_groups:
-                rows = sel if one_group else np.intersect1d(grp, sel).astype(np.int64)
-                if rows.size == 0:
-                    continue
+        for cut, sel in cut_groups:
+            for k, rows in self._group_rows(sel, False):
+                geo = self._kernel_geo[k]
                 q = self._q_args(cut)
                 if linear:
                     kapi.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
@@ -465,6 +463,18 @@ class ILCBatch:
         if linear:
             return self._metrics(trial, out, new_u, finite)
         return self._simulate(new_u, finite, idx, full, rng, trial)
+
+    def _group_rows(self, idx: np.ndarray, full: bool) -> list[tuple[int, np.ndarray]]:
+        """Members ``idx`` (ascending) split by contour group: [(group, members)], no empty group."""
+        if full:
+            return [(k, grp) for k, (_, grp) in enumerate(self._groups)]
+        if len(self._groups) == 1:
+            return [(0, idx)]
+        keys = self._member_group[idx]
+        order = np.argsort(keys, kind="stable")
+        keys = keys[order]
+        cuts = (np.flatnonzero(np.diff(keys)) + 1).tolist()
+        return [(int(keys[a]), idx[order[a:b]]) for a, b in zip([0, *cuts], [*cuts, keys.size], strict=True)]
 
     def _q_args(self, cutoff_hz) -> kapi.KernelQ:
         q = self._kernel_q.get(cutoff_hz)
