@@ -20,7 +20,8 @@ from pdilc_gym.benchmarks.phases import breakdown
 from pdilc_gym.benchmarks.timing import Clock, rate, traced
 
 __all__ = ["ENV_ID", "LAWS", "NONLINEAR_KW", "fig_baseline", "fig_reference_check", "fig_reference", "fig_single_env",
-           "fig_vector_env", "fig_nonlinear", "fig_sigma", "contour_of", "paper_action", "find_batch"]
+           "fig_vector_env", "fig_nonlinear", "fig_sigma", "fig_bench_single", "fig_bench_vec", "contour_of", "paper_action",
+           "find_batch"]
 
 ENV_ID = "PDILCStage-v0"
 LAWS = ("pdilc", "tdilc", "ccilc")
@@ -340,3 +341,79 @@ def fig_sigma(spec: dict) -> dict:
     rows = [_sigma_law(spec, stage, contour, law, {} if law == LAWS[0] else None) for law in LAWS]
     rows[0].update(mem)
     return dict(rows=rows, lifted_first_build_s=first_build_s)
+
+
+# ---------------------------------------------------------------------------------------------
+# the benchmark setting (PDILCBench-v0) as the RL agents train on it
+# ---------------------------------------------------------------------------------------------
+def _random_actions(space, count: int, seed: int = 1) -> list[np.ndarray]:
+    """``count`` uniform actions of ``space`` (gains, the whole Q-cutoff grid, leads 0-300)."""
+    space.seed(seed)
+    return [space.sample() for _ in range(count)]
+
+
+def fig_bench_single(spec: dict) -> dict:
+    """``gym.make("PDILCBench-v0")`` (random train contours, gains+filter, perturbed plants, 0.5 µm
+    encoder and noise) stepped with uniform random actions; resets outside the timed region."""
+    import gymnasium as gym
+
+    import pdilc_gym  # noqa: F401
+
+    mem: dict = {}
+    with traced(mem, "py_peak_build_mb"):
+        env = gym.make("PDILCBench-v0")
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+    actions = _random_actions(env.action_space, 997)
+    state = {"done": False, "k": 0}
+
+    def run(count: int) -> Clock:
+        clock = Clock()
+        for _ in range(count):
+            if state["done"]:
+                env.reset()
+            action = actions[state["k"] % len(actions)]
+            state["k"] += 1
+            with clock:
+                _, _, term, trunc, _ = env.step(action)
+            state["done"] = term or trunc
+        return clock
+
+    stats = rate(run, 1, spec["repeats"], spec["seconds_per_repeat"])
+    n = find_batch(env).n_samples
+    env.close()
+    return dict(rows=[dict(key="bench_single", figure="benchmark setting: PDILCBench-v0 single env step, random actions",
+                           size=f"N={n}; random train contours, gains+filter", unit="trials/s", stats=stats,
+                           backend=_backend_attr(env), **mem)])
+
+
+def fig_bench_vec(spec: dict) -> dict:
+    """:class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` of ``spec["num_envs"]`` members with the
+    keywords of PDILCBench-v0, uniform random actions; SB3's same-step autoresets are timed."""
+    from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
+    from pdilc_gym.envs import BENCH_KWARGS
+
+    n = int(spec["num_envs"])
+    mem: dict = {}
+    with traced(mem, "py_peak_build_mb"):
+        venv = BatchedPDILCVecEnv(n, seed=0, **BENCH_KWARGS)
+        venv.reset()
+    actions = [np.stack(a) for a in zip(*[_random_actions(venv.action_space, 61, seed=1 + i) for i in range(n)],
+                                        strict=True)]
+    venv.step(actions[0])
+    state = {"k": 0}
+
+    def run(count: int) -> Clock:
+        with Clock() as clock:
+            for _ in range(count):
+                venv.step(actions[state["k"] % len(actions)])
+                state["k"] += 1
+        return clock
+
+    stats = rate(run, n, spec["repeats"], spec["seconds_per_repeat"])
+    batch = find_batch(venv._episodes)
+    row = dict(key=f"bench_vec_{n}", figure=f"benchmark setting: BatchedPDILCVecEnv, {n} stages, random actions",
+               size=f"n={n}, N={batch.n_samples}; random train contours, gains+filter", unit="trials/s", stats=stats,
+               backend=batch.backend, **mem)
+    venv.close()
+    return dict(rows=[row])

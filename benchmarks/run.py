@@ -11,6 +11,10 @@ against a reference measured in the same run:
   each n of the sizes (autoreset steps included), the core, and the breakdown at the target batch;
 * ``nonlinear``, ``nonlinear_vector``: the single and vector envs with encoder quantisation
   (0.5 µm) and actuator saturation in the loop;
+* ``bench_single``, ``bench_vec``: the benchmark setting the RL agents train on, ``PDILCBench-v0``
+  (random train contours, ``action_set="gains+filter"``, perturbed plants, 0.5 µm encoder and
+  noise) with uniform random actions over the whole Q-cutoff grid and leads: the single env, and
+  :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` at each n of ``bench_vec_sizes`` (8 and 64);
 * ``sigma``: sigma_max(M) per law (ARPACK on the structured per-axis operator) against
   ``numpy.linalg.norm(M, 2)`` of the dense per-axis matrix;
 * ``ppo``, ``ppo_vec``: stable-baselines3 PPO training steps per second on the single env and on
@@ -54,13 +58,13 @@ SIZES: dict[str, dict[str, Any]] = {
                  seconds_per_repeat=0.5, reference_seconds_per_repeat=1.0, sigma_repeats=5, dense_repeats=1,
                  ppo=dict(n_steps=256, batch_size=64, n_epochs=1, total=1024),
                  ppo_vec=dict(n_envs=64, n_steps=16, batch_size=256, n_epochs=1, total=4096), ppo_repeats=3,
-                 breakdown_steps=100, vector_breakdown_steps=42, compile_cold=True),
+                 breakdown_steps=100, vector_breakdown_steps=42, compile_cold=True, bench_vec_sizes=(8, 64)),
     "quick": dict(duration_s=1.0, vector_sizes=(1, 4, 8), batch=4, large_batch=8, reference_check_trials=2,
                   reference_check_duration_s=1.0, repeats=2, isolation="inprocess", ppo_warmup=False,
                   seconds_per_repeat=0.02, reference_seconds_per_repeat=0.02, sigma_repeats=2, dense_repeats=1,
                   ppo=dict(n_steps=16, batch_size=8, n_epochs=1, total=16),
                   ppo_vec=dict(n_envs=4, n_steps=4, batch_size=8, n_epochs=1, total=16), ppo_repeats=1,
-                  breakdown_steps=5, vector_breakdown_steps=3, compile_cold=False),
+                  breakdown_steps=5, vector_breakdown_steps=3, compile_cold=False, bench_vec_sizes=(4,)),
 }
 
 FIGURES: dict[str, Callable[[dict], dict]] = {
@@ -71,6 +75,8 @@ FIGURES: dict[str, Callable[[dict], dict]] = {
     "vector_env": cases.fig_vector_env,
     "nonlinear": cases.fig_nonlinear,
     "nonlinear_vector": cases.fig_vector_env,
+    "bench_single": cases.fig_bench_single,
+    "bench_vec": cases.fig_bench_vec,
     "sigma": cases.fig_sigma,
     "ppo": ppo.fig_ppo,
     "ppo_vec": ppo.fig_ppo_vec,
@@ -89,7 +95,9 @@ def _jobs(spec: dict, only: list[str] | None) -> list[tuple[str, str, dict]]:
     jobs += [("nonlinear", "nonlinear", spec),
              (f"nonlinear_vector[{spec['batch']}]", "nonlinear_vector",
               {**spec, "num_envs": spec["batch"], "nonlinear": True}),
-             ("sigma", "sigma", spec), ("ppo", "ppo", spec), ("ppo_vec", "ppo_vec", spec), ("compile", "compile", spec)]
+             ("bench_single", "bench_single", spec)]
+    jobs += [(f"bench_vec[{n}]", "bench_vec", {**spec, "num_envs": n}) for n in spec["bench_vec_sizes"]]
+    jobs += [("sigma", "sigma", spec), ("ppo", "ppo", spec), ("ppo_vec", "ppo_vec", spec), ("compile", "compile", spec)]
     if only:
         jobs = [j for j in jobs if j[1] in only or j[1] == "reference"]
     return jobs

@@ -31,6 +31,9 @@ TARGETS: dict[str, str] = {
     "nonlinear_batched": "nonlinear path, vector env of {batch}: >= 2,500 trials/s",
     "overhead_single": "env overhead (outside the kernels) at batch 1: < 30 % of a step",
     "overhead_vector": "env overhead (outside the kernels) at batch {batch}: < 15 % of a step",
+    "bench_single": "benchmark setting (PDILCBench-v0, random actions; encoder and noise), single env: "
+                    ">= 2,500 trials/s (the nonlinear target)",
+    "bench_vec": "benchmark setting, BatchedPDILCVecEnv of {batch}: >= 2,500 trials/s (the nonlinear target)",
     "ppo_vec": "SB3 PPO on the batched VecEnv: >= 80 % of PPO on a zero-cost VecEnv",
     "compile": "first use of the compiled kernels (fresh process, empty cache): < 30 s",
     "sigma": "sigma_max(M) per axis, slowest law (issue 5): <= 0.1 s, >= 50x the dense 2-norm, difference <= 1e-6",
@@ -120,6 +123,14 @@ def _t_nonlinear_batched(spec, rows, bds):
     return _rate_target("nonlinear_batched", spec, rows.get(f"nonlinear_vector_env_{spec['batch']}"), 2_500)
 
 
+def _t_bench_single(spec, rows, bds):
+    return _rate_target("bench_single", spec, rows.get("bench_single"), 2_500)
+
+
+def _t_bench_vec(spec, rows, bds):
+    return _rate_target("bench_vec", spec, rows.get(f"bench_vec_{spec['batch']}"), 2_500)
+
+
 def _t_overhead_single(spec, rows, bds):
     return _overhead_target("overhead_single", spec, bds.get("single env (batch 1)"), 0.30)
 
@@ -165,8 +176,8 @@ def _t_sigma(spec, rows, bds):
 
 
 _EVALUATORS: tuple[Callable, ...] = (_t_vector, _t_vector_large, _t_single, _t_nonlinear_single,
-                                     _t_nonlinear_batched, _t_overhead_single, _t_overhead_vector, _t_ppo, _t_compile,
-                                     _t_sigma)
+                                     _t_nonlinear_batched, _t_bench_single, _t_bench_vec, _t_overhead_single,
+                                     _t_overhead_vector, _t_ppo, _t_compile, _t_sigma)
 
 
 def evaluate(report: dict) -> list[dict[str, Any]]:

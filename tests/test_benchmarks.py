@@ -116,6 +116,9 @@ def test_target_rules():
                        nonlinear_env=2500.0, nonlinear_vector_env_64=2499.0))
     assert met["single_env"] and met["vector_env"] and met["vector_env_large"] and met["nonlinear_single"]
     assert met["nonlinear_batched"] is False
+    assert met["bench_single"] is None and met["bench_vec"] is None  # not measured
+    met = _met(_report(bench_single=2500.0, bench_vec_64=2499.0))
+    assert met["bench_single"] and met["bench_vec"] is False
     assert met["overhead_single"] is None and met["ppo_vec"] is None and met["compile"] is None  # not measured
     met = _met(_report(single_env=3900.0, vector_env_64=30000.0, vector_env_256=28000.0))  # 195x, 0.93 per trial
     assert met["single_env"] is False and met["vector_env_large"] is False
@@ -149,7 +152,8 @@ def test_quick_benchmark_runs(tmp_path):
     keys = {row["key"] for row in report["rows"]}
     quick = bench.SIZES["quick"]
     expected = {"reference", "single_env", "core_1", "nonlinear_env", "nonlinear_core_1", "sigma_pdilc",
-                "sigma_tdilc", "sigma_ccilc", f"nonlinear_vector_env_{quick['batch']}", "compile_warm"}
+                "sigma_tdilc", "sigma_ccilc", f"nonlinear_vector_env_{quick['batch']}", "compile_warm", "bench_single"}
+    expected |= {f"bench_vec_{n}" for n in quick["bench_vec_sizes"]}
     expected |= {f"vector_env_{n}" for n in quick["vector_sizes"]}
     if HAVE_SB3:
         expected |= {"ppo", "ppo_vec"}
