@@ -17,8 +17,9 @@ use them through :mod:`pdilc_gym._kernel_api` (named tuples of the inputs, no po
     :meth:`pdilc_gym.stage.Stage.simulate` on a linear stage).
 ``metrics``
     exact contour error (:meth:`pdilc_gym.contours.Contour.contour_error_mm`), learning errors
-    (the law's ``errors``) and axis errors, for contours whose segments are
-    lines, arcs and parabolas (geometry from :meth:`pdilc_gym.contours.Contour.kernel_geometry`).
+    (the law's ``errors``) and axis errors, for contours whose segments are lines, arcs, parabolas
+    and monotone-x polylines with polynomial pieces (splines ``y = S(x)``; geometry from
+    :meth:`pdilc_gym.contours.Contour.kernel_geometry`, distances in :mod:`pdilc_gym._kernels_geometry`).
 
 The numpy implementation stays the reference; these kernels agree with it to rounding (about
 1e-9 relative over a run; ``tests/test_kernels.py``).
@@ -34,6 +35,18 @@ import math
 
 import numba
 import numpy as np
+
+from pdilc_gym._kernels_geometry import (  # noqa: F401  (re-exported: segment codes and the row layout)
+    ARC,
+    LINE,
+    MONO,
+    MONO_CHUNK,
+    N_PARAMS,
+    PARA,
+    _contour_error_into,
+    _y_ref_into,
+    mono_row,
+)
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -96,121 +109,9 @@ def simulate_loop(a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, re
     return pos, meas, volt
 
 
-#: Segment type codes of :meth:`pdilc_gym.contours.Contour.kernel_geometry`.
-LINE, ARC, PARA = 0, 1, 2
-#: Parameters per segment row in the geometry table.
-N_PARAMS = 20
 #: Law codes of the update kernel (each law's ``kernel_code``, :mod:`pdilc_gym.laws`): the
 #: position-domain law, the time-domain law, and the cross-coupled law with tangent or circular gains.
 LAW_PDILC, LAW_TDILC, LAW_CCILC_TANGENT, LAW_CCILC_CIRCULAR = 0, 1, 2, 3
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _pd2(P, Q, a, X):
-    ex = P - X
-    ey = Q - a * X * X
-    return ex * ex + ey * ey
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2_line(px, py, p, s_):
-    qx = px - p[s_, 0]
-    qy = py - p[s_, 1]
-    t = qx * p[s_, 2]
-    t += qy * p[s_, 3]
-    t *= p[s_, 4]
-    t = min(max(t, 0.0), 1.0)
-    qx -= t * p[s_, 2]
-    qy -= t * p[s_, 3]
-    return qx * qx + qy * qy
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2_arc(px, py, p, s_):
-    rx = px - p[s_, 0]
-    ry = py - p[s_, 1]
-    d_in = math.sqrt(rx * rx + ry * ry) - p[s_, 2]
-    d_in *= d_in
-    if p[s_, 3] != 0.0:
-        return d_in
-    ca = p[s_, 4] * ry - p[s_, 5] * rx
-    cb = p[s_, 7] * rx - p[s_, 6] * ry
-    if p[s_, 8] != 0.0:
-        inside = ca >= 0.0 and cb >= 0.0
-    else:
-        inside = ca >= 0.0 or cb >= 0.0
-    if inside:
-        return d_in
-    ux = px - p[s_, 9]
-    uy = py - p[s_, 10]
-    vx = px - p[s_, 11]
-    vy = py - p[s_, 12]
-    return min(ux * ux + uy * uy, vx * vx + vy * vy)
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2_para(px, py, p, s_):
-    a = p[s_, 0]
-    P = px - p[s_, 3]
-    Q = py - p[s_, 4]
-    X0 = p[s_, 5]
-    X1 = p[s_, 6]
-    inv = 1.0 / (2.0 * a * a)
-    p3 = Q * (-2.0 * a * inv / 3.0) + inv / 3.0
-    hq = P * (-0.5 * inv)
-    D = hq * hq + p3 * p3 * p3
-
-    best = min(_pd2(P, Q, a, X0), _pd2(P, Q, a, X1))
-    w = math.sqrt(max(D, 0.0)) + abs(hq)
-    A = np.cbrt(w) + 1e-300
-    A = -math.copysign(A, hq)
-    r = A - p3 / A
-    rr = r * -0.5
-    r = min(max(r, X0), X1)
-    rr = min(max(rr, X0), X1)
-    best = min(best, _pd2(P, Q, a, r))
-    best = min(best, _pd2(P, Q, a, rr))
-    if D < 0.0:
-        sq = math.sqrt(-p3)
-        m = 2.0 * sq
-        c = math.cos(math.acos(min(max(hq / (p3 * sq), -1.0), 1.0)) / 3.0)
-        sn = math.sqrt(max(1.0 - c * c, 0.0)) * (math.sqrt(3.0) / 2.0)
-        best = min(best, _pd2(P, Q, a, min(max(m * c, X0), X1)))
-        best = min(best, _pd2(P, Q, a, min(max(m * (-0.5 * c + sn), X0), X1)))
-        best = min(best, _pd2(P, Q, a, min(max(m * (-0.5 * c - sn), X0), X1)))
-    return best
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _d2(typ, p, s_, px, py):
-    if typ == 0:
-        return _d2_line(px, py, p, s_)
-    if typ == 1:
-        return _d2_arc(px, py, p, s_)
-    return _d2_para(px, py, p, s_)
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _y_and_slope_inside(typ, p, s_, x):
-    if typ == 0:
-        return p[s_, 1] + (x - p[s_, 0]) * p[s_, 5], p[s_, 5]
-    if typ == 1:
-        dx = x - p[s_, 0]
-        up = p[s_, 13]
-        y = p[s_, 1] + up * math.sqrt(max(p[s_, 2] * p[s_, 2] - dx * dx, 0.0))
-        s = -dx / (up * math.sqrt(max(p[s_, 2] * p[s_, 2] - dx * dx, 1e-300)))
-        return y, s
-    y = (p[s_, 0] * x + p[s_, 1]) * x + p[s_, 2]
-    return y, 2.0 * p[s_, 0] * x + p[s_, 1]
-
-
-@numba.njit(cache=True, fastmath=False, inline="always")
-def _y_of_x(typ, p, s_, x):
-    lo = p[s_, 18]
-    hi = p[s_, 19]
-    xc = min(max(x, lo), hi)
-    y, s = _y_and_slope_inside(typ, p, s_, xc)
-    return y + s * (x - xc)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -353,6 +254,70 @@ def _iir_pair(b, a, c, d, x, xx, y, yy, reverse):
         _iir(c, d, xx, yy, reverse)
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _sos_generic(sos, x, y, reverse):
+    """scipy.signal.sosfilt (its loop: direct form II transposed per section), zero initial state."""
+    n = x.size
+    m = sos.shape[0]
+    z = np.zeros((m, 2))
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        x_cur = x[k]
+        for s in range(m):
+            x_new = sos[s, 0] * x_cur + z[s, 0]
+            z[s, 0] = sos[s, 1] * x_cur - sos[s, 4] * x_new + z[s, 1]
+            z[s, 1] = sos[s, 2] * x_cur - sos[s, 5] * x_new
+            x_cur = x_new
+        y[k] = x_cur
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _sos2_pair(sos, x, xx, y, yy, reverse):
+    """two sections (orders 3 and 4) on x -> y and xx -> yy, interleaved, state in registers;
+    the operations of scipy.signal.sosfilt in its order"""
+    n = x.size
+    b00, b01, b02, a01, a02 = sos[0, 0], sos[0, 1], sos[0, 2], sos[0, 4], sos[0, 5]
+    b10, b11, b12, a11, a12 = sos[1, 0], sos[1, 1], sos[1, 2], sos[1, 4], sos[1, 5]
+    z00 = 0.0
+    z01 = 0.0
+    z10 = 0.0
+    z11 = 0.0
+    w00 = 0.0
+    w01 = 0.0
+    w10 = 0.0
+    w11 = 0.0
+    for kk in range(n):
+        k = n - 1 - kk if reverse else kk
+        xc = x[k]
+        vc = xx[k]
+        xn = b00 * xc + z00
+        vn = b00 * vc + w00
+        z00 = b01 * xc - a01 * xn + z01
+        w00 = b01 * vc - a01 * vn + w01
+        z01 = b02 * xc - a02 * xn
+        w01 = b02 * vc - a02 * vn
+        xc = xn
+        vc = vn
+        xn = b10 * xc + z10
+        vn = b10 * vc + w10
+        z10 = b11 * xc - a11 * xn + z11
+        w10 = b11 * vc - a11 * vn + w11
+        z11 = b12 * xc - a12 * xn
+        w11 = b12 * vc - a12 * vn
+        y[k] = xn
+        yy[k] = vn
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _sos_pair(sos, x, xx, y, yy, reverse):
+    """scipy.signal.sosfilt of x -> y and xx -> yy (the same sections), zero initial state."""
+    if sos.shape[0] == 2:
+        _sos2_pair(sos, x, xx, y, yy, reverse)
+    else:
+        _sos_generic(sos, x, y, reverse)
+        _sos_generic(sos, xx, yy, reverse)
+
+
 @numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _lowrank_add(UT, V, x, y):
     """y += U (V x), U given transposed (r, N); reassociated dot products (SIMD)."""
@@ -366,114 +331,11 @@ def _lowrank_add(UT, V, x, y):
             y[k] += UT[j, k] * s
 
 
-@numba.njit(cache=True, fastmath=False)
-def _ce_line(px, py, p, s_, out):
-    ax, ay, dx, dy, il = p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 3], p[s_, 4]
-    for k in range(px.size):
-        qx = px[k] - ax
-        qy = py[k] - ay
-        t = (qx * dx + qy * dy) * il
-        t = min(max(t, 0.0), 1.0)
-        qx -= t * dx
-        qy -= t * dy
-        out[k] = min(out[k], qx * qx + qy * qy)
-
-
-@numba.njit(cache=True, fastmath=False)
-def _ce_arc(px, py, p, s_, out):
-    cx, cy, r = p[s_, 0], p[s_, 1], p[s_, 2]
-    full = p[s_, 3] != 0.0
-    lo_x, lo_y, hi_x, hi_y = p[s_, 4], p[s_, 5], p[s_, 6], p[s_, 7]
-    small = p[s_, 8] != 0.0
-    e0x, e0y, e1x, e1y = p[s_, 9], p[s_, 10], p[s_, 11], p[s_, 12]
-    if full:
-        for k in range(px.size):
-            rx = px[k] - cx
-            ry = py[k] - cy
-            d = math.sqrt(rx * rx + ry * ry) - r
-            out[k] = min(out[k], d * d)
-        return
-    for k in range(px.size):
-        rx = px[k] - cx
-        ry = py[k] - cy
-        d = math.sqrt(rx * rx + ry * ry) - r
-        d *= d
-        ca = lo_x * ry - lo_y * rx
-        cb = hi_y * rx - hi_x * ry
-        inside = ((ca >= 0.0) & (cb >= 0.0)) if small else ((ca >= 0.0) | (cb >= 0.0))
-        ux = px[k] - e0x
-        uy = py[k] - e0y
-        vx = px[k] - e1x
-        vy = py[k] - e1y
-        e = min(ux * ux + uy * uy, vx * vx + vy * vy)
-        out[k] = min(out[k], d if inside else e)
-
-
-@numba.njit(cache=True, fastmath=False)
-def _ce_para(px, py, p, s_, out):
-    for k in range(px.size):
-        out[k] = min(out[k], _d2_para(px[k], py[k], p, s_))
-
-
-@numba.njit(cache=True, fastmath=False)
-def _contour_error_into(stype, spar, px, py, out):
-    n = px.size
-    for k in range(n):
-        out[k] = np.inf
-    for s in range(stype.size):
-        t = stype[s]
-        if t == 0:
-            _ce_line(px, py, spar, s, out)
-        elif t == 1:
-            _ce_arc(px, py, spar, s, out)
-        else:
-            _ce_para(px, py, spar, s, out)
-    for k in range(n):
-        out[k] = math.sqrt(out[k])
-
-
-@numba.njit(cache=True, fastmath=False)
-def _yref_line(px, py, p, s_, out, k0, k1):
-    x0, y0, slope = p[s_, 0], p[s_, 1], p[s_, 5]
-    for k in range(k0, k1):
-        out[k] = (y0 + (px[k] - x0) * slope) - py[k]
-
-
-@numba.njit(cache=True, fastmath=False)
-def _yref_arc(px, py, p, s_, out, k0, k1):
-    cx, cy, r, up, lo, hi = p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 13], p[s_, 18], p[s_, 19]
-    r2 = r * r
-    for k in range(k0, k1):
-        x = px[k]
-        xc = min(max(x, lo), hi)
-        dx = xc - cx
-        h = r2 - dx * dx
-        y = cy + up * math.sqrt(max(h, 0.0))
-        sl = -dx / (up * math.sqrt(max(h, 1e-300)))
-        out[k] = (y + sl * (x - xc)) - py[k]
-
-
-@numba.njit(cache=True, fastmath=False)
-def _y_ref_into(stype, spar, seg_start, seg_stop, px, py, out):
-    """out = y_ref(px) - py over contiguous segment slices"""
-    for s in range(stype.size):
-        t = stype[s]
-        if t == 0:
-            _yref_line(px, py, spar, s, out, seg_start[s], seg_stop[s])
-        elif t == 1:
-            _yref_arc(px, py, spar, s, out, seg_start[s], seg_stop[s])
-        else:
-            for k in range(seg_start[s], seg_stop[s]):
-                out[k] = _y_of_x(t, spar, s, px[k]) - py[k]
-
-
-
-
 # one fused numba loop over the samples for every law and Q-filter mode: splitting it into helper
 # kernels would add a call per sample to the compiled hot path, so the branch count is accepted here
 @numba.njit(cache=True, fastmath=False)
 def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT,  # noqa: C901
-                   qV, max_ff, new_u, finite, raw, tmp):
+                   qV, qsos, max_ff, new_u, finite, raw, tmp):
     n = u.shape[2]
     kp_x, ki_x, kd_x, kp_y, ki_y, kd_y = g[i, 0], g[i, 1], g[i, 2], g[i, 3], g[i, 4], g[i, 5]
     ax_ = kp_x + 0.5 * ts * ki_x + kd_x / ts
@@ -521,9 +383,14 @@ def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, 
                 new_u[i, ax, k] = raw[ax, k]
     elif qmode == 1:
         _iir_pair(qb, qa, qb, qa, raw[0], raw[1], new_u[i, 0], new_u[i, 1], False)
-    else:
+    elif qmode == 2:
         _iir_pair(qb, qa, qb, qa, raw[0], raw[1], tmp[0], tmp[1], False)
         _iir_pair(qb, qa, qb, qa, tmp[0], tmp[1], new_u[i, 0], new_u[i, 1], True)
+        for ax in range(2):
+            _lowrank_add(qUT, qV, raw[ax], new_u[i, ax])
+    else:  # zero-phase on second-order sections
+        _sos_pair(qsos, raw[0], raw[1], tmp[0], tmp[1], False)
+        _sos_pair(qsos, tmp[0], tmp[1], new_u[i, 0], new_u[i, 1], True)
         for ax in range(2):
             _lowrank_add(qUT, qV, raw[ax], new_u[i, ax])
     ok = True
@@ -553,16 +420,16 @@ def _trial_member(i, u, refresp, ref0, ffb, cla, pos, tmp):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):
+def _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):
     n = pos.shape[2]
-    _contour_error_into(stype, spar, pos[i, 0], pos[i, 1], ce[i])
+    _contour_error_into(stype, spar, aux, aux_start, pos[i, 0], pos[i, 1], ce[i])
     for ax in range(2):
         for k in range(n):
             axerr[i, ax, k] = ref[ax, k] - pos[i, ax, k]
     for k in range(n):
         learn[i, 0, k] = ref[0, k] - meas[i, 0, k]
     if pdilc:
-        _y_ref_into(stype, spar, seg_start, seg_stop, meas[i, 0], meas[i, 1], learn[i, 1])
+        _y_ref_into(stype, spar, aux, aux_start, seg_start, seg_stop, meas[i, 0], meas[i, 1], learn[i, 1])
     else:
         for k in range(n):
             learn[i, 1, k] = ref[1, k] - meas[i, 1, k]
@@ -571,13 +438,13 @@ def _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, 
 # ---- compiled drivers (serial: numba's parallel pool spin-waits on small batches, see module notes)
 @numba.njit(cache=True, fastmath=False)
 def _update(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
-            max_ff, new_u, finite):  # pragma: no cover - compiled
+            qsos, max_ff, new_u, finite):  # pragma: no cover - compiled
     n = u.shape[2]
     raw = np.empty((2, n))
     tmp = np.empty((2, n))
     for j in range(members.size):
         _update_member(members[j], law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
-                       qUT, qV, max_ff, new_u, finite, raw, tmp)
+                       qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -588,21 +455,23 @@ def _trial(members, u, refresp, ref0, ffb, cla, pos):  # pragma: no cover - comp
 
 
 @numba.njit(cache=True, fastmath=False)
-def _metrics(members, pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):  # pragma: no cover
+def _metrics(members, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn,
+             axerr):  # pragma: no cover
     for j in range(members.size):
-        _metrics_member(members[j], pdilc, stype, spar, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr)
+        _metrics_member(members[j], pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn,
+                        axerr)
 
 
 @numba.njit(cache=True, fastmath=False)
 def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
-                 max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, seg_start, seg_stop, ref,
-                 pos, ce, learn_out, axerr):  # pragma: no cover - compiled
+                 qsos, max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, aux, aux_start, seg_start,
+                 seg_stop, ref, pos, ce, learn_out, axerr):  # pragma: no cover - compiled
     n = u.shape[2]
     raw = np.empty((2, n))
     tmp = np.empty((2, n))
     for j in range(members.size):
         i = members[j]
         _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
-                       qUT, qV, max_ff, new_u, finite, raw, tmp)
+                       qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
         _trial_member(i, new_u, refresp, ref0, ffb, cla, pos, tmp)
-        _metrics_member(i, pdilc, stype, spar, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr)
+        _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr)
