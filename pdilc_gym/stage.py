@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 import scipy.signal
+from threadpoolctl import ThreadpoolController
 
 from pdilc_gym import paper
 from pdilc_gym._plant_forms import (
@@ -397,6 +398,19 @@ class PlantDraw:
     axes: tuple[AxisModel, AxisModel]
 
 
+
+@functools.lru_cache(maxsize=1)
+def _blas_controller() -> ThreadpoolController:
+    """The process's BLAS thread pools (:mod:`threadpoolctl`).
+
+    A plant draw (:meth:`Stage.draw_plant`: ZOH discretisation, polynomial roots, eigenvalues of
+    3x3 and 4x4 matrices) runs with one BLAS thread: on tiny matrices OpenBLAS's threads only
+    synchronise, and on a busy 2-core machine a draw took ~23 ms with the default 2 threads and
+    ~3 ms with one (the same numbers; ``benchmarks``' setting rows reset a perturbed plant per
+    episode)."""
+    return ThreadpoolController()
+
+
 class Stage:
     """The simulated two-axis stage under PID feedback (x master, y slave).
 
@@ -450,6 +464,10 @@ class Stage:
         if any(c is None for c in self._continuous):
             raise ValueError("plant perturbation needs continuous plants; a discrete plant was given")
         pids = (self.config.pid_x, self.config.pid_y)
+        with _blas_controller().limit(limits=1, user_api="blas"):  # tiny matrices: threads only cost
+            return self._draw_perturbed(rng, spread, pids)
+
+    def _draw_perturbed(self, rng: np.random.Generator, spread: float, pids) -> PlantDraw:
         for _ in range(100):
             try:
                 axes = []
