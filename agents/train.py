@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import os
 import shlex
 import sys
@@ -323,6 +324,8 @@ def _check_run_dir(cfg: TrainConfig) -> None:
             check_output_dir(cfg.tensorboard)
     except OutputLocationError as exc:
         raise ValueError(str(exc)) from None
+    if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:
+        raise ValueError("--tensorboard needs the tensorboard package (pip install -e '.[rl]'), which is not installed")
     d = cfg.run_dir
     if cfg.resume:
         if R.latest_checkpoint(d) is None:

@@ -233,7 +233,7 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(evaluated, tmp_path, mo
         ([str(tmp_path)], "model file not found"),  # a directory without model.zip
         ([str(notzip)], "is not a Stable-Baselines3 model .zip"),
         ([str(lying)], "its record says action_set='gains+filter' but its action shape (6,)"),
-        ([str(odd)], "observes a space of shape (5,), the env (law pdilc, action_set gains+filter) gives (27,)"),
+        ([str(odd)], "observes a space of shape (5,), the environment (law 'pdilc', action_set 'gains+filter') in (27,)"),
         ([good, "--suites", "generalization", "everything"], "unknown suite(s) ['everything']; valid: paper"),
         ([good, "--baselines", "tuned"], "unknown baseline(s) ['tuned']"),
         ([good, "--contours-limit", "0"], "--contours-limit must be a positive integer"),

@@ -13,6 +13,7 @@ import platform
 import sys
 import time
 import traceback
+import zlib
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import datetime, timezone
@@ -148,7 +149,8 @@ def _final_path(env) -> np.ndarray | None:
 def _empty_record(job: Mapping[str, Any]) -> dict[str, Any]:
     return {
         "policy": job["policy"], "kind": policy_kind(job["policy"]), "contour": job["contour_label"],
-        "law": job["law"], "seed": int(job["seed"]), "status": "failed", "error": None,
+        "law": job["law"], "seed": int(job["seed"]), "reset_seed": int(job.get("reset_seed", job["seed"])),
+        "status": "failed", "error": None,
         "contour_rms_um": [], "axis_rms_um": [], "max_contour_error_um": [], "gain_names": [],
         "gains_per_trial": [], "final_rms_um": None, "reduction_pct": None, "trials_to": None,
         "trials_run": 0, "diverged": False, "env_spec_kwargs": None, "wall_s": 0.0,
@@ -187,7 +189,7 @@ def _run_episode(job: Mapping[str, Any], rec: dict[str, Any]) -> None:
         rec["env_spec_kwargs"] = _json_safe(cfg.to_kwargs() if cfg is not None else dict(env.spec.kwargs))
         rec["gain_names"] = list(getattr(base, "gain_names", ()))
         policy = make_policy(job["policy"], env, tuned=job.get("tuned"), trust_model=bool(job.get("trust_model")))
-        obs, info = env.reset(seed=int(job["seed"]))
+        obs, info = env.reset(seed=int(job.get("reset_seed", job["seed"])))
         _append_info(rec, info)
         path0 = _final_path(env) if job.get("capture_path") else None
         state, episode_start = None, np.ones((1,), dtype=bool)
@@ -250,7 +252,7 @@ def _run_reference(job: Mapping[str, Any], rec: dict[str, Any]) -> None:
     stage = Stage(cfg.stage_config)
     contour = _contour_object(job["contour"])
     batch = ILCBatch(stage, NormOptimalLaw(stage, contour.n_samples), contour, 1, QFilter("none"))
-    rng = np.random.default_rng(int(job["seed"]))
+    rng = np.random.default_rng(int(job.get("reset_seed", job["seed"])))
     plants = [stage.draw_plant(rng)] if stage.config.plant_perturbation > 0 else None
     m = batch.reset(plants=plants, rng=rng)
     rec["env_spec_kwargs"] = None
@@ -360,8 +362,18 @@ def _laws_refusing(contour, laws: Sequence[str]) -> dict[str, str]:
     return out
 
 
+def episode_seed(seed: int, contour_label: str) -> int:
+    """The reset seed of a ``robust``-suite episode: one plant draw per (seed, contour), the same for
+    every policy (a paired comparison), reproducible across processes (CRC-32 of the label, not ``hash``).
+
+    >>> episode_seed(0, "test/arcs/007") == episode_seed(0, "test/arcs/007") != episode_seed(0, "test/arcs/008")
+    True
+    """
+    return int(np.random.SeedSequence([int(seed), zlib.crc32(contour_label.encode())]).generate_state(1)[0])
+
+
 def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
-          extra: Mapping[str, Any] | None = None) -> tuple[list[dict], list[dict]]:
+          extra: Mapping[str, Any] | None = None, seed_per_contour: bool = False) -> tuple[list[dict], list[dict]]:
     jobs, na = [], []
     extra = dict(extra or {})
     labels = {c: contour_label(c) for c in contours}
@@ -387,10 +399,14 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
                     jobs.append(dict(policy=name, contour=c, contour_label=labels[c], law=law, seed=int(seed),
                                      trials=int(trials), env_options=_policy_env_options(name, env_options, law),
                                      capture_path=i == 0, **extra))
+                    if seed_per_contour:
+                        jobs[-1]["reset_seed"] = episode_seed(seed, labels[c])
         if reference:
             for i, seed in enumerate(seeds):
                 jobs.append(dict(policy=REFERENCE_NAME, contour=c, contour_label=labels[c], law=REFERENCE_NAME,
                                  seed=int(seed), trials=int(trials), env_options=dict(env_options), capture_path=i == 0))
+                if seed_per_contour:
+                    jobs[-1]["reset_seed"] = episode_seed(seed, labels[c])
     return jobs, na
 
 
@@ -421,7 +437,8 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
         _ray.require()
     t0 = time.perf_counter()
     extra = {"tuned": [str(t) for t in tuned], "trust_model": bool(trust_model)}
-    jobs, na = _jobs(policies, contours, laws, seeds, trials, env_options, reference, extra)
+    jobs, na = _jobs(policies, contours, laws, seeds, trials, env_options, reference, extra,
+                     seed_per_contour=suite == "robust")
     results: list[dict | None] = [None] * len(jobs)
     _run_all(jobs, results, workers, progress, ray_address if ray else False)
     records = [r for r in results if r is not None]

@@ -66,6 +66,7 @@ SCORES_SCHEMA: dict[str, Any] = {
                     "contour": {"type": "string"},
                     "law": {"type": "string"},  # "norm-optimal" for the reference
                     "seed": {"type": "integer"},
+                    "reset_seed": {"type": "integer"},  # the seed given to reset (robust suite: episode_seed)
                     "status": {"type": "string", "enum": ["ok", "failed"]},
                     "error": {"type": ["string", "null"]},
                     "contour_rms_um": {"type": "array", "items": _NUM_OR_NULL},  # trial 0 first, [µm]

@@ -5,7 +5,9 @@
   (``pdilc_gym.contours.split_contours("test")``), nominal stage: contours a policy never saw.
 * ``robust``: the paper's contours and the test split, on a stage
   with :data:`ROBUST_OPTIONS` (plant perturbation 0.2 drawn at each reset, encoder 0.5 µm, noise
-  0.5 µm).
+  0.5 µm). Every contour runs on a plant draw of its own: the episode of seed ``s`` on contour
+  ``c`` resets with :func:`pdilc_gym.baselines.score.runner.episode_seed` ``(s, c)`` (the same for
+  every policy, recorded as ``reset_seed``), so one seed covers as many plant draws as contours.
 
 Each suite's summary (:func:`suite_summary`) gives, per (policy, law) over every contour and
 seed of the suite: the mean, median and worst final RMS of the runs that did not diverge, the
