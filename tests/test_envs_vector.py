@@ -130,3 +130,16 @@ def test_one_shot_vector_members_not_stepped_keep_their_last_trial():
     ref_s, pos_s, curve_s, _ = single._episodes.render_data(0)
     np.testing.assert_array_equal(pos_v, pos_s)
     assert curve_v == curve_s
+
+
+def test_the_vector_env_exposes_its_autoreset_mode_like_gymnasiums_own():
+    from gymnasium.vector import AutoresetMode
+
+    env = gym.make_vec("PDILCStage-v0", num_envs=2, max_trials=2)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make("PDILCStage-v0", max_trials=2)])
+    try:
+        assert env.unwrapped.autoreset_mode is AutoresetMode.NEXT_STEP == sync.autoreset_mode
+        assert env.unwrapped.autoreset_mode is env.unwrapped.metadata["autoreset_mode"]
+    finally:
+        env.close()
+        sync.close()

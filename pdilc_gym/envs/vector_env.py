@@ -144,6 +144,11 @@ class BatchedEpisodesMixin(ActionNamesMixin):
         return tuple(render_frame(*self._episodes.render_data(i)) for i in range(self.num_envs))
 
     @property
+    def autoreset_mode(self) -> AutoresetMode:
+        """``AutoresetMode.NEXT_STEP``, as Gymnasium's own vector envs expose it (torchrl reads this attribute)."""
+        return self.metadata["autoreset_mode"]
+
+    @property
     def max_episode_steps(self) -> int:
         """Steps of a member's full episode: ``max_trials`` (1 for the one-shot env)."""
         return 1 if self._one_shot else self.config.max_trials
