@@ -254,7 +254,7 @@ def family_breakdown(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = 
 
 def contour_losses(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "tuned-robust",
                    n: int = 5) -> dict[str, Any]:
-    """Episodes (contour, evaluation seed: on ``robust`` the seed draws the plant and the noise, the same
+    """Episodes (contour, evaluation seed: on ``robust`` the pair draws the plant and the noise, the same
     for every policy) where the agent ends above ``ref``: their count and the ``n`` worst by ratio."""
     mine, theirs = _agent_episodes(doc, agent, law), _episodes(doc, ref, law)
     both = [(k, mine[k], theirs[k]) for k in mine if k in theirs]

@@ -105,8 +105,8 @@ def score_suites(runs: Sequence[ModelRun], suites: Sequence[str], baselines: Seq
                  robust_seeds: Sequence[int] | None = None) -> dict[str, dict[str, Any]]:
     """The scorer's document of each suite (with its ``suite_summary`` and ``suite_notes``).
 
-    ``robust_seeds``: the seeds of the ``robust`` suite (default ``seeds``). The reset seed draws the
-    plant, so each seed is one plant draw shared by every contour of the suite."""
+    ``robust_seeds``: the seeds of the ``robust`` suite (default ``seeds``). Each (contour, seed) resets
+    with its own seed (the scorer's ``episode_seed``), so each seed adds one plant draw per contour."""
     import torch
 
     from pdilc_gym.baselines import score as S
@@ -162,8 +162,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", default=["0"], metavar="SEED",
                    help="seeds passed to every reset (integers, 'a,b' or 'a-b'; default 0, as the suites' reports)")
     p.add_argument("--robust-seeds", nargs="+", default=None, metavar="SEED",
-                   help="seeds of the robust suite (default: --seeds); each seed draws one plant (and noise) shared "
-                        "by every contour, so N seeds test N plant draws")
+                   help="seeds of the robust suite (default: --seeds); each (contour, seed) runs on a plant draw of "
+                        "its own, so N seeds test N draws per contour")
     p.add_argument("--trials", type=int, default=20, help="learning trials per episode (default 20)")
     p.add_argument("--contours-limit", type=int, default=None, metavar="N",
                    help="quick run: only N contours of each suite (round-robin over the families)")

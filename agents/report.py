@@ -157,9 +157,10 @@ def _section_suite(suite: str, s: Mapping[str, Any], figures: Mapping[str, str])
     notes = list(s["notes"])
     opts = s["env_options"]
     if opts.get("plant_perturbation"):
-        n = len(s["seeds"])
-        notes.append(f"{n} evaluation seed(s), so {n} plant draw(s): the reset seed draws the plant and the noise, "
-                     "the same for every contour and every policy (`--robust-seeds` adds draws)")
+        n = len(s["seeds"]) * len(s["contours"])
+        notes.append(f"{n} plant draws: every (contour, evaluation seed) resets with its own seed (the scorer's "
+                     "`episode_seed`), so each episode runs on a plant and noise of its own, the same for every "
+                     "policy (`--robust-seeds` adds draws)")
     elif not (opts.get("noise_std_um") or opts.get("encoder_resolution_um")):
         notes.append("nominal, noise-free stage: every seed gives the same episode")
     L += [f"* {n}" for n in notes] + ([""] if notes else [])

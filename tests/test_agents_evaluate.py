@@ -149,7 +149,7 @@ def test_report_has_every_section(evaluated):
     for seed in (0, 1):
         assert f"python -m pdilc_gym.agents.train --algo ppo --seed {seed}" in text
     assert "quick run: 3 of the suite's 200 contours" in text
-    assert "2 evaluation seed(s), so 2 plant draw(s)" in text
+    assert "6 plant draws: every (contour, evaluation seed) resets with its own seed" in text  # 3 contours x 2 seeds
     # the targets are stated and, with 2 trials and 6 episodes, honestly not measured where they cannot be
     targets = evaluated["result"]["targets"]
     assert len(targets) == len(A.TARGETS)
