@@ -345,10 +345,12 @@ def test_evaluate_refuses_a_mismatched_model_before_any_run(ppo_zip, tmp_path, c
 
     path, _, _ = ppo_zip
     out = tmp_path / "eval"
-    code = evaluate.main([str(path), "--laws", "pdilc", "--contours", "parabola", "--seeds", "0", "--trials", "1",
+    code = evaluate.main([str(path), "--suites", "paper", "--seeds", "0", "--trials", "1",
                           "--env-kwarg", "action_set=gains+filter", "--out", str(out), "--no-progress"])
-    assert code == 2 and not out.exists()
-    assert "acts in a space of shape (6,)" in capsys.readouterr().err
+    assert code == 2 and not out.exists()  # the action set follows the model's action shape, never a flag
+    assert "action_set=... is set by the suite or the model, not by hand" in capsys.readouterr().err
+    with pytest.raises(L.SpaceMismatchError, match=r"acts in a space of shape \(6,\)"):
+        L.check_model_env(str(path), ["pdilc"], {"action_set": "gains+filter"})
     assert L.check_model_env(str(path), ["pdilc", "ccilc", "tdilc"]) == ("pdilc", "tdilc")
 
 
