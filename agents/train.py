@@ -449,6 +449,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
             "steps_per_s": round((done - run["start_step"]) / max(wall - log.get("wall_offset_s", 0.0), 1e-9), 1),
             "stopped_by_budget": bool(log["stopped_by_budget"]),
             "resumed_from": list(log.get("resumed_from", [])),
+            "validation_changed": list(log.get("validation_changed", [])),
             "curve": log["curve"],
             "eval_curve": log["eval_curve"],
         },
@@ -470,6 +471,12 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
         ckpt = R.latest_checkpoint(cfg.run_dir)
         prev = R.read_config(ckpt)
         R.restore_log(prev, log)
+        before = {k: prev["config"].get(k) for k in ("eval_episodes", "eval_seed")}
+        if before != {"eval_episodes": cfg.eval_episodes, "eval_seed": cfg.eval_seed}:
+            # another validation set: the old best score is not comparable, so the next evaluation sets it
+            log["best"], log["eval_contours"] = None, []
+            log["validation_changed"] = [*prev["training"].get("validation_changed", []),
+                                         {"step": int(prev["training"].get("timesteps_done", 0)), "before": before}]
         vecnorm = None
         if (ckpt / R.VECNORM_FILE).is_file():
             vecnorm = VecNormalize.load(str(ckpt / R.VECNORM_FILE), venv)

@@ -302,3 +302,20 @@ def test_zoo_reads_the_same_yaml(tmp_path):
     proc = subprocess.run([sys.executable, "-c", ZOO_CHECK, str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.strip().endswith("zoo ok")
+
+
+def test_resume_with_another_validation_set_starts_the_best_afresh(tmp_path):
+    """The best score of 2 validation episodes is not comparable with one of 3: after such a resume the
+    next evaluation sets the best model, and the change is recorded."""
+    run = _train(tmp_path, "ppo", "--eval-freq", "120", "--checkpoint-freq", "120", steps=120)
+    first = json.loads((run / "config.json").read_text())
+    assert first["best"]["timesteps"] == 120
+    _train(tmp_path, "ppo", "--eval-freq", "120", "--checkpoint-freq", "120", "--resume", "--eval-episodes", "3",
+           steps=240)
+    doc = json.loads((run / "config.json").read_text())
+    (change,) = doc["training"]["validation_changed"]
+    assert change == {"step": 120, "before": {"eval_episodes": 2, "eval_seed": 1000}}
+    assert doc["best"]["timesteps"] == 240  # set by the first evaluation on the new set, whatever its score
+    last = doc["training"]["eval_curve"][-1]
+    assert last["timesteps"] == 240 and len(last["final_rms_um"]) == 3
+    assert doc["best"]["median_final_rms_um"] == last["median_final_rms_um"]
