@@ -82,7 +82,7 @@ def training_facts(run) -> dict[str, Any]:
     return {"name": run.name, "algo": run.algo, "seed": run.seed, "steps": steps, "wall_s": wall, "steps_per_s": sps,
             "best_metric": best, "best_step": best_step, "hyperparams": hp if isinstance(hp, Mapping) else None,
             "hyperparams_file": g("hyperparams_file", "config.hyperparams_file", "config.conf_file", "config.yaml"),
-            "command": g("command", "config.command"), "env_id": g("env_id", "config.env_id", "config.env"),
+            "command": g("command", "config.command"), "commands": g("commands"), "env_id": g("env_id", "config.env_id", "config.env"),
             "env_options": g("config.env_kwargs", "config.env_options", "env_kwargs", "env_options"),
             "metric_name": g("best.metric_name", "best_validation.metric_name", "validation.metric", "config.eval_metric"),
             "validation": g("validation")}
@@ -334,9 +334,14 @@ def _section_hyperparams(agents: Sequence[Agent]) -> list[str]:
 
 
 def _section_commands(result: Mapping[str, Any], agents: Sequence[Agent]) -> list[str]:
-    cmds = [training_facts(r)["command"] for a in agents for r in a.runs]
+    cmds = []
+    for a in agents:
+        for r in a.runs:
+            f = training_facts(r)
+            cmds += list(f["commands"]) if isinstance(f["commands"], list) and f["commands"] else [f["command"]]
     cmds = list(dict.fromkeys(c if isinstance(c, str) else ("—" if c is None else shlex_join(c)) for c in cmds))
-    L = ["## Commands", "", "Training (each run's `command` from its record; one command may train several seeds):",
+    L = ["## Commands", "", "Training (each run's commands from its record, in order: a resumed run lists the first "
+         "command, then each `--resume`; one command may train several seeds):",
          "", "```"]
     L += cmds
     L += ["```", "", "This report (scores every suite, writes the tables, figures and the README's table):", "", "```",

@@ -425,6 +425,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
         "model": R.MODEL_FILE,
         "vecnormalize": R.VECNORM_FILE if hp.get("normalize") else None,
         "command": run["command"],
+        "commands": [*log.get("commands_before", []), run["command"]],  # a resumed run: every command, in order
         "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "git_commit": run["git_commit"],
         "git_dirty": run["git_dirty"],
@@ -471,6 +472,7 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
         ckpt = R.latest_checkpoint(cfg.run_dir)
         prev = R.read_config(ckpt)
         R.restore_log(prev, log)
+        log["commands_before"] = list(prev.get("commands") or [prev["command"]])
         before = {k: prev["config"].get(k) for k in ("eval_episodes", "eval_seed")}
         if before != {"eval_episodes": cfg.eval_episodes, "eval_seed": cfg.eval_seed}:
             # another validation set: the old best score is not comparable, so the next evaluation sets it
@@ -494,6 +496,15 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
     kwargs = H.sb3_kwargs(hp, int(venv.action_space.shape[0]))
     model = cls("MlpPolicy", vecnorm or venv, seed=int(cfg.seed), device="cpu", verbose=0, tensorboard_log=tb, **kwargs)
     return model, vecnorm, None
+
+
+def _repo_relative(path) -> str:
+    """``path`` relative to the repository when it lies inside it (records that read the same on every clone)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return str(path)
 
 
 def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
@@ -526,7 +537,7 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
     run = {"command": command or f"pdilc_gym.agents.train.train({cfg.run_name!r})",
            "git_commit": git_commit(Path(__file__).resolve().parents[1]), "git_dirty": R.sources_dirty(),
            "versions": R.versions(), "env_spec_kwargs": env_spec_kwargs, "start_step": int(model.num_timesteps),
-           "hyperparams_file": str(cfg.hyperparams_file or H.default_hyperparams_file(cfg.algo))}
+           "hyperparams_file": _repo_relative(cfg.hyperparams_file or H.default_hyperparams_file(cfg.algo))}
     evaluator = None
     if cfg.eval_freq:
         evaluator = ValidationEval(env_options(cfg), cfg.eval_episodes, cfg.eval_seed,

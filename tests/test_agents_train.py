@@ -313,6 +313,9 @@ def test_resume_with_another_validation_set_starts_the_best_afresh(tmp_path):
     _train(tmp_path, "ppo", "--eval-freq", "120", "--checkpoint-freq", "120", "--resume", "--eval-episodes", "3",
            steps=240)
     doc = json.loads((run / "config.json").read_text())
+    first_cmd, resume_cmd = doc["commands"]  # every command of the run, in order
+    assert first_cmd == first["command"] and "--resume" in resume_cmd and resume_cmd == doc["command"]
+    assert doc["hyperparams_file"] == "agents/hyperparams/ppo.yml"  # repository-relative
     (change,) = doc["training"]["validation_changed"]
     assert change == {"step": 120, "before": {"eval_episodes": 2, "eval_seed": 1000}}
     assert doc["best"]["timesteps"] == 240  # set by the first evaluation on the new set, whatever its score
