@@ -82,7 +82,8 @@ def training_facts(run) -> dict[str, Any]:
     return {"name": run.name, "algo": run.algo, "seed": run.seed, "steps": steps, "wall_s": wall, "steps_per_s": sps,
             "best_metric": best, "best_step": best_step, "hyperparams": hp if isinstance(hp, Mapping) else None,
             "hyperparams_file": g("hyperparams_file", "config.hyperparams_file", "config.conf_file", "config.yaml"),
-            "command": g("command", "config.command"), "commands": g("commands"), "env_id": g("env_id", "config.env_id", "config.env"),
+            "command": g("command", "config.command"), "commands": g("commands"),
+            "env_id": g("env_id", "config.env_id", "config.env"),
             "env_options": g("config.env_kwargs", "config.env_options", "env_kwargs", "env_options"),
             "metric_name": g("best.metric_name", "best_validation.metric_name", "validation.metric", "config.eval_metric"),
             "validation": g("validation")}
