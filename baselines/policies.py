@@ -452,7 +452,8 @@ def make_policy(name: str, env, tuned: Sequence[str | os.PathLike] = (),
     """Build the policy ``name`` (a baseline or a model path) for ``env``.
 
     ``tuned``: data files of :mod:`pdilc_gym.baselines.tune` replacing the packaged ones (``tuned-*`` only);
-    ``trust_model``: read a model's ``vecnormalize.pkl`` with full unpickling (runs code from it).
+    ``trust_model``: load a model's ``.zip`` and ``vecnormalize.pkl`` with full unpickling (runs code from them);
+    by default neither is unpickled (:mod:`pdilc_gym.baselines.model_loading`).
 
     Raises
     ------

@@ -10,6 +10,7 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from pdilc_gym.baselines.model_loading import MODEL_ALGOS
 from pdilc_gym.baselines.policies import POLICIES, is_model_path
 from pdilc_gym.baselines.score.config import (
     MAX_DETAILED_CONTOURS,
@@ -85,7 +86,7 @@ def _is_model(name: str) -> bool:
 
 def _model_file(name: str) -> str:
     algo, _, rest = name.partition(":")
-    return rest if rest and algo.lower() in ("ppo", "sac", "td3", "a2c") and not os.path.isfile(name) else name
+    return rest if rest and algo.lower() in MODEL_ALGOS and not os.path.isfile(name) else name
 
 
 def policy_labels(policies: Sequence[str]) -> dict[str, str]:
