@@ -23,11 +23,14 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from pdilc_gym.baselines.model_loading import read_model_data
+from pdilc_gym.baselines.models import law_action_shape
+from pdilc_gym.laws import LAWS
 
 __all__ = ["ModelRun", "Agent", "lookup", "read_record", "model_spaces", "resolve_run", "group_agents",
            "env_action_set", "check_model_env"]
@@ -83,9 +86,8 @@ def read_record(model: Path) -> tuple[dict[str, Any], Path | None, str]:
 def model_spaces(path: str | os.PathLike) -> tuple[tuple[int, ...] | None, tuple[int, ...] | None]:
     """(observation shape, action shape) saved in an SB3 ``.zip`` (its JSON ``data``; None if unreadable)."""
     try:
-        with zipfile.ZipFile(path) as zf:
-            data = json.loads(zf.read("data").decode())
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        data = read_model_data(path)
+    except (OSError, ValueError) as exc:
         raise ValueError(f"{str(path)!r} is not a Stable-Baselines3 model .zip ({type(exc).__name__}: {exc})") from None
 
     def shape(key):
@@ -205,17 +207,16 @@ def group_agents(runs: Sequence[ModelRun]) -> list[Agent]:
 
 def env_action_set(run: ModelRun) -> str:
     """The action set the model acts in, for its law: ``gains`` if its action shape is the law's gains,
-    ``gains+filter`` if two more (the record's ``action_set`` must agree); ``ValueError`` otherwise."""
-    from pdilc_gym.laws import LAWS, gain_names
-
+    ``gains+filter`` if it has the filter components too (the record's ``action_set`` must agree);
+    ``ValueError`` otherwise."""
     if run.law not in LAWS:
         raise ValueError(f"model {run.path!r}: unknown law {run.law!r} in {run.record_path}; valid: {', '.join(LAWS)}")
-    n = len(gain_names(run.law))
-    sets = {(n,): "gains", (n + 2,): "gains+filter"}
+    sets = {law_action_shape(run.law, aset): aset for aset in ("gains", "gains+filter")}
     found = sets.get(tuple(run.action_shape or ()))
     if found is None:
+        g, f = (law_action_shape(run.law, aset) for aset in ("gains", "gains+filter"))
         raise ValueError(f"model {run.path!r} acts in a space of shape {run.action_shape}; {run.law} takes "
-                         f"({n},) with action_set=gains or ({n + 2},) with action_set=gains+filter")
+                         f"{g} with action_set=gains or {f} with action_set=gains+filter")
     if run.action_set is not None and run.action_set != found:
         raise ValueError(f"model {run.path!r}: its record says action_set={run.action_set!r} but its action shape "
                          f"{run.action_shape} is that of {found!r}")

@@ -25,10 +25,8 @@ from __future__ import annotations
 
 import collections
 import io
-import json
 import os
 import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -46,11 +44,13 @@ from pdilc_gym.baselines.model_loading import (
     UnsafeFileError,
     detect_sb3_algo,
     load_sb3_model,
+    read_model_data,
 )
 from pdilc_gym.baselines.settings import env_settings
+from pdilc_gym.envs.config import FILTER_ACTION_NAMES
 from pdilc_gym.laws import LAWS, gain_names
 
-__all__ = ["SB3_ALGOS", "MODEL_ALGOS", "SB3Policy", "is_model_path", "detect_sb3_algo", "model_action_shape",
+__all__ = ["SB3_ALGOS", "MODEL_ALGOS", "SB3Policy", "is_model_path", "detect_sb3_algo", "model_action_shape", "law_action_shape",
            "model_laws", "find_vecnormalize", "load_vecnormalize_stats", "VecNormalizeStats", "UnsafeFileError",
            "SpaceMismatchError", "load_sb3_model", "split_model_name"]
 
@@ -73,11 +73,15 @@ def model_action_shape(path: str) -> tuple[int, ...] | None:
     """The action-space shape saved in an SB3 ``.zip`` (read from its ``data`` without unpickling)."""
     _, file = _split_model_name(path)
     try:
-        with zipfile.ZipFile(file) as zf:
-            data = json.loads(zf.read("data").decode())
-        return tuple(int(n) for n in data["action_space"]["_shape"])
-    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile):
+        return tuple(int(n) for n in read_model_data(file)["action_space"]["_shape"])
+    except (OSError, KeyError, TypeError, ValueError):
         return None
+
+
+def law_action_shape(law: str, action_set: str = "gains") -> tuple[int]:
+    """The action shape of ``law``'s env with ``action_set``: its gains, then the filter components
+    (:data:`pdilc_gym.envs.config.FILTER_ACTION_NAMES`) for ``"gains+filter"``."""
+    return (len(gain_names(law)) + (len(FILTER_ACTION_NAMES) if action_set == "gains+filter" else 0),)
 
 
 def model_laws(path: str, action_set: str = "gains") -> tuple[str, ...]:
@@ -85,8 +89,7 @@ def model_laws(path: str, action_set: str = "gains") -> tuple[str, ...]:
     shape = model_action_shape(path)
     if shape is None:
         return LAWS
-    extra = 2 if action_set == "gains+filter" else 0
-    return tuple(law for law in LAWS if shape == (len(gain_names(law)) + extra,))
+    return tuple(law for law in LAWS if shape == law_action_shape(law, action_set))
 
 
 def split_model_name(name: str) -> tuple[str | None, str]:

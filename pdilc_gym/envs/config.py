@@ -51,6 +51,9 @@ MAX_LEAD_SAMPLES = LEAD_MAX_SAMPLES
 _STAGE = StageConfig()
 
 
+#: The action components that ``action_set="gains+filter"`` adds after the law's gains.
+FILTER_ACTION_NAMES = ("q_cutoff_hz", "lead")
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Everything that defines an environment instance (frozen).
@@ -247,7 +250,7 @@ class EnvConfig:
     @property
     def action_names(self) -> tuple[str, ...]:
         """Names of the action components (the gains, then ``q_cutoff_hz`` and ``lead``)."""
-        extra = ("q_cutoff_hz", "lead") if self.action_set == "gains+filter" else ()
+        extra = FILTER_ACTION_NAMES if self.action_set == "gains+filter" else ()
         return self.gain_names + extra
 
     @property
