@@ -6,7 +6,8 @@
   split (``contour_split="validation"``, seeds ``seed .. seed + n - 1``, the same each time; the
   training's plant perturbation, sensor and noise settings), observations normalized with the
   training's ``VecNormalize`` statistics in eval mode. Its score is the median final contour RMS
-  (diverged = ``inf``), lower is better.
+  (diverged = ``inf``), lower is better; the best model is chosen by :func:`validation_key`: the
+  fewest diverged episodes first, then the lowest median.
 * :func:`make_callback`: the SB3 callback that flushes the statistics every few rollouts (into
   the run log and TensorBoard: ``pdilc/train_final_rms_um_median``,
   ``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um``, ``eval/diverged_fraction``),
@@ -45,6 +46,23 @@ def family_of(contour: str) -> str:
     """
     parts = str(contour).split("/")
     return parts[1] if len(parts) == 3 else str(contour)
+
+
+#: How ``best/`` is chosen, as recorded in the run's ``config.json``.
+VALIDATION_METRIC = ("fewest diverged validation episodes, then the lowest median final contour RMS [um] "
+                     "(diverged = inf)")
+
+
+def validation_key(result: Mapping[str, Any]) -> tuple[float, float]:
+    """The order of validation results (lower is better): the diverged fraction, then the median
+    final contour RMS [µm]. A model that diverges on fewer validation episodes is preferred
+    whatever its median, so the best model is not one that buys a lower median with a divergence.
+
+    >>> validation_key({"diverged_fraction": 0.0, "median_final_rms_um": 0.9}) < validation_key(
+    ...     {"diverged_fraction": 0.0125, "median_final_rms_um": 0.5})
+    True
+    """
+    return float(result.get("diverged_fraction") or 0.0), float(result["median_final_rms_um"])
 
 
 def _median(values: Sequence[float]) -> float | None:
@@ -247,7 +265,7 @@ class _TrainingCallback(BaseCallback):
         self.log["eval_curve"].append(row)
         score = res["median_final_rms_um"]
         best = self.log.get("best")
-        if math.isfinite(score) and (best is None or score < best["median_final_rms_um"]):
+        if math.isfinite(score) and (best is None or validation_key(res) < validation_key(best)):
             self.log["best"] = {"timesteps": int(self.model.num_timesteps), "median_final_rms_um": score,
                                 "diverged_fraction": res["diverged_fraction"]}
             save_bundle(self.run_dir / "best", self.model, self.vecnorm, self.snapshot())

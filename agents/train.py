@@ -38,7 +38,8 @@ Validation: every ``--eval-freq`` steps (and at the end) the model plays ``--eva
 (default 16) deterministic episodes on the VALIDATION split (never the test split), always the same
 seeds (``--eval-seed`` ..), with the training's plant perturbation and sensor settings and
 ``VecNormalize`` in eval mode; the score is the median final contour RMS (a diverged episode counts
-as infinite) and the best model is kept in ``best/``. ``PDILCStage-v0`` evaluates on its own
+as infinite), and the best model, kept in ``best/``, is the one with the fewest diverged validation
+episodes and, among those, the lowest median. ``PDILCStage-v0`` evaluates on its own
 contour(s) (its named contours have no split).
 
 Checkpoints and resume: ``--checkpoint-freq K`` (steps); ``--resume`` continues a run from its
@@ -90,7 +91,7 @@ from pdilc_gym._io import OutputLocationError, check_output_dir, git_commit
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import hparams as H
 from pdilc_gym.agents import runs as R
-from pdilc_gym.agents.callbacks import ValidationEval, make_callback
+from pdilc_gym.agents.callbacks import VALIDATION_METRIC, ValidationEval, make_callback
 from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
@@ -439,7 +440,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
         "env_spec_kwargs": run["env_spec_kwargs"],
         "validation": {"split": "validation" if cfg.is_bench or str(cfg.contour).startswith("random") else None,
                        "episodes": int(cfg.eval_episodes), "seeds": [cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes - 1],
-                       "metric": "median final contour RMS [um] (diverged = inf)",
+                       "metric": VALIDATION_METRIC,
                        "contours": list(log.get("eval_contours") or [])},
         "training": {
             "timesteps_requested": int(cfg.timesteps),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 import pickle
 
 import numpy as np
@@ -322,3 +323,32 @@ def test_resume_with_another_validation_set_starts_the_best_afresh(tmp_path):
     last = doc["training"]["eval_curve"][-1]
     assert last["timesteps"] == 240 and len(last["final_rms_um"]) == 3
     assert doc["best"]["median_final_rms_um"] == last["median_final_rms_um"]
+
+
+def test_the_best_model_has_the_fewest_validation_divergences_then_the_lowest_median(tmp_path, monkeypatch):
+    """A lower median bought with a diverged validation episode does not replace the best model."""
+    from types import SimpleNamespace
+
+    from pdilc_gym.agents import callbacks as C
+
+    saved = []
+    monkeypatch.setattr(C, "save_bundle", lambda folder, model, vecnorm, doc: saved.append(model.num_timesteps))
+    results = iter([
+        {"median_final_rms_um": 0.9, "diverged_fraction": 0.0},    # first: best
+        {"median_final_rms_um": 0.5, "diverged_fraction": 0.25},   # lower median, one divergence: not best
+        {"median_final_rms_um": 0.8, "diverged_fraction": 0.0},    # better without divergence: best
+        {"median_final_rms_um": math.inf, "diverged_fraction": 0.75},
+    ])
+    evaluator = SimpleNamespace(run=lambda model, vecnorm: {**next(results), "final_rms_um": [], "contours": []})
+    log = {"curve": [], "eval_curve": [], "episodes": 0, "stopped_by_budget": False, "best": None, "checkpoints": []}
+    opts = dict(name="t", n_envs=1, max_trials=2, eval_freq=1, checkpoint_freq=0, time_budget_s=10.0, timesteps=4,
+                progress=False, replay_buffer=False)
+    cb = C.make_callback(opts, log, tmp_path, None, evaluator, lambda: {})
+    logger = SimpleNamespace(record=lambda *a, **k: None, dump=lambda *a, **k: None)
+    cb.model = SimpleNamespace(num_timesteps=0, logger=logger)
+    for step in (1, 2, 3, 4):
+        cb.model.num_timesteps = step
+        cb.evaluate()
+    assert saved == [1, 3]
+    assert log["best"] == {"timesteps": 3, "median_final_rms_um": 0.8, "diverged_fraction": 0.0}
+    assert C.VALIDATION_METRIC.startswith("fewest diverged")
