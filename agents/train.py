@@ -1,15 +1,15 @@
-"""Train a Stable-Baselines3 agent that schedules the ILC learning of ``PDILCBench-v0`` (or ``PDILCStage-v0``).
+"""Train a Stable-Baselines3 agent that schedules the ILC learning of ``PDILCBench-v1`` (or ``-v0``, ``PDILCStage-v0``).
 
 ``python -m pdilc_gym.agents.train`` (console command ``pdilc-train``). A full benchmark run::
 
     python -m pdilc_gym.agents.train --algo ppo --seeds 0 1 2 --tensorboard results/tb --out results/agents
 
-trains PPO on the benchmark setting (``PDILCBench-v0``: a new procedural contour of the TRAIN split
+trains PPO on the benchmark setting (``PDILCBench-v1``: a new procedural contour of the TRAIN split
 at every reset, plant perturbation 0.2, a 0.5 um encoder, 0.5 um noise, the ``gains+filter``
-action set, PDILC, 20 trials) in :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (the
+action set with the wide gain ranges, PDILC, 20 trials) in :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (the
 ``n_envs`` stages stepped in one batched physics call), one run per seed, one after the other.
 Each run writes its directory ``<out>/<name>/`` (``name`` defaults to
-``<algo>_<law>_<bench|contour>_s<seed>``; files: :mod:`pdilc_gym.agents.runs`):
+``<algo>_<law>_<bench_v1|bench|contour>_s<seed>``; files: :mod:`pdilc_gym.agents.runs`):
 
 * ``model.zip``, ``vecnormalize.pkl`` (only when normalizing) and ``config.json``: the final model
   and its full configuration (versions, git commit, command line, the hyper-parameters as used,
@@ -21,7 +21,8 @@ Each run writes its directory ``<out>/<name>/`` (``name`` defaults to
 Options
 -------
 ``--algo``: ``ppo``, ``sac``, ``td3`` (Stable-Baselines3) or an sb3-contrib algorithm if installed
-(``tqc``, ``trpo``, ``crossq``, ``ars``). ``--env PDILCBench-v0`` (default) or ``PDILCStage-v0``
+(``tqc``, ``trpo``, ``crossq``, ``ars``). ``--env PDILCBench-v1`` (default), ``PDILCBench-v0`` (the
+standard gain ranges, kp to 3.2) or ``PDILCStage-v0``
 (the paper's nominal stage on ``--contour sector|parabola|mixed``, gains only); ``--env-kwarg
 KEY=VALUE`` overrides an env option (e.g. ``plant_perturbation=0.1``, ``contour=random:arcs``;
 training always draws from the train split); ``--law``, ``--max-trials``.
@@ -118,18 +119,24 @@ __all__ = [
 ]
 
 ENV_ID = "PDILCStage-v0"
-BENCH_ID = "PDILCBench-v0"
-ENV_IDS = (BENCH_ID, ENV_ID)
+#: The default env: the benchmark preset with the wide gain ranges.
+BENCH_ID = "PDILCBench-v1"
+#: The benchmark presets (each trains on the train split and validates on the validation split).
+BENCH_IDS = (BENCH_ID, "PDILCBench-v0")
+ENV_IDS = (*BENCH_IDS, ENV_ID)
 SCHEMA_ID = "pdilc-gym/agent/2"
 DEFAULT_OUT = "results/agents"
 VEC_ENVS = ("batched", "dummy", "subproc")
 _OWN_OPTIONS = ("law", "max_trials")  # set with their own options, never in env_kwargs
 
 
-def _bench_kwargs() -> dict[str, Any]:
-    from pdilc_gym.envs import BENCH_KWARGS
+def _bench_kwargs(env_id: str = BENCH_ID) -> dict[str, Any]:
+    """The registered keywords of a benchmark preset."""
+    import gymnasium as gym
 
-    return dict(BENCH_KWARGS)
+    import pdilc_gym  # noqa: F401  (registers the ids)
+
+    return dict(gym.spec(env_id).kwargs)
 
 
 # ---------------------------------------------------------------------------- configuration
@@ -213,11 +220,11 @@ class TrainConfig:
 
     @property
     def is_bench(self) -> bool:
-        return self.env == BENCH_ID
+        return self.env in BENCH_IDS
 
     @property
     def run_name(self) -> str:
-        where = "bench" if self.is_bench else (self.contour or "sector")
+        where = {"PDILCBench-v0": "bench", "PDILCBench-v1": "bench_v1"}.get(self.env, self.contour or "sector")
         return self.name or f"{self.algo}_{self.law or 'pdilc'}_{where}_s{self.seed}"
 
     @property
@@ -248,8 +255,8 @@ class TrainConfig:
             self,
             env_id=self.env,
             contour=self.contour if self.contour is not None or self.is_bench else "sector",
-            law=self.law or (_bench_kwargs()["law"] if self.is_bench else "pdilc"),
-            max_trials=int(self.max_trials or (_bench_kwargs()["max_trials"] if self.is_bench else 20)),
+            law=self.law or (_bench_kwargs(self.env)["law"] if self.is_bench else "pdilc"),
+            max_trials=int(self.max_trials or (_bench_kwargs(self.env)["max_trials"] if self.is_bench else 20)),
             timesteps=int(self.timesteps or hp.get("n_timesteps", 30_000)),
             n_envs=int(self.n_envs or hp.get("n_envs", 4)),
         )
@@ -265,7 +272,7 @@ class TrainConfig:
         if self.env not in ENV_IDS:
             raise ValueError(f"unknown env {self.env_id!r}; valid: {', '.join(ENV_IDS)}")
         if self.contour is not None and self.is_bench:
-            raise ValueError(f"--contour is for {ENV_ID}; {BENCH_ID} draws contour='random' from the train split "
+            raise ValueError(f"--contour is for {ENV_ID}; {self.env} draws contour='random' from the train split "
                              "(override with --env-kwarg contour=random:<family>)")
         if self.contour is not None and self.contour not in CONTOUR_CHOICES:
             raise ValueError(f"unknown contour {self.contour!r}; valid: {', '.join(CONTOUR_CHOICES)}")
@@ -289,7 +296,7 @@ def _check_env_options(cfg: TrainConfig) -> None:
     if cfg.vec_env not in VEC_ENVS:
         raise ValueError(f"unknown vec_env {cfg.vec_env!r}; valid: {', '.join(VEC_ENVS)}")
     if cfg.vec_env != "batched" and cfg.is_bench:
-        raise ValueError(f"vec_env {cfg.vec_env!r} is for {ENV_ID}; {BENCH_ID} trains in the batched VecEnv")
+        raise ValueError(f"vec_env {cfg.vec_env!r} is for {ENV_ID}; {cfg.env} trains in the batched VecEnv")
     if isinstance(cfg.time_budget_s, bool) or not (isinstance(cfg.time_budget_s, (int, float))
                                                    and cfg.time_budget_s > 0):
         raise ValueError(f"time_budget_s must be a positive number of seconds, got {cfg.time_budget_s!r}")
@@ -303,7 +310,7 @@ def _check_env_options(cfg: TrainConfig) -> None:
         raise ValueError("training draws its contours from the train split: contour_split must be 'train', "
                          f"got {cfg.env_kwargs['contour_split']!r} (validation is the evaluation's, test the score's)")
     if cfg.final_eval and cfg.is_bench:
-        raise ValueError(f"--final-eval scores {ENV_ID} runs; score {BENCH_ID} models with "
+        raise ValueError(f"--final-eval scores {ENV_ID} runs; score {cfg.env} models with "
                          "python -m pdilc_gym.agents.evaluate")
 
 
@@ -371,7 +378,7 @@ def eval_contours(contour: str) -> tuple[str, ...]:
 
 def env_options(cfg: TrainConfig) -> dict[str, Any]:
     """The env keywords of a resolved ``cfg`` (``contour`` of ``"mixed"``: its first contour)."""
-    base = dict(_bench_kwargs()) if cfg.is_bench else {}
+    base = _bench_kwargs(cfg.env) if cfg.is_bench else {}
     contour = cfg.contour if not cfg.is_bench else base.get("contour")
     if contour == "mixed":
         contour = MIXED_CONTOURS[0]
@@ -600,7 +607,8 @@ def _parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="python -m pdilc_gym.agents.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", type=_algo, default="ppo", help="ppo, sac, td3 or an sb3-contrib algorithm")
     p.add_argument("--env", choices=ENV_IDS, default=None, dest="env_id",
-                   help=f"{BENCH_ID} (default, the benchmark setting) or {ENV_ID} (paper contours; the default "
+                   help=f"{BENCH_ID} (default, the benchmark setting), PDILCBench-v0 (its standard gain ranges) or {ENV_ID} "
+                        "(paper contours; the default "
                         "when --contour is given)")
     p.add_argument("--contour", choices=CONTOUR_CHOICES, default=None,
                    help=f"{ENV_ID} only: training contour (default sector); 'mixed' draws sector or parabola per episode")

@@ -14,6 +14,19 @@ PDILCBench-v0:
   zero_policy: true
   policy_kwargs: "dict(net_arch=[16])"
 
+# PDILCBench-v1 (the wide gain ranges): the same settings.
+PDILCBench-v1:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: 0.02
+  n_delta: 8
+  n_top: 4
+  delta_std: 0.05
+  zero_policy: true
+  policy_kwargs: "dict(net_arch=[16])"
+
 PDILCStage-v0:
   n_envs: 4
   n_timesteps: !!float 3e4

@@ -8,6 +8,10 @@
   :data:`BENCH_KWARGS`: the extended action set, lead and Q cutoff included, on a perturbed plant
   with a real sensor and a new procedural train contour at every reset), where fixed gains leave
   room for a learned schedule. Score it on contours it never saw with ``contour_split="test"``.
+* ``PDILCBench-v1``: ``PDILCBench-v0`` with ``gain_ranges="wide"`` (:data:`BENCH_V1_KWARGS`): the
+  proportional learning gains reach 6.4 instead of 3.2, because the best fixed settings and the
+  trained agents of v0 sit at its bound (:data:`pdilc_gym.envs.features.GAIN_RANGE_SETS`). v0 stays
+  registered, unchanged, for the models and scores made with it.
 
 ``import pdilc_gym`` registers them (idempotently); ``gym.make("pdilc_gym:PDILCStage-v0")`` works
 without the import.
@@ -27,6 +31,8 @@ True
 7
 >>> gym.spec("PDILCBench-v0").kwargs["action_set"], gym.spec("PDILCBench-v0").kwargs["contour"]
 ('gains+filter', 'random')
+>>> gym.make("PDILCBench-v1").unwrapped.action_to_gains([1, 1, 1, 1, 1, 1, 0, 0])["kp_y"]
+6.4
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from __future__ import annotations
 __all__ = [
     "ENV_IDS",
     "BENCH_KWARGS",
+    "BENCH_V1_KWARGS",
     "register_envs",
     "EnvConfig",
     "PDILCStageEnv",
@@ -56,6 +63,10 @@ _SPECS = {
         "pdilc_gym.envs.stage_env:PDILCStageEnv",
         "pdilc_gym.envs.vector_env:PDILCStageVectorEnv",
     ),
+    "PDILCBench-v1": (
+        "pdilc_gym.envs.stage_env:PDILCStageEnv",
+        "pdilc_gym.envs.vector_env:PDILCStageVectorEnv",
+    ),
 }
 ENV_IDS = tuple(_SPECS)
 
@@ -72,7 +83,9 @@ BENCH_KWARGS: dict = {
     "law": "pdilc",
     "max_trials": 20,
 }
-_KWARGS = {"PDILCBench-v0": BENCH_KWARGS}
+#: The keywords of ``PDILCBench-v1``: :data:`BENCH_KWARGS` with the wide gain ranges.
+BENCH_V1_KWARGS: dict = {**BENCH_KWARGS, "gain_ranges": "wide"}
+_KWARGS = {"PDILCBench-v0": BENCH_KWARGS, "PDILCBench-v1": BENCH_V1_KWARGS}
 
 _LAZY = {
     "EnvConfig": "pdilc_gym.envs.config",

@@ -31,7 +31,7 @@ import numpy as np
 
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
 from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint
-from pdilc_gym.envs.features import LEAD_MAX_SAMPLES
+from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
@@ -108,6 +108,10 @@ class EnvConfig:
         0's (or anything is non-finite). Default 10; must be > 1.
     coupling : str
         CCILC coupling gains, ``"tangent"`` (default, Koren) or ``"circular"`` (Koren and Lo).
+    gain_ranges : str
+        The action ranges of the learning gains, a name of
+        :data:`pdilc_gym.envs.features.GAIN_RANGE_SETS`: ``"standard"`` (default; kp to 3.2) or
+        ``"wide"`` (kp to 6.4, the ``PDILCBench-v1`` preset). Only the action -> gain mapping changes.
     end_of_run : str
         How the step that completes the trial budget ends the episode: ``"terminate"``
         (default) sets ``terminated=True``: the task is a fixed budget of ``max_trials`` trials
@@ -134,12 +138,13 @@ class EnvConfig:
     divergence_factor: float = 10.0                               # [-] x trial 0's RMS
     coupling: str = "tangent"                                     # CCILC coupling gains
     end_of_run: str = "terminate"                                 # END_OF_RUN_MODES
+    gain_ranges: str = "standard"                                 # GAIN_RANGE_SETS
 
     def _check_choices(self) -> None:
         """Each option with a fixed set of values names the valid ones."""
         for name, valid in (("law", LAWS), ("q_filter", Q_FILTER_KINDS), ("reward", REWARDS),
                             ("action_set", ACTION_SETS), ("coupling", ("tangent", "circular")),
-                            ("end_of_run", END_OF_RUN_MODES)):
+                            ("end_of_run", END_OF_RUN_MODES), ("gain_ranges", tuple(GAIN_RANGE_SETS))):
             value = getattr(self, name)
             if not isinstance(value, str) or value not in valid:
                 raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")

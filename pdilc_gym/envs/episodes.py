@@ -102,7 +102,7 @@ class EpisodeBatch:
         ILCBatch(self.stage, config.learning_law, contour, 1, config.q_filter_spec, config.lead,
                  backend=config.core_backend).reset(rng=np.random.default_rng(0))
         self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
-                                 max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1))
+                                 max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1), gain_ranges=config.gain_ranges)
         self._check_q_operator(None)  # the configured filter (and with "gains+filter" every cutoff of the action)
         if self.actions.with_filter:
             for cutoff in Q_CUTOFF_GRID_HZ:

@@ -49,6 +49,7 @@ from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
 
 __all__ = [
     "GAIN_RANGES",
+    "GAIN_RANGE_SETS",
     "Q_CUTOFF_GRID_HZ",
     "Q_CUTOFF_STEPS_PER_DECADE",
     "LEAD_CHOICES",
@@ -61,11 +62,27 @@ __all__ = [
     "FeatureMaker",
 ]
 
-#: Upper end ``hi`` of each gain's action range ``[0, hi]`` (units of :mod:`pdilc_gym.laws`).
+#: Upper end ``hi`` of each gain's action range ``[0, hi]`` (units of :mod:`pdilc_gym.laws`): the
+#: ``"standard"`` ranges of :data:`GAIN_RANGE_SETS`.
 GAIN_RANGES: dict[str, float] = {
     "kp_x": 3.2, "ki_x": 1.6, "kd_x": 0.05,
     "kp_y": 3.2, "ki_y": 1.6, "kd_y": 0.05,
     "kp_c": 4.0, "kd_c": 2.0,
+}
+
+#: The gain ranges an env can map its actions onto (``gain_ranges=``), by name:
+#:
+#: * ``"standard"`` (:data:`GAIN_RANGES`, the default of every env id but ``PDILCBench-v1``);
+#: * ``"wide"``: ``kp_x`` and ``kp_y`` up to 6.4 (the rest as ``"standard"``). With the lead and Q
+#:   cutoff in the action, the best fixed settings of the standard ranges sit at its ``kp`` bound
+#:   (``tuned-robust``: kp 3.19 and 3.18 of 3.2) and a trained PPO agent holds ``kp_y`` at it in
+#:   about 80 % of its trials, so the standard ranges cap the learning; 6.4 leaves the cliff
+#:   (divergence beyond about twice the standard bound for the tuned lead) inside the range.
+#:
+#: Table 1's gains stay dyadic actions in both (kp 0.2 -> -15/16 and 0.3 -> -29/32 in ``"wide"``).
+GAIN_RANGE_SETS: dict[str, dict[str, float]] = {
+    "standard": GAIN_RANGES,
+    "wide": {**GAIN_RANGES, "kp_x": 6.4, "kp_y": 6.4},
 }
 
 #: Steps per decade of the Q-cutoff grid of ``action_set="gains+filter"``.
@@ -115,17 +132,22 @@ class ActionMap:
     max_lead : int
         Largest lead [samples] of ``"gains+filter"`` (default :data:`LEAD_MAX_SAMPLES`; the
         environments pass ``min(LEAD_MAX_SAMPLES, N - 1)``).
+    gain_ranges : str
+        A name of :data:`GAIN_RANGE_SETS` (default ``"standard"``).
     """
 
     def __init__(self, law: str, action_set: str = "gains", default_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ,
-                 default_lead: int = 1, max_lead: int = LEAD_MAX_SAMPLES) -> None:
+                 default_lead: int = 1, max_lead: int = LEAD_MAX_SAMPLES, gain_ranges: str = "standard") -> None:
         if not (isinstance(max_lead, (int, np.integer)) and 1 <= max_lead <= LEAD_MAX_SAMPLES):
             raise ValueError(f"max_lead must be an integer from 1 to {LEAD_MAX_SAMPLES}, got {max_lead!r}")
+        if gain_ranges not in GAIN_RANGE_SETS:
+            raise ValueError(f"unknown gain_ranges {gain_ranges!r}; valid: {', '.join(GAIN_RANGE_SETS)}")
+        self.gain_ranges = gain_ranges
         self.max_lead = int(max_lead)
         self.gain_names = gain_names(law)
         self.with_filter = action_set == "gains+filter"
         self.names = self.gain_names + (("q_cutoff_hz", "lead") if self.with_filter else ())
-        self.hi = np.array([GAIN_RANGES[n] for n in self.gain_names])
+        self.hi = np.array([GAIN_RANGE_SETS[gain_ranges][n] for n in self.gain_names])
         self.default_cutoff_hz = float(default_cutoff_hz)
         self.default_lead = int(default_lead)
         self.space = spaces.Box(-1.0, 1.0, shape=(len(self.names),), dtype=np.float32)
