@@ -130,6 +130,7 @@ __all__ = [
     "is_model_path",
     "register_policy",
     "load_tuned_gains",
+    "tuned_path",
     "detect_sb3_algo",
     "model_action_shape",
     "model_laws",
@@ -137,9 +138,26 @@ __all__ = [
 
 #: Where :mod:`pdilc_gym.baselines.tune` writes, and ``tuned-fixed`` reads, the tuned gains.
 TUNED_GAINS_PATH = Path(__file__).resolve().parent / "data" / "tuned_gains.json"
-#: The packaged data file of each search space of :mod:`pdilc_gym.baselines.tune`.
+#: The packaged data file of each search space of :mod:`pdilc_gym.baselines.tune` (standard gain ranges).
 TUNED_PATHS = {"fixed": TUNED_GAINS_PATH, "extended": TUNED_GAINS_PATH.with_name("tuned_extended.json"),
                "robust": TUNED_GAINS_PATH.with_name("tuned_robust.json")}
+
+
+def tuned_path(space: str, gain_ranges: str = "standard") -> Path:
+    """The packaged data file of a search space for the env's gain ranges: :data:`TUNED_PATHS` for
+    ``"standard"``, ``<stem>_<gain_ranges>.json`` beside it otherwise (``tuned_robust_wide.json``).
+
+    >>> tuned_path("robust", "wide").name
+    'tuned_robust_wide.json'
+    """
+    from pdilc_gym.envs.features import GAIN_RANGE_SETS
+
+    if space not in TUNED_PATHS:
+        raise ValueError(f"unknown tuned space {space!r}; valid: {', '.join(TUNED_PATHS)}")
+    if gain_ranges not in GAIN_RANGE_SETS:
+        raise ValueError(f"unknown gain_ranges {gain_ranges!r}; valid: {', '.join(GAIN_RANGE_SETS)}")
+    base = TUNED_PATHS[space]
+    return base if gain_ranges == "standard" else base.with_name(f"{base.stem}_{gain_ranges}.json")
 
 #: The hand-written gain schedule of the ``schedule`` baseline: ``(first trial, gains)`` phases,
 #: each in force from its first trial until the next phase (trial 1 is the first learning trial,
@@ -296,26 +314,29 @@ def load_tuned_gains(path: str | os.PathLike | None = None) -> dict:
     """The JSON document written by :mod:`pdilc_gym.baselines.tune` (default :data:`TUNED_GAINS_PATH`)."""
     p = Path(path) if path is not None else TUNED_GAINS_PATH
     if not p.is_file():
-        space = next((k for k, v in TUNED_PATHS.items() if v == p), None)
-        how = ("`python -m pdilc_gym.baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}") + "`")
+        space, ranges = next(((k, r) for k in TUNED_PATHS for r in ("standard", "wide") if tuned_path(k, r) == p),
+                             (None, "standard"))
+        how = ("`python -m pdilc_gym.baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}")
+               + ("" if ranges == "standard" else f" --gain-ranges {ranges}") + "`")
         raise FileNotFoundError(f"tuned data not found at {p}; regenerate it with {how}")
     with open(p, encoding="utf-8") as fh:
         return json.load(fh)
 
 
-def load_tuned(space: str = "fixed", files: Sequence[str | os.PathLike] = ()) -> tuple[dict, Path]:
+def load_tuned(space: str = "fixed", files: Sequence[str | os.PathLike] = (),
+               gain_ranges: str = "standard") -> tuple[dict, Path]:
     """The data document of a search space of :mod:`pdilc_gym.baselines.tune`, and its path.
 
     The first of ``files`` whose ``space`` (``fixed`` for ``tuned_gains.json`` files, which have
-    none) is ``space``; else the packaged file :data:`TUNED_PATHS` ``[space]``.
+    none) is ``space`` and whose ``gain_ranges`` (``standard`` when absent) is ``gain_ranges``;
+    else the packaged file :func:`tuned_path` ``(space, gain_ranges)``.
     """
-    if space not in TUNED_PATHS:
-        raise ValueError(f"unknown tuned space {space!r}; valid: {', '.join(TUNED_PATHS)}")
+    path = tuned_path(space, gain_ranges)  # checks both names
     for f in files:
         doc = load_tuned_gains(f)
-        if doc.get("space", "fixed") == space:
+        if doc.get("space", "fixed") == space and doc.get("gain_ranges", "standard") == gain_ranges:
             return doc, Path(f)
-    return load_tuned_gains(TUNED_PATHS[space]), TUNED_PATHS[space]
+    return load_tuned_gains(path), path
 
 
 class TunedFixedPolicy(FixedGainPolicy):
@@ -332,7 +353,7 @@ class TunedFixedPolicy(FixedGainPolicy):
     def entry(self) -> tuple[dict, Path]:
         """The data entry of the env's (contour, law), and the file it came from."""
         if self._entry_cache is None:
-            doc, path = load_tuned(self.space, self.tuned_files)
+            doc, path = load_tuned(self.space, self.tuned_files, self.settings.gain_ranges)
             contour = _row_contour(self.settings.contour)
             try:
                 entry = doc["results"][contour][self.settings.law]

@@ -28,12 +28,14 @@ class EnvSettings:
         The action's components (the gains, and with ``"gains+filter"`` ``q_cutoff_hz``, ``lead``).
     action_to_gains : callable or None
         The env's documented inverse mapping (action to a dict by name).
+    gain_ranges : str
+        The env's gain ranges (:data:`pdilc_gym.envs.features.GAIN_RANGE_SETS`), ``"standard"`` if it has none.
     """
 
     def __init__(self, law: str, contour: str, max_trials: int, action_set: str,
                  gains_to_action: Callable[[Mapping[str, float]], np.ndarray], action_shape: tuple,
                  trial_fraction_index: int | None, action_names: tuple[str, ...] = (),
-                 action_to_gains: Callable[[np.ndarray], dict] | None = None) -> None:
+                 action_to_gains: Callable[[np.ndarray], dict] | None = None, gain_ranges: str = "standard") -> None:
         self.law = law
         self.contour = contour
         self.max_trials = int(max_trials)
@@ -43,6 +45,7 @@ class EnvSettings:
         self.trial_fraction_index = trial_fraction_index
         self.action_names = tuple(action_names)
         self.action_to_gains = action_to_gains
+        self.gain_ranges = str(gain_ranges)
 
 
 def env_settings(env) -> EnvSettings:
@@ -71,6 +74,7 @@ def env_settings(env) -> EnvSettings:
                        action_set=get("action_set", "gains"), gains_to_action=base.gains_to_action,
                        action_shape=env.action_space.shape, trial_fraction_index=tf_index,
                        action_names=tuple(getattr(base, "action_names", ()) or ()),
-                       action_to_gains=getattr(base, "action_to_gains", None))
+                       action_to_gains=getattr(base, "action_to_gains", None),
+                       gain_ranges=get("gain_ranges", "standard"))
 
 

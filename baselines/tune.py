@@ -10,8 +10,12 @@ Search spaces
 For each contour in ``sector``, ``parabola`` and each law in ``pdilc``, ``ccilc``, ``tdilc``:
 one fixed setting for a whole run. The gains are *per axis* (x and y independent, since the two
 plants differ), over the environment's action ranges
-(:data:`pdilc_gym.envs.features.GAIN_RANGES`): ``kp`` in [0, 3.2], ``ki`` in [0, 1.6], ``kd`` in
-[0, 0.05] on each axis, and for CCILC ``kp_c`` in [0, 4], ``kd_c`` in [0, 2]. Every candidate's
+(:data:`pdilc_gym.envs.features.GAIN_RANGE_SETS`, ``--gain-ranges``): with ``standard`` (default)
+``kp`` in [0, 3.2], ``ki`` in [0, 1.6], ``kd`` in [0, 0.05] on each axis, and for CCILC ``kp_c``
+in [0, 4], ``kd_c`` in [0, 2]; ``wide`` (``PDILCBench-v1``) has ``kp`` in [0, 6.4]. The wide
+searches write ``tuned_gains_wide.json``, ``tuned_extended_wide.json`` and ``tuned_robust_wide.json``
+(:func:`pdilc_gym.baselines.policies.tuned_path`), which the ``tuned-*`` policies read in envs
+made with ``gain_ranges="wide"``. Every candidate's
 gains are first snapped to what the float32 action can express (through
 :class:`~pdilc_gym.envs.features.ActionMap`), so the stored gains are exactly those the
 environment applies.
@@ -61,15 +65,17 @@ import numpy as np
 from pdilc_gym import _ray
 from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import atomic_write_text, dumps_compact, git_commit, git_dirty
+from pdilc_gym.baselines.policies import tuned_path
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
-from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap
+from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names, paper_gains
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
 from pdilc_gym.stage import StageConfig
 
 __all__ = ["main", "search", "tune", "tune_extended", "objective", "objective_extended", "SEARCH_SPACE", "CONTOURS", "LAWS",
-           "DEFAULT_N_TRIALS", "TRIALS", "COMMAND", "SPACES", "DATA_DIR", "DEFAULT_OUT", "MAX_LEAD",
+           "DEFAULT_N_TRIALS", "TRIALS", "COMMAND", "SPACES", "DATA_DIR", "DEFAULT_OUT", "default_out",
+           "search_space", "MAX_LEAD",
            "CUTOFF_RANGE_HZ", "ROBUST_DRAWS", "ROBUST_STAGE", "DIVERGENCE_FACTOR",
            "git_commit", "git_dirty", "atomic_write_text", "dumps_compact"]
 
@@ -84,9 +90,13 @@ DEFAULT_N_TRIALS = 100
 SPACES = {"fixed": 100, "extended": 150, "robust": 150}
 #: Where the data files live (the package's ``data`` folder, read by :mod:`pdilc_gym.baselines.policies`).
 DATA_DIR = Path(__file__).resolve().parent / "data"
-#: Default output per space.
-DEFAULT_OUT = {"fixed": DATA_DIR / "tuned_gains.json", "extended": DATA_DIR / "tuned_extended.json",
-               "robust": DATA_DIR / "tuned_robust.json"}
+#: Default output per space (standard gain ranges; :func:`default_out` for the others).
+DEFAULT_OUT = {space: tuned_path(space) for space in ("fixed", "extended", "robust")}
+
+
+def default_out(space: str, gain_ranges: str = "standard") -> Path:
+    """The packaged file the ``tuned-*`` policies read for ``space`` and ``gain_ranges``."""
+    return tuned_path(space, gain_ranges)
 #: The command that regenerates ``baselines/data/tuned_gains.json``.
 COMMAND = "python -m pdilc_gym.baselines.tune --out baselines/data/tuned_gains.json"
 SCHEMA = "pdilc-gym/tuned-gains/1"
@@ -103,21 +113,20 @@ ROBUST_DRAWS = 5
 ROBUST_STAGE = {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_std_um": 0.5}
 
 
-def _ranges() -> dict[str, float]:
-    from pdilc_gym.envs.features import GAIN_RANGES
-
-    return dict(GAIN_RANGES)
-
-
-#: Search interval [low, high] per gain (the env's action ranges).
-SEARCH_SPACE: dict[str, tuple[float, float]] = {name: (0.0, hi) for name, hi in _ranges().items()}
+def search_space(gain_ranges: str = "standard") -> dict[str, tuple[float, float]]:
+    """Search interval [low, high] per gain: the env's action ranges of ``gain_ranges``."""
+    if gain_ranges not in GAIN_RANGE_SETS:
+        raise ValueError(f"unknown gain_ranges {gain_ranges!r}; valid: {', '.join(GAIN_RANGE_SETS)}")
+    return {name: (0.0, hi) for name, hi in GAIN_RANGE_SETS[gain_ranges].items()}
 
 
-def _snap(gains: dict[str, float], law: str) -> dict[str, float]:
+#: Search interval [low, high] per gain of the standard ranges.
+SEARCH_SPACE: dict[str, tuple[float, float]] = search_space()
+
+
+def _snap(gains: dict[str, float], law: str, gain_ranges: str = "standard") -> dict[str, float]:
     """The gains the env applies for the float32 action of ``gains``."""
-    from pdilc_gym.envs.features import ActionMap
-
-    m = ActionMap(law)
+    m = ActionMap(law, gain_ranges=gain_ranges)
     return m.action_to_gains(m.gains_to_action(gains))
 
 
@@ -165,28 +174,30 @@ def _study(seed: int):
     return optuna.create_study(direction="minimize", sampler=sampler)
 
 
-def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0, trials: int = TRIALS) -> dict:
+def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0, trials: int = TRIALS,
+         gain_ranges: str = "standard") -> dict:
     """Run the seeded TPE search of the ``fixed`` space for one (contour, law); its JSON entry."""
     names = gain_names(law)
+    space = search_space(gain_ranges)
     paper = paper_gains(contour, law)
     n_div = 0
 
     def fn(trial) -> float:
         nonlocal n_div
-        g = {n: trial.suggest_float(n, *SEARCH_SPACE[n]) for n in names}
-        value, _ = objective(contour, law, _snap(g, law), trials)
+        g = {n: trial.suggest_float(n, *space[n]) for n in names}
+        value, _ = objective(contour, law, _snap(g, law, gain_ranges), trials)
         n_div += not math.isfinite(value)
         return value
 
     study = _study(seed)
     study.enqueue_trial(paper)
     study.optimize(fn, n_trials=n_trials)
-    best = _snap(dict(study.best_params), law)
+    best = _snap(dict(study.best_params), law, gain_ranges)
     value, curve = objective(contour, law, best, trials)
     paper_value, paper_curve = objective(contour, law, paper, trials)
     return {
         "gains": best,
-        "action": [float(a) for a in ActionMap(law).gains_to_action(best)],
+        "action": [float(a) for a in ActionMap(law, gain_ranges=gain_ranges).gains_to_action(best)],
         "final_rms_um": value,
         "reduction_pct": 100.0 * (1.0 - value / curve[0]),
         "contour_rms_um": curve,
@@ -217,7 +228,7 @@ def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None,
 
 def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: bool = False,
                   trials: int = TRIALS, fixed: dict[str, dict] | None = None,
-                  extended: dict[str, dict] | None = None) -> dict:
+                  extended: dict[str, dict] | None = None, gain_ranges: str = "standard") -> dict:
     """Seeded TPE search over gains, lead and cutoff for one (contour, law); its JSON entry.
 
     ``robust``: the objective is :func:`robust_objective` instead of the nominal run's final RMS.
@@ -225,6 +236,7 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
     ``extended``: those of ``tuned_extended.json`` (a candidate of the robust search).
     """
     names = gain_names(law)
+    space = search_space(gain_ranges)
     counts = {"diverged": 0, "failed": 0}
 
     def evaluate(g: dict[str, float], lead: int, cut: float) -> tuple[float, list[float]]:
@@ -233,7 +245,7 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
         return objective_extended(contour, law, g, lead, cut, trials)
 
     def fn(trial) -> float:
-        g = _snap({n: trial.suggest_float(n, *SEARCH_SPACE[n]) for n in names}, law)
+        g = _snap({n: trial.suggest_float(n, *space[n]) for n in names}, law, gain_ranges)
         lead = trial.suggest_int("lead", 0, MAX_LEAD)
         cut = float(CUTOFF_GRID_HZ[trial.suggest_int("q_cutoff_index", 0, CUTOFF_GRID_HZ.size - 1)])
         try:
@@ -251,14 +263,14 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
     study.optimize(fn, n_trials=n_trials)
     params = dict(study.best_params)
     lead, cut = int(params.pop("lead")), float(CUTOFF_GRID_HZ[int(params.pop("q_cutoff_index"))])
-    best = _snap(params, law)
+    best = _snap(params, law, gain_ranges)
     nominal, curve = objective_extended(contour, law, best, lead, cut, trials)
     robust_mean, draws = robust_objective(contour, law, best, lead, cut, trials)
     return {
         "gains": best,
         "lead": lead,
         "q_cutoff_hz": cut,
-        "gains_action": [float(a) for a in ActionMap(law).gains_to_action(best)],
+        "gains_action": [float(a) for a in ActionMap(law, gain_ranges=gain_ranges).gains_to_action(best)],
         "objective": float(study.best_value),
         "final_rms_um": nominal,
         "reduction_pct": 100.0 * (1.0 - nominal / curve[0]) if math.isfinite(nominal) else None,
@@ -282,6 +294,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--n-trials", type=int, help="objective evaluations per (contour, law); default 100 (fixed), "
                                                 "150 (extended, robust)")
     p.add_argument("--seed", type=int, default=0, help="seed of the TPE sampler")
+    p.add_argument("--gain-ranges", choices=tuple(GAIN_RANGE_SETS), default="standard",
+                   help="the env's gain ranges searched (default standard; wide: PDILCBench-v1's, written to "
+                        "baselines/data/tuned_*_wide.json)")
     p.add_argument("--contours", nargs="+", default=list(CONTOURS), choices=CONTOURS)
     p.add_argument("--laws", nargs="+", default=list(LAWS), choices=LAWS)
     p.add_argument("--ray", action="store_true",
@@ -295,12 +310,15 @@ def _parser() -> argparse.ArgumentParser:
 
 def _command(args, n_trials: int) -> str:
     """The command line that regenerates the file (defaults left out)."""
-    default_out = args.out is None or Path(args.out).resolve() == DEFAULT_OUT[args.space].resolve()
+    ranges = args.gain_ranges
+    is_default_out = args.out is None or Path(args.out).resolve() == default_out(args.space, ranges).resolve()
     default_sel = (tuple(args.contours), tuple(args.laws)) == (CONTOURS, LAWS)
-    if args.space == "fixed" and default_out and default_sel and (n_trials, args.seed) == (DEFAULT_N_TRIALS, 0):
+    if (args.space == "fixed" and ranges == "standard" and is_default_out and default_sel
+            and (n_trials, args.seed) == (DEFAULT_N_TRIALS, 0)):
         return COMMAND
     cmd = "python -m pdilc_gym.baselines.tune" + ("" if args.space == "fixed" else f" --space {args.space}")
-    cmd += "" if default_out else f" --out {args.out}"
+    cmd += "" if ranges == "standard" else f" --gain-ranges {ranges}"
+    cmd += "" if is_default_out else f" --out {args.out}"
     cmd += "" if n_trials == SPACES[args.space] else f" --n-trials {n_trials}"
     cmd += "" if args.seed == 0 else f" --seed {args.seed}"
     cmd += "" if tuple(args.contours) == CONTOURS else " --contours " + " ".join(args.contours)
@@ -308,14 +326,14 @@ def _command(args, n_trials: int) -> str:
     return cmd
 
 
-def _method_fixed(n_trials: int, seed: int) -> dict[str, Any]:
+def _method_fixed(n_trials: int, seed: int, gain_ranges: str = "standard") -> dict[str, Any]:
     return {
         "sampler": "optuna.samplers.TPESampler(multivariate=True, seed=SEED)",
         "optuna_version": __import__("optuna").__version__,
         "n_trials_per_combination": n_trials,
         "seed": seed,
         "first_candidate": "Table 1 gains of the (contour, law)",
-        "search_space": {k: list(v) for k, v in SEARCH_SPACE.items()},
+        "search_space": {k: list(v) for k, v in search_space(gain_ranges).items()},
         "per_axis": True,
         "objective": (f"contour RMS [um] of the last of {TRIALS} learning trials of "
                       "pdilc_gym.ilc.run_ilc (nominal noise-free stage, default Q-filter, lead 1); "
@@ -326,7 +344,7 @@ def _method_fixed(n_trials: int, seed: int) -> dict[str, Any]:
     }
 
 
-def _method_extended(space: str, n_trials: int, seed: int) -> dict[str, Any]:
+def _method_extended(space: str, n_trials: int, seed: int, gain_ranges: str = "standard") -> dict[str, Any]:
     robust = space == "robust"
     nominal = (f"contour RMS [um] of the last of {TRIALS} learning trials of pdilc_gym.ilc.run_ilc with "
                "q_filter=QFilter('butter', q_cutoff_hz) (order 3, zero-phase) and the lead")
@@ -335,10 +353,11 @@ def _method_extended(space: str, n_trials: int, seed: int) -> dict[str, Any]:
         "optuna_version": __import__("optuna").__version__,
         "n_trials_per_combination": n_trials,
         "seed": seed,
-        "first_candidates": ["tuned-fixed gains (baselines/data/tuned_gains.json), lead 1, "
+        "first_candidates": [f"tuned-fixed gains (baselines/data/{tuned_path('fixed', gain_ranges).name}), lead 1, "
                              f"{DEFAULT_Q_CUTOFF_HZ:g} Hz", "kp_x = kp_y = 3, other gains 0, lead 100, 2 Hz"]
-        + (["the tuned-extended setting (baselines/data/tuned_extended.json)"] if robust else []),
-        "search_space": dict({k: list(v) for k, v in SEARCH_SPACE.items()}, lead=[0, MAX_LEAD],
+        + ([f"the tuned-extended setting (baselines/data/{tuned_path('extended', gain_ranges).name})"]
+           if robust else []),
+        "search_space": dict({k: list(v) for k, v in search_space(gain_ranges).items()}, lead=[0, MAX_LEAD],
                              q_cutoff_hz=list(CUTOFF_RANGE_HZ)),
         "lead_integer": True,
         "q_cutoff_grid": "the env's gains+filter grid, 0.5 * 10**(k / 32) Hz (pdilc_gym.envs.features.Q_CUTOFF_GRID_HZ)",
@@ -358,15 +377,16 @@ def search(job: dict[str, Any]) -> tuple[dict, float]:
     """One (contour, law) search of :func:`main` (a pure function of ``job``, the unit of ``--ray``).
 
     ``job``: ``space`` (``fixed``, ``extended``, ``robust``), ``contour``, ``law``, ``n_trials``,
-    ``seed``, and for the extended spaces ``fixed`` and ``extended`` (the first candidates' data, or
-    ``None``). Returns the JSON entry and the wall time [s].
+    ``seed``, optionally ``gain_ranges`` (default ``standard``), and for the extended spaces ``fixed``
+    and ``extended`` (the first candidates' data, or ``None``). Returns the JSON entry and the wall time [s].
     """
     t = time.perf_counter()
+    ranges = job.get("gain_ranges", "standard")
     if job["space"] == "fixed":
-        entry = tune(job["contour"], job["law"], job["n_trials"], job["seed"])
+        entry = tune(job["contour"], job["law"], job["n_trials"], job["seed"], gain_ranges=ranges)
     else:
         entry = tune_extended(job["contour"], job["law"], job["n_trials"], job["seed"], robust=job["space"] == "robust",
-                              fixed=job.get("fixed"), extended=job.get("extended"))
+                              fixed=job.get("fixed"), extended=job.get("extended"), gain_ranges=ranges)
     return entry, time.perf_counter() - t
 
 
@@ -392,20 +412,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.ray and not _ray.available():
         print(f"error: {_ray.RAY_MISSING}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out is not None else DEFAULT_OUT[args.space]
+    ranges = args.gain_ranges
+    out = Path(args.out) if args.out is not None else default_out(args.space, ranges)
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         print(f"error: --out {str(out)!r} is not a file path in a directory", file=sys.stderr)
         return 2
     import pdilc_gym
 
     fixed = extended = None
-    if args.space != "fixed" and DEFAULT_OUT["fixed"].is_file():
-        fixed = json.loads(DEFAULT_OUT["fixed"].read_text())["results"]
-    if args.space == "robust" and DEFAULT_OUT["extended"].is_file():
-        extended = json.loads(DEFAULT_OUT["extended"].read_text())["results"]
+    if args.space != "fixed" and default_out("fixed", ranges).is_file():
+        fixed = json.loads(default_out("fixed", ranges).read_text())["results"]
+    if args.space == "robust" and default_out("extended", ranges).is_file():
+        extended = json.loads(default_out("extended", ranges).read_text())["results"]
     t0 = time.perf_counter()
     jobs = [{"space": args.space, "contour": contour, "law": law, "n_trials": n_trials, "seed": args.seed,
-             "fixed": fixed, "extended": extended} for contour in args.contours for law in args.laws]
+             "gain_ranges": ranges, "fixed": fixed, "extended": extended}
+            for contour in args.contours for law in args.laws]
 
     def report(i: int, result: tuple[dict, float]) -> None:
         print(_line(jobs[i], *result), file=sys.stderr)
@@ -427,13 +449,15 @@ def main(argv: list[str] | None = None) -> int:
         "package_version": pdilc_gym.__version__,
         "git_commit": git_commit(),
         "git_dirty": git_dirty(),
-        "method": _method_fixed(n_trials, args.seed) if args.space == "fixed" else
-        _method_extended(args.space, n_trials, args.seed),
+        "method": _method_fixed(n_trials, args.seed, ranges) if args.space == "fixed" else
+        _method_extended(args.space, n_trials, args.seed, ranges),
         "elapsed_s": round(time.perf_counter() - t0, 1),
         "results": results,
     }
     if args.space == "fixed":
         del doc["space"]  # the tuned_gains.json layout of before
+    if ranges != "standard":
+        doc["gain_ranges"] = ranges  # absent: standard (the files of before)
     atomic_write_text(out, dumps_compact(doc))
     print(f"wrote {out} in {doc['elapsed_s']} s", file=sys.stderr)
     return 0
