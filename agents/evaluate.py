@@ -185,6 +185,18 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _use_models_gain_ranges(runs: Sequence[ModelRun], env_options: dict[str, Any]) -> None:
+    """Every policy (the baselines too) runs in the gain ranges the models were trained with (their
+    records'); models of different ranges are refused. ``env_options`` is updated in place."""
+    from pdilc_gym.baselines.model_loading import model_gain_ranges
+
+    ranges = sorted({model_gain_ranges(r.path) for r in runs})
+    if len(ranges) > 1:
+        raise ValueError(f"the models were trained with different gain ranges {ranges}; evaluate each separately")
+    if ranges and ranges[0] != "standard":
+        env_options.setdefault("gain_ranges", ranges[0])
+
+
 def _check(args) -> dict[str, Any]:
     """Everything checked before any run; returns the plan. Raises ValueError (one line)."""
     from pdilc_gym.baselines import score as S
@@ -223,6 +235,7 @@ def _check(args) -> dict[str, Any]:
     if len(laws) > 1:
         raise ValueError(f"the models were trained for different laws {laws}; evaluate each law separately")
     agents = group_agents(runs)
+    _use_models_gain_ranges(runs, env_options)
     for r in runs:
         r.action_set = check_model_env(r, env_options, args.trials)
     check_output_dir(Path(args.out))

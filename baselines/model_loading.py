@@ -59,7 +59,8 @@ from pdilc_gym.laws import LAWS, gain_names
 
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
-           "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model"]
+           "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
+           "model_gain_ranges", "check_model_gain_ranges"]
 
 #: SB3 algorithms a model file may hold.
 SB3_ALGOS = ("ppo", "sac", "td3", "a2c")
@@ -347,6 +348,29 @@ def check_model_spaces(path: str | os.PathLike, env_or_spaces, data: Mapping[str
     _check(path, "observation", _json_space(data.get("observation_space")), obs_space, env, n_actions, require)
 
 
+def model_gain_ranges(path: str | os.PathLike) -> str:
+    """The gain ranges a model was trained with: ``env_spec_kwargs["gain_ranges"]`` of its training
+    record (:func:`find_model_config`), ``"standard"`` for a record without it or a model without a
+    record. The spaces cannot tell (every range maps ``[-1, 1]``), the record can."""
+    doc, _ = find_model_config(path)
+    kwargs = (doc or {}).get("env_spec_kwargs") or {}
+    return str(kwargs.get("gain_ranges") or "standard")
+
+
+def check_model_gain_ranges(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None) -> None:
+    """Refuse a model trained with other gain ranges than the env's (``env_options["gain_ranges"]``,
+    default ``"standard"``): its actions would mean other gains. ``SpaceMismatchError`` names both
+    and the option that fits."""
+    trained = model_gain_ranges(path)
+    env = str(dict(env_options or {}).get("gain_ranges", "standard"))
+    if trained != env:
+        preset = " (PDILCBench-v1)" if trained == "wide" else ""
+        raise SpaceMismatchError(
+            f"{path}: the model was trained with gain_ranges={trained!r}{preset}, the env has gain_ranges={env!r}: "
+            f"its actions would mean other gains. Score it with --gain-ranges {trained} (the scorer; agents.evaluate "
+            "takes it from the training record)")
+
+
 def check_model_env(path: str, laws, env_options: Mapping[str, Any] | None = None,
                     env_id: str = "PDILCStage-v0", trust: bool = False) -> tuple[str, ...]:
     """The laws of ``laws`` whose environment (``gym.make(env_id, law=law, **env_options)``) fits the model.
@@ -363,6 +387,7 @@ def check_model_env(path: str, laws, env_options: Mapping[str, Any] | None = Non
 
     file = path.partition(":")[2] if path.partition(":")[0].lower() in MODEL_ALGOS and not os.path.isfile(path) else path
     data = read_model_data(file)
+    check_model_gain_ranges(file, env_options)
     ok, first = [], None
     for law in laws:
         env = gym.make(env_id, law=law, **dict(env_options or {}))

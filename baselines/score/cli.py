@@ -127,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--lead", type=int, help="learning lead [samples]")
     g.add_argument("--coupling", help="CCILC coupling gains: tangent or circular")
     g.add_argument("--divergence-factor", type=float, help="divergence threshold, multiple of trial 0's RMS")
+    g.add_argument("--gain-ranges", choices=("standard", "wide"),
+                   help="the action ranges of the gains (standard; wide: PDILCBench-v1's, kp to 6.4); every policy "
+                        "runs in them, the tuned-* baselines read their data for them, and a model must have been "
+                        "trained with them")
     g.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="any other gym.make keyword argument (VALUE parsed as JSON when it can be)")
     p.add_argument("--no-reference", action="store_true", help="skip the norm-optimal reference line")

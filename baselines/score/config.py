@@ -22,7 +22,8 @@ REFERENCE_NAME = "norm-optimal"
 REFERENCE_LABEL = "norm-optimal (model-based reference, outside the action space)"
 #: The environment options the command line exposes (``gym.make`` keyword arguments).
 ENV_OPTIONS = ("noise_std_um", "encoder_resolution_um", "plant_perturbation", "saturation_v", "q_filter",
-               "q_cutoff_hz", "q_order", "lead", "coupling", "divergence_factor")
+               "q_cutoff_hz", "q_order", "lead", "coupling", "divergence_factor",
+               "gain_ranges")
 #: The repository root (``--out docs`` there is the committed report).
 REPO_ROOT = Path(__file__).resolve().parents[2]
 

@@ -25,6 +25,8 @@ from pdilc_gym import _ray
 from pdilc_gym._io import finite as _finite
 from pdilc_gym._io import git_commit, git_dirty
 from pdilc_gym._io import json_safe as _json_safe
+from pdilc_gym.baselines.model_loading import check_model_gain_ranges
+from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
 from pdilc_gym.baselines.score.config import (
     DEFAULT_CONTOURS,
@@ -433,6 +435,9 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
     laws = list(LAWS if laws is None else laws)
     env_options = dict(env_options or {})
     check_args(policies, contours, laws, seeds, trials, workers)
+    for name in policies:
+        if name not in POLICIES and is_model_path(name):
+            check_model_gain_ranges(split_model_name(name)[1], env_options)
     if ray:
         _ray.require()
     t0 = time.perf_counter()
