@@ -15,7 +15,8 @@ plants differ), over the environment's action ranges
 in [0, 4], ``kd_c`` in [0, 2]; ``wide`` (``PDILCBench-v1``) has ``kp`` in [0, 6.4]. The wide
 searches write ``tuned_gains_wide.json``, ``tuned_extended_wide.json`` and ``tuned_robust_wide.json``
 (:func:`pdilc_gym.baselines.policies.tuned_path`), which the ``tuned-*`` policies read in envs
-made with ``gain_ranges="wide"``. Every candidate's
+made with ``gain_ranges="wide"``. A wide search has the standard-ranges result of its space among
+its first candidates, so it is never worse on its objective than the standard one. Every candidate's
 gains are first snapped to what the float32 action can express (through
 :class:`~pdilc_gym.envs.features.ActionMap`), so the stored gains are exactly those the
 environment applies.
@@ -175,8 +176,11 @@ def _study(seed: int):
 
 
 def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0, trials: int = TRIALS,
-         gain_ranges: str = "standard") -> dict:
-    """Run the seeded TPE search of the ``fixed`` space for one (contour, law); its JSON entry."""
+         gain_ranges: str = "standard", standard: dict[str, dict] | None = None) -> dict:
+    """Run the seeded TPE search of the ``fixed`` space for one (contour, law); its JSON entry.
+
+    ``standard``: the ``results`` of the standard-ranges file of the space; for a wider search its
+    setting is the second candidate (the wider space holds it, so the result is never worse)."""
     names = gain_names(law)
     space = search_space(gain_ranges)
     paper = paper_gains(contour, law)
@@ -191,6 +195,8 @@ def tune(contour: str, law: str, n_trials: int = DEFAULT_N_TRIALS, seed: int = 0
 
     study = _study(seed)
     study.enqueue_trial(paper)
+    if standard and law in standard.get(contour, {}):
+        study.enqueue_trial(dict(standard[contour][law]["gains"]))
     study.optimize(fn, n_trials=n_trials)
     best = _snap(dict(study.best_params), law, gain_ranges)
     value, curve = objective(contour, law, best, trials)
@@ -214,26 +220,31 @@ def _cutoff_index(value: float) -> int:
 
 
 def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None,
-                      extended: dict[str, dict] | None = None) -> list[dict[str, Any]]:
+                      extended: dict[str, dict] | None = None,
+                      standard: dict[str, dict] | None = None) -> list[dict[str, Any]]:
     names = gain_names(law)
     start = dict(fixed[contour][law]["gains"]) if fixed and law in fixed.get(contour, {}) else paper_gains(contour, law)
     issue9 = {n: (3.0 if n in ("kp_x", "kp_y") else 0.0) for n in names}
     out = [dict(start, lead=1, q_cutoff_index=_cutoff_index(DEFAULT_Q_CUTOFF_HZ)),
            dict(issue9, lead=100, q_cutoff_index=_cutoff_index(2.0))]
-    if extended and law in extended.get(contour, {}):
-        e = extended[contour][law]
-        out.append(dict(e["gains"], lead=int(e["lead"]), q_cutoff_index=_cutoff_index(e["q_cutoff_hz"])))
+    for data in (extended, standard):
+        if data and law in data.get(contour, {}):
+            e = data[contour][law]
+            out.append(dict(e["gains"], lead=int(e["lead"]), q_cutoff_index=_cutoff_index(e["q_cutoff_hz"])))
     return out
 
 
 def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: bool = False,
                   trials: int = TRIALS, fixed: dict[str, dict] | None = None,
-                  extended: dict[str, dict] | None = None, gain_ranges: str = "standard") -> dict:
+                  extended: dict[str, dict] | None = None, gain_ranges: str = "standard",
+                  standard: dict[str, dict] | None = None) -> dict:
     """Seeded TPE search over gains, lead and cutoff for one (contour, law); its JSON entry.
 
     ``robust``: the objective is :func:`robust_objective` instead of the nominal run's final RMS.
     ``fixed``: the ``results`` of ``tuned_gains.json`` (their gains are the first candidate);
-    ``extended``: those of ``tuned_extended.json`` (a candidate of the robust search).
+    ``extended``: those of ``tuned_extended.json`` (a candidate of the robust search);
+    ``standard``: those of the space's standard-ranges file (a candidate of a wider search, which
+    is then never worse on its objective).
     """
     names = gain_names(law)
     space = search_space(gain_ranges)
@@ -258,7 +269,7 @@ def tune_extended(contour: str, law: str, n_trials: int, seed: int = 0, robust: 
         return value
 
     study = _study(seed)
-    for cand in _first_candidates(contour, law, fixed, extended if robust else None):
+    for cand in _first_candidates(contour, law, fixed, extended if robust else None, standard):
         study.enqueue_trial(cand)
     study.optimize(fn, n_trials=n_trials)
     params = dict(study.best_params)
@@ -332,7 +343,8 @@ def _method_fixed(n_trials: int, seed: int, gain_ranges: str = "standard") -> di
         "optuna_version": __import__("optuna").__version__,
         "n_trials_per_combination": n_trials,
         "seed": seed,
-        "first_candidate": "Table 1 gains of the (contour, law)",
+        "first_candidate": "Table 1 gains of the (contour, law)"
+        + ("" if gain_ranges == "standard" else ", then the tuned-fixed gains of the standard ranges"),
         "search_space": {k: list(v) for k, v in search_space(gain_ranges).items()},
         "per_axis": True,
         "objective": (f"contour RMS [um] of the last of {TRIALS} learning trials of "
@@ -356,7 +368,9 @@ def _method_extended(space: str, n_trials: int, seed: int, gain_ranges: str = "s
         "first_candidates": [f"tuned-fixed gains (baselines/data/{tuned_path('fixed', gain_ranges).name}), lead 1, "
                              f"{DEFAULT_Q_CUTOFF_HZ:g} Hz", "kp_x = kp_y = 3, other gains 0, lead 100, 2 Hz"]
         + ([f"the tuned-extended setting (baselines/data/{tuned_path('extended', gain_ranges).name})"]
-           if robust else []),
+           if robust else [])
+        + ([f"the standard-ranges setting (baselines/data/{tuned_path(space).name})"]
+           if gain_ranges != "standard" else []),
         "search_space": dict({k: list(v) for k, v in search_space(gain_ranges).items()}, lead=[0, MAX_LEAD],
                              q_cutoff_hz=list(CUTOFF_RANGE_HZ)),
         "lead_integer": True,
@@ -383,10 +397,12 @@ def search(job: dict[str, Any]) -> tuple[dict, float]:
     t = time.perf_counter()
     ranges = job.get("gain_ranges", "standard")
     if job["space"] == "fixed":
-        entry = tune(job["contour"], job["law"], job["n_trials"], job["seed"], gain_ranges=ranges)
+        entry = tune(job["contour"], job["law"], job["n_trials"], job["seed"], gain_ranges=ranges,
+                     standard=job.get("standard"))
     else:
         entry = tune_extended(job["contour"], job["law"], job["n_trials"], job["seed"], robust=job["space"] == "robust",
-                              fixed=job.get("fixed"), extended=job.get("extended"), gain_ranges=ranges)
+                              fixed=job.get("fixed"), extended=job.get("extended"), gain_ranges=ranges,
+                              standard=job.get("standard"))
     return entry, time.perf_counter() - t
 
 
@@ -424,9 +440,12 @@ def main(argv: list[str] | None = None) -> int:
         fixed = json.loads(default_out("fixed", ranges).read_text())["results"]
     if args.space == "robust" and default_out("extended", ranges).is_file():
         extended = json.loads(default_out("extended", ranges).read_text())["results"]
+    standard = None  # a wider search starts from the standard-ranges result (the wider space holds it)
+    if ranges != "standard" and default_out(args.space).is_file():
+        standard = json.loads(default_out(args.space).read_text())["results"]
     t0 = time.perf_counter()
     jobs = [{"space": args.space, "contour": contour, "law": law, "n_trials": n_trials, "seed": args.seed,
-             "gain_ranges": ranges, "fixed": fixed, "extended": extended}
+             "gain_ranges": ranges, "fixed": fixed, "extended": extended, "standard": standard}
             for contour in args.contours for law in args.laws]
 
     def report(i: int, result: tuple[dict, float]) -> None:
