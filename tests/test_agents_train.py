@@ -41,7 +41,7 @@ def _train(tmp_path, algo, *extra, steps=120, name=None):
     if name:
         argv += ["--name", name]
     assert T.main(argv) == 0
-    return tmp_path / (name or f"{algo}_pdilc_bench_s0")
+    return tmp_path / (name or f"{algo}_pdilc_bench_v1_s0")
 
 
 def _params(model):
@@ -54,7 +54,8 @@ def test_each_algorithm_trains_on_the_benchmark_without_nan(tmp_path, algo):
         pytest.skip("sb3-contrib is not installed")
     run = _train(tmp_path, algo, "--eval-freq", "60", "--checkpoint-freq", "0", steps=120)
     doc = json.loads((run / "config.json").read_text())
-    assert doc["env_id"] == "PDILCBench-v0" and doc["algo"] == algo
+    assert doc["env_id"] == "PDILCBench-v1" and doc["algo"] == algo
+    assert doc["env_spec_kwargs"]["gain_ranges"] == "wide"  # the default env: the wide gain ranges
     assert doc["env_spec_kwargs"]["contour"] == "random" and doc["env_spec_kwargs"]["plant_perturbation"] == 0.2
     assert doc["env_spec_kwargs"]["action_set"] == "gains+filter" and doc["env_spec_kwargs"]["noise_std_um"] == 0.5
     assert doc["training"]["timesteps_done"] >= 120
@@ -202,8 +203,8 @@ def test_bad_options_exit_2_with_one_line_before_any_work(argv, message, tmp_pat
 
 
 def test_an_existing_run_needs_resume_or_overwrite(tmp_path, capsys):
-    (tmp_path / "ppo_pdilc_bench_s0").mkdir()
-    (tmp_path / "ppo_pdilc_bench_s0" / "config.json").write_text("{}")
+    (tmp_path / "ppo_pdilc_bench_v1_s0").mkdir()
+    (tmp_path / "ppo_pdilc_bench_v1_s0" / "config.json").write_text("{}")
     assert T.main(["--out", str(tmp_path)]) == 2
     assert "exists; use --resume to continue it or --overwrite" in capsys.readouterr().err
 
@@ -223,7 +224,8 @@ def test_yaml_files_parse_and_their_keys_are_constructor_arguments(algo):
     import yaml
 
     raw = yaml.safe_load(H.default_hyperparams_file(algo).read_text())
-    assert set(raw) == {"PDILCBench-v0", "PDILCStage-v0"}
+    assert set(raw) == {"PDILCBench-v0", "PDILCBench-v1", "PDILCStage-v0"}
+    assert raw["PDILCBench-v1"] == raw["PDILCBench-v0"]  # v1 changes the gain ranges only
     params = set(inspect.signature(H.algo_class(algo).__init__).parameters)
     for env_id, entry in raw.items():
         assert entry["policy"] == "MlpPolicy" and isinstance(entry["policy_kwargs"], str)

@@ -36,25 +36,33 @@ def _rollout(policy, env, seed=0):
 
 
 # ---------------------------------------------------------------------------- the data files
+@pytest.mark.parametrize("ranges", ["standard", "wide"])
 @pytest.mark.parametrize("space", ["extended", "robust"])
-def test_data_file_is_complete_documented_and_inside_the_search_space(space):
-    doc, path = P.load_tuned(space)
-    assert path == P.TUNED_PATHS[space] == tune.DEFAULT_OUT[space]
-    assert doc["space"] == space and doc["command"] == f"python -m pdilc_gym.baselines.tune --space {space}"
+def test_data_file_is_complete_documented_and_inside_the_search_space(space, ranges):
+    doc, path = P.load_tuned(space, gain_ranges=ranges)
+    assert path == P.tuned_path(space, ranges) == tune.default_out(space, ranges)
+    if ranges == "standard":
+        assert path == P.TUNED_PATHS[space] == tune.DEFAULT_OUT[space] and "gain_ranges" not in doc
+    else:
+        assert path.name == f"tuned_{space}_wide.json" and doc["gain_ranges"] == "wide"
+    flag = "" if ranges == "standard" else f" --gain-ranges {ranges}"
+    assert doc["space"] == space and doc["command"] == f"python -m pdilc_gym.baselines.tune --space {space}{flag}"
+    space_of = tune.search_space(ranges)
     m = doc["method"]
+    assert m["search_space"]["kp_y"] == list(space_of["kp_y"]) == [0.0, 3.2 if ranges == "standard" else 6.4]
     assert m["n_trials_per_combination"] == tune.SPACES[space] == 150 and m["seed"] == 0 and m["trials"] == 20
     assert m["search_space"]["lead"] == [0, 300] and m["search_space"]["q_cutoff_hz"] == [float(Q_CUTOFF_GRID_HZ[0]), 5.0]
     assert doc["elapsed_s"] > 0 and isinstance(doc["git_commit"], str)
     if space == "robust":
         assert m["robust_stage"] == {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_std_um": 0.5}
         assert m["robust_draws"] == 5
-    fixed = P.load_tuned_gains()["results"]
-    extended = P.load_tuned("extended")[0]["results"]
+    fixed = P.load_tuned("fixed", gain_ranges=ranges)[0]["results"]
+    extended = P.load_tuned("extended", gain_ranges=ranges)[0]["results"]
     for contour in ("sector", "parabola"):
         for law in LAWS:
             e = doc["results"][contour][law]
             assert set(e["gains"]) == set(gain_names(law))
-            assert all(tune.SEARCH_SPACE[n][0] <= v <= tune.SEARCH_SPACE[n][1] for n, v in e["gains"].items())
+            assert all(space_of[n][0] <= v <= space_of[n][1] for n, v in e["gains"].items())
             assert isinstance(e["lead"], int) and 0 <= e["lead"] <= 300
             assert e["q_cutoff_hz"] in Q_CUTOFF_GRID_HZ.tolist()  # every tuned setting is an env action
             assert math.isfinite(e["objective"])

@@ -1,0 +1,151 @@
+"""The gain ranges of the action mapping: ``gain_ranges="standard"`` (every v0 id) and ``"wide"``
+(``PDILCBench-v1``), the tuned baselines of each, and the refusal of a model trained with other ranges."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pdilc_gym  # noqa: F401
+from pdilc_gym.baselines import policies as P
+from pdilc_gym.baselines import tune
+from pdilc_gym.envs import BENCH_KWARGS, BENCH_V1_KWARGS
+from pdilc_gym.envs.features import GAIN_RANGE_SETS, GAIN_RANGES, ActionMap
+from pdilc_gym.ilc import run_ilc
+from pdilc_gym.laws import gain_names
+from pdilc_gym.qfilters import QFilter
+
+
+def test_bench_v1_is_v0_with_the_wide_ranges_and_v0_is_unchanged():
+    assert BENCH_V1_KWARGS == {**BENCH_KWARGS, "gain_ranges": "wide"}
+    assert gym.spec("PDILCBench-v1").kwargs == BENCH_V1_KWARGS
+    top = np.ones(8, dtype=np.float32)
+    v0, v1 = gym.make("PDILCBench-v0").unwrapped, gym.make("PDILCBench-v1").unwrapped
+    g0, g1 = v0.action_to_gains(top), v1.action_to_gains(top)
+    assert (g0["kp_x"], g0["kp_y"]) == (3.2, 3.2) and (g1["kp_x"], g1["kp_y"]) == (6.4, 6.4)
+    assert {k: g1[k] for k in ("ki_x", "kd_x", "ki_y", "kd_y", "q_cutoff_hz", "lead")} == {
+        k: g0[k] for k in ("ki_x", "kd_x", "ki_y", "kd_y", "q_cutoff_hz", "lead")}
+    assert v0.action_space == v1.action_space and v0.observation_space == v1.observation_space
+    assert GAIN_RANGE_SETS["standard"] is GAIN_RANGES and GAIN_RANGES["kp_x"] == 3.2  # the v0 mapping
+
+
+def test_the_wide_mapping_is_affine_and_keeps_table1_dyadic():
+    m = ActionMap("ccilc", "gains", gain_ranges="wide")
+    table1 = dict(kp_x=0.2, ki_x=0.1, kd_x=0.0, kp_y=0.3, ki_y=0.1, kd_y=0.0, kp_c=1.0, kd_c=0.5)
+    a = m.gains_to_action(table1)
+    assert a.dtype == np.float32 and a.tolist() == [-15 / 16, -7 / 8, -1.0, -29 / 32, -7 / 8, -1.0, -1 / 2, -1 / 2]
+    assert m.action_to_gains(a) == table1  # exact round trip
+    # half way is half the range, on every gain
+    mid = m.action_to_gains(np.zeros(8, dtype=np.float32))
+    assert mid == {n: GAIN_RANGE_SETS["wide"][n] / 2 for n in gain_names("ccilc")}
+
+
+def test_a_wide_action_drives_the_core_with_the_wide_gain():
+    """The same action: twice the proportional learning gain in the wide ranges, the run run_ilc gives."""
+    a = np.array([0.0, -1, -1, 0.0, -1, -1, 0.0, -0.5], dtype=np.float32)
+    for ranges, kp in (("standard", 1.6), ("wide", 3.2)):
+        env = gym.make("PDILCStage-v0", contour="sector", max_trials=3, action_set="gains+filter", gain_ranges=ranges)
+        env.reset(seed=0)
+        g = env.unwrapped.action_to_gains(a)
+        assert g["kp_x"] == g["kp_y"] == kp
+        rms = [env.step(a)[-1]["contour_rms_um"] for _ in range(3)]
+        gains = {n: g[n] for n in gain_names("pdilc")}
+        ref = run_ilc("sector", "pdilc", gains, 3, q_filter=QFilter("butter", g["q_cutoff_hz"]), lead=g["lead"])
+        np.testing.assert_allclose(rms, ref.contour_rms_um[1:], rtol=1e-9)
+
+
+def test_bad_gain_ranges_are_refused_naming_the_choices():
+    with pytest.raises(ValueError, match="unknown gain_ranges 'huge'; valid: standard, wide"):
+        gym.make("PDILCStage-v0", gain_ranges="huge")
+    with pytest.raises(ValueError, match="valid: standard, wide"):
+        ActionMap("pdilc", gain_ranges="huge")
+    with pytest.raises(ValueError, match="valid: standard, wide"):
+        tune.search_space("huge")
+    with pytest.raises(SystemExit):
+        tune._parser().parse_args(["--gain-ranges", "huge"])
+
+
+# ---------------------------------------------------------------------------- the tuned baselines
+def test_tuner_searches_the_wide_ranges_and_names_them_in_its_command(tmp_path):
+    assert tune.search_space("wide")["kp_x"] == (0.0, 6.4) and tune.SEARCH_SPACE["kp_x"] == (0.0, 3.2)
+    args = tune._parser().parse_args(["--space", "robust", "--gain-ranges", "wide"])
+    assert tune._command(args, 150) == "python -m pdilc_gym.baselines.tune --space robust --gain-ranges wide"
+    assert tune.default_out("robust", "wide") == P.tuned_path("robust", "wide")
+    assert P.tuned_path("fixed", "wide").name == "tuned_gains_wide.json"
+    # a snapped wide setting above the standard bound stays above it
+    assert tune._snap({n: 5.0 if n.startswith("kp") else 0.0 for n in gain_names("pdilc")}, "pdilc", "wide")["kp_y"] \
+        == pytest.approx(5.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("name,space", [("tuned-robust", "robust"), ("tuned-extended", "extended"),
+                                        ("tuned-fixed", "fixed")])
+def test_tuned_policies_read_the_data_of_the_envs_ranges(name, space):
+    aset = "gains" if space == "fixed" else "gains+filter"
+    for ranges in ("standard", "wide"):
+        env = gym.make("PDILCStage-v0", contour="sector", action_set=aset, gain_ranges=ranges)
+        pol = P.make_policy(name, env)
+        entry = P.load_tuned(space, gain_ranges=ranges)[0]["results"]["sector"]["pdilc"]
+        obs, _ = env.reset(seed=0)
+        got = env.unwrapped.action_to_gains(pol.predict(obs)[0])
+        assert {n: got[n] for n in gain_names("pdilc")} == pytest.approx(entry["gains"], abs=1e-9)
+    wide = P.load_tuned(space, gain_ranges="wide")[0]["results"]["sector"]["pdilc"]["gains"]
+    if space == "robust":  # the reason for the wide ranges: the best fixed kp_y lies beyond the standard bound
+        assert wide["kp_y"] > GAIN_RANGES["kp_y"]
+
+
+def test_a_wide_setting_cannot_run_in_the_standard_ranges(tmp_path):
+    env = gym.make("PDILCStage-v0", contour="sector", action_set="gains+filter")
+    doc = P.load_tuned("robust", gain_ranges="wide")[0]
+    path = tmp_path / "wide_as_standard.json"
+    path.write_text(json.dumps({k: v for k, v in doc.items() if k != "gain_ranges"}))  # mislabelled as standard
+    with pytest.raises(P.UnsupportedActionSetError, match="Nothing is clamped"):
+        P.make_policy("tuned-robust", env, tuned=[path])
+
+
+# ---------------------------------------------------------------------------- models
+@pytest.fixture()
+def wide_model(tmp_path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    env = gym.make("PDILCBench-v1", max_trials=2)
+    model = sb3.PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu", policy_kwargs={"net_arch": [8]})
+    folder = tmp_path / "ppo_wide"
+    folder.mkdir()
+    model.save(folder / "model.zip")
+    (folder / "config.json").write_text(json.dumps({"env_id": "PDILCBench-v1", "algo": "ppo",
+                                                    "env_spec_kwargs": env.unwrapped.config.to_kwargs()}))
+    return folder / "model.zip"
+
+
+def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_path):
+    from pdilc_gym.baselines import score as S
+    from pdilc_gym.baselines.model_loading import SpaceMismatchError, check_model_gain_ranges, model_gain_ranges
+
+    assert model_gain_ranges(wide_model) == "wide"
+    check_model_gain_ranges(wide_model, {"gain_ranges": "wide"})
+    with pytest.raises(SpaceMismatchError, match="gain_ranges='wide'.*--gain-ranges wide"):
+        check_model_gain_ranges(wide_model, {})
+    with pytest.raises(SpaceMismatchError, match="--gain-ranges wide"):
+        S.score([str(wide_model)], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
+                env_options={"action_set": "gains+filter"}, reference=False)
+    # a model without a record is a standard-ranges model (every model made before the ranges existed)
+    bare = tmp_path / "bare.zip"
+    bare.write_bytes(wide_model.read_bytes())
+    assert model_gain_ranges(bare) == "standard"
+
+
+def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_path):
+    from pdilc_gym.baselines import score as S
+
+    doc = S.score([str(wide_model), "tuned-robust"], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
+                  env_options={"gain_ranges": "wide"}, reference=False)
+    assert doc["config"]["env_options"]["gain_ranges"] == "wide"
+    (tuned,) = [r for r in doc["records"] if r["policy"] == "tuned-robust"]
+    (model,) = [r for r in doc["records"] if r["policy"] != "tuned-robust"]
+    assert tuned["status"] == model["status"] == "ok"
+    assert tuned["env_spec_kwargs"]["gain_ranges"] == model["env_spec_kwargs"]["gain_ranges"] == "wide"
+    wide = P.load_tuned("robust", gain_ranges="wide")[0]["results"]["sector"]["pdilc"]
+    ref = run_ilc("sector", "pdilc", wide["gains"], 1, q_filter=QFilter("butter", wide["q_cutoff_hz"]),
+                  lead=wide["lead"])
+    assert tuned["contour_rms_um"] == pytest.approx(list(ref.contour_rms_um), rel=1e-9)
+    assert len(model["contour_rms_um"]) == 2
