@@ -60,7 +60,7 @@ from pdilc_gym.laws import LAWS, gain_names
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
            "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
-           "model_gain_ranges", "check_model_gain_ranges"]
+           "model_gain_ranges", "check_model_gain_ranges", "model_env_kwargs"]
 
 #: SB3 algorithms a model file may hold.
 SB3_ALGOS = ("ppo", "sac", "td3", "a2c")
@@ -348,13 +348,19 @@ def check_model_spaces(path: str | os.PathLike, env_or_spaces, data: Mapping[str
     _check(path, "observation", _json_space(data.get("observation_space")), obs_space, env, n_actions, require)
 
 
-def model_gain_ranges(path: str | os.PathLike) -> str:
-    """The gain ranges a model was trained with: ``env_spec_kwargs["gain_ranges"]`` of its training
-    record (:func:`find_model_config`), ``"standard"`` for a record without it or a model without a
-    record. The spaces cannot tell (every range maps ``[-1, 1]``), the record can."""
+def model_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
+    """The env keywords a model was trained with: ``env_spec_kwargs`` of its training record
+    (:func:`find_model_config`; ``law``, ``action_set``, ``gain_ranges``, ...), ``{}`` without one."""
     doc, _ = find_model_config(path)
     kwargs = (doc or {}).get("env_spec_kwargs") or {}
-    return str(kwargs.get("gain_ranges") or "standard")
+    return dict(kwargs) if isinstance(kwargs, Mapping) else {}
+
+
+def model_gain_ranges(path: str | os.PathLike) -> str:
+    """The gain ranges a model was trained with: ``env_spec_kwargs["gain_ranges"]`` of its training
+    record, ``"standard"`` for a record without it or a model without a record. The spaces cannot
+    tell (every range maps ``[-1, 1]``), the record can."""
+    return str(model_env_kwargs(path).get("gain_ranges") or "standard")
 
 
 def check_model_gain_ranges(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None) -> None:

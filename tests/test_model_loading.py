@@ -310,9 +310,10 @@ def test_a_gains_model_in_a_gains_filter_env_is_refused_before_any_episode(ppo_z
             L.load_sb3_model(path, _env(action_set="gains+filter"))
     finally:
         (path.parent / "config.json").unlink()
-    doc = S.score([str(path)], ["parabola"], ["pdilc"], seeds=[0], trials=1, reference=False,
-                  env_options={"action_set": "gains+filter"})
-    assert doc["records"] == [] and doc["not_applicable"][0]["policy"] == str(path)  # nothing scored
+    with pytest.raises(ValueError, match=r"nothing to score: .*with action_set='gains\+filter' the model's action "
+                                         r"space fits no law \(it fits pdilc, tdilc with action_set='gains'\)"):
+        S.score([str(path)], ["parabola"], ["pdilc"], seeds=[0], trials=1, reference=False,
+                env_options={"action_set": "gains+filter"})
 
 
 def test_a_gains_filter_model_in_a_gains_env_names_what_it_was_trained_for(tmp_path):
@@ -330,10 +331,20 @@ def test_an_observation_mismatch_is_refused_and_nothing_is_scored(tmp_path):
     with pytest.raises(L.SpaceMismatchError, match=r"observes a space of shape \(24,\), the environment \(law "
                                                     r"'pdilc', action_set 'gains'\) in \(25,\)"):
         M.SB3Policy(str(short), _env())
-    doc = S.score([str(short)], ["parabola"], ["pdilc"], seeds=[0, 1], trials=1, reference=False)
-    assert [r["status"] for r in doc["records"]] == ["failed", "failed"]
-    for r in doc["records"]:
-        assert "SpaceMismatchError" in r["error"] and "(24,)" in r["error"] and r["contour_rms_um"] == []
+    with pytest.raises(L.SpaceMismatchError, match=r"observes a space of shape \(24,\)"):  # before any episode
+        S.score([str(short)], ["parabola"], ["pdilc"], seeds=[0, 1], trials=1, reference=False)
+    from pdilc_gym.baselines.score import main as score_main
+
+    out = tmp_path / "out"
+    assert score_main(["--policies", str(short), "--contours", "parabola", "--laws", "pdilc", "--seeds", "0",
+                       "--out", str(out), "--no-progress"]) == 2  # the command line: exit 2, nothing written
+    assert not out.exists()
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a Stable-Baselines3 model zip"):
+        S.score([str(junk)], ["parabola"], ["pdilc"], seeds=[0], trials=1, reference=False)
+    with pytest.raises(ValueError, match="the file is a PPO model, not SAC"):
+        S.score([f"sac:{short}"], ["parabola"], ["pdilc"], seeds=[0], trials=1, reference=False)
     bounds = tmp_path / "bounds.zip"
     sb3.PPO("MlpPolicy", _OtherEnv(spaces.Box(-1.0, 1.0, (25,), np.float32)), seed=0, device="cpu").save(bounds)
     with pytest.raises(L.SpaceMismatchError, match=r"observation bound low\[0\] \('trial_fraction'\) = -1, .* 0 "):

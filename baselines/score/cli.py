@@ -33,7 +33,7 @@ from pdilc_gym.baselines.score.config import (
     SUITES,
 )
 from pdilc_gym.baselines.score.output import write_outputs
-from pdilc_gym.baselines.score.runner import check_args, score
+from pdilc_gym.baselines.score.runner import check_args, check_policies, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 
 __all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options", "check_ray"]
@@ -213,6 +213,7 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
     check_args(args.policies, contours, args.laws, seeds, args.trials, args.workers)
     check_ray(args.ray, args.ray_address, args.workers)
     check_env_options(env_options)
+    check_policies(args.policies, contours, args.laws, seeds, args.trials, env_options, args.tuned, args.trust_model)
     return {"out": out, "data": data, "env_options": env_options, "contours": contours, "notes": notes}
 
 

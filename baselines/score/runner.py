@@ -25,7 +25,7 @@ from pdilc_gym import _ray
 from pdilc_gym._io import finite as _finite
 from pdilc_gym._io import git_commit, git_dirty
 from pdilc_gym._io import json_safe as _json_safe
-from pdilc_gym.baselines.model_loading import check_model_gain_ranges
+from pdilc_gym.baselines.model_loading import check_model_gain_ranges, model_env_kwargs
 from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
 from pdilc_gym.baselines.score.config import (
@@ -42,7 +42,7 @@ from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.laws import LAWS, LearningLaw
 
 __all__ = ["score", "run_job", "make_env", "resolve_contour", "contour_label", "curve_metrics", "summarise",
-           "check_args", "policy_kind", "model_action_sets"]
+           "check_args", "check_policies", "policy_kind", "model_action_sets"]
 
 
 def curve_metrics(rms: Sequence[float | None], diverged: bool,
@@ -319,11 +319,21 @@ def summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
 # ---------------------------------------------------------------------------- scoring
 def model_action_sets(name: str, env_options: Mapping[str, Any]) -> dict[str, str]:
-    """The laws a model file is scored on, each with the action set whose action shape is the model's.
+    """The laws a model file is scored on, each with its action set.
 
-    With ``action_set`` among the env options only that set is tried; otherwise ``gains`` first, then
-    ``gains+filter`` (a PDILC model with 8 actions gets ``gains+filter``, a CCILC one with 8 ``gains``).
+    A model with a training record (``config.json`` beside it, :func:`model_env_kwargs`) that names
+    its ``law`` runs on that law only, with the record's ``action_set`` (none if ``action_set`` among
+    the env options differs, or if the shape does not fit it). Without a record the action shape
+    decides: with ``action_set`` among the env options only that set is tried; otherwise ``gains``
+    first, then ``gains+filter`` (an 8-action PDILC model gets ``gains+filter``, a CCILC one ``gains``),
+    so an 8-action model without a record may run on PDILC, TDILC and CCILC.
     """
+    trained = model_env_kwargs(split_model_name(name)[1])
+    if trained.get("law"):
+        law, aset = str(trained["law"]), str(trained.get("action_set") or "gains")
+        if str(env_options.get("action_set", aset)) != aset or law not in model_laws(name, aset):
+            return {}
+        return {law: aset}
     if "action_set" in env_options:
         aset = str(env_options["action_set"])
         return {law: aset for law in model_laws(name, aset)}
@@ -333,11 +343,83 @@ def model_action_sets(name: str, env_options: Mapping[str, Any]) -> dict[str, st
     return out
 
 
+def _model_fit(name: str, env_options: Mapping[str, Any]) -> str:
+    """Why a model file runs on the laws it runs on (the skip reason of the other laws)."""
+    trained = model_env_kwargs(split_model_name(name)[1])
+    sets = model_action_sets(name, env_options)
+    if trained.get("law"):
+        aset = trained.get("action_set") or "gains"
+        return (f"the model was trained for {trained['law']} with action_set={aset!r} (its training record)"
+                + ("" if sets else f"; this run asks for action_set={env_options.get('action_set')!r}"))
+    if "action_set" in env_options:
+        aset = env_options["action_set"]
+        other = {a: model_laws(name, a) for a in ("gains", "gains+filter") if a != aset}
+        elsewhere = "; ".join(f"it fits {', '.join(ls)} with action_set={a!r}" for a, ls in other.items() if ls)
+        return (f"with action_set={aset!r} the model's action space fits {', '.join(sets) or 'no law'}"
+                + (f" ({elsewhere})" if elsewhere else ""))
+    return f"the model's action space fits {', '.join(sets) or 'no law'}"
+
+
 def _laws_of(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
     if name not in POLICIES and is_model_path(name):
         sets = model_action_sets(name, env_options)
         return tuple(law for law in LAWS if law in sets)
     return supported_laws(name)
+
+
+def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Sequence[str], seeds: Sequence[int],
+                   trials: int, env_options: Mapping[str, Any], tuned: Sequence[str] = (),
+                   trust_model: bool = False) -> None:
+    """Everything about the policies that can be refused before any run (``ValueError``, one line):
+
+    * a model file: readable as an SB3 zip, its ``algo:`` prefix (if any) the file's algorithm, its
+      gain ranges the env's, its observation and action spaces those of the env of each law it runs on
+      (:func:`pdilc_gym.baselines.model_loading.check_model_env`);
+    * ``tuned`` files: JSON data of :mod:`pdilc_gym.baselines.tune`, and every ``tuned-*`` policy has
+      an entry for each (contour row, law) it will run;
+    * at least one (policy, law, contour) runs; otherwise the reasons why none does.
+    """
+    from pdilc_gym.baselines.model_loading import check_model_env, detect_sb3_algo, read_model_data
+    from pdilc_gym.baselines.policies import TunedFixedPolicy, _row_contour, load_tuned, load_tuned_gains
+
+    for path in tuned:
+        try:
+            doc = load_tuned_gains(path)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ValueError(f"--tuned {path}: not a data file of pdilc_gym.baselines.tune ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0]})") from None
+        if not (isinstance(doc, dict) and isinstance(doc.get("results"), dict)):
+            raise ValueError(f"--tuned {path}: not a data file of pdilc_gym.baselines.tune (no 'results' table)")
+    ranges = str(env_options.get("gain_ranges", "standard"))
+    for name in policies:
+        cls = POLICIES.get(name)
+        if cls is not None and issubclass(cls, TunedFixedPolicy):
+            doc, where = load_tuned(cls.space, tuned, ranges)
+            for c in contours:
+                row = _row_contour(contour_label(c))
+                for law in laws:
+                    if law in supported_laws(name) and law not in doc["results"].get(row, {}):
+                        raise ValueError(f"{where} has no entry for contour {row!r} and law {law!r} ({name}); "
+                                         f"regenerate it with python -m pdilc_gym.baselines.tune --space {cls.space}")
+        if cls is not None or not is_model_path(name):
+            continue
+        prefix, file = split_model_name(name)
+        try:
+            data = read_model_data(file)
+        except (OSError, ValueError, KeyError) as exc:
+            raise ValueError(f"{file}: not a Stable-Baselines3 model zip ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+        if prefix is not None and prefix != detect_sb3_algo(data) and not trust_model:
+            raise ValueError(f"{name}: the file is a {detect_sb3_algo(data).upper()} model, not {prefix.upper()}; "
+                             f"drop the prefix (the algorithm is read from the file) or use {detect_sb3_algo(data)}:")
+        check_model_gain_ranges(file, env_options)
+        for law, aset in model_action_sets(name, env_options).items():
+            if law in laws:
+                check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)
+    jobs, na = _jobs(policies, contours, laws, seeds, trials, env_options, reference=False)
+    if not jobs:
+        reasons = "; ".join(dict.fromkeys(f"{n['policy']} ({n['law']}): {n['reason']}" for n in na))
+        raise ValueError(f"nothing to score: {reasons or 'no policy applies'}")
 
 
 def _policy_env_options(name: str, env_options: Mapping[str, Any], law: str | None = None) -> dict[str, Any]:
@@ -383,7 +465,7 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
         ok_laws = _laws_of(name, env_options)
         for law in laws:
             if law not in ok_laws:
-                why = (f"the model's action space fits {', '.join(ok_laws) or 'no law'}" if name not in POLICIES
+                why = (_model_fit(name, env_options) if name not in POLICIES
                        else f"{name} applies to {', '.join(ok_laws)} only")
                 na.append({"policy": name, "law": law, "reason": why})
     for c in contours:
@@ -435,9 +517,7 @@ def score(policies: Sequence[str] = BASELINES, contours: Sequence[str] = DEFAULT
     laws = list(LAWS if laws is None else laws)
     env_options = dict(env_options or {})
     check_args(policies, contours, laws, seeds, trials, workers)
-    for name in policies:
-        if name not in POLICIES and is_model_path(name):
-            check_model_gain_ranges(split_model_name(name)[1], env_options)
+    check_policies(policies, contours, laws, seeds, trials, env_options, tuned, trust_model)
     if ray:
         _ray.require()
     t0 = time.perf_counter()

@@ -1,0 +1,71 @@
+"""What the scorer refuses before any run: a model under a law it was not trained for, unreadable or
+incomplete ``--tuned`` files, a run where nothing applies (the command line: exit 2, nothing written)."""
+
+import json
+
+import gymnasium as gym
+import pytest
+
+import pdilc_gym  # noqa: F401
+from pdilc_gym.baselines import score as S
+from pdilc_gym.baselines.score import main as score_main
+from pdilc_gym.baselines.score.runner import model_action_sets
+
+sb3 = pytest.importorskip("stable_baselines3")
+
+
+@pytest.fixture(scope="module")
+def pdilc_filter_model(tmp_path_factory):
+    """An 8-action PDILC gains+filter model with the trainer's record beside it (8 actions also fit CCILC's gains)."""
+    folder = tmp_path_factory.mktemp("model")
+    env = gym.make("PDILCStage-v0", contour="sector", law="pdilc", max_trials=2, action_set="gains+filter")
+    sb3.PPO("MlpPolicy", env, n_steps=8, batch_size=8, seed=0, device="cpu",
+            policy_kwargs={"net_arch": [8]}).save(folder / "model.zip")
+    (folder / "config.json").write_text(json.dumps({"env_spec_kwargs": env.unwrapped.config.to_kwargs()}))
+    return folder
+
+
+def test_a_recorded_model_runs_on_its_own_law_and_action_set_only(pdilc_filter_model, tmp_path):
+    path = str(pdilc_filter_model / "model.zip")
+    assert model_action_sets(path, {}) == {"pdilc": "gains+filter"}
+    doc = S.score([path], ["sector"], ["pdilc", "ccilc", "tdilc"], seeds=[0], trials=1, reference=False)
+    assert {(r["law"], r["env_spec_kwargs"]["action_set"]) for r in doc["records"]} == {("pdilc", "gains+filter")}
+    reasons = {n["law"]: n["reason"] for n in doc["not_applicable"]}
+    assert reasons["ccilc"] == reasons["tdilc"] == ("the model was trained for pdilc with action_set='gains+filter' "
+                                                    "(its training record)")
+    # without the record the same file is matched by its shape: 8 actions run as CCILC's gains too
+    bare = tmp_path / "bare.zip"
+    bare.write_bytes((pdilc_filter_model / "model.zip").read_bytes())
+    assert model_action_sets(str(bare), {}) == {"ccilc": "gains", "pdilc": "gains+filter", "tdilc": "gains+filter"}
+
+
+def test_a_recorded_model_in_another_action_set_is_nothing_to_score(pdilc_filter_model, tmp_path):
+    path = str(pdilc_filter_model / "model.zip")
+    with pytest.raises(ValueError, match=r"nothing to score: .*trained for pdilc with action_set='gains\+filter' "
+                                         r"\(its training record\); this run asks for action_set='gains'"):
+        S.score([path], ["sector"], ["pdilc"], seeds=[0], trials=1, reference=False,
+                env_options={"action_set": "gains"})
+
+
+def test_tuned_files_are_checked_before_any_run(tmp_path, capsys):
+    out = tmp_path / "out"
+    text = tmp_path / "notes.json"
+    text.write_text("# not JSON")
+    base = ["--policies", "tuned-fixed", "--contours", "sector", "--laws", "pdilc", "--seeds", "0", "--out", str(out),
+            "--no-progress", "--no-reference"]
+    assert score_main(base + ["--tuned", str(text)]) == 2
+    assert "not a data file of pdilc_gym.baselines.tune (JSONDecodeError" in capsys.readouterr().err
+    partial = tmp_path / "partial.json"
+    partial.write_text(json.dumps({"results": {"sector": {"ccilc": {"gains": {}}}}}))
+    assert score_main(base + ["--tuned", str(partial)]) == 2
+    err = capsys.readouterr().err
+    assert f"{partial} has no entry for contour 'sector' and law 'pdilc' (tuned-fixed)" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_nothing_to_score_is_an_error_with_the_reasons(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert score_main(["--policies", "paper-ccilc", "--laws", "pdilc", "--contours", "sector", "--seeds", "0",
+                       "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "nothing to score: paper-ccilc (pdilc): paper-ccilc applies to ccilc only" in err and not out.exists()
