@@ -45,6 +45,7 @@ __all__ = [
     "CONFIG_FILE",
     "save_bundle",
     "write_bundle_files",
+    "write_best_record",
     "checkpoint_steps",
     "latest_checkpoint",
     "read_config",
@@ -89,6 +90,21 @@ def write_bundle_files(folder: str | Path, model, vecnorm, doc: Mapping[str, Any
     text = dumps(dict(doc))
     atomic_write_text(folder / _EVALUATE_JSON, text)
     atomic_write_text(folder / CONFIG_FILE, text)
+
+
+def write_best_record(run_dir: str | Path, doc: Mapping[str, Any]) -> Path | None:
+    """At the end of a run: ``best/config.json`` (and ``model.json``) become the run's final record
+    plus ``"snapshot": {"model": "best", "timesteps": <its step>}``, so a best model copied out of the
+    run (``agents/models/``) carries the whole training (steps, wall time, curves, every command) and
+    says which step its weights are from. None if the run has no best model."""
+    best = doc.get("best")
+    folder = Path(run_dir) / "best"
+    if not best or not (folder / MODEL_FILE).is_file():
+        return None
+    text = dumps({**dict(doc), "snapshot": {"model": "best", "timesteps": int(best["timesteps"])}})
+    atomic_write_text(folder / _EVALUATE_JSON, text)
+    atomic_write_text(folder / CONFIG_FILE, text)
+    return folder / CONFIG_FILE
 
 
 def save_bundle(folder: str | Path, model, vecnorm, doc: Mapping[str, Any], replay_buffer: bool = False) -> Path:

@@ -455,7 +455,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
             "episodes": int(log["episodes"]),
             "wall_s": round(wall, 2),
             "setup_s": round(run.get("setup_s", 0.0), 2),
-            "steps_per_s": round((done - run["start_step"]) / max(wall - log.get("wall_offset_s", 0.0), 1e-9), 1),
+            "steps_per_s": round(done / max(wall, 1e-9), 1),  # over the whole run (every segment, evaluations too)
             "stopped_by_budget": bool(log["stopped_by_budget"]),
             "resumed_from": list(log.get("resumed_from", [])),
             "validation_changed": list(log.get("validation_changed", [])),
@@ -571,6 +571,7 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
         run["t_train"] = None
         log["wall_offset_s"] = doc["training"]["wall_s"]
         R.write_bundle_files(cfg.run_dir, model, vecnorm, doc)
+        R.write_best_record(cfg.run_dir, doc)
     finally:
         venv.close()
         if evaluator is not None:
@@ -578,6 +579,7 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
     if cfg.final_eval:
         doc["eval"] = _final_eval(cfg)
         R.write_bundle_files(cfg.run_dir, model, vecnorm, doc)
+        R.write_best_record(cfg.run_dir, doc)
     return doc
 
 

@@ -162,6 +162,11 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     # the best model is the one evaluated, its config says so
     best = json.loads((run / "best" / "config.json").read_text())
     assert best["best"]["median_final_rms_um"] == doc["training"]["eval_curve"][-1]["median_final_rms_um"]
+    # at the end of the run the best model's record is the run's final one, plus which step the weights are from
+    assert best["snapshot"] == {"model": "best", "timesteps": doc["best"]["timesteps"]}
+    assert best["training"] == doc["training"] and best["commands"] == doc["commands"]
+    tr = doc["training"]
+    assert tr["steps_per_s"] == pytest.approx(tr["timesteps_done"] / tr["wall_s"], rel=0.02)  # over the whole run
     capsys.readouterr()
     assert T.main(["--out", str(tmp_path), "--resume", "--timesteps", "60", *TINY]) == 2  # nothing left to train
     assert "is at 60 steps already" in capsys.readouterr().err
