@@ -262,11 +262,12 @@ class PDILCStageEnv(_PDILCEnvBase):
     `"async"` modes step n single environments instead; use them for `wrappers=` or
     `vector_kwargs=`, which the default mode refuses.
 
-    `PDILCBench-v0` is the benchmark preset RL users should start from: this environment with
-    `action_set="gains+filter"`, `plant_perturbation=0.2`, `encoder_resolution_um=0.5`,
-    `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20`, `contour="random"`,
-    `contour_split="train"` (any keyword may still be overridden; evaluate with
-    `contour_split="test"`).
+    `PDILCBench-v1` is the benchmark preset RL users should start from: this environment with
+    `action_set="gains+filter"`, `gain_ranges="wide"` (kp to 6.4), `plant_perturbation=0.2`,
+    `encoder_resolution_um=0.5`, `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20`,
+    `contour="random"`, `contour_split="train"` (any keyword may still be overridden; evaluate
+    with `contour_split="test"`). `PDILCBench-v0` is the same with the standard gain ranges (kp to
+    3.2), kept for the models and scores made with it.
 
     ```python
     >>> envs = gym.make_vec("PDILCStage-v0", num_envs=3, max_trials=2)
