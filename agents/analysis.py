@@ -207,6 +207,8 @@ def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Map
                                status=_status(agent["median_um"] is not None and agent["median_um"] <= bound))
                     if agent["median_um"] is None:
                         res["note"] = "every run diverged or failed"
+                    elif agent["n_runs"] < MIN_EPISODES:  # a median of a few episodes decides nothing
+                        res["status"], res["note"] = "not measured", f"only {agent['n_runs']} episodes"
             out.append(res)
     return out
 

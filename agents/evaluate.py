@@ -29,6 +29,7 @@ any run; exit 1 when a run failed (the outputs are still written), else 0.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import time
@@ -197,6 +198,22 @@ def _use_models_gain_ranges(runs: Sequence[ModelRun], env_options: dict[str, Any
         env_options.setdefault("gain_ranges", ranges[0])
 
 
+def _check_readme(args, suites: Sequence[str]) -> None:
+    """``--readme`` rewrites the README's table of every suite and links the report: it needs
+    ``--report`` and all of :data:`DEFAULT_SUITES` (a partial run must not drop the other rows)."""
+    if not args.readme:
+        return
+    if not args.report:
+        raise ValueError("--readme needs --report (the README's table links the report it comes from)")
+    missing = [s for s in DEFAULT_SUITES if s not in suites]
+    if missing:
+        raise ValueError(f"--readme rewrites the README's table of every suite; this run leaves out {', '.join(missing)} "
+                         "(run all of " + ", ".join(DEFAULT_SUITES) + ", or drop --readme)")
+    R.readme_block_bounds(Path(args.readme).read_text(encoding="utf-8") if Path(args.readme).is_file() else None,
+                          args.readme)
+    check_output_dir(Path(args.readme).parent)
+
+
 def _check(args) -> dict[str, Any]:
     """Everything checked before any run; returns the plan. Raises ValueError (one line)."""
     from pdilc_gym.baselines import score as S
@@ -241,10 +258,7 @@ def _check(args) -> dict[str, Any]:
     check_output_dir(Path(args.out))
     if args.report:
         check_output_dir(Path(args.report).parent)
-    if args.readme:
-        R.readme_block_bounds(Path(args.readme).read_text(encoding="utf-8") if Path(args.readme).is_file() else None,
-                              args.readme)
-        check_output_dir(Path(args.readme).parent)
+    _check_readme(args, suites)
     return {"suites": suites, "seeds": seeds, "robust_seeds": robust_seeds, "runs": runs, "agents": agents, "law": laws[0],
             "env_options": env_options}
 
@@ -301,7 +315,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         atomic_write_text(report, R.render_report(result, plan["agents"], figures))
         print(f"wrote {report} and {len(figures)} figure(s) in {report.parent / 'figures'}", file=sys.stderr)
     if args.readme:
-        R.write_readme_block(Path(args.readme), R.readme_table(result))
+        link = os.path.relpath(Path(args.report).resolve(), Path(args.readme).resolve().parent)
+        R.write_readme_block(Path(args.readme), R.readme_table(result, report=Path(link).as_posix()))
         print(f"rewrote the agents table of {args.readme}", file=sys.stderr)
     n_fail = sum(r["status"] == "failed" for d in docs.values() for r in d["records"])
     print(f"evaluated {len(plan['runs'])} model(s) on {', '.join(docs)} in {result['wall_s']:.1f} s; wrote {out}/",

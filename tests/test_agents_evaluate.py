@@ -155,7 +155,9 @@ def test_report_has_every_section(evaluated):
     assert len(targets) == len(A.TARGETS)
     assert {t["status"] for t in targets if t["key"] == "divergences"} == {"not measured"}
     assert {t["status"] for t in targets if t["suite"] == "paper"} == {"not measured"}
-    assert all(t["status"] in ("PASS", "MISS") for t in targets if t["key"].startswith("vs_"))
+    assert {t["status"] for t in targets if t["key"].startswith("vs_")} == {"not measured"}  # 6 episodes decide nothing
+    assert all(t["note"].startswith("only ") and t["note"].endswith(" episodes") and t["value"] is not None
+               for t in targets if t["key"].startswith("vs_"))
 
 
 def _png_dpi(path):
@@ -191,6 +193,7 @@ def test_readme_block_rewritten_and_nothing_else(evaluated):
     agent = next(r for r in rows if r["kind"] == "agent")
     assert f"| generalization | PPO: {S.fmt_value(agent['median_um'])} (" in block
     assert "| robust | PPO: " in block and "| paper | PPO: " in block
+    assert "From [docs/AGENTS.md](docs/AGENTS.md)" in block  # the report's path relative to the README
     assert not list(evaluated["readme"].parent.glob(".README.md.*"))  # no temporary left
 
 
@@ -198,16 +201,26 @@ def test_readme_without_markers_is_refused_before_any_run(evaluated, tmp_path, m
     calls = []
     monkeypatch.setattr(E, "score_suites", lambda *a, **k: calls.append(1))
     readme = tmp_path / "README.md"
+    rep = ["--report", str(tmp_path / "docs" / "AGENTS.md")]
     for text in ("# no markers\n", f"{R.README_START}\nonly the start\n", f"{R.README_END}\n{R.README_START}\n"):
         readme.write_text(text)
-        assert E.main([str(evaluated["runs"][0]), "--readme", str(readme), "--out", str(tmp_path / "o")]) == 2
+        assert E.main([str(evaluated["runs"][0]), "--readme", str(readme), *rep, "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err
         assert err.startswith("error: ") and "agents-table" in err and len(err.strip().splitlines()) == 1
         assert readme.read_text() == text
-    assert E.main([str(evaluated["runs"][0]), "--readme", str(tmp_path / "nope.md"), "--out", str(tmp_path / "o")]) == 2
+    assert E.main([str(evaluated["runs"][0]), "--readme", str(tmp_path / "nope.md"), *rep, "--out",
+                   str(tmp_path / "o")]) == 2
     assert "--readme file not found" in capsys.readouterr().err
     with pytest.raises(ValueError, match="agents-table"):
         R.write_readme_block(readme, "| x |")
+    # the README's table is every suite's and links the report: --readme needs --report and all suites
+    readme.write_text(README_TEXT)
+    assert E.main([str(evaluated["runs"][0]), "--readme", str(readme), "--out", str(tmp_path / "o")]) == 2
+    assert "--readme needs --report" in capsys.readouterr().err
+    assert E.main([str(evaluated["runs"][0]), "--readme", str(readme), *rep, "--suites", "paper",
+                   "--out", str(tmp_path / "o")]) == 2
+    assert "this run leaves out generalization, robust" in capsys.readouterr().err
+    assert readme.read_text() == README_TEXT
     assert calls == [] and not (tmp_path / "o").exists()
 
 
@@ -352,7 +365,8 @@ def test_targets_pass_and_miss_on_known_numbers():
 def test_targets_not_measured_when_they_cannot_be():
     st, res = _targets(_rows(0.1, n_runs=99), [], None)
     assert st[("generalization", "divergences")] == "not measured"  # fewer than 100 episodes
-    assert st[("generalization", "vs_tuned_robust")] == "PASS"
+    assert st[("generalization", "vs_tuned_robust")] == "not measured"  # a median of 99 episodes neither
+    assert _targets(_rows(0.1, n_runs=100), [], None)[0][("generalization", "vs_tuned_robust")] == "PASS"
     assert st[("robust", "vs_tuned_robust")] == "not measured"  # suite not run
     assert st[("paper", "paper_sector")] == "not measured"
     st, _ = _targets(_rows(0.1, tr=None), _rows(None), {"PPO": {"sector": {"median_um": 1.0}}}, trials=2)
