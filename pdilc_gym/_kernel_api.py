@@ -4,18 +4,35 @@
 learning state as the named tuples below, and gets the trial's arrays written into
 :class:`TrialBuffers` at the rows of the members it names. Each function unpacks them by field name
 into one compiled call (numba takes arrays and scalars; no column numbers leak out of here).
+
+Threads (:func:`run_tasks`): the kernels release the GIL and touch only the rows of the members
+they are given, so a batch's kernel calls can be split by members over threads with the same
+results bit for bit. The rule, in one place here: :func:`kernel_threads` threads at most
+(``numba.get_num_threads()``, i.e. ``NUMBA_NUM_THREADS`` or ``numba.set_num_threads``, capped by
+the CPUs the process may run on), and only as many as give every thread at least
+:data:`MIN_MEMBERS_PER_THREAD` members; smaller batches run serially in the calling thread (no
+handoff at batch 1). ``numba.set_num_threads(1)`` makes every call serial.
 """
 
 from __future__ import annotations
 
+import os
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
-from pdilc_gym._kernels import _metrics, _step_linear, _trial, _update
+from pdilc_gym._kernels import _metrics, _step_linear, _trial, _update, simulate_members
 
 __all__ = ["KernelLaw", "KernelQ", "KernelGeometry", "ClosedLoop", "LearningState", "TrialBuffers", "update",
-           "trial", "metrics", "step_linear"]
+           "trial", "metrics", "step_linear", "simulate", "run_tasks", "kernel_threads", "MIN_MEMBERS_PER_THREAD"]
+
+#: Fewest members per thread of :func:`run_tasks`: a thread handoff costs tens of µs, a member's
+#: kernels about 100 µs (linear) to 400 µs (nonlinear, spline contour) at N = 2800.
+MIN_MEMBERS_PER_THREAD = 4
 
 
 class KernelLaw(NamedTuple):
@@ -116,3 +133,79 @@ def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: 
                  q.v, q.sos, max_feedforward_v, new_u, finite, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a,
                  law.position_domain, geo.types, geo.params, geo.aux, geo.aux_start, geo.seg_start, geo.seg_stop, geo.ref,
                  out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)
+
+
+def simulate(members: np.ndarray, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s: float, ref, u_ff, noise, res_mm: float,
+             sat_v: float, position_mm: np.ndarray, measured_mm: np.ndarray, voltage_v: np.ndarray) -> None:
+    """Nonlinear trial of ``members`` (:func:`pdilc_gym._kernels.simulate_loop`, arguments as there)
+    into their rows of the three outputs (B, 2, N)."""
+    simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s, ref, u_ff, noise, res_mm, sat_v,
+                     position_mm, measured_mm, voltage_v)
+
+
+# ---------------------------------------------------------------------- threads
+#: A kernel call: ``fn(members, *args)`` with ``members`` an int64 array of batch rows.
+Task = tuple[Callable[..., None], np.ndarray, tuple]
+
+_pool_lock = threading.Lock()
+_pool: tuple[int, int, ThreadPoolExecutor] | None = None  # (pid, workers, pool): a forked child makes its own
+
+
+def kernel_threads() -> int:
+    """Largest number of threads :func:`run_tasks` uses: ``numba.get_num_threads()``, at most the
+    CPUs this process may run on."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(int(numba.get_num_threads()), cpus))
+
+
+def _workers(n: int) -> ThreadPoolExecutor:
+    global _pool
+    with _pool_lock:
+        if _pool is None or _pool[0] != os.getpid() or _pool[1] < n:
+            _pool = (os.getpid(), n, ThreadPoolExecutor(max_workers=n, thread_name_prefix="pdilc-kernels"))
+        return _pool[2]
+
+
+def run_tasks(tasks: Sequence[Task]) -> None:
+    """Run kernel calls ``fn(members, *args)``, spread over threads when the batch is large enough.
+
+    The calls must write disjoint rows (each kernel touches only its members' rows). With ``t``
+    threads (:func:`kernel_threads`, fewer for small batches: :data:`MIN_MEMBERS_PER_THREAD`), a
+    call with more than its share of the members is split into chunks, the calls are dealt to
+    ``t`` lanes of about equal member counts, the calling thread runs the first lane and the pool
+    the others; the function returns when all are done (an exception of a call is re-raised).
+    """
+    total = sum(int(m.size) for _, m, _ in tasks)
+    threads = min(kernel_threads(), total // MIN_MEMBERS_PER_THREAD)
+    if threads <= 1:
+        for fn, members, args in tasks:
+            fn(members, *args)
+        return
+    share = -(-total // threads)
+    pieces = []
+    for fn, members, args in tasks:
+        if members.size > share:
+            pieces.extend((fn, members[a : a + share], args) for a in range(0, members.size, share))
+        else:
+            pieces.append((fn, members, args))
+    lanes: list[list[Task]] = [[] for _ in range(threads)]
+    load = [0] * threads
+    for piece in sorted(pieces, key=lambda p: -p[1].size):  # largest first onto the least loaded lane
+        k = load.index(min(load))
+        lanes[k].append(piece)
+        load[k] += piece[1].size
+
+    def run_lane(lane: list[Task]) -> None:
+        for fn, members, args in lane:
+            fn(members, *args)
+
+    pool = _workers(threads - 1)
+    futures = [pool.submit(run_lane, lane) for lane in lanes[1:] if lane]
+    try:
+        run_lane(lanes[0])
+    finally:
+        for f in futures:
+            f.result()

@@ -24,9 +24,16 @@ use them through :mod:`pdilc_gym._kernel_api` (named tuples of the inputs, no po
 The numpy implementation stays the reference; these kernels agree with it to rounding (about
 1e-9 relative over a run; ``tests/test_kernels.py``).
 
-All kernels are serial on purpose: numba's parallel thread pool spin-waits and cost 16 ms per
-call at batch 1 on the benchmark machine (docs/PERFORMANCE.md). Compiled on first use and cached
-on disk (``cache=True``).
+Threads: every kernel is serial over the members it is given and releases the GIL
+(``nogil=True``); a member's work touches only that member's rows. Large batches are spread over
+threads by :func:`pdilc_gym._kernel_api.run_tasks`, which hands disjoint member subsets to the
+same compiled drivers on a small Python thread pool, so a member's result is bit for bit the same
+whatever the split (``tests/test_kernels.py``). Not numba's ``prange``: the threading layers
+available here are ``omp`` (the default's choice; no TBB) and ``workqueue``, and ``omp``'s
+workers spin-wait after each parallel region: on the shared 2-core benchmark machine under load a
+``prange`` driver of the fused linear step was 10 to 20x slower than the serial one at batches 1
+to 8 and no faster at 64 (and cost 16 ms per call at batch 1 in an earlier measurement), while
+idle Python workers sleep on a lock. Compiled on first use and cached on disk (``cache=True``).
 """
 
 from __future__ import annotations
@@ -65,48 +72,56 @@ def simulate_loop(a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, re
 
     Returns position (B, 2, N) [mm], measured (B, 2, N) [mm], voltage (B, 2, N) [V].
     """
-    batch = ref.shape[0]
-    n_samples = ref.shape[2]
-    order = a_mat.shape[2]
     pos = np.empty_like(ref)
     meas = np.empty_like(ref)
     volt = np.empty_like(ref)
-    for lane in range(batch * 2):
-        i = lane // 2
-        ax = lane % 2
-        x = x0[i, ax].copy()
-        xn = np.empty(order)
-        kp = pid[i, ax, 0]
-        ki = pid[i, ax, 1]
-        kd = pid[i, ax, 2]
-        integ = 0.0
-        e_prev = 0.0
-        for k in range(n_samples):
-            y = 0.0
-            for s in range(order):
-                y += c_vec[i, ax, s] * x[s]
-            m = y + noise[i, ax, k]
-            if res_mm > 0.0:
-                m = np.round(m / res_mm) * res_mm
-            e = ref[i, ax, k] - m
-            integ += e
-            v = u_hold[i, ax] + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
-            e_prev = e
-            if v > sat:
-                v = sat
-            elif v < -sat:
-                v = -sat
-            pos[i, ax, k] = y
-            meas[i, ax, k] = m
-            volt[i, ax, k] = v
-            for r in range(order):
-                acc = b_vec[i, ax, r] * v
-                for s in range(order):
-                    acc += a_mat[i, ax, r, s] * x[s]
-                xn[r] = acc
-            for r in range(order):
-                x[r] = xn[r]
+    simulate_members(np.arange(ref.shape[0]), a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat,
+                     pos, meas, volt)
     return pos, meas, volt
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas,
+                     volt):  # pragma: no cover - compiled
+    """:func:`simulate_loop` of the batch members ``members`` (int64), written into their rows of
+    ``pos``, ``meas``, ``volt`` (B, 2, N); the other rows are not touched."""
+    n_samples = ref.shape[2]
+    order = a_mat.shape[2]
+    xn = np.empty(order)
+    for j in range(members.size):
+        i = members[j]
+        for ax in range(2):
+            x = x0[i, ax].copy()
+            kp = pid[i, ax, 0]
+            ki = pid[i, ax, 1]
+            kd = pid[i, ax, 2]
+            integ = 0.0
+            e_prev = 0.0
+            for k in range(n_samples):
+                y = 0.0
+                for s in range(order):
+                    y += c_vec[i, ax, s] * x[s]
+                m = y + noise[i, ax, k]
+                if res_mm > 0.0:
+                    m = np.round(m / res_mm) * res_mm
+                e = ref[i, ax, k] - m
+                integ += e
+                v = u_hold[i, ax] + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
+                e_prev = e
+                if v > sat:
+                    v = sat
+                elif v < -sat:
+                    v = -sat
+                pos[i, ax, k] = y
+                meas[i, ax, k] = m
+                volt[i, ax, k] = v
+                for r in range(order):
+                    acc = b_vec[i, ax, r] * v
+                    for s in range(order):
+                        acc += a_mat[i, ax, r, s] * x[s]
+                    xn[r] = acc
+                for r in range(order):
+                    x[r] = xn[r]
 
 
 #: Law codes of the update kernel (each law's ``kernel_code``, :mod:`pdilc_gym.laws`): the
@@ -435,8 +450,8 @@ def _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, 
             learn[i, 1, k] = ref[1, k] - meas[i, 1, k]
 
 
-# ---- compiled drivers (serial: numba's parallel pool spin-waits on small batches, see module notes)
-@numba.njit(cache=True, fastmath=False)
+# ---- compiled drivers: serial over their members, GIL released (threads: see the module notes)
+@numba.njit(cache=True, fastmath=False, nogil=True)
 def _update(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
             qsos, max_ff, new_u, finite):  # pragma: no cover - compiled
     n = u.shape[2]
@@ -447,14 +462,14 @@ def _update(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, k
                        qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, nogil=True)
 def _trial(members, u, refresp, ref0, ffb, cla, pos):  # pragma: no cover - compiled
     tmp = np.empty((2, u.shape[2]))
     for j in range(members.size):
         _trial_member(members[j], u, refresp, ref0, ffb, cla, pos, tmp)
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, nogil=True)
 def _metrics(members, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn,
              axerr):  # pragma: no cover
     for j in range(members.size):
@@ -462,7 +477,7 @@ def _metrics(members, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, r
                         axerr)
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, nogil=True)
 def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
                  qsos, max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, aux, aux_start, seg_start,
                  seg_stop, ref, pos, ce, learn_out, axerr):  # pragma: no cover - compiled

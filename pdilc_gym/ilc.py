@@ -402,7 +402,7 @@ class ILCBatch:
         out = self._buffers(full)
         rows = slice(None) if full else idx
         if self._backend == "numba" and self.stage.config.is_linear:
-            kapi.trial(idx, self._closed_loop(), np.ascontiguousarray(u), out.position_mm)
+            kapi.run_tasks([(kapi.trial, idx, (self._closed_loop(), np.ascontiguousarray(u), out.position_mm))])
         else:
             res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full),
                                       rng=_rngs(rng, idx, full, self.batch_size),
@@ -418,11 +418,12 @@ class ILCBatch:
 
     def _errors(self, out: kapi.TrialBuffers, idx, full) -> None:
         """Contour, learning and axis errors of members ``idx`` from ``out``'s positions."""
+        if self._backend == "numba":  # one task per contour group, spread over threads (kapi.run_tasks)
+            kapi.run_tasks([(kapi.metrics, sel.astype(np.int64), (self._kernel_law, self._kernel_geo[k], out))
+                            for k, sel in self._group_rows(idx, full)])
+            return
         for k, sel in self._group_rows(idx, full):
             contour = self._groups[k][0]
-            if self._backend == "numba":
-                kapi.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
-                continue
             if sel.size == self.batch_size:  # the whole batch on one contour
                 pos = out.position_mm
                 out.contour_error_mm[:] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
@@ -451,15 +452,18 @@ class ILCBatch:
         linear = self.stage.config.is_linear
         out = self._buffers(full) if linear else None
         loop = self._closed_loop() if linear else None
+        tasks: list[kapi.Task] = []  # one per (cutoff, contour) group, spread over threads (kapi.run_tasks)
         for cut, sel in cut_groups:
+            q = self._q_args(cut)
             for k, rows in self._group_rows(sel, False):
                 geo = self._kernel_geo[k]
-                q = self._q_args(cut)
                 if linear:
-                    kapi.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
-                                     finite, out)
+                    tasks.append((kapi.step_linear, rows, (self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop,
+                                                           new_u, finite, out)))
                 else:
-                    kapi.update(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u, finite)
+                    tasks.append((kapi.update, rows, (self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u,
+                                                      finite)))
+        kapi.run_tasks(tasks)
         if linear:
             return self._metrics(trial, out, new_u, finite)
         return self._simulate(new_u, finite, idx, full, rng, trial)

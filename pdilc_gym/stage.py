@@ -563,7 +563,7 @@ class Stage:
         self, ref: np.ndarray, u: np.ndarray, plants: Sequence[PlantDraw],
         rng: np.random.Generator | Sequence[np.random.Generator] | None,
     ) -> TrialResult:
-        from pdilc_gym import _kernels
+        from pdilc_gym import _kernel_api
 
         cfg = self.config
         batch, _, n = u.shape
@@ -586,9 +586,10 @@ class Stage:
         a_mat, b_vec, c_vec, x0, u_hold, pid = self._nonlinear_setup(ref[:, :, 0], plants)
         res_mm = cfg.encoder_resolution_um * 1e-3
         sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
-        pos, meas, volt = _kernels.simulate_loop(
-            a_mat, b_vec, c_vec, x0, u_hold, pid, self.ts_s, ref, u, noise_mm, res_mm, sat
-        )
+        pos, meas, volt = np.empty(u.shape), np.empty(u.shape), np.empty(u.shape)
+        # _kernels.simulate_loop member by member, spread over threads for a large batch (bit for bit the same)
+        args = (a_mat, b_vec, c_vec, x0, u_hold, pid, self.ts_s, ref, u, noise_mm, res_mm, sat, pos, meas, volt)
+        _kernel_api.run_tasks([(_kernel_api.simulate, np.arange(batch, dtype=np.int64), args)])
         return TrialResult(position_mm=pos, measured_mm=meas, voltage_v=volt)
 
     def _nonlinear_setup(self, start_mm: np.ndarray, plants: Sequence[PlantDraw]) -> tuple:

@@ -279,3 +279,62 @@ def test_every_procedural_family_runs_on_the_kernels(monkeypatch, family):
     _compare(monkeypatch, bench, LAWS[0], cs, len(cs), perturbed=True, trials=3,
              cutoff=np.array([0.0955, 0.5, 1.3, 4.6]), lead=np.array([0, 40, 150, 300]))
     _compare(monkeypatch, Stage(), LAWS[2], cs, len(cs), trials=2)
+
+
+# ---------------------------------------------------------------------- threads (kapi.run_tasks)
+def _threaded_run(monkeypatch, threads, stage, contours, batch, **kw):
+    from pdilc_gym import _kernel_api as kapi
+
+    monkeypatch.setattr(ilc, "USE_KERNELS", True)
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: threads)
+    calls = []
+    monkeypatch.setattr(kapi, "_workers", lambda n, real=kapi.__dict__["_workers"]: calls.append(n) or real(n))
+    b, out = _run("numba", stage, LearningLaw("pdilc"), contours, batch, **kw)
+    monkeypatch.undo()
+    return out, calls
+
+
+@pytest.mark.parametrize("nonlinear", [False, True], ids=["linear", "nonlinear"])
+def test_members_on_threads_give_the_serial_results_bit_for_bit(monkeypatch, nonlinear):
+    cfg = (StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5, saturation_v=10.0, plant_perturbation=0.1)
+           if nonlinear else StageConfig(plant_perturbation=0.1))
+    stage = Stage(cfg)
+    batch = 13  # uneven chunks; two contours and three cutoffs: several tasks per step
+    contours = [make_contour("sector") if i % 3 else make_contour("parabola") for i in range(batch)]
+    kw = dict(perturbed=True, lead=np.arange(batch) % 4, cutoff=np.array([0.3, 0.9, 2.7] * 4 + [0.9]),
+              q=QFilter("butter"))
+    serial, serial_calls = _threaded_run(monkeypatch, 1, stage, contours, batch, **kw)
+    threaded, threaded_calls = _threaded_run(monkeypatch, 3, stage, contours, batch, **kw)
+    assert serial_calls == [] and threaded_calls and set(threaded_calls) == {2}  # 3 lanes: 2 pool workers
+    for ma, mb in zip(serial, threaded, strict=True):
+        np.testing.assert_array_equal(ma.finite, mb.finite)
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(ma, name), getattr(mb, name), err_msg=name)
+
+
+def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monkeypatch):
+    import threading
+
+    from pdilc_gym import _kernel_api as kapi
+
+    seen, where = [], set()
+
+    def record(members, tag):
+        seen.extend((tag, int(i)) for i in members)
+        where.add(threading.get_ident())
+
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
+    tasks = [(record, np.arange(0, 11, dtype=np.int64), ("a",)), (record, np.array([11, 12], dtype=np.int64), ("b",))]
+    kapi.run_tasks(tasks)
+    assert sorted(seen) == sorted([("a", i) for i in range(11)] + [("b", 11), ("b", 12)])
+    assert len(where) == 2  # 13 members >= 2 x MIN_MEMBERS_PER_THREAD: two threads
+    seen.clear(), where.clear()
+    small = kapi.MIN_MEMBERS_PER_THREAD * 2 - 1
+    kapi.run_tasks([(record, np.arange(small, dtype=np.int64), ("c",))])
+    assert sorted(seen) == [("c", i) for i in range(small)] and where == {threading.get_ident()}
+
+    def boom(members):
+        raise RuntimeError("kernel failed")
+
+    with pytest.raises(RuntimeError, match="kernel failed"):
+        kapi.run_tasks([(boom, np.arange(8, dtype=np.int64), ())])
