@@ -161,6 +161,11 @@ def kernel_threads() -> int:
     return max(1, min(int(numba.get_num_threads()), cpus))
 
 
+def _serial(tasks: Sequence[Task]) -> None:
+    for fn, members, args in tasks:
+        fn(members, *args)
+
+
 def _workers(n: int) -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:
@@ -178,11 +183,13 @@ def run_tasks(tasks: Sequence[Task]) -> None:
     ``t`` lanes of about equal member counts, the calling thread runs the first lane and the pool
     the others; the function returns when all are done (an exception of a call is re-raised).
     """
-    total = sum(int(m.size) for _, m, _ in tasks)
+    total = sum(m.size for _, m, _ in tasks)
+    if total < 2 * MIN_MEMBERS_PER_THREAD:  # no thread count asked: it costs µs at batch 1
+        _serial(tasks)
+        return
     threads = min(kernel_threads(), total // MIN_MEMBERS_PER_THREAD)
     if threads <= 1:
-        for fn, members, args in tasks:
-            fn(members, *args)
+        _serial(tasks)
         return
     share = -(-total // threads)
     pieces = []
@@ -198,14 +205,10 @@ def run_tasks(tasks: Sequence[Task]) -> None:
         lanes[k].append(piece)
         load[k] += piece[1].size
 
-    def run_lane(lane: list[Task]) -> None:
-        for fn, members, args in lane:
-            fn(members, *args)
-
     pool = _workers(threads - 1)
-    futures = [pool.submit(run_lane, lane) for lane in lanes[1:] if lane]
+    futures = [pool.submit(_serial, lane) for lane in lanes[1:] if lane]
     try:
-        run_lane(lanes[0])
+        _serial(lanes[0])
     finally:
         for f in futures:
             f.result()
