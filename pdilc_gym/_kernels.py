@@ -84,44 +84,99 @@ def simulate_loop(a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, re
 def simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas,
                      volt):  # pragma: no cover - compiled
     """:func:`simulate_loop` of the batch members ``members`` (int64), written into their rows of
-    ``pos``, ``meas``, ``volt`` (B, 2, N); the other rows are not touched."""
-    n_samples = ref.shape[2]
+    ``pos``, ``meas``, ``volt`` (B, 2, N); the other rows are not touched. Second-order plants take
+    a loop with the state in registers (the same operations in the same order: the same numbers)."""
     order = a_mat.shape[2]
     xn = np.empty(order)
     for j in range(members.size):
         i = members[j]
         for ax in range(2):
-            x = x0[i, ax].copy()
-            kp = pid[i, ax, 0]
-            ki = pid[i, ax, 1]
-            kd = pid[i, ax, 2]
-            integ = 0.0
-            e_prev = 0.0
-            for k in range(n_samples):
-                y = 0.0
-                for s in range(order):
-                    y += c_vec[i, ax, s] * x[s]
-                m = y + noise[i, ax, k]
-                if res_mm > 0.0:
-                    m = np.round(m / res_mm) * res_mm
-                e = ref[i, ax, k] - m
-                integ += e
-                v = u_hold[i, ax] + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
-                e_prev = e
-                if v > sat:
-                    v = sat
-                elif v < -sat:
-                    v = -sat
-                pos[i, ax, k] = y
-                meas[i, ax, k] = m
-                volt[i, ax, k] = v
-                for r in range(order):
-                    acc = b_vec[i, ax, r] * v
-                    for s in range(order):
-                        acc += a_mat[i, ax, r, s] * x[s]
-                    xn[r] = acc
-                for r in range(order):
-                    x[r] = xn[r]
+            if order == 2:
+                _lane2(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt)
+            else:
+                _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt,
+                      xn)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt, xn):
+    n_samples = ref.shape[2]
+    order = a_mat.shape[2]
+    x = x0[i, ax].copy()
+    kp = pid[i, ax, 0]
+    ki = pid[i, ax, 1]
+    kd = pid[i, ax, 2]
+    integ = 0.0
+    e_prev = 0.0
+    for k in range(n_samples):
+        y = 0.0
+        for s in range(order):
+            y += c_vec[i, ax, s] * x[s]
+        m = y + noise[i, ax, k]
+        if res_mm > 0.0:
+            m = np.round(m / res_mm) * res_mm
+        e = ref[i, ax, k] - m
+        integ += e
+        v = u_hold[i, ax] + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
+        e_prev = e
+        if v > sat:
+            v = sat
+        elif v < -sat:
+            v = -sat
+        pos[i, ax, k] = y
+        meas[i, ax, k] = m
+        volt[i, ax, k] = v
+        for r in range(order):
+            acc = b_vec[i, ax, r] * v
+            for s in range(order):
+                acc += a_mat[i, ax, r, s] * x[s]
+            xn[r] = acc
+        for r in range(order):
+            x[r] = xn[r]
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _lane2(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt):
+    """:func:`_lane` of a second-order plant, operation for operation"""
+    n_samples = ref.shape[2]
+    c0, c1 = c_vec[i, ax, 0], c_vec[i, ax, 1]
+    b0, b1 = b_vec[i, ax, 0], b_vec[i, ax, 1]
+    a00, a01, a10, a11 = a_mat[i, ax, 0, 0], a_mat[i, ax, 0, 1], a_mat[i, ax, 1, 0], a_mat[i, ax, 1, 1]
+    s0 = x0[i, ax, 0]
+    s1 = x0[i, ax, 1]
+    hold = u_hold[i, ax]
+    kp = pid[i, ax, 0]
+    ki = pid[i, ax, 1]
+    kd = pid[i, ax, 2]
+    quantise = res_mm > 0.0
+    integ = 0.0
+    e_prev = 0.0
+    for k in range(n_samples):
+        y = 0.0
+        y += c0 * s0
+        y += c1 * s1
+        m = y + noise[i, ax, k]
+        if quantise:
+            m = np.round(m / res_mm) * res_mm
+        e = ref[i, ax, k] - m
+        integ += e
+        v = hold + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
+        e_prev = e
+        if v > sat:
+            v = sat
+        elif v < -sat:
+            v = -sat
+        pos[i, ax, k] = y
+        meas[i, ax, k] = m
+        volt[i, ax, k] = v
+        n0 = b0 * v
+        n0 += a00 * s0
+        n0 += a01 * s1
+        n1 = b1 * v
+        n1 += a10 * s0
+        n1 += a11 * s1
+        s0 = n0
+        s1 = n1
 
 
 #: Law codes of the update kernel (each law's ``kernel_code``, :mod:`pdilc_gym.laws`): the

@@ -338,3 +338,30 @@ def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monke
 
     with pytest.raises(RuntimeError, match="kernel failed"):
         kapi.run_tasks([(boom, np.arange(8, dtype=np.int64), ())])
+
+
+def test_second_order_loop_in_registers_matches_the_generic_loop_bit_for_bit():
+    """simulate_members' order-2 lane against the generic lane (the plant padded with a zero state)."""
+    from pdilc_gym import _kernels
+
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, saturation_v=0.2, plant_perturbation=0.2))
+    rng = np.random.default_rng(3)
+    c = make_contour("sector")
+    batch = 3
+    plants = [stage.draw_plant(rng) for _ in range(batch)]
+    ref = np.broadcast_to(np.stack([c.x_mm, c.y_mm]), (batch, 2, c.n_samples))
+    a, b, cv, x0, hold, pid = stage._nonlinear_setup(ref[:, :, 0], plants)
+    assert a.shape[2] == 2
+    u = rng.standard_normal((batch, 2, c.n_samples))
+    noise = 5e-4 * rng.standard_normal((batch, 2, c.n_samples))
+    pad = np.zeros((batch, 2, 3, 3))
+    pad[:, :, :2, :2] = a
+
+    def grow(v):
+        return np.concatenate([v, np.zeros(v.shape[:-1] + (1,))], axis=-1)
+
+    fast = _kernels.simulate_loop(a, b, cv, x0, hold, pid, stage.ts_s, ref, u, noise, 5e-4, 0.2)
+    generic = _kernels.simulate_loop(pad, grow(b), grow(cv), grow(x0), hold, pid, stage.ts_s, ref, u, noise, 5e-4, 0.2)
+    assert 0 < np.mean(np.abs(fast[2]) >= 0.2) < 1  # the actuator limit is active part of the time
+    for f, g in zip(fast, generic, strict=True):
+        np.testing.assert_array_equal(f, g)
