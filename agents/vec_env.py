@@ -82,7 +82,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour
 from pdilc_gym.envs.config import EnvConfig
-from pdilc_gym.envs.episodes import EpisodeBatch, info_for_member
+from pdilc_gym.envs.episodes import EpisodeBatch, infos_for_members
 
 __all__ = ["BatchedPDILCVecEnv", "MEMBER_ATTRIBUTES", "MEMBER_METHODS"]
 
@@ -284,7 +284,7 @@ class BatchedPDILCVecEnv(VecEnv):
         if self.end_of_run_termination:
             terminated, truncated = terminated | truncated, np.zeros_like(truncated)
         dones = terminated | truncated
-        infos = [info_for_member(info, k) for k in range(self.num_envs)]
+        infos = infos_for_members(info)
         self._obs[:] = obs
         self._ep_return += reward  # float64, in step order: Monitor's sum(rewards)
         self._ep_length += 1
@@ -377,8 +377,8 @@ class BatchedPDILCVecEnv(VecEnv):
         self._obs[idx] = obs
         self._ep_return[idx] = 0.0
         self._ep_length[idx] = 0
-        for k, i in enumerate(idx):
-            self.reset_infos[i] = info_for_member(info, k)
+        for i, member_info in zip(idx, infos_for_members(info), strict=True):
+            self.reset_infos[i] = member_info
 
 
 def _options_key(options: Mapping[str, Any]) -> tuple:

@@ -27,7 +27,7 @@ from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMa
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
-__all__ = ["EpisodeBatch", "RESET_OPTIONS", "info_for_member", "add_vector_info"]
+__all__ = ["EpisodeBatch", "RESET_OPTIONS", "info_for_member", "infos_for_members", "add_vector_info"]
 
 #: Valid keys of ``reset(options=...)``.
 RESET_OPTIONS = ("contour", "plant")
@@ -411,18 +411,36 @@ class EpisodeBatch:
         return ref, pos, list(self.history[i]), title
 
 # ---------------------------------------------------------------------- info conversion
-def info_for_member(info: dict[str, Any], k: int) -> dict[str, Any]:
-    """Member ``k`` of a batched info as plain Python values (fresh objects)."""
-    out: dict[str, Any] = {}
+def infos_for_members(info: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every member of a batched info as a plain-Python dict (fresh objects), in member order.
+
+    Arrays first: each array is converted once (``tolist``: a 1-D array gives one scalar per member,
+    a 2-D array one list per member), Python lists give one object per member (a list item is
+    copied), dicts nest; then the members' dicts are put together from those columns.
+    """
+    columns: list[tuple[str, list]] = []
+    n = None
     for key, value in info.items():
         if isinstance(value, dict):
-            out[key] = info_for_member(value, k)
+            col: list = infos_for_members(value)
         elif isinstance(value, np.ndarray):
-            out[key] = value[k].tolist()
+            col = value.tolist()
         else:
-            item = value[k]
-            out[key] = list(item) if isinstance(item, list) else item
-    return out
+            col = [list(item) if isinstance(item, list) else item for item in value]
+        if n is None:
+            n = len(col)
+        elif len(col) != n:
+            raise ValueError(f"info key {key!r} has {len(col)} members, the others {n}")
+        columns.append((key, col))
+    if n is None:
+        return []
+    keys = [key for key, _ in columns]
+    return [dict(zip(keys, row, strict=True)) for row in zip(*(col for _, col in columns), strict=True)]
+
+
+def info_for_member(info: dict[str, Any], k: int) -> dict[str, Any]:
+    """Member ``k`` of a batched info as plain Python values (fresh objects): :func:`infos_for_members`'s ``k``-th."""
+    return infos_for_members(info)[k]
 
 
 def add_vector_info(vector_info: dict[str, Any], info: dict[str, Any], idx: np.ndarray, num_envs: int) -> dict[str, Any]:
