@@ -85,7 +85,7 @@ def _perturb_continuous(
     num: np.ndarray, den: np.ndarray, spread: float, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
     """Scale DC gain and pole magnitudes by independent ``1 + U(-spread, spread)`` factors."""
-    zeros, poles, gain = scipy.signal.tf2zpk(num, den)
+    zeros, poles, gain = _zpk(np.asarray(num, dtype=float).tobytes(), np.asarray(den, dtype=float).tobytes())
     new_poles = poles.astype(complex).copy()
     done = np.zeros(poles.size, dtype=bool)
     for i, p in enumerate(poles):
@@ -110,6 +110,16 @@ def _perturb_continuous(
     else:
         scale = dc_old * gain_factor / dc_new
     return new_num * scale, new_den
+
+
+@functools.lru_cache(maxsize=16)
+def _zpk(num_bytes: bytes, den_bytes: bytes) -> tuple[np.ndarray, np.ndarray, float]:
+    """``scipy.signal.tf2zpk`` of float64 coefficients given as bytes, cached: every plant draw
+    perturbs the same nominal plant (read-only arrays, so the cache cannot be altered)."""
+    zeros, poles, gain = scipy.signal.tf2zpk(np.frombuffer(num_bytes), np.frombuffer(den_bytes))
+    zeros.flags.writeable = False
+    poles.flags.writeable = False
+    return zeros, poles, gain
 
 
 def _rest_state(a: np.ndarray, b: np.ndarray, c: np.ndarray, y0_mm: float, axis: str) -> tuple[np.ndarray, float]:

@@ -229,7 +229,7 @@ class EpisodeBatch:
                 plants[i] = self.stage.nominal
             else:
                 plants[i] = self.stage.draw_plant(plant_rng)
-        members = None if np.unique(idx).size == self.batch_size else idx
+        members = None if self._covers_batch(idx) else idx
         m = self.ilc.reset(plants=plants, rng=noise, members=members)
         rms, axis, peak = m.contour_rms_um[idx], m.axis_rms_um[idx], m.max_contour_error_um[idx]
         self.started[idx] = True
@@ -281,7 +281,7 @@ class EpisodeBatch:
         noise: list[np.random.Generator] = [self._spare] * self.batch_size
         for i in idx:
             noise[i] = self.noise_rngs[i]
-        members = None if np.unique(idx).size == self.batch_size else idx  # only these are simulated
+        members = None if self._covers_batch(idx) else idx  # only these are simulated
         m = self.ilc.step(gains, rng=noise, q_cutoff_hz=cut, lead=lead, members=members)
 
         cfg = self.config
@@ -372,6 +372,14 @@ class EpisodeBatch:
         }
 
     # ------------------------------------------------------------------ helpers
+    def _covers_batch(self, idx: np.ndarray) -> bool:
+        """Whether the member indices ``idx`` name every member (then the whole batch runs)."""
+        if idx.size < self.batch_size:
+            return False
+        if idx.size == 1:  # a batch of 1 and one (valid) index: np.unique would cost µs per step
+            return True
+        return np.unique(idx).size == self.batch_size
+
     def _observe(self, m: TrialMetrics, idx: np.ndarray, rms, prev, axis, peak) -> np.ndarray:
         return self.features.compute(
             m, idx, self.trial[idx] / self.config.max_trials, rms, prev, axis, peak,
