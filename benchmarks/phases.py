@@ -4,9 +4,12 @@ Two passes over the same steps, both timing only what really runs:
 
 1. **Kernel pass** (:func:`kernel_timer`): every call of a numba dispatcher (any ``@numba.njit``
    function called from Python, whichever module holds or imports it) is timed by patching
-   ``numba.core.dispatcher.Dispatcher.__call__`` for the duration. Nothing else is instrumented,
-   so this pass gives the step time and the kernel share that the targets use; everything outside
-   the kernels is the env overhead.
+   ``numba.core.dispatcher.Dispatcher.__call__`` for the duration. A batch whose kernel calls
+   :func:`pdilc_gym._kernel_api.run_tasks` spreads over threads is timed as one region instead,
+   from the hand-off to the last thread's end (the wall time the step spends in kernels; the calls
+   on the other threads are not added on top), charged to the kernels of its calls. Nothing else
+   is instrumented, so this pass gives the step time and the kernel share that the targets use;
+   everything outside the kernels is the env overhead.
 2. **Profile pass** (:mod:`cProfile`, kernel timer still on): the time outside the kernels, split
    by the *module* of the function it is spent in. Time in third-party code (numpy's Python
    functions, builtins, the standard library) is charged to the first caller that is project or
@@ -68,7 +71,7 @@ def layer_of(module: str, func: str) -> str | None | bool:
     >>> layer_of("numpy._core.fromnumeric", "mean")
     False
     """
-    if module == __name__ and func == _timed_kernel_call.__name__:
+    if module == __name__ and func in (_timed_kernel_call.__name__, _timed_threaded_region.__name__):
         return KERNELS
     for prefix, label in LAYERS:
         if module == prefix or module.startswith(prefix + "."):
@@ -89,6 +92,7 @@ class KernelTimes:
     calls: dict[str, int] = field(default_factory=dict)
     codes: set = field(default_factory=set)
     depth: int = 0
+    threaded_regions: int = 0  #: batches of kernel calls spread over threads (each timed as one region)
 
     @property
     def total_s(self) -> float:
@@ -130,14 +134,49 @@ def _timed_kernel_call(self, *args, **kwargs):
         acc.add(f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__name__', '?')}", getattr(fn, "__code__", None), dt)
 
 
+_BASE_THREADED: list[Callable] = []
+
+
+def _timed_threaded_region(lanes):
+    """``pdilc_gym._kernel_api._run_threaded`` with a wall-clock timer: the region counts once, split
+    over its kernels by their members; the dispatcher calls inside it (any thread) are not timed again."""
+    acc = _ACTIVE[-1] if _ACTIVE else None
+    if acc is None or acc.depth:
+        return _BASE_THREADED[-1](lanes)
+    acc.depth += 1
+    t = time.perf_counter()
+    try:
+        return _BASE_THREADED[-1](lanes)
+    finally:
+        dt = time.perf_counter() - t
+        acc.depth -= 1
+        acc.threaded_regions += 1
+        members: dict[str, int] = {}
+        for lane in lanes:
+            for fn, idx, _ in lane:
+                k = getattr(fn, "kernel", None)
+                fn = getattr(k, "py_func", fn)
+                name = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__name__', '?')}"
+                members[name] = members.get(name, 0) + int(idx.size)
+                acc.codes.add((fn.__code__.co_filename, fn.__code__.co_name))
+        total = sum(members.values()) or 1
+        for name, count in members.items():
+            acc.add(name, None, dt * count / total)
+        code = _BASE_THREADED[-1].__code__  # the region's frame is kernel time in the profile pass
+        acc.codes.add((code.co_filename, code.co_name))
+
+
 @contextlib.contextmanager
 def kernel_timer() -> Iterator[KernelTimes]:
     """Time every numba dispatcher call made from Python inside the block.
 
     Patches ``numba.core.dispatcher.Dispatcher.__call__`` (the base class of every ``@njit``
-    function) and restores it on exit; compiled-to-compiled calls are not affected.
+    function) and ``pdilc_gym._kernel_api._run_threaded`` (kernel calls spread over threads: one
+    region) and restores them on exit; compiled-to-compiled calls are not affected.
     """
     from numba.core.dispatcher import Dispatcher
+
+    from pdilc_gym import _kernel_api
 
     acc = KernelTimes()
     own = "__call__" in Dispatcher.__dict__
@@ -145,6 +184,8 @@ def kernel_timer() -> Iterator[KernelTimes]:
     if not _BASE_CALL:
         _BASE_CALL.append(Dispatcher.__call__)
         Dispatcher.__call__ = _timed_kernel_call
+        _BASE_THREADED.append(_kernel_api._run_threaded)
+        _kernel_api._run_threaded = _timed_threaded_region
     _ACTIVE.append(acc)
     try:
         yield acc
@@ -156,6 +197,7 @@ def kernel_timer() -> Iterator[KernelTimes]:
             else:
                 del Dispatcher.__call__
             _BASE_CALL.clear()
+            _kernel_api._run_threaded = _BASE_THREADED.pop()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -229,7 +271,7 @@ class _Attribution:
                 layer = self.owner_layer(owner)
                 layers[layer] = layers.get(layer, 0.0) + tt * share
                 name = self.label(owner)
-                if name.endswith(_timed_kernel_call.__name__):
+                if name.endswith((_timed_kernel_call.__name__, _timed_threaded_region.__name__)):
                     continue  # the timer's own frame: its time counts, its name is not a kernel
                 funcs.setdefault(layer, {})[name] = funcs.get(layer, {}).get(name, 0.0) + tt * share
         return layers, funcs
@@ -311,6 +353,8 @@ def _backend(kernels: KernelTimes, backend_attr: str | None) -> str:
     if kernels.calls:
         names = ", ".join(sorted(n.rsplit(".", 1)[-1] for n in kernels.calls))
         label = f"compiled (numba kernels called: {names})"
+        if kernels.threaded_regions:
+            label += f"; {kernels.threaded_regions} batches of kernel calls spread over threads (timed as regions)"
     else:
         label = "numpy (no compiled kernel ran)"
     return f"{label}; ILCBatch.backend = {backend_attr!r}" if backend_attr else label

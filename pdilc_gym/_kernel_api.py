@@ -135,12 +135,18 @@ def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: 
                  out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)
 
 
+update.kernel, trial.kernel, metrics.kernel, step_linear.kernel = _update, _trial, _metrics, _step_linear
+
+
 def simulate(members: np.ndarray, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s: float, ref, u_ff, noise, res_mm: float,
              sat_v: float, position_mm: np.ndarray, measured_mm: np.ndarray, voltage_v: np.ndarray) -> None:
     """Nonlinear trial of ``members`` (:func:`pdilc_gym._kernels.simulate_loop`, arguments as there)
     into their rows of the three outputs (B, 2, N)."""
     simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s, ref, u_ff, noise, res_mm, sat_v,
                      position_mm, measured_mm, voltage_v)
+
+
+simulate.kernel = simulate_members
 
 
 # ---------------------------------------------------------------------- threads
@@ -205,8 +211,17 @@ def run_tasks(tasks: Sequence[Task]) -> None:
         lanes[k].append(piece)
         load[k] += piece[1].size
 
-    pool = _workers(threads - 1)
-    futures = [pool.submit(_serial, lane) for lane in lanes[1:] if lane]
+    _run_threaded(lanes)
+
+
+def _run_threaded(lanes: list[list[Task]]) -> None:
+    """The first lane in the calling thread, the others on the pool; returns when all are done.
+    (One function, so that :mod:`pdilc_gym.benchmarks.phases` can time the threaded region.)"""
+    pool = _workers(len(lanes) - 1)
+    futures = []
+    for lane in lanes[1:]:  # a loop, not a comprehension: its time stays in this frame (the profile's kernel region)
+        if lane:
+            futures.append(pool.submit(_serial, lane))
     try:
         _serial(lanes[0])
     finally:

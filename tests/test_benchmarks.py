@@ -94,6 +94,26 @@ def test_breakdown_separates_kernels_from_project_code_and_restores_numba():
     assert phases.breakdown(lambda: make_contour("sector", duration_s=0.5), 2, 1)["backend"].startswith("numpy")
 
 
+def test_breakdown_times_kernel_calls_spread_over_threads_once(monkeypatch):
+    from pdilc_gym import _kernel_api as kapi
+    from pdilc_gym.ilc import ILCBatch
+    from pdilc_gym.laws import gains_to_array, paper_gains
+    from pdilc_gym.stage import Stage
+
+    original = kapi._run_threaded
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
+    batch = ILCBatch(Stage(), "pdilc", make_contour("sector", duration_s=2.0), 2 * kapi.MIN_MEMBERS_PER_THREAD,
+                     backend="numba")
+    batch.reset()
+    g = gains_to_array(paper_gains("sector", "pdilc"), "pdilc")
+    bd = phases.breakdown(lambda: batch.step(g), steps=3, trials_per_step=batch.batch_size)
+    _check_breakdown(bd)
+    assert "spread over threads" in bd["backend"] and "_step_linear" in bd["backend"]
+    assert list(bd["kernels_us_per_trial"]) == ["pdilc_gym._kernels._step_linear"]
+    assert 0 < bd["kernel_us_per_trial"] <= bd["step_us_per_trial"]  # the threads' time is not added up
+    assert kapi._run_threaded is original  # the region timer is gone
+
+
 def test_breakdown_rejects_bad_sizes():
     with pytest.raises(ValueError, match="steps and trials_per_step"):
         phases.breakdown(lambda: None, 0, 1)
