@@ -172,6 +172,16 @@ def _serial(tasks: Sequence[Task]) -> None:
         fn(members, *args)
 
 
+def _forget_pool() -> None:
+    """In a forked child: the parent's pool threads do not exist there (and its lock may be held)."""
+    global _pool, _pool_lock
+    _pool, _pool_lock = None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
 def _workers(n: int) -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:

@@ -365,3 +365,28 @@ def test_second_order_loop_in_registers_matches_the_generic_loop_bit_for_bit():
     assert 0 < np.mean(np.abs(fast[2]) >= 0.2) < 1  # the actuator limit is active part of the time
     for f, g in zip(fast, generic, strict=True):
         np.testing.assert_array_equal(f, g)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
+def test_threads_work_in_a_forked_child(monkeypatch):
+    """A child forked after the pool started (SB3's SubprocVecEnv with fork) makes its own pool."""
+    import multiprocessing
+
+    from pdilc_gym import _kernel_api as kapi
+
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
+    ran = []
+    kapi.run_tasks([(lambda m: ran.append(m.size), np.arange(8, dtype=np.int64), ())])
+    assert ran == [4, 4] and kapi._pool is not None  # the parent's pool exists
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        assert pool.apply_async(_child_threads, ()).get(timeout=120) == [4, 4]  # a hang would be a dead pool
+
+
+def _child_threads():
+    from pdilc_gym import _kernel_api as kapi
+
+    kapi.kernel_threads = lambda: 2
+    ran = []
+    kapi.run_tasks([(lambda m: ran.append(m.size), np.arange(8, dtype=np.int64), ())])
+    return sorted(ran)
