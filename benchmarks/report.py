@@ -113,7 +113,8 @@ def _header(report: dict) -> list[str]:
         f"{report['started']}, {report['seconds']:.0f} s in total.", "",
         f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, {m['memory_gb']} GB RAM, {m['platform']}. "
         f"Python {v.get('python')}, numpy {v.get('numpy')} ({m.get('blas') or 'BLAS ?'}), scipy {v.get('scipy')}, "
-        f"numba {v.get('numba')} ({m['numba_threads']} threads, layer '{m['numba_threading_layer']}'), "
+        f"numba {v.get('numba')} ({m['numba_threads']} threads: the most a batch's kernel calls are spread over, "
+        f"`pdilc_gym._kernel_api.run_tasks`), "
         f"python-control {v.get('control', '?')}, gymnasium {v.get('gymnasium')}, torch {v.get('torch', '?')}, "
         f"stable-baselines3 {v.get('stable_baselines3', '?')}. Thread variables: {m['thread_env'] or 'none set'}.", "",
         f"Load average (1, 5, 15 min, `os.getloadavg()`) on {m['logical_cpus']} CPUs: {report['load_start']} at the "
@@ -174,7 +175,8 @@ def render_markdown(report: dict) -> str:
 
 BREAKDOWN_NOTE = (
     "Two passes over the same env steps (`benchmarks/phases.py`). The kernel pass times every call of a "
-    "compiled numba kernel (a timer on numba's `Dispatcher.__call__`, nothing else instrumented): its step "
+    "compiled numba kernel (a timer on numba's `Dispatcher.__call__`; a batch of kernel calls spread over "
+    "threads is timed once, as the wall time of its threaded region; nothing else instrumented): its step "
     "time and kernel share are the ones the overhead targets use; the env overhead is everything outside "
     "the kernels. The profile pass (`cProfile`) splits the time outside the kernels by the module of the "
     "function it is spent in; numpy, builtins and the standard library are charged to their first caller "

@@ -88,7 +88,9 @@ class ILCBatch:
     Notes
     -----
     On the numba backend and a linear stage each step is one fused compiled pass per member
-    (learning update, Q-filter, finite check, trial, contour, learning and axis errors); a
+    (learning update, Q-filter, finite check, trial, contour, learning and axis errors; a large
+    batch's members are spread over threads, bit for bit the serial results:
+    :func:`pdilc_gym._kernel_api.run_tasks`); a
     nonlinear stage keeps :meth:`Stage.simulate` between the compiled update and error kernels,
     and the numpy backend runs the law's ``increment``, :meth:`QOperator.apply` and
     :meth:`Stage.simulate`, so that path bypasses nothing. The two agree to rounding (about 1e-9

@@ -424,7 +424,9 @@ class Stage:
     :meth:`simulate` runs a batch of trials: given the reference (N samples per axis) and the
     feedforward of each batch member, it returns the positions. The linear path filters with the
     precomputed closed loop (``scipy.signal.lfilter`` along the last axis, all batch members at
-    once when they share a plant); the nonlinear path runs :func:`pdilc_gym._kernels.simulate_loop`.
+    once when they share a plant); the nonlinear path runs the compiled loop of
+    :func:`pdilc_gym._kernels.simulate_loop` member by member (spread over threads for a large batch,
+    :func:`pdilc_gym._kernel_api.run_tasks`).
     """
 
     def __init__(self, config: StageConfig | None = None) -> None:
