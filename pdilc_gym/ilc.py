@@ -438,9 +438,13 @@ class ILCBatch:
             out.axis_error_mm[sel] = self._reference[sel] - pos
 
     def _metrics(self, trial, out: kapi.TrialBuffers, u, finite) -> TrialMetrics:
+        # u becomes the batch's feedforward and is never written again (each step and reset makes a
+        # new array): a read-only view instead of a copy (2.8 MB per step at batch 64)
+        view = u.view()
+        view.flags.writeable = False
         return TrialMetrics(trial=trial, position_mm=out.position_mm, measured_mm=out.measured_mm,
                             contour_error_mm=out.contour_error_mm, axis_error_mm=out.axis_error_mm,
-                            learning_error_mm=out.learning_error_mm, feedforward_v=u.copy(), finite=finite.copy())
+                            learning_error_mm=out.learning_error_mm, feedforward_v=view, finite=finite.copy())
 
     def _plants(self, idx, full):
         return self.plants if full else [self.plants[i] for i in idx]

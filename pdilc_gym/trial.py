@@ -45,7 +45,8 @@ class TrialMetrics:
     learning_error_mm : ndarray (B, 2, N)
         The errors the law learns from (measured; position-domain for PDILC's y) [mm].
     feedforward_v : ndarray (B, 2, N)
-        Feedforward used in this trial [V].
+        Feedforward used in this trial [V] (from :class:`pdilc_gym.ilc.ILCBatch`: a read-only view of
+        the batch's own feedforward, which no later step changes; copy it to modify it).
     finite : ndarray (B,) bool
         False where the update produced non-finite or absurd (>= :data:`pdilc_gym.divergence.MAX_FEEDFORWARD_V`)
         feedforward; such a member was simulated with its last finite feedforward and must be

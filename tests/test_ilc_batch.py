@@ -168,3 +168,20 @@ def test_contour_along_one_axis_is_refused(backend, angle):
     for f in FIELDS:
         np.testing.assert_array_equal(getattr(batch.last, f)[0], held[f])
     assert m.contour_rms_um[0] > 100  # the sector itself is fine
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_trials_feedforward_is_read_only_and_kept_by_later_steps(backend):
+    batch = ILCBatch(Stage(), "pdilc", make_contour("sector", duration_s=2.0), 3, backend=backend)
+    first = batch.reset()
+    m1 = batch.step(G)
+    kept = m1.feedforward_v.copy()
+    with pytest.raises(ValueError, match="read-only"):
+        m1.feedforward_v[0, 0, 0] = 1.0
+    batch.step(G, members=[1])
+    batch.step(G)
+    batch.run_feedforward(np.zeros_like(kept))
+    batch.reset(members=[0])
+    np.testing.assert_array_equal(m1.feedforward_v, kept)
+    np.testing.assert_array_equal(first.feedforward_v, 0.0)
+    np.testing.assert_array_equal(batch.feedforward_v[1:], 0.0)  # run_feedforward's zeros, then a reset of 0

@@ -313,13 +313,13 @@ class FeatureMaker:
             num[:, 1], den[:, 1] = prev_rms, rms
             num[:, 2:4], den[:, 2:4] = axis, axis0
             num[:, 4], den[:, 4] = peak, peak0
-            ce = metrics.contour_error_mm[idx]
+            ce = _rows(metrics.contour_error_mm, idx)
             num[:, 5:] = 1e3 * np.sqrt(np.add.reduceat(ce * ce, self._chunk_starts, axis=1) / self._chunk_counts)
             den[:, 5:] = rms0[:, None]
             logs = np.log(np.maximum(num / den, RATIO_FLOOR))  # nan stays nan, +inf stays +inf
             obs[:, 1:6] = logs[:, :5]
             obs[:, 6 + nb : self._n_base] = logs[:, 5:]
-            spec = scipy.fft.rfft(metrics.learning_error_mm[idx], axis=-1, workers=_fft_workers(k))
+            spec = scipy.fft.rfft(_rows(metrics.learning_error_mm, idx), axis=-1, workers=_fft_workers(k))
             # |X|^2 summed over both axes and over each band's bins in one pass: the complex bins viewed as
             # adjacent (re, im) float pairs, so band j is the float range [2 e_j, 2 e_{j+1})
             parts = spec.view(np.float64)
@@ -333,6 +333,14 @@ class FeatureMaker:
             obs[bad] = self._nan_fill[np.nonzero(bad)[1]]
         np.minimum(np.maximum(obs, self._low, out=obs), self._high, out=obs)
         return obs.astype(np.float32)
+
+
+def _rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[idx]`` (read only), without the copy when ``idx`` is every row in order."""
+    n = a.shape[0]
+    if idx.size == n and idx[0] == 0 and (n == 1 or (idx[-1] == n - 1 and np.all(idx[1:] - idx[:-1] == 1))):
+        return a
+    return a[idx]
 
 
 def _fft_workers(k: int) -> int:
