@@ -31,9 +31,10 @@ same compiled drivers on a small Python thread pool, so a member's result is bit
 whatever the split (``tests/test_kernels.py``). Not numba's ``prange``: the threading layers
 available here are ``omp`` (the default's choice; no TBB) and ``workqueue``, and ``omp``'s
 workers spin-wait after each parallel region: on the shared 2-core benchmark machine under load a
-``prange`` driver of the fused linear step was 10 to 20x slower than the serial one at batches 1
-to 8 and no faster at 64 (and cost 16 ms per call at batch 1 in an earlier measurement), while
-idle Python workers sleep on a lock. Compiled on first use and cached on disk (``cache=True``).
+``prange`` driver of the fused linear step was 5 to 25x slower than the serial one at batches 1
+to 8 and slower at 64 (and cost 16 ms per call at batch 1 in an earlier measurement); with
+``OMP_WAIT_POLICY=passive`` or the ``workqueue`` layer it was about even, but both are process-wide
+settings. Idle Python workers sleep on a lock. Compiled on first use and cached on disk (``cache=True``).
 """
 
 from __future__ import annotations
