@@ -88,7 +88,9 @@ class ILCBatch:
     Notes
     -----
     On the numba backend and a linear stage each step is one fused compiled pass per member
-    (learning update, Q-filter, finite check, trial, contour, learning and axis errors); a
+    (learning update, Q-filter, finite check, trial, contour, learning and axis errors; a large
+    batch's members are spread over threads, bit for bit the serial results:
+    :func:`pdilc_gym._kernel_api.run_tasks`); a
     nonlinear stage keeps :meth:`Stage.simulate` between the compiled update and error kernels,
     and the numpy backend runs the law's ``increment``, :meth:`QOperator.apply` and
     :meth:`Stage.simulate`, so that path bypasses nothing. The two agree to rounding (about 1e-9
@@ -402,7 +404,7 @@ class ILCBatch:
         out = self._buffers(full)
         rows = slice(None) if full else idx
         if self._backend == "numba" and self.stage.config.is_linear:
-            kapi.trial(idx, self._closed_loop(), np.ascontiguousarray(u), out.position_mm)
+            kapi.run_tasks([(kapi.trial, idx, (self._closed_loop(), np.ascontiguousarray(u), out.position_mm))])
         else:
             res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full),
                                       rng=_rngs(rng, idx, full, self.batch_size),
@@ -418,11 +420,12 @@ class ILCBatch:
 
     def _errors(self, out: kapi.TrialBuffers, idx, full) -> None:
         """Contour, learning and axis errors of members ``idx`` from ``out``'s positions."""
+        if self._backend == "numba":  # one task per contour group, spread over threads (kapi.run_tasks)
+            kapi.run_tasks([(kapi.metrics, sel.astype(np.int64), (self._kernel_law, self._kernel_geo[k], out))
+                            for k, sel in self._group_rows(idx, full)])
+            return
         for k, sel in self._group_rows(idx, full):
             contour = self._groups[k][0]
-            if self._backend == "numba":
-                kapi.metrics(sel.astype(np.int64), self._kernel_law, self._kernel_geo[k], out)
-                continue
             if sel.size == self.batch_size:  # the whole batch on one contour
                 pos = out.position_mm
                 out.contour_error_mm[:] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
@@ -435,9 +438,13 @@ class ILCBatch:
             out.axis_error_mm[sel] = self._reference[sel] - pos
 
     def _metrics(self, trial, out: kapi.TrialBuffers, u, finite) -> TrialMetrics:
+        # u becomes the batch's feedforward and is never written again (each step and reset makes a
+        # new array): a read-only view instead of a copy (2.8 MB per step at batch 64)
+        view = u.view()
+        view.flags.writeable = False
         return TrialMetrics(trial=trial, position_mm=out.position_mm, measured_mm=out.measured_mm,
                             contour_error_mm=out.contour_error_mm, axis_error_mm=out.axis_error_mm,
-                            learning_error_mm=out.learning_error_mm, feedforward_v=u.copy(), finite=finite.copy())
+                            learning_error_mm=out.learning_error_mm, feedforward_v=view, finite=finite.copy())
 
     def _plants(self, idx, full):
         return self.plants if full else [self.plants[i] for i in idx]
@@ -451,15 +458,18 @@ class ILCBatch:
         linear = self.stage.config.is_linear
         out = self._buffers(full) if linear else None
         loop = self._closed_loop() if linear else None
+        tasks: list[kapi.Task] = []  # one per (cutoff, contour) group, spread over threads (kapi.run_tasks)
         for cut, sel in cut_groups:
+            q = self._q_args(cut)
             for k, rows in self._group_rows(sel, False):
                 geo = self._kernel_geo[k]
-                q = self._q_args(cut)
                 if linear:
-                    kapi.step_linear(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop, new_u,
-                                     finite, out)
+                    tasks.append((kapi.step_linear, rows, (self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop,
+                                                           new_u, finite, out)))
                 else:
-                    kapi.update(rows, self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u, finite)
+                    tasks.append((kapi.update, rows, (self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u,
+                                                      finite)))
+        kapi.run_tasks(tasks)
         if linear:
             return self._metrics(trial, out, new_u, finite)
         return self._simulate(new_u, finite, idx, full, rng, trial)

@@ -279,3 +279,114 @@ def test_every_procedural_family_runs_on_the_kernels(monkeypatch, family):
     _compare(monkeypatch, bench, LAWS[0], cs, len(cs), perturbed=True, trials=3,
              cutoff=np.array([0.0955, 0.5, 1.3, 4.6]), lead=np.array([0, 40, 150, 300]))
     _compare(monkeypatch, Stage(), LAWS[2], cs, len(cs), trials=2)
+
+
+# ---------------------------------------------------------------------- threads (kapi.run_tasks)
+def _threaded_run(monkeypatch, threads, stage, contours, batch, **kw):
+    from pdilc_gym import _kernel_api as kapi
+
+    monkeypatch.setattr(ilc, "USE_KERNELS", True)
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: threads)
+    calls = []
+    monkeypatch.setattr(kapi, "_workers", lambda n, real=kapi.__dict__["_workers"]: calls.append(n) or real(n))
+    b, out = _run("numba", stage, LearningLaw("pdilc"), contours, batch, **kw)
+    monkeypatch.undo()
+    return out, calls
+
+
+@pytest.mark.parametrize("nonlinear", [False, True], ids=["linear", "nonlinear"])
+def test_members_on_threads_give_the_serial_results_bit_for_bit(monkeypatch, nonlinear):
+    cfg = (StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5, saturation_v=10.0, plant_perturbation=0.1)
+           if nonlinear else StageConfig(plant_perturbation=0.1))
+    stage = Stage(cfg)
+    batch = 13  # uneven chunks; two contours and three cutoffs: several tasks per step
+    contours = [make_contour("sector") if i % 3 else make_contour("parabola") for i in range(batch)]
+    kw = dict(perturbed=True, lead=np.arange(batch) % 4, cutoff=np.array([0.3, 0.9, 2.7] * 4 + [0.9]),
+              q=QFilter("butter"))
+    serial, serial_calls = _threaded_run(monkeypatch, 1, stage, contours, batch, **kw)
+    threaded, threaded_calls = _threaded_run(monkeypatch, 3, stage, contours, batch, **kw)
+    assert serial_calls == [] and threaded_calls and set(threaded_calls) == {2}  # 3 lanes: 2 pool workers
+    for ma, mb in zip(serial, threaded, strict=True):
+        np.testing.assert_array_equal(ma.finite, mb.finite)
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(ma, name), getattr(mb, name), err_msg=name)
+
+
+def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monkeypatch):
+    import threading
+
+    from pdilc_gym import _kernel_api as kapi
+
+    seen, where = [], set()
+
+    def record(members, tag):
+        seen.extend((tag, int(i)) for i in members)
+        where.add(threading.get_ident())
+
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
+    tasks = [(record, np.arange(0, 11, dtype=np.int64), ("a",)), (record, np.array([11, 12], dtype=np.int64), ("b",))]
+    kapi.run_tasks(tasks)
+    assert sorted(seen) == sorted([("a", i) for i in range(11)] + [("b", 11), ("b", 12)])
+    assert len(where) == 2  # 13 members >= 2 x MIN_MEMBERS_PER_THREAD: two threads
+    seen.clear(), where.clear()
+    small = kapi.MIN_MEMBERS_PER_THREAD * 2 - 1
+    kapi.run_tasks([(record, np.arange(small, dtype=np.int64), ("c",))])
+    assert sorted(seen) == [("c", i) for i in range(small)] and where == {threading.get_ident()}
+
+    def boom(members):
+        raise RuntimeError("kernel failed")
+
+    with pytest.raises(RuntimeError, match="kernel failed"):
+        kapi.run_tasks([(boom, np.arange(8, dtype=np.int64), ())])
+
+
+def test_second_order_loop_in_registers_matches_the_generic_loop_bit_for_bit():
+    """simulate_members' order-2 lane against the generic lane (the plant padded with a zero state)."""
+    from pdilc_gym import _kernels
+
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, saturation_v=0.2, plant_perturbation=0.2))
+    rng = np.random.default_rng(3)
+    c = make_contour("sector")
+    batch = 3
+    plants = [stage.draw_plant(rng) for _ in range(batch)]
+    ref = np.broadcast_to(np.stack([c.x_mm, c.y_mm]), (batch, 2, c.n_samples))
+    a, b, cv, x0, hold, pid = stage._nonlinear_setup(ref[:, :, 0], plants)
+    assert a.shape[2] == 2
+    u = rng.standard_normal((batch, 2, c.n_samples))
+    noise = 5e-4 * rng.standard_normal((batch, 2, c.n_samples))
+    pad = np.zeros((batch, 2, 3, 3))
+    pad[:, :, :2, :2] = a
+
+    def grow(v):
+        return np.concatenate([v, np.zeros(v.shape[:-1] + (1,))], axis=-1)
+
+    fast = _kernels.simulate_loop(a, b, cv, x0, hold, pid, stage.ts_s, ref, u, noise, 5e-4, 0.2)
+    generic = _kernels.simulate_loop(pad, grow(b), grow(cv), grow(x0), hold, pid, stage.ts_s, ref, u, noise, 5e-4, 0.2)
+    assert 0 < np.mean(np.abs(fast[2]) >= 0.2) < 1  # the actuator limit is active part of the time
+    for f, g in zip(fast, generic, strict=True):
+        np.testing.assert_array_equal(f, g)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
+def test_threads_work_in_a_forked_child(monkeypatch):
+    """A child forked after the pool started (SB3's SubprocVecEnv with fork) makes its own pool."""
+    import multiprocessing
+
+    from pdilc_gym import _kernel_api as kapi
+
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
+    ran = []
+    kapi.run_tasks([(lambda m: ran.append(m.size), np.arange(8, dtype=np.int64), ())])
+    assert ran == [4, 4] and kapi._pool is not None  # the parent's pool exists
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        assert pool.apply_async(_child_threads, ()).get(timeout=120) == [4, 4]  # a hang would be a dead pool
+
+
+def _child_threads():
+    from pdilc_gym import _kernel_api as kapi
+
+    kapi.kernel_threads = lambda: 2
+    ran = []
+    kapi.run_tasks([(lambda m: ran.append(m.size), np.arange(8, dtype=np.int64), ())])
+    return sorted(ran)
