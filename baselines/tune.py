@@ -76,7 +76,7 @@ from pdilc_gym.stage import StageConfig
 
 __all__ = ["main", "search", "tune", "tune_extended", "objective", "objective_extended", "SEARCH_SPACE", "CONTOURS", "LAWS",
            "DEFAULT_N_TRIALS", "TRIALS", "COMMAND", "SPACES", "DATA_DIR", "DEFAULT_OUT", "default_out",
-           "search_space", "MAX_LEAD",
+           "search_space", "MAX_LEAD", "MAX_SEED",
            "CUTOFF_RANGE_HZ", "ROBUST_DRAWS", "ROBUST_STAGE", "DIVERGENCE_FACTOR",
            "git_commit", "git_dirty", "atomic_write_text", "dumps_compact"]
 
@@ -108,6 +108,9 @@ MAX_LEAD = LEAD_MAX_SAMPLES
 #: that every tuned setting is an action of ``action_set="gains+filter"``.
 CUTOFF_GRID_HZ = Q_CUTOFF_GRID_HZ
 CUTOFF_RANGE_HZ = (float(Q_CUTOFF_GRID_HZ[0]), float(Q_CUTOFF_GRID_HZ[-1]))
+#: Largest ``--seed``: the TPE sampler seeds numpy's legacy generator, which takes 0 .. 2**32 - 1.
+MAX_SEED = 2**32 - 1
+
 #: Plant draws of the ``robust`` objective (seeds 0 .. ROBUST_DRAWS - 1).
 ROBUST_DRAWS = 5
 #: Stage options of the ``robust`` objective.
@@ -304,7 +307,7 @@ def _parser() -> argparse.ArgumentParser:
                                  "baselines/data/tuned_{gains,extended,robust}.json inside the package")
     p.add_argument("--n-trials", type=int, help="objective evaluations per (contour, law); default 100 (fixed), "
                                                 "150 (extended, robust)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the TPE sampler")
+    p.add_argument("--seed", type=int, default=0, help=f"seed of the TPE sampler, 0 to {MAX_SEED:,} (default 0)")
     p.add_argument("--gain-ranges", choices=tuple(GAIN_RANGE_SETS), default="standard",
                    help="the env's gain ranges searched (default standard; wide: PDILCBench-v1's, written to "
                         "baselines/data/tuned_*_wide.json)")
@@ -421,6 +424,9 @@ def main(argv: list[str] | None = None) -> int:
     n_trials = SPACES[args.space] if args.n_trials is None else args.n_trials
     if n_trials < 1:
         print("error: --n-trials must be at least 1", file=sys.stderr)
+        return 2
+    if not 0 <= args.seed <= MAX_SEED:  # numpy's seeding (the TPE sampler's) takes no other
+        print(f"error: --seed must be from 0 to {MAX_SEED} (2**32 - 1), got {args.seed}", file=sys.stderr)
         return 2
     if args.ray_address is not None and not args.ray:
         print("error: --ray-address needs --ray", file=sys.stderr)

@@ -179,6 +179,22 @@ def test_tune_objective_and_a_tiny_search(tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--seed", "-1"], "error: --seed must be from 0 to 4294967295 (2**32 - 1), got -1"),
+    (["--seed", str(2**32)], "error: --seed must be from 0 to 4294967295 (2**32 - 1), got 4294967296"),
+    (["--n-trials", "0"], "error: --n-trials must be at least 1"),
+])
+def test_tune_refuses_bad_seed_and_trials_before_any_work(argv, message, tmp_path, monkeypatch, capsys):
+    def boom(*a, **k):
+        raise AssertionError("a search started before the arguments were checked")
+    monkeypatch.setattr(tune, "search", boom)
+    out = tmp_path / "g.json"
+    assert tune.main(["--out", str(out), *argv]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [message] and captured.out == ""
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
 # ---------------------------------------------------------------------------- trained models
 def test_sb3_models_are_policies(tmp_path):
     sb3 = pytest.importorskip("stable_baselines3")
