@@ -33,7 +33,10 @@ import ast
 import importlib
 import importlib.util
 import inspect
-from collections.abc import Mapping
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +50,7 @@ __all__ = [
     "available_algos",
     "algo_class",
     "constructor_args",
+    "constructor_kinds",
     "default_hyperparams_file",
     "parse_zoo_string",
     "normalize_options",
@@ -91,6 +95,92 @@ def algo_class(algo: str):
 def constructor_args(algo: str) -> set[str]:
     """The hyper-parameters ``algo``'s constructor accepts (without policy, env, seed, device, ...)."""
     return set(inspect.signature(algo_class(algo).__init__).parameters) - _RESERVED
+
+
+#: What a JSON / YAML value of each kind is called in an error message.
+_KIND_WORDS = {"bool": "true or false", "int": "an integer", "float": "a finite number", "str": "a string", "null": "null",
+               "pair": "[frequency, 'step' or 'episode']"}
+
+
+def _kinds(annotation: Any) -> frozenset[str] | None:
+    """The kinds of data value (:data:`_KIND_WORDS`) a constructor annotation admits; None: not checked here.
+
+    ``float`` admits ``int`` too; a ``Callable`` (a schedule) admits none (data cannot hold one); a
+    union admits its members' kinds, or is not checked when one member is not checked (a dict, a class).
+    """
+    if annotation is bool:
+        return frozenset({"bool"})
+    if annotation is int:
+        return frozenset({"int"})
+    if annotation is float:
+        return frozenset({"int", "float"})
+    if annotation is str:
+        return frozenset({"str"})
+    if annotation is type(None):
+        return frozenset({"null"})
+    origin = typing.get_origin(annotation)
+    if annotation is Callable or origin is Callable:  # typing.Callable's origin is collections.abc.Callable too
+        return frozenset()
+    if origin is tuple and typing.get_args(annotation) == (int, str):  # train_freq's (frequency, unit)
+        return frozenset({"pair"})
+    if origin in (typing.Union, types.UnionType):
+        members = [_kinds(a) for a in typing.get_args(annotation)]
+        return None if any(m is None for m in members) else frozenset().union(*members)
+    return None
+
+
+def constructor_kinds(algo: str) -> dict[str, frozenset[str]]:
+    """The kinds of value (``"bool"``, ``"int"``, ``"float"``, ``"str"``, ``"null"``, ``"pair"``) each
+    hyper-parameter of ``algo``'s constructor admits, read from its type annotations (those that
+    can be checked on data: numbers, flags, strings; not dicts or classes).
+
+    >>> sorted(constructor_kinds("ppo")["n_steps"]), sorted(constructor_kinds("ppo")["learning_rate"])
+    (['int'], ['float', 'int'])
+    """
+    params = inspect.signature(algo_class(algo).__init__).parameters
+    out = {}
+    for name in constructor_args(algo):
+        kinds = _kinds(params[name].annotation)
+        if kinds:
+            out[name] = kinds
+    return out
+
+
+def _kind(value: Any) -> str:
+    """The kind of a data value (see :func:`constructor_kinds`)."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "bool"
+    if isinstance(value, int):
+        return "int"
+    if isinstance(value, float):
+        return "float"
+    if isinstance(value, str):
+        return "str"
+    if (isinstance(value, (list, tuple)) and len(value) == 2 and isinstance(value[0], int)
+            and not isinstance(value[0], bool) and value[1] in ("step", "episode")):
+        return "pair"
+    return type(value).__name__
+
+
+def _check_types(algo: str, hp: Mapping[str, Any], where: str) -> None:
+    """Each constructor argument of ``hp`` has a kind its annotation admits (and numbers are finite)."""
+    kinds = constructor_kinds(algo)
+    for name, value in hp.items():
+        ok = kinds.get(name)
+        if ok is None:
+            continue
+        kind = _kind(value)
+        if kind not in ok or (kind == "float" and not math.isfinite(value)):
+            words = [_KIND_WORDS[k] for k in ("bool", "int", "float", "str", "pair", "null") if k in ok
+                     and not (k == "int" and "float" in ok)]
+            raise ValueError(f"{where}: {name} must be {' or '.join(words)}, got {value!r} "
+                             f"({algo.upper()}'s default: {_default(algo, name)!r})")
+
+
+def _default(algo: str, name: str) -> Any:
+    return inspect.signature(algo_class(algo).__init__).parameters[name].default
 
 
 def default_hyperparams_file(algo: str) -> Path:
@@ -162,8 +252,10 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
 
     Returns a plain (JSON) dict: zoo's keys as given (``normalize`` as :func:`normalize_options`
     returns it, ``n_timesteps`` / ``n_envs`` as ints), ``policy_kwargs`` parsed, every other key a
-    constructor argument of ``algo``. Unknown keys, a missing env entry or a policy other than
-    ``MlpPolicy`` raise ``ValueError`` naming the problem.
+    constructor argument of ``algo``. Unknown keys, a missing env entry, a policy other than
+    ``MlpPolicy`` or a value of a kind the constructor's annotation does not admit (a string for
+    ``learning_rate``, a float for ``n_steps``: :func:`constructor_kinds`) raise ``ValueError`` naming
+    the problem.
     """
     import yaml
 
@@ -213,6 +305,7 @@ def check_hyperparams(algo: str, entry: Mapping[str, Any], where: str = "hyper-p
     for k, v in list(hp.items()):  # zoo writes some schedules as strings: "lin_3e-4"
         if isinstance(v, str) and v.startswith("lin_") and k in ("learning_rate", "clip_range"):
             raise ValueError(f"{where}: {k}={v!r}: linear schedules are not supported here; give a number")
+    _check_types(algo, hp, where)
     return hp
 
 
@@ -258,4 +351,6 @@ def sb3_kwargs(hp: Mapping[str, Any], n_actions: int) -> dict[str, Any]:
         pk["activation_fn"] = getattr(nn, ALLOWED_NAMES[pk["activation_fn"]])
     if "policy_kwargs" in kw:
         kw["policy_kwargs"] = pk
+    if isinstance(kw.get("train_freq"), list):  # JSON / YAML's [1, "episode"]: SB3 takes a tuple (as zoo does)
+        kw["train_freq"] = tuple(kw["train_freq"])
     return kw

@@ -7,6 +7,7 @@ Tiny budgets: 2 envs, 3-trial episodes, a few hundred steps per training.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import json
 import math
@@ -190,6 +191,12 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     (["--final-eval"], "--final-eval scores PDILCStage-v0 runs"),
     (["--vec-env", "dummy"], "is for PDILCStage-v0"),
     (["--eval-episodes", "0"], "eval_episodes must be an integer >= 1"),
+    (["--hp", "learning_rate=abc"], "--hp: learning_rate must be a finite number, got 'abc' (PPO's default: 0.0003)"),
+    (["--hp", "n_steps=2.5"], "--hp: n_steps must be an integer, got 2.5 (PPO's default: 2048)"),
+    (["--hp", "gamma=NaN"], "--hp: gamma must be a finite number, got nan"),
+    (["--hp", "normalize_advantage=1"], "--hp: normalize_advantage must be true or false, got 1"),
+    (["--algo", "sac", "--hp", "train_freq=\"x\""],
+     "--hp: train_freq must be an integer or [frequency, 'step' or 'episode'], got 'x' (SAC's default: 1)"),
 ])
 def test_bad_options_exit_2_with_one_line_before_any_work(argv, message, tmp_path, capsys):
     try:
@@ -200,6 +207,34 @@ def test_bad_options_exit_2_with_one_line_before_any_work(argv, message, tmp_pat
     assert code == 2
     assert message in err and err.startswith("error: ") and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()  # nothing trained, nothing written
+
+
+def test_hyperparameter_kinds_come_from_the_constructor_annotations():
+    kinds = H.constructor_kinds("ppo")
+    assert kinds["n_steps"] == {"int"} and kinds["learning_rate"] == {"int", "float"}
+    assert kinds["normalize_advantage"] == {"bool"} and kinds["target_kl"] == {"int", "float", "null"}
+    assert "policy_kwargs" not in kinds and "rollout_buffer_class" not in kinds  # dicts and classes: not checked here
+    sac = H.constructor_kinds("sac")
+    assert sac["ent_coef"] == {"int", "float", "str"} and sac["train_freq"] == {"int", "pair"}
+    hp = H.merge_overrides(H.load_hyperparams("sac", "PDILCBench-v1"),
+                           {"train_freq": [2, "episode"], "ent_coef": "auto_0.1"}, "sac")
+    assert H.sb3_kwargs(hp, n_actions=3)["train_freq"] == (2, "episode")  # SB3 takes a tuple, as zoo gives it
+
+
+def test_a_failed_set_up_leaves_no_empty_run_directory(tmp_path, monkeypatch):
+    def boom(*a, **k):
+        raise RuntimeError("set-up failed")
+
+    monkeypatch.setattr(T, "_build_model", boom)
+    out = tmp_path / "new" / "agents"
+    cfg = T.TrainConfig(out=str(out), timesteps=60, n_envs=2, max_trials=3, eval_freq=0, checkpoint_freq=0)
+    with pytest.raises(RuntimeError, match="set-up failed"):
+        T.train(cfg)
+    assert list(tmp_path.iterdir()) == []  # the run directory and the folders made for it are gone
+    (tmp_path / "keep").mkdir()  # a folder that was there before stays
+    with pytest.raises(RuntimeError, match="set-up failed"):
+        T.train(dataclasses.replace(cfg, out=str(tmp_path / "keep")))
+    assert [p.name for p in tmp_path.iterdir()] == ["keep"] and list((tmp_path / "keep").iterdir()) == []
 
 
 def test_an_existing_run_needs_resume_or_overwrite(tmp_path, capsys):
