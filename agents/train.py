@@ -115,6 +115,7 @@ __all__ = [
     "hyperparams",
     "dumps",
     "train",
+    "whole_rollouts_note",
     "main",
 ]
 
@@ -506,6 +507,21 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
     return model, vecnorm, None
 
 
+def whole_rollouts_note(model, remaining: int) -> str | None:
+    """What an on-policy ``model`` (PPO, TRPO) trains of ``remaining`` steps when they are not whole
+    rollouts of ``n_envs x n_steps`` (it collects whole rollouts only, so it trains more); None otherwise."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    if not isinstance(model, OnPolicyAlgorithm) or remaining <= 0:
+        return None
+    rollout = int(model.n_envs) * int(model.n_steps)
+    trained = -(-int(remaining) // rollout) * rollout
+    if trained == remaining:
+        return None
+    return (f"{type(model).__name__} trains whole rollouts of n_envs x n_steps = {model.n_envs} x {model.n_steps} "
+            f"= {rollout:,} steps: {remaining:,} steps requested, {trained:,} trained")
+
+
 def _repo_relative(path) -> str:
     """``path`` relative to the repository when it lies inside it (records that read the same on every clone)."""
     root = Path(__file__).resolve().parents[1]
@@ -589,6 +605,9 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[st
                 progress=cfg.progress, replay_buffer=hasattr(model, "replay_buffer"))
     callback = make_callback(opts, log, cfg.run_dir, vecnorm, evaluator, snapshot)
     remaining = int(cfg.timesteps) - int(model.num_timesteps)
+    note = whole_rollouts_note(model, remaining)
+    if note:
+        print(f"note: {cfg.run_name}: {note}", file=sys.stderr)
     run["setup_s"] = time.perf_counter() - t_start
     run["t_train"] = time.perf_counter()
     try:
@@ -644,7 +663,8 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"{ENV_ID} only: training contour (default sector); 'mixed' draws sector or parabola per episode")
     p.add_argument("--law", choices=LAWS, default=None, help="learning law (default pdilc)")
     p.add_argument("--timesteps", type=int, default=None,
-                   help="total environment steps of the run (default: the YAML's n_timesteps)")
+                   help="total environment steps of the run (default: the YAML's n_timesteps); PPO and TRPO "
+                        "train whole rollouts of n_envs x n_steps, so they round it up (a note says so)")
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     seeds.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
@@ -665,14 +685,18 @@ def _parser() -> argparse.ArgumentParser:
     norm = p.add_mutually_exclusive_group()
     norm.add_argument("--normalize", action="store_true", default=None, help="VecNormalize observations and rewards")
     norm.add_argument("--no-normalize", action="store_false", dest="normalize", help="no VecNormalize")
-    p.add_argument("--eval-freq", type=int, default=10_000, help="steps between validation evaluations (0: none)")
+    p.add_argument("--eval-freq", type=int, default=TrainConfig.eval_freq,
+                   help=f"steps between validation evaluations (default {TrainConfig.eval_freq:,}; 0: none)")
     p.add_argument("--eval-episodes", type=int, default=16, help="validation episodes per evaluation (default 16)")
     p.add_argument("--eval-seed", type=int, default=1000, help="first seed of the validation episodes (default 1000)")
-    p.add_argument("--checkpoint-freq", type=int, default=50_000, help="steps between checkpoints (0: none)")
+    p.add_argument("--checkpoint-freq", type=int, default=TrainConfig.checkpoint_freq,
+                   help=f"steps between checkpoints (default {TrainConfig.checkpoint_freq:,}; 0: none)")
     p.add_argument("--tensorboard", default=None, metavar="DIR", help="TensorBoard log directory")
     p.add_argument("--resume", action="store_true", help="continue the run from its latest checkpoint")
     p.add_argument("--overwrite", action="store_true", help="remove an existing run directory first")
-    p.add_argument("--time-budget-s", type=float, default=3600.0, help="wall-clock limit of each run's training [s]")
+    p.add_argument("--time-budget-s", type=float, default=TrainConfig.time_budget_s,
+                   help=f"wall-clock cap of each run's training [s] (default {TrainConfig.time_budget_s:,.0f} s); "
+                        "the run stops there and is saved")
     p.add_argument("--final-eval", action="store_true",
                    help=f"{ENV_ID}: score the final model against the baselines on --eval-seeds")
     p.add_argument("--no-eval", action="store_true", help="no final scorer evaluation (the default; kept for old scripts)")

@@ -237,6 +237,21 @@ def test_a_failed_set_up_leaves_no_empty_run_directory(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["keep"] and list((tmp_path / "keep").iterdir()) == []
 
 
+def test_ppo_says_it_trains_whole_rollouts(tmp_path, capsys):
+    run = _train(tmp_path, "ppo", "--eval-freq", "0", "--checkpoint-freq", "0", steps=100)  # rollout 2 x 30
+    err = capsys.readouterr().err
+    assert ("note: ppo_pdilc_bench_v1_s0: PPO trains whole rollouts of n_envs x n_steps = 2 x 30 = 60 steps: "
+            "100 steps requested, 120 trained") in err
+    assert json.loads((run / "config.json").read_text())["training"]["timesteps_done"] == 120
+
+
+def test_help_shows_the_defaults_of_the_frequencies_and_the_time_budget():
+    text = " ".join(T._parser().format_help().split())
+    assert "steps between validation evaluations (default 10,000; 0: none)" in text
+    assert "steps between checkpoints (default 50,000; 0: none)" in text
+    assert "wall-clock cap of each run's training [s] (default 3,600 s)" in text
+
+
 def test_an_existing_run_needs_resume_or_overwrite(tmp_path, capsys):
     (tmp_path / "ppo_pdilc_bench_v1_s0").mkdir()
     (tmp_path / "ppo_pdilc_bench_v1_s0" / "config.json").write_text("{}")
