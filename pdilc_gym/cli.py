@@ -11,6 +11,11 @@ contours and the procedural families; ``--json`` for a list of objects). ``--con
 built-in name, a fixed procedural contour (``test/smooth/007``), ``random`` or ``random:<family>``
 (one procedural train contour drawn from ``--seed``) or a CSV file.
 
+``run`` applies the project's divergence rule (:mod:`pdilc_gym.divergence`, as the envs, the
+tuner and the scorer do): the run stops at the first trial whose contour RMS exceeds
+``--divergence-factor`` (default 10) times trial 0's, or whose feedforward blows up, and prints
+``"diverged": true``; ``--divergence-factor none`` stops only at a numerical blow-up.
+
 ``--gains`` is ``paper`` (Table 1's gains for the contour and law; for ``tdilc`` the PDILC row's
 P, I, D on both axes) or ``kp_x=..,ki_x=..,...`` naming every gain of the law.
 
@@ -32,6 +37,7 @@ import numpy as np
 from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, from_csv, make_contour
 from pdilc_gym.contours.catalog import FAMILIES
+from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.ilc import ILCBatch, resolve_gains, run_ilc
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.lifted import LiftedModel
@@ -89,6 +95,18 @@ def _finite_float(text: str) -> float:
     return value
 
 
+def _divergence_factor(text: str) -> float | None:
+    """``--divergence-factor``: a factor > 1 (:func:`pdilc_gym.divergence.is_diverged` checks it) or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+        is_diverged(1.0, 1.0, factor=value)  # the rule's own check of the factor
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 1 or 'none', got {text!r}") from None
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="python -m pdilc_gym", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -119,6 +137,12 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--plant-perturbation", type=_finite_float, default=0.0,
                        help="relative plant spread in [0, 1); 0 is the nominal plant")
         s.add_argument("--seed", type=_int_at_least_zero, default=0, help="seed of the noise and plant draw (>= 0)")
+        if name == "run":
+            s.add_argument("--divergence-factor", type=_divergence_factor, default=DIVERGENCE_FACTOR, metavar="FACTOR",
+                           help=f"the run stops as diverged at the first trial whose contour RMS exceeds FACTOR x "
+                                f"trial 0's (default {DIVERGENCE_FACTOR:g}, the envs', tuner's and scorer's rule, "
+                                "pdilc_gym.divergence) or whose feedforward blows up; 'none': only a numerical "
+                                "blow-up stops it")
         s.add_argument("--no-sigma", action="store_true", help="skip the lifted analysis (run only)")
         s.add_argument("--json", action="store_true", help="print JSON (the default output is JSON too; kept for scripts)")
     return p
@@ -208,8 +232,10 @@ def _work(args: argparse.Namespace, stage, contour, qf, gains) -> dict:
     out: dict = dict(contour=contour.name, law=args.law, gains=gains, q_filter=qf.label(), lead=args.lead,
                      ts_s=stage.ts_s, n_samples=contour.n_samples)
     if args.command == "run":
-        curve = run_ilc(contour, args.law, gains, args.trials, qf, args.lead, stage=stage, seed=args.seed)
+        curve = run_ilc(contour, args.law, gains, args.trials, qf, args.lead, stage=stage, seed=args.seed,
+                        divergence_factor=args.divergence_factor)
         out.update(
+            divergence_factor=args.divergence_factor,
             contour_rms_um=curve.contour_rms_um.tolist(),
             axis_rms_um=curve.axis_rms_um.tolist(),
             max_contour_error_um=curve.max_contour_error_um.tolist(),

@@ -76,6 +76,10 @@ BAD = [
      r"--gains value for 'kp_x' must be finite"),
     (["run", "--gains", "kp_x=1", "--law", "tdilc"], r"kp_x|gain"),
     (["run", "--gains", "kp_x:1"], r"is not name=value; valid names for pdilc"),
+    (["run", "--divergence-factor", "1"], r"--divergence-factor: must be a finite number > 1 or 'none', got '1'"),
+    (["run", "--divergence-factor", "nan"], r"--divergence-factor: must be a finite number > 1 or 'none'"),
+    (["run", "--divergence-factor", "x"], r"--divergence-factor: must be a finite number > 1 or 'none', got 'x'"),
+    (["sigma", "--divergence-factor", "10"], r"unrecognized arguments: --divergence-factor 10"),
     (["run", "--bogus-option", "1"], r"unrecognized arguments: --bogus-option 1"),
     ([], r"the following arguments are required: command"),
 ]
@@ -135,6 +139,29 @@ def test_good_run_prints_json_with_the_settings(capsys):
     assert set(res["sigma_max"]) >= {"x", "y", "block"}
 
 
+#: TDILC gains whose run grows past 10 x trial 0's contour RMS at trial 9 (and past 2000 x by trial 20).
+GROWING = ["run", "--law", "tdilc", "--gains", "kp_x=6,ki_x=3,kd_x=3,kp_y=6,ki_y=3,kd_y=3", "--trials", "20",
+           "--no-sigma"]
+
+
+def test_run_applies_the_projects_divergence_rule(capsys):
+    from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
+
+    code, out, err = _main(GROWING, capsys)
+    assert code == 0 and err == ""
+    res = json.loads(out)
+    rms = np.array(res["contour_rms_um"])
+    assert res["diverged"] is True and res["divergence_factor"] == DIVERGENCE_FACTOR == 10
+    flags = is_diverged(rms, rms[0]).tolist()  # the envs' rule: the run stops at its first flagged trial
+    assert flags[-1] and not any(flags[:-1]) and len(rms) < 21
+    code, out, err = _main([*GROWING, "--divergence-factor", "none"], capsys)  # only a numerical blow-up stops it
+    res = json.loads(out)
+    assert code == 0 and res["diverged"] is False and res["divergence_factor"] is None
+    assert len(res["contour_rms_um"]) == 21 and res["contour_rms_um"][-1] > 1000 * res["contour_rms_um"][0]
+    code, out, err = _main([*GROWING, "--divergence-factor", "1e6"], capsys)
+    assert code == 0 and json.loads(out)["diverged"] is False
+
+
 def test_csv_contour_and_help_texts(tmp_path, capsys):
     path = tmp_path / "path.txt"  # any existing file is read as CSV
     path.write_text("x,y\n0,0\n5,2\n10,3\n")
@@ -144,7 +171,7 @@ def test_csv_contour_and_help_texts(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(["run", "--help"])
     text = capsys.readouterr().out
-    for option in ("--lead", "--q-cutoff-hz", "--q-order", "--seed", "--trials"):
+    for option in ("--lead", "--q-cutoff-hz", "--q-order", "--seed", "--trials", "--divergence-factor"):
         assert option in text
     assert not re.search(r"\bD\d+\b|#\d+|issue", text)  # no decision codes or issue numbers
 
