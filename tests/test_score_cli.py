@@ -88,6 +88,21 @@ def test_a_failed_run_gives_exit_code_1_and_one_line(monkeypatch, tmp_path, caps
     assert [r["status"] for r in doc["records"]] == ["ok", "failed"]
 
 
+def test_a_contour_without_finished_runs_gets_a_note_not_a_failed_figure(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(P.POLICIES, "broken", _Broken)
+    out = tmp_path / "o"
+    code = S.main(["--policies", "broken", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0",
+                   "--trials", "1", "--no-reference", "--no-progress", "--out", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "warning:" not in err and "number sections" not in err
+    assert "note: no RMS plot for parabola: no finished runs to plot (every run of it failed; " in err
+    assert not (out / "figures" / "scores_rms_parabola.png").exists() and (out / "SCORES.md").is_file()
+    doc = json.loads((out / "scores.json").read_text())
+    with pytest.raises(ValueError, match="no finished runs of contour 'parabola' to plot"):
+        S.plot_rms(doc, "parabola")
+
+
 def test_success_gives_exit_code_0(tmp_path, capsys):
     assert S.main(TINY + ["--out", str(tmp_path / "o")]) == 0
     assert "error" not in capsys.readouterr().err

@@ -42,7 +42,8 @@ def write_outputs(doc: dict[str, Any], out: str | os.PathLike, data: bool = True
     """Write ``SCORES.md``, the figures and (``data``) ``scores.json`` / ``scores.csv`` to ``out``.
 
     The files are written as one set (see the module docstring); a figure that fails is reported
-    on stderr and left out, the rest are still written. Returns the paths written.
+    on stderr and left out, the rest are still written; a contour without finished runs gets no
+    RMS figure (a note on stderr says so). Returns the paths written.
     """
     out = check_output_dir(out)
     validate_scores({k: v for k, v in doc.items() if not k.startswith("_")})
@@ -65,7 +66,10 @@ def _write_files(doc: dict[str, Any], stage: Path, data: bool) -> list[str]:
     for contour in detailed:
         slug = report.slug(contour)
         name = f"figures/scores_rms_{slug}.png"
-        if _figure(stage / name, functools.partial(plots.plot_rms, doc, contour), f"RMS plot for {contour}"):
+        if not plots.rms_records(doc, contour):
+            print(f"note: no RMS plot for {contour}: no finished runs to plot (every run of it failed; "
+                  "SCORES.md lists the failures)", file=sys.stderr)
+        elif _figure(stage / name, functools.partial(plots.plot_rms, doc, contour), f"RMS plot for {contour}"):
             figures.setdefault(contour, {})["rms"] = name
             written.append(name)
         b = best.get(contour)

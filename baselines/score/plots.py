@@ -15,7 +15,7 @@ import numpy as np
 from pdilc_gym.baselines.score.config import REFERENCE_LABEL, REFERENCE_NAME
 from pdilc_gym.baselines.score.report import policy_labels
 
-__all__ = ["figure", "png", "plot_rms", "plot_path", "plain_log_ticks", "quiet", "COLORS", "DPI"]
+__all__ = ["figure", "png", "rms_records", "plot_rms", "plot_path", "plain_log_ticks", "quiet", "COLORS", "DPI"]
 
 #: Fixed colours of the built-in baselines (others get the next of :data:`_EXTRA`).
 COLORS = {"pid-only": "0.45", "paper-pdilc": "tab:blue", "paper-ccilc": "tab:orange", "paper-tdilc": "tab:green",
@@ -51,11 +51,21 @@ def png(fig, dpi: int = DPI) -> bytes:
     return buf.getvalue()
 
 
+def rms_records(doc: Mapping[str, Any], contour: str) -> list[Mapping[str, Any]]:
+    """The records :func:`plot_rms` draws for ``contour``: its finished runs (status ``ok``; failed runs are left out)."""
+    return [r for r in doc["records"] if r["contour"] == contour and r["status"] == "ok"]
+
+
 def plot_rms(doc: Mapping[str, Any], contour: str) -> bytes:
-    """Contour RMS versus trial (log scale), one panel per law; mean over seeds, min-max band."""
+    """Contour RMS versus trial (log scale), one panel per law; mean over seeds, min-max band.
+
+    Raises ``ValueError`` when ``contour`` has no finished run (:func:`rms_records` is empty): nothing to draw.
+    """
     from matplotlib.ticker import MaxNLocator
 
-    recs = [r for r in doc["records"] if r["contour"] == contour and r["status"] == "ok"]
+    recs = rms_records(doc, contour)
+    if not recs:
+        raise ValueError(f"no finished runs of contour {contour!r} to plot")
     laws = [law for law in doc["config"]["laws"] if any(r["law"] == law for r in recs)]
     ref = [r for r in recs if r["kind"] == "reference"]
     fig = figure((4.2 * max(len(laws), 1), 3.9))
