@@ -25,7 +25,7 @@ from typing import Any
 from pdilc_gym._io import atomic_write_text
 from pdilc_gym.agents.analysis import MIN_EPISODES
 from pdilc_gym.agents.trained import Agent
-from pdilc_gym.baselines.score.config import SUITE_DESCRIPTIONS
+from pdilc_gym.baselines.score.config import SAME_EPISODE_NOTE, SUITE_DESCRIPTIONS, nominal_noise_free
 from pdilc_gym.baselines.score.report import fmt_value
 
 __all__ = ["README_START", "README_END", "render_report", "loss_summary", "readme_table", "replace_readme_block",
@@ -162,8 +162,8 @@ def _section_suite(suite: str, s: Mapping[str, Any], figures: Mapping[str, str])
         notes.append(f"{n} plant draws: every (contour, evaluation seed) resets with its own seed (the scorer's "
                      "`episode_seed`), so each episode runs on a plant and noise of its own, the same for every "
                      "policy (`--robust-seeds` adds draws)")
-    elif not (opts.get("noise_std_um") or opts.get("encoder_resolution_um")):
-        notes.append("nominal, noise-free stage: every seed gives the same episode")
+    elif nominal_noise_free(opts):
+        notes.append(SAME_EPISODE_NOTE)
     L += [f"* {n}" for n in notes] + ([""] if notes else [])
     L += _suite_table(s["rows"])
     if f"curves_{suite}" in figures:

@@ -256,3 +256,39 @@ def test_curve_metrics():
     assert m["final_rms_um"] is None and m["reduction_pct"] is None and m["trials_to"]["90"] == 1
     m = S.curve_metrics([10.0, 0.5, 200.0], diverged=True)
     assert m["trials_to"]["95"] == 1
+
+
+# ---------------------------------------------------------------------------- report text
+def _md(doc, data_files=("scores.json", "scores.csv")):
+    return S.render_markdown(doc, {}, list(data_files))
+
+
+def test_report_text_follows_what_was_scored_and_written():
+    from pdilc_gym.baselines.score.config import MAX_DETAILED_CONTOURS, SAME_EPISODE_NOTE
+
+    one = S.score(["pid-only"], ["parabola"], ["tdilc"], seeds=[0], trials=1, reference=False)
+    md = _md(one)
+    assert "lifted-model update" not in md and S.REFERENCE_LABEL not in md  # --no-reference: no reference paragraph
+    row = next(line for line in md.splitlines() if line.startswith("| pid-only | tdilc |"))
+    assert "±" not in row  # one seed: no sample standard deviation
+    assert f"env options: defaults; {SAME_EPISODE_NOTE}." in md  # nominal, noise-free: the seeds are alike
+    many = copy.deepcopy(one)
+    many["config"]["contours"] = [f"c{i}" for i in range(MAX_DETAILED_CONTOURS + 1)]
+    assert "every run's numbers are in scores.json and scores.csv." in _md(many)
+    no_data = _md(many, data_files=())
+    assert "scores.json" not in no_data and "this run wrote no data files (`--no-data`)" in no_data
+    two = S.score(["pid-only"], ["parabola"], ["tdilc"], seeds=[0, 1], trials=1, env_options={"noise_std_um": 0.5},
+                  reference=False)
+    md = _md(two)
+    row = next(line for line in md.splitlines() if line.startswith("| pid-only | tdilc |"))
+    assert row.count("±") == 2 and SAME_EPISODE_NOTE not in md  # two seeds with noise: a spread, distinct episodes
+
+
+def test_the_scorer_and_the_agents_report_share_the_same_episode_rule():
+    from pdilc_gym.agents import report as agents_report
+    from pdilc_gym.baselines.score.config import ROBUST_OPTIONS, SAME_EPISODE_NOTE, nominal_noise_free
+
+    for opts in ({}, {"saturation_v": 5.0}, {"noise_std_um": 0.5}, {"encoder_resolution_um": 0.5}, ROBUST_OPTIONS):
+        s = {"env_options": opts, "contours": ["sector"], "seeds": [0, 1], "elapsed_s": 1.0, "notes": [], "rows": []}
+        text = "\n".join(agents_report._section_suite("paper", s, {}))
+        assert (f"* {SAME_EPISODE_NOTE}" in text) == nominal_noise_free(opts) == (not set(opts) - {"saturation_v"})

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 __all__ = ["ENV_ID", "SCHEMA_ID", "DEFAULT_CONTOURS", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "DEFAULT_OUT",
            "THRESHOLDS_PCT", "SUITE_THRESHOLDS_PCT", "REFERENCE_NAME", "REFERENCE_LABEL", "ENV_OPTIONS", "REPO_ROOT",
-           "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS", "MAX_DETAILED_CONTOURS"]
+           "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS", "MAX_DETAILED_CONTOURS", "SAME_EPISODE_NOTE",
+           "nominal_noise_free"]
 
 ENV_ID = "PDILCStage-v0"
 SCHEMA_ID = "pdilc-gym/scores/1"
@@ -42,3 +45,19 @@ SUITE_DESCRIPTIONS = {
     "robust": "The paper's contours and the test split, stage with "
               + ", ".join(f"`{k}={v:g}`" for k, v in ROBUST_OPTIONS.items()) + " (the plant drawn at each reset)",
 }
+
+
+#: The reports' note on a nominal, noise-free stage (:func:`nominal_noise_free`).
+SAME_EPISODE_NOTE = "nominal, noise-free stage: every seed gives the same episode"
+
+
+def nominal_noise_free(env_options: Mapping[str, Any]) -> bool:
+    """Whether ``env_options`` (``gym.make`` keywords of :data:`ENV_ID`; absent: its defaults) leave the
+    stage nominal and noise-free: no plant perturbation, no measurement noise, an ideal encoder. The reset
+    seed then draws nothing, so every seed gives the same episode of a contour (:data:`SAME_EPISODE_NOTE`).
+
+    >>> nominal_noise_free({}), nominal_noise_free({"saturation_v": 5.0}), nominal_noise_free(ROBUST_OPTIONS)
+    (True, True, False)
+    """
+    return not (env_options.get("plant_perturbation") or env_options.get("noise_std_um")
+                or env_options.get("encoder_resolution_um"))

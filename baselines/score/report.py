@@ -16,9 +16,11 @@ from pdilc_gym.baselines.score.config import (
     MAX_DETAILED_CONTOURS,
     REFERENCE_LABEL,
     REFERENCE_NAME,
+    SAME_EPISODE_NOTE,
     SUITE_DESCRIPTIONS,
     SUITE_THRESHOLDS_PCT,
     THRESHOLDS_PCT,
+    nominal_noise_free,
 )
 
 __all__ = ["dumps_scores", "to_csv", "render_markdown", "best_policies", "policy_label", "policy_labels", "slug",
@@ -71,9 +73,12 @@ def fmt_value(v: float | None) -> str:
     return f"{v:.3g}"
 
 
-def _fmt_pm(mean: float, std: float | None) -> str:
-    """``mean ± std`` with the std at the mean's number of decimals."""
+def _fmt_pm(mean: float, std: float | None, n: int = 2) -> str:
+    """``mean ± std`` with the std at the mean's number of decimals; the mean alone for ``n`` < 2 values
+    (a sample standard deviation needs two)."""
     text = fmt_value(mean)
+    if n < 2:
+        return text
     decimals = len(text.split(".")[1]) if "." in text else 0
     if "e" in text:
         return f"{text} ± {std:.2g}"
@@ -147,18 +152,21 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         "regenerate with the same command.",
         "",
         f"* Environment `{doc['env_id']}`, {cfg['trials']} learning trials after trial 0 (PID only), "
-        f"seeds {seeds} (each passed to `reset`), env options: {opts}.",
+        f"seeds {seeds} (each passed to `reset`), env options: {opts}"
+        + (f"; {SAME_EPISODE_NOTE}." if nominal_noise_free(cfg["env_options"]) else "."),
         f"* Policies: {', '.join(cfg['policies'])}; laws: {', '.join(cfg['laws'])}; each baseline runs on the law(s) it "
         "applies to (see *n/a* below).",
         "* Every number comes from the environment's `info` (`contour_rms_um`, the RMS of the exact contour error "
         "over a trial, in µm), never from the reward. *final RMS*: trial "
-        f"{cfg['trials']}; mean ± sample standard deviation over the seeds that did not diverge. *reduction*: "
+        f"{cfg['trials']}; mean ± sample standard deviation over the seeds that did not diverge (the mean alone "
+        "where one seed did). *reduction*: "
         "from trial 0, in %. *trials to X %*: first trial whose RMS is at least X % below trial 0's, mean over the "
         "seeds that reached it (their count in brackets when not all did; — if none).",
-        f"* {REFERENCE_LABEL}: the lifted-model update of `pdilc_gym.normopt` run on the physics core with the same "
-        "stage options and no Q-filter. It needs the plant model and chooses the whole feedforward, not gains: a "
-        "reference line, not a competitor.",
     ]
+    if cfg.get("reference", any(s["kind"] == "reference" for s in summary)):
+        lines.append(f"* {REFERENCE_LABEL}: the lifted-model update of `pdilc_gym.normopt` run on the physics core "
+                     "with the same stage options and no Q-filter. It needs the plant model and chooses the whole "
+                     "feedforward, not gains: a reference line, not a competitor.")
     if data_files:
         lines.append(f"* Data: {', '.join(f'[`{f}`]({f})' for f in data_files)} (schema in `baselines/score/schema.py`).")
     lines.append("")
@@ -167,8 +175,10 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
     contours = cfg["contours"]
     best = best_policies(summary)
     if len(contours) > MAX_DETAILED_CONTOURS:
+        where = (f"every run's numbers are in {' and '.join(data_files)}." if data_files else
+                 "this run wrote no data files (`--no-data`); score without it to keep every run's numbers.")
         lines += [f"The {len(contours)} contours' own tables are left out (more than {MAX_DETAILED_CONTOURS}); "
-                  "every run's numbers are in scores.json and scores.csv.", ""]
+                  + where, ""]
         contours = []
     for contour in contours:
         rows = [s for s in summary if s["contour"] == contour]
@@ -219,8 +229,9 @@ def _table_row(s: Mapping[str, Any], labels: Mapping[str, str]) -> str:
         final = "failed" if s["n_ok"] == 0 else "diverged"
         red = "—"
     else:
-        final = _fmt_pm(s["final_rms_um_mean"], s["final_rms_um_std"])
-        red = f"{s['reduction_pct_mean']:.1f} ± {s['reduction_pct_std']:.1f}"
+        n_values = s["n_ok"] - s["n_diverged"]  # the seeds the mean is over (those that did not diverge)
+        final = _fmt_pm(s["final_rms_um_mean"], s["final_rms_um_std"], n_values)
+        red = f"{s['reduction_pct_mean']:.1f}" + (f" ± {s['reduction_pct_std']:.1f}" if n_values > 1 else "")
     tts = []
     for p in THRESHOLDS_PCT:
         m, k = s["trials_to_mean"][str(p)], s["trials_to_reached"][str(p)]
