@@ -4,6 +4,10 @@ A leaf module shared by every command line (``python -m pdilc_gym``, the scorer,
 reproduction report, training, evaluation and the benchmark), so that a user sees the problem and
 the valid choices, not a usage block (``--help`` still prints the usage).
 
+The usage names the command the way the user typed it: a parser whose ``prog`` is the project's
+``python -m pdilc_gym...`` form takes the console script's name (``pdilc-train``) when the process
+was started by one of the project's console scripts (``sys.argv[0]``, see :func:`typed_prog`).
+
 >>> p = ArgumentParser(prog="demo")
 >>> _ = p.add_argument("--n", type=int)
 >>> try:
@@ -16,14 +20,55 @@ the valid choices, not a usage block (``--help`` still prints the usage).
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import sys
 from typing import NoReturn
 
-__all__ = ["ArgumentParser"]
+__all__ = ["ArgumentParser", "console_scripts", "typed_prog"]
+
+#: The ``prog`` form of the project's commands (``python -m pdilc_gym``, ``python -m pdilc_gym.agents.train``, ...).
+_MODULE_PROG = "python -m pdilc_gym"
+
+
+@functools.lru_cache(maxsize=1)
+def console_scripts() -> dict[str, str]:
+    """The installed distribution's console scripts: name -> the module of its entry point
+    (``{"pdilc-train": "pdilc_gym.agents.train", ...}``; empty when the distribution is not installed)."""
+    from importlib import metadata
+
+    try:
+        eps = metadata.distribution("pdilc-gym").entry_points
+    except metadata.PackageNotFoundError:
+        return {}
+    return {e.name: e.value.partition(":")[0].strip() for e in eps if e.group == "console_scripts"}
+
+
+def typed_prog(prog: str | None, argv0: str | None = None) -> str | None:
+    """``prog``, or the console script's name when ``argv0`` (default ``sys.argv[0]``) is the project's
+    console script of that command: ``prog`` is ``python -m M`` and the script's entry point lives in
+    ``M`` or in ``M.cli`` (``python -m pdilc_gym`` runs ``pdilc_gym.cli``). Other parsers built in the
+    same process keep their ``prog``.
+
+    >>> typed_prog("python -m pdilc_gym.agents.train", "/usr/bin/python3")
+    'python -m pdilc_gym.agents.train'
+    >>> typed_prog("demo", "/venv/bin/pdilc-train")
+    'demo'
+    """
+    if prog is None or not (prog == _MODULE_PROG or prog.startswith(_MODULE_PROG + ".")):
+        return prog
+    argv0 = (sys.argv[0] if sys.argv else "") if argv0 is None else argv0
+    name = os.path.basename(argv0 or "")
+    module = prog[len("python -m "):]
+    return name if console_scripts().get(name) in (module, f"{module}.cli") else prog
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """``argparse.ArgumentParser`` whose errors print one ``error: ...`` line (no usage block), exit 2."""
+    """``argparse.ArgumentParser`` whose errors print one ``error: ...`` line (no usage block), exit 2;
+    its ``prog`` is the name the user typed (:func:`typed_prog`)."""
+
+    def __init__(self, *args, prog: str | None = None, **kwargs):
+        super().__init__(*args, prog=typed_prog(prog), **kwargs)
 
     def error(self, message: str) -> NoReturn:
         print(f"error: {message}", file=sys.stderr)

@@ -60,3 +60,32 @@ def test_a_console_script_for_every_command(wheel):
     scripts = dict(cfg["console_scripts"])
     assert set(scripts) == SCRIPTS
     assert all(target.startswith("pdilc_gym.") for target in scripts.values())
+
+
+def _project_scripts() -> dict[str, str]:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+
+
+@pytest.mark.parametrize("name", sorted(SCRIPTS))
+def test_a_console_script_names_itself_in_its_usage(name, monkeypatch, capsys):
+    import importlib
+
+    from pdilc_gym import _argparse
+
+    target = _project_scripts()[name]
+    if _argparse.console_scripts().get(name) != target.partition(":")[0]:
+        pytest.skip("the installed metadata is not this pyproject's (pip install -e . to refresh it)")
+    module, _, func = target.partition(":")
+    main = getattr(importlib.import_module(module), func)
+    for argv0, prog in ((f"/venv/bin/{name}", name), ("/usr/bin/python3", None)):
+        monkeypatch.setattr(sys, "argv", [argv0, "--help"])
+        with pytest.raises(SystemExit) as exc:
+            main(["--help"])
+        usage = capsys.readouterr().out
+        assert exc.value.code == 0
+        if prog is not None:
+            assert usage.startswith(f"usage: {prog} ["), usage[:80]
+        else:
+            assert usage.startswith("usage: python -m pdilc_gym"), usage[:80]
