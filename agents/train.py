@@ -88,7 +88,7 @@ import gymnasium as gym
 import numpy as np
 
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym._io import OutputLocationError, check_output_dir, git_commit
+from pdilc_gym._io import OutputLocationError, check_output_dir, git_commit, made_dir
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import hparams as H
 from pdilc_gym.agents import runs as R
@@ -541,33 +541,8 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
     hp = cfg.hyperparams_used()
     if cfg.overwrite:
         R.remove_run(cfg.run_dir)
-    created = _missing_dirs(cfg.run_dir)
-    cfg.run_dir.mkdir(parents=True, exist_ok=True)
-    try:
+    with made_dir(cfg.run_dir):  # a run that fails before writing anything leaves no empty directory behind
         return _train(cfg, hp, command)
-    except BaseException:
-        _remove_if_empty(created)  # a run that fails before writing anything leaves no empty directory behind
-        raise
-
-
-def _missing_dirs(path: Path) -> list[Path]:
-    """``path`` and its ancestors that do not exist yet (deepest first): what ``mkdir(parents=True)`` creates."""
-    out = []
-    while not path.exists():
-        out.append(path)
-        if path.parent == path:
-            break
-        path = path.parent
-    return out
-
-
-def _remove_if_empty(dirs: Sequence[Path]) -> None:
-    """Remove the directories of ``dirs`` (deepest first) that are still empty; stop at the first that is not."""
-    for d in dirs:
-        try:
-            d.rmdir()  # only an empty directory: nothing written is ever removed
-        except OSError:
-            return
 
 
 def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[str, Any]:

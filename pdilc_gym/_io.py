@@ -6,6 +6,7 @@ A leaf module (standard library and numpy only):
 * :func:`atomic_output_dir`: a run's *set* of files, swapped in as a whole (a reader sees either the
   old set or the new one) with temporaries removed on any failure, ``KeyboardInterrupt`` included;
 * :func:`check_output_dir`: refuse an output location before any work is done;
+* :func:`made_dir`: a run's folder that a failure before anything is written does not leave behind;
 * :func:`json_safe`, :func:`finite`, :func:`dumps_compact`: strict JSON (no NaN) of run results;
 * :func:`git_commit`, :func:`git_dirty`: the provenance written into every data file.
 """
@@ -33,6 +34,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_output_dir",
     "check_output_dir",
+    "made_dir",
     "OutputLocationError",
     "json_safe",
     "finite",
@@ -123,6 +125,29 @@ def check_output_dir(path: str | os.PathLike) -> Path:
         raise OutputLocationError(f"output directory {str(p)!r} is not writable "
                                   f"({exc.strerror or type(exc).__name__} in {str(where)!r})") from None
     return p
+
+
+@contextlib.contextmanager
+def made_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Create the folder ``path`` (and missing parents) for the block; if the block raises
+    (``KeyboardInterrupt`` included), the folders this created that are still empty are removed again
+    (deepest first; a folder with anything in it, and every folder that was there before, stays)."""
+    path = Path(path)
+    created = []
+    p = path
+    while not p.exists() and p.parent != p:
+        created.append(p)
+        p = p.parent
+    path.mkdir(parents=True, exist_ok=True)
+    try:
+        yield path
+    except BaseException:
+        for d in created:
+            try:
+                d.rmdir()  # an empty folder only: nothing written is ever removed
+            except OSError:
+                break
+        raise
 
 
 @contextlib.contextmanager
