@@ -354,3 +354,31 @@ def sb3_kwargs(hp: Mapping[str, Any], n_actions: int) -> dict[str, Any]:
     if isinstance(kw.get("train_freq"), list):  # JSON / YAML's [1, "episode"]: SB3 takes a tuple (as zoo does)
         kw["train_freq"] = tuple(kw["train_freq"])
     return kw
+
+
+def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None, env_id: str = "PDILCStage-v0",
+                path: str | None = None) -> dict[str, Any]:
+    """The SB3 constructor arguments of the YAML entry ``env_id`` for ``algo`` with ``overrides``
+    (zoo's own keys ``n_envs``, ``normalize``, ``noise_*``, ... left out); unknown names raise ``ValueError``.
+
+    >>> hyperparams("ppo", {"n_steps": 32})["n_steps"], "n_envs" in hyperparams("ppo")
+    (32, False)
+    """
+    hp = load_hyperparams(algo, env_id, path)
+    hp = merge_overrides(hp, overrides, algo) if overrides else hp
+    return {k: v for k, v in hp.items() if k not in ZOO_KEYS}
+
+
+def whole_rollouts_note(model, remaining: int) -> str | None:
+    """What an on-policy ``model`` (PPO, TRPO) trains of ``remaining`` steps when they are not whole
+    rollouts of ``n_envs x n_steps`` (it collects whole rollouts only, so it trains more); None otherwise."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    if not isinstance(model, OnPolicyAlgorithm) or remaining <= 0:
+        return None
+    rollout = int(model.n_envs) * int(model.n_steps)
+    trained = -(-int(remaining) // rollout) * rollout
+    if trained == remaining:
+        return None
+    return (f"{type(model).__name__} trains whole rollouts of n_envs x n_steps = {model.n_envs} x {model.n_steps} "
+            f"= {rollout:,} steps: {remaining:,} steps requested, {trained:,} trained")

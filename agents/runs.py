@@ -55,6 +55,7 @@ __all__ = [
     "restore_log",
     "sources_dirty",
     "remove_run",
+    "repo_relative",
 ]
 
 MODEL_FILE = "model.zip"
@@ -196,6 +197,15 @@ def restore_log(prev: Mapping[str, Any], log: dict[str, Any]) -> None:
     log["best"] = {k: v for k, v in prev["best"].items() if k != "path"} if prev.get("best") else None
     log["eval_contours"] = list(prev["validation"].get("contours") or [])
     log["wall_offset_s"] = float(tr["wall_s"])
+
+
+def repo_relative(path) -> str:
+    """``path`` relative to the repository when it lies inside it (records that read the same on every clone)."""
+    root = Path(__file__).resolve().parents[1]  # the repository (agents/ is at its top)
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return str(path)
 
 
 def remove_run(run_dir: str | Path) -> None:

@@ -94,6 +94,7 @@ from pdilc_gym.agents import hparams as H
 from pdilc_gym.agents import runs as R
 from pdilc_gym.agents.callbacks import VALIDATION_METRIC, ValidationEval, make_callback
 from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
+from pdilc_gym.agents.hparams import hyperparams, whole_rollouts_note  # noqa: F401  (part of this module's API)
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
@@ -359,19 +360,6 @@ def _check_same_run(cfg: TrainConfig, prev: Mapping[str, Any]) -> None:
         raise ValueError(f"--resume: {cfg.run_name} was trained with {', '.join(diff)}; give the run's own options")
 
 
-def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None, env_id: str = ENV_ID,
-                path: str | None = None) -> dict[str, Any]:
-    """The SB3 constructor arguments of the YAML entry ``env_id`` for ``algo`` with ``overrides``
-    (zoo's own keys ``n_envs``, ``normalize``, ``noise_*``, ... left out); unknown names raise ``ValueError``.
-
-    >>> hyperparams("ppo", {"n_steps": 32})["n_steps"], "n_envs" in hyperparams("ppo")
-    (32, False)
-    """
-    hp = H.load_hyperparams(algo, env_id, path)
-    hp = H.merge_overrides(hp, overrides, algo) if overrides else hp
-    return {k: v for k, v in hp.items() if k not in H.ZOO_KEYS}
-
-
 def eval_contours(contour: str) -> tuple[str, ...]:
     """The contours a ``PDILCStage-v0`` model trained on ``contour`` is evaluated on (both for ``"mixed"``)."""
     return MIXED_CONTOURS if contour == "mixed" else (contour,)
@@ -507,30 +495,6 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
     return model, vecnorm, None
 
 
-def whole_rollouts_note(model, remaining: int) -> str | None:
-    """What an on-policy ``model`` (PPO, TRPO) trains of ``remaining`` steps when they are not whole
-    rollouts of ``n_envs x n_steps`` (it collects whole rollouts only, so it trains more); None otherwise."""
-    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-
-    if not isinstance(model, OnPolicyAlgorithm) or remaining <= 0:
-        return None
-    rollout = int(model.n_envs) * int(model.n_steps)
-    trained = -(-int(remaining) // rollout) * rollout
-    if trained == remaining:
-        return None
-    return (f"{type(model).__name__} trains whole rollouts of n_envs x n_steps = {model.n_envs} x {model.n_steps} "
-            f"= {rollout:,} steps: {remaining:,} steps requested, {trained:,} trained")
-
-
-def _repo_relative(path) -> str:
-    """``path`` relative to the repository when it lies inside it (records that read the same on every clone)."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        return str(Path(path).resolve().relative_to(root))
-    except ValueError:
-        return str(path)
-
-
 def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
     """Train one run (see the module docstring); returns the final ``config.json`` document."""
     import torch
@@ -566,7 +530,7 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[st
     run = {"command": command or f"pdilc_gym.agents.train.train({cfg.run_name!r})",
            "git_commit": git_commit(Path(__file__).resolve().parents[1]), "git_dirty": R.sources_dirty(),
            "versions": R.versions(), "env_spec_kwargs": env_spec_kwargs, "start_step": int(model.num_timesteps),
-           "hyperparams_file": _repo_relative(cfg.hyperparams_file or H.default_hyperparams_file(cfg.algo))}
+           "hyperparams_file": R.repo_relative(cfg.hyperparams_file or H.default_hyperparams_file(cfg.algo))}
     evaluator = None
     if cfg.eval_freq:
         evaluator = ValidationEval(env_options(cfg), cfg.eval_episodes, cfg.eval_seed,

@@ -12,6 +12,11 @@ from pdilc_gym.baselines import tune
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import LAWS, gain_names, paper_gains
 
+#: Tolerance against values STORED in the data files: they were computed on another CPU, and the LAPACK/BLAS
+#: kernels (the plant discretisation, the Q operators) round differently across CPUs, by up to about 2e-8
+#: relative over a 20-trial run (measured here against the files of 914b754). More is a change of the physics.
+STORED_RTOL = 1e-7
+
 
 def _env(contour="parabola", law="pdilc", max_trials=4, **kw):
     return gym.make("PDILCStage-v0", contour=contour, law=law, max_trials=max_trials, **kw)
@@ -165,7 +170,7 @@ def test_tuned_fixed_applies_the_stored_gains_and_reproduces_the_objective():
     rms, gains = _rollout(pol, env)
     stored = doc["results"]["parabola"]["ccilc"]
     assert gains[0] == pytest.approx(stored["gains"], abs=1e-12)
-    assert rms[-1] == pytest.approx(stored["final_rms_um"], rel=1e-9)
+    assert rms[-1] == pytest.approx(stored["final_rms_um"], rel=STORED_RTOL)
 
 
 @pytest.mark.tune

@@ -17,6 +17,11 @@ from pdilc_gym.laws import LAWS, gain_names
 from pdilc_gym.qfilters import QFilter
 from pdilc_gym.stage import StageConfig
 
+#: Tolerance against values STORED in the data files: they were computed on another CPU, and the LAPACK/BLAS
+#: kernels (the plant discretisation, the Q operators) round differently across CPUs, by up to about 2e-8
+#: relative over a 20-trial run (measured here against the files of 914b754). More is a change of the physics.
+STORED_RTOL = 1e-7
+
 
 def _env(contour="parabola", law="tdilc", max_trials=20, **kw):
     return gym.make("PDILCStage-v0", contour=contour, law=law, max_trials=max_trials, **kw)
@@ -79,8 +84,8 @@ def test_data_file_is_complete_documented_and_inside_the_search_space(space, ran
 def test_extended_setting_reproduces_its_objective_on_the_core():
     e = P.load_tuned("extended")[0]["results"]["sector"]["pdilc"]
     curve = run_ilc("sector", "pdilc", e["gains"], 20, q_filter=QFilter("butter", e["q_cutoff_hz"]), lead=e["lead"])
-    assert curve.contour_rms_um[-1] == pytest.approx(e["final_rms_um"], rel=1e-9)
-    np.testing.assert_allclose(curve.contour_rms_um, e["contour_rms_um"], rtol=1e-9)
+    assert curve.contour_rms_um[-1] == pytest.approx(e["final_rms_um"], rel=STORED_RTOL)
+    np.testing.assert_allclose(curve.contour_rms_um, e["contour_rms_um"], rtol=STORED_RTOL)
     # the lead matters: the same gains and cutoff at the paper's lead 1 are far worse
     lead1 = run_ilc("sector", "pdilc", e["gains"], 20, q_filter=QFilter("butter", e["q_cutoff_hz"]), lead=1)
     assert lead1.contour_rms_um[-1] > 10 * e["final_rms_um"]
@@ -91,8 +96,8 @@ def test_robust_setting_reproduces_its_mean_over_the_draws():
     cfg = StageConfig(**tune.ROBUST_STAGE)
     finals = [run_ilc("parabola", "tdilc", e["gains"], 20, q_filter=QFilter("butter", e["q_cutoff_hz"]),
                       lead=e["lead"], stage_config=cfg, seed=s).contour_rms_um[-1] for s in range(5)]
-    np.testing.assert_allclose(finals, e["robust_final_rms_um"], rtol=1e-9)
-    assert np.mean(finals) == pytest.approx(e["objective"], rel=1e-9)
+    np.testing.assert_allclose(finals, e["robust_final_rms_um"], rtol=STORED_RTOL)
+    assert np.mean(finals) == pytest.approx(e["objective"], rel=STORED_RTOL)
 
 
 def test_divergence_scores_inf_by_the_one_rule():
