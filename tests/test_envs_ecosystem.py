@@ -28,7 +28,7 @@ FAST = dict(contour=SHORT, q_filter="none")
 
 def _fast(env_id):
     """Short trials, and no Q filter where the action set allows it."""
-    return dict(contour=SHORT) if env_id == "PDILCBench-v0" else FAST
+    return dict(contour=SHORT) if env_id.startswith("PDILCBench") else FAST
 
 
 def _torchrl_style_make(env_id, frame_skip=4, **kwargs):
