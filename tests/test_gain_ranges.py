@@ -18,7 +18,7 @@ from pdilc_gym.qfilters import QFilter
 
 
 def test_bench_v1_is_v0_with_the_wide_ranges_and_v0_is_unchanged():
-    assert BENCH_V1_KWARGS == {**BENCH_KWARGS, "gain_ranges": "wide"}
+    assert BENCH_V1_KWARGS == {**BENCH_KWARGS, "gain_ranges": "wide", "observe_scale": True}
     assert gym.spec("PDILCBench-v1").kwargs == BENCH_V1_KWARGS
     top = np.ones(8, dtype=np.float32)
     v0, v1 = gym.make("PDILCBench-v0").unwrapped, gym.make("PDILCBench-v1").unwrapped
@@ -26,7 +26,16 @@ def test_bench_v1_is_v0_with_the_wide_ranges_and_v0_is_unchanged():
     assert (g0["kp_x"], g0["kp_y"]) == (3.2, 3.2) and (g1["kp_x"], g1["kp_y"]) == (6.4, 6.4)
     assert {k: g1[k] for k in ("ki_x", "kd_x", "ki_y", "kd_y", "q_cutoff_hz", "lead")} == {
         k: g0[k] for k in ("ki_x", "kd_x", "ki_y", "kd_y", "q_cutoff_hz", "lead")}
-    assert v0.action_space == v1.action_space and v0.observation_space == v1.observation_space
+    assert v0.action_space == v1.action_space
+    # v1 observes the run's absolute scale too: one more component, last, the log of trial 0's RMS in µm
+    assert v1.observation_space.shape == (v0.observation_space.shape[0] + 1,)
+    assert v1.observation_names == (*v0.observation_names, "log_rms0_um")
+    obs0, _ = v0.reset(seed=3)
+    obs1, info = v1.reset(seed=3)
+    np.testing.assert_array_equal(obs1[:-1], obs0)
+    assert obs1[-1] == np.float32(np.log(info["contour_rms_um"]))
+    obs1, *_ , info = v1.step(top)
+    assert obs1[-1] == np.float32(np.log(info["contour_rms_trial0_um"]))  # trial 0's, at every step
     assert GAIN_RANGE_SETS["standard"] is GAIN_RANGES and GAIN_RANGES["kp_x"] == 3.2  # the v0 mapping
 
 

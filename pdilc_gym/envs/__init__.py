@@ -8,9 +8,12 @@
   :data:`BENCH_KWARGS`: the extended action set, lead and Q cutoff included, on a perturbed plant
   with a real sensor and a new procedural train contour at every reset), where fixed gains leave
   room for a learned schedule. Score it on contours it never saw with ``contour_split="test"``.
-* ``PDILCBench-v1``: ``PDILCBench-v0`` with ``gain_ranges="wide"`` (:data:`BENCH_V1_KWARGS`): the
-  proportional learning gains reach 6.4 instead of 3.2, because the best fixed settings and the
-  trained agents of v0 sit at its bound (:data:`pdilc_gym.envs.features.GAIN_RANGE_SETS`). v0 stays
+* ``PDILCBench-v1``: ``PDILCBench-v0`` with ``gain_ranges="wide"`` and ``observe_scale=True``
+  (:data:`BENCH_V1_KWARGS`): the proportional learning gains reach 6.4 instead of 3.2, because the
+  best fixed settings and the trained agents of v0 sit at its bound
+  (:data:`pdilc_gym.envs.features.GAIN_RANGE_SETS`), and the observation ends with the run's
+  absolute scale (``log_rms0_um``), without which a policy cannot tell a small contour, whose
+  first trials' transient trips the relative divergence rule, from a large one. v0 stays
   registered, unchanged, for the models and scores made with it.
 
 ``import pdilc_gym`` registers them (idempotently); ``gym.make("pdilc_gym:PDILCStage-v0")`` works
@@ -84,7 +87,7 @@ BENCH_KWARGS: dict = {
     "max_trials": 20,
 }
 #: The keywords of ``PDILCBench-v1``: :data:`BENCH_KWARGS` with the wide gain ranges.
-BENCH_V1_KWARGS: dict = {**BENCH_KWARGS, "gain_ranges": "wide"}
+BENCH_V1_KWARGS: dict = {**BENCH_KWARGS, "gain_ranges": "wide", "observe_scale": True}
 _KWARGS = {"PDILCBench-v0": BENCH_KWARGS, "PDILCBench-v1": BENCH_V1_KWARGS}
 
 _LAZY = {

@@ -112,6 +112,11 @@ class EnvConfig:
         The action ranges of the learning gains, a name of
         :data:`pdilc_gym.envs.features.GAIN_RANGE_SETS`: ``"standard"`` (default; kp to 3.2) or
         ``"wide"`` (kp to 6.4, the ``PDILCBench-v1`` preset). Only the action -> gain mapping changes.
+    observe_scale : bool
+        Append ``log_rms0_um`` (the log of trial 0's contour RMS in µm) to the observation: the
+        absolute scale of the run, which the scale-free features leave out, while the first trials'
+        transient is about the same size in µm on every contour and the divergence rule is relative
+        to trial 0. Default False; ``PDILCBench-v1`` sets it.
     end_of_run : str
         How the step that completes the trial budget ends the episode: ``"terminate"``
         (default) sets ``terminated=True``: the task is a fixed budget of ``max_trials`` trials
@@ -139,6 +144,7 @@ class EnvConfig:
     coupling: str = "tangent"                                     # CCILC coupling gains
     end_of_run: str = "terminate"                                 # END_OF_RUN_MODES
     gain_ranges: str = "standard"                                 # GAIN_RANGE_SETS
+    observe_scale: bool = False                                   # append log_rms0_um
 
     def _check_choices(self) -> None:
         """Each option with a fixed set of values names the valid ones."""
@@ -148,6 +154,9 @@ class EnvConfig:
             value = getattr(self, name)
             if not isinstance(value, str) or value not in valid:
                 raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+        if not isinstance(self.observe_scale, (bool, np.bool_)):
+            raise ValueError(f"observe_scale must be True or False, got {self.observe_scale!r}")
+        object.__setattr__(self, "observe_scale", bool(self.observe_scale))
 
     def __post_init__(self) -> None:
         if not isinstance(self.contour, (str, Contour)):

@@ -107,7 +107,7 @@ class EpisodeBatch:
         if self.actions.with_filter:
             for cutoff in Q_CUTOFF_GRID_HZ:
                 self._check_q_operator(float(cutoff))
-        self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names)
+        self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names, config.observe_scale)
         self.contour_specs: list[Any] = [config.contour] * b
         self._contours: list[Contour] = [contour] * b
         ng = len(config.gain_names)

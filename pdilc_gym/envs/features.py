@@ -268,10 +268,13 @@ class FeatureMaker:
     ts_s : float
         Sample time [s].
     action_names : sequence of str
-        Names of the action components (the tail of the observation).
+        Names of the action components (after the trial features).
+    observe_scale : bool
+        Append ``log_rms0_um``, the log of trial 0's contour RMS in µm: the run's absolute scale,
+        which every other feature (ratios to trial 0) leaves out (``PDILCBench-v1``).
     """
 
-    def __init__(self, n_samples: int, ts_s: float, action_names: Sequence[str]) -> None:
+    def __init__(self, n_samples: int, ts_s: float, action_names: Sequence[str], observe_scale: bool = False) -> None:
         self.n_samples = int(n_samples)
         freqs = np.fft.rfftfreq(self.n_samples, ts_s)
         mask = np.zeros((freqs.size, len(FREQ_BANDS_HZ)))
@@ -301,13 +304,16 @@ class FeatureMaker:
             + tuple(bands)
             + tuple(f"log_profile_rms_ratio_{i}" for i in range(N_PROFILE_CHUNKS))
             + tuple(f"action_{n}" for n in action_names)
+            + (("log_rms0_um",) if observe_scale else ())
         )
+        self.observe_scale = bool(observe_scale)
+        self._n_actions = len(action_names)
         n_base = 6 + len(FREQ_BANDS_HZ) + N_PROFILE_CHUNKS
         low = np.full(len(self.names), -LOG_CLIP, dtype=np.float32)
         high = np.full(len(self.names), LOG_CLIP, dtype=np.float32)
         low[0], high[0] = 0.0, 1.0
         low[6 : 6 + len(FREQ_BANDS_HZ)], high[6 : 6 + len(FREQ_BANDS_HZ)] = 0.0, 1.0
-        low[n_base:], high[n_base:] = -1.0, 1.0
+        low[n_base : n_base + self._n_actions], high[n_base : n_base + self._n_actions] = -1.0, 1.0
         self.space = spaces.Box(low, high, dtype=np.float32)
         self._n_base = n_base
         self._low, self._high = low.astype(np.float64), high.astype(np.float64)
@@ -349,7 +355,10 @@ class FeatureMaker:
             energy = np.add.reduceat(parts[:, 0] + parts[:, 1], self._float_band_starts, axis=1)  # (k, bands)
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
-        obs[:, self._n_base :] = last_action
+        obs[:, self._n_base : self._n_base + self._n_actions] = last_action
+        if self.observe_scale:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                obs[:, -1] = np.log(np.maximum(rms0, RATIO_FLOOR))
         bad = np.isnan(obs)
         if bad.any():
             obs[bad] = self._nan_fill[np.nonzero(bad)[1]]

@@ -146,7 +146,10 @@ class PDILCStageEnv(_PDILCEnvBase):
     | 11 - 18  | `log_profile_rms_ratio_0..7`  | -25 | 25  | `log(contour-error RMS in chunk i of 8 equal chunks / RMS_0)` |
     | 19 -     | `action_<name>`               | -1  | 1   | the last (effective) action: the gains in use; 0 at reset   |
 
-    Sizes: 25 (PDILC, TDILC), 27 (CCILC), 2 more with `action_set="gains+filter"`.
+    | last     | `log_rms0_um` (`observe_scale=True`, `PDILCBench-v1`) | -25 | 25 | `log(RMS_0 / 1 µm)`: the run's absolute scale |
+
+    Sizes: 25 (PDILC, TDILC), 27 (CCILC), 2 more with `action_set="gains+filter"`, 1 more with
+    `observe_scale=True`.
     `env.unwrapped.observation_names` lists them.
 
     ## Rewards
@@ -263,7 +266,7 @@ class PDILCStageEnv(_PDILCEnvBase):
     `vector_kwargs=`, which the default mode refuses.
 
     `PDILCBench-v1` is the benchmark preset RL users should start from: this environment with
-    `action_set="gains+filter"`, `gain_ranges="wide"` (kp to 6.4), `plant_perturbation=0.2`,
+    `action_set="gains+filter"`, `gain_ranges="wide"` (kp to 6.4), `observe_scale=True`, `plant_perturbation=0.2`,
     `encoder_resolution_um=0.5`, `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20`,
     `contour="random"`, `contour_split="train"` (any keyword may still be overridden; evaluate
     with `contour_split="test"`). `PDILCBench-v0` is the same with the standard gain ranges (kp to
