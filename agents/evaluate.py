@@ -186,16 +186,20 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _use_models_gain_ranges(runs: Sequence[ModelRun], env_options: dict[str, Any]) -> None:
-    """Every policy (the baselines too) runs in the gain ranges the models were trained with (their
-    records'); models of different ranges are refused. ``env_options`` is updated in place."""
-    from pdilc_gym.baselines.model_loading import model_gain_ranges
+def _use_models_env_options(runs: Sequence[ModelRun], env_options: dict[str, Any]) -> None:
+    """Every policy (the baselines too) runs with the gain ranges and observation options the models
+    were trained with (their records', :data:`~pdilc_gym.baselines.model_loading.MODEL_ENV_OPTIONS`);
+    models that differ in them are refused. ``env_options`` is updated in place (defaults left out)."""
+    from pdilc_gym.baselines.model_loading import MODEL_ENV_OPTIONS, model_env_options
 
-    ranges = sorted({model_gain_ranges(r.path) for r in runs})
-    if len(ranges) > 1:
-        raise ValueError(f"the models were trained with different gain ranges {ranges}; evaluate each separately")
-    if ranges and ranges[0] != "standard":
-        env_options.setdefault("gain_ranges", ranges[0])
+    found = [model_env_options(r.path) for r in runs]
+    for key, default in MODEL_ENV_OPTIONS.items():
+        values = sorted({repr(f[key]) for f in found})
+        if len(values) > 1:
+            raise ValueError(f"the models were trained with different {key} ({', '.join(values)}); evaluate each "
+                             "separately")
+        if found and found[0][key] != default:
+            env_options.setdefault(key, found[0][key])
 
 
 def _check_readme(args, suites: Sequence[str]) -> None:
@@ -252,7 +256,7 @@ def _check(args) -> dict[str, Any]:
     if len(laws) > 1:
         raise ValueError(f"the models were trained for different laws {laws}; evaluate each law separately")
     agents = group_agents(runs)
-    _use_models_gain_ranges(runs, env_options)
+    _use_models_env_options(runs, env_options)
     for r in runs:
         r.action_set = check_model_env(r, env_options, args.trials)
     check_output_dir(Path(args.out))

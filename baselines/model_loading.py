@@ -60,7 +60,8 @@ from pdilc_gym.laws import LAWS, gain_names
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
            "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
-           "model_gain_ranges", "check_model_gain_ranges", "model_env_kwargs"]
+           "model_gain_ranges", "check_model_gain_ranges", "model_env_kwargs",
+           "model_env_options", "MODEL_ENV_OPTIONS"]
 
 #: SB3 algorithms a model file may hold.
 SB3_ALGOS = ("ppo", "sac", "td3", "a2c")
@@ -363,18 +364,32 @@ def model_gain_ranges(path: str | os.PathLike) -> str:
     return str(model_env_kwargs(path).get("gain_ranges") or "standard")
 
 
+#: The env options that change what a model's actions or observations mean, with their defaults:
+#: a model runs only in an env with its own values (read from its training record).
+MODEL_ENV_OPTIONS: dict[str, Any] = {"gain_ranges": "standard", "observe_scale": False}
+
+
+def model_env_options(path: str | os.PathLike) -> dict[str, Any]:
+    """The :data:`MODEL_ENV_OPTIONS` a model was trained with (its record's, else the defaults)."""
+    kw = model_env_kwargs(path)
+    return {k: kw.get(k, default) if kw.get(k) is not None else default for k, default in MODEL_ENV_OPTIONS.items()}
+
+
 def check_model_gain_ranges(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None) -> None:
-    """Refuse a model trained with other gain ranges than the env's (``env_options["gain_ranges"]``,
-    default ``"standard"``): its actions would mean other gains. ``SpaceMismatchError`` names both
-    and the option that fits."""
-    trained = model_gain_ranges(path)
-    env = str(dict(env_options or {}).get("gain_ranges", "standard"))
-    if trained != env:
-        preset = " (PDILCBench-v1)" if trained == "wide" else ""
+    """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
+    than the env's: its actions would mean other gains, or its observations other features.
+    ``SpaceMismatchError`` names both and the option that fits."""
+    env_options = dict(env_options or {})
+    for key, trained in model_env_options(path).items():
+        env = env_options.get(key, MODEL_ENV_OPTIONS[key])
+        if trained == env:
+            continue
+        how = f"--gain-ranges {trained}" if key == "gain_ranges" else f"--env-kwarg {key}={str(trained).lower()}"
+        preset = " (PDILCBench-v1)" if (key, trained) in (("gain_ranges", "wide"), ("observe_scale", True)) else ""
         raise SpaceMismatchError(
-            f"{path}: the model was trained with gain_ranges={trained!r}{preset}, the env has gain_ranges={env!r}: "
-            f"its actions would mean other gains. Score it with --gain-ranges {trained} (the scorer; agents.evaluate "
-            "takes it from the training record)")
+            f"{path}: the model was trained with {key}={trained!r}{preset}, the env has {key}={env!r}: "
+            f"its {'actions would mean other gains' if key == 'gain_ranges' else 'observations would differ'}. "
+            f"Score it with {how} (the scorer; agents.evaluate takes it from the training record)")
 
 
 def check_model_env(path: str, laws, env_options: Mapping[str, Any] | None = None,

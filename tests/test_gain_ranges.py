@@ -131,9 +131,11 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
     from pdilc_gym.baselines.model_loading import SpaceMismatchError, check_model_gain_ranges, model_gain_ranges
 
     assert model_gain_ranges(wide_model) == "wide"
-    check_model_gain_ranges(wide_model, {"gain_ranges": "wide"})
+    check_model_gain_ranges(wide_model, {"gain_ranges": "wide", "observe_scale": True})
     with pytest.raises(SpaceMismatchError, match="gain_ranges='wide'.*--gain-ranges wide"):
         check_model_gain_ranges(wide_model, {})
+    with pytest.raises(SpaceMismatchError, match="observe_scale=True.*--env-kwarg observe_scale=true"):
+        check_model_gain_ranges(wide_model, {"gain_ranges": "wide"})
     with pytest.raises(SpaceMismatchError, match="--gain-ranges wide"):
         S.score([str(wide_model)], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
                 env_options={"action_set": "gains+filter"}, reference=False)
@@ -147,8 +149,8 @@ def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_
     from pdilc_gym.baselines import score as S
 
     doc = S.score([str(wide_model), "tuned-robust"], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
-                  env_options={"gain_ranges": "wide"}, reference=False)
-    assert doc["config"]["env_options"]["gain_ranges"] == "wide"
+                  env_options={"gain_ranges": "wide", "observe_scale": True}, reference=False)
+    assert doc["config"]["env_options"] == {"gain_ranges": "wide", "observe_scale": True}
     (tuned,) = [r for r in doc["records"] if r["policy"] == "tuned-robust"]
     (model,) = [r for r in doc["records"] if r["policy"] != "tuned-robust"]
     assert tuned["status"] == model["status"] == "ok"
@@ -158,3 +160,17 @@ def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_
                   lead=wide["lead"])
     assert tuned["contour_rms_um"] == pytest.approx(list(ref.contour_rms_um), rel=1e-9)
     assert len(model["contour_rms_um"]) == 2
+
+
+def test_evaluate_runs_every_policy_with_the_models_options(wide_model, tmp_path):
+    from types import SimpleNamespace
+
+    from pdilc_gym.agents.evaluate import _use_models_env_options
+
+    opts = {}
+    _use_models_env_options([SimpleNamespace(path=str(wide_model))], opts)
+    assert opts == {"gain_ranges": "wide", "observe_scale": True}
+    bare = tmp_path / "bare.zip"
+    bare.write_bytes(wide_model.read_bytes())  # no record: a standard model
+    with pytest.raises(ValueError, match="different gain_ranges"):
+        _use_models_env_options([SimpleNamespace(path=str(wide_model)), SimpleNamespace(path=str(bare))], {})
