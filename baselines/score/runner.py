@@ -25,7 +25,7 @@ from pdilc_gym import _ray
 from pdilc_gym._io import finite as _finite
 from pdilc_gym._io import git_commit, git_dirty
 from pdilc_gym._io import json_safe as _json_safe
-from pdilc_gym.baselines.model_loading import check_model_gain_ranges, model_env_kwargs
+from pdilc_gym.baselines.model_loading import check_model_env_options, model_env_kwargs
 from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
 from pdilc_gym.baselines.score.config import (
@@ -412,7 +412,7 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
         if prefix is not None and prefix != detect_sb3_algo(data) and not trust_model:
             raise ValueError(f"{name}: the file is a {detect_sb3_algo(data).upper()} model, not {prefix.upper()}; "
                              f"drop the prefix (the algorithm is read from the file) or use {detect_sb3_algo(data)}:")
-        check_model_gain_ranges(file, env_options)
+        check_model_env_options(file, env_options)
         for law, aset in model_action_sets(name, env_options).items():
             if law in laws:
                 check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)
@@ -461,8 +461,11 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
     jobs, na = [], []
     extra = dict(extra or {})
     labels = {c: contour_label(c) for c in contours}
+    # per policy and law, once (a model's laws and action set read its zip and its training record)
+    laws_of = {name: _laws_of(name, env_options) for name in policies}
+    opts_of = {(name, law): _policy_env_options(name, env_options, law) for name in policies for law in laws_of[name]}
     for name in policies:
-        ok_laws = _laws_of(name, env_options)
+        ok_laws = laws_of[name]
         for law in laws:
             if law not in ok_laws:
                 why = (_model_fit(name, env_options) if name not in POLICIES
@@ -471,9 +474,8 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
     for c in contours:
         unusable = _laws_refusing(c, laws)
         for name in policies:
-            ok_laws = _laws_of(name, env_options)
             for law in laws:
-                if law not in ok_laws:
+                if law not in laws_of[name]:
                     continue
                 if law in unusable:
                     na.append({"policy": name, "law": law,
@@ -481,7 +483,7 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
                     continue
                 for i, seed in enumerate(seeds):
                     jobs.append(dict(policy=name, contour=c, contour_label=labels[c], law=law, seed=int(seed),
-                                     trials=int(trials), env_options=_policy_env_options(name, env_options, law),
+                                     trials=int(trials), env_options=dict(opts_of[(name, law)]),
                                      capture_path=i == 0, **extra))
                     if seed_per_contour:
                         jobs[-1]["reset_seed"] = episode_seed(seed, labels[c])
