@@ -230,10 +230,10 @@ def check_model_env(run: ModelRun, env_options: Mapping[str, Any], trials: int) 
     The comparison is the safe loader's (:func:`pdilc_gym.baselines.model_loading.check_model_spaces`:
     shapes, dtypes and bounds read from the zip's JSON, nothing unpickled); a mismatch raises its
     ``SpaceMismatchError`` (a ``ValueError``)."""
-    from pdilc_gym.baselines.model_loading import check_model_gain_ranges, check_model_spaces
+    from pdilc_gym.baselines.model_loading import check_model_env_options, check_model_spaces
     from pdilc_gym.baselines.score import make_env
 
-    check_model_gain_ranges(run.path, env_options)
+    check_model_env_options(run.path, env_options)
     aset = env_action_set(run)
     env = make_env("sector", run.law, trials, {**dict(env_options), "action_set": aset})
     try:

@@ -60,7 +60,7 @@ from pdilc_gym.laws import LAWS, gain_names
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
            "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
-           "model_gain_ranges", "check_model_gain_ranges", "model_env_kwargs",
+           "model_gain_ranges", "check_model_env_options", "model_env_kwargs",
            "model_env_options", "MODEL_ENV_OPTIONS"]
 
 #: SB3 algorithms a model file may hold.
@@ -357,25 +357,25 @@ def model_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     return dict(kwargs) if isinstance(kwargs, Mapping) else {}
 
 
-def model_gain_ranges(path: str | os.PathLike) -> str:
-    """The gain ranges a model was trained with: ``env_spec_kwargs["gain_ranges"]`` of its training
-    record, ``"standard"`` for a record without it or a model without a record. The spaces cannot
-    tell (every range maps ``[-1, 1]``), the record can."""
-    return str(model_env_kwargs(path).get("gain_ranges") or "standard")
-
-
 #: The env options that change what a model's actions or observations mean, with their defaults:
 #: a model runs only in an env with its own values (read from its training record).
 MODEL_ENV_OPTIONS: dict[str, Any] = {"gain_ranges": "standard", "observe_scale": False}
 
 
 def model_env_options(path: str | os.PathLike) -> dict[str, Any]:
-    """The :data:`MODEL_ENV_OPTIONS` a model was trained with (its record's, else the defaults)."""
+    """The :data:`MODEL_ENV_OPTIONS` a model was trained with: its training record's, else the defaults
+    (a model without a record, or from before an option existed). The spaces cannot tell (every gain
+    range maps ``[-1, 1]``), the record can."""
     kw = model_env_kwargs(path)
-    return {k: kw.get(k, default) if kw.get(k) is not None else default for k, default in MODEL_ENV_OPTIONS.items()}
+    return {k: default if kw.get(k) is None else kw[k] for k, default in MODEL_ENV_OPTIONS.items()}
 
 
-def check_model_gain_ranges(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None) -> None:
+def model_gain_ranges(path: str | os.PathLike) -> str:
+    """The gain ranges a model was trained with (:func:`model_env_options`)."""
+    return str(model_env_options(path)["gain_ranges"])
+
+
+def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None) -> None:
     """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
     than the env's: its actions would mean other gains, or its observations other features.
     ``SpaceMismatchError`` names both and the option that fits."""
@@ -408,7 +408,7 @@ def check_model_env(path: str, laws, env_options: Mapping[str, Any] | None = Non
 
     file = path.partition(":")[2] if path.partition(":")[0].lower() in MODEL_ALGOS and not os.path.isfile(path) else path
     data = read_model_data(file)
-    check_model_gain_ranges(file, env_options)
+    check_model_env_options(file, env_options)
     ok, first = [], None
     for law in laws:
         env = gym.make(env_id, law=law, **dict(env_options or {}))

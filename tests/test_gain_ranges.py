@@ -128,14 +128,14 @@ def wide_model(tmp_path):
 
 def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_path):
     from pdilc_gym.baselines import score as S
-    from pdilc_gym.baselines.model_loading import SpaceMismatchError, check_model_gain_ranges, model_gain_ranges
+    from pdilc_gym.baselines.model_loading import SpaceMismatchError, check_model_env_options, model_gain_ranges
 
     assert model_gain_ranges(wide_model) == "wide"
-    check_model_gain_ranges(wide_model, {"gain_ranges": "wide", "observe_scale": True})
+    check_model_env_options(wide_model, {"gain_ranges": "wide", "observe_scale": True})
     with pytest.raises(SpaceMismatchError, match="gain_ranges='wide'.*--gain-ranges wide"):
-        check_model_gain_ranges(wide_model, {})
+        check_model_env_options(wide_model, {})
     with pytest.raises(SpaceMismatchError, match="observe_scale=True.*--env-kwarg observe_scale=true"):
-        check_model_gain_ranges(wide_model, {"gain_ranges": "wide"})
+        check_model_env_options(wide_model, {"gain_ranges": "wide"})
     with pytest.raises(SpaceMismatchError, match="--gain-ranges wide"):
         S.score([str(wide_model)], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
                 env_options={"action_set": "gains+filter"}, reference=False)
