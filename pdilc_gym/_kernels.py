@@ -100,6 +100,24 @@ def simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_f
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
+def _feedback_sample(y, k, i, ax, noise, ref, u_ff, res_mm, hold, kp, ki, kd, ts, sat, integ, e_prev):
+    """One sample of the feedback loop, shared by :func:`_lane` and :func:`_lane2`: the measurement
+    (noise, then the encoder's quantisation), the PID voltage plus the feedforward, saturated.
+    Returns ``(measured, error, integral, voltage)``; the error is the next sample's ``e_prev``."""
+    m = y + noise[i, ax, k]
+    if res_mm > 0.0:
+        m = np.round(m / res_mm) * res_mm
+    e = ref[i, ax, k] - m
+    integ += e
+    v = hold + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
+    if v > sat:
+        v = sat
+    elif v < -sat:
+        v = -sat
+    return m, e, integ, v
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
 def _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt, xn):
     n_samples = ref.shape[2]
     order = a_mat.shape[2]
@@ -113,17 +131,8 @@ def _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res
         y = 0.0
         for s in range(order):
             y += c_vec[i, ax, s] * x[s]
-        m = y + noise[i, ax, k]
-        if res_mm > 0.0:
-            m = np.round(m / res_mm) * res_mm
-        e = ref[i, ax, k] - m
-        integ += e
-        v = u_hold[i, ax] + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
-        e_prev = e
-        if v > sat:
-            v = sat
-        elif v < -sat:
-            v = -sat
+        m, e_prev, integ, v = _feedback_sample(y, k, i, ax, noise, ref, u_ff, res_mm, u_hold[i, ax], kp, ki, kd, ts,
+                                               sat, integ, e_prev)
         pos[i, ax, k] = y
         meas[i, ax, k] = m
         volt[i, ax, k] = v
@@ -149,24 +158,14 @@ def _lane2(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, re
     kp = pid[i, ax, 0]
     ki = pid[i, ax, 1]
     kd = pid[i, ax, 2]
-    quantise = res_mm > 0.0
     integ = 0.0
     e_prev = 0.0
     for k in range(n_samples):
         y = 0.0
         y += c0 * s0
         y += c1 * s1
-        m = y + noise[i, ax, k]
-        if quantise:
-            m = np.round(m / res_mm) * res_mm
-        e = ref[i, ax, k] - m
-        integ += e
-        v = hold + kp * e + ki * ts * integ + kd * (e - e_prev) / ts + u_ff[i, ax, k]
-        e_prev = e
-        if v > sat:
-            v = sat
-        elif v < -sat:
-            v = -sat
+        m, e_prev, integ, v = _feedback_sample(y, k, i, ax, noise, ref, u_ff, res_mm, hold, kp, ki, kd, ts, sat, integ,
+                                               e_prev)
         pos[i, ax, k] = y
         meas[i, ax, k] = m
         volt[i, ax, k] = v
