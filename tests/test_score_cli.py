@@ -163,8 +163,11 @@ def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path):
 
 
 # ---------------------------------------------------------------------------- a killed run
+# The child restores Python's SIGINT handler: a child of a background job inherits SIGINT ignored
+# (POSIX shells), and Python keeps an ignored SIGINT ignored, so Ctrl-C would not reach it there.
 _SLOW_WRITER = """
-import sys, time
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from pdilc_gym.baselines.score import output
 from pdilc_gym.baselines.score.cli import main
 orig = output.atomic_write_text
