@@ -97,6 +97,7 @@ class TrialBuffers(NamedTuple):
     contour_error_mm: np.ndarray  #: (B, N)
     learning_error_mm: np.ndarray  #: (B, 2, N)
     axis_error_mm: np.ndarray  #: (B, 2, N)
+    stats: np.ndarray  #: (B, 4) the trial's sums, :data:`pdilc_gym.trial.STATS_FIELDS`
 
 
 def update(members: np.ndarray, law: KernelLaw, state: LearningState, geo: KernelGeometry, q: KernelQ,
@@ -121,7 +122,7 @@ def trial(members: np.ndarray, loop: ClosedLoop, u: np.ndarray, position_mm: np.
 def metrics(members: np.ndarray, law: KernelLaw, geo: KernelGeometry, out: TrialBuffers) -> None:
     """Contour, learning and axis errors of ``members`` (all on the contour ``geo``) from ``out``'s positions."""
     _metrics(members, law.position_domain, geo.types, geo.params, geo.aux, geo.aux_start, geo.seg_start, geo.seg_stop, geo.ref,
-             out.position_mm, out.measured_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)
+             out.position_mm, out.measured_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm, out.stats)
 
 
 def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: KernelGeometry, q: KernelQ,
@@ -132,7 +133,7 @@ def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: 
                  state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a, q.ut,
                  q.v, q.sos, max_feedforward_v, new_u, finite, loop.ref_response_mm, loop.start_mm, loop.ff_b, loop.cl_a,
                  law.position_domain, geo.types, geo.params, geo.aux, geo.aux_start, geo.seg_start, geo.seg_stop, geo.ref,
-                 out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm)
+                 out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm, out.stats)
 
 
 update.kernel, trial.kernel, metrics.kernel, step_linear.kernel = _update, _trial, _metrics, _step_linear

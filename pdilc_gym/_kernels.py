@@ -490,12 +490,31 @@ def _trial_member(i, u, refresp, ref0, ffb, cla, pos, tmp):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr):
+def _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr,
+                    stats):
     n = pos.shape[2]
     _contour_error_into(stype, spar, aux, aux_start, pos[i, 0], pos[i, 1], ce[i])
+    # the trial's sums (pdilc_gym.trial.STATS_FIELDS) while the rows are in cache: sum ce^2, max ce (NaN if
+    # any sample is NaN, as numpy's max), sum of each axis error^2
+    ss = 0.0
+    peak = ce[i, 0]
+    nan = False
+    for k in range(n):
+        v = ce[i, k]
+        ss += v * v
+        if v != v:
+            nan = True
+        elif v > peak:
+            peak = v
+    stats[i, 0] = ss
+    stats[i, 1] = np.nan if nan else peak
     for ax in range(2):
+        sa = 0.0
         for k in range(n):
-            axerr[i, ax, k] = ref[ax, k] - pos[i, ax, k]
+            d = ref[ax, k] - pos[i, ax, k]
+            axerr[i, ax, k] = d
+            sa += d * d
+        stats[i, 2 + ax] = sa
     for k in range(n):
         learn[i, 0, k] = ref[0, k] - meas[i, 0, k]
     if pdilc:
@@ -526,16 +545,16 @@ def _trial(members, u, refresp, ref0, ffb, cla, pos):  # pragma: no cover - comp
 
 @numba.njit(cache=True, fastmath=False, nogil=True)
 def _metrics(members, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn,
-             axerr):  # pragma: no cover
+             axerr, stats):  # pragma: no cover
     for j in range(members.size):
         _metrics_member(members[j], pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn,
-                        axerr)
+                        axerr, stats)
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True)
 def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
                  qsos, max_ff, new_u, finite, refresp, ref0, ffb, cla, pdilc, stype, spar, aux, aux_start, seg_start,
-                 seg_stop, ref, pos, ce, learn_out, axerr):  # pragma: no cover - compiled
+                 seg_stop, ref, pos, ce, learn_out, axerr, stats):  # pragma: no cover - compiled
     n = u.shape[2]
     raw = np.empty((2, n))
     tmp = np.empty((2, n))
@@ -544,4 +563,5 @@ def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos
         _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
                        qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
         _trial_member(i, new_u, refresp, ref0, ffb, cla, pos, tmp)
-        _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr)
+        _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr,
+                        stats)

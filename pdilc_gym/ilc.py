@@ -29,9 +29,11 @@ from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 from pdilc_gym.trial import (
     MIN_TRAVEL_FRACTION,
     MIN_TRIAL0_CONTOUR_RMS_UM,
+    STATS_FIELDS,
     TrialMetrics,
     check_trial0,
     reference_extent_mm,
+    trial_stats,
 )
 
 #: Contours with a Table 1 row (``gains="paper"`` on any other contour uses the sector's).
@@ -392,12 +394,13 @@ class ILCBatch:
             b, n = self.batch_size, self.n_samples
             pos = np.empty((b, 2, n))
             meas = pos if linear else np.empty((b, 2, n))
-            return kapi.TrialBuffers(pos, meas, np.empty((b, n)), np.empty((b, 2, n)), np.empty((b, 2, n)))
+            return kapi.TrialBuffers(pos, meas, np.empty((b, n)), np.empty((b, 2, n)), np.empty((b, 2, n)),
+                                     np.empty((b, len(STATS_FIELDS))))
         last = self.last
         pos = last.position_mm.copy()
         meas = pos if linear else last.measured_mm.copy()
         return kapi.TrialBuffers(pos, meas, last.contour_error_mm.copy(), last.learning_error_mm.copy(),
-                                 last.axis_error_mm.copy())
+                                 last.axis_error_mm.copy(), last.stats.copy())
 
     def _simulate(self, u, finite, idx, full, rng, trial) -> TrialMetrics:
         """Trial of members ``idx`` with feedforward ``u`` (B, 2, N); the other rows come from the last trial."""
@@ -431,11 +434,12 @@ class ILCBatch:
                 out.contour_error_mm[:] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
                 out.learning_error_mm[:] = self.law.errors(contour, out.measured_mm)
                 np.subtract(self._reference, pos, out=out.axis_error_mm)
-                continue
-            pos, meas = out.position_mm[sel], out.measured_mm[sel]
-            out.contour_error_mm[sel] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
-            out.learning_error_mm[sel] = self.law.errors(contour, meas)
-            out.axis_error_mm[sel] = self._reference[sel] - pos
+            else:
+                pos, meas = out.position_mm[sel], out.measured_mm[sel]
+                out.contour_error_mm[sel] = contour.contour_error_mm(pos[:, 0], pos[:, 1])
+                out.learning_error_mm[sel] = self.law.errors(contour, meas)
+                out.axis_error_mm[sel] = self._reference[sel] - pos
+            out.stats[sel] = trial_stats(out.contour_error_mm[sel], out.axis_error_mm[sel])
 
     def _metrics(self, trial, out: kapi.TrialBuffers, u, finite) -> TrialMetrics:
         # u becomes the batch's feedforward and is never written again (each step and reset makes a
@@ -444,7 +448,8 @@ class ILCBatch:
         view.flags.writeable = False
         return TrialMetrics(trial=trial, position_mm=out.position_mm, measured_mm=out.measured_mm,
                             contour_error_mm=out.contour_error_mm, axis_error_mm=out.axis_error_mm,
-                            learning_error_mm=out.learning_error_mm, feedforward_v=view, finite=finite.copy())
+                            learning_error_mm=out.learning_error_mm, feedforward_v=view, finite=finite.copy(),
+                            stats=out.stats)
 
     def _plants(self, idx, full):
         return self.plants if full else [self.plants[i] for i in idx]

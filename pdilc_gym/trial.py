@@ -14,7 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TrialMetrics", "check_trial0", "reference_extent_mm", "MIN_TRIAL0_CONTOUR_RMS_UM", "MIN_TRAVEL_FRACTION"]
+__all__ = ["TrialMetrics", "check_trial0", "reference_extent_mm", "trial_stats", "STATS_FIELDS",
+           "MIN_TRIAL0_CONTOUR_RMS_UM", "MIN_TRAVEL_FRACTION"]
+
+#: The columns of :attr:`TrialMetrics.stats`, the sums a trial's scalar metrics come from.
+STATS_FIELDS = ("contour_error_ss_mm2", "max_contour_error_mm", "axis_error_ss_x_mm2", "axis_error_ss_y_mm2")
 
 #: Trial 0 (PID only) with a contour RMS below this [µm] is refused: every later trial would read as
 #: divergence against it (a contour along one axis, or a reference the PID alone tracks exactly).
@@ -51,6 +55,11 @@ class TrialMetrics:
         False where the update produced non-finite or absurd (>= :data:`pdilc_gym.divergence.MAX_FEEDFORWARD_V`)
         feedforward; such a member was simulated with its last finite feedforward and must be
         treated as diverged.
+    stats : ndarray (B, 4) or None
+        The trial's sums (:data:`STATS_FIELDS`: sum of the squared contour error [mm²], its peak
+        [mm], the sums of the squared axis errors [mm²]), accumulated by the core while it writes
+        the error arrays (the compiled kernels) or by :func:`trial_stats` (the numpy backend); the
+        scalar metrics below read them. None: the metrics are computed from the arrays.
     """
 
     trial: int
@@ -61,21 +70,45 @@ class TrialMetrics:
     learning_error_mm: np.ndarray
     feedforward_v: np.ndarray
     finite: np.ndarray
+    stats: np.ndarray | None = None
+
+    def _stats(self) -> np.ndarray:
+        if self.stats is None:
+            return trial_stats(self.contour_error_mm, self.axis_error_mm)
+        return self.stats
 
     @property
     def contour_rms_um(self) -> np.ndarray:
         """RMS contour error over the trial [µm], shape (B,)."""
-        return 1e3 * np.sqrt(np.mean(self.contour_error_mm**2, axis=-1))
+        return 1e3 * np.sqrt(self._stats()[:, 0] / self.contour_error_mm.shape[-1])
 
     @property
     def axis_rms_um(self) -> np.ndarray:
         """RMS axis error [µm], shape (B, 2)."""
-        return 1e3 * np.sqrt(np.mean(self.axis_error_mm**2, axis=-1))
+        return 1e3 * np.sqrt(self._stats()[:, 2:4] / self.axis_error_mm.shape[-1])
 
     @property
     def max_contour_error_um(self) -> np.ndarray:
         """Peak contour error [µm], shape (B,)."""
-        return 1e3 * np.max(self.contour_error_mm, axis=-1)
+        return 1e3 * self._stats()[:, 1]
+
+
+def trial_stats(contour_error_mm: np.ndarray, axis_error_mm: np.ndarray) -> np.ndarray:
+    """The sums of :data:`STATS_FIELDS` from the error arrays (B, N) and (B, 2, N): shape (B, 4).
+
+    The reference of the compiled kernels' running sums (the same numbers to rounding).
+
+    >>> ce = np.array([[3e-3, 4e-3]]); ax = np.array([[[1e-3, 1e-3], [0.0, 2e-3]]])
+    >>> trial_stats(ce, ax).round(12).tolist()
+    [[2.5e-05, 0.004, 2e-06, 4e-06]]
+    """
+    ce = np.asarray(contour_error_mm, dtype=float)
+    ax = np.asarray(axis_error_mm, dtype=float)
+    out = np.empty((ce.shape[0], len(STATS_FIELDS)))
+    out[:, 0] = np.einsum("bn,bn->b", ce, ce)
+    out[:, 1] = np.max(ce, axis=-1)
+    out[:, 2:4] = np.einsum("ban,ban->ba", ax, ax)
+    return out
 
 
 def reference_extent_mm(reference_mm: np.ndarray) -> np.ndarray:
@@ -120,8 +153,7 @@ def check_trial0(m: TrialMetrics, members: np.ndarray | None, extent_mm: np.ndar
             f"{m.contour_rms_um[i]:.3g} µm: a stage resting on the start point is on the curve). The stage "
             f"cannot follow the reference (saturation_v={saturation_v!r}); raise "
             "saturation_v or check the plants and PID gains.")
-    ce = m.contour_error_mm if members is None else m.contour_error_mm[members]
-    rms0 = 1e3 * np.sqrt(np.mean(ce**2, axis=-1))
+    rms0 = m.contour_rms_um if members is None else m.contour_rms_um[members]
     flat = ~(rms0 >= MIN_TRIAL0_CONTOUR_RMS_UM)
     if np.any(flat):
         i = int(rows[np.flatnonzero(flat)[0]])

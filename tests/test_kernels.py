@@ -9,6 +9,7 @@ from pdilc_gym.ilc import ILCBatch, resolve_gains
 from pdilc_gym.laws import LearningLaw, gains_to_array
 from pdilc_gym.qfilters import QFilter
 from pdilc_gym.stage import Stage, StageConfig
+from pdilc_gym.trial import trial_stats
 
 RTOL = 1e-9
 TRIALS = 6
@@ -37,6 +38,12 @@ def _assert_agree(ref, fast):
         assert ma.trial == mb.trial
         np.testing.assert_array_equal(ma.finite, mb.finite)
         np.testing.assert_allclose(mb.contour_rms_um, ma.contour_rms_um, rtol=RTOL, atol=0)
+        # to the arrays' tolerance (relative to the largest): an axis with little error differs by more
+        np.testing.assert_allclose(mb.axis_rms_um, ma.axis_rms_um, rtol=0, atol=RTOL * ma.axis_rms_um.max())
+        np.testing.assert_allclose(mb.max_contour_error_um, ma.max_contour_error_um, rtol=0,
+                                   atol=RTOL * ma.max_contour_error_um.max())
+        for m in (ma, mb):  # each backend's running sums are those of its own error arrays
+            np.testing.assert_allclose(m.stats, trial_stats(m.contour_error_mm, m.axis_error_mm), rtol=1e-12, atol=0)
         for name in FIELDS:
             x, y = getattr(ma, name), getattr(mb, name)
             assert x.shape == y.shape, name
@@ -390,3 +397,41 @@ def _child_threads():
     ran = []
     kapi.run_tasks([(lambda m: ran.append(m.size), np.arange(8, dtype=np.int64), ())])
     return sorted(ran)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_trial_sums_follow_the_stepped_members_and_their_arrays(backend):
+    """The scalar metrics come from the sums the core accumulates (TrialMetrics.stats): after a step of
+    some members, theirs are the sums of their new error arrays and the others' are unchanged, and the
+    RMS and peak are the ones computed from the arrays."""
+    b = ILCBatch(Stage(StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5)), "pdilc", "sector", 3,
+                 backend=backend)
+    rng = np.random.default_rng(3)
+    m0 = b.reset(rng=rng)
+    g = gains_to_array(resolve_gains("paper", "sector", "pdilc"), "pdilc")
+    m1 = b.step(g, rng=rng, members=[1])
+    np.testing.assert_array_equal(m1.stats[[0, 2]], m0.stats[[0, 2]])
+    assert not np.array_equal(m1.stats[1], m0.stats[1])
+    np.testing.assert_allclose(m1.stats, trial_stats(m1.contour_error_mm, m1.axis_error_mm), rtol=1e-12, atol=0)
+    ce, ax = m1.contour_error_mm, m1.axis_error_mm
+    np.testing.assert_allclose(m1.contour_rms_um, 1e3 * np.sqrt(np.mean(ce**2, axis=-1)), rtol=1e-12)
+    np.testing.assert_allclose(m1.axis_rms_um, 1e3 * np.sqrt(np.mean(ax**2, axis=-1)), rtol=1e-12)
+    np.testing.assert_array_equal(m1.max_contour_error_um, 1e3 * ce.max(axis=-1))
+
+
+def test_kernel_sums_propagate_nan_like_numpy():
+    """A non-finite position gives non-finite sums and peak, the same as numpy's sum and max of the arrays
+    (the distance of a NaN point is inf, its axis error NaN), never a finite number from the other samples."""
+    from pdilc_gym import _kernel_api as kapi
+
+    b = ILCBatch(Stage(), "pdilc", "sector", 2, backend="numba")
+    m = b.reset()
+    pos = np.array(m.position_mm)
+    pos[1, 0, 700] = np.nan
+    n = pos.shape[-1]
+    out = kapi.TrialBuffers(pos, pos, np.empty((2, n)), np.empty((2, 2, n)), np.empty((2, 2, n)), np.empty((2, 4)))
+    kapi.metrics(np.arange(2, dtype=np.int64), b._kernel_law, b._kernel_geo[0], out)
+    want = trial_stats(out.contour_error_mm, out.axis_error_mm)
+    assert not np.isfinite(want[1, [0, 1, 2]]).any() and np.isnan(want[1, 2]) and np.isfinite(want[0]).all()
+    np.testing.assert_allclose(out.stats, want, rtol=1e-12, atol=0)  # NaN where numpy has NaN
+    np.testing.assert_allclose(out.stats[0], m.stats[0], rtol=1e-12)
