@@ -444,6 +444,33 @@ def test_divergence_penalty_of_neg_log_rms():
     assert ret < -(n - 1) * math.log(f)  # below any episode that ends no worse than trial 0
 
 
+@pytest.mark.parametrize("reward", ["log_improvement", "neg_log_rms"])
+def test_divergence_penalty_option_lowers_the_diverged_return_by_itself(reward):
+    """divergence_penalty p: the same diverging episode returns exactly p less (the same steps, the same
+    per-trial RMS), EnvConfig.diverged_return; bad values are refused at make."""
+    def diverge(**kw):
+        env = gym.make("PDILCStage-v0", law="ccilc", q_filter="none", reward=reward, divergence_factor=4.0, **kw)
+        env.reset(seed=0)
+        rets, rms = [], []
+        while True:
+            _, r, term, trunc, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
+            rets.append(r)
+            rms.append(info["contour_rms_um"])
+            if term or trunc:
+                return sum(rets), rms, info, env.unwrapped.config
+
+    ret0, rms0, _, cfg0 = diverge()
+    ret, rms, info, cfg = diverge(divergence_penalty=25.0)
+    assert rms == rms0 and info["diverged"]
+    assert math.isclose(ret, ret0 - 25.0, abs_tol=1e-12) and math.isclose(ret, cfg.diverged_return, abs_tol=1e-12)
+    assert math.isclose(cfg0.diverged_return, -((1 if reward == "log_improvement" else 20) * math.log(4.0) + 1.0))
+    assert info["reward_components"]["divergence_penalty"] < -25.0
+    with pytest.raises(ValueError, match="divergence_penalty must be a finite number >= 0"):
+        gym.make("PDILCStage-v0", divergence_penalty=-1.0)
+    with pytest.raises(ValueError, match="divergence_penalty must be a finite number >= 0"):
+        gym.make("PDILCStage-v0", divergence_penalty=float("inf"))
+
+
 def test_neg_log_rms_reward_is_dense():
     env = gym.make("PDILCStage-v0", reward="neg_log_rms", max_trials=3)
     _, info0 = env.reset(seed=0)

@@ -106,6 +106,11 @@ class EnvConfig:
     divergence_factor : float
         The episode terminates as diverged when the contour RMS exceeds this multiple of trial
         0's (or anything is non-finite). Default 10; must be > 1.
+    divergence_penalty : float
+        Extra return a diverged episode loses beyond the default rule (:attr:`diverged_return`):
+        0 (default) keeps a diverged run just below every run that ends no worse than trial 0; a
+        larger value makes the cliff costlier than any gain from playing near it (a training
+        setting; the scorer's numbers never depend on rewards). Must be >= 0.
     coupling : str
         CCILC coupling gains, ``"tangent"`` (default, Koren) or ``"circular"`` (Koren and Lo).
     gain_ranges : str
@@ -141,6 +146,7 @@ class EnvConfig:
     reward: str = "log_improvement"                               # REWARDS
     action_set: str = "gains"                                     # ACTION_SETS
     divergence_factor: float = 10.0                               # [-] x trial 0's RMS
+    divergence_penalty: float = 0.0                               # [-] extra return lost by a diverged run
     coupling: str = "tangent"                                     # CCILC coupling gains
     end_of_run: str = "terminate"                                 # END_OF_RUN_MODES
     gain_ranges: str = "standard"                                 # GAIN_RANGE_SETS
@@ -172,7 +178,8 @@ class EnvConfig:
         if not (_is_int(self.lead) and 0 <= self.lead <= MAX_LEAD_SAMPLES):
             raise ValueError(f"lead must be an integer number of samples from 0 to {MAX_LEAD_SAMPLES}, got {self.lead!r}")
         object.__setattr__(self, "lead", int(self.lead))
-        for name in ("q_cutoff_hz", "encoder_resolution_um", "noise_std_um", "plant_perturbation", "divergence_factor"):
+        for name in ("q_cutoff_hz", "encoder_resolution_um", "noise_std_um", "plant_perturbation", "divergence_factor",
+                     "divergence_penalty"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise TypeError(f"{name} must be a number, got {type(value).__name__}")
@@ -186,6 +193,8 @@ class EnvConfig:
             )
         if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
             raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
+        if not (math.isfinite(self.divergence_penalty) and self.divergence_penalty >= 0):
+            raise ValueError(f"divergence_penalty must be a finite number >= 0, got {self.divergence_penalty!r}")
         # the stage, the filter and the law validate their own parameters
         self.stage_config  # noqa: B018
         self.q_filter_spec.validate(_STAGE.ts_s)
@@ -305,6 +314,14 @@ class EnvConfig:
     def log_divergence_factor(self) -> float:
         """ln(divergence_factor)."""
         return math.log(self.divergence_factor)
+
+    @property
+    def diverged_return(self) -> float:
+        """The return of a diverged episode (the one rule of the divergence penalty): ``-(log f + 1)`` for
+        ``log_improvement``, ``-(max_trials log f + 1)`` for ``neg_log_rms``, minus ``divergence_penalty``.
+        Every episode that ends no worse than trial 0 returns more."""
+        trials = 1 if self.reward == "log_improvement" else self.max_trials
+        return -(trials * self.log_divergence_factor + 1.0) - self.divergence_penalty
 
 
 def random_family(contour: Any) -> str | None:

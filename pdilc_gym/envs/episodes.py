@@ -293,10 +293,9 @@ class EpisodeBatch:
         safe = np.where(div, prev, np.maximum(rms, _RMS_FLOOR_UM))
         if cfg.reward == "log_improvement":
             base = np.log(np.maximum(prev, _RMS_FLOOR_UM) / safe)
-            penalty = -(cfg.log_divergence_factor + 1.0) - self.ret[idx]
         else:
             base = -np.log(safe / np.maximum(rms0, _RMS_FLOOR_UM))
-            penalty = -(cfg.max_trials * cfg.log_divergence_factor + 1.0) - self.ret[idx]
+        penalty = cfg.diverged_return - self.ret[idx]
         base = np.where(div, 0.0, base)
         penalty = np.where(div, penalty, 0.0)
         reward = base + penalty
@@ -354,7 +353,7 @@ class EpisodeBatch:
             with np.errstate(invalid="ignore", divide="ignore"):
                 final = np.maximum(np.nan_to_num(rms, nan=np.inf), _RMS_FLOOR_UM)
                 total = np.log(np.maximum(self.rms0[idx], _RMS_FLOOR_UM) / final)
-            reward = np.where(div, -(cfg.log_divergence_factor + 1.0), total)
+            reward = np.where(div, cfg.diverged_return, total)
         else:
             reward = self.ret[idx].copy()
         base = np.where(div, 0.0, reward)

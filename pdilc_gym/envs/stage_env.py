@@ -159,8 +159,9 @@ class PDILCStageEnv(_PDILCEnvBase):
 
     Divergence penalty: on the step that diverges (episode end below) the reward is set so that
     the episode's return is exactly `-(log(divergence_factor) + 1)` for `log_improvement` and
-    `-(max_trials * log(divergence_factor) + 1)` for `neg_log_rms`, i.e.
-    `r_T = -(log f + 1) - sum_{j<T} r_j`. Any episode that ends no worse than trial 0 has a
+    `-(max_trials * log(divergence_factor) + 1)` for `neg_log_rms`, minus the option
+    `divergence_penalty` (default 0), i.e. `r_T = -(log f + 1) - p - sum_{j<T} r_j`
+    (`EnvConfig.diverged_return`). Any episode that ends no worse than trial 0 has a
     higher return (>= 0 for `log_improvement`; >= `-(max_trials - 1) log f` for `neg_log_rms`).
     `info["reward_components"]` holds the two parts (the law's term and `divergence_penalty`).
 
@@ -246,6 +247,9 @@ class PDILCStageEnv(_PDILCEnvBase):
     | `reward`                | str             | `"log_improvement"` | or `"neg_log_rms"`                                        |
     | `action_set`            | str             | `"gains"`           | or `"gains+filter"` (adds Q cutoff and lead)              |
     | `divergence_factor`     | float           | `10.0`              | divergence threshold, multiple of trial 0's RMS           |
+    | `divergence_penalty`    | float           | `0.0`               | extra return a diverged episode loses (>= 0)              |
+    | `gain_ranges`           | str             | `"standard"`        | learning-gain action ranges, or `"wide"` (kp to 6.4)      |
+    | `observe_scale`         | bool            | `False`             | append `log_rms0_um` (trial 0's RMS) to the observation   |
     | `coupling`              | str             | `"tangent"`         | CCILC coupling gains, or `"circular"`                     |
     | `end_of_run`            | str             | `"terminate"`       | the budget's end: `"terminate"` or `"truncate"`           |
     | `render_mode`           | str or None     | `None`              | `"rgb_array"`                                             |
