@@ -27,6 +27,7 @@ from pdilc_gym.agents.analysis import MIN_EPISODES
 from pdilc_gym.agents.trained import Agent
 from pdilc_gym.baselines.score.config import SAME_EPISODE_NOTE, SUITE_DESCRIPTIONS, nominal_noise_free
 from pdilc_gym.baselines.score.report import fmt_value
+from pdilc_gym.divergence import DIVERGENCE_FACTOR
 
 __all__ = ["README_START", "README_END", "render_report", "loss_summary", "readme_table", "replace_readme_block",
            "readme_block_bounds", "write_readme_block", "format_targets", "agent_records", "training_facts"]
@@ -269,12 +270,41 @@ def _section_training(agents: Sequence[Agent], figures: Mapping[str, str]) -> li
                      f"{_f0(t['steps_per_s'])} | {best} | {_f0(t['best_step'])} | `{r.path}` ({r.action_set}; "
                      f"{_size(r.path)}) |")
     L.append("")
+    L += _training_env_lines(agents)
     metrics = {str(training_facts(r)["metric_name"]) for a in agents for r in a.runs if training_facts(r)["metric_name"]}
     if metrics:
         L += [f"Best validation metric: {'; '.join(sorted(metrics))} (the validation split, never the test split).", ""]
     if "training" in figures:
         L += [f"![training curves]({figures['training']})", ""]
     return L
+
+
+def _training_env_lines(agents: Sequence[Agent]) -> list[str]:
+    """The env options each agent was trained with (from its records), and a word where the training's
+    divergence factor is not the scoring rule's (a stricter cliff in training is a safety margin)."""
+    L = []
+    for a in agents:
+        opts = list(dict.fromkeys(json.dumps(training_facts(r)["env_options"] or {}, sort_keys=True) for r in a.runs))
+        env_ids = sorted({str(training_facts(r)["env_id"]) for r in a.runs if training_facts(r)["env_id"]})
+        text = " / ".join(", ".join(f"`{k}={v}`" for k, v in json.loads(o).items()) or "its defaults" for o in opts)
+        L.append(f"* {a.label}: trained on {', '.join(f'`{e}`' for e in env_ids) or 'its env'} with {text}"
+                 + (" (differs between seeds)" if len(opts) > 1 else "") + ".")
+        factors = {float(r.get("env_spec_kwargs.divergence_factor", "config.env_kwargs.divergence_factor"))
+                   for r in a.runs if r.get("env_spec_kwargs.divergence_factor", "config.env_kwargs.divergence_factor")
+                   is not None}
+        for r in a.runs:
+            src = r.get("trained_agent")
+            if isinstance(src, Mapping) and src.get("path"):
+                L.append(f"  {r.name} started from `{src['path']}` (sha256 {str(src.get('sha256', ''))[:12]}, "
+                         f"{_f0(src.get('timesteps'))} steps of its own training; its commands come first under "
+                         "Commands), then trained on in this setting: the steps above are this run's.")
+        if factors - {DIVERGENCE_FACTOR}:
+            stricter = max(factors) < DIVERGENCE_FACTOR
+            L.append(f"  Its training episodes ended as diverged above {' / '.join(f'{f:g}' for f in sorted(factors))}"
+                     f" x trial 0's RMS, a {'stricter' if stricter else 'different'} cliff than the scoring rule's "
+                     f"{DIVERGENCE_FACTOR:g} x (`pdilc_gym.divergence`), which every score here applies"
+                     + (": a safety margin learnt in training." if stricter else "."))
+    return L + [""] if L else []
 
 
 def _size(path: str) -> str:

@@ -51,6 +51,12 @@ checkpoint's step; the checkpoint's hyper-parameters are used; the algorithm, en
 of steps or of time) is checkpointed too, so ``--resume --timesteps <more>`` extends a finished
 run. A run directory that exists is refused without ``--resume`` or ``--overwrite``.
 
+Fine-tuning: ``--trained-agent MODEL.zip`` (``-i``, rl-zoo's option) starts a new run from a model
+(its weights and saved hyper-parameters, loaded without unpickling; spaces, algorithm and the
+model's gain ranges and observation checked first) and trains it on this run's env, whose other
+options may differ (e.g. ``--env-kwarg divergence_factor=7``); the record keeps the model's
+commands before this one's and ``trained_agent`` (its path, sha256 and steps).
+
 ``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_1``) plus ``pdilc/train_final_rms_um_median``,
 ``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``.
 ``--time-budget-s`` (default 3600) stops a run early (saved anyway, the configuration says so).
@@ -184,6 +190,11 @@ class TrainConfig:
         Seeds of the optional final scorer evaluation (``final_eval``).
     time_budget_s : float
         Wall-clock limit of this invocation's training [s].
+    trained_agent : str or None
+        A model ``.zip`` to start from (rl-zoo's ``--trained-agent``): its weights and saved
+        hyper-parameters, loaded without unpickling (:func:`pdilc_gym.baselines.model_loading.load_sb3_model`),
+        trained on in this run's env (its options may differ, e.g. a stricter ``divergence_factor``);
+        ``{seed}`` in the path is the run's seed. Excludes ``resume``, ``hyperparams`` and ``normalize``.
     """
 
     algo: str = "ppo"
@@ -213,6 +224,12 @@ class TrainConfig:
     final_eval: bool = False
     threads: int = 1
     progress: bool = True
+    trained_agent: str | None = None
+
+    @property
+    def trained_agent_path(self) -> Path | None:
+        """``trained_agent`` with ``{seed}`` replaced by the run's seed (None without one)."""
+        return None if self.trained_agent is None else Path(str(self.trained_agent).replace("{seed}", str(self.seed)))
 
     # ------------------------------------------------------------------ derived
     @property
@@ -287,10 +304,42 @@ class TrainConfig:
             raise ValueError(f"name must be a plain file stem (a directory name: no '/', no .zip), got {self.name!r}")
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
+        if self.resume and self.trained_agent is not None:
+            raise ValueError("--trained-agent starts a new run from a model; --resume continues a run from its "
+                             "checkpoint: give one of them")
         res = self.resolved()  # the YAML file and the --hp overrides raise here
         EnvConfig.from_kwargs(**env_options(res))  # unknown or bad env options raise here
         _check_run_dir(res)
+        if self.trained_agent is not None:
+            _check_trained_agent(res)
         return self
+
+
+def _check_trained_agent(cfg: TrainConfig) -> None:
+    """``--trained-agent``: a readable model of ``cfg.algo`` whose spaces and env options fit this run's env."""
+    import gymnasium as gym
+
+    from pdilc_gym.baselines import model_loading as ML
+
+    if cfg.hyperparams or cfg.normalize:
+        raise ValueError("--trained-agent trains the model with its own saved hyper-parameters and without "
+                         "VecNormalize: drop --hp / --normalize")
+    path = cfg.trained_agent_path
+    if not path.is_file():
+        raise ValueError(f"--trained-agent: no model file {str(path)!r}")
+    if (path.parent / R.VECNORM_FILE).is_file():
+        raise ValueError(f"--trained-agent: {str(path)!r} comes with {R.VECNORM_FILE} (observation statistics, a "
+                         "pickle, which is never loaded): start from a model trained without --normalize")
+    algo = ML.detect_sb3_algo(path)
+    if algo != cfg.algo:
+        raise ValueError(f"--trained-agent: {str(path)!r} is a {algo} model; give --algo {algo}")
+    kw = {k: v for k, v in env_options(cfg).items() if k not in ("contour",)}
+    env = gym.make(ENV_ID, contour="sector", **{k: v for k, v in kw.items() if k != "contour_split"})
+    try:
+        ML.check_model_spaces(path, env)
+        ML.check_model_env_options(path, kw)
+    finally:
+        env.close()
 
 
 def _check_env_options(cfg: TrainConfig) -> None:
@@ -451,6 +500,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
             "curve": log["curve"],
             "eval_curve": log["eval_curve"],
         },
+        "trained_agent": log.get("trained_agent"),
         "best": dict(log["best"], path="best/model.zip") if log.get("best") else None,
         "checkpoints": list(log["checkpoints"]),
         "eval": None,
@@ -470,6 +520,7 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
         prev = R.read_config(ckpt)
         R.restore_log(prev, log)
         log["commands_before"] = list(prev.get("commands") or [prev["command"]])
+        log["trained_agent"] = prev.get("trained_agent")
         before = {k: prev["config"].get(k) for k in ("eval_episodes", "eval_seed")}
         if before != {"eval_episodes": cfg.eval_episodes, "eval_seed": cfg.eval_seed}:
             # another validation set: the old best score is not comparable, so the next evaluation sets it
@@ -489,10 +540,38 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
                                {"step": int(model.num_timesteps), "checkpoint": str(ckpt),
                                 "params_sha256": R.params_sha256(model)}]
         return model, vecnorm, prev["hyperparams"]
+    if cfg.trained_agent is not None:
+        return _trained_agent_model(cfg, venv, tb, log)
     vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm) if norm else None
     kwargs = H.sb3_kwargs(hp, int(venv.action_space.shape[0]))
     model = cls("MlpPolicy", vecnorm or venv, seed=int(cfg.seed), device="cpu", verbose=0, tensorboard_log=tb, **kwargs)
     return model, vecnorm, None
+
+
+def _trained_agent_model(cfg: TrainConfig, venv, tb: str | None, log: dict[str, Any]):
+    """``--trained-agent``: the model loaded safely into ``venv`` (weights and saved hyper-parameters; the
+    step count starts at 0), its record's commands first in this run's; returns (model, None, its hyper-parameters)."""
+    import hashlib
+
+    from pdilc_gym.baselines import model_loading as ML
+
+    path = cfg.trained_agent_path
+    model = ML.load_sb3_model(path, venv, algo=cfg.algo, attach_env=True)
+    source_steps = int(model.num_timesteps)
+    model.num_timesteps = 0
+    model.tensorboard_log = tb
+    model.verbose = 0
+    model.set_random_seed(int(cfg.seed))
+    record, _ = ML.find_model_config(path)
+    record = record or {}
+    log["commands_before"] = list(record.get("commands") or ([record["command"]] if record.get("command") else []))
+    snapshot = record.get("snapshot") or {}
+    log["trained_agent"] = {"path": R.repo_relative(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                            "timesteps": int(snapshot.get("timesteps", source_steps)),
+                            "env_id": record.get("env_id"), "env_kwargs": (record.get("config") or {}).get("env_kwargs"),
+                            "params_sha256": R.params_sha256(model)}
+    hp = record.get("hyperparams")
+    return model, None, dict(hp) if isinstance(hp, Mapping) else None
 
 
 def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
@@ -524,7 +603,8 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[st
     if hp_saved is not None:
         hp_saved = {k: v for k, v in hp_saved.items() if k not in ("n_envs", "n_timesteps")}
         if hp_saved != {k: v for k, v in hp.items() if k not in ("n_envs", "n_timesteps")}:
-            print(f"note: resuming {cfg.run_name} with the checkpoint's hyper-parameters (the file or --hp differ)",
+            which = "the trained agent's" if cfg.trained_agent is not None and not cfg.resume else "the checkpoint's"
+            print(f"note: {cfg.run_name} trains with {which} hyper-parameters (the file or --hp differ)",
                   file=sys.stderr)
         hp = hp_saved
     run = {"command": command or f"pdilc_gym.agents.train.train({cfg.run_name!r})",
@@ -634,6 +714,9 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"steps between checkpoints (default {TrainConfig.checkpoint_freq:,}; 0: none)")
     p.add_argument("--tensorboard", default=None, metavar="DIR", help="TensorBoard log directory")
     p.add_argument("--resume", action="store_true", help="continue the run from its latest checkpoint")
+    p.add_argument("-i", "--trained-agent", default=None, metavar="MODEL.zip",
+                   help="start from this model (rl-zoo's option): its weights and saved hyper-parameters, loaded "
+                        "without unpickling, trained on in this run's env; '{seed}' in the path is the run's seed")
     p.add_argument("--overwrite", action="store_true", help="remove an existing run directory first")
     p.add_argument("--time-budget-s", type=float, default=TrainConfig.time_budget_s,
                    help=f"wall-clock cap of each run's training [s] (default {TrainConfig.time_budget_s:,.0f} s); "
@@ -659,7 +742,7 @@ def configs_from_args(args: argparse.Namespace) -> list[TrainConfig]:
         eval_seed=args.eval_seed, checkpoint_freq=args.checkpoint_freq, tensorboard=args.tensorboard,
         resume=args.resume, overwrite=args.overwrite, eval_seeds=tuple(args.eval_seeds),
         time_budget_s=args.time_budget_s, final_eval=args.final_eval and not args.no_eval, threads=args.threads,
-        progress=not args.no_progress,
+        progress=not args.no_progress, trained_agent=args.trained_agent,
     )
     if len(seeds) != len(set(seeds)):
         raise ValueError(f"--seeds must differ, got {seeds}")

@@ -582,7 +582,7 @@ def _check_weights(blob: bytes, path) -> None:
 
 # ---------------------------------------------------------------------------- loading
 def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = None, trust: bool = False,
-                   device: str = "cpu"):
+                   device: str = "cpu", attach_env: bool = False):
     """An SB3 model from its ``.zip``, by default without unpickling anything (see the module docstring).
 
     Parameters
@@ -597,6 +597,9 @@ def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = No
         SB3's plain ``load`` (unpickles the file: RUNS CODE FROM IT); the spaces are still checked.
     device : str
         Torch device.
+    attach_env : bool
+        Load the model with ``env_or_spaces`` (an env or VecEnv) as its env, to train it further
+        (SB3's ``load(env=...)``: its ``n_envs`` becomes the env's).
 
     Raises
     ------
@@ -612,9 +615,12 @@ def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = No
     algo = (algo or detect_sb3_algo(data)).lower()
     cls = algo_class(algo)
     obs_space, act_space, _env = _spaces_of(env_or_spaces)
+    if attach_env and _env is None:
+        raise ValueError("attach_env=True needs an env or VecEnv, not a (observation_space, action_space) pair")
+    env_kw = {"env": _env} if attach_env else {}
     check_model_spaces(path, env_or_spaces, data, require=not trust)
     if trust:
-        model = cls.load(path, device=device)
+        model = cls.load(path, device=device, **env_kw)
         n_actions = int(np.prod(model.action_space.shape or ()))
         _check(path, "action", _space(model.action_space), act_space, _env, n_actions)
         _check(path, "observation", _space(model.observation_space), obs_space, _env, n_actions)
@@ -622,7 +628,7 @@ def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = No
     custom = _custom_objects(path, data, cls, obs_space, act_space)
     _check_weights(blob, path)
     try:
-        return cls.load(io.BytesIO(blob), device=device, custom_objects=custom)
+        return cls.load(io.BytesIO(blob), device=device, custom_objects=custom, **env_kw)
     except (RuntimeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"model {str(path)!r} ({algo}): the saved weights do not fit the policy rebuilt from the "
                          f"environment's spaces and policy_kwargs={custom['policy_kwargs']!r}: "

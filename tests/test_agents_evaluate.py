@@ -442,3 +442,21 @@ def test_ray_workers_and_seeds_pass_through_to_the_scorer(monkeypatch):
     assert rob["env_options"] == S.ROBUST_OPTIONS and pap["env_options"] == {}
     assert len(rob["contours"]) == 4 and rob["contours"][0] == "sector"  # round-robin: paper family first
     assert "quick run: 4 of the suite's 202 contours" in docs["robust"]["suite_notes"][0]
+
+
+def test_training_env_options_and_a_stricter_training_cliff_are_stated():
+    runs = [_run("ppo", s) for s in (0, 1)]
+    for r in runs:
+        r.record = {"env_id": "PDILCBench-v1", "config": {"env_kwargs": {"gain_ranges": "wide", "divergence_factor": 7.0}},
+                    "env_spec_kwargs": {"divergence_factor": 7.0, "gain_ranges": "wide"}}
+    text = "\n".join(R._training_env_lines([RU.Agent("PPO", "ppo", "x", runs)]))
+    assert "* PPO: trained on `PDILCBench-v1` with `divergence_factor=7.0`, `gain_ranges=wide`." in text
+    assert "diverged above 7 x trial 0's RMS" in text and "scoring rule's 10 x" in text
+    assert "started from" not in text
+    runs[0].record["trained_agent"] = {"path": "runs/x/best/model.zip", "sha256": "ab" * 32, "timesteps": 325120}
+    text = "\n".join(R._training_env_lines([RU.Agent("PPO", "ppo", "x", runs)]))
+    assert "ppo_s0 started from `runs/x/best/model.zip` (sha256 abababababab, 325120 steps of its own" in text
+    runs[1].record = {"env_id": "PDILCBench-v1", "config": {"env_kwargs": {}}, "env_spec_kwargs": {"divergence_factor": 10.0}}
+    runs = runs[1:]
+    text = "\n".join(R._training_env_lines([RU.Agent("PPO", "ppo", "x", runs)]))
+    assert "with its defaults." in text and "stricter" not in text

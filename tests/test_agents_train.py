@@ -409,3 +409,59 @@ def test_the_best_model_has_the_fewest_validation_divergences_then_the_lowest_me
     assert saved == [1, 3]
     assert log["best"] == {"timesteps": 3, "median_final_rms_um": 0.8, "diverged_fraction": 0.0}
     assert C.VALIDATION_METRIC.startswith("fewest diverged")
+
+
+def test_trained_agent_starts_from_the_models_weights_in_another_env_setting(tmp_path, capsys):
+    """--trained-agent (rl-zoo's -i): a new run starts from the model's weights (loaded without unpickling)
+    with its step count at 0, on an env whose divergence options differ; the record keeps the source's
+    commands first and its sha256; bad combinations are refused before any work."""
+    import hashlib
+
+    from stable_baselines3 import PPO
+
+    src = _train(tmp_path / "a", "ppo", "--eval-freq", "0", "--checkpoint-freq", "0", steps=60)
+    src_zip = src / "model.zip"
+    start = {}
+
+    def grab(self, *a, **k):  # the weights the fine-tune's learn() starts from
+        start.setdefault("params", _params(self))
+        return orig(self, *a, **k)
+
+    orig = PPO.learn
+    PPO.learn = grab
+    try:
+        argv = ["--algo", "ppo", "--timesteps", "60", "--out", str(tmp_path / "b"), *TINY, "--eval-freq", "0",
+                "--checkpoint-freq", "0", "--trained-agent", str(tmp_path / "a" / "ppo_pdilc_bench_v1_s{seed}" / "model.zip"),
+                "--env-kwarg", "divergence_factor=7", "--env-kwarg", "divergence_penalty=20"]
+        assert T.main(argv) == 0
+        run = tmp_path / "b" / "ppo_pdilc_bench_v1_s0"
+    finally:
+        PPO.learn = orig
+    source = PPO.load(src_zip, device="cpu")
+    want = _params(source)
+    assert start["params"].keys() == want.keys() and all(np.array_equal(start["params"][k], want[k]) for k in want)
+    doc = json.loads((run / "config.json").read_text())
+    src_doc = json.loads((src / "config.json").read_text())
+    assert doc["trained_agent"]["sha256"] == hashlib.sha256(src_zip.read_bytes()).hexdigest()
+    assert doc["trained_agent"]["timesteps"] == src_doc["training"]["timesteps_done"]
+    assert doc["commands"] == [*src_doc["commands"], doc["command"]] and "--trained-agent" in doc["command"]
+    assert doc["training"]["timesteps_done"] == 60  # this run's steps, counted from 0
+    assert doc["env_spec_kwargs"]["divergence_factor"] == 7.0 and doc["env_spec_kwargs"]["divergence_penalty"] == 20.0
+    assert doc["hyperparams"]["n_steps"] == src_doc["hyperparams"]["n_steps"] == 30  # the model's own
+    capsys.readouterr()
+    bad = [
+        (["--trained-agent", str(src_zip), "--resume"], "--trained-agent starts a new run"),
+        (["--trained-agent", str(src_zip), "--hp", "n_epochs=3"], "drop --hp / --normalize"),
+        (["--trained-agent", str(tmp_path / "nope.zip")], "no model file"),
+        (["--trained-agent", str(src_zip), "--algo", "sac"], "is a ppo model; give --algo ppo"),
+        (["--trained-agent", str(src_zip), "--env", "PDILCBench-v0"], "gain"),
+    ]
+    for extra, message in bad:
+        argv = ["--algo", "ppo", *[a for a in extra if a != "--algo" and a != "sac"], "--timesteps", "60",
+                "--out", str(tmp_path / "c"), *TINY]
+        if "--algo" in extra:
+            argv[1] = "sac"
+        assert T.main(argv) == 2, extra
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (extra, err)
+        assert not (tmp_path / "c").exists() or not any((tmp_path / "c").iterdir())
