@@ -26,6 +26,7 @@ scorer read today.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import io
 import json
 import pickle
@@ -35,7 +36,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pdilc_gym._io import atomic_output_dir, atomic_write_bytes, atomic_write_text
+from pdilc_gym._io import OutputLocationError, atomic_output_dir, atomic_write_bytes, atomic_write_text, check_output_dir
 from pdilc_gym.agents.jsonfmt import dumps
 
 __all__ = [
@@ -211,3 +212,31 @@ def repo_relative(path) -> str:
 def remove_run(run_dir: str | Path) -> None:
     """Remove a previous run's files (``--overwrite``)."""
     shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def check_run_dir(cfg, resume_options: Mapping[str, Any] | None) -> None:
+    """A training configuration's output (``cfg``: :class:`pdilc_gym.agents.train.TrainConfig`): the locations are
+    writable; an existing run needs ``resume`` or ``overwrite``; ``resume`` a checkpoint whose configuration has
+    ``resume_options`` (the algorithm, env and its options, ``n_envs``) and fewer steps than ``cfg.timesteps``."""
+    try:
+        check_output_dir(cfg.out)
+        if cfg.tensorboard:
+            check_output_dir(cfg.tensorboard)
+    except OutputLocationError as exc:
+        raise ValueError(str(exc)) from None
+    if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:
+        raise ValueError("--tensorboard needs the tensorboard package (pip install -e '.[rl]'), which is not installed")
+    d = cfg.run_dir
+    if cfg.resume:
+        if latest_checkpoint(d) is None:
+            raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r}")
+        was = read_config(latest_checkpoint(d)).get("config", {})
+        diff = [f"{k}={was.get(k)!r} (now {v!r})" for k, v in (resume_options or {}).items() if was.get(k) != v]
+        if diff:
+            raise ValueError(f"--resume: {cfg.run_name} was trained with {', '.join(diff)}; give the run's own options")
+        step = checkpoint_steps(d)[-1]
+        if step >= int(cfg.timesteps):
+            raise ValueError(f"--resume: the latest checkpoint of {cfg.run_name} is at {step} steps already; "
+                             f"give --timesteps above {step} (the run's total)")
+    elif d.exists() and any(d.iterdir()) and not cfg.overwrite:
+        raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")

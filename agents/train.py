@@ -51,11 +51,8 @@ checkpoint's step; the checkpoint's hyper-parameters are used; the algorithm, en
 of steps or of time) is checkpointed too, so ``--resume --timesteps <more>`` extends a finished
 run. A run directory that exists is refused without ``--resume`` or ``--overwrite``.
 
-Fine-tuning: ``--trained-agent MODEL.zip`` (``-i``, rl-zoo's option) starts a new run from a model
-(its weights and saved hyper-parameters, loaded without unpickling; spaces, algorithm and the
-model's gain ranges and observation checked first) and trains it on this run's env, whose other
-options may differ (e.g. ``--env-kwarg divergence_factor=7``); the record keeps the model's
-commands before this one's and ``trained_agent`` (its path, sha256 and steps).
+``--trained-agent MODEL.zip`` (``-i``, rl-zoo's option) starts a new run from a model in a setting whose
+other options may differ (:mod:`pdilc_gym.agents.finetune`).
 
 ``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_1``) plus ``pdilc/train_final_rms_um_median``,
 ``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``.
@@ -79,7 +76,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
 import os
 import shlex
 import sys
@@ -94,8 +90,9 @@ import gymnasium as gym
 import numpy as np
 
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym._io import OutputLocationError, check_output_dir, git_commit, made_dir
+from pdilc_gym._io import git_commit, made_dir
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
+from pdilc_gym.agents import finetune as FT
 from pdilc_gym.agents import hparams as H
 from pdilc_gym.agents import runs as R
 from pdilc_gym.agents.callbacks import VALIDATION_METRIC, ValidationEval, make_callback
@@ -309,37 +306,11 @@ class TrainConfig:
                              "checkpoint: give one of them")
         res = self.resolved()  # the YAML file and the --hp overrides raise here
         EnvConfig.from_kwargs(**env_options(res))  # unknown or bad env options raise here
-        _check_run_dir(res)
+        R.check_run_dir(res, _resume_options(res) if res.resume else None)
         if self.trained_agent is not None:
-            _check_trained_agent(res)
+            kw = {k: v for k, v in env_options(res).items() if k not in ("contour", "contour_split")}
+            FT.check_trained_agent(res.trained_agent_path, res.algo, kw, bool(self.hyperparams or self.normalize))
         return self
-
-
-def _check_trained_agent(cfg: TrainConfig) -> None:
-    """``--trained-agent``: a readable model of ``cfg.algo`` whose spaces and env options fit this run's env."""
-    import gymnasium as gym
-
-    from pdilc_gym.baselines import model_loading as ML
-
-    if cfg.hyperparams or cfg.normalize:
-        raise ValueError("--trained-agent trains the model with its own saved hyper-parameters and without "
-                         "VecNormalize: drop --hp / --normalize")
-    path = cfg.trained_agent_path
-    if not path.is_file():
-        raise ValueError(f"--trained-agent: no model file {str(path)!r}")
-    if (path.parent / R.VECNORM_FILE).is_file():
-        raise ValueError(f"--trained-agent: {str(path)!r} comes with {R.VECNORM_FILE} (observation statistics, a "
-                         "pickle, which is never loaded): start from a model trained without --normalize")
-    algo = ML.detect_sb3_algo(path)
-    if algo != cfg.algo:
-        raise ValueError(f"--trained-agent: {str(path)!r} is a {algo} model; give --algo {algo}")
-    kw = {k: v for k, v in env_options(cfg).items() if k not in ("contour",)}
-    env = gym.make(ENV_ID, contour="sector", **{k: v for k, v in kw.items() if k != "contour_split"})
-    try:
-        ML.check_model_spaces(path, env)
-        ML.check_model_env_options(path, kw)
-    finally:
-        env.close()
 
 
 def _check_env_options(cfg: TrainConfig) -> None:
@@ -375,38 +346,11 @@ def _check_ints(cfg: TrainConfig) -> None:
             raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
 
 
-def _check_run_dir(cfg: TrainConfig) -> None:
-    """The output location is writable; an existing run needs ``resume`` or ``overwrite``; ``resume`` a checkpoint."""
-    try:
-        check_output_dir(cfg.out)
-        if cfg.tensorboard:
-            check_output_dir(cfg.tensorboard)
-    except OutputLocationError as exc:
-        raise ValueError(str(exc)) from None
-    if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:
-        raise ValueError("--tensorboard needs the tensorboard package (pip install -e '.[rl]'), which is not installed")
-    d = cfg.run_dir
-    if cfg.resume:
-        if R.latest_checkpoint(d) is None:
-            raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r}")
-        _check_same_run(cfg, R.read_config(R.latest_checkpoint(d)))
-        step = R.checkpoint_steps(d)[-1]
-        if step >= int(cfg.timesteps):
-            raise ValueError(f"--resume: the latest checkpoint of {cfg.run_name} is at {step} steps already; "
-                             f"give --timesteps above {step} (the run's total)")
-    elif d.exists() and any(d.iterdir()) and not cfg.overwrite:
-        raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")
-
-
-def _check_same_run(cfg: TrainConfig, prev: Mapping[str, Any]) -> None:
-    """``--resume`` continues the same run: the algorithm, env and its options, ``n_envs`` as the checkpoint's."""
-    was = prev.get("config", {})
-    now = {"algo": cfg.algo, "env_id": cfg.env, "contour": cfg.contour, "law": cfg.law, "max_trials": cfg.max_trials,
-           "n_envs": cfg.n_envs, "env_kwargs": {k: v for k, v in env_options(cfg).items()
-                                                 if k not in ("contour", "law", "max_trials")}}
-    diff = [f"{k}={was.get(k)!r} (now {v!r})" for k, v in now.items() if was.get(k) != v]
-    if diff:
-        raise ValueError(f"--resume: {cfg.run_name} was trained with {', '.join(diff)}; give the run's own options")
+def _resume_options(cfg: TrainConfig) -> dict[str, Any]:
+    """What ``--resume`` must find unchanged in the checkpoint's configuration."""
+    return {"algo": cfg.algo, "env_id": cfg.env, "contour": cfg.contour, "law": cfg.law, "max_trials": cfg.max_trials,
+            "n_envs": cfg.n_envs, "env_kwargs": {k: v for k, v in env_options(cfg).items()
+                                                  if k not in ("contour", "law", "max_trials")}}
 
 
 def eval_contours(contour: str) -> tuple[str, ...]:
@@ -541,37 +485,11 @@ def _build_model(cfg: TrainConfig, hp: Mapping[str, Any], venv, log: dict[str, A
                                 "params_sha256": R.params_sha256(model)}]
         return model, vecnorm, prev["hyperparams"]
     if cfg.trained_agent is not None:
-        return _trained_agent_model(cfg, venv, tb, log)
+        return FT.load_trained_agent(cfg.trained_agent_path, cfg.algo, int(cfg.seed), venv, tb, log)
     vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm) if norm else None
     kwargs = H.sb3_kwargs(hp, int(venv.action_space.shape[0]))
     model = cls("MlpPolicy", vecnorm or venv, seed=int(cfg.seed), device="cpu", verbose=0, tensorboard_log=tb, **kwargs)
     return model, vecnorm, None
-
-
-def _trained_agent_model(cfg: TrainConfig, venv, tb: str | None, log: dict[str, Any]):
-    """``--trained-agent``: the model loaded safely into ``venv`` (weights and saved hyper-parameters; the
-    step count starts at 0), its record's commands first in this run's; returns (model, None, its hyper-parameters)."""
-    import hashlib
-
-    from pdilc_gym.baselines import model_loading as ML
-
-    path = cfg.trained_agent_path
-    model = ML.load_sb3_model(path, venv, algo=cfg.algo, attach_env=True)
-    source_steps = int(model.num_timesteps)
-    model.num_timesteps = 0
-    model.tensorboard_log = tb
-    model.verbose = 0
-    model.set_random_seed(int(cfg.seed))
-    record, _ = ML.find_model_config(path)
-    record = record or {}
-    log["commands_before"] = list(record.get("commands") or ([record["command"]] if record.get("command") else []))
-    snapshot = record.get("snapshot") or {}
-    log["trained_agent"] = {"path": R.repo_relative(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-                            "timesteps": int(snapshot.get("timesteps", source_steps)),
-                            "env_id": record.get("env_id"), "env_kwargs": (record.get("config") or {}).get("env_kwargs"),
-                            "params_sha256": R.params_sha256(model)}
-    hp = record.get("hyperparams")
-    return model, None, dict(hp) if isinstance(hp, Mapping) else None
 
 
 def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
