@@ -311,10 +311,10 @@ class EpisodeBatch:
         if cut_k is not None:
             self.cutoff[idx] = cut_k
             self.lead[idx] = lead_k
-        for k, i in enumerate(idx):
-            self.history[i].append(float(rms[k]))
-            self.axis_history[i].append(axis[k].tolist())
-            self.peak_history[i].append(float(peak[k]))
+        for i, r, a, p in zip(idx.tolist(), rms.tolist(), axis.tolist(), peak.tolist(), strict=True):
+            self.history[i].append(r)
+            self.axis_history[i].append(a)
+            self.peak_history[i].append(p)
         obs = self._observe(m, idx, rms, prev, axis, peak)
         return obs, reward, terminated, truncated, self._info(idx, rms, axis, peak, base, penalty)
 
@@ -470,9 +470,12 @@ def add_vector_info(vector_info: dict[str, Any], info: dict[str, Any], idx: np.n
             else:
                 if array is None:
                     array = np.full(num_envs, fill_value=None, dtype=object)
-                for k, i in enumerate(idx):
-                    item = value[k]
-                    array[i] = item.tolist() if isinstance(item, np.ndarray) else (list(item) if isinstance(item, list) else item)
+                # one tolist for a 2-D array (a fresh list per member), a copy of each list item
+                items = value.tolist() if isinstance(value, np.ndarray) else [
+                    item.tolist() if isinstance(item, np.ndarray) else (list(item) if isinstance(item, list) else item)
+                    for item in value]
+                for i, item in zip(np.asarray(idx).tolist(), items, strict=True):
+                    array[i] = item
         mask = vector_info.get(f"_{key}")
         if mask is None:
             mask = np.zeros(num_envs, dtype=np.bool_)
