@@ -150,12 +150,11 @@ def tuned_path(space: str, gain_ranges: str = "standard") -> Path:
     >>> tuned_path("robust", "wide").name
     'tuned_robust_wide.json'
     """
-    from pdilc_gym.envs.features import GAIN_RANGE_SETS
+    from pdilc_gym.envs.features import gain_range_set
 
     if space not in TUNED_PATHS:
         raise ValueError(f"unknown tuned space {space!r}; valid: {', '.join(TUNED_PATHS)}")
-    if gain_ranges not in GAIN_RANGE_SETS:
-        raise ValueError(f"unknown gain_ranges {gain_ranges!r}; valid: {', '.join(GAIN_RANGE_SETS)}")
+    gain_range_set(gain_ranges)  # an unknown name raises
     base = TUNED_PATHS[space]
     return base if gain_ranges == "standard" else base.with_name(f"{base.stem}_{gain_ranges}.json")
 
@@ -314,7 +313,9 @@ def load_tuned_gains(path: str | os.PathLike | None = None) -> dict:
     """The JSON document written by :mod:`pdilc_gym.baselines.tune` (default :data:`TUNED_GAINS_PATH`)."""
     p = Path(path) if path is not None else TUNED_GAINS_PATH
     if not p.is_file():
-        space, ranges = next(((k, r) for k in TUNED_PATHS for r in ("standard", "wide") if tuned_path(k, r) == p),
+        from pdilc_gym.envs.features import GAIN_RANGE_SETS
+
+        space, ranges = next(((k, r) for k in TUNED_PATHS for r in GAIN_RANGE_SETS if tuned_path(k, r) == p),
                              (None, "standard"))
         how = ("`python -m pdilc_gym.baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}")
                + ("" if ranges == "standard" else f" --gain-ranges {ranges}") + "`")

@@ -68,7 +68,7 @@ from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import atomic_write_text, dumps_compact, git_commit, git_dirty
 from pdilc_gym.baselines.policies import tuned_path
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
-from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap
+from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, gain_range_set
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names, paper_gains
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
@@ -93,11 +93,8 @@ SPACES = {"fixed": 100, "extended": 150, "robust": 150}
 DATA_DIR = Path(__file__).resolve().parent / "data"
 #: Default output per space (standard gain ranges; :func:`default_out` for the others).
 DEFAULT_OUT = {space: tuned_path(space) for space in ("fixed", "extended", "robust")}
-
-
-def default_out(space: str, gain_ranges: str = "standard") -> Path:
-    """The packaged file the ``tuned-*`` policies read for ``space`` and ``gain_ranges``."""
-    return tuned_path(space, gain_ranges)
+#: The default output of a (space, gain ranges): the file the ``tuned-*`` policies read, the same function.
+default_out = tuned_path
 #: The command that regenerates ``baselines/data/tuned_gains.json``.
 COMMAND = "python -m pdilc_gym.baselines.tune --out baselines/data/tuned_gains.json"
 SCHEMA = "pdilc-gym/tuned-gains/1"
@@ -119,9 +116,7 @@ ROBUST_STAGE = {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_
 
 def search_space(gain_ranges: str = "standard") -> dict[str, tuple[float, float]]:
     """Search interval [low, high] per gain: the env's action ranges of ``gain_ranges``."""
-    if gain_ranges not in GAIN_RANGE_SETS:
-        raise ValueError(f"unknown gain_ranges {gain_ranges!r}; valid: {', '.join(GAIN_RANGE_SETS)}")
-    return {name: (0.0, hi) for name, hi in GAIN_RANGE_SETS[gain_ranges].items()}
+    return {name: (0.0, hi) for name, hi in gain_range_set(gain_ranges).items()}
 
 
 #: Search interval [low, high] per gain of the standard ranges.
@@ -325,7 +320,7 @@ def _parser() -> argparse.ArgumentParser:
 def _command(args, n_trials: int) -> str:
     """The command line that regenerates the file (defaults left out)."""
     ranges = args.gain_ranges
-    is_default_out = args.out is None or Path(args.out).resolve() == default_out(args.space, ranges).resolve()
+    is_default_out = args.out is None or Path(args.out).resolve() == tuned_path(args.space, ranges).resolve()
     default_sel = (tuple(args.contours), tuple(args.laws)) == (CONTOURS, LAWS)
     if (args.space == "fixed" and ranges == "standard" and is_default_out and default_sel
             and (n_trials, args.seed) == (DEFAULT_N_TRIALS, 0)):
@@ -418,6 +413,12 @@ def _line(job: dict[str, Any], entry: dict, elapsed_s: float) -> str:
     return f"{job['contour']:8s} {job['law']:5s} final RMS {entry['final_rms_um']:9.3f} µm {extra} in {elapsed_s:5.1f} s"
 
 
+def _packaged_results(space: str, gain_ranges: str = "standard") -> dict[str, dict] | None:
+    """The ``results`` of the packaged data file of ``space`` (:func:`tuned_path`), None if there is none yet."""
+    path = tuned_path(space, gain_ranges)
+    return json.loads(path.read_text())["results"] if path.is_file() else None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
     args = _parser().parse_args(argv)
@@ -435,20 +436,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {_ray.RAY_MISSING}", file=sys.stderr)
         return 2
     ranges = args.gain_ranges
-    out = Path(args.out) if args.out is not None else default_out(args.space, ranges)
+    out = Path(args.out) if args.out is not None else tuned_path(args.space, ranges)
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         print(f"error: --out {str(out)!r} is not a file path in a directory", file=sys.stderr)
         return 2
     import pdilc_gym
 
-    fixed = extended = None
-    if args.space != "fixed" and default_out("fixed", ranges).is_file():
-        fixed = json.loads(default_out("fixed", ranges).read_text())["results"]
-    if args.space == "robust" and default_out("extended", ranges).is_file():
-        extended = json.loads(default_out("extended", ranges).read_text())["results"]
-    standard = None  # a wider search starts from the standard-ranges result (the wider space holds it)
-    if ranges != "standard" and default_out(args.space).is_file():
-        standard = json.loads(default_out(args.space).read_text())["results"]
+    fixed = _packaged_results("fixed", ranges) if args.space != "fixed" else None
+    extended = _packaged_results("extended", ranges) if args.space == "robust" else None
+    # a wider search starts from the standard-ranges result (the wider space holds it)
+    standard = _packaged_results(args.space) if ranges != "standard" else None
     t0 = time.perf_counter()
     jobs = [{"space": args.space, "contour": contour, "law": law, "n_trials": n_trials, "seed": args.seed,
              "gain_ranges": ranges, "fixed": fixed, "extended": extended, "standard": standard}

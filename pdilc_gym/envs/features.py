@@ -50,6 +50,7 @@ from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
 __all__ = [
     "GAIN_RANGES",
     "GAIN_RANGE_SETS",
+    "gain_range_set",
     "Q_CUTOFF_GRID_HZ",
     "Q_CUTOFF_STEPS_PER_DECADE",
     "LEAD_CHOICES",
@@ -84,6 +85,20 @@ GAIN_RANGE_SETS: dict[str, dict[str, float]] = {
     "standard": GAIN_RANGES,
     "wide": {**GAIN_RANGES, "kp_x": 6.4, "kp_y": 6.4},
 }
+
+
+
+def gain_range_set(name: str) -> dict[str, float]:
+    """The upper ends ``hi`` by gain of the gain ranges ``name`` (:data:`GAIN_RANGE_SETS`); an unknown
+    name raises ``ValueError`` naming the valid ones.
+
+    >>> gain_range_set("wide")["kp_x"]
+    6.4
+    """
+    if name not in GAIN_RANGE_SETS:
+        raise ValueError(f"unknown gain_ranges {name!r}; valid: {', '.join(GAIN_RANGE_SETS)}")
+    return GAIN_RANGE_SETS[name]
+
 
 #: Steps per decade of the Q-cutoff grid of ``action_set="gains+filter"``.
 Q_CUTOFF_STEPS_PER_DECADE = 32
@@ -140,14 +155,13 @@ class ActionMap:
                  default_lead: int = 1, max_lead: int = LEAD_MAX_SAMPLES, gain_ranges: str = "standard") -> None:
         if not (isinstance(max_lead, (int, np.integer)) and 1 <= max_lead <= LEAD_MAX_SAMPLES):
             raise ValueError(f"max_lead must be an integer from 1 to {LEAD_MAX_SAMPLES}, got {max_lead!r}")
-        if gain_ranges not in GAIN_RANGE_SETS:
-            raise ValueError(f"unknown gain_ranges {gain_ranges!r}; valid: {', '.join(GAIN_RANGE_SETS)}")
+        hi = gain_range_set(gain_ranges)
         self.gain_ranges = gain_ranges
         self.max_lead = int(max_lead)
         self.gain_names = gain_names(law)
         self.with_filter = action_set == "gains+filter"
         self.names = self.gain_names + (("q_cutoff_hz", "lead") if self.with_filter else ())
-        self.hi = np.array([GAIN_RANGE_SETS[gain_ranges][n] for n in self.gain_names])
+        self.hi = np.array([hi[n] for n in self.gain_names])
         self.default_cutoff_hz = float(default_cutoff_hz)
         self.default_lead = int(default_lead)
         self.space = spaces.Box(-1.0, 1.0, shape=(len(self.names),), dtype=np.float32)
