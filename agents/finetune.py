@@ -23,9 +23,6 @@ def check_trained_agent(path: Path, algo: str, env_kwargs: Mapping[str, Any], ov
     """Refuse (``ValueError``) a model that cannot start this run: missing, with ``vecnormalize.pkl``, of
     another algorithm, with other spaces or gain ranges / observation than ``PDILCStage-v0`` with
     ``env_kwargs``; ``overrides``: ``--hp`` or ``--normalize`` were given (the model keeps its own)."""
-    import gymnasium as gym
-
-    import pdilc_gym  # noqa: F401  (registers the envs)
     from pdilc_gym.baselines import model_loading as ML
 
     if overrides:
@@ -39,12 +36,8 @@ def check_trained_agent(path: Path, algo: str, env_kwargs: Mapping[str, Any], ov
     found = ML.detect_sb3_algo(path)
     if found != algo:
         raise ValueError(f"--trained-agent: {str(path)!r} is a {found} model; give --algo {found}")
-    env = gym.make("PDILCStage-v0", contour="sector", **dict(env_kwargs))
-    try:
-        ML.check_model_spaces(path, env)
-        ML.check_model_env_options(path, env_kwargs)
-    finally:
-        env.close()
+    kw = dict(env_kwargs)
+    ML.check_model_env(str(path), [kw.pop("law")], kw)  # its gain ranges / observation options, then its spaces
 
 
 def load_trained_agent(path: Path, algo: str, seed: int, venv, tensorboard_log: str | None, log: dict[str, Any]):
