@@ -283,15 +283,15 @@ def _training_env_lines(agents: Sequence[Agent]) -> list[str]:
     """The env options each agent was trained with (from its records), and a word where the training's
     divergence factor is not the scoring rule's (a stricter cliff in training is a safety margin)."""
     L = []
+    factor_paths = ("env_spec_kwargs.divergence_factor", "config.env_kwargs.divergence_factor")
     for a in agents:
-        opts = list(dict.fromkeys(json.dumps(training_facts(r)["env_options"] or {}, sort_keys=True) for r in a.runs))
-        env_ids = sorted({str(training_facts(r)["env_id"]) for r in a.runs if training_facts(r)["env_id"]})
+        facts = [training_facts(r) for r in a.runs]
+        opts = list(dict.fromkeys(json.dumps(f["env_options"] or {}, sort_keys=True) for f in facts))
+        env_ids = sorted({str(f["env_id"]) for f in facts if f["env_id"]})
         text = " / ".join(", ".join(f"`{k}={v}`" for k, v in json.loads(o).items()) or "its defaults" for o in opts)
         L.append(f"* {a.label}: trained on {', '.join(f'`{e}`' for e in env_ids) or 'its env'} with {text}"
                  + (" (differs between seeds)" if len(opts) > 1 else "") + ".")
-        factors = {float(r.get("env_spec_kwargs.divergence_factor", "config.env_kwargs.divergence_factor"))
-                   for r in a.runs if r.get("env_spec_kwargs.divergence_factor", "config.env_kwargs.divergence_factor")
-                   is not None}
+        factors = {float(f) for f in (r.get(*factor_paths) for r in a.runs) if f is not None}
         for r in a.runs:
             src = r.get("trained_agent")
             if isinstance(src, Mapping) and src.get("path"):
