@@ -130,6 +130,7 @@ __all__ = [
     "is_model_path",
     "register_policy",
     "load_tuned_gains",
+    "tune_command",
     "tuned_path",
     "detect_sb3_algo",
     "model_action_shape",
@@ -309,6 +310,16 @@ class PaperTDILC(PaperPolicy):
     description = "Table 1 PDILC P, I, D as individual-axis time-domain ILC"
 
 
+def tune_command(space: str | None = "fixed", gain_ranges: str = "standard") -> str:
+    """The command that regenerates the packaged data of a search space (:func:`tuned_path`).
+
+    >>> tune_command("robust", "wide")
+    'python -m pdilc_gym.baselines.tune --space robust --gain-ranges wide'
+    """
+    return ("python -m pdilc_gym.baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}")
+            + ("" if gain_ranges == "standard" else f" --gain-ranges {gain_ranges}"))
+
+
 def load_tuned_gains(path: str | os.PathLike | None = None) -> dict:
     """The JSON document written by :mod:`pdilc_gym.baselines.tune` (default :data:`TUNED_GAINS_PATH`)."""
     p = Path(path) if path is not None else TUNED_GAINS_PATH
@@ -317,9 +328,7 @@ def load_tuned_gains(path: str | os.PathLike | None = None) -> dict:
 
         space, ranges = next(((k, r) for k in TUNED_PATHS for r in GAIN_RANGE_SETS if tuned_path(k, r) == p),
                              (None, "standard"))
-        how = ("`python -m pdilc_gym.baselines.tune" + ("" if space in (None, "fixed") else f" --space {space}")
-               + ("" if ranges == "standard" else f" --gain-ranges {ranges}") + "`")
-        raise FileNotFoundError(f"tuned data not found at {p}; regenerate it with {how}")
+        raise FileNotFoundError(f"tuned data not found at {p}; regenerate it with `{tune_command(space, ranges)}`")
     with open(p, encoding="utf-8") as fh:
         return json.load(fh)
 

@@ -380,7 +380,7 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
     * at least one (policy, law, contour) runs; otherwise the reasons why none does.
     """
     from pdilc_gym.baselines.model_loading import check_model_env, detect_sb3_algo, read_model_data
-    from pdilc_gym.baselines.policies import TunedFixedPolicy, _row_contour, load_tuned, load_tuned_gains
+    from pdilc_gym.baselines.policies import TunedFixedPolicy, _row_contour, load_tuned, load_tuned_gains, tune_command
 
     for path in tuned:
         try:
@@ -400,7 +400,7 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
                 for law in laws:
                     if law in supported_laws(name) and law not in doc["results"].get(row, {}):
                         raise ValueError(f"{where} has no entry for contour {row!r} and law {law!r} ({name}); "
-                                         f"regenerate it with python -m pdilc_gym.baselines.tune --space {cls.space}")
+                                         f"regenerate it with {tune_command(cls.space, ranges)}")
         if cls is not None or not is_model_path(name):
             continue
         prefix, file = split_model_name(name)
