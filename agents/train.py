@@ -49,10 +49,8 @@ count: ``--timesteps`` is the run's total, the model's ``num_timesteps`` goes on
 checkpoint's step; the checkpoint's hyper-parameters are used; the algorithm, env options and
 ``n_envs`` must be the run's own, checked before any work). The end of a run (its budget
 of steps or of time) is checkpointed too, so ``--resume --timesteps <more>`` extends a finished
-run. A run directory that exists is refused without ``--resume`` or ``--overwrite``.
-
-``--trained-agent MODEL.zip`` (``-i``, rl-zoo's option) starts a new run from a model in a setting whose
-other options may differ (:mod:`pdilc_gym.agents.finetune`).
+run. A run directory that exists is refused without ``--resume`` or ``--overwrite``. ``--trained-agent MODEL.zip``
+(``-i``, rl-zoo's) starts a new run from a model, in a setting that may differ (:mod:`pdilc_gym.agents.finetune`).
 
 ``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_1``) plus ``pdilc/train_final_rms_um_median``,
 ``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``.
@@ -349,8 +347,12 @@ def _check_ints(cfg: TrainConfig) -> None:
 def _resume_options(cfg: TrainConfig) -> dict[str, Any]:
     """What ``--resume`` must find unchanged in the checkpoint's configuration."""
     return {"algo": cfg.algo, "env_id": cfg.env, "contour": cfg.contour, "law": cfg.law, "max_trials": cfg.max_trials,
-            "n_envs": cfg.n_envs, "env_kwargs": {k: v for k, v in env_options(cfg).items()
-                                                  if k not in ("contour", "law", "max_trials")}}
+            "n_envs": cfg.n_envs, "env_kwargs": recorded_env_kwargs(cfg)}
+
+
+def recorded_env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """``config.env_kwargs`` of the record: the env options but the contour, law and trials (their own options)."""
+    return {k: v for k, v in env_options(cfg).items() if k not in ("contour", "law", "max_trials")}
 
 
 def eval_contours(contour: str) -> tuple[str, ...]:
@@ -406,7 +408,6 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
     """The ``config.json`` of the run now (also written beside each checkpoint and the best model)."""
     wall = log.get("wall_offset_s", 0.0) + (time.perf_counter() - run["t_train"] if run.get("t_train") else 0.0)
     done = int(model.num_timesteps)
-    env_kw = {k: v for k, v in env_options(cfg).items() if k not in ("contour", "law", "max_trials")}
     return {
         "schema": SCHEMA_ID,
         "name": cfg.run_name,
@@ -420,7 +421,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
         "git_commit": run["git_commit"],
         "git_dirty": run["git_dirty"],
         "versions": run["versions"],
-        "config": {**asdict(cfg), "env_kwargs": env_kw, "hyperparams": dict(cfg.hyperparams),
+        "config": {**asdict(cfg), "env_kwargs": recorded_env_kwargs(cfg), "hyperparams": dict(cfg.hyperparams),
                    "eval_seeds": [int(s) for s in cfg.eval_seeds]},
         "eval_contours": list(eval_contours(cfg.contour)) if not cfg.is_bench else [],
         "hyperparams_file": run["hyperparams_file"],
@@ -572,9 +573,8 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[st
 def _final_eval(cfg: TrainConfig) -> dict[str, Any]:
     """The saved model scored against the baselines (``PDILCStage-v0``, :func:`pdilc_gym.agents.evaluate.score_models`)."""
     t_eval = time.perf_counter()
-    env_kw = {k: v for k, v in env_options(cfg).items() if k not in ("contour", "law", "max_trials")}
     score_doc = score_models([str(cfg.model_path)], contours=eval_contours(cfg.contour), laws=[cfg.law],
-                             seeds=cfg.eval_seeds, trials=cfg.max_trials, env_options=env_kw,
+                             seeds=cfg.eval_seeds, trials=cfg.max_trials, env_options=recorded_env_kwargs(cfg),
                              baselines=default_baselines([cfg.law]), progress=False)
     ev = compact_summary(score_doc, names={str(cfg.model_path): cfg.run_name})
     ev["wall_s"] = round(time.perf_counter() - t_eval, 2)
