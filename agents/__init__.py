@@ -2,7 +2,8 @@
 
 * :mod:`pdilc_gym.agents.train` (``python -m pdilc_gym.agents.train``, console command ``pdilc-train``): train a
   Stable-Baselines3 agent (:data:`ALGOS`, or an sb3-contrib one of :data:`CONTRIB_ALGOS`) on the
-  benchmark setting ``PDILCBench-v1`` (``-v0``: the standard gain ranges; or ``PDILCStage-v0`` on a paper
+  benchmark setting ``PDILCBench-v2`` (``-v1``: without trial 0's axis RMS observed, ``-v0``: the standard gain
+  ranges; or ``PDILCStage-v0`` on a paper
   contour), with checkpoints, resume, optional ``VecNormalize``, validation evaluations and the best model kept, the
   hyper-parameters read from rl-baselines3-zoo YAML files (:mod:`pdilc_gym.agents.hparams`,
   ``agents/hyperparams/<algo>.yml``); writes ``<out>/<name>/{model.zip,config.json}``.

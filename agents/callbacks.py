@@ -34,6 +34,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from pdilc_gym.agents.runs import drop_old_replay_buffers, save_bundle
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
+from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
 
 __all__ = ["EpisodeStats", "ValidationEval", "family_of", "make_callback"]
 
@@ -114,7 +115,8 @@ class ValidationEval:
     ----------
     env_kwargs : mapping
         The training env's keywords; a ``"random..."`` contour is drawn from the validation split
-        (``contour_split`` is set to ``"validation"``), a named one (``PDILCStage-v0``) is kept.
+        (``contour_split`` is set to ``"validation"``), a named one (``PDILCStage-v0``) is kept; the
+        options that reshape the train draws (``TRAIN_DRAW_OPTIONS``: ``focus_axis_ratio``) are left out.
     n_episodes, seed : int
         The episodes and the first seed (member ``i`` resets with ``seed + i``, every time).
     mixed_contours : sequence of str or None
@@ -123,7 +125,7 @@ class ValidationEval:
 
     def __init__(self, env_kwargs: Mapping[str, Any], n_episodes: int = 16, seed: int = 1000,
                  mixed_contours: Sequence[str] | None = None) -> None:
-        kw = dict(env_kwargs)
+        kw = {k: v for k, v in env_kwargs.items() if k not in TRAIN_DRAW_OPTIONS}  # validation draws unreshaped
         if str(kw.get("contour", "")).startswith("random"):
             kw["contour_split"] = "validation"
         self.env_kwargs = kw

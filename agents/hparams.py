@@ -2,10 +2,10 @@
 
 One file per algorithm, ``agents/hyperparams/<algo>.yml`` (packaged as
 ``pdilc_gym/agents/hyperparams/``), in rl-baselines3-zoo's format: the top-level key is the
-environment id (``PDILCBench-v1``, ``PDILCBench-v0``, ``PDILCStage-v0``), the entry holds zoo's keys (``n_envs``,
+environment id (``PDILCBench-v2``, ``-v1``, ``-v0``, ``PDILCStage-v0``), the entry holds zoo's keys (``n_envs``,
 ``n_timesteps``, ``policy``, ``normalize``) and the SB3 constructor arguments; ``policy_kwargs``
 may be zoo's string form ``"dict(net_arch=[64, 64], log_std_init=-0.5)"``. The same file works
-with ``python -m rl_zoo3.train --algo ppo --env PDILCBench-v1 --gym-packages pdilc_gym -conf FILE``.
+with ``python -m rl_zoo3.train --algo ppo --env PDILCBench-v2 --gym-packages pdilc_gym -conf FILE``.
 
 Zoo evaluates its strings with ``eval``; here they are parsed with :mod:`ast`: only literals,
 ``dict(...)`` calls, lists/tuples/dicts of them and the names of :data:`ALLOWED_NAMES` (the

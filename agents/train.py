@@ -1,15 +1,16 @@
-"""Train a Stable-Baselines3 agent that schedules the ILC learning of ``PDILCBench-v1`` (or ``-v0``, ``PDILCStage-v0``).
+"""Train a Stable-Baselines3 agent that schedules the ILC learning of ``PDILCBench-v2`` (or ``-v1``, ``-v0``, ``PDILCStage-v0``).
 
 ``python -m pdilc_gym.agents.train`` (console command ``pdilc-train``). A full benchmark run::
 
     python -m pdilc_gym.agents.train --algo ppo --seeds 0 1 2 --tensorboard results/tb --out results/agents
 
-trains PPO on the benchmark setting (``PDILCBench-v1``: a new procedural contour of the TRAIN split
+trains PPO on the benchmark setting (``PDILCBench-v2``: a new procedural contour of the TRAIN split
 at every reset, plant perturbation 0.2, a 0.5 um encoder, 0.5 um noise, the ``gains+filter``
-action set with the wide gain ranges, PDILC, 20 trials) in :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (the
-``n_envs`` stages stepped in one batched physics call), one run per seed, one after the other.
+action set with the wide gain ranges, trial 0's contour and axis RMS observed, PDILC, 20 trials) in
+:class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (the ``n_envs`` stages stepped in one batched physics
+call), one run per seed, one after the other.
 Each run writes its directory ``<out>/<name>/`` (``name`` defaults to
-``<algo>_<law>_<bench_v1|bench|contour>_s<seed>``; files: :mod:`pdilc_gym.agents.runs`):
+``<algo>_<law>_<bench_v2|bench_v1|bench|contour>_s<seed>``; files: :mod:`pdilc_gym.agents.runs`):
 
 * ``model.zip``, ``vecnormalize.pkl`` (only when normalizing) and ``config.json``: the final model
   and its full configuration (versions, git commit, command line, the hyper-parameters as used,
@@ -21,11 +22,10 @@ Each run writes its directory ``<out>/<name>/`` (``name`` defaults to
 Options
 -------
 ``--algo``: ``ppo``, ``sac``, ``td3`` (Stable-Baselines3) or an sb3-contrib algorithm if installed
-(``tqc``, ``trpo``, ``crossq``, ``ars``). ``--env PDILCBench-v1`` (default), ``PDILCBench-v0`` (the
-standard gain ranges, kp to 3.2) or ``PDILCStage-v0``
-(the paper's nominal stage on ``--contour sector|parabola|mixed``, gains only); ``--env-kwarg
-KEY=VALUE`` overrides an env option (e.g. ``plant_perturbation=0.1``, ``contour=random:arcs``;
-training always draws from the train split); ``--law``, ``--max-trials``.
+(``tqc``, ``trpo``, ``crossq``, ``ars``). ``--env PDILCBench-v2`` (default), ``PDILCBench-v1`` (without trial 0's
+axis RMS observed), ``PDILCBench-v0`` (the standard gain ranges, kp to 3.2) or ``PDILCStage-v0`` (the paper's nominal
+stage on ``--contour sector|parabola|mixed``, gains only); ``--env-kwarg KEY=VALUE`` overrides an env option (e.g.
+``plant_perturbation=0.1``, ``contour=random:arcs``; training always draws from the train split); ``--law``, ``--max-trials``.
 
 Hyper-parameters are data: ``--hyperparams-file FILE`` (default the packaged
 ``agents/hyperparams/<algo>.yml``), rl-baselines3-zoo's format, the entry of the env id
@@ -122,14 +122,15 @@ __all__ = [
 ]
 
 ENV_ID = "PDILCStage-v0"
-#: The default env: the benchmark preset with the wide gain ranges.
-BENCH_ID = "PDILCBench-v1"
+#: The default env: the benchmark preset with the wide gain ranges and trial 0's scales observed.
+BENCH_ID = "PDILCBench-v2"
 #: The benchmark presets (each trains on the train split and validates on the validation split).
-BENCH_IDS = (BENCH_ID, "PDILCBench-v0")
+BENCH_IDS = (BENCH_ID, "PDILCBench-v1", "PDILCBench-v0")
 ENV_IDS = (*BENCH_IDS, ENV_ID)
 SCHEMA_ID = "pdilc-gym/agent/2"
 DEFAULT_OUT = "results/agents"
 VEC_ENVS = ("batched", "dummy", "subproc")
+_RUN_WHERE = {"PDILCBench-v0": "bench", "PDILCBench-v1": "bench_v1", "PDILCBench-v2": "bench_v2"}  # run names
 _OWN_OPTIONS = ("law", "max_trials")  # set with their own options, never in env_kwargs
 
 
@@ -238,7 +239,7 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        where = {"PDILCBench-v0": "bench", "PDILCBench-v1": "bench_v1"}.get(self.env, self.contour or "sector")
+        where = _RUN_WHERE.get(self.env, self.contour or "sector")
         return self.name or f"{self.algo}_{self.law or 'pdilc'}_{where}_s{self.seed}"
 
     @property
@@ -277,7 +278,7 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         """Check every option (before any work); returns ``self``."""
-        from pdilc_gym.envs.config import EnvConfig
+        from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS, EnvConfig
         from pdilc_gym.laws import LAWS
 
         algos = H.available_algos()
@@ -306,7 +307,7 @@ class TrainConfig:
         EnvConfig.from_kwargs(**env_options(res))  # unknown or bad env options raise here
         R.check_run_dir(res, _resume_options(res) if res.resume else None)
         if self.trained_agent is not None:
-            kw = {k: v for k, v in env_options(res).items() if k not in ("contour", "contour_split")}
+            kw = {k: v for k, v in env_options(res).items() if k not in ("contour", "contour_split", *TRAIN_DRAW_OPTIONS)}
             FT.check_trained_agent(res.trained_agent_path, res.algo, kw, bool(self.hyperparams or self.normalize))
         return self
 
@@ -595,9 +596,8 @@ def _parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="python -m pdilc_gym.agents.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", type=_algo, default="ppo", help="ppo, sac, td3 or an sb3-contrib algorithm")
     p.add_argument("--env", choices=ENV_IDS, default=None, dest="env_id",
-                   help=f"{BENCH_ID} (default, the benchmark setting), PDILCBench-v0 (its standard gain ranges) or {ENV_ID} "
-                        "(paper contours; the default "
-                        "when --contour is given)")
+                   help=f"{BENCH_ID} (default, the benchmark setting), PDILCBench-v1 (without trial 0's axis RMS observed), "
+                        f"PDILCBench-v0 (standard gain ranges) or {ENV_ID} (paper contours; the default with --contour)")
     p.add_argument("--contour", choices=CONTOUR_CHOICES, default=None,
                    help=f"{ENV_ID} only: training contour (default sector); 'mixed' draws sector or parabola per episode")
     p.add_argument("--law", choices=LAWS, default=None, help="learning law (default pdilc)")

@@ -359,7 +359,7 @@ def model_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
 
 #: The env options that change what a model's actions or observations mean, with their defaults:
 #: a model runs only in an env with its own values (read from its training record).
-MODEL_ENV_OPTIONS: dict[str, Any] = {"gain_ranges": "standard", "observe_scale": False}
+MODEL_ENV_OPTIONS: dict[str, Any] = {"gain_ranges": "standard", "observe_scale": False, "observe_axis_scale": False}
 
 
 def model_env_options(path: str | os.PathLike) -> dict[str, Any]:
@@ -385,7 +385,8 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
         if trained == env:
             continue
         how = f"--gain-ranges {trained}" if key == "gain_ranges" else f"--env-kwarg {key}={str(trained).lower()}"
-        preset = " (PDILCBench-v1)" if (key, trained) in (("gain_ranges", "wide"), ("observe_scale", True)) else ""
+        preset = {("gain_ranges", "wide"): " (PDILCBench-v1, -v2)", ("observe_scale", True): " (PDILCBench-v1, -v2)",
+                  ("observe_axis_scale", True): " (PDILCBench-v2)"}.get((key, trained), "")
         raise SpaceMismatchError(
             f"{path}: the model was trained with {key}={trained!r}{preset}, the env has {key}={env!r}: "
             f"its {'actions would mean other gains' if key == 'gain_ranges' else 'observations would differ'}. "

@@ -344,7 +344,7 @@ def fig_sigma(spec: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-# the benchmark setting (PDILCBench-v1) as the RL agents train on it
+# the benchmark setting (PDILCBench-v2) as the RL agents train on it
 # ---------------------------------------------------------------------------------------------
 def _random_actions(space, count: int, seed: int = 1) -> list[np.ndarray]:
     """``count`` uniform actions of ``space`` (gains, the whole Q-cutoff grid, leads 0-300)."""
@@ -353,7 +353,7 @@ def _random_actions(space, count: int, seed: int = 1) -> list[np.ndarray]:
 
 
 def fig_bench_single(spec: dict) -> dict:
-    """``gym.make("PDILCBench-v1")`` (random train contours, gains+filter with the wide gain ranges,
+    """``gym.make("PDILCBench-v2")`` (random train contours, gains+filter with the wide gain ranges,
     perturbed plants, 0.5 µm encoder and noise; the trainer's default env) stepped with uniform random
     actions; resets outside the timed region."""
     import gymnasium as gym
@@ -362,7 +362,7 @@ def fig_bench_single(spec: dict) -> dict:
 
     mem: dict = {}
     with traced(mem, "py_peak_build_mb"):
-        env = gym.make("PDILCBench-v1")
+        env = gym.make("PDILCBench-v2")
         env.reset(seed=0)
         env.step(env.action_space.sample())
     actions = _random_actions(env.action_space, 997)
@@ -383,21 +383,21 @@ def fig_bench_single(spec: dict) -> dict:
     stats = rate(run, 1, spec["repeats"], spec["seconds_per_repeat"])
     n = find_batch(env).n_samples
     env.close()
-    return dict(rows=[dict(key="bench_single", figure="benchmark setting: PDILCBench-v1 single env step, random actions",
+    return dict(rows=[dict(key="bench_single", figure="benchmark setting: PDILCBench-v2 single env step, random actions",
                            size=f"N={n}; random train contours, gains+filter", unit="trials/s", stats=stats,
                            backend=_backend_attr(env), **mem)])
 
 
 def fig_bench_vec(spec: dict) -> dict:
     """:class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` of ``spec["num_envs"]`` members with the
-    keywords of PDILCBench-v1, uniform random actions; SB3's same-step autoresets are timed."""
+    keywords of PDILCBench-v2, uniform random actions; SB3's same-step autoresets are timed."""
     from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
-    from pdilc_gym.envs import BENCH_V1_KWARGS
+    from pdilc_gym.envs import BENCH_V2_KWARGS
 
     n = int(spec["num_envs"])
     mem: dict = {}
     with traced(mem, "py_peak_build_mb"):
-        venv = BatchedPDILCVecEnv(n, seed=0, **BENCH_V1_KWARGS)
+        venv = BatchedPDILCVecEnv(n, seed=0, **BENCH_V2_KWARGS)
         venv.reset()
     actions = [np.stack(a) for a in zip(*[_random_actions(venv.action_space, 61, seed=1 + i) for i in range(n)],
                                         strict=True)]

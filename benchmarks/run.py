@@ -11,7 +11,7 @@ against a reference measured in the same run:
   each n of the sizes (autoreset steps included), the core, and the breakdown at the target batch;
 * ``nonlinear``, ``nonlinear_vector``: the single and vector envs with encoder quantisation
   (0.5 µm) and actuator saturation in the loop;
-* ``bench_single``, ``bench_vec``: the benchmark setting the RL agents train on, ``PDILCBench-v1``
+* ``bench_single``, ``bench_vec``: the benchmark setting the RL agents train on, ``PDILCBench-v2``
   (random train contours, ``action_set="gains+filter"``, perturbed plants, 0.5 µm encoder and
   noise) with uniform random actions over the whole Q-cutoff grid and leads: the single env, and
   :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` at each n of ``bench_vec_sizes`` (8 and 64);

@@ -31,7 +31,7 @@ TARGETS: dict[str, str] = {
     "nonlinear_batched": "nonlinear path, vector env of {batch}: >= 2,500 trials/s",
     "overhead_single": "env overhead (outside the kernels) at batch 1: < 30 % of a step",
     "overhead_vector": "env overhead (outside the kernels) at batch {batch}: < 15 % of a step",
-    "bench_single": "benchmark setting (PDILCBench-v1, random actions; encoder and noise), single env: "
+    "bench_single": "benchmark setting (PDILCBench-v2, random actions; encoder and noise), single env: "
                     ">= 2,500 trials/s (the nonlinear target)",
     "bench_vec": "benchmark setting, BatchedPDILCVecEnv of {batch}: >= 2,500 trials/s (the nonlinear target)",
     "ppo_vec": "SB3 PPO on the batched VecEnv: >= 80 % of PPO on a zero-cost VecEnv",

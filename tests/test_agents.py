@@ -174,7 +174,7 @@ def test_evaluate_bad_args(tiny_model, tmp_path, capsys):
 def test_train_config_validate_and_hyperparams(tmp_path):
     cfg = T.TrainConfig(contour="mixed", out=str(tmp_path)).validate()
     assert cfg.run_name == "ppo_pdilc_mixed_s0" and cfg.env == "PDILCStage-v0"  # --contour: the paper contours
-    assert T.TrainConfig(out=str(tmp_path)).validate().run_name == "ppo_pdilc_bench_v1_s0"  # default: the benchmark
+    assert T.TrainConfig(out=str(tmp_path)).validate().run_name == "ppo_pdilc_bench_v2_s0"  # default: the benchmark
     assert T.TrainConfig(env_id="PDILCBench-v0", out=str(tmp_path)).validate().run_name == "ppo_pdilc_bench_s0"
     assert T.eval_contours("mixed") == ("sector", "parabola")
     hp = T.hyperparams("ppo", {"policy_kwargs": {"net_arch": [8]}})

@@ -42,7 +42,7 @@ def _train(tmp_path, algo, *extra, steps=120, name=None):
     if name:
         argv += ["--name", name]
     assert T.main(argv) == 0
-    return tmp_path / (name or f"{algo}_pdilc_bench_v1_s0")
+    return tmp_path / (name or f"{algo}_pdilc_bench_v2_s0")
 
 
 def _params(model):
@@ -55,7 +55,7 @@ def test_each_algorithm_trains_on_the_benchmark_without_nan(tmp_path, algo):
         pytest.skip("sb3-contrib is not installed")
     run = _train(tmp_path, algo, "--eval-freq", "60", "--checkpoint-freq", "0", steps=120)
     doc = json.loads((run / "config.json").read_text())
-    assert doc["env_id"] == "PDILCBench-v1" and doc["algo"] == algo
+    assert doc["env_id"] == "PDILCBench-v2" and doc["algo"] == algo
     assert doc["env_spec_kwargs"]["gain_ranges"] == "wide"  # the default env: the wide gain ranges
     assert doc["env_spec_kwargs"]["contour"] == "random" and doc["env_spec_kwargs"]["plant_perturbation"] == 0.2
     assert doc["env_spec_kwargs"]["action_set"] == "gains+filter" and doc["env_spec_kwargs"]["noise_std_um"] == 0.5
@@ -245,7 +245,7 @@ def test_a_failed_set_up_leaves_no_empty_run_directory(tmp_path, monkeypatch):
 def test_ppo_says_it_trains_whole_rollouts(tmp_path, capsys):
     run = _train(tmp_path, "ppo", "--eval-freq", "0", "--checkpoint-freq", "0", steps=100)  # rollout 2 x 30
     err = capsys.readouterr().err
-    assert ("note: ppo_pdilc_bench_v1_s0: PPO trains whole rollouts of n_envs x n_steps = 2 x 30 = 60 steps: "
+    assert ("note: ppo_pdilc_bench_v2_s0: PPO trains whole rollouts of n_envs x n_steps = 2 x 30 = 60 steps: "
             "100 steps requested, 120 trained") in err
     assert json.loads((run / "config.json").read_text())["training"]["timesteps_done"] == 120
 
@@ -258,8 +258,8 @@ def test_help_shows_the_defaults_of_the_frequencies_and_the_time_budget():
 
 
 def test_an_existing_run_needs_resume_or_overwrite(tmp_path, capsys):
-    (tmp_path / "ppo_pdilc_bench_v1_s0").mkdir()
-    (tmp_path / "ppo_pdilc_bench_v1_s0" / "config.json").write_text("{}")
+    (tmp_path / "ppo_pdilc_bench_v2_s0").mkdir()
+    (tmp_path / "ppo_pdilc_bench_v2_s0" / "config.json").write_text("{}")
     assert T.main(["--out", str(tmp_path)]) == 2
     assert "exists; use --resume to continue it or --overwrite" in capsys.readouterr().err
 
@@ -279,8 +279,8 @@ def test_yaml_files_parse_and_their_keys_are_constructor_arguments(algo):
     import yaml
 
     raw = yaml.safe_load(H.default_hyperparams_file(algo).read_text())
-    assert set(raw) == {"PDILCBench-v0", "PDILCBench-v1", "PDILCStage-v0"}
-    assert raw["PDILCBench-v1"] == raw["PDILCBench-v0"]  # v1 changes the gain ranges only
+    assert set(raw) == {"PDILCBench-v0", "PDILCBench-v1", "PDILCBench-v2", "PDILCStage-v0"}
+    assert raw["PDILCBench-v2"] == raw["PDILCBench-v1"] == raw["PDILCBench-v0"]  # the ranges and observation differ only
     params = set(inspect.signature(H.algo_class(algo).__init__).parameters)
     for env_id, entry in raw.items():
         assert entry["policy"] == "MlpPolicy" and isinstance(entry["policy_kwargs"], str)
@@ -431,10 +431,10 @@ def test_trained_agent_starts_from_the_models_weights_in_another_env_setting(tmp
     PPO.learn = grab
     try:
         argv = ["--algo", "ppo", "--timesteps", "60", "--out", str(tmp_path / "b"), *TINY, "--eval-freq", "0",
-                "--checkpoint-freq", "0", "--trained-agent", str(tmp_path / "a" / "ppo_pdilc_bench_v1_s{seed}" / "model.zip"),
+                "--checkpoint-freq", "0", "--trained-agent", str(tmp_path / "a" / "ppo_pdilc_bench_v2_s{seed}" / "model.zip"),
                 "--env-kwarg", "divergence_factor=7", "--env-kwarg", "divergence_penalty=20"]
         assert T.main(argv) == 0
-        run = tmp_path / "b" / "ppo_pdilc_bench_v1_s0"
+        run = tmp_path / "b" / "ppo_pdilc_bench_v2_s0"
     finally:
         PPO.learn = orig
     source = PPO.load(src_zip, device="cpu")

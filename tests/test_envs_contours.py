@@ -182,3 +182,49 @@ def test_bench_preset_is_deterministic_and_pickles():
     clone = pickle.loads(pickle.dumps(env_a))  # mid-episode
     assert_same(env_a.step(acts[1]), clone.step(acts[1]))
     assert_same(env_a.reset(), clone.reset())  # the generators (and so the next contour) travelled too
+
+
+# ---------------------------------------------------------------------- focus_axis_ratio (a train-draw option)
+def _axis_ratios(env, resets: int, seed: int) -> np.ndarray:
+    out = []
+    for k in range(resets):
+        _, info = env.reset(seed=seed + k)
+        out.append(np.hypot(*info["axis_rms_um"]) / info["contour_rms_um"])
+    return np.asarray(out)
+
+
+def test_focus_thins_the_train_draws_below_the_ratio():
+    kw = dict(contour="random", max_trials=1, q_filter="none")
+    plain = _axis_ratios(gym.make("PDILCStage-v0", **kw), 40, seed=100)
+    focus = float(np.median(plain))
+    env = gym.make("PDILCStage-v0", focus_axis_ratio=focus, focus_keep=0.1, **kw)
+    focused = _axis_ratios(env, 40, seed=100)
+    # kept below the ratio with probability 0.1: about 1 in 11 draws, against 1 in 2 without the option
+    assert np.mean(plain >= focus) == pytest.approx(0.5, abs=0.05)
+    assert np.mean(focused >= focus) >= 0.8
+    # the first draw of each reset is the plain env's: a draw at or above the ratio is always kept
+    above = plain >= focus
+    np.testing.assert_array_equal(focused[above], plain[above])
+    # reproducible, and a batched vector env equals single envs seeded seed + i
+    np.testing.assert_array_equal(_axis_ratios(gym.make("PDILCStage-v0", focus_axis_ratio=focus, focus_keep=0.1, **kw),
+                                               40, seed=100), focused)
+    vec = gym.make_vec("PDILCStage-v0", num_envs=3, vectorization_mode="vector_entry_point", focus_axis_ratio=focus,
+                       focus_keep=0.1, **kw)
+    ref = _sync("PDILCStage-v0", 3, focus_axis_ratio=focus, focus_keep=0.1, **kw)
+    assert_same(vec.reset(seed=7), ref.reset(seed=7))
+    a = np.full((3,) + vec.single_action_space.shape, -0.8, dtype=np.float32)
+    assert_same(vec.step(a), ref.step(a))  # the budget of 1: every member autoresets at the next step
+    assert_same(vec.step(a), ref.step(a))
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(contour="random", focus_axis_ratio=-1.0), "focus_axis_ratio must be a finite number >= 0"),
+    (dict(contour="random", focus_axis_ratio=float("nan")), "focus_axis_ratio must be a finite number >= 0"),
+    (dict(contour="random", focus_axis_ratio=10.0, focus_keep=0.0), r"focus_keep must be a probability in \(0, 1\]"),
+    (dict(contour="random", focus_axis_ratio=10.0, focus_keep=1.5), r"focus_keep must be a probability in \(0, 1\]"),
+    (dict(contour="sector", focus_axis_ratio=10.0), "it needs contour='random'.*got contour='sector'"),
+    (dict(contour="random", contour_split="test", focus_axis_ratio=10.0), "contour_split='train', got .*'test'"),
+])
+def test_focus_bad_values_are_refused_at_construction(kw, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("PDILCStage-v0", **kw)

@@ -10,7 +10,7 @@ import pytest
 import pdilc_gym  # noqa: F401
 from pdilc_gym.baselines import policies as P
 from pdilc_gym.baselines import tune
-from pdilc_gym.envs import BENCH_KWARGS, BENCH_V1_KWARGS
+from pdilc_gym.envs import BENCH_KWARGS, BENCH_V1_KWARGS, BENCH_V2_KWARGS
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, GAIN_RANGES, ActionMap
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names
@@ -37,6 +37,40 @@ def test_bench_v1_is_v0_with_the_wide_ranges_and_v0_is_unchanged():
     obs1, *_ , info = v1.step(top)
     assert obs1[-1] == np.float32(np.log(info["contour_rms_trial0_um"]))  # trial 0's, at every step
     assert GAIN_RANGE_SETS["standard"] is GAIN_RANGES and GAIN_RANGES["kp_x"] == 3.2  # the v0 mapping
+
+
+def test_bench_v2_is_v1_with_trial0s_axis_rms_observed():
+    assert BENCH_V2_KWARGS == {**BENCH_V1_KWARGS, "observe_axis_scale": True}
+    assert gym.spec("PDILCBench-v2").kwargs == BENCH_V2_KWARGS
+    v1, v2 = gym.make("PDILCBench-v1").unwrapped, gym.make("PDILCBench-v2").unwrapped
+    assert v2.action_space == v1.action_space
+    assert v2.observation_names == (*v1.observation_names, "log_axis_rms0_um_x", "log_axis_rms0_um_y")
+    assert v2.observation_space.shape == (v1.observation_space.shape[0] + 2,)
+    top = np.ones(8, dtype=np.float32)
+    obs1, _ = v1.reset(seed=5)
+    obs2, info = v2.reset(seed=5)  # the same contour, plant and noise: the same run
+    np.testing.assert_array_equal(obs2[:-2], obs1)
+    axis0 = np.asarray(info["axis_rms_um"])
+    assert axis0.max() > 2 * info["contour_rms_um"]  # the larger axis error is 2-20 times the contour error
+    np.testing.assert_array_equal(obs2[-2:], np.log(axis0).astype(np.float32))
+    for _ in range(2):  # trial 0's values, at every step, while the run's own axis RMS moves
+        obs1, *_ = v1.step(top)
+        obs2, *_, info = v2.step(top)
+        np.testing.assert_array_equal(obs2[:-2], obs1)
+        np.testing.assert_array_equal(obs2[-2:], np.log(axis0).astype(np.float32))
+        assert not np.allclose(info["axis_rms_um"], axis0)
+
+
+def test_the_axis_scale_alone_and_its_bad_values():
+    env = gym.make("PDILCStage-v0", contour="sector", max_trials=2, observe_axis_scale=True).unwrapped
+    base = gym.make("PDILCStage-v0", contour="sector", max_trials=2).unwrapped
+    assert env.observation_names == (*base.observation_names, "log_axis_rms0_um_x", "log_axis_rms0_um_y")
+    obs, info = env.reset(seed=0)
+    np.testing.assert_array_equal(obs[:-2], base.reset(seed=0)[0])
+    np.testing.assert_array_equal(obs[-2:], np.log(info["axis_rms_um"]).astype(np.float32))
+    for bad in ("yes", 1, None):
+        with pytest.raises(ValueError, match=f"observe_axis_scale must be True or False, got {bad!r}"):
+            gym.make("PDILCStage-v0", observe_axis_scale=bad)
 
 
 def test_the_wide_mapping_is_affine_and_keeps_table1_dyadic():
@@ -139,6 +173,8 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
     with pytest.raises(SpaceMismatchError, match="--gain-ranges wide"):
         S.score([str(wide_model)], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
                 env_options={"action_set": "gains+filter"}, reference=False)
+    with pytest.raises(SpaceMismatchError, match=r"observe_axis_scale=False, the env has observe_axis_scale=True"):
+        check_model_env_options(wide_model, {"gain_ranges": "wide", "observe_scale": True, "observe_axis_scale": True})
     # a model without a record is a standard-ranges model (every model made before the ranges existed)
     bare = tmp_path / "bare.zip"
     bare.write_bytes(wide_model.read_bytes())

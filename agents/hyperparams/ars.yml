@@ -27,6 +27,19 @@ PDILCBench-v1:
   zero_policy: true
   policy_kwargs: "dict(net_arch=[16])"
 
+# PDILCBench-v2 (v1 with trial 0's axis RMS observed): the same settings.
+PDILCBench-v2:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: 0.02
+  n_delta: 8
+  n_top: 4
+  delta_std: 0.05
+  zero_policy: true
+  policy_kwargs: "dict(net_arch=[16])"
+
 PDILCStage-v0:
   n_envs: 4
   n_timesteps: !!float 3e4

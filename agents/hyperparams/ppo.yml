@@ -38,6 +38,24 @@ PDILCBench-v1:
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=[64, 64], log_std_init=-0.5)"
 
+# PDILCBench-v2 (v1 with trial 0's axis RMS observed): the same settings.
+PDILCBench-v2:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: !!float 3e-4
+  n_steps: 160
+  batch_size: 160
+  n_epochs: 10
+  gamma: 1.0
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(net_arch=[64, 64], log_std_init=-0.5)"
+
 # The paper-contour setting (nominal stage, one contour or both, gains only).
 PDILCStage-v0:
   n_envs: 4

@@ -37,6 +37,24 @@ PDILCBench-v1:
   noise_std: 0.1
   policy_kwargs: "dict(net_arch=[64, 64])"
 
+# PDILCBench-v2 (v1 with trial 0's axis RMS observed): the same settings.
+PDILCBench-v2:
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: !!float 1e-3
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
 PDILCStage-v0:
   n_envs: 4
   n_timesteps: !!float 3e4

@@ -31,6 +31,21 @@ PDILCBench-v1:
   n_critic_updates: 10
   policy_kwargs: "dict(net_arch=[64, 64], log_std_init=-0.5)"
 
+# PDILCBench-v2 (v1 with trial 0's axis RMS observed): the same settings.
+PDILCBench-v2:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  normalize: false
+  learning_rate: !!float 1e-3
+  n_steps: 160
+  batch_size: 160
+  gamma: 1.0
+  gae_lambda: 0.95
+  target_kl: 0.01
+  n_critic_updates: 10
+  policy_kwargs: "dict(net_arch=[64, 64], log_std_init=-0.5)"
+
 PDILCStage-v0:
   n_envs: 4
   n_timesteps: !!float 3e4

@@ -15,6 +15,11 @@
   absolute scale (``log_rms0_um``), without which a policy cannot tell a small contour, whose
   first trials' transient trips the relative divergence rule, from a large one. v0 stays
   registered, unchanged, for the models and scores made with it.
+* ``PDILCBench-v2``: ``PDILCBench-v1`` with ``observe_axis_scale=True`` (:data:`BENCH_V2_KWARGS`): the
+  observation ends with trial 0's axis RMS too (``log_axis_rms0_um_x``, ``_y``). The first learning
+  update is driven by the axis errors, 2 to 20 times the contour error at trial 0, so their ratio to trial 0's
+  contour RMS tells how far the first trials' transient goes towards the divergence rule's 10x;
+  v1 stays registered, unchanged.
 
 ``import pdilc_gym`` registers them (idempotently); ``gym.make("pdilc_gym:PDILCStage-v0")`` works
 without the import.
@@ -44,6 +49,7 @@ __all__ = [
     "ENV_IDS",
     "BENCH_KWARGS",
     "BENCH_V1_KWARGS",
+    "BENCH_V2_KWARGS",
     "register_envs",
     "EnvConfig",
     "PDILCStageEnv",
@@ -70,6 +76,10 @@ _SPECS = {
         "pdilc_gym.envs.stage_env:PDILCStageEnv",
         "pdilc_gym.envs.vector_env:PDILCStageVectorEnv",
     ),
+    "PDILCBench-v2": (
+        "pdilc_gym.envs.stage_env:PDILCStageEnv",
+        "pdilc_gym.envs.vector_env:PDILCStageVectorEnv",
+    ),
 }
 ENV_IDS = tuple(_SPECS)
 
@@ -88,7 +98,9 @@ BENCH_KWARGS: dict = {
 }
 #: The keywords of ``PDILCBench-v1``: :data:`BENCH_KWARGS` with the wide gain ranges.
 BENCH_V1_KWARGS: dict = {**BENCH_KWARGS, "gain_ranges": "wide", "observe_scale": True}
-_KWARGS = {"PDILCBench-v0": BENCH_KWARGS, "PDILCBench-v1": BENCH_V1_KWARGS}
+#: The keywords of ``PDILCBench-v2``: :data:`BENCH_V1_KWARGS` with trial 0's axis RMS observed too.
+BENCH_V2_KWARGS: dict = {**BENCH_V1_KWARGS, "observe_axis_scale": True}
+_KWARGS = {"PDILCBench-v0": BENCH_KWARGS, "PDILCBench-v1": BENCH_V1_KWARGS, "PDILCBench-v2": BENCH_V2_KWARGS}
 
 _LAZY = {
     "EnvConfig": "pdilc_gym.envs.config",

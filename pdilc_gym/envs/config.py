@@ -36,7 +36,8 @@ from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
-__all__ = ["EnvConfig", "default_config", "random_family", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES"]
+__all__ = ["EnvConfig", "default_config", "random_family", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES",
+           "FOCUS_MAX_DRAWS", "TRAIN_DRAW_OPTIONS"]
 
 #: Valid ``reward`` values (see the env docstring, "Rewards").
 REWARDS = ("log_improvement", "neg_log_rms")
@@ -47,6 +48,11 @@ END_OF_RUN_MODES = ("terminate", "truncate")
 #: Largest learning lead [samples] (1.5 s at the stage's 5 ms): the action's bound,
 #: :data:`pdilc_gym.envs.features.LEAD_MAX_SAMPLES`. The core checks its own bound as well.
 MAX_LEAD_SAMPLES = LEAD_MAX_SAMPLES
+
+#: Most draws of one member's contour and plant in one reset with ``focus_axis_ratio`` (the last is kept).
+FOCUS_MAX_DRAWS = 32
+#: The options that only reshape the train split's draws: an env on another split or contour leaves them out.
+TRAIN_DRAW_OPTIONS = ("focus_axis_ratio", "focus_keep")
 
 _STAGE = StageConfig()
 
@@ -121,7 +127,26 @@ class EnvConfig:
         Append ``log_rms0_um`` (the log of trial 0's contour RMS in µm) to the observation: the
         absolute scale of the run, which the scale-free features leave out, while the first trials'
         transient is about the same size in µm on every contour and the divergence rule is relative
-        to trial 0. Default False; ``PDILCBench-v1`` sets it.
+        to trial 0. Default False; ``PDILCBench-v1`` and ``-v2`` set it.
+    observe_axis_scale : bool
+        Append ``log_axis_rms0_um_x`` and ``_y`` (the logs of trial 0's axis RMS in µm) to the
+        observation, after ``log_rms0_um`` if that is on. The first learning update is driven by
+        the axis errors, 2.2 to 20 times the contour error at trial 0 (the larger axis; median 4.2 on
+        the test split), so with ``log_rms0_um`` they give the size of the first trials' transient
+        relative to trial 0's contour RMS: on the test split ``log(|axis RMS_0| / RMS_0)`` follows the
+        peak RMS ratio of the ``PDILCBench-v1`` agent (correlation 0.80) more closely than
+        ``log_rms0_um`` alone (-0.63). Default False; ``PDILCBench-v2`` sets it.
+    focus_axis_ratio : float
+        A training-distribution option (0, the default, is off): a ``"random"`` train contour whose
+        trial 0 has ``|axis RMS_0| / RMS_0`` (the norm of the two axes' RMS over the contour RMS)
+        below this value is kept only with probability ``focus_keep``; otherwise the contour and
+        the plant are drawn again from the env's ``np_random`` (at most :data:`FOCUS_MAX_DRAWS`
+        draws per reset, then the last is kept). The first learning update is driven by the axis
+        errors, so a high ratio is a contour whose first trials run towards the divergence rule;
+        they are about 2 % of the train draws at ratio 20. Needs ``contour="random..."`` and
+        ``contour_split="train"``: validation and test draws are never reshaped. Must be >= 0.
+    focus_keep : float
+        The probability of keeping a draw below ``focus_axis_ratio``, in (0, 1]; default 0.25.
     end_of_run : str
         How the step that completes the trial budget ends the episode: ``"terminate"``
         (default) sets ``terminated=True``: the task is a fixed budget of ``max_trials`` trials
@@ -149,8 +174,11 @@ class EnvConfig:
     divergence_penalty: float = 0.0                               # [-] extra return lost by a diverged run
     coupling: str = "tangent"                                     # CCILC coupling gains
     end_of_run: str = "terminate"                                 # END_OF_RUN_MODES
+    focus_axis_ratio: float = 0.0                                 # [-] thin train draws below this ratio; 0 = off
+    focus_keep: float = 0.25                                      # [-] probability of keeping such a draw
     gain_ranges: str = "standard"                                 # GAIN_RANGE_SETS
     observe_scale: bool = False                                   # append log_rms0_um
+    observe_axis_scale: bool = False                              # append log_axis_rms0_um_x, _y
 
     def _check_choices(self) -> None:
         """Each option with a fixed set of values names the valid ones."""
@@ -160,9 +188,11 @@ class EnvConfig:
             value = getattr(self, name)
             if not isinstance(value, str) or value not in valid:
                 raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
-        if not isinstance(self.observe_scale, (bool, np.bool_)):
-            raise ValueError(f"observe_scale must be True or False, got {self.observe_scale!r}")
-        object.__setattr__(self, "observe_scale", bool(self.observe_scale))
+        for name in ("observe_scale", "observe_axis_scale"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+            object.__setattr__(self, name, bool(value))
 
     def __post_init__(self) -> None:
         if not isinstance(self.contour, (str, Contour)):
@@ -179,7 +209,7 @@ class EnvConfig:
             raise ValueError(f"lead must be an integer number of samples from 0 to {MAX_LEAD_SAMPLES}, got {self.lead!r}")
         object.__setattr__(self, "lead", int(self.lead))
         for name in ("q_cutoff_hz", "encoder_resolution_um", "noise_std_um", "plant_perturbation", "divergence_factor",
-                     "divergence_penalty"):
+                     "divergence_penalty", "focus_axis_ratio", "focus_keep"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise TypeError(f"{name} must be a number, got {type(value).__name__}")
@@ -195,6 +225,7 @@ class EnvConfig:
             raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
         if not (math.isfinite(self.divergence_penalty) and self.divergence_penalty >= 0):
             raise ValueError(f"divergence_penalty must be a finite number >= 0, got {self.divergence_penalty!r}")
+        self._check_focus()
         # the stage, the filter and the law validate their own parameters
         self.stage_config  # noqa: B018
         self.q_filter_spec.validate(_STAGE.ts_s)
@@ -215,6 +246,16 @@ class EnvConfig:
         if self.law == "pdilc" and not all(FAMILIES[f].function_of_x for f in self.random_families):
             raise ValueError(f"law pdilc cannot use contour={self.contour!r}: y is not a function of x on every "
                              f"contour of it; {pdilc_hint()}")
+
+    def _check_focus(self) -> None:
+        if not (math.isfinite(self.focus_axis_ratio) and self.focus_axis_ratio >= 0):
+            raise ValueError(f"focus_axis_ratio must be a finite number >= 0 (0 = off), got {self.focus_axis_ratio!r}")
+        if not (0 < self.focus_keep <= 1):
+            raise ValueError(f"focus_keep must be a probability in (0, 1], got {self.focus_keep!r}")
+        if self.focus_axis_ratio > 0 and (self.random_family is None or self.contour_split != "train"):
+            raise ValueError(
+                f"focus_axis_ratio reshapes the train draws: it needs contour='random' or 'random:<family>' and "
+                f"contour_split='train', got contour={self.contour_label!r}, contour_split={self.contour_split!r}")
 
     # ------------------------------------------------------------------ construction
     @classmethod

@@ -22,7 +22,7 @@ import numpy as np
 
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, Contour, make_contour, procedural_contour, sample_contour
 from pdilc_gym.divergence import is_diverged
-from pdilc_gym.envs.config import EnvConfig, random_family
+from pdilc_gym.envs.config import FOCUS_MAX_DRAWS, EnvConfig, random_family
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
@@ -107,7 +107,8 @@ class EpisodeBatch:
         if self.actions.with_filter:
             for cutoff in Q_CUTOFF_GRID_HZ:
                 self._check_q_operator(float(cutoff))
-        self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names, config.observe_scale)
+        self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names, config.observe_scale,
+                                     config.observe_axis_scale)
         self.contour_specs: list[Any] = [config.contour] * b
         self._contours: list[Contour] = [contour] * b
         ng = len(config.gain_names)
@@ -203,34 +204,21 @@ class EpisodeBatch:
         spec = self.config.contour if contour_opt is None else contour_opt
         if plant_opt is not None and not (isinstance(plant_opt, PlantDraw) or plant_opt == "nominal"):
             raise ValueError(f"options['plant'] must be 'nominal' or a PlantDraw, got {plant_opt!r}")
-        contours = list(self._contours)
-        if random_family(spec) is None:
-            contour = self._contour(spec)
-            for i in idx:
-                contours[i] = contour
-        else:  # a new contour per member, drawn first from the member's generator
-            for i, gen in zip(idx, generators):
-                contours[i] = self._contour(spec, gen)
-        if any(a is not b for a, b in zip(contours, self._contours)) or not self.started.any():
-            self.ilc.set_contours(contours)  # validates (e.g. PDILC needs y as a function of x)
-        self._contours = contours
+        gens = list(generators)
+        m = self._start(idx, gens, spec, plant_opt)
+        focus = self.config.focus_axis_ratio
+        if focus > 0 and random_family(spec) is not None:
+            # thin the draws of a low axis-to-contour ratio (config.focus_axis_ratio): redraw those not kept
+            pending = np.arange(idx.size)
+            for _ in range(FOCUS_MAX_DRAWS - 1):
+                ratio = np.hypot(*m.axis_rms_um[idx[pending]].T) / m.contour_rms_um[idx[pending]]
+                keep = np.array([gens[k].random() < self.config.focus_keep for k in pending], dtype=bool)
+                pending = pending[(ratio < focus) & ~keep]
+                if pending.size == 0:
+                    break
+                m = self._start(idx[pending], [gens[k] for k in pending], spec, plant_opt)
         for i in idx:
             self.contour_specs[i] = spec
-        plants = list(self.ilc.plants)
-        noise: list[np.random.Generator] = [self._spare] * self.batch_size
-        for i, gen in zip(idx, generators):
-            plant_seed, noise_seed = gen.integers(0, _SEED_HIGH, size=2)
-            plant_rng = np.random.default_rng(int(plant_seed))
-            self.noise_rngs[i] = np.random.default_rng(int(noise_seed))
-            noise[i] = self.noise_rngs[i]
-            if isinstance(plant_opt, PlantDraw):
-                plants[i] = plant_opt
-            elif plant_opt == "nominal" or self.config.plant_perturbation == 0:
-                plants[i] = self.stage.nominal
-            else:
-                plants[i] = self.stage.draw_plant(plant_rng)
-        members = None if self._covers_batch(idx) else idx
-        m = self.ilc.reset(plants=plants, rng=noise, members=members)
         rms, axis, peak = m.contour_rms_um[idx], m.axis_rms_um[idx], m.max_contour_error_um[idx]
         self.started[idx] = True
         self.done[idx] = False
@@ -249,6 +237,36 @@ class EpisodeBatch:
         obs = self._observe(m, idx, rms, rms, axis, peak)
         zeros = np.zeros(idx.size)
         return obs, self._info(idx, rms, axis, peak, zeros, zeros)
+
+    def _start(self, idx: np.ndarray, generators: Sequence[np.random.Generator], spec: Any, plant_opt: Any) -> TrialMetrics:
+        """Draw members ``idx``'s contour (a random one first, from the member's generator), plant and noise
+        seeds, and run their trial 0; returns the batch's latest trial."""
+        contours = list(self._contours)
+        if random_family(spec) is None:
+            contour = self._contour(spec)
+            for i in idx:
+                contours[i] = contour
+        else:  # a new contour per member, drawn first from the member's generator
+            for i, gen in zip(idx, generators):
+                contours[i] = self._contour(spec, gen)
+        if any(a is not b for a, b in zip(contours, self._contours)) or not self.started.any():
+            self.ilc.set_contours(contours)  # validates (e.g. PDILC needs y as a function of x)
+        self._contours = contours
+        plants = list(self.ilc.plants)
+        noise: list[np.random.Generator] = [self._spare] * self.batch_size
+        for i, gen in zip(idx, generators):
+            plant_seed, noise_seed = gen.integers(0, _SEED_HIGH, size=2)
+            plant_rng = np.random.default_rng(int(plant_seed))
+            self.noise_rngs[i] = np.random.default_rng(int(noise_seed))
+            noise[i] = self.noise_rngs[i]
+            if isinstance(plant_opt, PlantDraw):
+                plants[i] = plant_opt
+            elif plant_opt == "nominal" or self.config.plant_perturbation == 0:
+                plants[i] = self.stage.nominal
+            else:
+                plants[i] = self.stage.draw_plant(plant_rng)
+        members = None if self._covers_batch(idx) else idx
+        return self.ilc.reset(plants=plants, rng=noise, members=members)
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray,

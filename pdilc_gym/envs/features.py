@@ -285,10 +285,14 @@ class FeatureMaker:
         Names of the action components (after the trial features).
     observe_scale : bool
         Append ``log_rms0_um``, the log of trial 0's contour RMS in µm: the run's absolute scale,
-        which every other feature (ratios to trial 0) leaves out (``PDILCBench-v1``).
+        which every other feature (ratios to trial 0) leaves out (``PDILCBench-v1``, ``-v2``).
+    observe_axis_scale : bool
+        Append ``log_axis_rms0_um_x`` and ``_y``, the logs of trial 0's axis RMS in µm, last
+        (``PDILCBench-v2``).
     """
 
-    def __init__(self, n_samples: int, ts_s: float, action_names: Sequence[str], observe_scale: bool = False) -> None:
+    def __init__(self, n_samples: int, ts_s: float, action_names: Sequence[str], observe_scale: bool = False,
+                 observe_axis_scale: bool = False) -> None:
         self.n_samples = int(n_samples)
         freqs = np.fft.rfftfreq(self.n_samples, ts_s)
         mask = np.zeros((freqs.size, len(FREQ_BANDS_HZ)))
@@ -319,8 +323,10 @@ class FeatureMaker:
             + tuple(f"log_profile_rms_ratio_{i}" for i in range(N_PROFILE_CHUNKS))
             + tuple(f"action_{n}" for n in action_names)
             + (("log_rms0_um",) if observe_scale else ())
+            + (("log_axis_rms0_um_x", "log_axis_rms0_um_y") if observe_axis_scale else ())
         )
         self.observe_scale = bool(observe_scale)
+        self.observe_axis_scale = bool(observe_axis_scale)
         self._n_actions = len(action_names)
         n_base = 6 + len(FREQ_BANDS_HZ) + N_PROFILE_CHUNKS
         low = np.full(len(self.names), -LOG_CLIP, dtype=np.float32)
@@ -370,9 +376,15 @@ class FeatureMaker:
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
         obs[:, self._n_base : self._n_base + self._n_actions] = last_action
-        if self.observe_scale:
+        if self.observe_scale or self.observe_axis_scale:
             with np.errstate(divide="ignore", invalid="ignore"):
-                obs[:, -1] = np.log(np.maximum(rms0, RATIO_FLOOR))
+                scale = np.log(np.maximum(np.column_stack((rms0, axis0)), RATIO_FLOOR))  # (k, 3): contour, x, y
+            at = self._n_base + self._n_actions
+            if self.observe_scale:
+                obs[:, at] = scale[:, 0]
+                at += 1
+            if self.observe_axis_scale:
+                obs[:, at : at + 2] = scale[:, 1:]
         bad = np.isnan(obs)
         if bad.any():
             obs[bad] = self._nan_fill[np.nonzero(bad)[1]]

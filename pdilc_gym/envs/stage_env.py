@@ -146,10 +146,11 @@ class PDILCStageEnv(_PDILCEnvBase):
     | 11 - 18  | `log_profile_rms_ratio_0..7`  | -25 | 25  | `log(contour-error RMS in chunk i of 8 equal chunks / RMS_0)` |
     | 19 -     | `action_<name>`               | -1  | 1   | the last (effective) action: the gains in use; 0 at reset   |
 
-    | last     | `log_rms0_um` (`observe_scale=True`, `PDILCBench-v1`) | -25 | 25 | `log(RMS_0 / 1 µm)`: the run's absolute scale |
+    | then     | `log_rms0_um` (`observe_scale=True`, `PDILCBench-v1`, `-v2`) | -25 | 25 | `log(RMS_0 / 1 µm)`: the run's absolute scale |
+    | last 2   | `log_axis_rms0_um_x`, `_y` (`observe_axis_scale=True`, `PDILCBench-v2`) | -25 | 25 | `log(axis RMS_0 / 1 µm)` per axis: the size of the first update |
 
     Sizes: 25 (PDILC, TDILC), 27 (CCILC), 2 more with `action_set="gains+filter"`, 1 more with
-    `observe_scale=True`.
+    `observe_scale=True`, 2 more with `observe_axis_scale=True`.
     `env.unwrapped.observation_names` lists them.
 
     ## Rewards
@@ -250,8 +251,13 @@ class PDILCStageEnv(_PDILCEnvBase):
     | `divergence_penalty`    | float           | `0.0`               | extra return a diverged episode loses (>= 0)              |
     | `gain_ranges`           | str             | `"standard"`        | learning-gain action ranges, or `"wide"` (kp to 6.4)      |
     | `observe_scale`         | bool            | `False`             | append `log_rms0_um` (trial 0's RMS) to the observation   |
+    | `observe_axis_scale`    | bool            | `False`             | append `log_axis_rms0_um_x`, `_y` (trial 0's axis RMS)    |
     | `coupling`              | str             | `"tangent"`         | CCILC coupling gains, or `"circular"`                     |
     | `end_of_run`            | str             | `"terminate"`       | the budget's end: `"terminate"` or `"truncate"`           |
+    | `focus_axis_ratio`      | float           | `0.0`               | train draws: keep one whose trial 0 has                   |
+    |                         |                 |                     | (norm of axis RMS_0) / RMS_0 below this only with prob.   |
+    |                         |                 |                     | `focus_keep`, else draw again (0 = off; train split only) |
+    | `focus_keep`            | float           | `0.25`              | that probability, in (0, 1]                               |
     | `render_mode`           | str or None     | `None`              | `"rgb_array"`                                             |
 
     Unknown keywords raise `TypeError` in Python's wording, `PDILCStageEnv.__init__() got an
