@@ -275,12 +275,13 @@ class PDILCStageEnv(_PDILCEnvBase):
     `"async"` modes step n single environments instead; use them for `wrappers=` or
     `vector_kwargs=`, which the default mode refuses.
 
-    `PDILCBench-v1` is the benchmark preset RL users should start from: this environment with
-    `action_set="gains+filter"`, `gain_ranges="wide"` (kp to 6.4), `observe_scale=True`, `plant_perturbation=0.2`,
-    `encoder_resolution_um=0.5`, `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20`,
+    `PDILCBench-v2` is the benchmark preset RL users should start from: this environment with
+    `action_set="gains+filter"`, `gain_ranges="wide"` (kp to 6.4), `observe_scale=True`, `observe_axis_scale=True`,
+    `plant_perturbation=0.2`, `encoder_resolution_um=0.5`, `noise_std_um=0.5`, `law="pdilc"`, `max_trials=20`,
     `contour="random"`, `contour_split="train"` (any keyword may still be overridden; evaluate
-    with `contour_split="test"`). `PDILCBench-v0` is the same with the standard gain ranges (kp to
-    3.2), kept for the models and scores made with it.
+    with `contour_split="test"`). `PDILCBench-v1` is the same without `observe_axis_scale`, `PDILCBench-v0`
+    also with the standard gain ranges (kp to 3.2) and without `observe_scale`, kept for the models and scores
+    made with them.
 
     ```python
     >>> envs = gym.make_vec("PDILCStage-v0", num_envs=3, max_trials=2)
