@@ -2,7 +2,7 @@
 # rl-baselines3-zoo format: read by `python -m pdilc_gym.agents.train --algo ars` and by
 # `python -m rl_zoo3.train --algo ars --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`.
 # Untuned starting values.
-PDILCBench-v0:
+PDILCBench-v0: &bench
   n_envs: 8
   n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
@@ -15,30 +15,10 @@ PDILCBench-v0:
   policy_kwargs: "dict(net_arch=[16])"
 
 # PDILCBench-v1 (the wide gain ranges): the same settings.
-PDILCBench-v1:
-  n_envs: 8
-  n_timesteps: !!float 2e5
-  policy: 'MlpPolicy'
-  normalize: false
-  learning_rate: 0.02
-  n_delta: 8
-  n_top: 4
-  delta_std: 0.05
-  zero_policy: true
-  policy_kwargs: "dict(net_arch=[16])"
+PDILCBench-v1: *bench
 
 # PDILCBench-v2 (v1 with trial 0's axis RMS observed): the same settings.
-PDILCBench-v2:
-  n_envs: 8
-  n_timesteps: !!float 2e5
-  policy: 'MlpPolicy'
-  normalize: false
-  learning_rate: 0.02
-  n_delta: 8
-  n_top: 4
-  delta_std: 0.05
-  zero_policy: true
-  policy_kwargs: "dict(net_arch=[16])"
+PDILCBench-v2: *bench
 
 PDILCStage-v0:
   n_envs: 4

@@ -2,7 +2,7 @@
 # Read by `python -m pdilc_gym.agents.train --algo td3` and by `python -m rl_zoo3.train --algo td3
 # --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`. Gaussian exploration noise on the
 # [-1, 1] action scale (zoo's noise_type / noise_std keys).
-PDILCBench-v0:
+PDILCBench-v0: &bench
   n_envs: 8
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
@@ -20,40 +20,10 @@ PDILCBench-v0:
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 # PDILCBench-v1 (the wide gain ranges): the same settings.
-PDILCBench-v1:
-  n_envs: 8
-  n_timesteps: !!float 1e5
-  policy: 'MlpPolicy'
-  normalize: false
-  learning_rate: !!float 1e-3
-  buffer_size: 100000
-  learning_starts: 1000
-  batch_size: 256
-  tau: 0.005
-  gamma: 0.99
-  train_freq: 1
-  gradient_steps: 1
-  noise_type: 'normal'
-  noise_std: 0.1
-  policy_kwargs: "dict(net_arch=[64, 64])"
+PDILCBench-v1: *bench
 
 # PDILCBench-v2 (v1 with trial 0's axis RMS observed): the same settings.
-PDILCBench-v2:
-  n_envs: 8
-  n_timesteps: !!float 1e5
-  policy: 'MlpPolicy'
-  normalize: false
-  learning_rate: !!float 1e-3
-  buffer_size: 100000
-  learning_starts: 1000
-  batch_size: 256
-  tau: 0.005
-  gamma: 0.99
-  train_freq: 1
-  gradient_steps: 1
-  noise_type: 'normal'
-  noise_std: 0.1
-  policy_kwargs: "dict(net_arch=[64, 64])"
+PDILCBench-v2: *bench
 
 PDILCStage-v0:
   n_envs: 4
