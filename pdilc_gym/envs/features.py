@@ -376,15 +376,10 @@ class FeatureMaker:
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
         obs[:, self._n_base : self._n_base + self._n_actions] = last_action
-        if self.observe_scale or self.observe_axis_scale:
+        scales = ([rms0[:, None]] if self.observe_scale else []) + ([axis0] if self.observe_axis_scale else [])
+        if scales:  # the trailing scale features, in the order of the names
             with np.errstate(divide="ignore", invalid="ignore"):
-                scale = np.log(np.maximum(np.column_stack((rms0, axis0)), RATIO_FLOOR))  # (k, 3): contour, x, y
-            at = self._n_base + self._n_actions
-            if self.observe_scale:
-                obs[:, at] = scale[:, 0]
-                at += 1
-            if self.observe_axis_scale:
-                obs[:, at : at + 2] = scale[:, 1:]
+                obs[:, self._n_base + self._n_actions :] = np.log(np.maximum(np.hstack(scales), RATIO_FLOOR))
         bad = np.isnan(obs)
         if bad.any():
             obs[bad] = self._nan_fill[np.nonzero(bad)[1]]
