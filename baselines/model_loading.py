@@ -375,6 +375,16 @@ def model_gain_ranges(path: str | os.PathLike) -> str:
     return str(model_env_options(path)["gain_ranges"])
 
 
+def _presets_setting(key: str, value: Any) -> list[str]:
+    """The registered env ids whose preset keywords set ``key`` to ``value`` (e.g. ``gain_ranges="wide"``)."""
+    import gymnasium as gym
+
+    from pdilc_gym.envs import ENV_IDS, register_envs
+
+    register_envs()
+    return [i for i in ENV_IDS if gym.spec(i).kwargs.get(key) == value]
+
+
 def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None) -> None:
     """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
     than the env's: its actions would mean other gains, or its observations other features.
@@ -385,8 +395,8 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
         if trained == env:
             continue
         how = f"--gain-ranges {trained}" if key == "gain_ranges" else f"--env-kwarg {key}={str(trained).lower()}"
-        preset = {("gain_ranges", "wide"): " (PDILCBench-v1, -v2)", ("observe_scale", True): " (PDILCBench-v1, -v2)",
-                  ("observe_axis_scale", True): " (PDILCBench-v2)"}.get((key, trained), "")
+        presets = _presets_setting(key, trained)
+        preset = f" ({', '.join(presets)})" if presets else ""
         raise SpaceMismatchError(
             f"{path}: the model was trained with {key}={trained!r}{preset}, the env has {key}={env!r}: "
             f"its {'actions would mean other gains' if key == 'gain_ranges' else 'observations would differ'}. "
