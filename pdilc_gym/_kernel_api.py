@@ -28,7 +28,8 @@ import numpy as np
 from pdilc_gym._kernels import _metrics, _step_linear, _trial, _update, simulate_members
 
 __all__ = ["KernelLaw", "KernelQ", "KernelGeometry", "ClosedLoop", "LearningState", "TrialBuffers", "update",
-           "trial", "metrics", "step_linear", "simulate", "run_tasks", "kernel_threads", "MIN_MEMBERS_PER_THREAD"]
+           "trial", "metrics", "step_linear", "simulate", "simulate_noisy", "run_tasks", "kernel_threads",
+           "MIN_MEMBERS_PER_THREAD"]
 
 #: Fewest members per thread of :func:`run_tasks`: a thread handoff costs tens of µs, a member's
 #: kernels about 100 µs (linear) to 400 µs (nonlinear, spline contour) at N = 2800.
@@ -148,6 +149,19 @@ def simulate(members: np.ndarray, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s: fl
 
 
 simulate.kernel = simulate_members
+
+
+def simulate_noisy(members: np.ndarray, generators: Sequence[np.random.Generator], noise_sd_mm: float, *args) -> None:
+    """:func:`simulate` of ``members`` after drawing each one's measurement noise into its row of the
+    noise array (``args[9]``, (B, 2, N)) from its own generator: ``generators[i].normal(0, sd, (2, N))``,
+    the same numbers (``sd * standard_normal``, drawn in place). Member by member, so a task on a
+    thread draws and simulates its own members (numpy releases the GIL while it fills)."""
+    noise = args[9]
+    for i in members.tolist():
+        row = noise[i]
+        generators[i].standard_normal(out=row)
+        row *= noise_sd_mm
+    simulate(members, *args)
 
 
 # ---------------------------------------------------------------------- threads

@@ -411,6 +411,10 @@ def _blas_controller() -> ThreadpoolController:
     return ThreadpoolController()
 
 
+#: Lanes (plant draw, start point) :meth:`Stage._nonlinear_setup` keeps set up; cleared when full.
+_LANE_SETUP_CACHE = 4096
+
+
 class Stage:
     """The simulated two-axis stage under PID feedback (x master, y slave).
 
@@ -569,7 +573,7 @@ class Stage:
 
         cfg = self.config
         batch, _, n = u.shape
-        noise_mm = None
+        rngs = None  # one generator per member: each draws its noise in the member's simulation task
         if cfg.noise_std_um > 0:
             if rng is None:
                 raise ValueError("measurement noise needs a numpy Generator (rng)")
@@ -582,7 +586,7 @@ class Stage:
                 rngs = list(rng)
                 if len(rngs) != batch:
                     raise ValueError(f"got {len(rngs)} noise generators for a batch of {batch}")
-                noise_mm = np.stack([g.normal(0.0, sd_mm, size=(2, n)) for g in rngs])
+                noise_mm = np.empty((batch, 2, n))
         else:
             noise_mm = np.zeros((batch, 2, n))
         a_mat, b_vec, c_vec, x0, u_hold, pid = self._nonlinear_setup(ref[:, :, 0], plants)
@@ -591,48 +595,72 @@ class Stage:
         pos, meas, volt = np.empty(u.shape), np.empty(u.shape), np.empty(u.shape)
         # _kernels.simulate_loop member by member, spread over threads for a large batch (bit for bit the same)
         args = (a_mat, b_vec, c_vec, x0, u_hold, pid, self.ts_s, ref, u, noise_mm, res_mm, sat, pos, meas, volt)
-        _kernel_api.run_tasks([(_kernel_api.simulate, np.arange(batch, dtype=np.int64), args)])
+        if rngs is None:
+            _kernel_api.run_tasks([(_kernel_api.simulate, np.arange(batch, dtype=np.int64), args)])
+        else:  # each task draws its members' noise first (numpy releases the GIL while it fills)
+            _kernel_api.run_tasks([(_kernel_api.simulate_noisy, np.arange(batch, dtype=np.int64),
+                                    (rngs, sd_mm) + args)])
         return TrialResult(position_mm=pos, measured_mm=meas, voltage_v=volt)
 
     def _nonlinear_setup(self, start_mm: np.ndarray, plants: Sequence[PlantDraw]) -> tuple:
         """State-space matrices, equilibrium states, holding voltages and PID gains per lane.
 
-        Cached for the last few (plants, start points): an ILC run simulates the same stage
-        from the same start trial after trial. A hit is checked by identity of the plant draws.
+        Cached twice: the whole batch for the last few (plants, start points), since an ILC run
+        simulates the same stage from the same start trial after trial; and each lane by (plant
+        draw, start point), so that a batch in which some members were reset with a new plant or
+        contour only sets up those lanes. A hit is checked by identity of the plant draws.
         """
         key = (tuple(id(p) for p in plants), start_mm.tobytes())
         cache = self.__dict__.setdefault("_setup_cache", {})
         hit = cache.get(key)
         if hit is not None and all(a is b for a, b in zip(hit[0], plants)):
             return hit[1]
-        cfg = self.config
-        batch = len(plants)
         order = max(m.plant_a.size for p in plants for m in p.axes) - 1
-        a_mat = np.zeros((batch, 2, order, order))
-        b_vec = np.zeros((batch, 2, order))
-        c_vec = np.zeros((batch, 2, order))
-        x0 = np.zeros((batch, 2, order))
-        u_hold = np.zeros((batch, 2))
-        pid = np.zeros((batch, 2, 3))
-        pid_gains = (cfg.pid_x, cfg.pid_y)
+        lanes = self.__dict__.setdefault("_lane_setup_cache", {})
+        if len(lanes) + len(plants) > _LANE_SETUP_CACHE:
+            lanes.clear()
+        rows = []
         for i, draw in enumerate(plants):
-            for ax in range(2):
-                model = draw.axes[ax]
-                a, b, c = _padded_ss(model, order)
-                a_mat[i, ax], b_vec[i, ax], c_vec[i, ax] = a, b, c
-                y0 = float(start_mm[i, ax])
-                dc = model.dc_gain_mm_per_v
-                if np.isfinite(dc) and dc != 0:
-                    # equilibrium holding y0 with the constant input y0 / dc: x = (I - A)^-1 B uh
-                    u_hold[i, ax] = y0 / dc
-                    x0[i, ax] = np.linalg.solve(np.eye(order) - a, b * u_hold[i, ax])
-                else:  # integrating plant (or zero DC gain): the rest state from Rosenbrock's system
-                    x0[i, ax], u_hold[i, ax] = _rest_state(a, b, c, y0, "xy"[ax])
-                pid[i, ax] = (pid_gains[ax].kp, pid_gains[ax].ki, pid_gains[ax].kd)
+            lane_key = (id(draw), order, start_mm[i].tobytes())
+            entry = lanes.get(lane_key)
+            if entry is None or entry[0] is not draw:
+                entry = (draw, self._lane_setup(draw, start_mm[i], order))
+                lanes[lane_key] = entry
+            rows.append(entry[1])
+        flat = np.stack(rows)  # one row per lane: A, B, C, x0 per axis, then the holding voltages and PID gains
+        batch, sq, vec = len(plants), 2 * order * order, 2 * order
+        cols = np.cumsum([0, sq, vec, vec, vec, 2, 6])
+        shapes = ((2, order, order), (2, order), (2, order), (2, order), (2,), (2, 3))
+        out = tuple(np.ascontiguousarray(flat[:, cols[j]:cols[j + 1]]).reshape((batch,) + shape)
+                    for j, shape in enumerate(shapes))
         if len(cache) >= 8:
             cache.clear()
-        out = (a_mat, b_vec, c_vec, x0, u_hold, pid)
         cache[key] = (tuple(plants), out)
         return out
+
+    def _lane_setup(self, draw: PlantDraw, start_mm: np.ndarray, order: int) -> np.ndarray:
+        """One lane of :meth:`_nonlinear_setup`, flat: ``A`` (2, n, n), ``B``, ``C``, ``x0`` (2, n) per
+        axis, the holding voltages (2,) and the PID gains (2, 3)."""
+        a_mat = np.zeros((2, order, order))
+        b_vec = np.zeros((2, order))
+        c_vec = np.zeros((2, order))
+        x0 = np.zeros((2, order))
+        u_hold = np.zeros(2)
+        pid = np.zeros((2, 3))
+        pid_gains = (self.config.pid_x, self.config.pid_y)
+        for ax in range(2):
+            model = draw.axes[ax]
+            a, b, c = _padded_ss(model, order)
+            a_mat[ax], b_vec[ax], c_vec[ax] = a, b, c
+            y0 = float(start_mm[ax])
+            dc = model.dc_gain_mm_per_v
+            if np.isfinite(dc) and dc != 0:
+                # equilibrium holding y0 with the constant input y0 / dc: x = (I - A)^-1 B uh
+                u_hold[ax] = y0 / dc
+                x0[ax] = np.linalg.solve(np.eye(order) - a, b * u_hold[ax])
+            else:  # integrating plant (or zero DC gain): the rest state from Rosenbrock's system
+                x0[ax], u_hold[ax] = _rest_state(a, b, c, y0, "xy"[ax])
+            pid[ax] = (pid_gains[ax].kp, pid_gains[ax].ki, pid_gains[ax].kd)
+        return np.concatenate([a_mat.ravel(), b_vec.ravel(), c_vec.ravel(), x0.ravel(), u_hold, pid.ravel()])
 
 

@@ -374,6 +374,49 @@ def test_second_order_loop_in_registers_matches_the_generic_loop_bit_for_bit():
         np.testing.assert_array_equal(f, g)
 
 
+def test_nonlinear_setup_reuses_lanes_and_equals_a_fresh_setup():
+    """Stage._nonlinear_setup caches each lane by (plant draw, start point): after a member gets a new
+    plant and another a new start point, the batch's arrays equal those of a fresh stage bit for bit."""
+    config = StageConfig(encoder_resolution_um=0.5, plant_perturbation=0.2)
+    stage = Stage(config)
+    rng = np.random.default_rng(12)
+    plants = [stage.draw_plant(rng) for _ in range(5)]
+    start = rng.uniform(-5.0, 5.0, (5, 2))
+    stage._nonlinear_setup(start, plants)
+    plants[1] = stage.draw_plant(rng)
+    start[3] = (0.5, -2.0)
+    got = stage._nonlinear_setup(start, plants)
+    fresh = Stage(config)._nonlinear_setup(start.copy(), list(plants))
+    assert len(stage._lane_setup_cache) == 7  # 5 lanes, then one new plant and one new start point
+    for g, f in zip(got, fresh, strict=True):
+        assert g.flags.c_contiguous
+        np.testing.assert_array_equal(g, f)
+    assert stage._nonlinear_setup(start, plants) is got  # the whole batch again: the batch cache
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_per_member_noise_is_each_generators_normal_draw(monkeypatch, threads):
+    """With one generator per member, member i's noise is rng_i.normal(0, sd, (2, N)) whether it is
+    drawn serially or in a thread's task (kapi.simulate_noisy): the same trial as the kernel given
+    those draws, bit for bit."""
+    from pdilc_gym import _kernel_api as kapi
+    from pdilc_gym import _kernels
+
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: threads)
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, noise_std_um=0.7, saturation_v=10.0))
+    c = make_contour("sector")
+    batch = 9
+    ref = np.broadcast_to(np.stack([c.x_mm, c.y_mm]), (batch, 2, c.n_samples))
+    u = 0.05 * np.random.default_rng(2).standard_normal((batch, 2, c.n_samples))
+    res = stage.simulate(ref, u, rng=[np.random.default_rng(40 + i) for i in range(batch)])
+    noise = np.stack([np.random.default_rng(40 + i).normal(0.0, 0.7e-3, size=(2, c.n_samples)) for i in range(batch)])
+    setup = stage._nonlinear_setup(np.ascontiguousarray(ref[:, :, 0]), [stage.nominal] * batch)
+    pos, meas, _ = _kernels.simulate_loop(*setup, stage.ts_s, np.ascontiguousarray(ref), u, noise, 0.5e-3, 10.0)
+    np.testing.assert_array_equal(res.position_mm, pos)
+    np.testing.assert_array_equal(res.measured_mm, meas)
+    assert np.std(meas - pos) > 0.3e-3  # the noise is in the measurement
+
+
 @pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
 def test_threads_work_in_a_forked_child(monkeypatch):
     """A child forked after the pool started (SB3's SubprocVecEnv with fork) makes its own pool."""
