@@ -92,6 +92,14 @@ class TrialMetrics:
         """Peak contour error [µm], shape (B,)."""
         return 1e3 * self._stats()[:, 1]
 
+    def scalar_metrics(self, rows=slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(:attr:`contour_rms_um`, :attr:`axis_rms_um`, :attr:`max_contour_error_um`) of the members
+        ``rows`` (an index or a slice), fresh arrays: the same numbers as indexing the three properties,
+        from one read of the sums."""
+        st = self._stats()[rows]
+        n = self.contour_error_mm.shape[-1]
+        return 1e3 * np.sqrt(st[:, 0] / n), 1e3 * np.sqrt(st[:, 2:4] / self.axis_error_mm.shape[-1]), 1e3 * st[:, 1]
+
 
 def trial_stats(contour_error_mm: np.ndarray, axis_error_mm: np.ndarray) -> np.ndarray:
     """The sums of :data:`STATS_FIELDS` from the error arrays (B, N) and (B, 2, N): shape (B, 4).

@@ -143,3 +143,32 @@ def test_the_vector_env_exposes_its_autoreset_mode_like_gymnasiums_own():
     finally:
         env.close()
         sync.close()
+
+
+def test_member_info_and_metrics_match_the_batch_forms():
+    """info_for_member(info, k) is infos_for_members(info)[k] (plain Python, fresh objects) after a step
+    of a subset of the members, and TrialMetrics.scalar_metrics(rows) equals the three properties
+    indexed by rows."""
+    from pdilc_gym.envs.config import EnvConfig
+    from pdilc_gym.envs.episodes import EpisodeBatch, info_for_member, infos_for_members
+
+    batch = EpisodeBatch(EnvConfig(contour=SHORT, max_trials=4, action_set="gains+filter", **NOISY), 4)
+    batch.reset(np.arange(4), [np.random.default_rng(i) for i in range(4)])
+    actions = np.random.default_rng(9).uniform(-1, 1, (4, batch.actions.dim)).astype(np.float32)
+    obs, reward, terminated, truncated, info = batch.step(actions, np.array([1, 3]))
+    assert obs.shape[0] == reward.size == 2 and info["trial"].tolist() == [1, 1]
+    members = infos_for_members(info)
+    for k in range(2):
+        one = info_for_member(info, k)
+        assert one == members[k]
+        assert type(one["contour_rms_um"]) is float and type(one["trial"]) is int and type(one["diverged"]) is bool
+        assert type(one["axis_rms_um"]) is list and type(one["gains"]["kp_x"]) is float
+        one["axis_rms_um"].append(0.0)
+        assert len(info_for_member(info, k)["axis_rms_um"]) == 2  # a fresh list each time
+    m = batch.ilc.last
+    for rows in (slice(None), np.array([3, 1])):
+        rms, axis, peak = m.scalar_metrics(rows)
+        np.testing.assert_array_equal(rms, m.contour_rms_um[rows])
+        np.testing.assert_array_equal(axis, m.axis_rms_um[rows])
+        np.testing.assert_array_equal(peak, m.max_contour_error_um[rows])
+    assert np.all(rms > 0) and np.all(peak >= rms)

@@ -33,6 +33,7 @@ __all__ = ["EpisodeBatch", "RESET_OPTIONS", "info_for_member", "infos_for_member
 RESET_OPTIONS = ("contour", "plant")
 
 _RMS_FLOOR_UM = 1e-12  # floor of RMS values inside logs [µm] (degenerate, motionless references)
+_EVERY = slice(None)  # the index of every member (EpisodeBatch._rows)
 _SEED_HIGH = 2**63 - 1
 
 
@@ -234,9 +235,9 @@ class EpisodeBatch:
             self.history[i] = [float(rms[k])]
             self.axis_history[i] = [axis[k].tolist()]
             self.peak_history[i] = [float(peak[k])]
-        obs = self._observe(m, idx, rms, rms, axis, peak)
+        obs = self._observe(m, idx, idx, rms, rms, axis, peak)
         zeros = np.zeros(idx.size)
-        return obs, self._info(idx, rms, axis, peak, zeros, zeros)
+        return obs, self._info(idx, idx, rms, axis, peak, zeros, zeros)
 
     def _start(self, idx: np.ndarray, generators: Sequence[np.random.Generator], spec: Any, plant_opt: Any) -> TrialMetrics:
         """Draw members ``idx``'s contour (a random one first, from the member's generator), plant and noise
@@ -278,63 +279,69 @@ class EpisodeBatch:
         (k,) and the batched info of the members ``idx``.
         """
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
-        if not self.started[idx].all():
+        rows = self._rows(idx)  # a slice when idx is the whole batch in order (views, no gathers)
+        if not self.started[rows].all():
             raise RuntimeError("call reset() before step()")
-        if self.done[idx].any():
+        if self.done[rows].any():
             raise RuntimeError("the episode is over (terminated or truncated): call reset() before step()")
         actions = np.asarray(actions)
         if actions.ndim == 1:
             actions = actions[None]
         if actions.shape != (self.batch_size, self.actions.dim):
             raise ValueError(f"actions must have shape ({self.batch_size}, {self.actions.dim}), got {actions.shape}")
-        gains_k, cut_k, lead_k, eff_k = self.actions.to_params(actions[idx])
-        gains = np.zeros((self.batch_size, gains_k.shape[1]))
-        gains[idx] = gains_k
-        cut = lead = None
-        if cut_k is not None:
-            cut = np.full(self.batch_size, cut_k[0])
-            cut[idx] = cut_k
-            lead = np.full(self.batch_size, lead_k[0], dtype=np.int64)
-            lead[idx] = lead_k
-        noise: list[np.random.Generator] = [self._spare] * self.batch_size
-        for i in idx:
-            noise[i] = self.noise_rngs[i]
-        members = None if self._covers_batch(idx) else idx  # only these are simulated
+        gains_k, cut_k, lead_k, eff_k = self.actions.to_params(actions[rows])
+        full = rows is _EVERY
+        if full:  # every member steps: its own rows are the whole arrays
+            gains, cut, lead, noise = gains_k, cut_k, lead_k, list(self.noise_rngs)
+        else:
+            gains = np.zeros((self.batch_size, gains_k.shape[1]))
+            gains[idx] = gains_k
+            cut = lead = None
+            if cut_k is not None:
+                cut = np.full(self.batch_size, cut_k[0])
+                cut[idx] = cut_k
+                lead = np.full(self.batch_size, lead_k[0], dtype=np.int64)
+                lead[idx] = lead_k
+            noise = [self._spare] * self.batch_size
+            for i in idx:
+                noise[i] = self.noise_rngs[i]
+        members = None if full or self._covers_batch(idx) else idx  # only these are simulated
         m = self.ilc.step(gains, rng=noise, q_cutoff_hz=cut, lead=lead, members=members)
 
         cfg = self.config
-        self.trial[idx] += 1
-        rms, axis, peak = m.contour_rms_um[idx], m.axis_rms_um[idx], m.max_contour_error_um[idx]
-        rms0, prev = self.rms0[idx], self.prev_rms[idx]
-        finite = m.finite[idx] & np.isfinite(rms) & np.isfinite(axis).all(axis=1) & np.isfinite(peak)
+        trial = self.trial[rows] + 1
+        self.trial[rows] = trial
+        rms, axis, peak = m.scalar_metrics(rows)
+        rms0, prev = self.rms0[rows], self.prev_rms[rows].copy()
+        finite = m.finite[rows] & np.isfinite(rms) & np.isfinite(axis).all(axis=1) & np.isfinite(peak)
         div = is_diverged(rms, rms0, finite=finite, factor=cfg.divergence_factor)
         safe = np.where(div, prev, np.maximum(rms, _RMS_FLOOR_UM))
         if cfg.reward == "log_improvement":
             base = np.log(np.maximum(prev, _RMS_FLOOR_UM) / safe)
         else:
             base = -np.log(safe / np.maximum(rms0, _RMS_FLOOR_UM))
-        penalty = cfg.diverged_return - self.ret[idx]
+        ret = self.ret[rows]
+        penalty = np.where(div, cfg.diverged_return - ret, 0.0)
         base = np.where(div, 0.0, base)
-        penalty = np.where(div, penalty, 0.0)
         reward = base + penalty
-        self.ret[idx] += reward
-        end = (self.trial[idx] >= cfg.max_trials) & ~div
+        self.ret[rows] = ret + reward
+        end = (trial >= cfg.max_trials) & ~div
         terminated = div | end if self._terminate_at_end else div
         truncated = end & ~terminated
-        self.done[idx] = terminated | truncated
-        self.prev_rms[idx] = rms
-        self.diverged[idx] = div
-        self.last_action[idx] = eff_k
-        self.gains[idx] = gains_k
+        self.done[rows] = terminated | truncated
+        self.prev_rms[rows] = rms
+        self.diverged[rows] = div
+        self.last_action[rows] = eff_k
+        self.gains[rows] = gains_k
         if cut_k is not None:
-            self.cutoff[idx] = cut_k
-            self.lead[idx] = lead_k
+            self.cutoff[rows] = cut_k
+            self.lead[rows] = lead_k
         for i, r, a, p in zip(idx.tolist(), rms.tolist(), axis.tolist(), peak.tolist(), strict=True):
             self.history[i].append(r)
             self.axis_history[i].append(a)
             self.peak_history[i].append(p)
-        obs = self._observe(m, idx, rms, prev, axis, peak)
-        return obs, reward, terminated, truncated, self._info(idx, rms, axis, peak, base, penalty)
+        obs = self._observe(m, idx, rows, rms, prev, axis, peak)
+        return obs, reward, terminated, truncated, self._info(rows, idx, rms, axis, peak, base, penalty)
 
     # ------------------------------------------------------------------ one-shot run
     def one_shot(self, actions: np.ndarray, idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -376,7 +383,7 @@ class EpisodeBatch:
             reward = self.ret[idx].copy()
         base = np.where(div, 0.0, reward)
         penalty = np.where(div, reward, 0.0)
-        info = self._info(idx, rms, axis, peak, base, penalty)
+        info = self._info(idx, idx, rms, axis, peak, base, penalty)
         info.update(self.curve_info(idx))
         return obs_out, reward, info
 
@@ -397,34 +404,43 @@ class EpisodeBatch:
             return True
         return np.unique(idx).size == self.batch_size
 
-    def _observe(self, m: TrialMetrics, idx: np.ndarray, rms, prev, axis, peak) -> np.ndarray:
+    def _rows(self, idx: np.ndarray):
+        """``idx`` as an index of the member arrays: the slice of every member when it names them all in
+        order (basic indexing: views instead of gathered copies), else ``idx`` itself."""
+        n = idx.size
+        if n == self.batch_size and idx[0] == 0 and idx[-1] == n - 1 and (n <= 2 or np.all(idx[1:] > idx[:-1])):
+            return _EVERY
+        return idx
+
+    def _observe(self, m: TrialMetrics, idx: np.ndarray, rows, rms, prev, axis, peak) -> np.ndarray:
         return self.features.compute(
-            m, idx, self.trial[idx] / self.config.max_trials, rms, prev, axis, peak,
-            self.rms0[idx], self.axis0[idx], self.peak0[idx], self.last_action[idx],
+            m, idx, self.trial[rows] / self.config.max_trials, rms, prev, axis, peak,
+            self.rms0[rows], self.axis0[rows], self.peak0[rows], self.last_action[rows],
         )
 
-    def _info(self, idx, rms, axis, peak, base, penalty) -> dict[str, Any]:
-        """Batched info of members ``idx``: 1-D arrays are one scalar per member, 2-D arrays one list
-        per member, Python lists one object per member, dicts nest."""
-        rms0 = self.rms0[idx]
+    def _info(self, rows, idx, rms, axis, peak, base, penalty) -> dict[str, Any]:
+        """Batched info of members ``idx`` (``rows``: the same as an index, :meth:`_rows`): 1-D arrays
+        are one scalar per member, 2-D arrays one list per member, Python lists one object per member,
+        dicts nest."""
+        rms0 = self.rms0[rows].copy()
         with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
             ratio = rms / rms0
         info: dict[str, Any] = {
-            "trial": self.trial[idx].copy(),
-            "contour_rms_um": np.asarray(rms, dtype=float).copy(),
-            "axis_rms_um": np.asarray(axis, dtype=float).copy(),
-            "max_contour_error_um": np.asarray(peak, dtype=float).copy(),
-            "contour_rms_trial0_um": rms0.copy(),
+            "trial": self.trial[rows].copy(),
+            "contour_rms_um": np.array(rms, dtype=float),
+            "axis_rms_um": np.array(axis, dtype=float),
+            "max_contour_error_um": np.array(peak, dtype=float),
+            "contour_rms_trial0_um": rms0,
             "rms_ratio": ratio,
-            "diverged": self.diverged[idx].copy(),
-            "gains": {n: self.gains[idx, j].copy() for j, n in enumerate(self.config.gain_names)},
+            "diverged": self.diverged[rows].copy(),
+            "gains": {n: self.gains[rows, j].copy() for j, n in enumerate(self.config.gain_names)},
         }
         if self.config.q_filter == "butter":
-            info["q_cutoff_hz"] = self.cutoff[idx].copy()
-        info["lead"] = self.lead[idx].copy()
-        info["reward_components"] = {self._base_name: np.asarray(base, dtype=float).copy(),
-                                     "divergence_penalty": np.asarray(penalty, dtype=float).copy()}
-        info["contour"] = [self._contours[i].name for i in idx]
+            info["q_cutoff_hz"] = self.cutoff[rows].copy()
+        info["lead"] = self.lead[rows].copy()
+        info["reward_components"] = {self._base_name: np.array(base, dtype=float),
+                                     "divergence_penalty": np.array(penalty, dtype=float)}
+        info["contour"] = [self._contours[i].name for i in idx.tolist()]
         return info
 
     def render_data(self, i: int) -> tuple[np.ndarray, np.ndarray, list[float], str]:
@@ -464,8 +480,18 @@ def infos_for_members(info: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def info_for_member(info: dict[str, Any], k: int) -> dict[str, Any]:
-    """Member ``k`` of a batched info as plain Python values (fresh objects): :func:`infos_for_members`'s ``k``-th."""
-    return infos_for_members(info)[k]
+    """Member ``k`` of a batched info as plain Python values (fresh objects): :func:`infos_for_members`'s
+    ``k``-th, converting only that member's entries (the single env's info at every step)."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        if isinstance(value, dict):
+            out[key] = info_for_member(value, k)
+        elif isinstance(value, np.ndarray):
+            out[key] = value[k].tolist()
+        else:
+            item = value[k]
+            out[key] = list(item) if isinstance(item, list) else item
+    return out
 
 
 def add_vector_info(vector_info: dict[str, Any], info: dict[str, Any], idx: np.ndarray, num_envs: int) -> dict[str, Any]:
