@@ -136,7 +136,12 @@ class ILCBatch:
         return self._backend
 
     def set_contours(self, contours) -> None:
-        """Set the reference(s) and choose the backend again; takes effect at the next :meth:`reset`."""
+        """Set the reference(s) and choose the backend again; takes effect at the next :meth:`reset`.
+
+        With the same number of samples as before, only the members given a different contour object
+        are updated: their references and, at the next reset, their reference responses (a vector
+        env's autoreset draws new contours for a few members at a time); contour objects already in
+        the batch are not checked again."""
         if isinstance(contours, (Contour, str)):
             contours = [contours] * self.batch_size
         built: dict[str, Contour] = {}  # one object per name: members sharing a contour form one group
@@ -152,11 +157,16 @@ class ILCBatch:
         if len(contours) != self.batch_size:
             raise ValueError(f"got {len(contours)} contours for a batch of {self.batch_size}")
         groups = _groups(contours)
+        old = getattr(self, "contours", None)
+        known = {id(c) for c in old} if old is not None else set()  # validated when they were set
+        ts = self.stage.ts_s
         for c, _ in groups:
+            if id(c) in known:
+                continue
             if not isinstance(c, Contour):
                 raise TypeError(f"contours must be Contour objects or names, got {type(c).__name__}")
-            if not np.isclose(c.ts_s, self.stage.ts_s):
-                raise ValueError(f"contour {c.name!r} is sampled at {c.ts_s} s, the stage at {self.stage.ts_s} s")
+            if not abs(c.ts_s - ts) <= 1e-8 + 1e-5 * abs(ts):  # numpy.isclose's rule, for two floats
+                raise ValueError(f"contour {c.name!r} is sampled at {c.ts_s} s, the stage at {ts} s")
             _check_contour(self.law, c)
         n = {c.n_samples for c, _ in groups}
         if len(n) != 1:
@@ -164,16 +174,28 @@ class ILCBatch:
         n_samples = n.pop()
         _check_lead_range(np.asarray(self.lead), n_samples)
         self._backend, self._kernel_law, self._kernel_geo = _choose_backend(self._backend_request, self.law, groups)
+        if old is not None and self.n_samples == n_samples:  # only the members with a new contour change
+            changed = np.array([a is not b for a, b in zip(contours, old, strict=True)])
+            rows = np.flatnonzero(changed)
+            reference, extent = self._reference.copy(), self._extent_mm.copy()
+            if rows.size:
+                reference[rows] = np.stack([np.stack([contours[i].x_mm, contours[i].y_mm]) for i in rows])
+                extent[rows] = reference_extent_mm(reference[rows])
+            stale = changed if self._ref_stale is None else self._ref_stale | changed
+        else:
+            reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
+            extent = reference_extent_mm(reference)
+            stale = None
+            self._kernel_q: dict = {}
         self.contours = tuple(contours)
         self.n_samples = n_samples
-        self._reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
-        self._extent_mm = reference_extent_mm(self._reference)
+        self._reference, self._extent_mm = reference, extent
         self._groups = groups
         self._member_group = np.empty(self.batch_size, dtype=np.int64)  # member -> its contour group
         for k, (_, grp) in enumerate(groups):
             self._member_group[grp] = k
-        self._kernel_q: dict = {}
-        self._ref_stale = True  # the next reset recomputes every member's reference response
+        # the members whose reference response the next reset recomputes (None: every member)
+        self._ref_stale: np.ndarray | None = stale
 
     @property
     def reference_mm(self) -> np.ndarray:
@@ -231,15 +253,15 @@ class ILCBatch:
                                                           for i, p in enumerate(self.plants))
         ref_resp = self._ref_resp
         if self.stage.config.is_linear:
-            same = ref_resp is not None and not self._ref_stale and all(
-                a is b for a, b in zip(new_plants, self.plants, strict=True))
-            if same:
-                pass  # the same plants and references: the same reference responses
-            elif full or ref_resp is None or self._ref_stale:
+            # recompute the members with a new plant or reference only (a row's response depends on its own)
+            need = None if ref_resp is None or self._ref_stale is None else self._ref_stale | np.array(
+                [a is not b for a, b in zip(new_plants, self.plants, strict=True)])
+            if need is None:
                 ref_resp = self.stage.reference_response(self._reference, new_plants)
-            else:
+            elif need.any():
+                rows = np.flatnonzero(need)
                 ref_resp = ref_resp.copy()
-                ref_resp[idx] = self.stage.reference_response(self._reference[idx], [new_plants[i] for i in idx])
+                ref_resp[rows] = self.stage.reference_response(self._reference[rows], [new_plants[i] for i in rows])
         if full:
             u = np.zeros((self.batch_size, 2, self.n_samples))
             finite = np.ones(self.batch_size, dtype=bool)
@@ -257,7 +279,7 @@ class ILCBatch:
             self.plants, self._ref_resp, self._loop = old
             raise
         self._u = u
-        self._ref_stale = False
+        self._ref_stale = np.zeros(self.batch_size, dtype=bool)
         if full:
             self.trial = 0
         self.last = m

@@ -85,9 +85,39 @@ def test_set_contours_takes_effect_at_the_next_reset(backend):
     batch.reset()
     batch.set_contours(["sector", "parabola"])
     assert np.all(np.isfinite(batch.step(G).contour_rms_um))  # no crash in between
-    m = batch.reset(members=[1])  # the partial reset recomputes the reference responses of all
+    m = batch.reset(members=[1])  # the partial reset recomputes the reference responses of the changed members
     fresh = ILCBatch(Stage(), "tdilc", "parabola", 1, backend=backend).reset()
     np.testing.assert_allclose(m.contour_rms_um[1], fresh.contour_rms_um[0], rtol=1e-12)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_set_contours_updates_only_the_members_with_a_new_contour(backend):
+    """A new contour for one member (the vector env's autoreset): the references, extents and reference
+    responses after its partial reset equal those of a batch built with the new contours, bit for bit,
+    and the other members' trial is kept; a contour sampled at another ts_s is refused, state unchanged."""
+    stage = Stage(StageConfig(plant_perturbation=0.2))
+    rng = np.random.default_rng(6)
+    plants = [stage.draw_plant(rng) for _ in range(3)]
+    names = ["sector", "parabola", "test/arcs/001"]
+    batch = ILCBatch(stage, "pdilc", names, 3, backend=backend)
+    batch.reset(plants=plants)
+    held = _snapshot(batch.step(G), 2)
+    new = [batch.contours[0], make_contour("test/polyline/004"), batch.contours[2]]  # member 1 gets a new one
+    batch.set_contours(new)
+    assert batch._ref_stale.tolist() == [False, True, False]
+    m = batch.reset(members=[1])
+    fresh = ILCBatch(stage, "pdilc", new, 3, backend=backend)
+    first = fresh.reset(plants=plants)
+    np.testing.assert_array_equal(batch.reference_mm, fresh.reference_mm)
+    np.testing.assert_array_equal(batch._extent_mm, fresh._extent_mm)
+    np.testing.assert_array_equal(batch._ref_resp, fresh._ref_resp)
+    np.testing.assert_array_equal(m.contour_error_mm[1], first.contour_error_mm[1])
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(m, f)[2], held[f], err_msg=f)
+    coarse = make_contour("sector", ts_s=0.01)
+    with pytest.raises(ValueError, match="sampled at 0.01 s"):
+        batch.set_contours([coarse, new[1], new[2]])  # a new contour object is checked
+    assert batch.contours[1] is new[1] and batch._ref_stale.tolist() == [False, False, False]
 
 
 def test_members_and_lead_arguments_are_checked():
