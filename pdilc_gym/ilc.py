@@ -21,9 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pdilc_gym import _kernel_api as kapi
+from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _groups, _member_index, _rngs
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
-from pdilc_gym.laws import PAPER_GAINS, LawProtocol, LearningLaw, gain_names, gains_to_array, paper_gains
+from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 from pdilc_gym.trial import (
@@ -79,6 +80,13 @@ class ILCBatch:
         Q-filter (kind, order, default cutoff); per-member cutoffs may be passed to :meth:`step`.
     lead : int
         Default lead lambda [samples], 0 to N - 1 (per-member leads may be passed to :meth:`step`).
+    overwrite_last : bool
+        A step or reset of some members (``members=``) writes their rows into the last trial's arrays
+        instead of into copies of them (default False). It saves copying the whole batch (6 arrays of
+        B x 2 x N) at every partial step and reset; but a :class:`TrialMetrics` returned earlier then
+        changes with later partial steps and resets (its ``feedforward_v`` too). For callers that
+        keep only the latest trial, as the environments do. A reset refused for a degenerate trial 0
+        still leaves the batch as it was.
     backend : {"auto", "numpy", "numba"}
         Implementation of the trial, chosen once here and again by :meth:`set_contours`:
         ``"numpy"`` is the reference; ``"numba"`` the compiled kernels (:mod:`pdilc_gym._kernels`),
@@ -106,7 +114,8 @@ class ILCBatch:
     """
 
     def __init__(self, stage: Stage, law: LearningLaw | str = "pdilc", contours: Contour | str | Sequence = "sector",
-                 batch_size: int = 1, q_filter: QFilter | None = None, lead: int = 1, backend: str = "auto") -> None:
+                 batch_size: int = 1, q_filter: QFilter | None = None, lead: int = 1, backend: str = "auto",
+                 overwrite_last: bool = False) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {backend!r}")
         self.stage = stage
@@ -120,6 +129,7 @@ class ILCBatch:
             raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")
         self.lead = int(lead)
         self._backend_request = backend
+        self._overwrite_last = bool(overwrite_last)
         self._all = np.arange(self.batch_size, dtype=np.int64)
         self.set_contours(contours)
         self.plants: tuple[PlantDraw, ...] = (stage.nominal,) * self.batch_size
@@ -262,11 +272,14 @@ class ILCBatch:
                 rows = np.flatnonzero(need)
                 ref_resp = ref_resp.copy()
                 ref_resp[rows] = self.stage.reference_response(self._reference[rows], [new_plants[i] for i in rows])
+        kept: list[tuple[np.ndarray, np.ndarray]] = []
         if full:
             u = np.zeros((self.batch_size, 2, self.n_samples))
             finite = np.ones(self.batch_size, dtype=bool)
         else:
-            u = self._u.copy()
+            u = self._u if self._overwrite_last else self._u.copy()
+            if self._overwrite_last:
+                kept = self._rows_of_last(idx, u)  # restored if trial 0 is refused
             u[idx] = 0.0
             finite = self.last.finite.copy()
             finite[idx] = True
@@ -277,6 +290,8 @@ class ILCBatch:
             check_trial0(m, None if full else idx, self._extent_mm, self.contours, self.stage.config.saturation_v)
         except Exception:
             self.plants, self._ref_resp, self._loop = old
+            for array, rows in kept:
+                array[idx] = rows
             raise
         self._u = u
         self._ref_stale = np.zeros(self.batch_size, dtype=bool)
@@ -410,7 +425,8 @@ class ILCBatch:
             finite[rows] = ok
 
     def _buffers(self, full: bool) -> kapi.TrialBuffers:
-        """Output arrays of a trial: fresh (all members run) or copies of the last trial's."""
+        """Output arrays of a trial: fresh (all members run), or the last trial's (``overwrite_last``) or
+        copies of them."""
         linear = self.stage.config.is_linear
         if full or self.last is None:
             b, n = self.batch_size, self.n_samples
@@ -419,10 +435,21 @@ class ILCBatch:
             return kapi.TrialBuffers(pos, meas, np.empty((b, n)), np.empty((b, 2, n)), np.empty((b, 2, n)),
                                      np.empty((b, len(STATS_FIELDS))))
         last = self.last
+        if self._overwrite_last:
+            return kapi.TrialBuffers(last.position_mm, last.measured_mm, last.contour_error_mm,
+                                     last.learning_error_mm, last.axis_error_mm, last.stats)
         pos = last.position_mm.copy()
         meas = pos if linear else last.measured_mm.copy()
         return kapi.TrialBuffers(pos, meas, last.contour_error_mm.copy(), last.learning_error_mm.copy(),
                                  last.axis_error_mm.copy(), last.stats.copy())
+
+    def _rows_of_last(self, idx: np.ndarray, u: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(array, copy of its rows ``idx``) of the feedforward and of every array of the last trial."""
+        last = self.last
+        arrays = [u, last.position_mm, last.contour_error_mm, last.learning_error_mm, last.axis_error_mm, last.stats]
+        if last.measured_mm is not last.position_mm:
+            arrays.append(last.measured_mm)
+        return [(a, a[idx].copy()) for a in arrays]
 
     def _simulate(self, u, finite, idx, full, rng, trial) -> TrialMetrics:
         """Trial of members ``idx`` with feedforward ``u`` (B, 2, N); the other rows come from the last trial."""
@@ -541,22 +568,6 @@ class ILCBatch:
         return loop
 
 
-def _as_law(law):
-    if isinstance(law, str):
-        return LearningLaw(law)
-    if not isinstance(law, LawProtocol):
-        missing = [a for a in ("name", "gain_names", "errors", "increment") if not hasattr(law, a)]
-        raise TypeError(f"law must be a law name or an object with the law protocol (LawProtocol); "
-                        f"{law!r} lacks {missing}")
-    return law
-
-
-def _check_contour(law, contour: Contour) -> None:
-    check = getattr(law, "check_contour", None)
-    if check is not None:
-        check(contour)
-
-
 def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | None, list | None]:
     """("numpy" | "numba", kernel law, kernel geometry per group) for a backend request."""
     if request == "numpy":
@@ -577,45 +588,6 @@ def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | No
                           bool(getattr(law, "uses_position_domain", False)))
     return "numba", klaw, [geo if isinstance(geo, kapi.KernelGeometry) else kapi.KernelGeometry(*geo)
                            for geo in geos]
-
-
-def _member_index(members, batch_size: int) -> np.ndarray:
-    idx = np.asarray(members)
-    if idx.ndim != 1 or idx.size == 0 or idx.dtype.kind not in "iu":
-        raise ValueError(f"members must be a non-empty 1-D sequence of member indices, got {members!r}")
-    idx = idx.astype(np.int64)
-    if idx.min() < 0 or idx.max() >= batch_size:
-        raise ValueError(f"members must be in [0, {batch_size - 1}], got {idx.tolist()}")
-    uniq = np.unique(idx)
-    if uniq.size != idx.size:
-        raise ValueError(f"members must not repeat, got {idx.tolist()}")
-    return uniq
-
-
-def _rngs(rng, idx, full, batch_size):
-    """The noise generators of members ``idx`` (one Generator for the batch is passed through)."""
-    if rng is None or full or isinstance(rng, np.random.Generator):
-        return rng
-    rngs = list(rng)
-    if len(rngs) != batch_size:
-        raise ValueError(f"got {len(rngs)} noise generators for a batch of {batch_size}")
-    return [rngs[i] for i in idx]
-
-
-def _check_lead_range(lead: np.ndarray, n: int) -> None:
-    if lead.size and (lead.min() < 0 or lead.max() > n - 1):
-        bad = lead[(lead < 0) | (lead > n - 1)]
-        raise ValueError(f"lead must be an integer number of samples from 0 to N - 1 = {n - 1} (the trial length), "
-                         f"got {bad.tolist()[:5]}")
-
-
-def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:
-    groups: dict[int, list[int]] = {}
-    first: dict[int, Contour] = {}
-    for i, c in enumerate(contours):
-        groups.setdefault(id(c), []).append(i)
-        first.setdefault(id(c), c)
-    return [(first[k], np.asarray(v)) for k, v in groups.items()]
 
 
 def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law: str) -> dict[str, float]:

@@ -215,3 +215,41 @@ def test_a_trials_feedforward_is_read_only_and_kept_by_later_steps(backend):
     np.testing.assert_array_equal(m1.feedforward_v, kept)
     np.testing.assert_array_equal(first.feedforward_v, 0.0)
     np.testing.assert_array_equal(batch.feedforward_v[1:], 0.0)  # run_feedforward's zeros, then a reset of 0
+
+
+def _frozen(m):
+    return {f: np.array(getattr(m, f), copy=True) for f in FIELDS + ("stats",)}
+
+
+@pytest.mark.parametrize("config", [StageConfig(), NOISY], ids=["linear", "noisy"])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_overwrite_last_gives_the_same_trials_and_restores_a_refused_reset(backend, config):
+    """overwrite_last=True (the environments') writes partial steps and resets into the last trial's arrays:
+    every trial equals the default batch's bit for bit, a partial step reuses the arrays (no copy of the
+    batch), and a partial reset refused for a degenerate trial 0 leaves every array as it was."""
+    runs = []
+    for overwrite in (False, True):
+        stage = Stage(config)
+        rngs = [np.random.default_rng(20 + i) for i in range(3)]
+        batch = ILCBatch(stage, "pdilc", ["sector", "parabola", "sector"], 3, backend=backend,
+                         overwrite_last=overwrite)
+        seen = [_frozen(batch.reset(rng=rngs))]
+        m = batch.step(G, rng=rngs)
+        seen.append(_frozen(m))
+        m2 = batch.step(G, rng=rngs, members=[0, 2])
+        assert (m2.contour_error_mm is m.contour_error_mm) == overwrite
+        seen.append(_frozen(m2))
+        seen.append(_frozen(batch.reset(rng=rngs, members=[1])))
+        seen.append(_frozen(batch.step(G, rng=rngs, members=[1])))
+        if config.is_linear:  # noise gives a line along x a contour error: only the linear stage refuses it
+            before = _frozen(batch.last)
+            batch.set_contours([batch.contours[0], line(angle_deg=0.0), batch.contours[2]])
+            with pytest.raises(ValueError, match="runs along one axis"):
+                batch.reset(rng=rngs, members=[1])
+            after = _frozen(batch.last)
+            for f in before:
+                np.testing.assert_array_equal(after[f], before[f], err_msg=f)
+        runs.append(seen)
+    for a, b in zip(*runs, strict=True):
+        for f in a:
+            np.testing.assert_array_equal(a[f], b[f], err_msg=f)

@@ -97,7 +97,7 @@ class EpisodeBatch:
         contour = self._contour(config.contour)
         self.n_samples = contour.n_samples
         self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead,
-                            backend=config.core_backend)
+                            backend=config.core_backend, overwrite_last=True)  # only the latest trial is read
         # a degenerate stage (one that cannot move, or a contour with no error to learn) is refused
         # here, by trial 0 of the nominal plant, not at the first reset
         ILCBatch(self.stage, config.learning_law, contour, 1, config.q_filter_spec, config.lead,

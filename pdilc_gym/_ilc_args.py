@@ -1,0 +1,65 @@
+"""Argument checks and member grouping of :class:`pdilc_gym.ilc.ILCBatch` (internal)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from pdilc_gym.contours import Contour
+from pdilc_gym.laws import LawProtocol, LearningLaw
+
+
+def _as_law(law):
+    if isinstance(law, str):
+        return LearningLaw(law)
+    if not isinstance(law, LawProtocol):
+        missing = [a for a in ("name", "gain_names", "errors", "increment") if not hasattr(law, a)]
+        raise TypeError(f"law must be a law name or an object with the law protocol (LawProtocol); "
+                        f"{law!r} lacks {missing}")
+    return law
+
+
+def _check_contour(law, contour: Contour) -> None:
+    check = getattr(law, "check_contour", None)
+    if check is not None:
+        check(contour)
+
+
+def _member_index(members, batch_size: int) -> np.ndarray:
+    idx = np.asarray(members)
+    if idx.ndim != 1 or idx.size == 0 or idx.dtype.kind not in "iu":
+        raise ValueError(f"members must be a non-empty 1-D sequence of member indices, got {members!r}")
+    idx = idx.astype(np.int64)
+    if idx.min() < 0 or idx.max() >= batch_size:
+        raise ValueError(f"members must be in [0, {batch_size - 1}], got {idx.tolist()}")
+    uniq = np.unique(idx)
+    if uniq.size != idx.size:
+        raise ValueError(f"members must not repeat, got {idx.tolist()}")
+    return uniq
+
+
+def _rngs(rng, idx, full, batch_size):
+    """The noise generators of members ``idx`` (one Generator for the batch is passed through)."""
+    if rng is None or full or isinstance(rng, np.random.Generator):
+        return rng
+    rngs = list(rng)
+    if len(rngs) != batch_size:
+        raise ValueError(f"got {len(rngs)} noise generators for a batch of {batch_size}")
+    return [rngs[i] for i in idx]
+
+
+def _check_lead_range(lead: np.ndarray, n: int) -> None:
+    if lead.size and (lead.min() < 0 or lead.max() > n - 1):
+        bad = lead[(lead < 0) | (lead > n - 1)]
+        raise ValueError(f"lead must be an integer number of samples from 0 to N - 1 = {n - 1} (the trial length), "
+                         f"got {bad.tolist()[:5]}")
+
+
+def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:
+    groups: dict[int, list[int]] = {}
+    first: dict[int, Contour] = {}
+    for i, c in enumerate(contours):
+        groups.setdefault(id(c), []).append(i)
+        first.setdefault(id(c), c)
+    return [(first[k], np.asarray(v)) for k, v in groups.items()]
