@@ -91,17 +91,16 @@ def simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_f
     xn = np.empty(order)
     for j in range(members.size):
         i = members[j]
+        if order == 2:
+            _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt)
+            continue
         for ax in range(2):
-            if order == 2:
-                _lane2(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt)
-            else:
-                _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt,
-                      xn)
+            _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt, xn)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
 def _feedback_sample(y, k, i, ax, noise, ref, u_ff, res_mm, hold, kp, ki, kd, ts, sat, integ, e_prev):
-    """One sample of the feedback loop, shared by :func:`_lane` and :func:`_lane2`: the measurement
+    """One sample of the feedback loop, shared by :func:`_lane` and :func:`_lane2_pair`: the measurement
     (noise, then the encoder's quantisation), the PID voltage plus the feedforward, saturated.
     Returns ``(measured, error, integral, voltage)``; the error is the next sample's ``e_prev``."""
     m = y + noise[i, ax, k]
@@ -146,37 +145,54 @@ def _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
-def _lane2(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt):
-    """:func:`_lane` of a second-order plant, operation for operation"""
+def _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt):
+    """:func:`_lane` of a second-order plant for both axes in one loop over the samples, the state in
+    registers: each axis's operations as there, in the same order (the same numbers); the two
+    independent feedback loops overlap in the CPU (about a fifth faster than one axis after the other)"""
     n_samples = ref.shape[2]
-    c0, c1 = c_vec[i, ax, 0], c_vec[i, ax, 1]
-    b0, b1 = b_vec[i, ax, 0], b_vec[i, ax, 1]
-    a00, a01, a10, a11 = a_mat[i, ax, 0, 0], a_mat[i, ax, 0, 1], a_mat[i, ax, 1, 0], a_mat[i, ax, 1, 1]
-    s0 = x0[i, ax, 0]
-    s1 = x0[i, ax, 1]
-    hold = u_hold[i, ax]
-    kp = pid[i, ax, 0]
-    ki = pid[i, ax, 1]
-    kd = pid[i, ax, 2]
-    integ = 0.0
-    e_prev = 0.0
+    cx0, cx1, cy0, cy1 = c_vec[i, 0, 0], c_vec[i, 0, 1], c_vec[i, 1, 0], c_vec[i, 1, 1]
+    bx0, bx1, by0, by1 = b_vec[i, 0, 0], b_vec[i, 0, 1], b_vec[i, 1, 0], b_vec[i, 1, 1]
+    ax00, ax01, ax10, ax11 = a_mat[i, 0, 0, 0], a_mat[i, 0, 0, 1], a_mat[i, 0, 1, 0], a_mat[i, 0, 1, 1]
+    ay00, ay01, ay10, ay11 = a_mat[i, 1, 0, 0], a_mat[i, 1, 0, 1], a_mat[i, 1, 1, 0], a_mat[i, 1, 1, 1]
+    sx0, sx1, sy0, sy1 = x0[i, 0, 0], x0[i, 0, 1], x0[i, 1, 0], x0[i, 1, 1]
+    hx, hy = u_hold[i, 0], u_hold[i, 1]
+    kpx, kix, kdx = pid[i, 0, 0], pid[i, 0, 1], pid[i, 0, 2]
+    kpy, kiy, kdy = pid[i, 1, 0], pid[i, 1, 1], pid[i, 1, 2]
+    ix = 0.0
+    iy = 0.0
+    ex = 0.0
+    ey = 0.0
     for k in range(n_samples):
-        y = 0.0
-        y += c0 * s0
-        y += c1 * s1
-        m, e_prev, integ, v = _feedback_sample(y, k, i, ax, noise, ref, u_ff, res_mm, hold, kp, ki, kd, ts, sat, integ,
-                                               e_prev)
-        pos[i, ax, k] = y
-        meas[i, ax, k] = m
-        volt[i, ax, k] = v
-        n0 = b0 * v
-        n0 += a00 * s0
-        n0 += a01 * s1
-        n1 = b1 * v
-        n1 += a10 * s0
-        n1 += a11 * s1
-        s0 = n0
-        s1 = n1
+        yx = 0.0
+        yx += cx0 * sx0
+        yx += cx1 * sx1
+        yy = 0.0
+        yy += cy0 * sy0
+        yy += cy1 * sy1
+        mx, ex, ix, vx = _feedback_sample(yx, k, i, 0, noise, ref, u_ff, res_mm, hx, kpx, kix, kdx, ts, sat, ix, ex)
+        my, ey, iy, vy = _feedback_sample(yy, k, i, 1, noise, ref, u_ff, res_mm, hy, kpy, kiy, kdy, ts, sat, iy, ey)
+        pos[i, 0, k] = yx
+        meas[i, 0, k] = mx
+        volt[i, 0, k] = vx
+        pos[i, 1, k] = yy
+        meas[i, 1, k] = my
+        volt[i, 1, k] = vy
+        nx0 = bx0 * vx
+        nx0 += ax00 * sx0
+        nx0 += ax01 * sx1
+        nx1 = bx1 * vx
+        nx1 += ax10 * sx0
+        nx1 += ax11 * sx1
+        ny0 = by0 * vy
+        ny0 += ay00 * sy0
+        ny0 += ay01 * sy1
+        ny1 = by1 * vy
+        ny1 += ay10 * sy0
+        ny1 += ay11 * sy1
+        sx0 = nx0
+        sx1 = nx1
+        sy0 = ny0
+        sy1 = ny1
 
 
 #: Law codes of the update kernel (each law's ``kernel_code``, :mod:`pdilc_gym.laws`): the
