@@ -10,7 +10,6 @@ A run has *diverged* at a trial when either
 ``factor=None`` applies only the first clause (used where a report follows a run until it blows up
 numerically). This module is a leaf: it imports nothing of the package.
 
->>> import numpy as np
 >>> bool(is_diverged(50.0, 100.0))
 False
 >>> bool(is_diverged(1001.0, 100.0))
@@ -22,6 +21,8 @@ False
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -56,7 +57,7 @@ def is_diverged(rms_um, rms0_um, finite=True, factor: float | None = DIVERGENCE_
     finite = np.asarray(finite, dtype=bool)
     if factor is None:
         return ~finite
-    if not (np.isfinite(factor) and factor > 1):
+    if not (isinstance(factor, (int, float, np.integer, np.floating)) and math.isfinite(factor) and factor > 1):
         raise ValueError(f"factor must be a finite number > 1 or None, got {factor!r}")
     rms = np.asarray(rms_um, dtype=float)
     with np.errstate(invalid="ignore", over="ignore"):

@@ -365,7 +365,7 @@ class ILCBatch:
     # ------------------------------------------------------------------ argument checks
     def _gains(self, gains) -> np.ndarray:
         names = tuple(self.law.gain_names)
-        if isinstance(gains, Mapping):
+        if not isinstance(gains, np.ndarray) and isinstance(gains, Mapping):  # (an array is never a Mapping)
             unknown, missing = set(gains) - set(names), set(names) - set(gains)
             if unknown or missing:
                 raise ValueError(f"gains for {self.law.name} must name exactly {', '.join(names)}; "
@@ -396,6 +396,8 @@ class ILCBatch:
             return [(None, idx)]
         cut = np.broadcast_to(np.asarray(q_cutoff_hz, dtype=float), (self.batch_size,))
         cut = cut if full else cut[idx]
+        if cut.size == 1:  # one member (the single env): no np.unique
+            return [(float(cut[0]), idx)]
         values = np.unique(cut)
         if values.size == 1:
             return [(float(values[0]), idx)]

@@ -375,10 +375,9 @@ class FeatureMaker:
             energy = np.add.reduceat(parts[:, 0] + parts[:, 1], self._float_band_starts, axis=1)  # (k, bands)
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
-        obs[:, self._n_base : self._n_base + self._n_actions] = last_action
-        scales = ([rms0[:, None]] if self.observe_scale else []) + ([axis0] if self.observe_axis_scale else [])
-        if scales:  # the trailing scale features, in the order of the names
-            with np.errstate(divide="ignore", invalid="ignore"):
+            obs[:, self._n_base : self._n_base + self._n_actions] = last_action
+            scales = ([rms0[:, None]] if self.observe_scale else []) + ([axis0] if self.observe_axis_scale else [])
+            if scales:  # the trailing scale features, in the order of the names
                 obs[:, self._n_base + self._n_actions :] = np.log(np.maximum(np.hstack(scales), RATIO_FLOOR))
         bad = np.isnan(obs)
         if bad.any():
