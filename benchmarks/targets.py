@@ -20,7 +20,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["TARGETS", "finish_rows", "evaluate", "NO_SLOWER_TOLERANCE"]
+__all__ = ["TARGETS", "finish_rows", "evaluate", "kernel_floor", "NO_SLOWER_TOLERANCE"]
 
 #: Targets of issue 13 on the 2-core machine (key -> the target as stated).
 TARGETS: dict[str, str] = {
@@ -76,12 +76,32 @@ def _target(key: str, spec: dict, value=None, unit: str = "", ratio=None, ratio_
                 ratio_label=ratio_label, met=None if met is None else bool(met), note=note)
 
 
-def _rate_target(key: str, spec: dict, row: dict | None, floor: float, min_ratio: float = 0.0) -> dict:
+def kernel_floor(bd: dict | None, floor: float) -> str:
+    """What the compiled kernels alone allow a rate target of ``floor`` trials/s, from a breakdown
+    (:mod:`pdilc_gym.benchmarks.phases`) of the same path: '' without one.
+
+    >>> kernel_floor(dict(kernel_us_per_trial=58.0, step_us_per_trial=103.0), 25_000)
+    'the kernels alone take 58 µs per trial (17,241 trials/s with no env overhead at all): the target needs them below 40 µs'
+    >>> kernel_floor(dict(kernel_us_per_trial=83.0, step_us_per_trial=335.0), 5_000)
+    'the kernels take 83 of the 200 µs per trial the target allows: the other 252 µs must fit in 117'
+    """
+    if bd is None:
+        return ""
+    kernel_us, step_us, budget_us = bd["kernel_us_per_trial"], bd["step_us_per_trial"], 1e6 / floor
+    if kernel_us >= budget_us:
+        return (f"the kernels alone take {kernel_us:.0f} µs per trial ({1e6 / kernel_us:,.0f} trials/s with no env "
+                f"overhead at all): the target needs them below {budget_us:.0f} µs")
+    return (f"the kernels take {kernel_us:.0f} of the {budget_us:.0f} µs per trial the target allows: the other "
+            f"{step_us - kernel_us:.0f} µs must fit in {budget_us - kernel_us:.0f}")
+
+
+def _rate_target(key: str, spec: dict, row: dict | None, floor: float, min_ratio: float = 0.0,
+                 bd: dict | None = None) -> dict:
     if row is None:
         return _target(key, spec, note="not measured in this run")
     met = row["value"] >= floor and row["ratio"] >= min_ratio
     need = max(floor / row["value"], min_ratio / row["ratio"] if min_ratio else 0.0)
-    note = "" if met else f"needs {need:.2g}x the measured rate"
+    note = "" if met else "; ".join(filter(None, [f"needs {need:.2g}x the measured rate", kernel_floor(bd, floor)]))
     return _target(key, spec, row["value"], row["unit"], row["ratio"], "x python-control reference", met, note)
 
 
@@ -98,7 +118,8 @@ def _overhead_target(key: str, spec: dict, bd: dict | None, ceiling: float) -> d
 
 
 def _t_vector(spec, rows, bds):
-    return _rate_target("vector_env", spec, rows.get(f"vector_env_{spec['batch']}"), 25_000)
+    return _rate_target("vector_env", spec, rows.get(f"vector_env_{spec['batch']}"), 25_000,
+                        bd=bds.get(f"vector env (batch {spec['batch']})"))
 
 
 def _t_vector_large(spec, rows, bds):
@@ -112,15 +133,16 @@ def _t_vector_large(spec, rows, bds):
 
 
 def _t_single(spec, rows, bds):
-    return _rate_target("single_env", spec, rows.get("single_env"), 5_000, 200)
+    return _rate_target("single_env", spec, rows.get("single_env"), 5_000, 200, bd=bds.get("single env (batch 1)"))
 
 
 def _t_nonlinear_single(spec, rows, bds):
-    return _rate_target("nonlinear_single", spec, rows.get("nonlinear_env"), 2_500)
+    return _rate_target("nonlinear_single", spec, rows.get("nonlinear_env"), 2_500, bd=bds.get("nonlinear env (batch 1)"))
 
 
 def _t_nonlinear_batched(spec, rows, bds):
-    return _rate_target("nonlinear_batched", spec, rows.get(f"nonlinear_vector_env_{spec['batch']}"), 2_500)
+    return _rate_target("nonlinear_batched", spec, rows.get(f"nonlinear_vector_env_{spec['batch']}"), 2_500,
+                        bd=bds.get(f"nonlinear path, vector env (batch {spec['batch']})"))
 
 
 def _t_bench_single(spec, rows, bds):
@@ -147,6 +169,11 @@ def _t_ppo(spec, rows, bds, skipped: str = ""):
     if row["ratio"] < 0.80:  # 1/rate = 1/ceiling + env time per step: the env's share must shrink
         env_s, allowed_s = 1.0 / row["value"] - 1.0 / row["reference_value"], 0.25 / row["reference_value"]
         note += f"; the env's {1e6 * env_s:.0f} µs per PPO step must shrink to below {1e6 * allowed_s:.0f} µs"
+        bd = bds.get(f"vector env (batch {spec['batch']})")
+        if bd is not None:  # an env that costs only its kernels: 1 / rate = 1 / ceiling + kernel time per step
+            cap = 1.0 / (1.0 + row["reference_value"] * 1e-6 * bd["kernel_us_per_trial"])
+            note += (f"; the kernels alone ({bd['kernel_us_per_trial']:.0f} µs per trial, the linear vector env's) "
+                     f"would cap it at {100 * cap:.0f} %")
     return _target("ppo_vec", spec, row["value"], row["unit"], row["ratio"], "of the zero-cost VecEnv",
                    row["ratio"] >= 0.80, note)
 

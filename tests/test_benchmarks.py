@@ -202,3 +202,23 @@ def test_quick_benchmark_runs(tmp_path):
         assert t["target"] in text
     assert " 0.0 | 0.0 % |" not in text
     assert not list(tmp_path.glob(".*.tmp"))  # atomic writes leave no temporaries
+
+
+def test_missed_rate_targets_say_what_the_kernels_allow():
+    """A missed rate target with a breakdown of its path states the kernels' floor; the PPO target the cap
+    an env costing only its kernels would give (1 / rate = 1 / ceiling + kernel time)."""
+    report = _report(vector_env_64=10_000.0, single_env=3_000.0)
+    report["rows"] += [dict(key="ppo_vec", unit="steps/s", stats=dict(median=4_000.0), reference_value=35_000.0)]
+    targets.finish_rows(report["rows"])
+    report["breakdowns"] = {"single env (batch 1)": dict(env_overhead_share=0.7, step_us_per_trial=330.0,
+                                                         kernel_us_per_trial=80.0, backend="compiled"),
+                            "vector env (batch 64)": dict(env_overhead_share=0.4, step_us_per_trial=100.0,
+                                                          kernel_us_per_trial=58.0, backend="compiled")}
+    notes = {t["key"]: t["note"] for t in targets.evaluate(report)}
+    assert "needs 2.5x the measured rate" in notes["vector_env"]
+    assert "kernels alone take 58 µs per trial (17,241 trials/s" in notes["vector_env"]
+    assert "needs them below 40 µs" in notes["vector_env"]
+    assert "kernels take 80 of the 200 µs per trial the target allows: the other 250 µs must fit in 120" \
+        in notes["single_env"]
+    assert "would cap it at 33 %" in notes["ppo_vec"]  # 1 / (1 + 35000 * 58e-6) = 0.33
+    assert "kernels" not in notes["nonlinear_single"]  # not measured: no note of a floor
