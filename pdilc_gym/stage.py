@@ -411,8 +411,12 @@ def _blas_controller() -> ThreadpoolController:
     return ThreadpoolController()
 
 
-#: Lanes (plant draw, start point) :meth:`Stage._nonlinear_setup` keeps set up; cleared when full.
-_LANE_SETUP_CACHE = 4096
+#: Lanes (plant draw, start point) :meth:`Stage._nonlinear_setup` keeps set up (at least twice the
+#: batch); cleared when full.
+_LANE_SETUP_CACHE = 1024
+
+#: The caches a :class:`Stage` keeps in its ``__dict__`` (left out of a pickle: they rebuild).
+_STAGE_CACHES = ("_setup_cache", "_lane_setup_cache")
 
 
 class Stage:
@@ -437,6 +441,9 @@ class Stage:
         self.config = config if config is not None else StageConfig()
         axes, self._continuous = _nominal_axes(self.config)
         self.nominal = PlantDraw(tuple(axes))
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in _STAGE_CACHES}
 
     @property
     def axes(self) -> tuple[AxisModel, AxisModel]:
@@ -617,7 +624,7 @@ class Stage:
             return hit[1]
         order = max(m.plant_a.size for p in plants for m in p.axes) - 1
         lanes = self.__dict__.setdefault("_lane_setup_cache", {})
-        if len(lanes) + len(plants) > _LANE_SETUP_CACHE:
+        if len(lanes) + len(plants) > max(_LANE_SETUP_CACHE, 2 * len(plants)):
             lanes.clear()
         rows = []
         for i, draw in enumerate(plants):

@@ -478,3 +478,21 @@ def test_kernel_sums_propagate_nan_like_numpy():
     assert not np.isfinite(want[1, [0, 1, 2]]).any() and np.isnan(want[1, 2]) and np.isfinite(want[0]).all()
     np.testing.assert_allclose(out.stats, want, rtol=1e-12, atol=0)  # NaN where numpy has NaN
     np.testing.assert_allclose(out.stats[0], m.stats[0], rtol=1e-12)
+
+
+def test_a_pickled_stage_leaves_its_set_up_caches_out():
+    """Stage's set-up caches (one entry per plant draw a batch has met) do not travel in a pickle, and
+    the unpickled stage sets up the same arrays."""
+    import pickle
+
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, plant_perturbation=0.2))
+    rng = np.random.default_rng(1)
+    plants = [stage.draw_plant(rng) for _ in range(40)]
+    start = rng.uniform(-5.0, 5.0, (40, 2))
+    got = stage._nonlinear_setup(start, plants)
+    assert len(stage._lane_setup_cache) == 40
+    copy = pickle.loads(pickle.dumps(stage))
+    assert "_lane_setup_cache" not in copy.__dict__ and "_setup_cache" not in copy.__dict__
+    assert len(pickle.dumps(stage)) < len(pickle.dumps(plants)) / 4  # the draws are not in it
+    for a, b in zip(got, copy._nonlinear_setup(start, pickle.loads(pickle.dumps(plants))), strict=True):
+        np.testing.assert_array_equal(a, b)
