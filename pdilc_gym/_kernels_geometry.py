@@ -22,6 +22,9 @@ import numpy as np
 LINE, ARC, PARA, MONO = 0, 1, 2, 3
 #: Edges per chunk of a ``MONO`` polyline's distance search.
 MONO_CHUNK = 8
+#: Absolute margin [mm] added to a chunk's largest offset from its chord in that search (1 pm: far above
+#: the rounding of distances between points within metres, far below any tracking error).
+MONO_BOUND_SLACK_MM = 1e-9
 
 
 def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray]:
@@ -43,8 +46,10 @@ def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray
     (m, direction, P), aux
         Row columns 0-4 (``m, direction, P, MONO_CHUNK``, number of chunks) and the segment's ``aux``
         block: ``vx, vy, breaks, coef, dcoef`` (piece-major), then the bounding box ``(x_min, x_max,
-        y_min, y_max)`` of each chunk of :data:`MONO_CHUNK` consecutive edges (the distance search) and
-        each edge's ``dx, dy, 1 / (dx^2 + dy^2)``.
+        y_min, y_max)`` of each chunk of :data:`MONO_CHUNK` consecutive edges (the distance search),
+        each edge's ``dx, dy, 1 / (dx^2 + dy^2)``, and each chunk's chord (first vertex, ``dx, dy,
+        1 / (dx^2 + dy^2)``) with the largest distance of the chunk's vertices from it (inflated for
+        rounding): the search's second, tighter bound.
 
     Raises
     ------
@@ -70,7 +75,22 @@ def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray
         box[:-1, col] = red(box[:-1, col], v[starts[1:]])  # the vertex shared with the next chunk
     ex, ey = np.diff(vx), np.diff(vy)  # as PolylineDistance: the same numbers, so the same distances
     edges = np.column_stack([ex, ey, 1.0 / (ex * ex + ey * ey)])
-    aux = np.concatenate([vx, vy, breaks, coef.T.ravel(), dcoef.T.ravel(), box.ravel(), edges.ravel()])
+    # each chunk's chord and the largest distance of its vertices from it (the ends lie on it): every point
+    # of its edges is within that of the chord (a distance to a segment is convex: an edge's largest is at
+    # a vertex), so the distance to the chord less it bounds the distance to the chunk from below
+    last = np.minimum(starts + MONO_CHUNK, n_edges)
+    chord_x, chord_y = vx[last] - vx[starts], vy[last] - vy[starts]
+    chord_il = 1.0 / (chord_x * chord_x + chord_y * chord_y)
+    inner = np.flatnonzero(np.arange(n_edges) % MONO_CHUNK != 0)  # the vertices inside a chunk
+    c = inner // MONO_CHUNK
+    qx, qy = vx[inner] - vx[starts[c]], vy[inner] - vy[starts[c]]
+    t = np.clip((qx * chord_x[c] + qy * chord_y[c]) * chord_il[c], 0.0, 1.0)
+    off = np.zeros(nch)
+    np.maximum.at(off, c, np.hypot(qx - t * chord_x[c], qy - t * chord_y[c]))
+    off = off * (1.0 + 1e-9) + MONO_BOUND_SLACK_MM  # rounding never lifts the bound above a distance
+    chords = np.column_stack([vx[starts], vy[starts], chord_x, chord_y, chord_il, off])
+    aux = np.concatenate([vx, vy, breaks, coef.T.ravel(), dcoef.T.ravel(), box.ravel(), edges.ravel(),
+                          chords.ravel()])
     return (float(vx.size), sgn, float(npc), float(MONO_CHUNK), float(nch)), aux
 #: Parameters per segment row in the geometry table.
 N_PARAMS = 20
@@ -271,11 +291,27 @@ def _box_d2(box, c, px, py):
     return dx * dx + dy * dy
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _chord_bound(ch, c, px, py, best):
+    """whether chunk c may hold an edge within sqrt(best) of the point: its chord bound (the distance
+    to the chunk's chord less the chunk's largest offset from it) is not beyond"""
+    qx = px - ch[6 * c]
+    qy = py - ch[6 * c + 1]
+    dx = ch[6 * c + 2]
+    dy = ch[6 * c + 3]
+    t = min(max((qx * dx + qy * dy) * ch[6 * c + 4], 0.0), 1.0)
+    qx -= t * dx
+    qy -= t * dy
+    lb = math.sqrt(qx * qx + qy * qy) - ch[6 * c + 5]
+    return lb <= 0.0 or lb * lb <= best
+
+
 @numba.njit(cache=True, fastmath=False)
 def _ce_mono(px, py, p, s_, aux, base, out):
     """exact distance to a polyline whose x is strictly monotone, by chunks of consecutive edges: the
-    chunk under the point, then the chunks on each side until their x gap alone exceeds the best
-    distance so far, skipping those whose bounding box is farther"""
+    chunk of the previous sample's nearest edge, the chunk under the point, then the chunks on each side
+    until their x gap alone exceeds the best distance so far, skipping those whose bounding box, then
+    whose chord bound (:func:`_chord_bound`, tighter on a curve run diagonally) is farther"""
     m = int(p[s_, 0])
     sgn = p[s_, 1]
     npc = int(p[s_, 2])
@@ -286,6 +322,7 @@ def _ce_mono(px, py, p, s_, aux, base, out):
     off = base + 2 * m + 8 * npc + 1
     box = aux[off:off + 4 * nch]
     ed = aux[off + 4 * nch:off + 4 * nch + 3 * (m - 1)]
+    ch = aux[off + 4 * nch + 3 * (m - 1):off + 10 * nch + 3 * (m - 1)]
     slack = 1.0 + 1e-9  # pruning never drops an edge that rounding could make the nearest
     lo = 0
     near = 0  # the chunk of the previous sample's nearest edge: a first bound for this sample
@@ -300,19 +337,19 @@ def _ce_mono(px, py, p, s_, aux, base, out):
             lo -= 1
         jc = lo // csize
         best, arg = _mono_chunk(vx, vy, ed, near, csize, m, x, y, np.inf, near)
-        if jc != near:
+        if jc != near and _chord_bound(ch, jc, x, y, best * slack):
             best, arg = _mono_chunk(vx, vy, ed, jc, csize, m, x, y, best, arg)
         for c in range(jc - 1, -1, -1):
             gap = xq - sgn * vx[(c + 1) * csize]
             if gap > 0.0 and gap * gap > best * slack:
                 break
-            if c != near and _box_d2(box, c, x, y) <= best * slack:
+            if c != near and _box_d2(box, c, x, y) <= best * slack and _chord_bound(ch, c, x, y, best * slack):
                 best, arg = _mono_chunk(vx, vy, ed, c, csize, m, x, y, best, arg)
         for c in range(jc + 1, nch):
             gap = sgn * vx[c * csize] - xq
             if gap > 0.0 and gap * gap > best * slack:
                 break
-            if c != near and _box_d2(box, c, x, y) <= best * slack:
+            if c != near and _box_d2(box, c, x, y) <= best * slack and _chord_bound(ch, c, x, y, best * slack):
                 best, arg = _mono_chunk(vx, vy, ed, c, csize, m, x, y, best, arg)
         near = arg
         out[k] = min(out[k], best)

@@ -88,8 +88,18 @@ def test_contour_table_is_the_stack_of_rows():
     direction = 1.0 if vx[-1] > vx[0] else -1.0
     assert types.tolist() == [3] and params[0, :5].tolist() == [vx.size, direction, 4.0, 8.0, n_chunks]
     np.testing.assert_array_equal(aux[: 2 * vx.size], np.concatenate([vx, vy]))
-    assert aux.size == 2 * vx.size + 5 + 4 * 4 + 3 * 4 + 4 * n_chunks + 3 * (vx.size - 1) and aux_start.tolist() == [0]
+    assert aux.size == 2 * vx.size + 5 + 4 * 4 + 3 * 4 + 4 * n_chunks + 3 * (vx.size - 1) + 6 * n_chunks
+    assert aux_start.tolist() == [0]
     np.testing.assert_array_equal(params[0, 18:], seg.x_range_mm)
+    # the chord bound of each chunk: its largest vertex offset from the chord, by brute force per chunk
+    chords = aux[-6 * n_chunks:].reshape(n_chunks, 6)
+    for c in range(n_chunks):
+        a, b = 8 * c, min(8 * c + 8, vx.size - 1)
+        ax_, ay_, dx, dy = vx[a], vy[a], vx[b] - vx[a], vy[b] - vy[a]
+        np.testing.assert_array_equal(chords[c, :4], [ax_, ay_, dx, dy])
+        t = np.clip(((vx[a:b + 1] - ax_) * dx + (vy[a:b + 1] - ay_) * dy) / (dx * dx + dy * dy), 0.0, 1.0)
+        worst = np.hypot(vx[a:b + 1] - ax_ - t * dx, vy[a:b + 1] - ay_ - t * dy).max()
+        assert worst <= chords[c, 5] <= worst * (1 + 1e-8) + 2e-9
 
 
 def test_a_new_segment_type_needs_no_change_in_contour():
