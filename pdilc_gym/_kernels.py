@@ -163,12 +163,8 @@ def _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, r
     ex = 0.0
     ey = 0.0
     for k in range(n_samples):
-        yx = 0.0
-        yx += cx0 * sx0
-        yx += cx1 * sx1
-        yy = 0.0
-        yy += cy0 * sy0
-        yy += cy1 * sy1
+        yx = _output2(cx0, cx1, sx0, sx1)
+        yy = _output2(cy0, cy1, sy0, sy1)
         mx, ex, ix, vx = _feedback_sample(yx, k, i, 0, noise, ref, u_ff, res_mm, hx, kpx, kix, kdx, ts, sat, ix, ex)
         my, ey, iy, vy = _feedback_sample(yy, k, i, 1, noise, ref, u_ff, res_mm, hy, kpy, kiy, kdy, ts, sat, iy, ey)
         pos[i, 0, k] = yx
@@ -177,22 +173,29 @@ def _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, r
         pos[i, 1, k] = yy
         meas[i, 1, k] = my
         volt[i, 1, k] = vy
-        nx0 = bx0 * vx
-        nx0 += ax00 * sx0
-        nx0 += ax01 * sx1
-        nx1 = bx1 * vx
-        nx1 += ax10 * sx0
-        nx1 += ax11 * sx1
-        ny0 = by0 * vy
-        ny0 += ay00 * sy0
-        ny0 += ay01 * sy1
-        ny1 = by1 * vy
-        ny1 += ay10 * sy0
-        ny1 += ay11 * sy1
-        sx0 = nx0
-        sx1 = nx1
-        sy0 = ny0
-        sy1 = ny1
+        sx0, sx1 = _next_state2(bx0, bx1, ax00, ax01, ax10, ax11, sx0, sx1, vx)
+        sy0, sy1 = _next_state2(by0, by1, ay00, ay01, ay10, ay11, sy0, sy1, vy)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _output2(c0, c1, s0, s1):
+    """y = C x of a second-order lane, as :func:`_lane` sums it"""
+    y = 0.0
+    y += c0 * s0
+    y += c1 * s1
+    return y
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _next_state2(b0, b1, a00, a01, a10, a11, s0, s1, v):
+    """x' = B v + A x of a second-order lane, as :func:`_lane` sums it"""
+    n0 = b0 * v
+    n0 += a00 * s0
+    n0 += a01 * s1
+    n1 = b1 * v
+    n1 += a10 * s0
+    n1 += a11 * s1
+    return n0, n1
 
 
 #: Law codes of the update kernel (each law's ``kernel_code``, :mod:`pdilc_gym.laws`): the
