@@ -191,7 +191,7 @@ class ILCBatch:
             if rows.size:
                 reference[rows] = np.stack([np.stack([contours[i].x_mm, contours[i].y_mm]) for i in rows])
                 extent[rows] = reference_extent_mm(reference[rows])
-            stale = changed if self._ref_stale is None else self._ref_stale | changed
+            stale = None if self._ref_stale is None else self._ref_stale | changed  # None stays: all stale
         else:
             reference = np.stack([np.stack([c.x_mm, c.y_mm]) for c in contours])  # (B, 2, N)
             extent = reference_extent_mm(reference)
@@ -254,6 +254,9 @@ class ILCBatch:
         """
         full = members is None or self.last is None
         idx = self._all if full else _member_index(members, self.batch_size)
+        if not full and self._u.shape[-1] != self.n_samples:
+            raise ValueError(f"the contours now have {self.n_samples} samples, the batch's trials "
+                             f"{self._u.shape[-1]}: reset every member (members=None)")
         new_plants = self.plants
         if plants is not None:
             if len(plants) != self.batch_size:
@@ -342,7 +345,7 @@ class ILCBatch:
         TrialMetrics
             The whole batch's latest trial (fresh rows for the stepped members).
         """
-        if self.last is None:
+        if self.last is None or self._u.shape[-1] != self.n_samples:  # (new contours of another N: reset first)
             raise RuntimeError("call reset() before step()")
         full = members is None
         idx = self._all if full else _member_index(members, self.batch_size)

@@ -253,3 +253,22 @@ def test_overwrite_last_gives_the_same_trials_and_restores_a_refused_reset(backe
     for a, b in zip(*runs, strict=True):
         for f in a:
             np.testing.assert_array_equal(a[f], b[f], err_msg=f)
+
+
+def test_set_contours_twice_before_a_reset_keeps_every_member_stale():
+    """A change of N marks every member's reference response stale; a second set_contours with that N
+    before the reset keeps them all stale (the reset recomputes every member, no shape clash); a
+    partial reset across the change of N is refused with the fix."""
+    batch = ILCBatch(Stage(), "pdilc", "sector", 2)
+    batch.reset()
+    short = [make_contour("sector", duration_s=2.0), make_contour("parabola", duration_s=2.0)]
+    batch.set_contours([short[0], short[0]])
+    batch.set_contours([short[0], short[1]])
+    assert batch._ref_stale is None
+    with pytest.raises(ValueError, match="now have 400 samples, the batch's trials 2800: reset every member"):
+        batch.reset(members=[1])
+    with pytest.raises(RuntimeError, match="call reset"):
+        batch.step(G)
+    m = batch.reset()
+    fresh = ILCBatch(Stage(), "pdilc", short, 2).reset()
+    np.testing.assert_array_equal(m.contour_error_mm, fresh.contour_error_mm)
