@@ -593,7 +593,11 @@ class Stage:
                 rngs = list(rng)
                 if len(rngs) != batch:
                     raise ValueError(f"got {len(rngs)} noise generators for a batch of {batch}")
-                noise_mm = np.empty((batch, 2, n))
+                if len({id(g) for g in rngs}) == batch:  # drawn in the members' tasks (threads: any order)
+                    noise_mm = np.empty((batch, 2, n))
+                else:  # a generator shared by members: drawn here, in member order
+                    noise_mm = np.stack([g.normal(0.0, sd_mm, size=(2, n)) for g in rngs])
+                    rngs = None
         else:
             noise_mm = np.zeros((batch, 2, n))
         a_mat, b_vec, c_vec, x0, u_hold, pid = self._nonlinear_setup(ref[:, :, 0], plants)

@@ -415,6 +415,14 @@ def test_per_member_noise_is_each_generators_normal_draw(monkeypatch, threads):
     np.testing.assert_array_equal(res.position_mm, pos)
     np.testing.assert_array_equal(res.measured_mm, meas)
     assert np.std(meas - pos) > 0.3e-3  # the noise is in the measurement
+    # one generator shared by several members: drawn in member order, as before threads
+    shared = np.random.default_rng(7)
+    gens = [shared, np.random.default_rng(8), shared] * 3
+    res = stage.simulate(ref, u, rng=gens)
+    shared, other = np.random.default_rng(7), np.random.default_rng(8)
+    noise = np.stack([(shared, other, shared)[i % 3].normal(0.0, 0.7e-3, size=(2, c.n_samples)) for i in range(batch)])
+    pos, meas, _ = _kernels.simulate_loop(*setup, stage.ts_s, np.ascontiguousarray(ref), u, noise, 0.5e-3, 10.0)
+    np.testing.assert_array_equal(res.measured_mm, meas)
 
 
 @pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
