@@ -80,25 +80,25 @@ class TrialMetrics:
     @property
     def contour_rms_um(self) -> np.ndarray:
         """RMS contour error over the trial [µm], shape (B,)."""
-        return 1e3 * np.sqrt(self._stats()[:, 0] / self.contour_error_mm.shape[-1])
+        return self.scalar_metrics()[0]
 
     @property
     def axis_rms_um(self) -> np.ndarray:
         """RMS axis error [µm], shape (B, 2)."""
-        return 1e3 * np.sqrt(self._stats()[:, 2:4] / self.axis_error_mm.shape[-1])
+        return self.scalar_metrics()[1]
 
     @property
     def max_contour_error_um(self) -> np.ndarray:
         """Peak contour error [µm], shape (B,)."""
-        return 1e3 * self._stats()[:, 1]
+        return self.scalar_metrics()[2]
 
     def scalar_metrics(self, rows=slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(:attr:`contour_rms_um`, :attr:`axis_rms_um`, :attr:`max_contour_error_um`) of the members
-        ``rows`` (an index or a slice), fresh arrays: the same numbers as indexing the three properties,
-        from one read of the sums."""
+        ``rows`` (an index or a slice), fresh arrays, from one read of the sums (the one place of the
+        three formulas)."""
         st = self._stats()[rows]
-        n = self.contour_error_mm.shape[-1]
-        return 1e3 * np.sqrt(st[:, 0] / n), 1e3 * np.sqrt(st[:, 2:4] / self.axis_error_mm.shape[-1]), 1e3 * st[:, 1]
+        return (1e3 * np.sqrt(st[:, 0] / self.contour_error_mm.shape[-1]),
+                1e3 * np.sqrt(st[:, 2:4] / self.axis_error_mm.shape[-1]), 1e3 * st[:, 1])
 
 
 def trial_stats(contour_error_mm: np.ndarray, axis_error_mm: np.ndarray) -> np.ndarray:
