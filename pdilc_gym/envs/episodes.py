@@ -23,7 +23,7 @@ import numpy as np
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, Contour, make_contour, procedural_contour, sample_contour
 from pdilc_gym.divergence import is_diverged
 from pdilc_gym.envs.config import FOCUS_MAX_DRAWS, EnvConfig, random_family
-from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker
+from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker, is_every_row
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
@@ -407,10 +407,7 @@ class EpisodeBatch:
     def _rows(self, idx: np.ndarray):
         """``idx`` as an index of the member arrays: the slice of every member when it names them all in
         order (basic indexing: views instead of gathered copies), else ``idx`` itself."""
-        n = idx.size
-        if n == self.batch_size and idx[0] == 0 and idx[-1] == n - 1 and (n <= 2 or np.all(idx[1:] > idx[:-1])):
-            return _EVERY
-        return idx
+        return _EVERY if is_every_row(idx, self.batch_size) else idx
 
     def _observe(self, m: TrialMetrics, idx: np.ndarray, rows, rms, prev, axis, peak) -> np.ndarray:
         return self.features.compute(

@@ -386,12 +386,15 @@ class FeatureMaker:
         return obs.astype(np.float32)
 
 
+def is_every_row(idx: np.ndarray, n: int) -> bool:
+    """Whether the member indices ``idx`` are ``0, 1, ..., n - 1`` in order (then a slice of every row
+    stands for them: views instead of gathered copies)."""
+    return idx.size == n and idx[0] == 0 and (n == 1 or (idx[-1] == n - 1 and bool(np.all(idx[1:] - idx[:-1] == 1))))
+
+
 def _rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``a[idx]`` (read only), without the copy when ``idx`` is every row in order."""
-    n = a.shape[0]
-    if idx.size == n and idx[0] == 0 and (n == 1 or (idx[-1] == n - 1 and np.all(idx[1:] - idx[:-1] == 1))):
-        return a
-    return a[idx]
+    return a if is_every_row(idx, a.shape[0]) else a[idx]
 
 
 def _fft_workers(k: int) -> int:
