@@ -105,16 +105,24 @@ def _pd2(P, Q, a, X):
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
-def _d2_line(px, py, p, s_):
-    qx = px - p[s_, 0]
-    qy = py - p[s_, 1]
-    t = qx * p[s_, 2]
-    t += qy * p[s_, 3]
-    t *= p[s_, 4]
+def _segment_d2(px, py, ax, ay, dx, dy, il):
+    """squared distance from (px, py) to the segment from (ax, ay) along (dx, dy), il = 1 / (dx^2 + dy^2):
+    the operations of :func:`pdilc_gym.contours.segments.base.point_edge_distance2` (one place for lines,
+    polyline edges and chords)"""
+    qx = px - ax
+    qy = py - ay
+    t = qx * dx
+    t += qy * dy
+    t *= il
     t = min(max(t, 0.0), 1.0)
-    qx -= t * p[s_, 2]
-    qy -= t * p[s_, 3]
+    qx -= t * dx
+    qy -= t * dy
     return qx * qx + qy * qy
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _d2_line(px, py, p, s_):
+    return _segment_d2(px, py, p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 3], p[s_, 4])
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -210,13 +218,7 @@ def _y_of_x(typ, p, s_, x):
 def _ce_line(px, py, p, s_, out):
     ax, ay, dx, dy, il = p[s_, 0], p[s_, 1], p[s_, 2], p[s_, 3], p[s_, 4]
     for k in range(px.size):
-        qx = px[k] - ax
-        qy = py[k] - ay
-        t = (qx * dx + qy * dy) * il
-        t = min(max(t, 0.0), 1.0)
-        qx -= t * dx
-        qy -= t * dy
-        out[k] = min(out[k], qx * qx + qy * qy)
+        out[k] = min(out[k], _segment_d2(px[k], py[k], ax, ay, dx, dy, il))
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -257,19 +259,9 @@ def _ce_para(px, py, p, s_, out):
 
 @numba.njit(cache=True, fastmath=False, inline="always")
 def _mono_edge_d2(vx, vy, ed, e, px, py):
-    """squared distance to edge e of the polyline (the operations of point_edge_distance2; ed holds
-    each edge's dx, dy and 1 / (dx^2 + dy^2) as PolylineDistance computes them)"""
-    dx = ed[3 * e]
-    dy = ed[3 * e + 1]
-    qx = px - vx[e]
-    qy = py - vy[e]
-    t = qx * dx
-    t += qy * dy
-    t *= ed[3 * e + 2]
-    t = min(max(t, 0.0), 1.0)
-    qx -= t * dx
-    qy -= t * dy
-    return qx * qx + qy * qy
+    """squared distance to edge e of the polyline (ed holds each edge's dx, dy and 1 / (dx^2 + dy^2) as
+    PolylineDistance computes them)"""
+    return _segment_d2(px, py, vx[e], vy[e], ed[3 * e], ed[3 * e + 1], ed[3 * e + 2])
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -295,14 +287,8 @@ def _box_d2(box, c, px, py):
 def _chord_bound(ch, c, px, py, best):
     """whether chunk c may hold an edge within sqrt(best) of the point: its chord bound (the distance
     to the chunk's chord less the chunk's largest offset from it) is not beyond"""
-    qx = px - ch[6 * c]
-    qy = py - ch[6 * c + 1]
-    dx = ch[6 * c + 2]
-    dy = ch[6 * c + 3]
-    t = min(max((qx * dx + qy * dy) * ch[6 * c + 4], 0.0), 1.0)
-    qx -= t * dx
-    qy -= t * dy
-    lb = math.sqrt(qx * qx + qy * qy) - ch[6 * c + 5]
+    d2 = _segment_d2(px, py, ch[6 * c], ch[6 * c + 1], ch[6 * c + 2], ch[6 * c + 3], ch[6 * c + 4])
+    lb = math.sqrt(d2) - ch[6 * c + 5]
     return lb <= 0.0 or lb * lb <= best
 
 
