@@ -151,17 +151,19 @@ def simulate(members: np.ndarray, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s: fl
 simulate.kernel = simulate_members
 
 
-def simulate_noisy(members: np.ndarray, generators: Sequence[np.random.Generator], noise_sd_mm: float, *args) -> None:
-    """:func:`simulate` of ``members`` after drawing each one's measurement noise into its row of the
-    noise array (``args[9]``, (B, 2, N)) from its own generator: ``generators[i].normal(0, sd, (2, N))``,
-    the same numbers (``sd * standard_normal``, drawn in place). Member by member, so a task on a
-    thread draws and simulates its own members (numpy releases the GIL while it fills)."""
-    noise = args[9]
+def simulate_noisy(members: np.ndarray, generators: Sequence[np.random.Generator], noise_sd_mm: float, a_mat,
+                   b_vec, c_vec, x0, u_hold, pid, ts_s: float, ref, u_ff, noise, res_mm: float, sat_v: float,
+                   position_mm: np.ndarray, measured_mm: np.ndarray, voltage_v: np.ndarray) -> None:
+    """:func:`simulate` of ``members`` after drawing each one's measurement noise into its row of
+    ``noise`` (B, 2, N) from its own generator: ``generators[i].normal(0, sd, (2, N))``, the same
+    numbers (``sd * standard_normal``, drawn in place). Member by member, so a task on a thread draws
+    and simulates its own members (numpy releases the GIL while it fills)."""
     for i in members.tolist():
         row = noise[i]
         generators[i].standard_normal(out=row)
         row *= noise_sd_mm
-    simulate(members, *args)
+    simulate(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s, ref, u_ff, noise, res_mm, sat_v, position_mm,
+             measured_mm, voltage_v)
 
 
 # ---------------------------------------------------------------------- threads
