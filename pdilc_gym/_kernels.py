@@ -203,7 +203,11 @@ def _next_state2(b0, b1, a00, a01, a10, a11, s0, s1, v):
 LAW_PDILC, LAW_TDILC, LAW_CCILC_TANGENT, LAW_CCILC_CIRCULAR = 0, 1, 2, 3
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+# The filter loops below are ordinary compiled functions, called once per pass (not per sample), so a call
+# costs nothing measurable. They are not numba-inlined (inline="always") on purpose: inlined, numba typed
+# them again at each of their call sites, and that took about half of the first-use compile time of a
+# fresh clone (26 s -> 13 s; benchmarks/compile_time.py). The results are the same operations, bit for bit.
+@numba.njit(cache=True, fastmath=False)
 def _iir_generic(b, a, x, y, reverse):
     n = x.size
     m = a.size
@@ -218,7 +222,7 @@ def _iir_generic(b, a, x, y, reverse):
         y[k] = yk
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _iir4(b, a, x, y, reverse):
     """order 3 (4 coefficients), state in registers"""
     n = x.size
@@ -237,7 +241,7 @@ def _iir4(b, a, x, y, reverse):
         y[k] = yk
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _iir5(b, a, x, y, reverse):
     """order 4 (5 coefficients), state in registers"""
     n = x.size
@@ -258,7 +262,7 @@ def _iir5(b, a, x, y, reverse):
         y[k] = yk
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _iir(b, a, x, y, reverse):
     """scipy.signal.lfilter (direct form II transposed), zero initial state; a[0] == 1."""
     if a.size == 4 and b.size == 4:
@@ -269,7 +273,7 @@ def _iir(b, a, x, y, reverse):
         _iir_generic(b, a, x, y, reverse)
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _iir4_pair(b, a, c, d, x, xx, y, yy, reverse):
     """two order-3 DF2T filters (b,a) on x -> y and (c,d) on xx -> yy, interleaved"""
     n = x.size
@@ -299,7 +303,7 @@ def _iir4_pair(b, a, c, d, x, xx, y, yy, reverse):
         yy[k] = uk
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _iir5_pair(b, a, c, d, x, xx, y, yy, reverse):
     n = x.size
     b0, b1, b2, b3, b4 = b[0], b[1], b[2], b[3], b[4]
@@ -332,7 +336,7 @@ def _iir5_pair(b, a, c, d, x, xx, y, yy, reverse):
         yy[k] = uk
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _iir_pair(b, a, c, d, x, xx, y, yy, reverse):
     if a.size == 4 and b.size == 4 and c.size == 4 and d.size == 4:
         _iir4_pair(b, a, c, d, x, xx, y, yy, reverse)
@@ -343,7 +347,7 @@ def _iir_pair(b, a, c, d, x, xx, y, yy, reverse):
         _iir(c, d, xx, yy, reverse)
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _sos_generic(sos, x, y, reverse):
     """scipy.signal.sosfilt (its loop: direct form II transposed per section), zero initial state."""
     n = x.size
@@ -360,7 +364,7 @@ def _sos_generic(sos, x, y, reverse):
         y[k] = x_cur
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _sos2_pair(sos, x, xx, y, yy, reverse):
     """two sections (orders 3 and 4) on x -> y and xx -> yy, interleaved, state in registers;
     the operations of scipy.signal.sosfilt in its order"""
@@ -397,7 +401,7 @@ def _sos2_pair(sos, x, xx, y, yy, reverse):
         yy[k] = vn
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath=False)
 def _sos_pair(sos, x, xx, y, yy, reverse):
     """scipy.signal.sosfilt of x -> y and xx -> yy (the same sections), zero initial state."""
     if sos.shape[0] == 2:
