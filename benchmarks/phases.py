@@ -39,6 +39,7 @@ import os
 import pstats
 import sys
 import time
+import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -137,33 +138,35 @@ def _timed_kernel_call(self, *args, **kwargs):
 _BASE_THREADED: list[Callable] = []
 
 
-def _timed_threaded_region(lanes):
+def _timed_threaded_region(pieces, threads):
     """``pdilc_gym._kernel_api._run_threaded`` with a wall-clock timer: the region counts once, split
     over its kernels by their members; the dispatcher calls inside it (any thread) are not timed again."""
     acc = _ACTIVE[-1] if _ACTIVE else None
     if acc is None or acc.depth:
-        return _BASE_THREADED[-1](lanes)
+        return _BASE_THREADED[-1](pieces, threads)
     acc.depth += 1
     t = time.perf_counter()
     try:
-        return _BASE_THREADED[-1](lanes)
+        return _BASE_THREADED[-1](pieces, threads)
     finally:
         dt = time.perf_counter() - t
         acc.depth -= 1
         acc.threaded_regions += 1
         members: dict[str, int] = {}
-        for lane in lanes:
-            for fn, idx, _ in lane:
-                k = getattr(fn, "kernel", None)
-                fn = getattr(k, "py_func", fn)
-                name = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__name__', '?')}"
-                members[name] = members.get(name, 0) + int(idx.size)
-                acc.codes.add((fn.__code__.co_filename, fn.__code__.co_name))
+        for fn, idx, _ in pieces:
+            k = getattr(fn, "kernel", None)
+            fn = getattr(k, "py_func", fn)
+            name = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__name__', '?')}"
+            members[name] = members.get(name, 0) + int(idx.size)
+            acc.codes.add((fn.__code__.co_filename, fn.__code__.co_name))
         total = sum(members.values()) or 1
         for name, count in members.items():
             acc.add(name, None, dt * count / total)
-        code = _BASE_THREADED[-1].__code__  # the region's frame is kernel time in the profile pass
-        acc.codes.add((code.co_filename, code.co_name))
+        # the region's frames (its own and its nested functions': the threads' loop) are kernel time in
+        # the profile pass
+        code = _BASE_THREADED[-1].__code__
+        for c in (code, *(k for k in code.co_consts if isinstance(k, types.CodeType))):
+            acc.codes.add((c.co_filename, c.co_name))
 
 
 @contextlib.contextmanager

@@ -212,9 +212,11 @@ def run_tasks(tasks: Sequence[Task]) -> None:
 
     The calls must write disjoint rows (each kernel touches only its members' rows). With ``t``
     threads (:func:`kernel_threads`, fewer for small batches: :data:`MIN_MEMBERS_PER_THREAD`), a
-    call with more than its share of the members is split into chunks, the calls are dealt to
-    ``t`` lanes of about equal member counts, the calling thread runs the first lane and the pool
-    the others; the function returns when all are done (an exception of a call is re-raised).
+    call with more than a thread's share of the members is split into chunks; the calling thread and
+    ``t - 1`` pool threads then take the calls one at a time from a shared list, largest first, until
+    it is empty (members of different contours cost very different times: a spline contour's distance
+    several times a polyline's, so a split fixed in advance left a thread idle). The function returns
+    when all are done (an exception of a call is re-raised).
     """
     total = sum(m.size for _, m, _ in tasks)
     if total < 2 * MIN_MEMBERS_PER_THREAD:  # no thread count asked: it costs µs at batch 1
@@ -231,26 +233,35 @@ def run_tasks(tasks: Sequence[Task]) -> None:
             pieces.extend((fn, members[a : a + share], args) for a in range(0, members.size, share))
         else:
             pieces.append((fn, members, args))
-    lanes: list[list[Task]] = [[] for _ in range(threads)]
-    load = [0] * threads
-    for piece in sorted(pieces, key=lambda p: -p[1].size):  # largest first onto the least loaded lane
-        k = load.index(min(load))
-        lanes[k].append(piece)
-        load[k] += piece[1].size
-
-    _run_threaded(lanes)
+    pieces.sort(key=lambda p: -p[1].size)  # stable: calls of equal size keep their order
+    _run_threaded(pieces, min(threads, len(pieces)))
 
 
-def _run_threaded(lanes: list[list[Task]]) -> None:
-    """The first lane in the calling thread, the others on the pool; returns when all are done.
-    (One function, so that :mod:`pdilc_gym.benchmarks.phases` can time the threaded region.)"""
-    pool = _workers(len(lanes) - 1)
+def _run_threaded(pieces: list[Task], threads: int) -> None:
+    """``pieces`` on ``threads`` threads (the calling one and ``threads - 1`` of the pool), each taking
+    the next call from the shared list until it is empty; returns when all are done. (One function, so
+    that :mod:`pdilc_gym.benchmarks.phases` can time the threaded region.)"""
+    if threads <= 1:
+        _serial(pieces)
+        return
+    pool = _workers(threads - 1)
+    queue = iter(pieces)
+    lock = threading.Lock()
+
+    def drain() -> None:
+        while True:
+            with lock:
+                task = next(queue, None)
+            if task is None:
+                return
+            fn, members, args = task
+            fn(members, *args)
+
     futures = []
-    for lane in lanes[1:]:  # a loop, not a comprehension: its time stays in this frame (the profile's kernel region)
-        if lane:
-            futures.append(pool.submit(_serial, lane))
+    for _ in range(threads - 1):  # a loop, not a comprehension: its time stays in this frame (the profile's kernel region)
+        futures.append(pool.submit(drain))
     try:
-        _serial(lanes[0])
+        drain()
     finally:
         for f in futures:
             f.result()

@@ -321,6 +321,7 @@ def test_members_on_threads_give_the_serial_results_bit_for_bit(monkeypatch, non
 
 def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monkeypatch):
     import threading
+    import time
 
     from pdilc_gym import _kernel_api as kapi
 
@@ -329,6 +330,7 @@ def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monke
     def record(members, tag):
         seen.extend((tag, int(i)) for i in members)
         where.add(threading.get_ident())
+        time.sleep(0.05)  # the threads take calls from a shared list: a slow call lets the other thread take one
 
     monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
     tasks = [(record, np.arange(0, 11, dtype=np.int64), ("a",)), (record, np.array([11, 12], dtype=np.int64), ("b",))]
@@ -345,6 +347,27 @@ def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monke
 
     with pytest.raises(RuntimeError, match="kernel failed"):
         kapi.run_tasks([(boom, np.arange(8, dtype=np.int64), ())])
+
+
+def test_run_tasks_threads_take_calls_from_a_shared_list(monkeypatch):
+    """A slow call does not hold back calls dealt in advance to its thread: the other thread takes them all."""
+    import threading
+    import time
+
+    from pdilc_gym import _kernel_api as kapi
+
+    ran = {}
+
+    def work(members, seconds):
+        ran[int(members[0])] = threading.get_ident()
+        time.sleep(seconds)
+
+    monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
+    # eight one-member calls (two threads' worth of members): the first slow, the other seven fast
+    tasks = [(work, np.array([i], dtype=np.int64), (0.5 if i == 0 else 0.01,)) for i in range(8)]
+    kapi.run_tasks(tasks)
+    assert sorted(ran) == list(range(8))
+    assert all(ran[i] != ran[0] for i in range(1, 8))  # fixed lanes would have given the slow call's thread 3 more
 
 
 def test_second_order_loop_in_registers_matches_the_generic_loop_bit_for_bit():
