@@ -22,9 +22,10 @@ import numpy as np
 LINE, ARC, PARA, MONO = 0, 1, 2, 3
 #: Edges per chunk of a ``MONO`` polyline's distance search.
 MONO_CHUNK = 8
-#: Absolute margin [mm] added to a chunk's largest offset from its chord in that search (1 pm: far above
+#: Absolute margin [mm] of the lower bounds that let a distance search skip a piece of a curve: added to a
+#: ``MONO`` chunk's largest offset from its chord, and around a parabola's bounding box (1 pm: far above
 #: the rounding of distances between points within metres, far below any tracking error).
-MONO_BOUND_SLACK_MM = 1e-9
+BOUND_SLACK_MM = 1e-9
 
 
 def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray]:
@@ -87,7 +88,7 @@ def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray
     t = np.clip((qx * chord_x[c] + qy * chord_y[c]) * chord_il[c], 0.0, 1.0)
     off = np.zeros(nch)
     np.maximum.at(off, c, np.hypot(qx - t * chord_x[c], qy - t * chord_y[c]))
-    off = off * (1.0 + 1e-9) + MONO_BOUND_SLACK_MM  # rounding never lifts the bound above a distance
+    off = off * (1.0 + 1e-9) + BOUND_SLACK_MM  # rounding never lifts the bound above a distance
     chords = np.column_stack([vx[starts], vy[starts], chord_x, chord_y, chord_il, off])
     aux = np.concatenate([vx, vy, breaks, coef.T.ravel(), dcoef.T.ravel(), box.ravel(), edges.ravel(),
                           chords.ravel()])
@@ -253,7 +254,29 @@ def _ce_arc(px, py, p, s_, out):
 
 @numba.njit(cache=True, fastmath=False)
 def _ce_para(px, py, p, s_, out):
+    """the closed-form distance (:func:`_d2_para`) where the parabola's bounding box, widened by
+    :data:`BOUND_SLACK_MM`, is not already farther than the nearest segment so far (``out``): a skipped
+    sample's distance to the parabola exceeds ``out`` (the box bounds it from below, the margin covers
+    the rounding), so the minimum is the same number"""
+    a, x0, x1 = p[s_, 0], p[s_, 5], p[s_, 6]
+    y0 = a * x0 * x0
+    y1 = a * x1 * x1
+    ylo = min(y0, y1)
+    yhi = max(y0, y1)
+    if x0 < 0.0 < x1:  # the vertex is inside
+        ylo = min(ylo, 0.0)
+        yhi = max(yhi, 0.0)
+    xlo = x0 - BOUND_SLACK_MM
+    xhi = x1 + BOUND_SLACK_MM
+    ylo -= BOUND_SLACK_MM
+    yhi += BOUND_SLACK_MM
     for k in range(px.size):
+        P = px[k] - p[s_, 3]
+        Q = py[k] - p[s_, 4]
+        dx = max(xlo - P, 0.0, P - xhi)
+        dy = max(ylo - Q, 0.0, Q - yhi)
+        if dx * dx + dy * dy > out[k]:
+            continue
         out[k] = min(out[k], _d2_para(px[k], py[k], p, s_))
 
 
@@ -391,10 +414,12 @@ def _contour_error_into(stype, spar, aux, aux_start, px, py, out):
             _ce_line(px, py, spar, s, out)
         elif t == 1:
             _ce_arc(px, py, spar, s, out)
-        elif t == 2:
-            _ce_para(px, py, spar, s, out)
-        else:
+        elif t == 3:
             _ce_mono(px, py, spar, s, aux, aux_start[s], out)
+    # the parabolas last: their closed form is the costly one, skipped where the others are nearer
+    for s in range(stype.size):
+        if stype[s] == 2:
+            _ce_para(px, py, spar, s, out)
     for k in range(n):
         out[k] = math.sqrt(out[k])
 

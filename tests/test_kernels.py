@@ -273,6 +273,39 @@ def test_spline_rows_give_the_exact_polyline_distance_and_the_spline():
     assert directions == {True, False}  # the sample has splines run in both x directions
 
 
+def test_parabola_box_skip_gives_the_minimum_over_every_segment_bit_for_bit():
+    """The parabola distance is skipped where its bounding box is farther than the other segments: the
+    result equals the minimum of each segment's distance computed alone (nothing skipped), bit for bit,
+    for points on the curve, near it, far from it and on the boxes' edges."""
+    from pdilc_gym import _kernels
+    from pdilc_gym.contours import sample_contour, split_contours
+
+    rng = np.random.default_rng(12)
+    cs = [sample_contour(rng, family="mixed") for _ in range(6)] + list(split_contours("test", "mixed")[:3])
+    cs = [c for c in cs if _kernels.PARA in c.kernel_geometry()[0]]
+    assert len(cs) >= 5
+    farther = 0
+    for c in cs:
+        types, params, _, _, _, _, _, ref, aux, aux_start = c.kernel_geometry()
+        k = rng.integers(0, c.n_samples, 900)
+        scale = np.repeat([1e-4, 1e-2, 0.3, 8.0], [300, 200, 200, 200])  # mm
+        px = ref[0, k] + scale * rng.normal(size=k.size)
+        py = ref[1, k] + scale * rng.normal(size=k.size)
+        for s in np.flatnonzero(types == _kernels.PARA):  # points on each parabola's box corners
+            a, xv, yv, x0, x1 = params[s, [0, 3, 4, 5, 6]]
+            px = np.concatenate([px, xv + np.array([x0, x1, x0, x1])])
+            py = np.concatenate([py, yv + np.array([a * x0 * x0, a * x1 * x1, 0.0, 0.0])])
+        out = np.empty(px.size)
+        _kernels._contour_error_into(types, params, aux, aux_start, px, py, out)
+        alone = np.empty((types.size, px.size))
+        for s in range(types.size):  # one segment at a time: nothing to skip against
+            _kernels._contour_error_into(types[s : s + 1], params[s : s + 1], aux, aux_start[s : s + 1], px, py, alone[s])
+        np.testing.assert_array_equal(out, alone.min(axis=0), err_msg=c.name)
+        para = alone[types == _kernels.PARA].min(axis=0)
+        farther += int(np.sum(para > alone[types != _kernels.PARA].min(axis=0)))
+    assert farther > 1000  # where the skip can apply: most points are nearer another segment than a parabola
+
+
 @pytest.mark.parametrize("family", ["smooth", "polyline", "arcs", "mixed"])
 def test_every_procedural_family_runs_on_the_kernels(monkeypatch, family):
     """A sample of train and test contours of each family (one per member): numba agrees with numpy at
