@@ -22,6 +22,8 @@ import numpy as np
 LINE, ARC, PARA, MONO = 0, 1, 2, 3
 #: Edges per chunk of a ``MONO`` polyline's distance search.
 MONO_CHUNK = 8
+#: Chunks per group of that search: a group's bounding box lets it skip the group's chunks at once.
+MONO_GROUP = 8
 #: Absolute margin [mm] of the lower bounds that let a distance search skip a piece of a curve: added to a
 #: ``MONO`` chunk's largest offset from its chord, and around a parabola's bounding box (1 pm: far above
 #: the rounding of distances between points within metres, far below any tracking error).
@@ -50,7 +52,8 @@ def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray
         y_min, y_max)`` of each chunk of :data:`MONO_CHUNK` consecutive edges (the distance search),
         each edge's ``dx, dy, 1 / (dx^2 + dy^2)``, and each chunk's chord (first vertex, ``dx, dy,
         1 / (dx^2 + dy^2)``) with the largest distance of the chunk's vertices from it (inflated for
-        rounding): the search's second, tighter bound.
+        rounding): the search's second, tighter bound; last, the bounding box of each group of
+        :data:`MONO_GROUP` consecutive chunks (the union of their boxes): a first, coarser one.
 
     Raises
     ------
@@ -90,8 +93,11 @@ def mono_row(vx, vy, breaks, coef, dcoef) -> tuple[tuple[float, ...], np.ndarray
     np.maximum.at(off, c, np.hypot(qx - t * chord_x[c], qy - t * chord_y[c]))
     off = off * (1.0 + 1e-9) + BOUND_SLACK_MM  # rounding never lifts the bound above a distance
     chords = np.column_stack([vx[starts], vy[starts], chord_x, chord_y, chord_il, off])
+    group_starts = np.arange(0, nch, MONO_GROUP)
+    groups = np.column_stack([np.minimum.reduceat(box[:, 0], group_starts), np.maximum.reduceat(box[:, 1], group_starts),
+                              np.minimum.reduceat(box[:, 2], group_starts), np.maximum.reduceat(box[:, 3], group_starts)])
     aux = np.concatenate([vx, vy, breaks, coef.T.ravel(), dcoef.T.ravel(), box.ravel(), edges.ravel(),
-                          chords.ravel()])
+                          chords.ravel(), groups.ravel()])
     return (float(vx.size), sgn, float(npc), float(MONO_CHUNK), float(nch)), aux
 #: Parameters per segment row in the geometry table.
 N_PARAMS = 20
@@ -320,7 +326,9 @@ def _ce_mono(px, py, p, s_, aux, base, out):
     """exact distance to a polyline whose x is strictly monotone, by chunks of consecutive edges: the
     chunk of the previous sample's nearest edge, the chunk under the point, then the chunks on each side
     until their x gap alone exceeds the best distance so far, skipping those whose bounding box, then
-    whose chord bound (:func:`_chord_bound`, tighter on a curve run diagonally) is farther"""
+    whose chord bound (:func:`_chord_bound`, tighter on a curve run diagonally) is farther. A group of
+    chunks (:data:`MONO_GROUP`) whose box is farther is skipped at once: its box holds its chunks'
+    boxes, so each of them would have been skipped (the same chunks are scanned, in the same order)."""
     m = int(p[s_, 0])
     sgn = p[s_, 1]
     npc = int(p[s_, 2])
@@ -332,6 +340,8 @@ def _ce_mono(px, py, p, s_, aux, base, out):
     box = aux[off:off + 4 * nch]
     ed = aux[off + 4 * nch:off + 4 * nch + 3 * (m - 1)]
     ch = aux[off + 4 * nch + 3 * (m - 1):off + 10 * nch + 3 * (m - 1)]
+    ngr = -(-nch // MONO_GROUP)
+    grp = aux[off + 10 * nch + 3 * (m - 1):off + 10 * nch + 3 * (m - 1) + 4 * ngr]
     slack = 1.0 + 1e-9  # pruning never drops an edge that rounding could make the nearest
     lo = 0
     near = 0  # the chunk of the previous sample's nearest edge: a first bound for this sample
@@ -348,18 +358,30 @@ def _ce_mono(px, py, p, s_, aux, base, out):
         best, arg = _mono_chunk(vx, vy, ed, near, csize, m, x, y, np.inf, near)
         if jc != near and _chord_bound(ch, jc, x, y, best * slack):
             best, arg = _mono_chunk(vx, vy, ed, jc, csize, m, x, y, best, arg)
-        for c in range(jc - 1, -1, -1):
+        c = jc - 1
+        while c >= 0:
             gap = xq - sgn * vx[(c + 1) * csize]
             if gap > 0.0 and gap * gap > best * slack:
                 break
+            g = c // MONO_GROUP
+            if (c == jc - 1 or c % MONO_GROUP == MONO_GROUP - 1) and _box_d2(grp, g, x, y) > best * slack:
+                c = g * MONO_GROUP - 1  # the rest of the group, to its left
+                continue
             if c != near and _box_d2(box, c, x, y) <= best * slack and _chord_bound(ch, c, x, y, best * slack):
                 best, arg = _mono_chunk(vx, vy, ed, c, csize, m, x, y, best, arg)
-        for c in range(jc + 1, nch):
+            c -= 1
+        c = jc + 1
+        while c < nch:
             gap = sgn * vx[c * csize] - xq
             if gap > 0.0 and gap * gap > best * slack:
                 break
+            g = c // MONO_GROUP
+            if (c == jc + 1 or c % MONO_GROUP == 0) and _box_d2(grp, g, x, y) > best * slack:
+                c = (g + 1) * MONO_GROUP  # the rest of the group, to its right
+                continue
             if c != near and _box_d2(box, c, x, y) <= best * slack and _chord_bound(ch, c, x, y, best * slack):
                 best, arg = _mono_chunk(vx, vy, ed, c, csize, m, x, y, best, arg)
+            c += 1
         near = arg
         out[k] = min(out[k], best)
 

@@ -88,11 +88,20 @@ def test_contour_table_is_the_stack_of_rows():
     direction = 1.0 if vx[-1] > vx[0] else -1.0
     assert types.tolist() == [3] and params[0, :5].tolist() == [vx.size, direction, 4.0, 8.0, n_chunks]
     np.testing.assert_array_equal(aux[: 2 * vx.size], np.concatenate([vx, vy]))
-    assert aux.size == 2 * vx.size + 5 + 4 * 4 + 3 * 4 + 4 * n_chunks + 3 * (vx.size - 1) + 6 * n_chunks
+    n_groups = -(-n_chunks // 8)
+    assert aux.size == 2 * vx.size + 5 + 4 * 4 + 3 * 4 + 4 * n_chunks + 3 * (vx.size - 1) + 6 * n_chunks + 4 * n_groups
     assert aux_start.tolist() == [0]
     np.testing.assert_array_equal(params[0, 18:], seg.x_range_mm)
     # the chord bound of each chunk: its largest vertex offset from the chord, by brute force per chunk
-    chords = aux[-6 * n_chunks:].reshape(n_chunks, 6)
+    boxes = aux[2 * vx.size + 5 + 4 * 4 + 3 * 4:][: 4 * n_chunks].reshape(n_chunks, 4)
+    chords = aux[-6 * n_chunks - 4 * n_groups : -4 * n_groups].reshape(n_chunks, 6)
+    groups = aux[-4 * n_groups:].reshape(n_groups, 4)  # each group of 8 chunks: the union of their boxes
+    for g in range(n_groups):
+        b = boxes[8 * g : 8 * g + 8]
+        np.testing.assert_array_equal(groups[g], [b[:, 0].min(), b[:, 1].max(), b[:, 2].min(), b[:, 3].max()])
+    for c in range(n_chunks):  # each chunk's box holds its edges' vertices
+        a, e = 8 * c, min(8 * c + 8, vx.size - 1)
+        np.testing.assert_array_equal(boxes[c], [vx[a:e + 1].min(), vx[a:e + 1].max(), vy[a:e + 1].min(), vy[a:e + 1].max()])
     for c in range(n_chunks):
         a, b = 8 * c, min(8 * c + 8, vx.size - 1)
         ax_, ay_, dx, dy = vx[a], vy[a], vx[b] - vx[a], vy[b] - vy[a]
