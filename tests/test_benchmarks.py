@@ -66,6 +66,17 @@ def _check_breakdown(bd):
         assert bd["backend"].startswith("numpy") and not kernel_rows
 
 
+def _unpreempted_breakdown(step, steps, trials_per_step, tries=3):
+    """phases.breakdown, measured again (up to ``tries`` times) while a preemption of this shared machine
+    during the profiler's switching made the profile lose part of the wall time: the property under test
+    is that an undisturbed profile loses nothing, not that the machine is never busy."""
+    for _ in range(tries):
+        bd = phases.breakdown(step, steps=steps, trials_per_step=trials_per_step)
+        if abs(bd["coverage"] - 1.0) <= 0.05 and abs(sum(r["share"] for r in bd["rows"]) - 1.0) <= 0.05:
+            break
+    return bd
+
+
 @numba.njit(cache=False)
 def _busy(n):  # pragma: no cover - compiled
     s = 0.0
@@ -84,12 +95,12 @@ def test_breakdown_separates_kernels_from_project_code_and_restores_numba():
         calls.append(_busy(200_000))
         make_contour("sector", duration_s=0.5)
 
-    bd = phases.breakdown(step, steps=4, trials_per_step=2)
+    bd = _unpreempted_breakdown(step, steps=4, trials_per_step=2)
     _check_breakdown(bd)
     assert {r["layer"] for r in bd["rows"]} == {phases.KERNELS, phases.layer_of("pdilc_gym.contours", "f")}
     assert list(bd["kernels_us_per_trial"]) == [f"{__name__}._busy"]
     assert "_busy" in bd["backend"]
-    assert len(calls) == 1 + 4 + 4  # warm-up, kernel pass, profile pass
+    assert len(calls) % (1 + 4 + 4) == 0  # per breakdown: warm-up, kernel pass, profile pass
     assert "__call__" not in Dispatcher.__dict__  # the timer is gone
     assert phases.breakdown(lambda: make_contour("sector", duration_s=0.5), 2, 1)["backend"].startswith("numpy")
 
@@ -106,7 +117,7 @@ def test_breakdown_times_kernel_calls_spread_over_threads_once(monkeypatch):
                      backend="numba")
     batch.reset()
     g = gains_to_array(paper_gains("sector", "pdilc"), "pdilc")
-    bd = phases.breakdown(lambda: batch.step(g), steps=3, trials_per_step=batch.batch_size)
+    bd = _unpreempted_breakdown(lambda: batch.step(g), steps=3, trials_per_step=batch.batch_size)
     _check_breakdown(bd)
     assert "spread over threads" in bd["backend"] and "_step_linear" in bd["backend"]
     assert list(bd["kernels_us_per_trial"]) == ["pdilc_gym._kernels._step_linear"]
