@@ -311,8 +311,9 @@ class ILCBatch:
         if self.last is None:
             raise RuntimeError("call reset() before run_feedforward()")
         u = np.array(feedforward_v, dtype=float)
-        if u.shape != self._u.shape:
-            raise ValueError(f"feedforward_v must have shape {self._u.shape}, got {u.shape}")
+        if u.shape != self._u.shape or not np.all(np.isfinite(u)):
+            bad = f"shape {u.shape}" if u.shape != self._u.shape else "non-finite values (NaN or inf)"
+            raise ValueError(f"feedforward_v must be finite with shape {self._u.shape}, got {bad}")
         self.last = self._simulate(u, np.ones(self.batch_size, dtype=bool), self._all, True, rng, trial=self.trial)
         self._u = u
         return self.last
@@ -463,9 +464,9 @@ class ILCBatch:
         if self._backend == "numba" and self.stage.config.is_linear:
             kapi.run_tasks([(kapi.trial, idx, (self._closed_loop(), np.ascontiguousarray(u), out.position_mm))])
         else:
-            res = self.stage.simulate(self._reference[rows], u[rows], self._plants(idx, full),
-                                      rng=_rngs(rng, idx, full, self.batch_size),
-                                      reference_response_mm=None if self._ref_resp is None else self._ref_resp[rows])
+            res = self.stage._trial(self._reference[rows], u[rows], self._plants(idx, full),
+                                    _rngs(rng, idx, full, self.batch_size),
+                                    None if self._ref_resp is None else self._ref_resp[rows])
             if full:  # the simulation's own arrays, no copy
                 out = out._replace(position_mm=res.position_mm, measured_mm=res.measured_mm)
             else:

@@ -538,6 +538,13 @@ class Stage:
                              "voltages only")
         if not np.all(np.isfinite(ref)):
             raise ValueError("reference_mm contains non-finite values (NaN or inf)")
+        return self._trial(ref, u, plants, rng, reference_response_mm)
+
+    def _trial(self, ref: np.ndarray, u: np.ndarray, plants: Sequence[PlantDraw], rng,
+               reference_response_mm: np.ndarray | None = None) -> TrialResult:
+        """:meth:`simulate` of checked inputs: ``ref`` and ``u`` finite float arrays (B, 2, N), one plant
+        per member (:class:`pdilc_gym.ilc.ILCBatch` calls it: its references and feedforwards are finite
+        by construction, and it checks a given feedforward)."""
         if self.config.is_linear:
             if reference_response_mm is None:
                 reference_response_mm = self.reference_response(ref, plants)

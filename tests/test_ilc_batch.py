@@ -217,6 +217,23 @@ def test_a_trials_feedforward_is_read_only_and_kept_by_later_steps(backend):
     np.testing.assert_array_equal(batch.feedforward_v[1:], 0.0)  # run_feedforward's zeros, then a reset of 0
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("nonlinear", [False, True], ids=["linear", "nonlinear"])
+def test_run_feedforward_refuses_a_bad_feedforward_before_any_work(backend, nonlinear):
+    """The same error on every backend and stage (the compiled linear trial would have returned NaN
+    positions), and the batch's state is unchanged."""
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, saturation_v=10.0) if nonlinear else None)
+    batch = ILCBatch(stage, "pdilc", make_contour("sector", duration_s=2.0), 2, backend=backend)
+    before = batch.reset()
+    u = np.zeros_like(before.feedforward_v)
+    u[1, 0, 7] = np.nan
+    with pytest.raises(ValueError, match=r"feedforward_v must be finite .*non-finite values \(NaN or inf\)"):
+        batch.run_feedforward(u)
+    with pytest.raises(ValueError, match=r"feedforward_v must be finite with shape \(2, 2, \d+\), got shape \(2, 2, 3\)"):
+        batch.run_feedforward(np.zeros((2, 2, 3)))
+    assert batch.last is before and batch.trial == 0
+
+
 def _frozen(m):
     return {f: np.array(getattr(m, f), copy=True) for f in FIELDS + ("stats",)}
 
