@@ -95,13 +95,25 @@ def kernel_floor(bd: dict | None, floor: float) -> str:
             f"{step_us - kernel_us:.0f} µs must fit in {budget_us - kernel_us:.0f}")
 
 
+def _times(factor: float) -> str:
+    """A factor > 1 as '2.5x', close to 1 with the digits that show it is above 1 ('1.02x').
+
+    >>> _times(2.46), _times(1.018), _times(1.0004)
+    ('2.5x', '1.02x', '1.0004x')
+    """
+    digits = 2
+    while digits < 6 and float(f"{factor:.{digits}g}") <= 1.0:
+        digits += 1
+    return f"{factor:.{digits}g}x"
+
+
 def _rate_target(key: str, spec: dict, row: dict | None, floor: float, min_ratio: float = 0.0,
                  bd: dict | None = None) -> dict:
     if row is None:
         return _target(key, spec, note="not measured in this run")
     met = row["value"] >= floor and row["ratio"] >= min_ratio
     need = max(floor / row["value"], min_ratio / row["ratio"] if min_ratio else 0.0)
-    note = "" if met else "; ".join(filter(None, [f"needs {need:.2g}x the measured rate", kernel_floor(bd, floor)]))
+    note = "" if met else "; ".join(filter(None, [f"needs {_times(need)} the measured rate", kernel_floor(bd, floor)]))
     return _target(key, spec, row["value"], row["unit"], row["ratio"], "x python-control reference", met, note)
 
 
