@@ -25,11 +25,11 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from pdilc_gym._kernels import _metrics, _step_linear, _trial, _update, simulate_members
+from pdilc_gym._kernels import _metrics, _step_linear, _step_nonlinear, _trial, _update, simulate_members
 
-__all__ = ["KernelLaw", "KernelQ", "KernelGeometry", "ClosedLoop", "LearningState", "TrialBuffers", "update",
-           "trial", "metrics", "step_linear", "simulate", "simulate_noisy", "run_tasks", "kernel_threads",
-           "MIN_MEMBERS_PER_THREAD"]
+__all__ = ["KernelLaw", "KernelQ", "KernelGeometry", "ClosedLoop", "NonlinearLoop", "Noise", "LearningState",
+           "TrialBuffers", "update", "trial", "metrics", "step_linear", "step_nonlinear", "simulate", "simulate_noisy",
+           "plan_noise", "run_tasks", "kernel_threads", "MIN_MEMBERS_PER_THREAD"]
 
 #: Fewest members per thread of :func:`run_tasks`: a thread handoff costs tens of µs, a member's
 #: kernels about 100 µs (linear) to 400 µs (nonlinear, spline contour) at N = 2800.
@@ -77,6 +77,31 @@ class ClosedLoop(NamedTuple):
     cl_a: np.ndarray  #: (B, 2, m) closed-loop denominator, a[0] = 1
     ref_response_mm: np.ndarray  #: (B, 2, N) response to the reference alone (deviation coordinates)
     start_mm: np.ndarray  #: (B, 2) start point
+
+
+class NonlinearLoop(NamedTuple):
+    """The nonlinear trial per member (:meth:`pdilc_gym.stage.Stage.nonlinear_loop`): the plant in state
+    space, its rest state and holding voltage at the start point, the PID, the sensor and actuator."""
+
+    a_mat: np.ndarray  #: (B, 2, n, n) discrete plant, D = 0
+    b_vec: np.ndarray  #: (B, 2, n)
+    c_vec: np.ndarray  #: (B, 2, n)
+    x0: np.ndarray  #: (B, 2, n) the rest state at the start point
+    u_hold: np.ndarray  #: (B, 2) the voltage holding it [V]
+    pid: np.ndarray  #: (B, 2, 3) kp, ki, kd
+    ts_s: float  #: sample time [s]
+    reference_mm: np.ndarray  #: (B, 2, N) absolute reference
+    resolution_mm: float  #: encoder resolution (0: ideal)
+    saturation_v: float  #: actuator limit (inf: none)
+
+
+class Noise(NamedTuple):
+    """A trial's measurement noise (:func:`plan_noise`): ``noise_mm`` rows already drawn, or drawn by the
+    tasks from ``generators[i]`` (one distinct generator per member) as ``sd_mm * standard_normal``."""
+
+    noise_mm: np.ndarray  #: (B, 2, N) [mm]
+    generators: Sequence[np.random.Generator | None] | None  #: per row, when the tasks draw
+    sd_mm: float
 
 
 class LearningState(NamedTuple):
@@ -137,7 +162,23 @@ def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: 
                  out.position_mm, out.contour_error_mm, out.learning_error_mm, out.axis_error_mm, out.stats)
 
 
+def step_nonlinear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: KernelGeometry, q: KernelQ,
+                   max_feedforward_v: float, loop: NonlinearLoop, noise: Noise, volt: np.ndarray, new_u: np.ndarray,
+                   finite: np.ndarray, out: TrialBuffers) -> None:
+    """:func:`update`, the nonlinear :func:`simulate` and :func:`metrics` fused: one compiled pass per member,
+    after drawing the members' noise rows if ``noise.generators`` (as :func:`simulate_noisy`)."""
+    _draw_noise(members, noise)
+    _step_nonlinear(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
+                    state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a,
+                    q.ut, q.v, q.sos, max_feedforward_v, new_u, finite, loop.a_mat, loop.b_vec, loop.c_vec, loop.x0,
+                    loop.u_hold, loop.pid, loop.reference_mm, noise.noise_mm, loop.resolution_mm, loop.saturation_v,
+                    volt, law.position_domain, geo.types, geo.params, geo.aux, geo.aux_start, geo.seg_start,
+                    geo.seg_stop, geo.ref, out.position_mm, out.measured_mm, out.contour_error_mm,
+                    out.learning_error_mm, out.axis_error_mm, out.stats)
+
+
 update.kernel, trial.kernel, metrics.kernel, step_linear.kernel = _update, _trial, _metrics, _step_linear
+step_nonlinear.kernel = _step_nonlinear
 
 
 def simulate(members: np.ndarray, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s: float, ref, u_ff, noise, res_mm: float,
@@ -158,12 +199,53 @@ def simulate_noisy(members: np.ndarray, generators: Sequence[np.random.Generator
     ``noise`` (B, 2, N) from its own generator: ``generators[i].normal(0, sd, (2, N))``, the same
     numbers (``sd * standard_normal``, drawn in place). Member by member, so a task on a thread draws
     and simulates its own members (numpy releases the GIL while it fills)."""
-    for i in members.tolist():
-        row = noise[i]
-        generators[i].standard_normal(out=row)
-        row *= noise_sd_mm
+    _draw_noise(members, Noise(noise, generators, noise_sd_mm))
     simulate(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts_s, ref, u_ff, noise, res_mm, sat_v, position_mm,
              measured_mm, voltage_v)
+
+
+def plan_noise(batch: int, rows: np.ndarray, n: int, rng, noise_std_um: float) -> Noise:
+    """The measurement noise of a trial of the members ``rows`` of a batch of ``batch`` (the one rule of the
+    stage's noise; :meth:`pdilc_gym.stage.Stage.simulate` documents it). ``rng``: None, one Generator (the
+    rows' block ``normal(0, sd, (len(rows), 2, N))`` drawn here) or one generator per row of ``rows``: a
+    distinct one each is drawn from in the members' tasks (threads: any order), generators shared by
+    members draw here, in member order."""
+    if noise_std_um <= 0:
+        return Noise(np.zeros((batch, 2, n)), None, 0.0)
+    if rng is None:
+        raise ValueError("measurement noise needs a numpy Generator (rng)")
+    sd_mm = noise_std_um * 1e-3
+    full = rows.size == batch
+    if isinstance(rng, np.random.Generator):
+        block = rng.normal(0.0, sd_mm, size=(rows.size, 2, n))
+        return Noise(block if full else _rows_into(batch, rows, block), None, sd_mm)
+    rngs = list(rng)
+    if len(rngs) != rows.size:
+        raise ValueError(f"got {len(rngs)} noise generators for a batch of {rows.size}")
+    if len({id(g) for g in rngs}) == rows.size:
+        generators: list = [None] * batch
+        for i, g in zip(rows.tolist(), rngs, strict=True):
+            generators[i] = g
+        return Noise(np.empty((batch, 2, n)), generators, sd_mm)
+    block = np.stack([g.normal(0.0, sd_mm, size=(2, n)) for g in rngs])
+    return Noise(block if full else _rows_into(batch, rows, block), None, sd_mm)
+
+
+def _rows_into(batch: int, rows: np.ndarray, block: np.ndarray) -> np.ndarray:
+    out = np.zeros((batch,) + block.shape[1:])
+    out[rows] = block
+    return out
+
+
+def _draw_noise(members: np.ndarray, noise: Noise) -> None:
+    """Each member's noise row from its own generator, ``sd * standard_normal`` drawn in place (the same numbers
+    as ``normal(0, sd)``; numpy releases the GIL while it fills)."""
+    if noise.generators is None:
+        return
+    for i in members.tolist():
+        row = noise.noise_mm[i]
+        noise.generators[i].standard_normal(out=row)
+        row *= noise.sd_mm
 
 
 # ---------------------------------------------------------------------- threads

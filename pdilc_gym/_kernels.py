@@ -6,7 +6,8 @@ the feedback loop) is a recurrence over samples; it runs here (:func:`simulate_l
 independent lane per batch member and axis.
 
 The fast path of :class:`pdilc_gym.ilc.ILCBatch` is three kernels, each over the batch members it
-is given (and ``_step_linear``, the three fused in one pass per member on a linear stage). Callers
+is given (and ``_step_linear``, the three fused in one pass per member on a linear stage;
+``_step_nonlinear``, the update, the nonlinear loop and the metrics fused on a nonlinear one). Callers
 use them through :mod:`pdilc_gym._kernel_api` (named tuples of the inputs, no positional tuples):
 
 ``update``
@@ -87,15 +88,20 @@ def simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_f
     """:func:`simulate_loop` of the batch members ``members`` (int64), written into their rows of
     ``pos``, ``meas``, ``volt`` (B, 2, N); the other rows are not touched. Second-order plants take
     a loop with the state in registers (the same operations in the same order: the same numbers)."""
-    order = a_mat.shape[2]
-    xn = np.empty(order)
+    xn = np.empty(a_mat.shape[2])
     for j in range(members.size):
-        i = members[j]
-        if order == 2:
-            _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt)
-            continue
-        for ax in range(2):
-            _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt, xn)
+        _simulate_member(members[j], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos,
+                         meas, volt, xn)
+
+
+@numba.njit(cache=True, fastmath=False)
+def _simulate_member(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt, xn):
+    """The nonlinear trial of member ``i`` (both axes; ``xn``: scratch of the plant order)."""
+    if a_mat.shape[2] == 2:
+        _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt)
+        return
+    for ax in range(2):
+        _lane(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt, xn)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -588,3 +594,24 @@ def _step_linear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos
         _trial_member(i, new_u, refresp, ref0, ffb, cla, pos, tmp)
         _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, pos, ce, learn_out, axerr,
                         stats)
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def _step_nonlinear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa, qUT, qV,
+                    qsos, max_ff, new_u, finite, a_mat, b_vec, c_vec, x0, u_hold, pid, ref_b, noise, res_mm, sat, volt,
+                    pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas_out, ce, learn_out, axerr,
+                    stats):  # pragma: no cover - compiled
+    """The nonlinear stage's step, one compiled pass per member: :func:`_update`, :func:`simulate_members`
+    (reference ``ref_b`` (B, 2, N), the new feedforward) and :func:`_metrics`, each member's operations as there."""
+    n = u.shape[2]
+    raw = np.empty((2, n))
+    tmp = np.empty((2, n))
+    xn = np.empty(a_mat.shape[2])
+    for j in range(members.size):
+        i = members[j]
+        _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
+                       qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
+        _simulate_member(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref_b, new_u, noise, res_mm, sat, pos, meas_out,
+                         volt, xn)
+        _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas_out, ce, learn_out,
+                        axerr, stats)

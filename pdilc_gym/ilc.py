@@ -515,24 +515,22 @@ class ILCBatch:
         last = self.last
         state = kapi.LearningState(np.ascontiguousarray(g), lead_arr, self._u, last.measured_mm,
                                    last.learning_error_mm, float(self.stage.ts_s))
-        linear = self.stage.config.is_linear
-        out = self._buffers(full) if linear else None
-        loop = self._closed_loop() if linear else None
+        out = self._buffers(full)
+        if self.stage.config.is_linear:
+            fn, trial_args = kapi.step_linear, (self._closed_loop(),)
+        else:  # the whole batch's set-up (cached) and noise rows: the tasks index them by member
+            noise = kapi.plan_noise(self.batch_size, idx, self.n_samples, _rngs(rng, idx, full, self.batch_size),
+                                    self.stage.config.noise_std_um)
+            fn, trial_args = kapi.step_nonlinear, (self.stage.nonlinear_loop(self._reference, self.plants), noise,
+                                                   np.empty(self._u.shape))
         tasks: list[kapi.Task] = []  # one per (cutoff, contour) group, spread over threads (kapi.run_tasks)
         for cut, sel in cut_groups:
             q = self._q_args(cut)
             for k, rows in self._group_rows(sel, False):
-                geo = self._kernel_geo[k]
-                if linear:
-                    tasks.append((kapi.step_linear, rows, (self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, loop,
-                                                           new_u, finite, out)))
-                else:
-                    tasks.append((kapi.update, rows, (self._kernel_law, state, geo, q, MAX_FEEDFORWARD_V, new_u,
-                                                      finite)))
+                tasks.append((fn, rows, (self._kernel_law, state, self._kernel_geo[k], q, MAX_FEEDFORWARD_V)
+                              + trial_args + (new_u, finite, out)))
         kapi.run_tasks(tasks)
-        if linear:
-            return self._metrics(trial, out, new_u, finite)
-        return self._simulate(new_u, finite, idx, full, rng, trial)
+        return self._metrics(trial, out, new_u, finite)
 
     def _group_rows(self, idx: np.ndarray, full: bool) -> list[tuple[int, np.ndarray]]:
         """Members ``idx`` (ascending) split by contour group: [(group, members)], no empty group."""

@@ -585,40 +585,29 @@ class Stage:
     ) -> TrialResult:
         from pdilc_gym import _kernel_api
 
-        cfg = self.config
         batch, _, n = u.shape
-        rngs = None  # one generator per member: each draws its noise in the member's simulation task
-        if cfg.noise_std_um > 0:
-            if rng is None:
-                raise ValueError("measurement noise needs a numpy Generator (rng)")
-            sd_mm = cfg.noise_std_um * 1e-3
-            if isinstance(rng, np.random.Generator):
-                noise_mm = rng.normal(0.0, sd_mm, size=(batch, 2, n))
-            else:
-                # one generator per batch member: member i draws its own (2, N) block, so a batch
-                # reproduces B separate runs with the same generators
-                rngs = list(rng)
-                if len(rngs) != batch:
-                    raise ValueError(f"got {len(rngs)} noise generators for a batch of {batch}")
-                if len({id(g) for g in rngs}) == batch:  # drawn in the members' tasks (threads: any order)
-                    noise_mm = np.empty((batch, 2, n))
-                else:  # a generator shared by members: drawn here, in member order
-                    noise_mm = np.stack([g.normal(0.0, sd_mm, size=(2, n)) for g in rngs])
-                    rngs = None
-        else:
-            noise_mm = np.zeros((batch, 2, n))
-        a_mat, b_vec, c_vec, x0, u_hold, pid = self._nonlinear_setup(ref[:, :, 0], plants)
-        res_mm = cfg.encoder_resolution_um * 1e-3
-        sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
+        members = np.arange(batch, dtype=np.int64)
+        noise = _kernel_api.plan_noise(batch, members, n, rng, self.config.noise_std_um)
+        lp = self.nonlinear_loop(ref, plants)
         pos, meas, volt = np.empty(u.shape), np.empty(u.shape), np.empty(u.shape)
         # _kernels.simulate_loop member by member, spread over threads for a large batch (bit for bit the same)
-        args = (a_mat, b_vec, c_vec, x0, u_hold, pid, self.ts_s, ref, u, noise_mm, res_mm, sat, pos, meas, volt)
-        if rngs is None:
-            _kernel_api.run_tasks([(_kernel_api.simulate, np.arange(batch, dtype=np.int64), args)])
+        args = (lp.a_mat, lp.b_vec, lp.c_vec, lp.x0, lp.u_hold, lp.pid, self.ts_s, ref, u, noise.noise_mm,
+                lp.resolution_mm, lp.saturation_v, pos, meas, volt)
+        if noise.generators is None:
+            _kernel_api.run_tasks([(_kernel_api.simulate, members, args)])
         else:  # each task draws its members' noise first (numpy releases the GIL while it fills)
-            _kernel_api.run_tasks([(_kernel_api.simulate_noisy, np.arange(batch, dtype=np.int64),
-                                    (rngs, sd_mm) + args)])
+            _kernel_api.run_tasks([(_kernel_api.simulate_noisy, members, (noise.generators, noise.sd_mm) + args)])
         return TrialResult(position_mm=pos, measured_mm=meas, voltage_v=volt)
+
+    def nonlinear_loop(self, reference_mm: np.ndarray, plants: Sequence[PlantDraw]):
+        """The compiled nonlinear trial's set-up (:class:`pdilc_gym._kernel_api.NonlinearLoop`) of the lanes
+        (reference (B, 2, N) [mm], one plant each), from the set-up caches (:meth:`_nonlinear_setup`)."""
+        from pdilc_gym._kernel_api import NonlinearLoop
+
+        cfg = self.config
+        sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
+        return NonlinearLoop(*self._nonlinear_setup(reference_mm[:, :, 0], plants), self.ts_s, reference_mm,
+                             cfg.encoder_resolution_um * 1e-3, sat)
 
     def _nonlinear_setup(self, start_mm: np.ndarray, plants: Sequence[PlantDraw]) -> tuple:
         """State-space matrices, equilibrium states, holding voltages and PID gains per lane.

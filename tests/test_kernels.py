@@ -544,6 +544,49 @@ def test_kernel_sums_propagate_nan_like_numpy():
     np.testing.assert_allclose(out.stats[0], m.stats[0], rtol=1e-12)
 
 
+@pytest.mark.parametrize("members", [None, [0, 2]], ids=["all", "partial"])
+def test_fused_nonlinear_step_equals_update_then_stage_simulate_then_metrics(members):
+    """ILCBatch's nonlinear step (kapi.step_nonlinear: update, the nonlinear loop and the metrics in one
+    compiled pass per member) gives bit for bit what the three parts give one after the other: kapi.update,
+    the public Stage.simulate (its own noise draw from the members' generators) and kapi.metrics."""
+    from pdilc_gym import _kernel_api as kapi
+    from pdilc_gym.contours import sample_contour
+
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5, saturation_v=10.0, plant_perturbation=0.2))
+    contours = [make_contour("sector"), sample_contour(np.random.default_rng(2), "smooth"), make_contour("sector")]
+    b = ILCBatch(stage, "pdilc", contours, 3, QFilter("butter"), backend="numba")
+    prng = np.random.default_rng(11)
+    plants = [stage.draw_plant(prng) for _ in range(3)]
+    b.reset(plants=plants, rng=[np.random.default_rng(s) for s in range(3)])
+    g = np.tile(gains_to_array(resolve_gains("paper", "sector", "pdilc"), "pdilc"), (3, 1)) * [[0.7], [1.0], [1.3]]
+    lead, cut = np.array([1, 40, 7]), np.array([0.5, 1.3, 0.5])
+    b.step(g, rng=[np.random.default_rng(10 + s) for s in range(3)], q_cutoff_hz=cut, lead=lead)
+    last, u = b.last, b.feedforward_v.copy()
+    before = [np.array(a) for a in (last.measured_mm, last.learning_error_mm)]
+    idx = np.arange(3) if members is None else np.array(members)
+    gens = [np.random.default_rng(20 + s) for s in range(3)]
+    copies = [np.random.default_rng(20 + s) for s in range(3)]
+    fused = b.step(g, rng=gens, q_cutoff_hz=cut, lead=lead, members=members)
+
+    state = kapi.LearningState(g, lead, u, before[0], before[1], stage.ts_s)
+    new_u, finite = u.copy(), np.zeros(3, dtype=bool)
+    for i in idx:
+        kapi.update(np.array([i]), b._kernel_law, state, b._kernel_geo[b._member_group[i]], b._q_args(cut[i]), 1e6,
+                    new_u, finite)
+    res = stage.simulate(b.reference_mm[idx], new_u[idx], [plants[i] for i in idx], rng=[copies[i] for i in idx])
+    n = u.shape[-1]
+    out = kapi.TrialBuffers(res.position_mm, res.measured_mm, np.empty((idx.size, n)), np.empty((idx.size, 2, n)),
+                            np.empty((idx.size, 2, n)), np.empty((idx.size, 4)))
+    for j, i in enumerate(idx):
+        kapi.metrics(np.array([j]), b._kernel_law, b._kernel_geo[b._member_group[i]], out)
+    np.testing.assert_array_equal(fused.feedforward_v[idx], new_u[idx])
+    np.testing.assert_array_equal(fused.finite[idx], finite[idx])
+    for name, want in (("position_mm", out.position_mm), ("measured_mm", out.measured_mm),
+                       ("contour_error_mm", out.contour_error_mm), ("learning_error_mm", out.learning_error_mm),
+                       ("axis_error_mm", out.axis_error_mm), ("stats", out.stats)):
+        np.testing.assert_array_equal(getattr(fused, name)[idx], want, err_msg=name)
+
+
 def test_a_pickled_stage_leaves_its_set_up_caches_out():
     """Stage's set-up caches (one entry per plant draw a batch has met) do not travel in a pickle, and
     the unpickled stage sets up the same arrays."""
