@@ -132,7 +132,8 @@ def update(members: np.ndarray, law: KernelLaw, state: LearningState, geo: Kerne
 
     Equivalent to the law's ``increment``, :meth:`pdilc_gym.qfilters.QOperator.apply` and the finite
     check of :meth:`pdilc_gym.ilc.ILCBatch.step` (a member whose feedforward is non-finite or reaches
-    ``max_feedforward_v`` keeps ``state.feedforward_v[i]``).
+    ``max_feedforward_v`` keeps ``state.feedforward_v[i]``). ``ILCBatch`` runs it fused with the trial
+    (:func:`step_linear`, :func:`step_nonlinear`); alone, it is the first part those are tested against.
     """
     _update(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
             state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a, q.ut, q.v,
