@@ -96,11 +96,13 @@ def kernel_floor(bd: dict | None, floor: float) -> str:
 
 
 def _times(factor: float) -> str:
-    """A factor > 1 as '2.5x', close to 1 with the digits that show it is above 1 ('1.02x').
+    """A factor > 1 as '2.5x', close to 1 with the digits that show it is above 1 ('1.02x'), large ones whole.
 
-    >>> _times(2.46), _times(1.018), _times(1.0004)
-    ('2.5x', '1.02x', '1.0004x')
+    >>> _times(2.46), _times(1.018), _times(1.0004), _times(123.4)
+    ('2.5x', '1.02x', '1.0004x', '123x')
     """
+    if factor >= 10:
+        return f"{factor:,.0f}x"
     digits = 2
     while digits < 6 and float(f"{factor:.{digits}g}") <= 1.0:
         digits += 1

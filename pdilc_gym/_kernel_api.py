@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import NamedTuple
 
 import numba
@@ -80,8 +80,9 @@ class ClosedLoop(NamedTuple):
 
 
 class NonlinearLoop(NamedTuple):
-    """The nonlinear trial per member (:meth:`pdilc_gym.stage.Stage.nonlinear_loop`): the plant in state
-    space, its rest state and holding voltage at the start point, the PID, the sensor and actuator."""
+    """The nonlinear trial per member (``Stage._nonlinear_loop``): the plant in state space, its rest
+    state and holding voltage at the start point, the PID, the sensor and actuator (the sample time is
+    the learning state's)."""
 
     a_mat: np.ndarray  #: (B, 2, n, n) discrete plant, D = 0
     b_vec: np.ndarray  #: (B, 2, n)
@@ -89,7 +90,6 @@ class NonlinearLoop(NamedTuple):
     x0: np.ndarray  #: (B, 2, n) the rest state at the start point
     u_hold: np.ndarray  #: (B, 2) the voltage holding it [V]
     pid: np.ndarray  #: (B, 2, 3) kp, ki, kd
-    ts_s: float  #: sample time [s]
     reference_mm: np.ndarray  #: (B, 2, N) absolute reference
     resolution_mm: float  #: encoder resolution (0: ideal)
     saturation_v: float  #: actuator limit (inf: none)
@@ -223,7 +223,10 @@ def plan_noise(batch: int, rows: np.ndarray, n: int, rng, noise_std_um: float) -
     rngs = list(rng)
     if len(rngs) != rows.size:
         raise ValueError(f"got {len(rngs)} noise generators for a batch of {rows.size}")
-    if len({id(g) for g in rngs}) == rows.size:
+    bad = [type(g).__name__ for g in rngs if not isinstance(g, np.random.Generator)]
+    if bad:
+        raise ValueError(f"noise generators must be numpy.random.Generator objects (np.random.default_rng), got {bad[0]}")
+    if len({id(g.bit_generator) for g in rngs}) == rows.size:  # Generators sharing a bit generator are one stream
         generators: list = [None] * batch
         for i, g in zip(rows.tolist(), rngs, strict=True):
             generators[i] = g
@@ -322,29 +325,33 @@ def run_tasks(tasks: Sequence[Task]) -> None:
 
 def _run_threaded(pieces: list[Task], threads: int) -> None:
     """``pieces`` on ``threads`` threads (the calling one and ``threads - 1`` of the pool), each taking
-    the next call from the shared list until it is empty; returns when all are done. (One function, so
-    that :mod:`pdilc_gym.benchmarks.phases` can time the threaded region.)"""
-    if threads <= 1:
-        _serial(pieces)
-        return
+    the next call from the shared list until it is empty; returns when all are done. After a call
+    raises, no thread takes another one, and the first exception is re-raised once every thread has
+    stopped (the caller's arrays are not written behind its back). (One function, so that
+    :mod:`pdilc_gym.benchmarks.phases` can time the threaded region.)"""
     pool = _workers(threads - 1)
     queue = iter(pieces)
     lock = threading.Lock()
+    errors: list[BaseException] = []
 
     def drain() -> None:
         while True:
             with lock:
-                task = next(queue, None)
+                task = None if errors else next(queue, None)
             if task is None:
                 return
             fn, members, args = task
-            fn(members, *args)
+            try:
+                fn(members, *args)
+            except BaseException as exc:
+                with lock:
+                    errors.append(exc)
+                return
 
     futures = []
     for _ in range(threads - 1):  # a loop, not a comprehension: its time stays in this frame (the profile's kernel region)
         futures.append(pool.submit(drain))
-    try:
-        drain()
-    finally:
-        for f in futures:
-            f.result()
+    drain()
+    wait(futures)
+    if errors:
+        raise errors[0]

@@ -97,14 +97,13 @@ class ILCBatch:
 
     Notes
     -----
-    On the numba backend and a linear stage each step is one fused compiled pass per member
-    (learning update, Q-filter, finite check, trial, contour, learning and axis errors; a large
-    batch's members are spread over threads, bit for bit the serial results:
-    :func:`pdilc_gym._kernel_api.run_tasks`); a
-    nonlinear stage keeps :meth:`Stage.simulate` between the compiled update and error kernels,
-    and the numpy backend runs the law's ``increment``, :meth:`QOperator.apply` and
-    :meth:`Stage.simulate`, so that path bypasses nothing. The two agree to rounding (about 1e-9
-    relative over a run; ``tests/test_kernels.py``), not bit for bit.
+    On the numba backend each step is one fused compiled pass per member (learning update, Q-filter,
+    finite check, the trial: the linear recursion or the stage's nonlinear loop, contour, learning
+    and axis errors; a large batch's members are spread over threads, bit for bit the serial results:
+    :func:`pdilc_gym._kernel_api.run_tasks`); the numpy backend runs the law's ``increment``,
+    :meth:`QOperator.apply` and the stage's simulation (:meth:`Stage.simulate` less its input checks:
+    the batch's references and feedforwards are finite by construction). The two agree to rounding
+    (about 1e-9 relative over a run; ``tests/test_kernels.py``), not bit for bit.
 
     ``step(..., members=idx)`` and ``reset(members=idx)`` simulate only those members; the others
     keep their feedforward, metrics and noise generators untouched (bit for bit).
@@ -521,7 +520,7 @@ class ILCBatch:
         else:  # the whole batch's set-up (cached) and noise rows: the tasks index them by member
             noise = kapi.plan_noise(self.batch_size, idx, self.n_samples, _rngs(rng, idx, full, self.batch_size),
                                     self.stage.config.noise_std_um)
-            fn, trial_args = kapi.step_nonlinear, (self.stage.nonlinear_loop(self._reference, self.plants), noise,
+            fn, trial_args = kapi.step_nonlinear, (self.stage._nonlinear_loop(self._reference, self.plants), noise,
                                                    np.empty(self._u.shape))
         tasks: list[kapi.Task] = []  # one per (cutoff, contour) group, spread over threads (kapi.run_tasks)
         for cut, sel in cut_groups:

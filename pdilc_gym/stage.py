@@ -588,7 +588,7 @@ class Stage:
         batch, _, n = u.shape
         members = np.arange(batch, dtype=np.int64)
         noise = _kernel_api.plan_noise(batch, members, n, rng, self.config.noise_std_um)
-        lp = self.nonlinear_loop(ref, plants)
+        lp = self._nonlinear_loop(ref, plants)
         pos, meas, volt = np.empty(u.shape), np.empty(u.shape), np.empty(u.shape)
         # _kernels.simulate_loop member by member, spread over threads for a large batch (bit for bit the same)
         args = (lp.a_mat, lp.b_vec, lp.c_vec, lp.x0, lp.u_hold, lp.pid, self.ts_s, ref, u, noise.noise_mm,
@@ -599,14 +599,16 @@ class Stage:
             _kernel_api.run_tasks([(_kernel_api.simulate_noisy, members, (noise.generators, noise.sd_mm) + args)])
         return TrialResult(position_mm=pos, measured_mm=meas, voltage_v=volt)
 
-    def nonlinear_loop(self, reference_mm: np.ndarray, plants: Sequence[PlantDraw]):
+    def _nonlinear_loop(self, reference_mm: np.ndarray, plants: Sequence[PlantDraw]):
         """The compiled nonlinear trial's set-up (:class:`pdilc_gym._kernel_api.NonlinearLoop`) of the lanes
         (reference (B, 2, N) [mm], one plant each), from the set-up caches (:meth:`_nonlinear_setup`)."""
         from pdilc_gym._kernel_api import NonlinearLoop
 
+        if reference_mm.ndim != 3 or reference_mm.shape[:2] != (len(plants), 2):
+            raise ValueError(f"a reference of shape (B, 2, N) for {len(plants)} plants needed, got {reference_mm.shape}")
         cfg = self.config
         sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
-        return NonlinearLoop(*self._nonlinear_setup(reference_mm[:, :, 0], plants), self.ts_s, reference_mm,
+        return NonlinearLoop(*self._nonlinear_setup(reference_mm[:, :, 0], plants), reference_mm,
                              cfg.encoder_resolution_um * 1e-3, sat)
 
     def _nonlinear_setup(self, start_mm: np.ndarray, plants: Sequence[PlantDraw]) -> tuple:

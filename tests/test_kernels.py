@@ -345,7 +345,7 @@ def test_members_on_threads_give_the_serial_results_bit_for_bit(monkeypatch, non
               q=QFilter("butter"))
     serial, serial_calls = _threaded_run(monkeypatch, 1, stage, contours, batch, **kw)
     threaded, threaded_calls = _threaded_run(monkeypatch, 3, stage, contours, batch, **kw)
-    assert serial_calls == [] and threaded_calls and set(threaded_calls) == {2}  # 3 lanes: 2 pool workers
+    assert serial_calls == [] and threaded_calls and set(threaded_calls) == {2}  # 3 threads: 2 pool workers
     for ma, mb in zip(serial, threaded, strict=True):
         np.testing.assert_array_equal(ma.finite, mb.finite)
         for name in FIELDS:
@@ -354,16 +354,22 @@ def test_members_on_threads_give_the_serial_results_bit_for_bit(monkeypatch, non
 
 def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monkeypatch):
     import threading
-    import time
 
     from pdilc_gym import _kernel_api as kapi
 
     seen, where = [], set()
+    other_thread = threading.Event()
+    hold = [True]
 
     def record(members, tag):
         seen.extend((tag, int(i)) for i in members)
         where.add(threading.get_ident())
-        time.sleep(0.05)  # the threads take calls from a shared list: a slow call lets the other thread take one
+        if not hold[0]:
+            return
+        if len(where) == 1:  # the threads take calls from a shared list: hold this one until another thread took one
+            assert other_thread.wait(timeout=30), "no second thread took a call"
+        else:
+            other_thread.set()
 
     monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
     tasks = [(record, np.arange(0, 11, dtype=np.int64), ("a",)), (record, np.array([11, 12], dtype=np.int64), ("b",))]
@@ -371,6 +377,7 @@ def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monke
     assert sorted(seen) == sorted([("a", i) for i in range(11)] + [("b", 11), ("b", 12)])
     assert len(where) == 2  # 13 members >= 2 x MIN_MEMBERS_PER_THREAD: two threads
     seen.clear(), where.clear()
+    hold[0] = False
     small = kapi.MIN_MEMBERS_PER_THREAD * 2 - 1
     kapi.run_tasks([(record, np.arange(small, dtype=np.int64), ("c",))])
     assert sorted(seen) == [("c", i) for i in range(small)] and where == {threading.get_ident()}
@@ -385,19 +392,24 @@ def test_run_tasks_covers_every_member_once_and_keeps_small_batches_serial(monke
 def test_run_tasks_threads_take_calls_from_a_shared_list(monkeypatch):
     """A slow call does not hold back calls dealt in advance to its thread: the other thread takes them all."""
     import threading
-    import time
 
     from pdilc_gym import _kernel_api as kapi
 
-    ran = {}
+    ran, fast_done = {}, []
+    all_fast = threading.Event()
 
-    def work(members, seconds):
+    def work(members, slow):
         ran[int(members[0])] = threading.get_ident()
-        time.sleep(seconds)
+        if slow:  # held until the seven others are done: only another thread can have run them
+            assert all_fast.wait(timeout=30), "the fast calls did not run while the slow one was held"
+            return
+        fast_done.append(int(members[0]))
+        if len(fast_done) == 7:
+            all_fast.set()
 
     monkeypatch.setattr(kapi, "kernel_threads", lambda: 2)
     # eight one-member calls (two threads' worth of members): the first slow, the other seven fast
-    tasks = [(work, np.array([i], dtype=np.int64), (0.5 if i == 0 else 0.01,)) for i in range(8)]
+    tasks = [(work, np.array([i], dtype=np.int64), (i == 0,)) for i in range(8)]
     kapi.run_tasks(tasks)
     assert sorted(ran) == list(range(8))
     assert all(ran[i] != ran[0] for i in range(1, 8))  # fixed lanes would have given the slow call's thread 3 more
@@ -544,13 +556,23 @@ def test_kernel_sums_propagate_nan_like_numpy():
     np.testing.assert_allclose(out.stats[0], m.stats[0], rtol=1e-12)
 
 
+def _noise_rngs(form, seed):
+    """The three forms of a batch's noise source: one generator per member, one for all, one shared by two."""
+    if form == "one":
+        return np.random.default_rng(seed)
+    gens = [np.random.default_rng(seed + s) for s in range(3)]
+    return gens if form == "distinct" else [gens[0], gens[0], gens[2]]
+
+
+@pytest.mark.parametrize("form", ["distinct", "one", "shared"])
 @pytest.mark.parametrize("members", [None, [0, 2]], ids=["all", "partial"])
-def test_fused_nonlinear_step_equals_update_then_stage_simulate_then_metrics(members):
+def test_fused_nonlinear_step_equals_update_then_stage_simulate_then_metrics(members, form):
     """ILCBatch's nonlinear step (kapi.step_nonlinear: update, the nonlinear loop and the metrics in one
     compiled pass per member) gives bit for bit what the three parts give one after the other: kapi.update,
-    the public Stage.simulate (its own noise draw from the members' generators) and kapi.metrics."""
+    the public Stage.simulate (its own noise draw, from each form of noise source) and kapi.metrics."""
     from pdilc_gym import _kernel_api as kapi
     from pdilc_gym.contours import sample_contour
+    from pdilc_gym.divergence import MAX_FEEDFORWARD_V
 
     stage = Stage(StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5, saturation_v=10.0, plant_perturbation=0.2))
     contours = [make_contour("sector"), sample_contour(np.random.default_rng(2), "smooth"), make_contour("sector")]
@@ -564,16 +586,16 @@ def test_fused_nonlinear_step_equals_update_then_stage_simulate_then_metrics(mem
     last, u = b.last, b.feedforward_v.copy()
     before = [np.array(a) for a in (last.measured_mm, last.learning_error_mm)]
     idx = np.arange(3) if members is None else np.array(members)
-    gens = [np.random.default_rng(20 + s) for s in range(3)]
-    copies = [np.random.default_rng(20 + s) for s in range(3)]
-    fused = b.step(g, rng=gens, q_cutoff_hz=cut, lead=lead, members=members)
+    fused = b.step(g, rng=_noise_rngs(form, 20), q_cutoff_hz=cut, lead=lead, members=members)
+    copies = _noise_rngs(form, 20)
 
     state = kapi.LearningState(g, lead, u, before[0], before[1], stage.ts_s)
     new_u, finite = u.copy(), np.zeros(3, dtype=bool)
     for i in idx:
-        kapi.update(np.array([i]), b._kernel_law, state, b._kernel_geo[b._member_group[i]], b._q_args(cut[i]), 1e6,
-                    new_u, finite)
-    res = stage.simulate(b.reference_mm[idx], new_u[idx], [plants[i] for i in idx], rng=[copies[i] for i in idx])
+        kapi.update(np.array([i]), b._kernel_law, state, b._kernel_geo[b._member_group[i]], b._q_args(cut[i]),
+                    MAX_FEEDFORWARD_V, new_u, finite)
+    rng = copies if form == "one" else [copies[i] for i in idx]
+    res = stage.simulate(b.reference_mm[idx], new_u[idx], [plants[i] for i in idx], rng=rng)
     n = u.shape[-1]
     out = kapi.TrialBuffers(res.position_mm, res.measured_mm, np.empty((idx.size, n)), np.empty((idx.size, 2, n)),
                             np.empty((idx.size, 2, n)), np.empty((idx.size, 4)))
@@ -585,6 +607,24 @@ def test_fused_nonlinear_step_equals_update_then_stage_simulate_then_metrics(mem
                        ("contour_error_mm", out.contour_error_mm), ("learning_error_mm", out.learning_error_mm),
                        ("axis_error_mm", out.axis_error_mm), ("stats", out.stats)):
         np.testing.assert_array_equal(getattr(fused, name)[idx], want, err_msg=name)
+
+
+def test_a_noise_source_that_is_not_a_generator_is_refused_before_any_work():
+    """A legacy RandomState (or anything else) among the members' noise sources: a ValueError naming it,
+    and the batch's last trial, feedforward and trial count unchanged (the env overwrites the last
+    trial's arrays in place: nothing may be written before the error)."""
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5))
+    b = ILCBatch(stage, "pdilc", "sector", 2, backend="numba", overwrite_last=True)
+    before = b.reset(rng=np.random.default_rng(0))
+    kept = [np.array(a) for a in (before.position_mm, before.contour_error_mm, b.feedforward_v)]
+    g = np.tile(gains_to_array(resolve_gains("paper", "sector", "pdilc"), "pdilc"), (2, 1))
+    with pytest.raises(ValueError, match="numpy.random.Generator objects .* got RandomState"):
+        b.step(g, rng=[np.random.default_rng(1), np.random.RandomState(2)])
+    assert b.trial == 0 and b.last is before
+    for a, k in zip((before.position_mm, before.contour_error_mm, b.feedforward_v), kept, strict=True):
+        np.testing.assert_array_equal(a, k)
+    with pytest.raises(ValueError, match="numpy.random.Generator objects"):
+        stage.simulate(b.reference_mm, np.zeros((2, 2, b.n_samples)), rng=[np.random.default_rng(1), None])
 
 
 def test_a_pickled_stage_leaves_its_set_up_caches_out():
