@@ -258,6 +258,14 @@ def _ce_arc(px, py, p, s_, out):
         out[k] = min(out[k], d if inside else e)
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _rect_d2(xlo, xhi, ylo, yhi, px, py):
+    """squared distance from the point to the axis-aligned rectangle [xlo, xhi] x [ylo, yhi] (0 inside)"""
+    dx = max(xlo - px, 0.0, px - xhi)
+    dy = max(ylo - py, 0.0, py - yhi)
+    return dx * dx + dy * dy
+
+
 @numba.njit(cache=True, fastmath=False)
 def _ce_para(px, py, p, s_, out):
     """the closed-form distance (:func:`_d2_para`) where the parabola's bounding box, widened by
@@ -277,11 +285,7 @@ def _ce_para(px, py, p, s_, out):
     ylo -= BOUND_SLACK_MM
     yhi += BOUND_SLACK_MM
     for k in range(px.size):
-        P = px[k] - p[s_, 3]
-        Q = py[k] - p[s_, 4]
-        dx = max(xlo - P, 0.0, P - xhi)
-        dy = max(ylo - Q, 0.0, Q - yhi)
-        if dx * dx + dy * dy > out[k]:
+        if _rect_d2(xlo, xhi, ylo, yhi, px[k] - p[s_, 3], py[k] - p[s_, 4]) > out[k]:
             continue
         out[k] = min(out[k], _d2_para(px[k], py[k], p, s_))
 
@@ -307,9 +311,7 @@ def _mono_chunk(vx, vy, ed, c, csize, m, px, py, best, arg):
 @numba.njit(cache=True, fastmath=False, inline="always")
 def _box_d2(box, c, px, py):
     """squared distance from the point to chunk c's bounding box (a lower bound of its edges')"""
-    dx = max(box[4 * c] - px, 0.0, px - box[4 * c + 1])
-    dy = max(box[4 * c + 2] - py, 0.0, py - box[4 * c + 3])
-    return dx * dx + dy * dy
+    return _rect_d2(box[4 * c], box[4 * c + 1], box[4 * c + 2], box[4 * c + 3], px, py)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
