@@ -136,7 +136,7 @@ class ILCBatch:
         self.last: TrialMetrics | None = None
         self._u = np.zeros((self.batch_size, 2, self.n_samples))
         self._ref_resp: np.ndarray | None = None
-        self._loop: tuple | None = None  # (plants, reference response, ClosedLoop) of the numba backend
+        self._loop: tuple | None = None  # numba: (plants, reference response, ClosedLoop) or (plants, references, NonlinearLoop)
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -379,7 +379,7 @@ class ILCBatch:
             g = np.broadcast_to(g, (self.batch_size, g.size))
         if g.shape != (self.batch_size, len(names)):
             raise ValueError(f"gains must have shape ({self.batch_size}, {len(names)}) for {names}, got {g.shape}")
-        if not np.all(np.isfinite(g)):
+        if not np.isfinite(g).all():
             raise ValueError("gains must be finite")
         return g
 
@@ -517,11 +517,12 @@ class ILCBatch:
         out = self._buffers(full)
         if self.stage.config.is_linear:
             fn, trial_args = kapi.step_linear, (self._closed_loop(),)
-        else:  # the whole batch's set-up (cached) and noise rows: the tasks index them by member
+        else:  # the whole batch's set-up (kept while the plants and references are the same objects) and noise rows
+            if self._loop is None or self._loop[0] is not self.plants or self._loop[1] is not self._reference:
+                self._loop = (self.plants, self._reference, self.stage._nonlinear_loop(self._reference, self.plants))
             noise = kapi.plan_noise(self.batch_size, idx, self.n_samples, _rngs(rng, idx, full, self.batch_size),
-                                    self.stage.config.noise_std_um)
-            fn, trial_args = kapi.step_nonlinear, (self.stage._nonlinear_loop(self._reference, self.plants), noise,
-                                                   np.empty(self._u.shape))
+                                    self.stage.config.noise_std_um)  # the tasks index both by member
+            fn, trial_args = kapi.step_nonlinear, (self._loop[2], noise, np.empty(self._u.shape))
         tasks: list[kapi.Task] = []  # one per (cutoff, contour) group, spread over threads (kapi.run_tasks)
         for cut, sel in cut_groups:
             q = self._q_args(cut)

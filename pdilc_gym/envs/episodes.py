@@ -413,6 +413,7 @@ class EpisodeBatch:
         return self.features.compute(
             m, idx, self.trial[rows] / self.config.max_trials, rms, prev, axis, peak,
             self.rms0[rows], self.axis0[rows], self.peak0[rows], self.last_action[rows],
+            compiled=self.ilc.backend == "numba",  # the same numbers, compiled where numba runs the trials
         )
 
     def _info(self, rows, idx, rms, axis, peak, base, penalty) -> dict[str, Any]:
@@ -430,7 +431,7 @@ class EpisodeBatch:
             "contour_rms_trial0_um": rms0,
             "rms_ratio": ratio,
             "diverged": self.diverged[rows].copy(),
-            "gains": {n: self.gains[rows, j].copy() for j, n in enumerate(self.config.gain_names)},
+            "gains": dict(zip(self.config.gain_names, self.gains[rows].T.copy())),  # rows of one fresh array
         }
         if self.config.q_filter == "butter":
             info["q_cutoff_hz"] = self.cutoff[rows].copy()
@@ -481,7 +482,9 @@ def info_for_member(info: dict[str, Any], k: int) -> dict[str, Any]:
     ``k``-th, converting only that member's entries (the single env's info at every step)."""
     out: dict[str, Any] = {}
     for key, value in info.items():
-        if isinstance(value, dict):
+        if type(value) is np.ndarray:  # the common case first; item(k) is value[k].tolist() for a 1-D array
+            out[key] = value.item(k) if value.ndim == 1 else value[k].tolist()
+        elif isinstance(value, dict):
             out[key] = info_for_member(value, k)
         elif isinstance(value, np.ndarray):
             out[key] = value[k].tolist()

@@ -180,16 +180,19 @@ class ActionMap:
         non-finite actions or a wrong number of components raise ``ValueError``. The effective
         action is the clipped one with the filter components snapped to their grids.
         """
+        single = np.asarray(actions).dtype == np.float32
         a = np.asarray(actions, dtype=np.float64)
         if a.ndim == 1:
             a = a[None]
         if a.ndim != 2 or a.shape[-1] != self.dim:
             raise ValueError(f"actions must have {self.dim} components ({', '.join(self.names)}), got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError("actions must be finite")
         # clip first (a float64 beyond float32's range must not overflow), then the action space's precision
-        with np.errstate(under="ignore"):  # a tiny float64 rounds to 0 in float32, as it should
-            a = np.minimum(np.maximum(a, -1.0), 1.0).astype(np.float32).astype(np.float64)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        if not single:  # (float32 actions clip to float32 values: the round trip would change nothing)
+            with np.errstate(under="ignore"):  # a tiny float64 rounds to 0 in float32, as it should
+                a = a.astype(np.float32).astype(np.float64)
         ng = len(self.gain_names)
         gains = _round12(self.hi * (a[:, :ng] + 1.0) / 2.0)
         eff = a.astype(np.float32)
@@ -308,12 +311,12 @@ class FeatureMaker:
             edges.append(edges[-1] + rows.size)
         if edges[-1] != freqs.size:
             raise ValueError("frequency bands must cover every rfft bin")  # pragma: no cover - fixed bands
-        self._band_edges = np.asarray(edges)
+        self._band_edges = np.asarray(edges, dtype=np.int64)
         self._float_band_starts = 2 * self._band_edges[:-1]  # band starts in the (re, im) float view of the rfft
         bounds = np.linspace(0, self.n_samples, N_PROFILE_CHUNKS + 1).round().astype(int)
         if np.any(np.diff(bounds) <= 0):
             raise ValueError(f"a trial of {self.n_samples} samples is too short for {N_PROFILE_CHUNKS} profile chunks")
-        self._chunk_starts = bounds[:-1]
+        self._chunk_starts = bounds[:-1].astype(np.int64)
         self._chunk_counts = np.diff(bounds).astype(float)
         bands = [_band_name(lo, hi) for lo, hi in FREQ_BANDS_HZ]
         self.names: tuple[str, ...] = (
@@ -343,12 +346,17 @@ class FeatureMaker:
 
     def compute(self, metrics, idx: np.ndarray, trial_fraction: np.ndarray, rms: np.ndarray, prev_rms: np.ndarray,
                 axis: np.ndarray, peak: np.ndarray, rms0: np.ndarray, axis0: np.ndarray, peak0: np.ndarray,
-                last_action: np.ndarray) -> np.ndarray:
+                last_action: np.ndarray, compiled: bool = False) -> np.ndarray:
         """Observations (k, D) float32 of the members ``idx`` from the batch's latest trial.
 
         ``rms``, ``prev_rms``, ``rms0``, ``peak``, ``peak0`` have shape (k,); ``axis``, ``axis0``
         (k, 2); ``last_action`` (k, dim); ``trial_fraction`` (k,). Contour and axis RMS in µm.
+        ``compiled``: the same numbers from :mod:`pdilc_gym._kernels_features` (for a batch on the
+        compiled backend, which has numba loaded); else numpy, the reference.
         """
+        if compiled:
+            return self._compute_compiled(metrics, idx, trial_fraction, rms, prev_rms, axis, peak, rms0, axis0, peak0,
+                                          last_action)
         k = idx.size
         nb = len(FREQ_BANDS_HZ)
         obs = np.empty((k, len(self.names)), dtype=np.float64)
@@ -384,6 +392,27 @@ class FeatureMaker:
             obs[bad] = self._nan_fill[np.nonzero(bad)[1]]
         np.minimum(np.maximum(obs, self._low, out=obs), self._high, out=obs)
         return obs.astype(np.float32)
+
+    def _compute_compiled(self, metrics, idx, trial_fraction, rms, prev_rms, axis, peak, rms0, axis0, peak0,
+                          last_action) -> np.ndarray:
+        from pdilc_gym import _kernels_features as kf
+
+        k = idx.size
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        spec = scipy.fft.rfft(_rows(metrics.learning_error_mm, idx), axis=-1, workers=_fft_workers(k))
+        n_logs = 5 + N_PROFILE_CHUNKS + int(self.observe_scale) + 2 * int(self.observe_axis_scale)
+        logs = np.empty((k, n_logs))
+        energy = np.empty((k, len(FREQ_BANDS_HZ)))
+        f64 = np.ascontiguousarray
+        kf.ratios(idx, metrics.contour_error_mm, spec.view(np.float64), self._chunk_starts, self._chunk_counts,
+                  self._float_band_starts, f64(rms, dtype=float), f64(prev_rms, dtype=float), f64(axis, dtype=float),
+                  f64(peak, dtype=float), f64(rms0, dtype=float), f64(axis0, dtype=float), f64(peak0, dtype=float),
+                  self.observe_scale, self.observe_axis_scale, RATIO_FLOOR, logs, energy)
+        np.log(logs, out=logs)  # numpy's log, as the numpy path (floored: no argument below RATIO_FLOOR)
+        obs = np.empty((k, len(self.names)), dtype=np.float32)
+        kf.assemble(logs, energy, f64(trial_fraction, dtype=float), f64(last_action, dtype=float), N_PROFILE_CHUNKS,
+                    self._nan_fill, self._low, self._high, obs)
+        return obs
 
 
 def is_every_row(idx: np.ndarray, n: int) -> bool:
