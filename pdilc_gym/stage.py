@@ -267,16 +267,14 @@ class AxisModel:
             # kept, it would be a closed-loop pole on the unit circle and the loop refused
             pid_b, pid_a = np.array([pid.kp + pid.kd / ts_s, -pid.kd / ts_s]), np.ones(1)
         n = max(plant_b.size, plant_a.size)
-        pb = np.pad(plant_b, (0, n - plant_b.size))
-        pa = np.pad(plant_a, (0, n - plant_a.size))
+        pb, pa = _padded(plant_b, n), _padded(plant_a, n)
         ol_num = np.convolve(pb, pid_b)  # P C numerator
         ol_den = np.convolve(pa, pid_a)  # P C denominator
         m = max(ol_num.size, ol_den.size)
-        ol_num = np.pad(ol_num, (0, m - ol_num.size))
-        ol_den = np.pad(ol_den, (0, m - ol_den.size))
+        ol_num, ol_den = _padded(ol_num, m), _padded(ol_den, m)
         cl_a = ol_den + ol_num
         ff_b = np.convolve(pb, pid_a)
-        ff_b = np.pad(ff_b, (0, m - ff_b.size))
+        ff_b = _padded(ff_b, m)
         ref_b = ol_num
         a0 = cl_a[0]
         model = cls(
@@ -363,6 +361,13 @@ def closed_loop_tf_error(model: AxisModel, pid: PIDGains, n: int = 4000) -> floa
                      scipy.signal.lfilter(model.ff_b, model.cl_a, impulse)], axis=1)
     err = np.abs(h_tf - h_ss).sum(axis=0) / np.maximum(np.abs(h_ss).sum(axis=0), 1e-300)
     return float(err.max())
+
+
+def _padded(x: np.ndarray, n: int) -> np.ndarray:
+    """``np.pad(x, (0, n - x.size))`` (zeros after), without its overhead (a plant draw pads ten times)."""
+    out = np.zeros(n, dtype=x.dtype)
+    out[: x.size] = x
+    return out
 
 
 def _dc_gain(b: np.ndarray, a: np.ndarray) -> float:
