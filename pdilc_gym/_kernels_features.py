@@ -8,8 +8,9 @@ the last bit for about 1 in 10,000 arguments here); :func:`assemble` writes the 
 to the worst value, clipped to the space's bounds).
 
 Sums are numpy's: :func:`_pairwise` is numpy's pairwise summation (``DOUBLE_pairwise_sum``: blocks of 8
-partial sums up to 128 elements, halves above), which ``np.add.reduce`` applies to a whole run and
-``np.add.reduceat`` to the run after its first element. Divisions, square roots, products and casts are
+partial sums up to 128 elements, halves above; a run below 8 starts from -0.0). ``np.add.reduce`` is +0.0
+plus the pairwise sum of the whole run, ``np.add.reduceat`` a segment's first element plus the pairwise sum
+of the rest (an empty band is set to 0 in both paths). Divisions, square roots, products and casts are
 IEEE operations, the same in both.
 """
 
@@ -88,11 +89,12 @@ def _pairwise(a, lo, n):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _segment_sums(a, starts, out):  # pragma: no cover - compiled
-    """``np.add.reduceat(a, starts)`` of a 1-D array (``starts`` ascending from 0) into ``out``."""
+    """``np.add.reduceat(a, starts)`` of a 1-D array (``starts`` non-decreasing from 0) into ``out``, with 0 for an
+    empty segment (where reduceat would give ``a[start]``)."""
     for j in range(starts.size):
         lo = starts[j]
         hi = starts[j + 1] if j + 1 < starts.size else a.size
-        out[j] = a[lo] + _pairwise(a, lo + 1, hi - lo - 1)
+        out[j] = a[lo] + _pairwise(a, lo + 1, hi - lo - 1) if hi > lo else 0.0
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
@@ -154,7 +156,7 @@ def assemble(logs, energy, trial_fraction, last_action, n_chunks, nan_fill, low,
         row[0] = trial_fraction[r]
         for j in range(5):
             row[1 + j] = logs[r, j]
-        total = _pairwise(energy[r], 0, nb)
+        total = 0.0 + _pairwise(energy[r], 0, nb)  # np.add.reduce
         for j in range(nb):
             row[6 + j] = energy[r, j] / total
         base = 6 + nb

@@ -28,7 +28,9 @@ def test_pairwise_is_numpys_sum(n):
         assert _pairwise(x, 0, n) == np.add.reduce(x)
         lo = int(rng.integers(0, n))
         assert _pairwise(x, lo, n - lo) == np.add.reduce(x[lo:])
-    assert _pairwise(np.array([-0.0, -0.0]), 0, 2) == 0.0 and np.signbit(_pairwise(np.array([-0.0, -0.0]), 0, 2))
+    zeros = -np.zeros(n)  # the sign of a zero sum: np.add.reduce is +0.0 plus the pairwise sum (from -0.0)
+    assert np.signbit(_pairwise(zeros, 0, n)) and not np.signbit(0.0 + _pairwise(zeros, 0, n))
+    assert not np.signbit(np.add.reduce(zeros))
 
 
 @pytest.mark.parametrize("n", LENGTHS[3:])
@@ -65,7 +67,7 @@ def _both(fm, metrics, idx, inputs):
     return ref
 
 
-@pytest.mark.parametrize("n", [100, 2800, 2801])
+@pytest.mark.parametrize("n", [16, 100, 999, 2800, 2801])
 @pytest.mark.parametrize("scales", [(False, False), (True, False), (True, True)])
 def test_compiled_features_equal_numpy(n, scales):
     rng = np.random.default_rng(n)
@@ -122,6 +124,61 @@ def test_compiled_features_equal_numpy_at_the_edges():
     obs = _both(fm, metrics, np.arange(k), inputs)
     assert np.isfinite(obs).all()
     assert obs[0, 1] == 25.0 and obs[1, 6:11].tolist() == [0.0] * 5  # NaN reads as the worst value
+
+
+def test_a_band_without_bins_has_no_energy():
+    """Short trials (here 100 samples at 5 ms: bins 2 Hz apart) leave bands without rfft bins: their share is 0,
+    the shares still sum to 1 (reduceat alone would repeat the next bin's energy in each empty band)."""
+    rng = np.random.default_rng(1)
+    n = 100
+    fm = FeatureMaker(n, 0.005, ("kp_x",))
+    assert fm._empty_bands.tolist() == [1, 2]  # 0.1-0.3 and 0.3-1 Hz
+    obs = _both(fm, _metrics(rng, 3, n), np.arange(3), _inputs(rng, 3, 1))
+    shares = obs[:, 6:11].astype(float)
+    assert (shares[:, [1, 2]] == 0).all() and (shares[:, [0, 3, 4]] > 0).all()
+    np.testing.assert_allclose(shares.sum(axis=1), 1.0, rtol=1e-6)
+    assert FeatureMaker(2800, 0.005, ("kp_x",))._empty_bands.size == 0
+
+
+def test_every_env_observation_is_the_same_on_both_paths(monkeypatch):
+    """The single env, the vector env through autoresets (a reset of some members: a fancy index) and the
+    one-shot env build their observations on the compiled path; each equals the numpy path's bits."""
+    calls = []
+    compute = FeatureMaker.compute
+
+    def checked(self, *args, compiled=False):
+        ref = compute(self, *args)
+        if compiled:
+            calls.append(args[1].size)
+            np.testing.assert_array_equal(compute(self, *args, compiled=True).view(np.uint32), ref.view(np.uint32))
+        return ref
+
+    monkeypatch.setattr(FeatureMaker, "compute", checked)
+    env = gym.make("PDILCBench-v2", max_trials=3)
+    env.reset(seed=1)
+    env.action_space.seed(1)
+    for _ in range(7):
+        if any(env.step(env.action_space.sample())[2:4]):
+            env.reset()
+    venv = gym.make_vec("PDILCBench-v2", num_envs=4, max_trials=2)
+    venv.reset(seed=2)
+    venv.action_space.seed(2)
+    for _ in range(6):
+        venv.step(venv.action_space.sample())
+    gym.make("PDILCGainTuning-v0").reset(seed=0)
+    assert 1 in calls and 4 in calls and any(0 < k < 4 for k in calls), calls
+
+
+def test_compiled_features_refuse_inputs_of_the_wrong_shape():
+    rng = np.random.default_rng(0)
+    fm = FeatureMaker(200, 0.005, ("kp_x",))
+    x = _inputs(rng, 2, 1)
+    args = [_metrics(rng, 3, 200), np.array([0, 2]), x["trial_fraction"], x["rms"], x["prev_rms"], x["axis"], x["peak"],
+            x["rms0"], x["axis0"], x["peak0"], x["last_action"]]
+    fm.compute(*args, compiled=True)
+    for pos, bad in ((0, _metrics(rng, 3, 300)), (3, x["rms"][:1]), (5, x["axis"][:, :1]), (10, x["last_action"][:1])):
+        with pytest.raises(ValueError, match="features of 2 members"):
+            fm.compute(*args[:pos], bad, *args[pos + 1:], compiled=True)
 
 
 def test_env_observations_use_the_compiled_path_and_match():

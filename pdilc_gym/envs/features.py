@@ -313,6 +313,7 @@ class FeatureMaker:
             raise ValueError("frequency bands must cover every rfft bin")  # pragma: no cover - fixed bands
         self._band_edges = np.asarray(edges, dtype=np.int64)
         self._float_band_starts = 2 * self._band_edges[:-1]  # band starts in the (re, im) float view of the rfft
+        self._empty_bands = np.flatnonzero(np.diff(self._band_edges) == 0)  # bins 1/T apart: trials under 5 s
         bounds = np.linspace(0, self.n_samples, N_PROFILE_CHUNKS + 1).round().astype(int)
         if np.any(np.diff(bounds) <= 0):
             raise ValueError(f"a trial of {self.n_samples} samples is too short for {N_PROFILE_CHUNKS} profile chunks")
@@ -381,6 +382,7 @@ class FeatureMaker:
             parts = spec.view(np.float64)
             parts = parts * parts
             energy = np.add.reduceat(parts[:, 0] + parts[:, 1], self._float_band_starts, axis=1)  # (k, bands)
+            energy[:, self._empty_bands] = 0.0  # a band without bins (short trials): reduceat would repeat a bin
             total = energy.sum(axis=1, keepdims=True)
             obs[:, 6 : 6 + nb] = energy / total
             obs[:, self._n_base : self._n_base + self._n_actions] = last_action
@@ -399,12 +401,17 @@ class FeatureMaker:
 
         k = idx.size
         idx = np.ascontiguousarray(idx, dtype=np.int64)
+        ce, le, n = metrics.contour_error_mm, metrics.learning_error_mm, self.n_samples
+        if (ce.shape[1:] != (n,) or le.shape != (ce.shape[0], 2, n) or np.shape(last_action) != (k, self._n_actions)
+                or any(np.shape(v) != (k,) for v in (trial_fraction, rms, prev_rms, peak, rms0, peak0))
+                or np.shape(axis) != (k, 2) or np.shape(axis0) != (k, 2)):  # the kernels index without bounds checks
+            raise ValueError(f"features of {k} members need errors of {n} samples and per-member values of {k} rows")
         spec = scipy.fft.rfft(_rows(metrics.learning_error_mm, idx), axis=-1, workers=_fft_workers(k))
         n_logs = 5 + N_PROFILE_CHUNKS + int(self.observe_scale) + 2 * int(self.observe_axis_scale)
         logs = np.empty((k, n_logs))
         energy = np.empty((k, len(FREQ_BANDS_HZ)))
         f64 = np.ascontiguousarray
-        kf.ratios(idx, metrics.contour_error_mm, spec.view(np.float64), self._chunk_starts, self._chunk_counts,
+        kf.ratios(idx, ce, spec.view(np.float64), self._chunk_starts, self._chunk_counts,
                   self._float_band_starts, f64(rms, dtype=float), f64(prev_rms, dtype=float), f64(axis, dtype=float),
                   f64(peak, dtype=float), f64(rms0, dtype=float), f64(axis0, dtype=float), f64(peak0, dtype=float),
                   self.observe_scale, self.observe_axis_scale, RATIO_FLOOR, logs, energy)

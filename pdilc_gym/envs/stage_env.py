@@ -143,6 +143,7 @@ class PDILCStageEnv(_PDILCEnvBase):
     | 5        | `log_peak_ratio`              | -25 | 25  | `log(peak contour error_j / peak_0)`                        |
     | 6 - 10   | `band_energy_*`               | 0   | 1   | share of the learning error's energy (both axes, rfft) in   |
     |          |                               |     |     | [0, 0.1), [0.1, 0.3), [0.3, 1), [1, 3), [3, Nyquist] Hz     |
+    |          |                               |     |     | (0 for a band without an rfft bin: trials under 5 s)        |
     | 11 - 18  | `log_profile_rms_ratio_0..7`  | -25 | 25  | `log(contour-error RMS in chunk i of 8 equal chunks / RMS_0)` |
     | 19 -     | `action_<name>`               | -1  | 1   | the last (effective) action: the gains in use; 0 at reset   |
 
