@@ -4,7 +4,9 @@ Two passes over the same steps, both timing only what really runs:
 
 1. **Kernel pass** (:func:`kernel_timer`): every call of a numba dispatcher (any ``@numba.njit``
    function called from Python, whichever module holds or imports it) is timed by patching
-   ``numba.core.dispatcher.Dispatcher.__call__`` for the duration. A batch whose kernel calls
+   ``numba.core.dispatcher.Dispatcher.__call__`` for the duration, except the env's own compiled
+   passes (:data:`ENV_COMPILED_MODULES`: the observation features), which are env work like the
+   numpy code they stand in for. A batch whose kernel calls
    :func:`pdilc_gym._kernel_api.run_tasks` spreads over threads is timed as one region instead,
    from the hand-off to the last thread's end (the wall time the step spends in kernels; the calls
    on the other threads are not added on top), charged to the kernels of its calls. Nothing else
@@ -46,14 +48,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["KernelTimes", "kernel_timer", "breakdown", "LAYERS", "KERNELS", "layer_of"]
+__all__ = ["KernelTimes", "kernel_timer", "breakdown", "LAYERS", "KERNELS", "ENV_COMPILED_MODULES", "layer_of"]
 
 #: Label of the time spent inside compiled (numba) kernels.
 KERNELS = "compiled kernels (numba)"
+#: Modules of compiled functions that are env work, not trial kernels: not timed as kernels, charged to
+#: their layer (:data:`LAYERS`) like any Python.
+ENV_COMPILED_MODULES = ("pdilc_gym._kernels_features",)
+_FEATURES = "observation features (pdilc_gym.envs.features, its compiled pass pdilc_gym._kernels_features)"
 #: (module prefix, layer label), first match wins; ``None`` = the measurement harness (dropped).
 LAYERS: tuple[tuple[str, str | None], ...] = (
     ("pdilc_gym.benchmarks", None),
-    ("pdilc_gym.envs.features", "observation features (pdilc_gym.envs.features)"),
+    ("pdilc_gym.envs.features", _FEATURES),
+    ("pdilc_gym._kernels_features", _FEATURES),
     ("pdilc_gym.envs", "env episode logic (pdilc_gym.envs: actions, rewards, resets)"),
     ("pdilc_gym.agents", "env episode logic (pdilc_gym.envs: actions, rewards, resets)"),
     ("pdilc_gym", "core (pdilc_gym outside envs: ILCBatch, stage, laws, Q, contours)"),
@@ -122,7 +129,8 @@ _BASE_CALL: list[Callable] = []
 def _timed_kernel_call(self, *args, **kwargs):
     """``Dispatcher.__call__`` with a wall-clock timer (outermost calls only)."""
     acc = _ACTIVE[-1] if _ACTIVE else None
-    if acc is None or acc.depth:
+    fn = getattr(self, "py_func", None)
+    if acc is None or acc.depth or getattr(fn, "__module__", None) in ENV_COMPILED_MODULES:
         return _BASE_CALL[-1](self, *args, **kwargs)
     acc.depth += 1
     t = time.perf_counter()
@@ -131,7 +139,6 @@ def _timed_kernel_call(self, *args, **kwargs):
     finally:
         dt = time.perf_counter() - t
         acc.depth -= 1
-        fn = getattr(self, "py_func", None)
         acc.add(f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__name__', '?')}", getattr(fn, "__code__", None), dt)
 
 

@@ -125,6 +125,25 @@ def test_breakdown_times_kernel_calls_spread_over_threads_once(monkeypatch):
     assert kapi._run_threaded is original  # the region timer is gone
 
 
+def test_breakdown_counts_the_compiled_features_as_env_work():
+    """The observation features' compiled pass is charged to the features layer, never to the kernels."""
+    import gymnasium as gym
+
+    import pdilc_gym  # noqa: F401  (registers the ids)
+    from pdilc_gym.benchmarks.cases import paper_action
+
+    env = gym.make("PDILCStage-v0", contour=make_contour("sector", duration_s=1.0), max_trials=100)
+    env.reset(seed=0)
+    action = paper_action(env)
+    bd = _unpreempted_breakdown(lambda: env.step(action), steps=4, trials_per_step=1)
+    _check_breakdown(bd)
+    assert list(bd["kernels_us_per_trial"]) == ["pdilc_gym._kernels._step_linear"]
+    assert "ratios" not in bd["backend"] and "assemble" not in bd["backend"]
+    layer = phases.layer_of("pdilc_gym._kernels_features", "ratios")
+    assert layer == phases.layer_of("pdilc_gym.envs.features", "f") != phases.KERNELS
+    assert any(r["layer"] == layer for r in bd["rows"])
+
+
 def test_breakdown_rejects_bad_sizes():
     with pytest.raises(ValueError, match="steps and trials_per_step"):
         phases.breakdown(lambda: None, 0, 1)

@@ -402,23 +402,23 @@ class FeatureMaker:
         k = idx.size
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         ce, le, n = metrics.contour_error_mm, metrics.learning_error_mm, self.n_samples
-        if (ce.shape[1:] != (n,) or le.shape != (ce.shape[0], 2, n) or np.shape(last_action) != (k, self._n_actions)
-                or any(np.shape(v) != (k,) for v in (trial_fraction, rms, prev_rms, peak, rms0, peak0))
-                or np.shape(axis) != (k, 2) or np.shape(axis0) != (k, 2)):  # the kernels index without bounds checks
+        frac, rms, prev, axis, peak, rms0, axis0, peak0, act = (
+            np.ascontiguousarray(v, dtype=float)
+            for v in (trial_fraction, rms, prev_rms, axis, peak, rms0, axis0, peak0, last_action))
+        if not (ce.shape[1:] == (n,) and le.shape == (ce.shape[0], 2, n) and act.shape == (k, self._n_actions)
+                and axis.shape == axis0.shape == (k, 2)
+                and frac.shape == rms.shape == prev.shape == peak.shape == rms0.shape == peak0.shape == (k,)):
+            # (the kernels index without bounds checks)
             raise ValueError(f"features of {k} members need errors of {n} samples and per-member values of {k} rows")
-        spec = scipy.fft.rfft(_rows(metrics.learning_error_mm, idx), axis=-1, workers=_fft_workers(k))
-        n_logs = 5 + N_PROFILE_CHUNKS + int(self.observe_scale) + 2 * int(self.observe_axis_scale)
-        logs = np.empty((k, n_logs))
+        spec = scipy.fft.rfft(_rows(le, idx), axis=-1, workers=_fft_workers(k))
+        logs = np.empty((k, 5 + N_PROFILE_CHUNKS + int(self.observe_scale) + 2 * int(self.observe_axis_scale)))
         energy = np.empty((k, len(FREQ_BANDS_HZ)))
-        f64 = np.ascontiguousarray
-        kf.ratios(idx, ce, spec.view(np.float64), self._chunk_starts, self._chunk_counts,
-                  self._float_band_starts, f64(rms, dtype=float), f64(prev_rms, dtype=float), f64(axis, dtype=float),
-                  f64(peak, dtype=float), f64(rms0, dtype=float), f64(axis0, dtype=float), f64(peak0, dtype=float),
-                  self.observe_scale, self.observe_axis_scale, RATIO_FLOOR, logs, energy)
+        kf.ratios(idx, ce, spec.view(np.float64), self._chunk_starts, self._chunk_counts, self._float_band_starts,
+                  rms, prev, axis, peak, rms0, axis0, peak0, self.observe_scale, self.observe_axis_scale, RATIO_FLOOR,
+                  logs, energy)
         np.log(logs, out=logs)  # numpy's log, as the numpy path (floored: no argument below RATIO_FLOOR)
         obs = np.empty((k, len(self.names)), dtype=np.float32)
-        kf.assemble(logs, energy, f64(trial_fraction, dtype=float), f64(last_action, dtype=float), N_PROFILE_CHUNKS,
-                    self._nan_fill, self._low, self._high, obs)
+        kf.assemble(logs, energy, frac, act, N_PROFILE_CHUNKS, self._nan_fill, self._low, self._high, obs)
         return obs
 
 
