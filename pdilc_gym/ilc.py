@@ -137,7 +137,6 @@ class ILCBatch:
         self._u = np.zeros((self.batch_size, 2, self.n_samples))
         self._ref_resp: np.ndarray | None = None
         self._loop: tuple | None = None  # (plants, reference response, ClosedLoop) of the numba backend
-        self._nl_loop: tuple | None = None  # (plants, references, NonlinearLoop) of the numba backend
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -518,12 +517,11 @@ class ILCBatch:
         out = self._buffers(full)
         if self.stage.config.is_linear:
             fn, trial_args = kapi.step_linear, (self._closed_loop(),)
-        else:  # the whole batch's set-up (kept while the plants and references are the same objects) and noise rows
-            if self._nl_loop is None or self._nl_loop[0] is not self.plants or self._nl_loop[1] is not self._reference:
-                self._nl_loop = (self.plants, self._reference, self.stage._nonlinear_loop(self._reference, self.plants))
+        else:  # the whole batch's set-up (cached) and noise rows: the tasks index them by member
             noise = kapi.plan_noise(self.batch_size, idx, self.n_samples, _rngs(rng, idx, full, self.batch_size),
-                                    self.stage.config.noise_std_um)  # the tasks index both by member
-            fn, trial_args = kapi.step_nonlinear, (self._nl_loop[2], noise, np.empty(self._u.shape))
+                                    self.stage.config.noise_std_um)
+            fn, trial_args = kapi.step_nonlinear, (self.stage._nonlinear_loop(self._reference, self.plants), noise,
+                                                   np.empty(self._u.shape))
         tasks: list[kapi.Task] = []  # one per (cutoff, contour) group, spread over threads (kapi.run_tasks)
         for cut, sel in cut_groups:
             q = self._q_args(cut)

@@ -421,7 +421,7 @@ def _blas_controller() -> ThreadpoolController:
 _LANE_SETUP_CACHE = 1024
 
 #: The caches a :class:`Stage` keeps in its ``__dict__`` (left out of a pickle: they rebuild).
-_STAGE_CACHES = ("_setup_cache", "_lane_setup_cache")
+_STAGE_CACHES = ("_setup_cache", "_lane_setup_cache", "_last_loop")
 
 
 class Stage:
@@ -606,15 +606,22 @@ class Stage:
 
     def _nonlinear_loop(self, reference_mm: np.ndarray, plants: Sequence[PlantDraw]):
         """The compiled nonlinear trial's set-up (:class:`pdilc_gym._kernel_api.NonlinearLoop`) of the lanes
-        (reference (B, 2, N) [mm], one plant each), from the set-up caches (:meth:`_nonlinear_setup`)."""
+        (reference (B, 2, N) [mm], one plant each), from the set-up caches (:meth:`_nonlinear_setup`). The
+        last one is kept for a call with the same reference and plants objects (an ILC batch's, step after
+        step: it replaces either object when it changes, never writes them in place)."""
+        last = self.__dict__.get("_last_loop")
+        if last is not None and last[0] is reference_mm and last[1] is plants:
+            return last[2]
         from pdilc_gym._kernel_api import NonlinearLoop
 
         if reference_mm.ndim != 3 or reference_mm.shape[:2] != (len(plants), 2):
             raise ValueError(f"a reference of shape (B, 2, N) for {len(plants)} plants needed, got {reference_mm.shape}")
         cfg = self.config
         sat = np.inf if cfg.saturation_v is None else float(cfg.saturation_v)
-        return NonlinearLoop(*self._nonlinear_setup(reference_mm[:, :, 0], plants), reference_mm,
+        loop = NonlinearLoop(*self._nonlinear_setup(reference_mm[:, :, 0], plants), reference_mm,
                              cfg.encoder_resolution_um * 1e-3, sat)
+        self._last_loop = (reference_mm, plants, loop)
+        return loop
 
     def _nonlinear_setup(self, start_mm: np.ndarray, plants: Sequence[PlantDraw]) -> tuple:
         """State-space matrices, equilibrium states, holding voltages and PID gains per lane.

@@ -121,17 +121,21 @@ def test_set_contours_updates_only_the_members_with_a_new_contour(backend):
 
 
 def test_nonlinear_setup_kept_between_steps_is_never_stale():
-    """The compiled nonlinear step keeps the batch's set-up while the plants and references are the same
-    objects: through member resets with new plants and new contours, its trials equal those of a batch
-    that builds the set-up again at every step, bit for bit."""
-    stage = Stage(StageConfig(plant_perturbation=0.2, encoder_resolution_um=0.5, noise_std_um=0.5, saturation_v=10.0))
+    """The stage keeps the last nonlinear set-up for the same reference and plants objects (an ILC batch's,
+    step after step): through member resets with new plants and new contours, the trials equal those of a
+    batch whose stage builds every set-up again at every step, bit for bit."""
+    from pdilc_gym.stage import _STAGE_CACHES
+
+    config = StageConfig(plant_perturbation=0.2, encoder_resolution_um=0.5, noise_std_um=0.5, saturation_v=10.0)
     prng = np.random.default_rng(4)
-    plants = [stage.draw_plant(prng) for _ in range(3)]
-    kept, fresh = (ILCBatch(stage, "pdilc", ["sector", "parabola", "sector"], 3, backend="numba") for _ in range(2))
+    plants = [Stage(config).draw_plant(prng) for _ in range(3)]
+    kept, fresh = (ILCBatch(Stage(config), "pdilc", ["sector", "parabola", "sector"], 3, backend="numba")
+                   for _ in range(2))
     rngs = {id(b): [np.random.default_rng(s) for s in range(3)] for b in (kept, fresh)}
 
     def both(action, *args, **kw):
-        fresh._nl_loop = None  # set up again from the current plants and references
+        for cache in _STAGE_CACHES:  # set up again from the current plants and references
+            fresh.stage.__dict__.pop(cache, None)
         a, b = (getattr(x, action)(*args, rng=rngs[id(x)], **kw) for x in (kept, fresh))
         for f in FIELDS:
             np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
@@ -139,15 +143,16 @@ def test_nonlinear_setup_kept_between_steps_is_never_stale():
     both("reset", plants=plants)
     both("step", G)
     both("step", G)
-    new_plants = [plants[0], stage.draw_plant(prng), plants[2]]
+    new_plants = [plants[0], kept.stage.draw_plant(prng), plants[2]]
     both("reset", plants=new_plants, members=[1])
     both("step", G)
     for batch in (kept, fresh):
         batch.set_contours([batch.contours[0], make_contour("test/polyline/004"), batch.contours[2]])
+    both("step", G)  # the new references before the reset that starts member 1 over
     both("reset", members=[1])
     both("step", G, members=[1, 2])
     both("step", G)
-    assert kept._nl_loop[0] is kept.plants and kept._nl_loop[1] is kept._reference
+    assert kept.stage._last_loop[0] is kept._reference and kept.stage._last_loop[1] is kept.plants
 
 
 def test_members_and_lead_arguments_are_checked():
