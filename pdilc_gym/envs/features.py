@@ -180,8 +180,9 @@ class ActionMap:
         non-finite actions or a wrong number of components raise ``ValueError``. The effective
         action is the clipped one with the filter components snapped to their grids.
         """
-        single = np.asarray(actions).dtype == np.float32
-        a = np.asarray(actions, dtype=np.float64)
+        a = np.asarray(actions)
+        single = a.dtype == np.float32
+        a = np.asarray(a, dtype=np.float64)
         if a.ndim == 1:
             a = a[None]
         if a.ndim != 2 or a.shape[-1] != self.dim:
@@ -376,7 +377,7 @@ class FeatureMaker:
             logs = np.log(np.maximum(num / den, RATIO_FLOOR))  # nan stays nan, +inf stays +inf
             obs[:, 1:6] = logs[:, :5]
             obs[:, 6 + nb : self._n_base] = logs[:, 5:]
-            spec = scipy.fft.rfft(_rows(metrics.learning_error_mm, idx), axis=-1, workers=_fft_workers(k))
+            spec = _spectrum(metrics.learning_error_mm, idx)
             # |X|^2 summed over both axes and over each band's bins in one pass: the complex bins viewed as
             # adjacent (re, im) float pairs, so band j is the float range [2 e_j, 2 e_{j+1})
             parts = spec.view(np.float64)
@@ -410,7 +411,7 @@ class FeatureMaker:
                 and frac.shape == rms.shape == prev.shape == peak.shape == rms0.shape == peak0.shape == (k,)):
             # (the kernels index without bounds checks)
             raise ValueError(f"features of {k} members need errors of {n} samples and per-member values of {k} rows")
-        spec = scipy.fft.rfft(_rows(le, idx), axis=-1, workers=_fft_workers(k))
+        spec = _spectrum(le, idx)
         logs = np.empty((k, 5 + N_PROFILE_CHUNKS + int(self.observe_scale) + 2 * int(self.observe_axis_scale)))
         energy = np.empty((k, len(FREQ_BANDS_HZ)))
         kf.ratios(idx, ce, spec.view(np.float64), self._chunk_starts, self._chunk_counts, self._float_band_starts,
@@ -433,9 +434,10 @@ def _rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return a if is_every_row(idx, a.shape[0]) else a[idx]
 
 
-def _fft_workers(k: int) -> int:
-    """Threads of the batched rfft: all cores for a batch, 1 for a single member (no pool overhead)."""
-    return -1 if k >= 8 else 1
+def _spectrum(learning_error_mm: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """The rfft (k, 2, F) of the members' learning errors, both feature paths' input: on all cores for a
+    batch, on 1 for a single member (no pool overhead)."""
+    return scipy.fft.rfft(_rows(learning_error_mm, idx), axis=-1, workers=-1 if idx.size >= 8 else 1)
 
 
 def _band_name(lo: float, hi: float) -> str:
