@@ -18,7 +18,8 @@ Two passes over the same steps, both timing only what really runs:
    Gymnasium code, so every row is a layer of this project: compiled kernels, core, env episode
    logic, observation features, info dicts, Gymnasium. Rows are made only for layers that ran; the
    shares are of the wall time of the profiled steps, measured outside the profiler, so their sum
-   (the *coverage*) shows that nothing was lost (about 100 %). The profiler's own cost inflates
+   over the wall time less the harness's own frames (the *coverage*) shows that nothing was lost
+   (about 98 %: the profiler does not see its own switching and per-call costs). The profiler's own cost inflates
    the Python layers relative to the kernels; the kernel pass is the uninflated figure.
 
 Grouping is by module name prefix (:data:`LAYERS`), so the breakdown survives a reorganisation of
@@ -268,15 +269,18 @@ class _Attribution:
             self._memo[key] = out
         return out
 
-    def per_layer(self) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
-        """Own time [s] per layer, and per layer per owner function (harness time dropped)."""
+    def per_layer(self) -> tuple[dict[str, float], dict[str, dict[str, float]], float]:
+        """Own time [s] per layer, per layer per owner function, and the harness's time [s] (dropped:
+        the measurement's own frames and the function it calls, whose callers are not profiled)."""
         layers: dict[str, float] = {}
         funcs: dict[str, dict[str, float]] = {}
+        harness = 0.0
         for key, (_, _, tt, _, _) in self.raw.items():
             if tt <= 0:
                 continue
             for owner, share in self.owners(key).items():
                 if owner is None:
+                    harness += tt * share
                     continue
                 layer = self.owner_layer(owner)
                 layers[layer] = layers.get(layer, 0.0) + tt * share
@@ -284,7 +288,7 @@ class _Attribution:
                 if name.endswith((_timed_kernel_call.__name__, _timed_threaded_region.__name__)):
                     continue  # the timer's own frame: its time counts, its name is not a kernel
                 funcs.setdefault(layer, {})[name] = funcs.get(layer, {}).get(name, 0.0) + tt * share
-        return layers, funcs
+        return layers, funcs, harness
 
 
 def _rows(layers: dict[str, float], funcs: dict[str, dict[str, float]], kernel_s: float, other_s: float,
@@ -335,7 +339,9 @@ def _kernel_pass(step: Callable[[], Any], steps: int, between: Callable[[], None
 
 
 def _profile_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None):
-    """One profile per step; the steps hit by a preemption (as in the kernel pass) are dropped.
+    """One profile per step; the steps hit by a preemption are dropped: those longer than 3x the median
+    (as in the kernel pass) and those whose profile missed more than 3x the median part of their wall
+    time (preempted while the profiler was switching, where it sees nothing).
 
     Returns the merged ``pstats`` table, the wall time of the kept steps and how many were kept.
     """
@@ -352,10 +358,14 @@ def _profile_pass(step: Callable[[], Any], steps: int, between: Callable[[], Non
             prof.disable()
             walls[i] = time.perf_counter() - t
             profiles.append(prof)
-    keep = np.flatnonzero(walls <= 3.0 * np.median(walls))
-    merged = pstats.Stats(profiles[keep[0]])
+    tables = [pstats.Stats(p) for p in profiles]
+    unseen = np.array([max(w - t.total_tt, 0.0) for w, t in zip(walls, tables)]) / walls
+    short = walls <= 3.0 * np.median(walls)
+    seen = short & (unseen <= 3.0 * np.median(unseen))
+    keep = np.flatnonzero(seen if seen.any() else short)
+    merged = tables[keep[0]]
     for i in keep[1:]:
-        merged.add(profiles[i])
+        merged.add(tables[i])
     return merged.stats, float(walls[keep].sum()), len(keep), acc
 
 
@@ -388,8 +398,12 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
         from the kernel pass, the other layers splitting the rest in the profile's proportions),
         ``profiled_share`` (share of the profiled wall time) and the ``top`` three functions;
     ``coverage``
-        sum of the profiled shares: the part of the profiled wall time attributed to a layer
-        (the rest is the profiler's enable/disable);
+        the part of the profiled wall time, less the harness's, attributed to a layer; the rest is
+        time the profiler does not see (its switching and its per-call costs: about 2 % on a quiet
+        machine, a few more on a loaded one);
+    ``harness_share``
+        the part of the profiled wall time in the measurement's own frames (the step function it
+        calls, the kernel timer's bookkeeping), dropped from the rows;
     ``profiled_step_us_per_trial``, ``profiled_steps_kept``
         the step under the profiler (its overhead inflates the Python layers), over the steps
         kept (one profile per step; preempted steps dropped as in the kernel pass).
@@ -402,7 +416,7 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
     kernel_s = float(a["kern"].sum()) / n_kept
     step_s = float(a["walls"].sum()) / n_kept
     raw, wall_b, n_b, acc_b = _profile_pass(step, steps, between)
-    layers, funcs = _Attribution(raw, a["timer"].codes | acc_b.codes).per_layer()
+    layers, funcs, harness_s = _Attribution(raw, a["timer"].codes | acc_b.codes).per_layer()
     scale = 1e6 / trials_per_step
     rows = _rows({k: v / n_b for k, v in layers.items()}, funcs, kernel_s, max(step_s - kernel_s, 0.0),
                  wall_b / n_b, scale)
@@ -411,5 +425,5 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
                 kernel_us_per_trial=kernel_s * scale, kernel_share=kernel_s / step_s,
                 env_overhead_share=1.0 - kernel_s / step_s,
                 kernels_us_per_trial={k: v / n_kept * scale for k, v in a["kernels"].items()},
-                rows=rows, coverage=sum(r["profiled_share"] for r in rows),
+                rows=rows, coverage=sum(layers.values()) / (wall_b - harness_s), harness_share=harness_s / wall_b,
                 profiled_step_us_per_trial=wall_b / n_b * scale, profiled_steps_kept=n_b)

@@ -96,7 +96,8 @@ def breakdown_lines(breakdowns: dict) -> list[str]:
                   f"{kernels or 'none'}), so the env overhead is {100 * bd['env_overhead_share']:.0f} %. "
                   f"Under the profiler the step took {bd['profiled_step_us_per_trial']:.1f} µs per trial "
                   f"({bd['profiled_steps_kept']} steps kept); "
-                  f"{100 * bd['coverage']:.1f} % of it is attributed below.", "",
+                  f"{100 * bd['coverage']:.1f} % of it (less the harness's own {100 * bd['harness_share']:.1f} %) "
+                  "is attributed below; the rest is the profiler's own switching and per-call costs.", "",
                   "| layer | µs per trial | share of the step | share under the profiler | top functions |",
                   "|---|---:|---:|---:|---|"]
         for r in bd["rows"]:
@@ -184,7 +185,10 @@ BREAKDOWN_NOTE = (
     "in this project or Gymnasium. 'µs per trial' and 'share of the step' put the kernel pass's time outside "
     "the kernels into the layers in the profile's proportions; 'share under the profiler' is the raw "
     "profile (the profiler's overhead inflates the Python layers). Only layers that ran have a row; the "
-    "attributed part of the profiled time is stated (about 100 %: nothing is lost).")
+    "attributed part of the profiled time (less the measurement harness's own frames) is stated: about 98 %, "
+    "the rest being the profiler's own switching and per-call costs, which it cannot see. Steps longer than "
+    "3x the median are dropped from either pass (preempted), and so are profiled steps whose profile missed "
+    "more than 3x the median part of their wall time (preempted while the profiler was switching).")
 
 METHOD_NOTES = (
     "Every speed is the median over the repeats of wall-clock throughput; each repeat runs enough "

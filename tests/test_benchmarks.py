@@ -8,6 +8,7 @@ the target rules (met / missed) on synthetic numbers.
 """
 
 import json
+import time
 
 import numba
 import numpy as np
@@ -55,6 +56,7 @@ def _check_breakdown(bd):
     assert {r["layer"] for r in rows} <= _LABELS  # third-party time is charged to a project layer
     assert sum(r["share"] for r in rows) == pytest.approx(1.0, abs=0.05)
     assert bd["coverage"] == pytest.approx(1.0, abs=0.05)  # the profile lost nothing
+    assert 0.0 <= bd["harness_share"] < 0.05  # the step function and the kernel timer's bookkeeping only
     assert sum(r["us_per_trial"] for r in rows) == pytest.approx(bd["step_us_per_trial"], rel=0.05)
     assert bd["env_overhead_share"] == pytest.approx(1.0 - bd["kernel_share"])
     kernel_rows = [r for r in rows if r["layer"] == phases.KERNELS]
@@ -142,6 +144,36 @@ def test_breakdown_counts_the_compiled_features_as_env_work():
     layer = phases.layer_of("pdilc_gym._kernels_features", "ratios")
     assert layer == phases.layer_of("pdilc_gym.envs.features", "f") != phases.KERNELS
     assert any(r["layer"] == layer for r in bd["rows"])
+
+
+def test_breakdown_drops_a_step_preempted_while_the_profiler_switches(monkeypatch):
+    """A step whose profiler spent a third of its wall time switching on (time the profile cannot see; a
+    preemption there looks the same) is dropped, so the coverage stays ~100 % (it would be ~89 % with it)."""
+    import cProfile
+
+    base, switches = cProfile.Profile, []
+
+    class SlowToStart(base):
+        def enable(self, *args, **kwargs):
+            switches.append(None)
+            if len(switches) == 2:  # the second profiled step
+                time.sleep(0.005)
+            return super().enable(*args, **kwargs)
+
+    monkeypatch.setattr(cProfile, "Profile", SlowToStart)
+
+    def step():
+        t = time.perf_counter()
+        while time.perf_counter() - t < 0.010:
+            make_contour("sector", duration_s=0.2)
+
+    for _ in range(3):  # a real preemption of this shared machine can drop a second step
+        bd = phases.breakdown(step, steps=4, trials_per_step=1)
+        if bd["profiled_steps_kept"] == 3:
+            break
+        switches.clear()
+    assert bd["profiled_steps_kept"] == 3
+    assert bd["coverage"] == pytest.approx(1.0, abs=0.05)
 
 
 def test_breakdown_rejects_bad_sizes():
