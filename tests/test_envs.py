@@ -607,30 +607,21 @@ def test_render_rgb_array(env_id):
     assert frame.std() > 0
 
 
-def test_env_overhead_is_small():
-    import time
+def test_an_env_step_is_one_trial_kernel_call():
+    """The env wraps one trial per step: one call of the compiled trial kernel, nothing simulated twice.
+    (How long the rest takes is measured in benchmarks/, not here.)"""
+    from pdilc_gym.benchmarks.phases import kernel_timer
 
-    from pdilc_gym.ilc import ILCBatch
-    from pdilc_gym.laws import gains_to_array
-    from pdilc_gym.stage import Stage
-
-    env = gym.make("PDILCStage-v0", max_trials=10**6).unwrapped
+    env = gym.make("PDILCStage-v0", max_trials=10**6)
     env.reset(seed=0)
-    a = env.gains_to_action(paper_gains("sector", "pdilc"))
-    core = ILCBatch(Stage(), "pdilc", "sector", 1)
-    core.reset()
-    g = gains_to_array(paper_gains("sector", "pdilc"), "pdilc")[None]
-
-    def best(fn, n=40):
-        times = []
-        for _ in range(n):
-            t = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t)
-        return min(times)
-
-    overhead = best(lambda: env.step(a)) - best(lambda: core.step(g))
-    assert overhead < 3e-3, f"env overhead {overhead * 1e3:.2f} ms per step"  # measured about 0.4 ms
+    a = env.unwrapped.gains_to_action(paper_gains("sector", "pdilc"))
+    env.step(a)
+    if env.unwrapped._episodes.ilc.backend != "numba":
+        pytest.skip("the numpy backend calls no compiled kernel")
+    with kernel_timer() as acc:
+        for _ in range(3):
+            env.step(a)
+    assert acc.calls == {"pdilc_gym._kernels._step_linear": 3}
 
 
 def test_core_takes_one_noise_generator_per_member():
