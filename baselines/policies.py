@@ -340,12 +340,21 @@ def load_tuned(space: str = "fixed", files: Sequence[str | os.PathLike] = (),
     The first of ``files`` whose ``space`` (``fixed`` for ``tuned_gains.json`` files, which have
     none) is ``space`` and whose ``gain_ranges`` (``standard`` when absent) is ``gain_ranges``;
     else the packaged file :func:`tuned_path` ``(space, gain_ranges)``.
+    A file of ``space`` on other gain ranges is refused (``ValueError``) rather than passed over for the
+    packaged file: its setting would not be the one scored.
     """
     path = tuned_path(space, gain_ranges)  # checks both names
+    other = None
     for f in files:
         doc = load_tuned_gains(f)
-        if doc.get("space", "fixed") == space and doc.get("gain_ranges", "standard") == gain_ranges:
-            return doc, Path(f)
+        if doc.get("space", "fixed") == space:
+            if doc.get("gain_ranges", "standard") == gain_ranges:
+                return doc, Path(f)
+            other = other or (f, doc.get("gain_ranges", "standard"))
+    if other is not None:
+        raise ValueError(f"tuned data {other[0]} holds the {space!r} search on the {other[1]!r} gain ranges, but the env "
+                         f"maps actions onto the {gain_ranges!r} ones; score it with gain_ranges={other[1]!r} "
+                         f"(--gain-ranges {other[1]}) or give a file tuned on the {gain_ranges!r} ranges")
     return load_tuned_gains(path), path
 
 

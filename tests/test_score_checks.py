@@ -63,6 +63,38 @@ def test_tuned_files_are_checked_before_any_run(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1 and not out.exists()
 
 
+@pytest.mark.parametrize("space,ranges,args,message", [
+    ("robust", "wide", ["--policies", "tuned-robust"],
+     "tuned-robust searched on the 'wide' gain ranges but the runs use 'standard'; add --gain-ranges wide"),
+    ("fixed", "standard", ["--policies", "tuned-fixed", "--gain-ranges", "wide"],
+     "tuned-fixed searched on the 'standard' gain ranges but the runs use 'wide'"),
+    ("robust", "standard", ["--policies", "tuned-fixed"],
+     "the data of tuned-robust, which is not among the policies scored; add tuned-robust to --policies"),
+    ("nonsense", "standard", ["--policies", "tuned-fixed"], "search space 'nonsense' is read by no baseline (valid: "),
+])
+def test_a_tuned_file_the_runs_would_not_read_is_refused(tmp_path, capsys, space, ranges, args, message):
+    """The scores must come from the file the report names: a file that no policy would read (another
+    policy's, or one tuned on other gain ranges, which fell back to the packaged file) is refused."""
+    out = tmp_path / "out"
+    path = tmp_path / "t.json"
+    doc = {"results": {"sector": {"pdilc": {"gains": {}, "lead": 1, "q_cutoff_hz": 0.5}}}, "gain_ranges": ranges}
+    path.write_text(json.dumps(doc if space == "fixed" else doc | {"space": space}))
+    assert score_main(args + ["--contours", "sector", "--laws", "pdilc", "--seeds", "0", "--out", str(out),
+                              "--no-progress", "--no-reference", "--tuned", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_two_tuned_files_of_one_policy_are_refused(tmp_path, capsys):
+    paths = []
+    for k in range(2):
+        paths.append(tmp_path / f"t{k}.json")
+        paths[-1].write_text(json.dumps({"results": {"sector": {"pdilc": {"gains": {}}}}}))
+    assert score_main(["--policies", "tuned-fixed", "--contours", "sector", "--laws", "pdilc", "--seeds", "0",
+                       "--out", str(tmp_path / "out"), "--no-progress", "--tuned", *map(str, paths)]) == 2
+    assert f"--tuned {paths[0]} and {paths[1]} are both data of tuned-fixed: give one" in capsys.readouterr().err
+
+
 def test_nothing_to_score_is_an_error_with_the_reasons(tmp_path, capsys):
     out = tmp_path / "out"
     assert score_main(["--policies", "paper-ccilc", "--laws", "pdilc", "--contours", "sector", "--seeds", "0",

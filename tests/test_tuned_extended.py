@@ -177,6 +177,18 @@ def test_tuned_file_of_the_other_space_is_not_used(tmp_path):
     assert P.load_tuned("robust", [path])[1] == path
 
 
+def test_tuned_file_on_other_gain_ranges_is_refused_not_passed_over(tmp_path):
+    """A file of the policy's space tuned on other gain ranges used to be skipped for the packaged file."""
+    path, _ = _tuned_file(tmp_path, "robust", lead=6, cutoff=1.0)
+    doc = json.loads(path.read_text())
+    path.write_text(json.dumps(doc | {"gain_ranges": "wide"}))
+    with pytest.raises(ValueError, match=r"holds the 'robust' search on the 'wide' gain ranges, but the env maps "
+                                         r"actions onto the 'standard' ones; score it with gain_ranges='wide'"):
+        P.load_tuned("robust", [path])
+    assert P.load_tuned("robust", [path], gain_ranges="wide")[1] == path
+    assert P.load_tuned("extended", [path])[1] == P.TUNED_PATHS["extended"]  # another space's file: not this one
+
+
 def test_tuned_fixed_reads_a_given_file(tmp_path):
     law = "tdilc"
     gains = {n: 0.0 for n in gain_names(law)} | {"kp_x": 0.4, "kp_y": 0.8}

@@ -109,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'); default: 0 1 2")
     p.add_argument("--tuned", nargs="+", default=[], metavar="FILE",
                    help="data files of python -m pdilc_gym.baselines.tune to use instead of the packaged ones (each replaces "
-                        "the file of its search space: tuned-fixed, tuned-extended or tuned-robust)")
+                        "the file of its search space: tuned-fixed, tuned-extended or tuned-robust; that policy must be scored, "
+                        "on the gain ranges the file was tuned on)")
     p.add_argument("--trust-model", action="store_true",
                    help="load model .zip files (SB3's full load) and their vecnormalize.pkl with full unpickling: "
                         "this RUNS CODE FROM THE FILES; only for files you made or trust (default: nothing is "
