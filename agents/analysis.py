@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym.agents.trained import Agent
+from pdilc_gym.baselines.score.config import nominal_noise_free
 
 __all__ = ["TARGETS", "family", "final_stats", "policy_row", "suite_rows", "evaluate_targets", "paper_finals",
-           "family_breakdown", "mean_curves", "worst_episodes", "contour_losses", "seed_spread"]
+           "family_breakdown", "mean_curves", "worst_episodes", "contour_losses", "seed_spread", "distinct_episodes"]
 
 #: The issue's targets: (suite, key, text); ``key`` picks the rule in :func:`evaluate_targets`.
 TARGETS = (
@@ -115,6 +116,7 @@ def suite_rows(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Seque
                                "n_seeds": len(seeds), "spread": {}}
         for k in ("n_runs", "n_ok", "n_failed", "n_diverged", "tt99_reached", "tt999_reached"):
             agg[k] = sum(row[k] for _, row in seeds)
+        agg["n_episodes"] = distinct_episodes(doc, [r.path for r, _ in seeds], law)
         for k in _METRICS:
             med, lo, hi = seed_spread([row[k] for _, row in seeds])
             agg[k] = med
@@ -130,6 +132,22 @@ def suite_rows(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Seque
         for k in _FACTORS:
             row[k] = _ratio(row["median_um"], refs[k])
     return rows
+
+
+def distinct_episodes(doc: Mapping[str, Any], policies: Sequence[str], law: str) -> int:
+    """How many different episodes ``policies`` ran: (contour, evaluation seed) pairs, or contours alone where
+    the stage is nominal and noise-free (every seed is then the same episode of a contour). Training seeds of
+    one agent run the same episodes, so they are counted once.
+
+    >>> recs = [{"policy": p, "law": "pdilc", "contour": c, "seed": s} for p in "ab" for c in "xy" for s in (0, 1)]
+    >>> distinct_episodes({"records": recs, "config": {"env_options": {}}}, ["a", "b"], "pdilc")
+    2
+    >>> distinct_episodes({"records": recs, "config": {"env_options": {"noise_std_um": 0.5}}}, ["a", "b"], "pdilc")
+    4
+    """
+    same = nominal_noise_free(doc.get("config", {}).get("env_options", {}))
+    return len({(r["contour"], None if same else r["seed"]) for r in doc["records"]
+                if r["policy"] in policies and r["law"] == law})
 
 
 def paper_finals(doc: Mapping[str, Any], agents: Sequence[Agent], law: str) -> dict[str, dict[str, Any]]:
@@ -187,15 +205,15 @@ def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Map
             if agent is None:
                 res["note"] = "suite not run"
             elif key == "divergences":
-                n, d = agent["n_runs"], agent["n_diverged"]
+                n, d = agent.get("n_episodes", agent["n_runs"]), agent["n_diverged"]
                 res.update(value=d, bound=0)
                 if d > 0:
                     res["status"] = "MISS"
                 elif n < MIN_EPISODES:
-                    res["note"] = f"only {n} episodes"
+                    res["note"] = f"only {n} distinct episodes"
                 else:
                     res["status"] = "PASS"
-                res["note"] = res["note"] or f"{n} episodes"
+                res["note"] = (res["note"] or f"{n} distinct episodes") + f" ({agent['n_runs']} runs over the training seeds)"
             else:
                 name, factor = _FACTORS[key]
                 ref = next((r for r in srows if r["kind"] == "baseline" and r["policy"] == name), None)
@@ -207,8 +225,8 @@ def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Map
                                status=_status(agent["median_um"] is not None and agent["median_um"] <= bound))
                     if agent["median_um"] is None:
                         res["note"] = "every run diverged or failed"
-                    elif agent["n_runs"] < MIN_EPISODES:  # a median of a few episodes decides nothing
-                        res["status"], res["note"] = "not measured", f"only {agent['n_runs']} episodes"
+                    elif (n := agent.get("n_episodes", agent["n_runs"])) < MIN_EPISODES:  # a few episodes decide nothing
+                        res["status"], res["note"] = "not measured", f"only {n} distinct episodes"
             out.append(res)
     return out
 

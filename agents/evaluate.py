@@ -232,6 +232,8 @@ def _check(args) -> dict[str, Any]:
     robust_seeds = S.parse_seeds(args.robust_seeds) if args.robust_seeds is not None else None
     if not seeds or robust_seeds == []:
         raise ValueError("no seeds given")
+    S.check_distinct("seed", seeds)
+    S.check_distinct("robust seed", robust_seeds or [])
     for name in ("trials", "workers", "contours_limit"):
         value = getattr(args, name)
         if value is not None and value < 1:

@@ -46,7 +46,7 @@ from pdilc_gym.stage import Stage, StageConfig
 
 __all__ = ["main", "parse_gains", "MAX_TRIALS"]
 
-#: Largest ``--trials`` accepted (a run of that many trials takes minutes).
+#: Largest ``--trials`` accepted, here and by the scorer (a run of that many trials takes minutes).
 MAX_TRIALS = 100_000
 
 

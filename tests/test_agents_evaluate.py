@@ -253,6 +253,8 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(evaluated, tmp_path, mo
         ([good, "--workers", "0"], "--workers must be a positive integer"),
         ([good, "--trials", "0"], "--trials must be a positive integer"),
         ([good, "--seeds", "x"], "is not an integer"),
+        ([good, "--seeds", "0-24", "3"], "seed 3 given more than once"),
+        ([good, "--robust-seeds", "1", "1"], "robust seed 1 given more than once"),
         ([good, good], "a model is given twice"),
         ([good, "--env-kwarg", "action_set=gains"], "set by the suite or the model"),
         ([good, "--ray-address", "auto"], "--ray-address needs --ray"),
@@ -335,9 +337,9 @@ def test_scorer_picks_the_action_set_from_the_models_shape(tmp_path):
 
 
 # ---------------------------------------------------------------------------- targets on synthetic numbers
-def _rows(agent_median, n_runs=200, n_diverged=0, tr=1.2, tf=10.0):
+def _rows(agent_median, n_runs=200, n_diverged=0, tr=1.2, tf=10.0, n_episodes=None):
     return [{"kind": "agent", "agent": "PPO", "policy": "PPO", "median_um": agent_median, "n_runs": n_runs,
-             "n_diverged": n_diverged},
+             "n_diverged": n_diverged, "n_episodes": n_runs if n_episodes is None else n_episodes},
             {"kind": "baseline", "agent": None, "policy": "tuned-robust", "median_um": tr},
             {"kind": "baseline", "agent": None, "policy": "tuned-fixed", "median_um": tf}]
 
@@ -374,6 +376,12 @@ def test_targets_not_measured_when_they_cannot_be():
     assert st[("robust", "vs_tuned_robust")] == "MISS"  # every run diverged: no median
     assert st[("paper", "paper_sector")] == "not measured"  # 2 trials, not 20
     assert st[("paper", "paper_parabola")] == "not measured"  # not scored
+    # 600 runs of 3 training seeds x 25 evaluation seeds on 8 contours of a noise-free stage: 8 episodes
+    st, res = _targets(_rows(0.1, n_runs=600, n_episodes=8), [], None)
+    assert st[("generalization", "divergences")] == st[("generalization", "vs_tuned_robust")] == "not measured"
+    notes = {t["key"]: t["note"] for t in res if t["suite"] == "generalization"}
+    assert notes["divergences"] == "only 8 distinct episodes (600 runs over the training seeds)"
+    assert notes["vs_tuned_robust"] == "only 8 distinct episodes"
 
 
 def _rec(policy, contour, final, diverged=False, kind="model"):
@@ -395,6 +403,7 @@ def test_suite_rows_median_over_seeds_and_family_losses():
     ag = rows[0]
     assert ag["kind"] == "agent" and ag["median_um"] == pytest.approx(np.median([2.0, 4.0]))  # seeds' medians 2 and 4
     assert ag["spread"]["median_um"] == [2.0, 4.0] and ag["n_diverged"] == 1 and ag["n_runs"] == 7
+    assert ag["n_episodes"] == 4  # the two seeds ran the same contours: 4 episodes, not 7
     assert ag["spread"]["worst_um"] == [5.0, 9.0]
     assert ag["tt99_reached"] == 1 and ag["tt99"] == 2.0  # 99 % of 100 µm: only a0's 1.0 µm run, in trial 2
     assert ag["vs_tuned_robust"] == pytest.approx(3.0 / 2.0) and ag["vs_tuned_fixed"] == pytest.approx(3.0 / 50.0)

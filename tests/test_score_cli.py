@@ -71,6 +71,25 @@ def test_negative_or_empty_seeds_are_refused_by_the_parser(seed, tmp_path, monke
     assert calls == [] and not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("args,message", [
+    (["--seeds", "0", "0-1"], "seed 0 given more than once"),
+    (["--contours", "sector", "sector"], "contour sector given more than once"),
+    (["--policies", "pid-only", "pid-only"], "policy pid-only given more than once"),
+    (["--laws", "pdilc", "pdilc"], "law pdilc given more than once"),
+    (["--trials", "100001"], "--trials must be an integer from 1 to 100000, got 100001"),
+])
+def test_repeats_and_too_many_trials_are_refused_before_any_run(args, message, tmp_path, monkeypatch, capsys):
+    """A repeated seed, contour, policy or law ran the same episodes again and counted them twice."""
+    calls = _no_runs(monkeypatch)
+    base = {"--seeds": ["0"], "--contours": ["sector"], "--policies": ["pid-only"], "--laws": ["pdilc"]}
+    base.update({args[0]: args[1:]})
+    argv = [tok for k, v in base.items() for tok in (k, *v)]
+    assert S.main(argv + ["--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert calls == [] and not (tmp_path / "o").exists()
+
+
 def test_score_refuses_negative_seeds():
     with pytest.raises(ValueError, match="non-negative"):
         S.score(["pid-only"], ["parabola"], ["tdilc"], seeds=[-3], trials=1, reference=False)

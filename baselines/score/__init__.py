@@ -101,6 +101,7 @@ from pdilc_gym.baselines.score.report import (
 )
 from pdilc_gym.baselines.score.runner import (
                                     check_args,
+                                    check_distinct,
                                     contour_label,
                                     curve_metrics,
                                     make_env,
@@ -127,6 +128,6 @@ __all__ = [
     "ENV_OPTIONS", "SUITES", "ROBUST_OPTIONS", "write_outputs", "run_output_files", "dumps_scores", "to_csv",
     "render_markdown", "render_suite", "best_policies", "policy_label", "policy_labels", "slug", "fmt_value",
     "figure", "png", "plot_rms", "plot_path", "quiet", "parse_seeds", "parse_key_value", "build_parser",
-    "check_args", "check_env_options", "policy_kind", "suite_contours", "suite_env_options", "suite_summary",
+    "check_args", "check_distinct", "check_env_options", "policy_kind", "suite_contours", "suite_env_options", "suite_summary",
     "test_split_contours", "atomic_write_bytes", "atomic_write_text", "model_action_sets",
 ]

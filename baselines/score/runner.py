@@ -38,6 +38,7 @@ from pdilc_gym.baselines.score.config import (
     SCHEMA_ID,
     THRESHOLDS_PCT,
 )
+from pdilc_gym.cli import MAX_TRIALS
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.laws import LAWS, LearningLaw
 
@@ -629,6 +630,27 @@ def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool,
         bar.close()
 
 
+def check_distinct(what: str, items: Sequence[Any]) -> None:
+    """Refuse a repeated item (``ValueError``): a repeated policy, contour, law or seed runs the same
+    episodes again, and they would be counted (and tabled) twice.
+
+    >>> check_distinct("seed", [0, 1, 0])
+    Traceback (most recent call last):
+    ...
+    ValueError: seed 0 given more than once (a repeat runs and counts the same episodes again)
+    """
+    items = list(items)
+    twice = sorted({str(x) for x in items if items.count(x) > 1})
+    if twice:
+        raise ValueError(f"{what} {', '.join(twice)} given more than once (a repeat runs and counts the same episodes again)")
+
+
+def _check_repeats(policies, contours, laws, seeds) -> None:
+    for what, items in (("policy", policies), ("contour", [contour_label(c) for c in contours]), ("law", laws),
+                        ("seed", seeds)):
+        check_distinct(what, items)
+
+
 def check_args(policies, contours, laws, seeds, trials, workers) -> None:
     """Refuse bad arguments of :func:`score` before any run (``ValueError`` naming the valid choices)."""
     from pdilc_gym.laws import LAWS
@@ -656,8 +678,9 @@ def check_args(policies, contours, laws, seeds, trials, workers) -> None:
     for seed in seeds:
         if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
             raise ValueError(f"seeds must be non-negative integers, got {seed!r}")
-    if not (isinstance(trials, (int, np.integer)) and trials >= 1):
-        raise ValueError(f"--trials must be a positive integer, got {trials!r}")
+    if not (isinstance(trials, (int, np.integer)) and 1 <= trials <= MAX_TRIALS):
+        raise ValueError(f"--trials must be an integer from 1 to {MAX_TRIALS}, got {trials!r}")
+    _check_repeats(policies, contours, laws, seeds)
     if not (isinstance(workers, (int, np.integer)) and workers >= 1):
         raise ValueError(f"--workers must be a positive integer, got {workers!r}")
 
