@@ -17,7 +17,8 @@ tuner and the scorer do): the run stops at the first trial whose contour RMS exc
 ``"diverged": true``; ``--divergence-factor none`` stops only at a numerical blow-up.
 
 ``--gains`` is ``paper`` (Table 1's gains for the contour and law; for ``tdilc`` the PDILC row's
-P, I, D on both axes) or ``kp_x=..,ki_x=..,...`` naming every gain of the law.
+P, I, D on both axes; on a contour without a Table 1 row, the sector's, with a note on stderr) or
+``kp_x=..,ki_x=..,...`` naming every gain of the law.
 
 Every argument is checked before any trial runs: a bad one prints a single ``error: ...`` line on
 stderr (naming the problem and the valid values) and exits with status 2; so does an error the run
@@ -38,7 +39,7 @@ from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, from_csv, make_contour
 from pdilc_gym.contours.catalog import FAMILIES
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
-from pdilc_gym.ilc import ILCBatch, resolve_gains, run_ilc
+from pdilc_gym.ilc import PAPER_CONTOURS, ILCBatch, resolve_gains, run_ilc
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.lifted import LiftedModel
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
@@ -202,6 +203,9 @@ def _validate(args: argparse.Namespace):
     qf = QFilter(args.q_filter, args.q_cutoff_hz, args.q_order)
     qf.validate(stage.ts_s, n_samples=contour.n_samples)
     gains = resolve_gains(parse_gains(args.gains, args.law), contour.name, args.law)
+    if args.gains == "paper" and contour.name not in PAPER_CONTOURS:
+        print(f"note: Table 1 has no row for {contour.name!r}; --gains paper uses the sector's "
+              f"({', '.join(f'{k}={v:g}' for k, v in gains.items())})", file=sys.stderr)
     ILCBatch(stage, LearningLaw(args.law), contour, 1, qf, args.lead)  # the core's own checks (e.g. lead)
     return stage, contour, qf, gains
 

@@ -25,7 +25,7 @@ from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _gro
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
-from pdilc_gym.qfilters import QFilter, QOperator
+from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 from pdilc_gym.trial import (
     MIN_TRAVEL_FRACTION,
@@ -122,7 +122,7 @@ class ILCBatch:
         if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         self.batch_size = int(batch_size)
-        self.q_filter = q_filter if q_filter is not None else QFilter()
+        self.q_filter = as_qfilter(q_filter)
         self.q_filter.validate(stage.ts_s)
         if not (isinstance(lead, (int, np.integer)) and not isinstance(lead, bool) and lead >= 0):
             raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")
@@ -153,14 +153,15 @@ class ILCBatch:
         the batch are not checked again."""
         if isinstance(contours, (Contour, str)):
             contours = [contours] * self.batch_size
+        if not isinstance(contours, Sequence):
+            raise TypeError(f"contours must be a contour name, a Contour or a sequence of them (one per member), "
+                            f"got {type(contours).__name__}")
         built: dict[str, Contour] = {}  # one object per name: members sharing a contour form one group
 
         def resolve(c):
-            if isinstance(c, str):
-                if c not in built:
-                    built[c] = make_contour(c, ts_s=self.stage.ts_s)
-                return built[c]
-            return c
+            if isinstance(c, str) and c not in built:
+                built[c] = make_contour(c, ts_s=self.stage.ts_s)
+            return built[c] if isinstance(c, str) else make_contour(c)  # a Contour as it is; else TypeError
 
         contours = [resolve(c) for c in contours]
         if len(contours) != self.batch_size:
@@ -646,7 +647,8 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     law : str or LearningLaw
         A registered law name (``"pdilc"``, ``"ccilc"``, ``"tdilc"`` built in) or a law object.
     gains : "paper" or dict
-        Table 1's gains for the contour and law, or a dict by gain name.
+        Table 1's gains for the contour and law (for a contour without a Table 1 row, i.e. not in
+        :data:`PAPER_CONTOURS`, the sector's row; the curve's ``gains`` say which), or a dict by gain name.
     trials : int
         Learning trials after trial 0.
     q_filter : QFilter, optional
@@ -672,7 +674,7 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     if divergence_factor is not None:
         is_diverged(1.0, 1.0, factor=divergence_factor)  # validates the factor before any work
     stage = stage if stage is not None else Stage(stage_config)
-    c = make_contour(contour, ts_s=stage.ts_s) if isinstance(contour, str) else contour
+    c = make_contour(contour, ts_s=stage.ts_s) if isinstance(contour, str) else make_contour(contour)  # TypeError
     law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else law
     g = resolve_gains(gains, c.name, law_obj.name)
     batch = ILCBatch(stage, law_obj, c, 1, q_filter, lead, backend=backend)

@@ -48,7 +48,7 @@ import scipy.signal
 
 from pdilc_gym import paper
 
-__all__ = ["Q_FILTER_KINDS", "DEFAULT_Q_CUTOFF_HZ", "QFilter", "QOperator", "PAPER_EQ17", "BA_FORM_RTOL",
+__all__ = ["Q_FILTER_KINDS", "DEFAULT_Q_CUTOFF_HZ", "QFilter", "as_qfilter", "QOperator", "PAPER_EQ17", "BA_FORM_RTOL",
            "MAX_GUST_CONDITION", "Q_ORDERS"]
 
 #: Valid values of ``QFilter.kind``.
@@ -151,6 +151,22 @@ class QFilter:
         if self.kind == "butter":
             return f"butter({self.order}, {self.cutoff_hz:g} Hz, zero-phase, gust)"
         return self.kind
+
+
+def as_qfilter(q_filter: QFilter | None) -> QFilter:
+    """``q_filter``, or the default ``QFilter()`` for None; anything else is a ``TypeError``.
+
+    >>> as_qfilter("butter")
+    Traceback (most recent call last):
+    ...
+    TypeError: q_filter must be a QFilter (e.g. QFilter('butter', cutoff_hz=2.0)) or None, got str 'butter'
+    """
+    if q_filter is None:
+        return QFilter()
+    if not isinstance(q_filter, QFilter):
+        raise TypeError(f"q_filter must be a QFilter (e.g. QFilter('butter', cutoff_hz=2.0)) or None, "
+                        f"got {type(q_filter).__name__} {q_filter!r}")
+    return q_filter
 
 
 class QOperator:

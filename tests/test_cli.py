@@ -11,6 +11,7 @@ import pytest
 
 from pdilc_gym import cli
 from pdilc_gym.ilc import ILCBatch
+from pdilc_gym.laws import paper_gains
 from pdilc_gym.stage import Stage
 
 
@@ -137,6 +138,16 @@ def test_good_run_prints_json_with_the_settings(capsys):
     assert res["q_filter"] == "butter(8, 0.3 Hz, zero-phase, gust)" and res["lead"] == 2
     assert len(res["contour_rms_um"]) == 4 and res["contour_rms_um"][3] < res["contour_rms_um"][0]
     assert set(res["sigma_max"]) >= {"x", "y", "block"}
+
+
+def test_paper_gains_on_a_contour_without_a_table_row_say_they_are_the_sectors(capsys):
+    code, out, err = _main(["run", "--contour", "line", "--trials", "1", "--no-sigma"], capsys)
+    assert code == 0
+    assert err.strip() == ("note: Table 1 has no row for 'line'; --gains paper uses the sector's "
+                           "(kp_x=0.2, ki_x=0.1, kd_x=0, kp_y=0.2, ki_y=0.1, kd_y=0)")
+    assert json.loads(out)["gains"] == paper_gains("sector", "pdilc")
+    code, out, err = _main(["run", "--contour", "parabola", "--trials", "1", "--no-sigma"], capsys)
+    assert code == 0 and err == ""  # a Table 1 contour: its own row, no note
 
 
 #: TDILC gains whose run grows past 10 x trial 0's contour RMS at trial 9 (and past 2000 x by trial 20).

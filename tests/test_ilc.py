@@ -78,6 +78,17 @@ def test_bad_inputs_have_clear_errors():
     batch = ILCBatch(Stage(), "pdilc", "sector", 1)
     with pytest.raises(RuntimeError, match="reset"):
         batch.step(np.zeros(6))
+    # wrong types: a TypeError naming what is expected (they were AttributeErrors from deep inside)
+    with pytest.raises(TypeError, match=r"q_filter must be a QFilter \(e.g. QFilter\('butter', cutoff_hz=2.0\)\) or None, "
+                                        r"got str 'butter'"):
+        run_ilc("sector", q_filter="butter")
+    for bad in (None, 3.0):
+        with pytest.raises(TypeError, match="must be a contour name"):
+            run_ilc(bad)
+    with pytest.raises(TypeError, match=r"or a sequence of them \(one per member\), got NoneType"):
+        ILCBatch(Stage(), "pdilc", None, 1)
+    with pytest.raises(TypeError, match=r"must be a contour name \(str\) or a Contour, got NoneType"):
+        ILCBatch(Stage(), "pdilc", ["sector", None], 2)
 
 
 def test_cli_run_json(capsys):

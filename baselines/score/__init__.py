@@ -69,6 +69,7 @@ from __future__ import annotations
 from pdilc_gym._io import atomic_write_bytes, atomic_write_text
 from pdilc_gym._io import finite as _finite  # noqa: F401  (former private name)
 from pdilc_gym._io import json_safe as _json_safe  # noqa: F401  (former private name)
+from pdilc_gym.baselines.score.checks import check_distinct
 from pdilc_gym.baselines.score.cli import build_parser, check_env_options, main, parse_key_value, parse_seeds
 from pdilc_gym.baselines.score.config import (
                                     DEFAULT_CONTOURS,
@@ -101,7 +102,6 @@ from pdilc_gym.baselines.score.report import (
 )
 from pdilc_gym.baselines.score.runner import (
                                     check_args,
-                                    check_distinct,
                                     contour_label,
                                     curve_metrics,
                                     make_env,

@@ -28,6 +28,7 @@ from pdilc_gym._io import json_safe as _json_safe
 from pdilc_gym.baselines.model_loading import check_model_env_options, model_env_kwargs
 from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
+from pdilc_gym.baselines.score.checks import check_distinct, check_tuned_use
 from pdilc_gym.baselines.score.config import (
     DEFAULT_CONTOURS,
     DEFAULT_SEEDS,
@@ -392,7 +393,7 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
         if not (isinstance(doc, dict) and isinstance(doc.get("results"), dict)):
             raise ValueError(f"--tuned {path}: not a data file of pdilc_gym.baselines.tune (no 'results' table)")
     ranges = str(env_options.get("gain_ranges", "standard"))
-    _check_tuned_use(policies, tuned, ranges)
+    check_tuned_use(policies, tuned, ranges)
     for name in policies:
         cls = POLICIES.get(name)
         if cls is not None and issubclass(cls, TunedFixedPolicy):
@@ -422,32 +423,6 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
     if not jobs:
         reasons = "; ".join(dict.fromkeys(f"{n['policy']} ({n['law']}): {n['reason']}" for n in na))
         raise ValueError(f"nothing to score: {reasons or 'no policy applies'}")
-
-
-def _check_tuned_use(policies: Sequence[str], tuned: Sequence[str], ranges: str) -> None:
-    """Every ``tuned`` file is read by a ``tuned-*`` policy of ``policies`` on the runs' gain ranges, and no two
-    files stand for the same one (``ValueError``): a file nobody reads would be named in the report anyway."""
-    from pdilc_gym.baselines.policies import TunedFixedPolicy, load_tuned_gains
-
-    readers = {cls.space: name for name, cls in POLICIES.items() if isinstance(cls, type) and issubclass(cls, TunedFixedPolicy)}
-    seen: dict[str, str] = {}
-    for path in tuned:
-        doc = load_tuned_gains(path)
-        space = str(doc.get("space", "fixed"))
-        reader = readers.get(space)
-        if reader is None:
-            raise ValueError(f"--tuned {path}: search space {space!r} is read by no baseline (valid: "
-                             f"{', '.join(f'{k} ({v})' for k, v in readers.items())})")
-        if reader not in policies:
-            raise ValueError(f"--tuned {path}: the data of {reader}, which is not among the policies scored; "
-                             f"add {reader} to --policies or drop the file")
-        if space in seen:
-            raise ValueError(f"--tuned {seen[space]} and {path} are both data of {reader}: give one")
-        seen[space] = str(path)
-        file_ranges = str(doc.get("gain_ranges", "standard"))
-        if file_ranges != ranges:
-            raise ValueError(f"--tuned {path}: {reader} searched on the {file_ranges!r} gain ranges but the runs use "
-                             f"{ranges!r}; add --gain-ranges {file_ranges} (or give a file tuned on {ranges!r})")
 
 
 def _policy_env_options(name: str, env_options: Mapping[str, Any], law: str | None = None) -> dict[str, Any]:
@@ -628,21 +603,6 @@ def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool,
                 bar.update(1)
     finally:
         bar.close()
-
-
-def check_distinct(what: str, items: Sequence[Any]) -> None:
-    """Refuse a repeated item (``ValueError``): a repeated policy, contour, law or seed runs the same
-    episodes again, and they would be counted (and tabled) twice.
-
-    >>> check_distinct("seed", [0, 1, 0])
-    Traceback (most recent call last):
-    ...
-    ValueError: seed 0 given more than once (a repeat runs and counts the same episodes again)
-    """
-    items = list(items)
-    twice = sorted({str(x) for x in items if items.count(x) > 1})
-    if twice:
-        raise ValueError(f"{what} {', '.join(twice)} given more than once (a repeat runs and counts the same episodes again)")
 
 
 def _check_repeats(policies, contours, laws, seeds) -> None:
