@@ -37,7 +37,7 @@ def check_trained_agent(path: Path, algo: str, env_kwargs: Mapping[str, Any], ov
     if found != algo:
         raise ValueError(f"--trained-agent: {str(path)!r} is a {found} model; give --algo {found}")
     kw = dict(env_kwargs)
-    ML.check_model_env(str(path), [kw.pop("law")], kw)  # its gain ranges / observation options, then its spaces
+    ML.check_model_env(str(path), [kw.pop("law")], kw, advice="train")  # its gain ranges / observation options, then spaces
 
 
 def load_trained_agent(path: Path, algo: str, seed: int, venv, tensorboard_log: str | None, log: dict[str, Any]):

@@ -375,40 +375,51 @@ def model_gain_ranges(path: str | os.PathLike) -> str:
     return str(model_env_options(path)["gain_ranges"])
 
 
-def _presets_setting(key: str, value: Any) -> list[str]:
-    """The registered env ids whose preset keywords set ``key`` to ``value`` (e.g. ``gain_ranges="wide"``)."""
+def _presets_setting(settings: Mapping[str, Any]) -> list[str]:
+    """The registered env ids whose preset keywords (an option they leave out: its default) set every key of
+    ``settings`` to its value (e.g. ``{"gain_ranges": "wide"}``)."""
     import gymnasium as gym
 
     from pdilc_gym.envs import ENV_IDS, register_envs
 
     register_envs()
-    return [i for i in ENV_IDS if gym.spec(i).kwargs.get(key) == value]
+    return [i for i in ENV_IDS if all(gym.spec(i).kwargs.get(k, MODEL_ENV_OPTIONS.get(k)) == v for k, v in settings.items())]
 
 
-def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None) -> None:
+def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None,
+                            advice: str = "score") -> None:
     """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
     than the env's: its actions would mean other gains, or its observations other features.
-    ``SpaceMismatchError`` names both and the option that fits."""
+    ``SpaceMismatchError`` names every option that differs at once, with the remedy for ``advice``:
+    ``"score"`` (the scorer's flags) or ``"train"`` (the trainer's ``--env`` preset or ``--env-kwarg``)."""
     env_options = dict(env_options or {})
-    for key, trained in model_env_options(path).items():
-        env = env_options.get(key, MODEL_ENV_OPTIONS[key])
-        if trained == env:
-            continue
-        how = f"--gain-ranges {trained}" if key == "gain_ranges" else f"--env-kwarg {key}={str(trained).lower()}"
-        presets = _presets_setting(key, trained)
-        preset = f" ({', '.join(presets)})" if presets else ""
-        raise SpaceMismatchError(
-            f"{path}: the model was trained with {key}={trained!r}{preset}, the env has {key}={env!r}: "
-            f"its {'actions would mean other gains' if key == 'gain_ranges' else 'observations would differ'}. "
-            f"Score it with {how} (the scorer; agents.evaluate takes it from the training record)")
+    record = model_env_options(path)
+    diff = {key: (trained, env_options.get(key, MODEL_ENV_OPTIONS[key])) for key, trained in record.items()
+            if trained != env_options.get(key, MODEL_ENV_OPTIONS[key])}
+    if not diff:
+        return
+    presets = _presets_setting(record)  # the presets the model was trained in (every recorded option)
+    preset = f" ({', '.join(presets)})" if presets else ""
+    what = " and ".join(w for w, keys in (("its actions would mean other gains", {"gain_ranges"}),
+                                          ("its observations would differ", set(diff) - {"gain_ranges"})) if keys & set(diff))
+    if advice == "train":
+        how = (f"train it with --env {presets[-1]}" if presets else "train it with "
+               + " ".join(f"--env-kwarg {k}={str(t).lower() if isinstance(t, bool) else t}" for k, (t, _) in diff.items()))
+    else:
+        how = "score it with " + " ".join(f"--gain-ranges {t}" if k == "gain_ranges" else f"--env-kwarg {k}={str(t).lower()}"
+                                          for k, (t, _) in diff.items())
+        how += " (the scorer; agents.evaluate takes them from the training record)"
+    raise SpaceMismatchError(
+        f"{path}: the model was trained with {', '.join(f'{k}={t!r}' for k, (t, _) in diff.items())}{preset}, the env has "
+        f"{', '.join(f'{k}={e!r}' for k, (_, e) in diff.items())}: {what}. To use it, {how}")
 
 
 def check_model_env(path: str, laws, env_options: Mapping[str, Any] | None = None,
-                    env_id: str = "PDILCStage-v0", trust: bool = False) -> tuple[str, ...]:
+                    env_id: str = "PDILCStage-v0", trust: bool = False, advice: str = "score") -> tuple[str, ...]:
     """The laws of ``laws`` whose environment (``gym.make(env_id, law=law, **env_options)``) fits the model.
 
     ``path`` may be ``algo:path.zip``; ``trust``: a space the JSON does not describe is not an error
-    (the trusted load checks it).
+    (the trusted load checks it); ``advice``: the remedy a mismatch names (:func:`check_model_env_options`).
 
     Raises
     ------
@@ -419,7 +430,7 @@ def check_model_env(path: str, laws, env_options: Mapping[str, Any] | None = Non
 
     file = path.partition(":")[2] if path.partition(":")[0].lower() in MODEL_ALGOS and not os.path.isfile(path) else path
     data = read_model_data(file)
-    check_model_env_options(file, env_options)
+    check_model_env_options(file, env_options, advice)
     ok, first = [], None
     for law in laws:
         env = gym.make(env_id, law=law, **dict(env_options or {}))

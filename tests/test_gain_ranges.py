@@ -173,7 +173,15 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
     with pytest.raises(SpaceMismatchError, match="--gain-ranges wide"):
         S.score([str(wide_model)], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
                 env_options={"action_set": "gains+filter"}, reference=False)
-    with pytest.raises(SpaceMismatchError, match=r"observe_axis_scale=False, the env has observe_axis_scale=True"):
+    with pytest.raises(SpaceMismatchError) as exc:  # every option that differs, at once
+        check_model_env_options(wide_model, {}, advice="train")
+    assert ("the model was trained with gain_ranges='wide', observe_scale=True (PDILCBench-v1), the env has "
+            "gain_ranges='standard', observe_scale=False: its actions would mean other gains and its observations "
+            "would differ. To use it, train it with --env PDILCBench-v1") in str(exc.value)
+    with pytest.raises(SpaceMismatchError, match=r"score it with --gain-ranges wide --env-kwarg observe_scale=true \(the"):
+        check_model_env_options(wide_model, {})
+    with pytest.raises(SpaceMismatchError,
+                       match=r"observe_axis_scale=False \(PDILCBench-v1\), the env has observe_axis_scale=True"):
         check_model_env_options(wide_model, {"gain_ranges": "wide", "observe_scale": True, "observe_axis_scale": True})
     # a model without a record is a standard-ranges model (every model made before the ranges existed)
     bare = tmp_path / "bare.zip"
