@@ -1,6 +1,6 @@
 # CrossQ (sb3-contrib): SAC without target networks, batch-normalized critics.
 # rl-baselines3-zoo format: read by `python -m pdilc_gym.agents.train --algo crossq` and by
-# `python -m rl_zoo3.train --algo crossq --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`.
+# `python -m rl_zoo3.train --algo crossq --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file>`.
 # Untuned starting values.
 PDILCBench-v0: &bench
   n_envs: 8

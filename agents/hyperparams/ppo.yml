@@ -1,6 +1,6 @@
 # PPO hyper-parameters for pdilc-gym, in rl-baselines3-zoo's format (one entry per env id).
 # Read by `python -m pdilc_gym.agents.train --algo ppo` (default file) and by
-# `python -m rl_zoo3.train --algo ppo --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`.
+# `python -m rl_zoo3.train --algo ppo --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file>`.
 # One step = one ILC trial, an episode = 20 trials; the return telescopes to log(RMS_0 / RMS_final),
 # hence gamma 1.0. n_steps is per env: 8 x 160 = 1280 steps (64 episodes) per update.
 PDILCBench-v0: &bench

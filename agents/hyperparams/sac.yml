@@ -1,6 +1,6 @@
 # SAC hyper-parameters for pdilc-gym, in rl-baselines3-zoo's format (one entry per env id).
 # Read by `python -m pdilc_gym.agents.train --algo sac` and by `python -m rl_zoo3.train --algo sac
-# --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`. gamma 0.99: SAC's soft values
+# --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file>`. gamma 0.99: SAC's soft values
 # add an entropy term per step, which gamma 1 would accumulate undamped.
 PDILCBench-v0: &bench
   n_envs: 8

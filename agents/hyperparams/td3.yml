@@ -1,6 +1,6 @@
 # TD3 hyper-parameters for pdilc-gym, in rl-baselines3-zoo's format (one entry per env id).
 # Read by `python -m pdilc_gym.agents.train --algo td3` and by `python -m rl_zoo3.train --algo td3
-# --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`. Gaussian exploration noise on the
+# --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file>`. Gaussian exploration noise on the
 # [-1, 1] action scale (zoo's noise_type / noise_std keys).
 PDILCBench-v0: &bench
   n_envs: 8

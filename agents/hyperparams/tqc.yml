@@ -1,6 +1,6 @@
 # TQC (sb3-contrib): SAC with truncated quantile critics; SAC's settings.
 # rl-baselines3-zoo format: read by `python -m pdilc_gym.agents.train --algo tqc` and by
-# `python -m rl_zoo3.train --algo tqc --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`.
+# `python -m rl_zoo3.train --algo tqc --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file>`.
 # Untuned starting values.
 PDILCBench-v0: &bench
   n_envs: 8

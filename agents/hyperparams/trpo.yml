@@ -1,6 +1,6 @@
 # TRPO (sb3-contrib): PPO's rollout layout (gamma 1.0, the return telescopes), a trust region instead of clipping.
 # rl-baselines3-zoo format: read by `python -m pdilc_gym.agents.train --algo trpo` and by
-# `python -m rl_zoo3.train --algo trpo --env PDILCBench-v0 --gym-packages pdilc_gym -conf <this file>`.
+# `python -m rl_zoo3.train --algo trpo --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file>`.
 # Untuned starting values.
 PDILCBench-v0: &bench
   n_envs: 8
