@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pdilc_gym import ilc
-from pdilc_gym.contours import line, make_contour
+from pdilc_gym.contours import from_samples, line, make_contour
 from pdilc_gym.divergence import MAX_FEEDFORWARD_V
 from pdilc_gym.ilc import ILCBatch, run_ilc
 from pdilc_gym.laws import gains_to_array, paper_gains
@@ -204,7 +204,8 @@ def test_run_ilc_divergence_factor_is_checked_first():
 def test_stage_that_cannot_move_is_refused(backend):
     stage = Stage(StageConfig(saturation_v=1e-9))
     batch = ILCBatch(stage, "pdilc", "sector", 1, backend=backend)
-    with pytest.raises(ValueError, match=r"stage moved .* cannot follow the reference \(saturation_v=1e-09\)"):
+    with pytest.raises(ValueError, match=r"stage moved .* cannot follow the reference 'sector' \(.* mm in 14 s, 2800 "
+                                         r"samples; saturation_v=1e-09\): raise saturation_v"):
         batch.reset()
     with pytest.raises(RuntimeError, match="reset"):  # nothing half-done
         batch.step(G)
@@ -212,6 +213,14 @@ def test_stage_that_cannot_move_is_refused(backend):
         run_ilc("sector", "pdilc", "paper", trials=2, stage=stage)
     # a real limit is fine
     ILCBatch(Stage(StageConfig(saturation_v=3.0)), "pdilc", "sector", 1, backend=backend).reset()
+    if backend == "numba":
+        return  # a timed trajectory (below) runs on the numpy path only
+    # an unlimited actuator behind a reference too fast to follow: the message says to slow it down
+    fast = from_samples(np.linspace(0.0, 10.0, 5), np.linspace(0.0, 4.0, 5), name="fast")
+    with pytest.raises(ValueError, match=r"cannot follow the reference 'fast' \(10.8 mm in 0.02 s, 5 samples; "
+                                         r"saturation_v=None\): the actuator is unlimited \(saturation_v=None\): "
+                                         r"slow the reference down"):
+        ILCBatch(Stage(StageConfig(saturation_v=None)), "pdilc", fast, 1, backend=backend).reset()
 
 
 @pytest.mark.parametrize("angle", [0.0, 90.0])
