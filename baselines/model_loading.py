@@ -60,7 +60,7 @@ from pdilc_gym.laws import LAWS, gain_names
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
            "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
-           "model_gain_ranges", "check_model_env_options", "model_env_kwargs",
+           "model_gain_ranges", "check_model_env_options", "model_env_kwargs", "zoo_env_kwargs",
            "model_env_options", "MODEL_ENV_OPTIONS"]
 
 #: SB3 algorithms a model file may hold.
@@ -351,10 +351,56 @@ def check_model_spaces(path: str | os.PathLike, env_or_spaces, data: Mapping[str
 
 def model_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     """The env keywords a model was trained with: ``env_spec_kwargs`` of its training record
-    (:func:`find_model_config`; ``law``, ``action_set``, ``gain_ranges``, ...), ``{}`` without one."""
+    (:func:`find_model_config`; ``law``, ``action_set``, ``gain_ranges``, ...); for an rl-baselines3-zoo
+    model without one, its env id's preset keywords and its ``env_kwargs`` (:func:`zoo_env_kwargs`);
+    ``{}`` without either."""
     doc, _ = find_model_config(path)
-    kwargs = (doc or {}).get("env_spec_kwargs") or {}
+    if doc is None:
+        return zoo_env_kwargs(path)
+    kwargs = doc.get("env_spec_kwargs") or {}
     return dict(kwargs) if isinstance(kwargs, Mapping) else {}
+
+
+def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
+    """The env keywords of an rl-baselines3-zoo model ``<log>/<algo>/<env>_<n>/<env>.zip``: the zoo's
+    ``<env>/args.yml`` beside it names the env id and ``env_kwargs``; a registered pdilc-gym id gives its
+    preset keywords, updated by those. ``{}`` when there is no such file, the id is not one of
+    :data:`pdilc_gym.envs.ENV_IDS` or PyYAML is missing.
+
+    The file is read with a safe YAML loader that knows the one Python tag the zoo writes
+    (``collections.OrderedDict``, built as a plain dict): nothing in it is run.
+    """
+    p = Path(path)
+    args_file = p.parent / p.stem / "args.yml"
+    if not args_file.is_file():
+        return {}
+    try:
+        import yaml
+    except ImportError:  # pragma: no cover - the rl extra has it
+        return {}
+
+    class _ZooLoader(yaml.SafeLoader):
+        pass
+
+    def _ordered(loader, node):
+        return {loader.construct_object(k, deep=True): loader.construct_object(v, deep=True)
+                for k, v in (pair.value for pair in node.value[0].value)}
+
+    _ZooLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _ordered)
+    try:
+        args = yaml.load(args_file.read_text(encoding="utf-8"), Loader=_ZooLoader)  # noqa: S506 (a safe loader)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError, IndexError, TypeError) as exc:
+        raise ValueError(f"{args_file}: the zoo's record of the model is not readable: {exc}") from None
+    import gymnasium as gym
+
+    from pdilc_gym.envs import ENV_IDS, register_envs
+
+    env_id = args.get("env") if isinstance(args, dict) else None
+    if env_id not in ENV_IDS:
+        return {}
+    register_envs()
+    extra = args.get("env_kwargs")
+    return {**gym.spec(env_id).kwargs, **(extra if isinstance(extra, dict) else {})}
 
 
 #: The env options that change what a model's actions or observations mean, with their defaults:

@@ -393,3 +393,41 @@ def test_the_scorer_cli_help_says_trust_model_covers_the_zip():
 
     text = " ".join(build_parser().format_help().split())
     assert "--trust-model" in text and "model .zip files (SB3's full load)" in text and "RUNS CODE" in text
+
+
+# ---------------------------------------------------------------------------- rl-baselines3-zoo models
+def _zoo_layout(tmp_path, env_id, env_kwargs="null", extra=""):
+    """A committed PDILCBench-v2 model laid out as rl-zoo saves it, with the zoo's args.yml (as yaml.dump
+    writes an OrderedDict) and no pdilc-gym training record."""
+    run = tmp_path / "logs" / "ppo" / f"{env_id}_1"
+    (run / env_id).mkdir(parents=True)
+    model = run / f"{env_id}.zip"
+    model.write_bytes((pathlib.Path(L.__file__).parents[1] / "agents/models/ppo_pdilc_bench_v2_s0/model.zip").read_bytes())
+    (run / env_id / "args.yml").write_text(
+        "!!python/object/apply:collections.OrderedDict\n- - - algo\n    - ppo\n  - - env\n"
+        f"    - {env_id}\n  - - env_kwargs\n    - {env_kwargs}\n{extra}  - - seed\n    - 0\n")
+    return model
+
+
+def test_a_zoo_model_is_matched_by_its_zoo_record_read_safely(tmp_path):
+    model = _zoo_layout(tmp_path, "PDILCBench-v2")
+    assert L.find_model_config(model) == (None, None)  # no pdilc-gym record: the zoo's is read
+    assert L.model_env_options(model) == {"gain_ranges": "wide", "observe_scale": True, "observe_axis_scale": True}
+    assert L.model_env_kwargs(model)["law"] == "pdilc" and L.model_env_kwargs(model)["action_set"] == "gains+filter"
+    L.check_model_env_options(model, {"gain_ranges": "wide", "observe_scale": True, "observe_axis_scale": True})
+    with pytest.raises(L.SpaceMismatchError, match="score it with --gain-ranges wide --env-kwarg observe_scale=true"):
+        L.check_model_env_options(model, {})
+    # its law and action set come from the record: no CCILC runs of its 8 actions
+    assert S.model_action_sets(str(model), {"gain_ranges": "wide"}) == {"pdilc": "gains+filter"}
+    # the zoo's env_kwargs update the preset's
+    assert L.model_env_kwargs(_zoo_layout(tmp_path / "b", "PDILCBench-v2", "\n      max_trials: 7"))["max_trials"] == 7
+    assert L.zoo_env_kwargs(_zoo_layout(tmp_path / "c", "CartPole-v1")) == {}  # not one of ours: no record
+
+
+def test_a_zoo_record_with_another_python_tag_is_refused_and_not_run(tmp_path):
+    marker = tmp_path / "ran"
+    payload = f"  - - hook\n    - !!python/object/apply:os.system ['touch {marker}']\n"
+    model = _zoo_layout(tmp_path, "PDILCBench-v2", extra=payload)
+    with pytest.raises(ValueError, match="the zoo's record of the model is not readable"):
+        L.model_env_options(model)
+    assert not marker.exists()
