@@ -179,7 +179,7 @@ def _status(ok: bool | None) -> str:
 def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Mapping[str, Mapping[str, Any]] | None,
                      agents: Sequence[str], trials: int, law: str) -> list[dict[str, Any]]:
     """Each agent against :data:`TARGETS`: PASS, MISS or ``not measured`` (suite not run, baseline
-    missing, fewer than 100 episodes, not 20 trials or not PDILC), with the value and the bound.
+    missing, fewer than 100 distinct episodes, not 20 trials or not PDILC), with the value and the bound.
 
     ``rows``: :func:`suite_rows` per suite; ``paper``: :func:`paper_finals` of the paper suite.
     """
@@ -206,14 +206,15 @@ def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Map
                 res["note"] = "suite not run"
             elif key == "divergences":
                 n, d = agent.get("n_episodes", agent["n_runs"]), agent["n_diverged"]
+                kind = "distinct episodes" if "n_episodes" in agent else "runs"
                 res.update(value=d, bound=0)
                 if d > 0:
                     res["status"] = "MISS"
                 elif n < MIN_EPISODES:
-                    res["note"] = f"only {n} distinct episodes"
+                    res["note"] = f"only {n} {kind}"
                 else:
                     res["status"] = "PASS"
-                res["note"] = (res["note"] or f"{n} distinct episodes") + f" ({agent['n_runs']} runs over the training seeds)"
+                res["note"] = (res["note"] or f"{n} {kind}") + f" ({agent['n_runs']} runs over the training seeds)"
             else:
                 name, factor = _FACTORS[key]
                 ref = next((r for r in srows if r["kind"] == "baseline" and r["policy"] == name), None)

@@ -259,6 +259,10 @@ def _check(args) -> dict[str, Any]:
         raise ValueError(f"the models were trained for different laws {laws}; evaluate each law separately")
     agents = group_agents(runs)
     _use_models_env_options(runs, env_options)
+    S.check_distinct("baseline", args.baselines)
+    S.check_trials(args.trials)
+    S.check_tuned_use(args.baselines, args.tuned, str(env_options.get("gain_ranges", "standard")), "--baselines",
+                      "the models' gain ranges, from their training records")
     for r in runs:
         r.action_set = check_model_env(r, env_options, args.trials)
     check_output_dir(Path(args.out))

@@ -126,7 +126,9 @@ def _section_targets(result) -> list[str]:
     L = ["## Targets", "",
          "The issue's targets, computed from the tables below (an agent's value: the median over its training "
          f"seeds). PASS / MISS; *not measured* when the suite was not run, a baseline is missing, fewer than "
-         f"{MIN_EPISODES} episodes were scored, or the paper suite ran without 20 trials of PDILC.", "",
+         f"{MIN_EPISODES} distinct episodes were scored (on a nominal noise-free stage every evaluation seed is the same "
+         "episode of a contour, and an agent's training seeds run the same episodes), or the paper suite ran "
+         "without 20 trials of PDILC.", "",
          "| agent | suite | target | value | bound | status | note |", "|---|---|---|---|---|---|---|"]
     for t in result["targets"]:
         status = f"**{t['status']}**" if t["status"] in ("PASS", "MISS") else t["status"]

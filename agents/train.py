@@ -99,7 +99,7 @@ from pdilc_gym.agents.hparams import hyperparams, whole_rollouts_note  # noqa: F
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
-from pdilc_gym.baselines.score import parse_key_value
+from pdilc_gym.baselines.score import check_seeds, check_trials, parse_key_value
 
 __all__ = [
     "ENV_ID",
@@ -321,9 +321,9 @@ def _check_env_options(cfg: TrainConfig) -> None:
     if isinstance(cfg.time_budget_s, bool) or not (isinstance(cfg.time_budget_s, (int, float))
                                                    and cfg.time_budget_s > 0):
         raise ValueError(f"time_budget_s must be a positive number of seconds, got {cfg.time_budget_s!r}")
-    if not cfg.eval_seeds or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0
-                                  for s in cfg.eval_seeds):
-        raise ValueError(f"eval_seeds must be one or more non-negative integers, got {cfg.eval_seeds!r}")
+    check_seeds(cfg.eval_seeds, "eval_seeds")  # the final evaluation's scorer would refuse a repeat after training
+    if cfg.final_eval and cfg.max_trials is not None:
+        check_trials(cfg.max_trials, "max_trials (--final-eval scores them)")
     for bad in _OWN_OPTIONS + (() if cfg.is_bench else ("contour",)):
         if bad in cfg.env_kwargs:
             raise ValueError(f"set {bad} with its own option, not in env_kwargs")

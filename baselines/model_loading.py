@@ -55,12 +55,13 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym.baselines.zoo_records import _zoo_args, zoo_env_kwargs
 from pdilc_gym.laws import LAWS, gain_names
 
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
            "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
-           "model_gain_ranges", "check_model_env_options", "model_env_kwargs", "zoo_env_kwargs",
+           "model_gain_ranges", "check_model_env_options", "model_env_kwargs", "zoo_env_kwargs", "model_env_id",
            "model_env_options", "MODEL_ENV_OPTIONS"]
 
 #: SB3 algorithms a model file may hold.
@@ -361,48 +362,6 @@ def model_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     return dict(kwargs) if isinstance(kwargs, Mapping) else {}
 
 
-def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
-    """The env keywords of an rl-baselines3-zoo model ``<log>/<algo>/<env>_<n>/<env>.zip``: the zoo's
-    ``<env>/args.yml`` beside it names the env id and ``env_kwargs``; a registered pdilc-gym id gives its
-    preset keywords, updated by those. ``{}`` when there is no such file, the id is not one of
-    :data:`pdilc_gym.envs.ENV_IDS` or PyYAML is missing.
-
-    The file is read with a safe YAML loader that knows the one Python tag the zoo writes
-    (``collections.OrderedDict``, built as a plain dict): nothing in it is run.
-    """
-    p = Path(path)
-    args_file = p.parent / p.stem / "args.yml"
-    if not args_file.is_file():
-        return {}
-    try:
-        import yaml
-    except ImportError:  # pragma: no cover - the rl extra has it
-        return {}
-
-    class _ZooLoader(yaml.SafeLoader):
-        pass
-
-    def _ordered(loader, node):
-        return {loader.construct_object(k, deep=True): loader.construct_object(v, deep=True)
-                for k, v in (pair.value for pair in node.value[0].value)}
-
-    _ZooLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _ordered)
-    try:
-        args = yaml.load(args_file.read_text(encoding="utf-8"), Loader=_ZooLoader)  # noqa: S506 (a safe loader)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError, IndexError, TypeError) as exc:
-        raise ValueError(f"{args_file}: the zoo's record of the model is not readable: {exc}") from None
-    import gymnasium as gym
-
-    from pdilc_gym.envs import ENV_IDS, register_envs
-
-    env_id = args.get("env") if isinstance(args, dict) else None
-    if env_id not in ENV_IDS:
-        return {}
-    register_envs()
-    extra = args.get("env_kwargs")
-    return {**gym.spec(env_id).kwargs, **(extra if isinstance(extra, dict) else {})}
-
-
 #: The env options that change what a model's actions or observations mean, with their defaults:
 #: a model runs only in an env with its own values (read from its training record).
 MODEL_ENV_OPTIONS: dict[str, Any] = {"gain_ranges": "standard", "observe_scale": False, "observe_axis_scale": False}
@@ -419,6 +378,19 @@ def model_env_options(path: str | os.PathLike) -> dict[str, Any]:
 def model_gain_ranges(path: str | os.PathLike) -> str:
     """The gain ranges a model was trained with (:func:`model_env_options`)."""
     return str(model_env_options(path)["gain_ranges"])
+
+
+def model_env_id(path: str | os.PathLike) -> str | None:
+    """The env id a model was trained in: its training record's ``env_id``, else the rl-zoo record's ``env``."""
+    doc, _ = find_model_config(path)
+    env_id = doc.get("env_id") if doc is not None else _zoo_args(path).get("env")
+    return env_id if isinstance(env_id, str) else None
+
+
+def _registered_ids() -> tuple[str, ...]:
+    from pdilc_gym.envs import ENV_IDS
+
+    return tuple(ENV_IDS)
 
 
 def _presets_setting(settings: Mapping[str, Any]) -> list[str]:
@@ -444,8 +416,12 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
             if trained != env_options.get(key, MODEL_ENV_OPTIONS[key])}
     if not diff:
         return
-    presets = _presets_setting(record)  # the presets the model was trained in (every recorded option)
-    preset = f" ({', '.join(presets)})" if presets else ""
+    env_id = model_env_id(path)
+    if not model_env_kwargs(path):
+        presets, preset = [], " (assumed: the model has no training record)"
+    else:  # the env it was trained in, else the presets that set every recorded option
+        presets = [env_id] if env_id in _registered_ids() else _presets_setting(record)
+        preset = f" ({', '.join(presets)})" if presets else ""
     what = " and ".join(w for w, keys in (("its actions would mean other gains", {"gain_ranges"}),
                                           ("its observations would differ", set(diff) - {"gain_ranges"})) if keys & set(diff))
     if advice == "train":

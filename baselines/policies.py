@@ -368,6 +368,7 @@ class TunedFixedPolicy(FixedGainPolicy):
         super().__init__(env)
         self.tuned_files = tuple(tuned)
         self._entry_cache: tuple[dict, Path] | None = None
+        load_tuned(self.space, self.tuned_files, self.settings.gain_ranges)  # a file on other ranges: refused now
 
     def entry(self) -> tuple[dict, Path]:
         """The data entry of the env's (contour, law), and the file it came from."""

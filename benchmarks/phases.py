@@ -396,7 +396,8 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
     ``rows``
         per layer that ran: ``layer``, ``us_per_trial``, ``share`` (of the step; the kernel row
         from the kernel pass, the other layers splitting the rest in the profile's proportions),
-        ``profiled_share`` (share of the profiled wall time) and the ``top`` three functions;
+        ``profiled_share`` (share of the profiled wall time less the harness's; they sum to the coverage)
+        and the ``top`` three functions;
     ``coverage``
         the part of the profiled wall time, less the harness's, attributed to a layer; the rest is
         time the profiler does not see (its switching and its per-call costs: about 2 % on a quiet
@@ -419,7 +420,7 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
     layers, funcs, harness_s = _Attribution(raw, a["timer"].codes | acc_b.codes).per_layer()
     scale = 1e6 / trials_per_step
     rows = _rows({k: v / n_b for k, v in layers.items()}, funcs, kernel_s, max(step_s - kernel_s, 0.0),
-                 wall_b / n_b, scale)
+                 (wall_b - harness_s) / n_b, scale)
     return dict(backend=_backend(a["timer"], backend_attr), steps=steps, steps_kept=n_kept,
                 trials_per_step=trials_per_step, step_us_per_trial=step_s * scale,
                 kernel_us_per_trial=kernel_s * scale, kernel_share=kernel_s / step_s,

@@ -47,7 +47,8 @@ from pdilc_gym.stage import Stage, StageConfig
 
 __all__ = ["main", "parse_gains", "MAX_TRIALS"]
 
-#: Largest ``--trials`` accepted, here and by the scorer (a run of that many trials takes minutes).
+#: Largest ``--trials`` accepted, here and by the scorer (``pdilc_gym.baselines.score.checks``; a run of that many trials
+#: takes minutes).
 MAX_TRIALS = 100_000
 
 

@@ -15,7 +15,7 @@ True
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -153,7 +153,7 @@ class ILCBatch:
         the batch are not checked again."""
         if isinstance(contours, (Contour, str)):
             contours = [contours] * self.batch_size
-        if not isinstance(contours, Sequence):
+        if not isinstance(contours, Iterable):
             raise TypeError(f"contours must be a contour name, a Contour or a sequence of them (one per member), "
                             f"got {type(contours).__name__}")
         built: dict[str, Contour] = {}  # one object per name: members sharing a contour form one group

@@ -38,7 +38,7 @@ import scipy.signal
 from scipy.sparse.linalg import LinearOperator, svds
 
 from pdilc_gym.laws import LearningLaw, LiftedLearning, gains_to_array
-from pdilc_gym.qfilters import QFilter, QOperator
+from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage
 
 __all__ = ["LiftedModel", "SigmaMax", "sigma_max", "frequency_check", "FrequencyCheck", "toeplitz_lower"]
@@ -109,7 +109,7 @@ class LiftedModel:
         self.lead = int(lead)
         self.n = n
         ts = stage.ts_s
-        self.q_filter = q_filter if q_filter is not None else QFilter()
+        self.q_filter = as_qfilter(q_filter)
         self.q: QOperator = self.q_filter.operator(n, ts)
         plant = plant if plant is not None else stage.nominal
         self.h = [plant.axes[i].markov_ff(n) for i in range(2)]
@@ -287,7 +287,7 @@ def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, l
     if not (isinstance(lead, (int, np.integer)) and lead >= 0):
         raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")
     g = _gain_array(gains, law)
-    q_filter = q_filter if q_filter is not None else QFilter()
+    q_filter = as_qfilter(q_filter)
     freq = np.linspace(0.0, 0.5 / ts, n_freq)
     z = np.exp(2j * np.pi * freq * ts)
     qop = q_filter.operator(contour.n_samples if contour is not None else 64, ts)

@@ -11,6 +11,7 @@ import csv
 import json
 import math
 import struct
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -225,6 +226,9 @@ def test_readme_without_markers_is_refused_before_any_run(evaluated, tmp_path, m
 
 
 # ---------------------------------------------------------------------------- bad input, before any run
+TUNED_WIDE = str(Path(__file__).resolve().parents[1] / "baselines" / "data" / "tuned_robust_wide.json")
+
+
 def test_bad_input_is_one_line_and_exit_2_before_any_run(evaluated, tmp_path, monkeypatch, capsys):
     calls = []
     monkeypatch.setattr(E, "score_suites", lambda *a, **k: calls.append(1))
@@ -255,6 +259,9 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(evaluated, tmp_path, mo
         ([good, "--seeds", "x"], "is not an integer"),
         ([good, "--seeds", "0-24", "3"], "seed 3 given more than once"),
         ([good, "--robust-seeds", "1", "1"], "robust seed 1 given more than once"),
+        ([good, "--baselines", "pid-only", "pid-only"], "baseline pid-only given more than once"),
+        ([good, "--trials", "100001"], "--trials must be an integer from 1 to 100000"),
+        ([good, "--baselines", "pid-only", "--tuned", TUNED_WIDE], "add tuned-robust to --baselines or drop the file"),
         ([good, good], "a model is given twice"),
         ([good, "--env-kwarg", "action_set=gains"], "set by the suite or the model"),
         ([good, "--ray-address", "auto"], "--ray-address needs --ray"),

@@ -187,6 +187,9 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
     bare = tmp_path / "bare.zip"
     bare.write_bytes(wide_model.read_bytes())
     assert model_gain_ranges(bare) == "standard"
+    with pytest.raises(SpaceMismatchError, match=r"trained with gain_ranges='standard' \(assumed: the model has no "
+                                                 r"training record\), the env has gain_ranges='wide'"):
+        check_model_env_options(bare, {"gain_ranges": "wide"}, advice="train")
 
 
 def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_path):

@@ -187,6 +187,8 @@ def test_tuned_file_on_other_gain_ranges_is_refused_not_passed_over(tmp_path):
         P.load_tuned("robust", [path])
     assert P.load_tuned("robust", [path], gain_ranges="wide")[1] == path
     assert P.load_tuned("extended", [path])[1] == P.TUNED_PATHS["extended"]  # another space's file: not this one
+    with pytest.raises(ValueError, match="on the 'wide' gain ranges"):  # when the policy is made, not at its first action
+        P.make_policy("tuned-robust", _env(action_set="gains+filter"), tuned=[path])
 
 
 def test_tuned_fixed_reads_a_given_file(tmp_path):

@@ -53,6 +53,7 @@ Modules
 =====================  =====================================================================
 ``config``             constants: env id, schema id, defaults, thresholds, suites
 ``schema``             :data:`SCORES_SCHEMA` and its validator :func:`validate_scores`
+``checks``             argument checks that need no run: repeats, seeds, trials, ``--tuned`` files
 ``runner``             jobs, one episode per job (failures isolated), the reference, :func:`score`
 ``suites``             the suites' contours, options and summary
 ``report``             ``scores.json`` / ``scores.csv`` / ``SCORES.md`` text from the numbers
@@ -69,7 +70,7 @@ from __future__ import annotations
 from pdilc_gym._io import atomic_write_bytes, atomic_write_text
 from pdilc_gym._io import finite as _finite  # noqa: F401  (former private name)
 from pdilc_gym._io import json_safe as _json_safe  # noqa: F401  (former private name)
-from pdilc_gym.baselines.score.checks import check_distinct
+from pdilc_gym.baselines.score.checks import check_distinct, check_seeds, check_trials, check_tuned_use
 from pdilc_gym.baselines.score.cli import build_parser, check_env_options, main, parse_key_value, parse_seeds
 from pdilc_gym.baselines.score.config import (
                                     DEFAULT_CONTOURS,
@@ -128,6 +129,7 @@ __all__ = [
     "ENV_OPTIONS", "SUITES", "ROBUST_OPTIONS", "write_outputs", "run_output_files", "dumps_scores", "to_csv",
     "render_markdown", "render_suite", "best_policies", "policy_label", "policy_labels", "slug", "fmt_value",
     "figure", "png", "plot_rms", "plot_path", "quiet", "parse_seeds", "parse_key_value", "build_parser",
-    "check_args", "check_distinct", "check_env_options", "policy_kind", "suite_contours", "suite_env_options", "suite_summary",
+    "check_args", "check_distinct", "check_seeds", "check_trials", "check_tuned_use", "check_env_options",
+    "policy_kind", "suite_contours", "suite_env_options", "suite_summary",
     "test_split_contours", "atomic_write_bytes", "atomic_write_text", "model_action_sets",
 ]

@@ -5,12 +5,16 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
-from pdilc_gym.baselines.policies import POLICIES, TunedFixedPolicy, load_tuned_gains
+import numpy as np
 
-__all__ = ["check_distinct", "check_tuned_use"]
+from pdilc_gym.baselines.policies import POLICIES, TunedFixedPolicy, load_tuned_gains
+from pdilc_gym.cli import MAX_TRIALS  # the run CLI's cap, the scorer's too
+
+__all__ = ["check_distinct", "check_seeds", "check_trials", "check_tuned_use", "MAX_TRIALS"]
 
 
 def check_distinct(what: str, items: Sequence[Any]) -> None:
@@ -22,15 +26,32 @@ def check_distinct(what: str, items: Sequence[Any]) -> None:
     ...
     ValueError: seed 0 given more than once (a repeat runs and counts the same episodes again)
     """
-    items = list(items)
-    twice = sorted({str(x) for x in items if items.count(x) > 1})
+    twice = sorted(str(x) for x, n in Counter(items).items() if n > 1)
     if twice:
         raise ValueError(f"{what} {', '.join(twice)} given more than once (a repeat runs and counts the same episodes again)")
 
 
-def check_tuned_use(policies: Sequence[str], tuned: Sequence[str], ranges: str) -> None:
+def check_seeds(seeds: Sequence[Any], what: str = "seeds") -> None:
+    """One or more non-negative integers, none repeated (``ValueError``)."""
+    if not len(seeds) or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds):
+        raise ValueError(f"{what} must be one or more non-negative integers, got {list(seeds)!r}")
+    check_distinct(what.rstrip("s").replace("_", " "), seeds)
+
+
+def check_trials(trials: Any, what: str = "--trials") -> None:
+    """An integer from 1 to :data:`MAX_TRIALS` (``ValueError``)."""
+    if isinstance(trials, bool) or not (isinstance(trials, (int, np.integer)) and 1 <= trials <= MAX_TRIALS):
+        raise ValueError(f"{what} must be an integer from 1 to {MAX_TRIALS}, got {trials!r}")
+
+
+def check_tuned_use(policies: Sequence[str], tuned: Sequence[str], ranges: str, policies_flag: str = "--policies",
+                    ranges_from: str | None = None) -> None:
     """Every ``tuned`` file is read by a ``tuned-*`` policy of ``policies`` on the runs' gain ranges, and no two
-    files stand for the same one (``ValueError``): a file nobody reads would be named in the report anyway."""
+    files stand for the same one (``ValueError``): a file nobody reads would be named in the report anyway.
+
+    ``policies_flag``: the option that lists the policies (the scorer's ``--policies``, ``agents.evaluate``'s
+    ``--baselines``); ``ranges_from``: where the runs' gain ranges come from when no flag sets them (then the
+    remedy is another file, not ``--gain-ranges``)."""
     readers = {cls.space: name for name, cls in POLICIES.items() if isinstance(cls, type) and issubclass(cls, TunedFixedPolicy)}
     seen: dict[str, str] = {}
     for path in tuned:
@@ -42,11 +63,13 @@ def check_tuned_use(policies: Sequence[str], tuned: Sequence[str], ranges: str) 
                              f"{', '.join(f'{k} ({v})' for k, v in readers.items())})")
         if reader not in policies:
             raise ValueError(f"--tuned {path}: the data of {reader}, which is not among the policies scored; "
-                             f"add {reader} to --policies or drop the file")
+                             f"add {reader} to {policies_flag} or drop the file")
         if space in seen:
             raise ValueError(f"--tuned {seen[space]} and {path} are both data of {reader}: give one")
         seen[space] = str(path)
         file_ranges = str(doc.get("gain_ranges", "standard"))
         if file_ranges != ranges:
+            fix = (f"give a file tuned on {ranges!r}" if ranges_from else
+                   f"add --gain-ranges {file_ranges} (or give a file tuned on {ranges!r})")
             raise ValueError(f"--tuned {path}: {reader} searched on the {file_ranges!r} gain ranges but the runs use "
-                             f"{ranges!r}; add --gain-ranges {file_ranges} (or give a file tuned on {ranges!r})")
+                             f"{ranges!r}{f' ({ranges_from})' if ranges_from else ''}; {fix}")

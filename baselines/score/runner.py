@@ -28,7 +28,7 @@ from pdilc_gym._io import json_safe as _json_safe
 from pdilc_gym.baselines.model_loading import check_model_env_options, model_env_kwargs
 from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
-from pdilc_gym.baselines.score.checks import check_distinct, check_tuned_use
+from pdilc_gym.baselines.score.checks import check_distinct, check_seeds, check_trials, check_tuned_use
 from pdilc_gym.baselines.score.config import (
     DEFAULT_CONTOURS,
     DEFAULT_SEEDS,
@@ -39,7 +39,6 @@ from pdilc_gym.baselines.score.config import (
     SCHEMA_ID,
     THRESHOLDS_PCT,
 )
-from pdilc_gym.cli import MAX_TRIALS
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.laws import LAWS, LearningLaw
 
@@ -605,9 +604,22 @@ def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool,
         bar.close()
 
 
+def _contour_key(spec) -> tuple:
+    """What tells two ``--contours`` items apart: a name as ``resolve_contour`` makes it, else the samples."""
+    c = resolve_contour(spec)
+    if isinstance(c, str):
+        return ("name", c)
+    return ("samples", float(c.ts_s), np.asarray(c.x_mm).tobytes(), np.asarray(c.y_mm).tobytes())
+
+
 def _check_repeats(policies, contours, laws, seeds) -> None:
-    for what, items in (("policy", policies), ("contour", [contour_label(c) for c in contours]), ("law", laws),
-                        ("seed", seeds)):
+    labels = [contour_label(c) for c in contours]
+    for name in {x for x in labels if labels.count(x) > 1}:
+        specs = {_contour_key(c) for c, x in zip(contours, labels) if x == name}
+        if len(specs) > 1:  # e.g. a/shape.csv and b/shape.csv, or a re-timed Contour beside its name
+            raise ValueError(f"two different contours are named {name!r}: the records and reports key contours by "
+                             "name, so rename one (a file's name is its stem; a Contour's its .name)")
+    for what, items in (("policy", policies), ("contour", labels), ("law", laws), ("seed", seeds)):
         check_distinct(what, items)
 
 
@@ -635,11 +647,8 @@ def check_args(policies, contours, laws, seeds, trials, workers) -> None:
             raise ValueError(f"unknown law {law!r}; valid: {', '.join(LAWS)}")
     if not seeds:
         raise ValueError("no seeds given")
-    for seed in seeds:
-        if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
-            raise ValueError(f"seeds must be non-negative integers, got {seed!r}")
-    if not (isinstance(trials, (int, np.integer)) and 1 <= trials <= MAX_TRIALS):
-        raise ValueError(f"--trials must be an integer from 1 to {MAX_TRIALS}, got {trials!r}")
+    check_seeds(seeds)
+    check_trials(trials)
     _check_repeats(policies, contours, laws, seeds)
     if not (isinstance(workers, (int, np.integer)) and workers >= 1):
         raise ValueError(f"--workers must be a positive integer, got {workers!r}")
