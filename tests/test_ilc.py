@@ -89,6 +89,12 @@ def test_bad_inputs_have_clear_errors():
         ILCBatch(Stage(), "pdilc", None, 1)
     with pytest.raises(TypeError, match=r"must be a contour name \(str\) or a Contour, got NoneType"):
         ILCBatch(Stage(), "pdilc", ["sector", None], 2)
+    for names in (np.array(["sector", "parabola"]), (c for c in ("sector", "parabola"))):  # any iterable of them
+        assert [c.name for c in ILCBatch(Stage(), "pdilc", names, 2).contours] == ["sector", "parabola"]
+    from pdilc_gym.lifted import sigma_max
+
+    with pytest.raises(TypeError, match="q_filter must be a QFilter"):
+        sigma_max(Stage(), make_contour("sector"), "pdilc", paper_gains("sector", "pdilc"), q_filter="butter")
 
 
 def test_cli_run_json(capsys):
