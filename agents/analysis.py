@@ -205,16 +205,15 @@ def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Map
             if agent is None:
                 res["note"] = "suite not run"
             elif key == "divergences":
-                n, d = agent.get("n_episodes", agent["n_runs"]), agent["n_diverged"]
-                kind = "distinct episodes" if "n_episodes" in agent else "runs"
+                n, d = agent["n_episodes"], agent["n_diverged"]
                 res.update(value=d, bound=0)
                 if d > 0:
                     res["status"] = "MISS"
                 elif n < MIN_EPISODES:
-                    res["note"] = f"only {n} {kind}"
+                    res["note"] = f"only {n} distinct episodes"
                 else:
                     res["status"] = "PASS"
-                res["note"] = (res["note"] or f"{n} {kind}") + f" ({agent['n_runs']} runs over the training seeds)"
+                res["note"] = (res["note"] or f"{n} distinct episodes") + f" ({agent['n_runs']} runs over the training seeds)"
             else:
                 name, factor = _FACTORS[key]
                 ref = next((r for r in srows if r["kind"] == "baseline" and r["policy"] == name), None)
@@ -226,8 +225,8 @@ def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Map
                                status=_status(agent["median_um"] is not None and agent["median_um"] <= bound))
                     if agent["median_um"] is None:
                         res["note"] = "every run diverged or failed"
-                    elif (n := agent.get("n_episodes", agent["n_runs"])) < MIN_EPISODES:  # a few episodes decide nothing
-                        res["status"], res["note"] = "not measured", f"only {n} distinct episodes"
+                    elif agent["n_episodes"] < MIN_EPISODES:  # a median of a few episodes decides nothing
+                        res["status"], res["note"] = "not measured", f"only {agent['n_episodes']} distinct episodes"
             out.append(res)
     return out
 

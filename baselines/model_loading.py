@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from pdilc_gym.baselines.zoo_records import _zoo_args, zoo_env_kwargs
+from pdilc_gym.baselines.zoo_records import zoo_args, zoo_env_kwargs
 from pdilc_gym.laws import LAWS, gain_names
 
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
@@ -371,7 +371,10 @@ def model_env_options(path: str | os.PathLike) -> dict[str, Any]:
     """The :data:`MODEL_ENV_OPTIONS` a model was trained with: its training record's, else the defaults
     (a model without a record, or from before an option existed). The spaces cannot tell (every gain
     range maps ``[-1, 1]``), the record can."""
-    kw = model_env_kwargs(path)
+    return _options_of(model_env_kwargs(path))
+
+
+def _options_of(kw: Mapping[str, Any]) -> dict[str, Any]:
     return {k: default if kw.get(k) is None else kw[k] for k, default in MODEL_ENV_OPTIONS.items()}
 
 
@@ -383,14 +386,8 @@ def model_gain_ranges(path: str | os.PathLike) -> str:
 def model_env_id(path: str | os.PathLike) -> str | None:
     """The env id a model was trained in: its training record's ``env_id``, else the rl-zoo record's ``env``."""
     doc, _ = find_model_config(path)
-    env_id = doc.get("env_id") if doc is not None else _zoo_args(path).get("env")
+    env_id = doc.get("env_id") if doc is not None else zoo_args(path).get("env")
     return env_id if isinstance(env_id, str) else None
-
-
-def _registered_ids() -> tuple[str, ...]:
-    from pdilc_gym.envs import ENV_IDS
-
-    return tuple(ENV_IDS)
 
 
 def _presets_setting(settings: Mapping[str, Any]) -> list[str]:
@@ -411,25 +408,27 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
     ``SpaceMismatchError`` names every option that differs at once, with the remedy for ``advice``:
     ``"score"`` (the scorer's flags) or ``"train"`` (the trainer's ``--env`` preset or ``--env-kwarg``)."""
     env_options = dict(env_options or {})
-    record = model_env_options(path)
+    kw = model_env_kwargs(path)
+    record = _options_of(kw)
     diff = {key: (trained, env_options.get(key, MODEL_ENV_OPTIONS[key])) for key, trained in record.items()
             if trained != env_options.get(key, MODEL_ENV_OPTIONS[key])}
     if not diff:
         return
+    from pdilc_gym.envs import ENV_IDS
+
     env_id = model_env_id(path)
-    if not model_env_kwargs(path):
+    if not kw:
         presets, preset = [], " (assumed: the model has no training record)"
     else:  # the env it was trained in, else the presets that set every recorded option
-        presets = [env_id] if env_id in _registered_ids() else _presets_setting(record)
+        presets = [env_id] if env_id in ENV_IDS else _presets_setting(record)
         preset = f" ({', '.join(presets)})" if presets else ""
     what = " and ".join(w for w, keys in (("its actions would mean other gains", {"gain_ranges"}),
                                           ("its observations would differ", set(diff) - {"gain_ranges"})) if keys & set(diff))
+    flag = {k: f"--env-kwarg {k}={str(t).lower() if isinstance(t, bool) else t}" for k, (t, _) in diff.items()}
     if advice == "train":
-        how = (f"train it with --env {presets[-1]}" if presets else "train it with "
-               + " ".join(f"--env-kwarg {k}={str(t).lower() if isinstance(t, bool) else t}" for k, (t, _) in diff.items()))
+        how = f"train it with --env {presets[-1]}" if presets else "train it with " + " ".join(flag.values())
     else:
-        how = "score it with " + " ".join(f"--gain-ranges {t}" if k == "gain_ranges" else f"--env-kwarg {k}={str(t).lower()}"
-                                          for k, (t, _) in diff.items())
+        how = "score it with " + " ".join(f"--gain-ranges {t}" if k == "gain_ranges" else flag[k] for k, (t, _) in diff.items())
         how += " (the scorer; agents.evaluate takes them from the training record)"
     raise SpaceMismatchError(
         f"{path}: the model was trained with {', '.join(f'{k}={t!r}' for k, (t, _) in diff.items())}{preset}, the env has "

@@ -368,12 +368,12 @@ class TunedFixedPolicy(FixedGainPolicy):
         super().__init__(env)
         self.tuned_files = tuple(tuned)
         self._entry_cache: tuple[dict, Path] | None = None
-        load_tuned(self.space, self.tuned_files, self.settings.gain_ranges)  # a file on other ranges: refused now
+        self._tuned = load_tuned(self.space, self.tuned_files, self.settings.gain_ranges)  # other ranges: refused now
 
     def entry(self) -> tuple[dict, Path]:
         """The data entry of the env's (contour, law), and the file it came from."""
         if self._entry_cache is None:
-            doc, path = load_tuned(self.space, self.tuned_files, self.settings.gain_ranges)
+            doc, path = self._tuned
             contour = _row_contour(self.settings.contour)
             try:
                 entry = doc["results"][contour][self.settings.law]

@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["zoo_env_kwargs"]
+__all__ = ["zoo_env_kwargs", "zoo_args"]
 
 
 def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
@@ -22,7 +22,7 @@ def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     The file is read with a safe YAML loader that knows the one Python tag the zoo writes
     (``collections.OrderedDict``, built as a plain dict): nothing in it is run.
     """
-    args = _zoo_args(path)
+    args = zoo_args(path)
     import gymnasium as gym
 
     from pdilc_gym.envs import ENV_IDS, register_envs
@@ -35,7 +35,7 @@ def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     return {**gym.spec(env_id).kwargs, **(extra if isinstance(extra, dict) else {})}
 
 
-def _zoo_args(path: str | os.PathLike) -> dict[str, Any]:
+def zoo_args(path: str | os.PathLike) -> dict[str, Any]:
     """The zoo's ``args.yml`` of a model (:func:`zoo_env_kwargs`), ``{}`` without one or without PyYAML."""
     p = Path(path)
     args_file = p.parent / p.stem / "args.yml"

@@ -46,8 +46,9 @@ def check_trials(trials: Any, what: str = "--trials") -> None:
 
 def check_tuned_use(policies: Sequence[str], tuned: Sequence[str], ranges: str, policies_flag: str = "--policies",
                     ranges_from: str | None = None) -> None:
-    """Every ``tuned`` file is read by a ``tuned-*`` policy of ``policies`` on the runs' gain ranges, and no two
-    files stand for the same one (``ValueError``): a file nobody reads would be named in the report anyway.
+    """Every ``tuned`` file is a data file of the tuner, read by a ``tuned-*`` policy of ``policies`` on the runs'
+    gain ranges, and no two files stand for the same one (``ValueError``): a file nobody reads would be named in
+    the report anyway.
 
     ``policies_flag``: the option that lists the policies (the scorer's ``--policies``, ``agents.evaluate``'s
     ``--baselines``); ``ranges_from``: where the runs' gain ranges come from when no flag sets them (then the
@@ -55,7 +56,13 @@ def check_tuned_use(policies: Sequence[str], tuned: Sequence[str], ranges: str, 
     readers = {cls.space: name for name, cls in POLICIES.items() if isinstance(cls, type) and issubclass(cls, TunedFixedPolicy)}
     seen: dict[str, str] = {}
     for path in tuned:
-        doc = load_tuned_gains(path)
+        try:
+            doc = load_tuned_gains(path)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ValueError(f"--tuned {path}: not a data file of pdilc_gym.baselines.tune ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0]})") from None
+        if not (isinstance(doc, dict) and isinstance(doc.get("results"), dict)):
+            raise ValueError(f"--tuned {path}: not a data file of pdilc_gym.baselines.tune (no 'results' table)")
         space = str(doc.get("space", "fixed"))
         reader = readers.get(space)
         if reader is None:

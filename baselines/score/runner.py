@@ -14,6 +14,7 @@ import sys
 import time
 import traceback
 import zlib
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import datetime, timezone
@@ -381,18 +382,10 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
     * at least one (policy, law, contour) runs; otherwise the reasons why none does.
     """
     from pdilc_gym.baselines.model_loading import check_model_env, detect_sb3_algo, read_model_data
-    from pdilc_gym.baselines.policies import TunedFixedPolicy, _row_contour, load_tuned, load_tuned_gains, tune_command
+    from pdilc_gym.baselines.policies import TunedFixedPolicy, _row_contour, load_tuned, tune_command
 
-    for path in tuned:
-        try:
-            doc = load_tuned_gains(path)
-        except (OSError, UnicodeDecodeError, ValueError) as exc:
-            raise ValueError(f"--tuned {path}: not a data file of pdilc_gym.baselines.tune ({type(exc).__name__}: "
-                             f"{str(exc).splitlines()[0]})") from None
-        if not (isinstance(doc, dict) and isinstance(doc.get("results"), dict)):
-            raise ValueError(f"--tuned {path}: not a data file of pdilc_gym.baselines.tune (no 'results' table)")
     ranges = str(env_options.get("gain_ranges", "standard"))
-    check_tuned_use(policies, tuned, ranges)
+    check_tuned_use(policies, tuned, ranges)  # data files of the tuner, each read by a policy scored
     for name in policies:
         cls = POLICIES.get(name)
         if cls is not None and issubclass(cls, TunedFixedPolicy):
@@ -612,14 +605,14 @@ def _contour_key(spec) -> tuple:
     return ("samples", float(c.ts_s), np.asarray(c.x_mm).tobytes(), np.asarray(c.y_mm).tobytes())
 
 
-def _check_repeats(policies, contours, laws, seeds) -> None:
+def _check_repeats(policies, contours, laws) -> None:
     labels = [contour_label(c) for c in contours]
-    for name in {x for x in labels if labels.count(x) > 1}:
+    for name in (x for x, n in Counter(labels).items() if n > 1):
         specs = {_contour_key(c) for c, x in zip(contours, labels) if x == name}
         if len(specs) > 1:  # e.g. a/shape.csv and b/shape.csv, or a re-timed Contour beside its name
             raise ValueError(f"two different contours are named {name!r}: the records and reports key contours by "
                              "name, so rename one (a file's name is its stem; a Contour's its .name)")
-    for what, items in (("policy", policies), ("contour", labels), ("law", laws), ("seed", seeds)):
+    for what, items in (("policy", policies), ("contour", labels), ("law", laws)):  # seeds: check_seeds
         check_distinct(what, items)
 
 
@@ -649,7 +642,7 @@ def check_args(policies, contours, laws, seeds, trials, workers) -> None:
         raise ValueError("no seeds given")
     check_seeds(seeds)
     check_trials(trials)
-    _check_repeats(policies, contours, laws, seeds)
+    _check_repeats(policies, contours, laws)
     if not (isinstance(workers, (int, np.integer)) and workers >= 1):
         raise ValueError(f"--workers must be a positive integer, got {workers!r}")
 
