@@ -52,6 +52,7 @@ from pdilc_gym._kernels_geometry import (  # noqa: F401  (re-exported: segment c
     MONO_CHUNK,
     N_PARAMS,
     PARA,
+    _contour_d2_into,
     _contour_error_into,
     _y_ref_into,
     mono_row,
@@ -418,16 +419,20 @@ def _sos_pair(sos, x, xx, y, yy, reverse):
 
 
 @numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _lowrank_add(UT, V, x, y):
-    """y += U (V x), U given transposed (r, N); reassociated dot products (SIMD)."""
+def _lowrank_add(UT, V, x, y, xx, yy):
+    """y += U (V x) and yy += U (V xx), U given transposed (r, N); reassociated dot products (SIMD), both
+    signals in one pass over each row of V and of U^T (each signal's operations as alone)."""
     r = V.shape[0]
     n = x.size
     for j in range(r):
         s = 0.0
+        ss = 0.0
         for k in range(n):
             s += V[j, k] * x[k]
+            ss += V[j, k] * xx[k]
         for k in range(n):
             y[k] += UT[j, k] * s
+            yy[k] += UT[j, k] * ss
 
 
 # one fused numba loop over the samples for every law and Q-filter mode: splitting it into helper
@@ -485,13 +490,11 @@ def _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, 
     elif qmode == 2:
         _iir_pair(qb, qa, qb, qa, raw[0], raw[1], tmp[0], tmp[1], False)
         _iir_pair(qb, qa, qb, qa, tmp[0], tmp[1], new_u[i, 0], new_u[i, 1], True)
-        for ax in range(2):
-            _lowrank_add(qUT, qV, raw[ax], new_u[i, ax])
+        _lowrank_add(qUT, qV, raw[0], new_u[i, 0], raw[1], new_u[i, 1])
     else:  # zero-phase on second-order sections
         _sos_pair(qsos, raw[0], raw[1], tmp[0], tmp[1], False)
         _sos_pair(qsos, tmp[0], tmp[1], new_u[i, 0], new_u[i, 1], True)
-        for ax in range(2):
-            _lowrank_add(qUT, qV, raw[ax], new_u[i, ax])
+        _lowrank_add(qUT, qV, raw[0], new_u[i, 0], raw[1], new_u[i, 1])
     ok = True
     big = 0.0
     for ax in range(2):
@@ -522,35 +525,39 @@ def _trial_member(i, u, refresp, ref0, ffb, cla, pos, tmp):
 def _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas, ce, learn, axerr,
                     stats):
     n = pos.shape[2]
-    _contour_error_into(stype, spar, aux, aux_start, pos[i, 0], pos[i, 1], ce[i])
-    # the trial's sums (pdilc_gym.trial.STATS_FIELDS) while the rows are in cache: sum ce^2, max ce (NaN if
-    # any sample is NaN, as numpy's max), sum of each axis error^2
+    _contour_d2_into(stype, spar, aux, aux_start, pos[i, 0], pos[i, 1], ce[i])
+    # one pass for the root of the contour error, the axis and learning errors and the trial's sums
+    # (pdilc_gym.trial.STATS_FIELDS): sum ce^2, max ce (NaN if any sample is NaN, as numpy's max), sum of
+    # each axis error^2; each sum in sample order, as separate loops would take it (the same numbers),
+    # the independent sums overlapping in the CPU
     ss = 0.0
-    peak = ce[i, 0]
+    peak = math.sqrt(ce[i, 0])
     nan = False
+    sa0 = 0.0
+    sa1 = 0.0
     for k in range(n):
-        v = ce[i, k]
+        v = math.sqrt(ce[i, k])
+        ce[i, k] = v
         ss += v * v
         if v != v:
             nan = True
         elif v > peak:
             peak = v
+        d0 = ref[0, k] - pos[i, 0, k]
+        d1 = ref[1, k] - pos[i, 1, k]
+        axerr[i, 0, k] = d0
+        axerr[i, 1, k] = d1
+        sa0 += d0 * d0
+        sa1 += d1 * d1
+        learn[i, 0, k] = ref[0, k] - meas[i, 0, k]
+        if not pdilc:
+            learn[i, 1, k] = ref[1, k] - meas[i, 1, k]
     stats[i, 0] = ss
     stats[i, 1] = np.nan if nan else peak
-    for ax in range(2):
-        sa = 0.0
-        for k in range(n):
-            d = ref[ax, k] - pos[i, ax, k]
-            axerr[i, ax, k] = d
-            sa += d * d
-        stats[i, 2 + ax] = sa
-    for k in range(n):
-        learn[i, 0, k] = ref[0, k] - meas[i, 0, k]
+    stats[i, 2] = sa0
+    stats[i, 3] = sa1
     if pdilc:
         _y_ref_into(stype, spar, aux, aux_start, seg_start, seg_stop, meas[i, 0], meas[i, 1], learn[i, 1])
-    else:
-        for k in range(n):
-            learn[i, 1, k] = ref[1, k] - meas[i, 1, k]
 
 
 # ---- compiled drivers: serial over their members, GIL released (threads: see the module notes)

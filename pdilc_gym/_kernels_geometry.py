@@ -429,6 +429,15 @@ def _yref_mono(px, py, p, s_, aux, base, out, k0, k1):
 
 @numba.njit(cache=True, fastmath=False)
 def _contour_error_into(stype, spar, aux, aux_start, px, py, out):
+    """out = the distance [mm] of each point (px, py) to the contour"""
+    _contour_d2_into(stype, spar, aux, aux_start, px, py, out)
+    for k in range(px.size):
+        out[k] = math.sqrt(out[k])
+
+
+@numba.njit(cache=True, fastmath=False)
+def _contour_d2_into(stype, spar, aux, aux_start, px, py, out):
+    """out = the squared distance [mm^2] of each point to the contour (:func:`_contour_error_into` before its root)"""
     n = px.size
     for k in range(n):
         out[k] = np.inf
@@ -444,8 +453,6 @@ def _contour_error_into(stype, spar, aux, aux_start, px, py, out):
     for s in range(stype.size):
         if stype[s] == 2:
             _ce_para(px, py, spar, s, out)
-    for k in range(n):
-        out[k] = math.sqrt(out[k])
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -464,8 +471,9 @@ def _yref_arc(px, py, p, s_, out, k0, k1):
         xc = min(max(x, lo), hi)
         dx = xc - cx
         h = r2 - dx * dx
-        y = cy + up * math.sqrt(max(h, 0.0))
-        sl = -dx / (up * math.sqrt(max(h, 1e-300)))
+        root = math.sqrt(max(h, 0.0))
+        y = cy + up * root
+        sl = -dx / (up * (root if h >= 1e-300 else 1e-150))  # sqrt(max(h, 1e-300)), one root
         out[k] = (y + sl * (x - xc)) - py[k]
 
 

@@ -643,3 +643,32 @@ def test_a_pickled_stage_leaves_its_set_up_caches_out():
     assert len(pickle.dumps(stage)) < len(pickle.dumps(plants)) / 4  # the draws are not in it
     for a, b in zip(got, copy._nonlinear_setup(start, pickle.loads(pickle.dumps(plants))), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("r_mm", [1.0, 1e-151])  # r^2 = 1e-302: every h of the arc is below the slope's floor
+@pytest.mark.parametrize("end", [0.5, 1.0])  # the arc's x range: half the circle's, or to its vertical tangents
+def test_arc_y_ref_takes_one_root_with_the_slope_floor(r_mm, end):
+    """The arc's y_ref(x) reuses the height's root in the slope: bit for bit the two roots of the reference
+    formula, y = cy + up sqrt(max(h, 0)) and slope = -dx / (up sqrt(max(h, 1e-300))), h = r^2 - dx^2,
+    inside the arc, at its ends (h = 0 at a vertical tangent), below the floor and on the tangent-line
+    extension beyond the ends (where the slope counts)."""
+    from pdilc_gym import _kernels
+
+    cx, cy = 0.0, 0.0  # (an offset would absorb the extension of the tiny circle)
+    for up in (1.0, -1.0):
+        p = np.zeros((1, _kernels.N_PARAMS))
+        p[0, [0, 1, 2, 13, 18, 19]] = cx, cy, r_mm, up, cx - end * r_mm, cx + end * r_mm
+        xs = cx + r_mm * np.concatenate([np.linspace(-1.5, 1.5, 301), [-end, end, -end + 1e-15, end - 1e-15]])
+        ys = r_mm * np.linspace(-1.0, 1.0, xs.size)
+        got = np.empty(xs.size)
+        _kernels._y_ref_into(np.array([_kernels.ARC]), p, np.zeros(0), np.zeros(1, dtype=np.int64),
+                             np.array([0]), np.array([xs.size]), xs, ys, got)
+        xc = np.clip(xs, cx - end * r_mm, cx + end * r_mm)
+        dx = xc - cx
+        h = r_mm * r_mm - dx * dx
+        y = cy + up * np.sqrt(np.maximum(h, 0.0))
+        slope = -dx / (up * np.sqrt(np.maximum(h, 1e-300)))
+        np.testing.assert_array_equal(got, (y + slope * (xs - xc)) - ys)
+        assert np.isfinite(got).all()
+        beyond = xs != xc
+        assert np.any(beyond & (h == 0.0)) if end == 1.0 else np.any(beyond & (0 < h) & ((h < 1e-300) == (r_mm < 1)))
