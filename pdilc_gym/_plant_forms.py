@@ -10,6 +10,7 @@ import functools
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 import scipy.signal
 
 
@@ -64,8 +65,21 @@ def _as_plant(plant: Any, ts_s: float, axis: str) -> tuple[np.ndarray, np.ndarra
 
 
 def _zoh(num: np.ndarray, den: np.ndarray, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """ZOH discretisation; returns (b, a) in powers of z^-1 aligned for lfilter (b[0] == 0)."""
-    bd, ad, _ = scipy.signal.cont2discrete((num, den), ts_s, method="zoh")
+    """ZOH discretisation; returns (b, a) in powers of z^-1 aligned for lfilter (b[0] == 0).
+
+    The operations of ``scipy.signal.cont2discrete((num, den), ts_s, method="zoh")``: ``tf2ss``, the
+    matrix exponential of ``[[A, B], [0, 0]] ts_s``, then ``ss2tf``'s ``poly(Ad)`` and ``poly(Ad - Bd C)
+    + (D - 1) poly(Ad)``, without the wrappers' checks around them (a perturbed plant is discretised at
+    every draw; ``tests/test_stage.py`` compares the two)."""
+    a, b, c, d = scipy.signal.tf2ss(num, den)
+    n = a.shape[0]
+    em = np.zeros((n + 1, n + 1))
+    em[:n, :n] = a
+    em[:n, n:] = b
+    ms = scipy.linalg.expm(ts_s * em)[:n, :]
+    a_d, b_d = ms[:, :n], ms[:, n:]
+    ad = np.poly(a_d)
+    bd = np.poly(a_d - np.dot(b_d, np.atleast_2d(c[0, :]))) + (d[0] - 1) * ad
     bd = np.atleast_1d(np.squeeze(bd))
     ad = np.atleast_1d(np.squeeze(ad))
     # cont2discrete returns numerator and denominator of equal length (descending powers of z),
@@ -96,20 +110,40 @@ def _perturb_continuous(
         done[i] = True
         if abs(p.imag) > 0:
             # the conjugate partner gets the same factor, so the polynomial stays real
-            j = next(k for k in range(i + 1, poles.size) if not done[k] and np.isclose(poles[k], np.conj(p)))
+            c = np.conj(p)
+            j = next(k for k in range(i + 1, poles.size) if not done[k] and abs(poles[k] - c) <= 1e-8 + 1e-5 * abs(c))
             new_poles[j] = np.conj(new_poles[i])
             done[j] = True
     gain_factor = 1.0 + rng.uniform(-spread, spread)
-    new_num, new_den = scipy.signal.zpk2tf(zeros, new_poles, 1.0)
-    new_num = np.real(np.atleast_1d(new_num))
-    new_den = np.real(np.atleast_1d(new_den))
-    dc_old = np.polyval(num, 0.0) / np.polyval(den, 0.0) if np.polyval(den, 0.0) != 0 else None
-    dc_new = np.polyval(new_num, 0.0) / np.polyval(new_den, 0.0) if np.polyval(new_den, 0.0) != 0 else None
+    # scipy.signal.zpk2tf(zeros, new_poles, 1.0): its polynomials of the roots (tests/test_stage.py)
+    new_num = np.real(np.multiply(np.ones(1), _poly_of_roots(zeros)))
+    new_den = np.real(np.atleast_1d(_poly_of_roots(new_poles)))
+    # the values at s = 0 (np.polyval(p, 0.0) is p[-1])
+    dc_old = num[-1] / den[-1] if den[-1] != 0 else None
+    dc_new = new_num[-1] / new_den[-1] if new_den[-1] != 0 else None
     if dc_old is None or dc_new is None or dc_new == 0:
         scale = gain * gain_factor  # integrating plant: scale the high-frequency gain instead
     else:
         scale = dc_old * gain_factor / dc_new
     return new_num * scale, new_den
+
+
+def _poly_of_roots(roots: np.ndarray) -> np.ndarray:
+    """The monic polynomial of the 1-D ``roots`` as ``scipy.signal.zpk2tf`` forms it (scipy's ``poly``):
+    one convolution per root; real when the sorted imaginary parts equal their conjugates' (a 0-d 1.0
+    for no roots)."""
+    roots = np.asarray(roots)
+    if roots.shape[0] == 0:
+        return np.asarray(1.0, dtype=np.real(roots).dtype)
+    a = np.ones((1,), dtype=roots.dtype)
+    one = np.ones_like(roots[0])
+    for zero in roots:
+        a = np.convolve(a, np.stack((one, -zero)), mode="full")
+    if np.iscomplexobj(a):
+        im = np.asarray(roots, dtype=np.complex128).imag
+        if np.all(np.sort(im) == np.sort(-im)):
+            a = np.real(a).copy()
+    return a
 
 
 @functools.lru_cache(maxsize=16)

@@ -180,3 +180,36 @@ def test_non_finite_inputs_are_refused():
         Stage().simulate(ref, u)
         Stage(StageConfig(encoder_resolution_um=0.5, saturation_v=5.0, noise_std_um=0.3)).simulate(
             ref, u, rng=np.random.default_rng(0))
+
+
+# real poles (the paper's), complex poles, complex zeros of a third-order plant, one and two integrators,
+# a first-order lag
+_DRAW_PLANTS = [(PAPER_PLANT_X[0], PAPER_PLANT_X[1]), ([2.0], [1.0, 0.4, 25.0]), ([1.0, 3.0, 2.5], [1.0, 1.2, 30.0, 12.0]),
+                ([3.0], [1.0, 2.0, 0.0]), ([5.0], [1.0, 0.0, 0.0]), ([4.0], [1.0, 7.0])]
+
+
+@pytest.mark.parametrize("num,den", _DRAW_PLANTS)
+def test_plant_draw_polynomials_are_scipys(num, den):
+    """The draw's own ZOH and root polynomials take scipy's operations: bit for bit
+    ``scipy.signal.cont2discrete(..., method="zoh")`` and ``scipy.signal.zpk2tf``, on plants of every
+    kind of pole and zero, perturbed within +-30 %."""
+    from pdilc_gym import _plant_forms
+
+    num, den = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+    rng = np.random.default_rng(11)
+    zeros, _, _ = scipy.signal.tf2zpk(num, den)
+    for _ in range(40):
+        pn, pd = _plant_forms._perturb_continuous(num, den, 0.3, rng)
+        poles = np.roots(pd)  # the drawn poles: zpk2tf of them is the drawn denominator
+        ref_num, ref_den = scipy.signal.zpk2tf(zeros, poles, 1.0)
+        np.testing.assert_array_equal(_plant_forms._poly_of_roots(zeros) * np.ones(1), ref_num)
+        np.testing.assert_array_equal(_plant_forms._poly_of_roots(poles), ref_den)
+        b, a = _plant_forms._zoh(pn, pd, TS)
+        bd, ad, _ = scipy.signal.cont2discrete((pn, pd), TS, method="zoh")
+        bd, ad = np.atleast_1d(np.squeeze(bd)), np.atleast_1d(np.squeeze(ad))
+        bd = np.concatenate([np.zeros(ad.size - bd.size), bd])
+        bd[0] = 0.0 if abs(bd[0]) < 1e-14 * max(1.0, np.abs(bd).max()) else bd[0]
+        np.testing.assert_array_equal(b, bd / ad[0])
+        np.testing.assert_array_equal(a, ad / ad[0])
+    # the perturbation keeps the zeros and the pole pairs conjugate: a real polynomial with real zeros kept
+    assert np.isrealobj(pd) and np.allclose(np.sort_complex(np.roots(pn)), np.sort_complex(zeros))

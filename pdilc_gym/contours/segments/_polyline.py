@@ -45,8 +45,16 @@ class PolylineDistance:
         self.vx, self.vy = vx, vy
         self.ex, self.ey, self.inv_len2 = ex, ey, 1.0 / len2
         self.hmax2 = float(np.max(len2))
-        # sliding-midpoint tree with non-compact nodes: faster queries for points far from the curve
-        self.tree = cKDTree(np.column_stack([vx, vy]), leafsize=32, compact_nodes=False, balanced_tree=False)
+        self._tree: cKDTree | None = None
+
+    @property
+    def tree(self) -> cKDTree:
+        """The k-d tree of the vertices, built at the first query (the compiled kernels never query it)."""
+        if self._tree is None:
+            # sliding-midpoint tree with non-compact nodes: faster queries for points far from the curve
+            self._tree = cKDTree(np.column_stack([self.vx, self.vy]), leafsize=32, compact_nodes=False,
+                                 balanced_tree=False)
+        return self._tree
 
     @property
     def n_edges(self) -> int:

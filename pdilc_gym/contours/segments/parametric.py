@@ -24,8 +24,11 @@ SAG_TOL_MM = 1e-6
 _MAX_POLY_EDGES = 4_000_000
 
 
-def wrap_user_func(func: Callable, name: str) -> Callable:
-    """Return f(u_array) -> (x, y) float arrays of u's shape, vectorising func if needed."""
+def wrap_user_func(func: Callable, name: str, probe: bool = True) -> Callable:
+    """Return f(u_array) -> (x, y) float arrays of u's shape, vectorising func if needed.
+
+    ``probe=False`` (the package's own vectorised curves, e.g. :class:`SplineSegment`'s): take ``func``
+    as vectorised without calling it on the probe points first (every call still checks finiteness)."""
     if not callable(func):
         raise TypeError(f"{name} must be callable u -> (x_mm, y_mm), got {type(func).__name__}")
 
@@ -48,6 +51,15 @@ def wrap_user_func(func: Callable, name: str) -> Callable:
             x[i], y[i] = float(xi), float(yi)
         return x.reshape(u.shape), y.reshape(u.shape)
 
+    def wrapped(u):
+        x, y = impl(u)
+        if not (np.isfinite(x).all() and np.isfinite(y).all()):
+            raise ValueError(f"{name} returned non-finite values (NaN or inf) for u in [0, 1]")
+        return x, y
+
+    impl = call_vectorised
+    if not probe:
+        return wrapped
     probe = np.array([0.0, 0.25, 0.5, 1.0])
     try:
         x, y = call_vectorised(probe)
@@ -56,13 +68,6 @@ def wrap_user_func(func: Callable, name: str) -> Callable:
     except Exception:
         vectorised = False
     impl = call_vectorised if vectorised else call_loop
-
-    def wrapped(u):
-        x, y = impl(u)
-        if not (np.isfinite(x).all() and np.isfinite(y).all()):
-            raise ValueError(f"{name} returned non-finite values (NaN or inf) for u in [0, 1]")
-        return x, y
-
     try:
         wrapped(probe)
     except (TypeError, ValueError) as exc:
@@ -121,12 +126,20 @@ class ParametricSegment(Segment):
 
     _H1 = 1e-5
     _H2 = 1e-4
+    #: A subclass's own vectorised curve and derivatives (not a user's): not probed (:func:`wrap_user_func`).
+    _own_curve = False
+
+    def _known_function_of_x(self) -> bool:
+        """Whether a subclass knows the curve to be a function of x (x(u) strictly monotone): the check on
+        the polyline is then skipped (it would find the same)."""
+        return False
 
     def __init__(self, func, n_poly=None, deriv=None, deriv2=None, sag_tol_mm=SAG_TOL_MM):
         self._init_args = (func, n_poly, deriv, deriv2, sag_tol_mm)
-        self._func = wrap_user_func(func, "func")
-        self._deriv = None if deriv is None else wrap_user_func(deriv, "deriv")
-        self._deriv2 = None if deriv2 is None else wrap_user_func(deriv2, "deriv2")
+        probe = not self._own_curve
+        self._func = wrap_user_func(func, "func", probe)
+        self._deriv = None if deriv is None else wrap_user_func(deriv, "deriv", probe)
+        self._deriv2 = None if deriv2 is None else wrap_user_func(deriv2, "deriv2", probe)
         self._sag_tol = as_float(sag_tol_mm, "sag_tol_mm", positive=True)
         if n_poly is not None:
             if isinstance(n_poly, bool) or not isinstance(n_poly, (int, np.integer)):
@@ -242,10 +255,13 @@ class ParametricSegment(Segment):
         sx, sy = self._dxy(uq)
         self._length = float(np.sum(np.hypot(sx, sy).reshape(-1, 3) * gl_w * (0.5 * du[:, None])))
         # function of x: dx/du of one strict sign on the dense grid (ends included)
-        dxg, _ = self._dxy(u)
-        vmax_g = float(np.max(np.hypot(*self._dxy(u))))
-        tol = 1e-9 * vmax_g
-        self._func_of_x = bool(np.all(dxg > tol) or np.all(dxg < -tol))
+        if self._known_function_of_x():
+            self._func_of_x = True
+        else:
+            dxg, _ = self._dxy(u)
+            vmax_g = float(np.max(np.hypot(*self._dxy(u))))
+            tol = 1e-9 * vmax_g
+            self._func_of_x = bool(np.all(dxg > tol) or np.all(dxg < -tol))
         if self._func_of_x:
             self._xs_inc = vx if vx[-1] > vx[0] else vx[::-1]
             self._us_inc = u if vx[-1] > vx[0] else u[::-1]

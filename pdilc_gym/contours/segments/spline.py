@@ -52,6 +52,7 @@ class SplineSegment(ParametricSegment):
     """
 
     kind = "spline"
+    _own_curve = True  # the closures of _build_x / _build_chord: vectorised by construction
 
     def __init__(self, waypoints_mm, param="auto", bc_type=None, closed=False, sag_tol_mm=SAG_TOL_MM):
         spline_args = (np.array(waypoints_mm, dtype=float) if not isinstance(waypoints_mm, np.ndarray)
@@ -67,10 +68,9 @@ class SplineSegment(ParametricSegment):
         except ValueError as exc:
             raise ValueError(f"SplineSegment: cannot build the spline ({exc}); bc_type={bc_type!r}") from exc
         self._bc_type = bc_type
+        self._kernel_spec = None
         super().__init__(f, deriv=d1, deriv2=d2, sag_tol_mm=sag_tol_mm)
         self._init_args = spline_args
-        if param == "x":
-            self._func_of_x = True
 
     def _build_x(self, pts, bc_type):
         """``y(x)``: the spline through the waypoints against x, the curve and its derivatives in ``u``."""
@@ -139,16 +139,22 @@ class SplineSegment(ParametricSegment):
             return min(self._sx0, self._sx1), max(self._sx0, self._sx1)
         return super().x_range_mm
 
+    def _known_function_of_x(self) -> bool:
+        return self._param == "x"  # x(u) linear in u
+
     def _kernel_params(self):
         if self._param != "x":  # a chord spline's polyline is not monotone in x: numpy path
             return None
-        lead, self._kernel_aux = mono_row(self._vx, self._vy, self._spl.x, self._spl.c, self._dspl.c)
-        return MONO, lead
+        if self._kernel_spec is None:  # one mono_row for the row and the data (both asked for)
+            lead, aux = mono_row(self._vx, self._vy, self._spl.x, self._spl.c, self._dspl.c)
+            aux.flags.writeable = False  # handed out by every kernel_data call
+            self._kernel_spec = (lead, aux)
+        return MONO, self._kernel_spec[0]
 
     def kernel_data(self) -> np.ndarray:
         if self._kernel_params() is None:
             return np.zeros(0)
-        return self._kernel_aux
+        return self._kernel_spec[1]
 
     def _y_inside(self, x):
         if self._param == "x":
