@@ -3,7 +3,8 @@ compiled fast path of the linear ILC trial.
 
 The nonlinear stage loop (encoder quantisation, measurement noise and actuator saturation inside
 the feedback loop) is a recurrence over samples; it runs here (:func:`simulate_loop`), one
-independent lane per batch member and axis.
+independent lane per batch member and axis (a second-order plant's lanes of two members in one loop,
+:func:`_lane2_quad`: the latency of one lane's recurrence hides the others', the same numbers).
 
 The fast path of :class:`pdilc_gym.ilc.ILCBatch` is three kernels, each over the batch members it
 is given (and ``_step_linear``, the three fused in one pass per member on a linear stage;
@@ -90,9 +91,16 @@ def simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_f
     ``pos``, ``meas``, ``volt`` (B, 2, N); the other rows are not touched. Second-order plants take
     a loop with the state in registers (the same operations in the same order: the same numbers)."""
     xn = np.empty(a_mat.shape[2])
-    for j in range(members.size):
-        _simulate_member(members[j], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos,
-                         meas, volt, xn)
+    j = 0
+    while j < members.size:
+        if a_mat.shape[2] == 2 and j + 1 < members.size:  # two members' lanes in one loop (the same numbers)
+            _lane2_quad(members[j], members[j + 1], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm,
+                        sat, pos, meas, volt)
+            j += 2
+        else:
+            _simulate_member(members[j], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos,
+                             meas, volt, xn)
+            j += 1
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -182,6 +190,45 @@ def _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, r
         volt[i, 1, k] = vy
         sx0, sx1 = _next_state2(bx0, bx1, ax00, ax01, ax10, ax11, sx0, sx1, vx)
         sy0, sy1 = _next_state2(by0, by1, ay00, ay01, ay10, ay11, sy0, sy1, vy)
+
+
+@numba.njit(cache=True, fastmath=False)
+def _lane2_quad(i, j, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt):
+    """:func:`_lane2_pair` of members ``i`` and ``j`` in one loop over the samples: each lane's operations as
+    there (the same numbers); four independent feedback loops fill the CPU's pipelines (a member's lanes
+    in about 0.6 of the time of two calls on this machine)"""
+    n_samples = ref.shape[2]
+    cx0, cx1, cy0, cy1 = c_vec[i, 0, 0], c_vec[i, 0, 1], c_vec[i, 1, 0], c_vec[i, 1, 1]
+    bx0, bx1, by0, by1 = b_vec[i, 0, 0], b_vec[i, 0, 1], b_vec[i, 1, 0], b_vec[i, 1, 1]
+    ax00, ax01, ax10, ax11 = a_mat[i, 0, 0, 0], a_mat[i, 0, 0, 1], a_mat[i, 0, 1, 0], a_mat[i, 0, 1, 1]
+    ay00, ay01, ay10, ay11 = a_mat[i, 1, 0, 0], a_mat[i, 1, 0, 1], a_mat[i, 1, 1, 0], a_mat[i, 1, 1, 1]
+    sx0, sx1, sy0, sy1 = x0[i, 0, 0], x0[i, 0, 1], x0[i, 1, 0], x0[i, 1, 1]
+    kpx, kix, kdx, kpy, kiy, kdy = pid[i, 0, 0], pid[i, 0, 1], pid[i, 0, 2], pid[i, 1, 0], pid[i, 1, 1], pid[i, 1, 2]
+    Cx0, Cx1, Cy0, Cy1 = c_vec[j, 0, 0], c_vec[j, 0, 1], c_vec[j, 1, 0], c_vec[j, 1, 1]
+    Bx0, Bx1, By0, By1 = b_vec[j, 0, 0], b_vec[j, 0, 1], b_vec[j, 1, 0], b_vec[j, 1, 1]
+    Ax00, Ax01, Ax10, Ax11 = a_mat[j, 0, 0, 0], a_mat[j, 0, 0, 1], a_mat[j, 0, 1, 0], a_mat[j, 0, 1, 1]
+    Ay00, Ay01, Ay10, Ay11 = a_mat[j, 1, 0, 0], a_mat[j, 1, 0, 1], a_mat[j, 1, 1, 0], a_mat[j, 1, 1, 1]
+    Sx0, Sx1, Sy0, Sy1 = x0[j, 0, 0], x0[j, 0, 1], x0[j, 1, 0], x0[j, 1, 1]
+    Kpx, Kix, Kdx, Kpy, Kiy, Kdy = pid[j, 0, 0], pid[j, 0, 1], pid[j, 0, 2], pid[j, 1, 0], pid[j, 1, 1], pid[j, 1, 2]
+    hx, hy, Hx, Hy = u_hold[i, 0], u_hold[i, 1], u_hold[j, 0], u_hold[j, 1]
+    ix = iy = ex = ey = Ix = Iy = Ex = Ey = 0.0
+    for k in range(n_samples):
+        yx = _output2(cx0, cx1, sx0, sx1)
+        yy = _output2(cy0, cy1, sy0, sy1)
+        Yx = _output2(Cx0, Cx1, Sx0, Sx1)
+        Yy = _output2(Cy0, Cy1, Sy0, Sy1)
+        mx, ex, ix, vx = _feedback_sample(yx, k, i, 0, noise, ref, u_ff, res_mm, hx, kpx, kix, kdx, ts, sat, ix, ex)
+        my, ey, iy, vy = _feedback_sample(yy, k, i, 1, noise, ref, u_ff, res_mm, hy, kpy, kiy, kdy, ts, sat, iy, ey)
+        Mx, Ex, Ix, Vx = _feedback_sample(Yx, k, j, 0, noise, ref, u_ff, res_mm, Hx, Kpx, Kix, Kdx, ts, sat, Ix, Ex)
+        My, Ey, Iy, Vy = _feedback_sample(Yy, k, j, 1, noise, ref, u_ff, res_mm, Hy, Kpy, Kiy, Kdy, ts, sat, Iy, Ey)
+        pos[i, 0, k], meas[i, 0, k], volt[i, 0, k] = yx, mx, vx
+        pos[i, 1, k], meas[i, 1, k], volt[i, 1, k] = yy, my, vy
+        pos[j, 0, k], meas[j, 0, k], volt[j, 0, k] = Yx, Mx, Vx
+        pos[j, 1, k], meas[j, 1, k], volt[j, 1, k] = Yy, My, Vy
+        sx0, sx1 = _next_state2(bx0, bx1, ax00, ax01, ax10, ax11, sx0, sx1, vx)
+        sy0, sy1 = _next_state2(by0, by1, ay00, ay01, ay10, ay11, sy0, sy1, vy)
+        Sx0, Sx1 = _next_state2(Bx0, Bx1, Ax00, Ax01, Ax10, Ax11, Sx0, Sx1, Vx)
+        Sy0, Sy1 = _next_state2(By0, By1, Ay00, Ay01, Ay10, Ay11, Sy0, Sy1, Vy)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -608,17 +655,27 @@ def _step_nonlinear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, 
                     qsos, max_ff, new_u, finite, a_mat, b_vec, c_vec, x0, u_hold, pid, ref_b, noise, res_mm, sat, volt,
                     pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas_out, ce, learn_out, axerr,
                     stats):  # pragma: no cover - compiled
-    """The nonlinear stage's step, one compiled pass per member: :func:`_update`, :func:`simulate_members`
-    (reference ``ref_b`` (B, 2, N), the new feedforward) and :func:`_metrics`, each member's operations as there."""
+    """The nonlinear stage's step, one compiled pass per member (per two members on a second-order plant):
+    :func:`_update`, :func:`simulate_members` (reference ``ref_b`` (B, 2, N), the new feedforward) and
+    :func:`_metrics`, each member's operations as there."""
     n = u.shape[2]
     raw = np.empty((2, n))
     tmp = np.empty((2, n))
     xn = np.empty(a_mat.shape[2])
-    for j in range(members.size):
-        i = members[j]
-        _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
-                       qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
-        _simulate_member(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref_b, new_u, noise, res_mm, sat, pos, meas_out,
-                         volt, xn)
-        _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas_out, ce, learn_out,
-                        axerr, stats)
+    j = 0
+    while j < members.size:
+        # a second-order plant: two members' updates, their lanes in one loop (_lane2_quad), their metrics
+        k = 2 if a_mat.shape[2] == 2 and j + 1 < members.size else 1
+        for i in members[j:j + k]:
+            _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
+                           qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
+        if k == 2:
+            _lane2_quad(members[j], members[j + 1], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref_b, new_u, noise,
+                        res_mm, sat, pos, meas_out, volt)
+        else:
+            _simulate_member(members[j], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref_b, new_u, noise, res_mm, sat,
+                             pos, meas_out, volt, xn)
+        for i in members[j:j + k]:
+            _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas_out, ce,
+                            learn_out, axerr, stats)
+        j += k

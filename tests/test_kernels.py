@@ -672,3 +672,32 @@ def test_arc_y_ref_takes_one_root_with_the_slope_floor(r_mm, end):
         assert np.isfinite(got).all()
         beyond = xs != xc
         assert np.any(beyond & (h == 0.0)) if end == 1.0 else np.any(beyond & (0 < h) & ((h < 1e-300) == (r_mm < 1)))
+
+
+def test_nonlinear_lanes_of_two_members_in_one_loop_are_each_members_alone():
+    """Second-order plants: the compiled nonlinear trial runs two members' lanes in one loop (_lane2_quad);
+    each member's position, measurement and voltage are bit for bit those of the member run alone (its
+    own lanes' loop), with perturbed plants, start points, encoder, noise and saturation that clips."""
+    from pdilc_gym import _kernel_api as kapi
+
+    stage = Stage(StageConfig(encoder_resolution_um=0.5, noise_std_um=0.5, saturation_v=0.3, plant_perturbation=0.2))
+    rng = np.random.default_rng(3)
+    plants = [stage.draw_plant(rng) for _ in range(5)]
+    ref = np.stack([np.stack([c.x_mm, c.y_mm]) for c in map(make_contour, ["sector", "parabola"] * 2 + ["sector"])])
+    loop = stage._nonlinear_loop(ref, plants)
+    assert loop.a_mat.shape[2] == 2  # the paper's plants: second order
+    u = 0.5 * rng.standard_normal(ref.shape)  # beyond the 0.3 V limit: the saturation clips
+    noise = 5e-4 * rng.standard_normal(ref.shape)
+
+    def run(groups):
+        out = [np.full(ref.shape, np.nan) for _ in range(3)]
+        for g in groups:
+            kapi.simulate(np.array(g, dtype=np.int64), loop.a_mat, loop.b_vec, loop.c_vec, loop.x0, loop.u_hold, loop.pid,
+                          stage.ts_s, ref, u, noise, loop.resolution_mm, 0.3, *out)
+        return out
+
+    together, alone = run([[0, 1, 2, 3, 4]]), run([[i] for i in range(5)])
+    for a, b in zip(together, alone, strict=True):
+        assert np.isfinite(a).all()
+        np.testing.assert_array_equal(a, b)
+    assert np.any(np.abs(together[2]) == 0.3)  # the voltage clipped
