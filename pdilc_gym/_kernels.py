@@ -165,18 +165,9 @@ def _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, r
     registers: each axis's operations as there, in the same order (the same numbers); the two
     independent feedback loops overlap in the CPU (about a fifth faster than one axis after the other)"""
     n_samples = ref.shape[2]
-    cx0, cx1, cy0, cy1 = c_vec[i, 0, 0], c_vec[i, 0, 1], c_vec[i, 1, 0], c_vec[i, 1, 1]
-    bx0, bx1, by0, by1 = b_vec[i, 0, 0], b_vec[i, 0, 1], b_vec[i, 1, 0], b_vec[i, 1, 1]
-    ax00, ax01, ax10, ax11 = a_mat[i, 0, 0, 0], a_mat[i, 0, 0, 1], a_mat[i, 0, 1, 0], a_mat[i, 0, 1, 1]
-    ay00, ay01, ay10, ay11 = a_mat[i, 1, 0, 0], a_mat[i, 1, 0, 1], a_mat[i, 1, 1, 0], a_mat[i, 1, 1, 1]
-    sx0, sx1, sy0, sy1 = x0[i, 0, 0], x0[i, 0, 1], x0[i, 1, 0], x0[i, 1, 1]
-    hx, hy = u_hold[i, 0], u_hold[i, 1]
-    kpx, kix, kdx = pid[i, 0, 0], pid[i, 0, 1], pid[i, 0, 2]
-    kpy, kiy, kdy = pid[i, 1, 0], pid[i, 1, 1], pid[i, 1, 2]
-    ix = 0.0
-    iy = 0.0
-    ex = 0.0
-    ey = 0.0
+    cx0, cx1, bx0, bx1, ax00, ax01, ax10, ax11, sx0, sx1, hx, kpx, kix, kdx = _axis2(i, 0, a_mat, b_vec, c_vec, x0, u_hold, pid)
+    cy0, cy1, by0, by1, ay00, ay01, ay10, ay11, sy0, sy1, hy, kpy, kiy, kdy = _axis2(i, 1, a_mat, b_vec, c_vec, x0, u_hold, pid)
+    ix = iy = ex = ey = 0.0
     for k in range(n_samples):
         yx = _output2(cx0, cx1, sx0, sx1)
         yy = _output2(cy0, cy1, sy0, sy1)
@@ -198,19 +189,10 @@ def _lane2_quad(i, j, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise
     there (the same numbers); four independent feedback loops fill the CPU's pipelines (a member's lanes
     in about 0.6 of the time of two calls on this machine)"""
     n_samples = ref.shape[2]
-    cx0, cx1, cy0, cy1 = c_vec[i, 0, 0], c_vec[i, 0, 1], c_vec[i, 1, 0], c_vec[i, 1, 1]
-    bx0, bx1, by0, by1 = b_vec[i, 0, 0], b_vec[i, 0, 1], b_vec[i, 1, 0], b_vec[i, 1, 1]
-    ax00, ax01, ax10, ax11 = a_mat[i, 0, 0, 0], a_mat[i, 0, 0, 1], a_mat[i, 0, 1, 0], a_mat[i, 0, 1, 1]
-    ay00, ay01, ay10, ay11 = a_mat[i, 1, 0, 0], a_mat[i, 1, 0, 1], a_mat[i, 1, 1, 0], a_mat[i, 1, 1, 1]
-    sx0, sx1, sy0, sy1 = x0[i, 0, 0], x0[i, 0, 1], x0[i, 1, 0], x0[i, 1, 1]
-    kpx, kix, kdx, kpy, kiy, kdy = pid[i, 0, 0], pid[i, 0, 1], pid[i, 0, 2], pid[i, 1, 0], pid[i, 1, 1], pid[i, 1, 2]
-    Cx0, Cx1, Cy0, Cy1 = c_vec[j, 0, 0], c_vec[j, 0, 1], c_vec[j, 1, 0], c_vec[j, 1, 1]
-    Bx0, Bx1, By0, By1 = b_vec[j, 0, 0], b_vec[j, 0, 1], b_vec[j, 1, 0], b_vec[j, 1, 1]
-    Ax00, Ax01, Ax10, Ax11 = a_mat[j, 0, 0, 0], a_mat[j, 0, 0, 1], a_mat[j, 0, 1, 0], a_mat[j, 0, 1, 1]
-    Ay00, Ay01, Ay10, Ay11 = a_mat[j, 1, 0, 0], a_mat[j, 1, 0, 1], a_mat[j, 1, 1, 0], a_mat[j, 1, 1, 1]
-    Sx0, Sx1, Sy0, Sy1 = x0[j, 0, 0], x0[j, 0, 1], x0[j, 1, 0], x0[j, 1, 1]
-    Kpx, Kix, Kdx, Kpy, Kiy, Kdy = pid[j, 0, 0], pid[j, 0, 1], pid[j, 0, 2], pid[j, 1, 0], pid[j, 1, 1], pid[j, 1, 2]
-    hx, hy, Hx, Hy = u_hold[i, 0], u_hold[i, 1], u_hold[j, 0], u_hold[j, 1]
+    cx0, cx1, bx0, bx1, ax00, ax01, ax10, ax11, sx0, sx1, hx, kpx, kix, kdx = _axis2(i, 0, a_mat, b_vec, c_vec, x0, u_hold, pid)
+    cy0, cy1, by0, by1, ay00, ay01, ay10, ay11, sy0, sy1, hy, kpy, kiy, kdy = _axis2(i, 1, a_mat, b_vec, c_vec, x0, u_hold, pid)
+    Cx0, Cx1, Bx0, Bx1, Ax00, Ax01, Ax10, Ax11, Sx0, Sx1, Hx, Kpx, Kix, Kdx = _axis2(j, 0, a_mat, b_vec, c_vec, x0, u_hold, pid)
+    Cy0, Cy1, By0, By1, Ay00, Ay01, Ay10, Ay11, Sy0, Sy1, Hy, Kpy, Kiy, Kdy = _axis2(j, 1, a_mat, b_vec, c_vec, x0, u_hold, pid)
     ix = iy = ex = ey = Ix = Iy = Ex = Ey = 0.0
     for k in range(n_samples):
         yx = _output2(cx0, cx1, sx0, sx1)
@@ -229,6 +211,15 @@ def _lane2_quad(i, j, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise
         sy0, sy1 = _next_state2(by0, by1, ay00, ay01, ay10, ay11, sy0, sy1, vy)
         Sx0, Sx1 = _next_state2(Bx0, Bx1, Ax00, Ax01, Ax10, Ax11, Sx0, Sx1, Vx)
         Sy0, Sy1 = _next_state2(By0, By1, Ay00, Ay01, Ay10, Ay11, Sy0, Sy1, Vy)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _axis2(i, ax, a_mat, b_vec, c_vec, x0, u_hold, pid):
+    """member i's axis ``ax`` of a second-order plant as scalars: C, B, A (row-major), the start state, the
+    holding voltage and kp, ki, kd"""
+    return (c_vec[i, ax, 0], c_vec[i, ax, 1], b_vec[i, ax, 0], b_vec[i, ax, 1], a_mat[i, ax, 0, 0], a_mat[i, ax, 0, 1],
+            a_mat[i, ax, 1, 0], a_mat[i, ax, 1, 1], x0[i, ax, 0], x0[i, ax, 1], u_hold[i, ax], pid[i, ax, 0],
+            pid[i, ax, 1], pid[i, ax, 2])
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
