@@ -166,8 +166,9 @@ def step_linear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: 
 def step_nonlinear(members: np.ndarray, law: KernelLaw, state: LearningState, geo: KernelGeometry, q: KernelQ,
                    max_feedforward_v: float, loop: NonlinearLoop, noise: Noise, volt: np.ndarray, new_u: np.ndarray,
                    finite: np.ndarray, out: TrialBuffers) -> None:
-    """:func:`update`, the nonlinear :func:`simulate` and :func:`metrics` fused: one compiled pass per member,
-    after drawing the members' noise rows if ``noise.generators`` (as :func:`simulate_noisy`)."""
+    """:func:`update`, the nonlinear :func:`simulate` and :func:`metrics` fused: one compiled pass per member (per
+    two members on a second-order plant), after drawing the members' noise rows if ``noise.generators`` (as
+    :func:`simulate_noisy`)."""
     _draw_noise(members, noise)
     _step_nonlinear(members, law.code, state.gains, state.lead, state.ts_s, law.dx_floor_mm, state.feedforward_v,
                     state.measured_mm, state.learning_error_mm, geo.sin_t, geo.cos_t, geo.kappa, q.mode, q.b, q.a,

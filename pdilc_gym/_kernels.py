@@ -115,7 +115,7 @@ def _simulate_member(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noi
 
 @numba.njit(cache=True, fastmath=False, inline="always")
 def _feedback_sample(y, k, i, ax, noise, ref, u_ff, res_mm, hold, kp, ki, kd, ts, sat, integ, e_prev):
-    """One sample of the feedback loop, shared by :func:`_lane` and :func:`_lane2_pair`: the measurement
+    """One sample of the feedback loop, shared by :func:`_lane`, :func:`_lane2_pair` and :func:`_lane2_quad`: the measurement
     (noise, then the encoder's quantisation), the PID voltage plus the feedforward, saturated.
     Returns ``(measured, error, integral, voltage)``; the error is the next sample's ``e_prev``."""
     m = y + noise[i, ax, k]
@@ -186,8 +186,8 @@ def _lane2_pair(i, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, r
 @numba.njit(cache=True, fastmath=False)
 def _lane2_quad(i, j, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas, volt):
     """:func:`_lane2_pair` of members ``i`` and ``j`` in one loop over the samples: each lane's operations as
-    there (the same numbers); four independent feedback loops fill the CPU's pipelines (a member's lanes
-    in about 0.6 of the time of two calls on this machine)"""
+    there (the same numbers); four independent feedback loops fill the CPU's pipelines (on this machine a
+    member's lanes in 0.65 of the time of two calls in a small loop, 0.8 in the env's batch of 64)"""
     n_samples = ref.shape[2]
     cx0, cx1, bx0, bx1, ax00, ax01, ax10, ax11, sx0, sx1, hx, kpx, kix, kdx = _axis2(i, 0, a_mat, b_vec, c_vec, x0, u_hold, pid)
     cy0, cy1, by0, by1, ay00, ay01, ay10, ay11, sy0, sy1, hy, kpy, kiy, kdy = _axis2(i, 1, a_mat, b_vec, c_vec, x0, u_hold, pid)

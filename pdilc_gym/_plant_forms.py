@@ -118,7 +118,7 @@ def _perturb_continuous(
     # scipy.signal.zpk2tf(zeros, new_poles, 1.0): its polynomials of the roots (tests/test_stage.py)
     new_num = np.real(np.multiply(np.ones(1), _poly_of_roots(zeros)))
     new_den = np.real(np.atleast_1d(_poly_of_roots(new_poles)))
-    # the values at s = 0 (np.polyval(p, 0.0) is p[-1])
+    # the values at s = 0: np.polyval(p, 0.0) is p[-1] but for the sign of a zero, which the branch below ignores
     dc_old = num[-1] / den[-1] if den[-1] != 0 else None
     dc_new = new_num[-1] / new_den[-1] if new_den[-1] != 0 else None
     if dc_old is None or dc_new is None or dc_new == 0:

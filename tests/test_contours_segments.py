@@ -132,3 +132,19 @@ def test_a_new_segment_type_needs_no_change_in_contour():
         assert isinstance(c.segments[0], Segment)
     finally:
         SEGMENT_TYPES.pop("test-reversed-line")
+
+
+def test_spline_that_overflows_names_itself_and_its_kernel_data_is_fresh():
+    """A spline is not probed like a user curve, yet a spline whose derivative overflows is refused with a
+    message that names it (not a ``deriv`` argument the user never passed); its kernel data, computed once,
+    is a fresh array at every call (a caller's edit cannot reach the segment)."""
+    import warnings
+
+    with warnings.catch_warnings(), pytest.raises(ValueError, match="SplineSegment's first derivative returned non-finite"):
+        warnings.simplefilter("ignore")  # scipy's ill-conditioned solve of the huge waypoints
+        SplineSegment([(0.0, 0.0), (1e300, 1.0), (2e300, 0.0)])
+    s = SplineSegment([(-20, -8), (-10, -6), (0, 0), (10, 6), (20, 8)])
+    a, b = s.kernel_data(), s.kernel_data()
+    assert a is not b and a.flags.writeable
+    a[:] = 0.0
+    np.testing.assert_array_equal(s.kernel_data(), b)

@@ -188,22 +188,41 @@ _DRAW_PLANTS = [(PAPER_PLANT_X[0], PAPER_PLANT_X[1]), ([2.0], [1.0, 0.4, 25.0]),
                 ([3.0], [1.0, 2.0, 0.0]), ([5.0], [1.0, 0.0, 0.0]), ([4.0], [1.0, 7.0])]
 
 
+def _scipy_perturbation(num, den, spread, rng):
+    """The plant draw's perturbation with scipy's and numpy's own functions (tf2zpk, np.isclose, zpk2tf,
+    np.polyval): the reference of the package's copy of their operations."""
+    zeros, poles, gain = scipy.signal.tf2zpk(num, den)
+    new_poles, done = poles.astype(complex).copy(), np.zeros(poles.size, dtype=bool)
+    for i, p in enumerate(poles):
+        if done[i]:
+            continue
+        new_poles[i] = p * (1.0 + rng.uniform(-spread, spread))
+        done[i] = True
+        if abs(p.imag) > 0:
+            j = next(k for k in range(i + 1, poles.size) if not done[k] and np.isclose(poles[k], np.conj(p)))
+            new_poles[j], done[j] = np.conj(new_poles[i]), True
+    gain_factor = 1.0 + rng.uniform(-spread, spread)
+    new_num, new_den = (np.real(np.atleast_1d(v)) for v in scipy.signal.zpk2tf(zeros, new_poles, 1.0))
+    dc_old = np.polyval(num, 0.0) / np.polyval(den, 0.0) if np.polyval(den, 0.0) != 0 else None
+    dc_new = np.polyval(new_num, 0.0) / np.polyval(new_den, 0.0) if np.polyval(new_den, 0.0) != 0 else None
+    scale = gain * gain_factor if dc_old is None or dc_new is None or dc_new == 0 else dc_old * gain_factor / dc_new
+    return new_num * scale, new_den
+
+
 @pytest.mark.parametrize("num,den", _DRAW_PLANTS)
-def test_plant_draw_polynomials_are_scipys(num, den):
-    """The draw's own ZOH and root polynomials take scipy's operations: bit for bit
-    ``scipy.signal.cont2discrete(..., method="zoh")`` and ``scipy.signal.zpk2tf``, on plants of every
-    kind of pole and zero, perturbed within +-30 %."""
+def test_plant_draw_takes_scipys_operations(num, den):
+    """The plant draw's own perturbation and ZOH take scipy's operations: bit for bit
+    :func:`_scipy_perturbation` (tf2zpk, zpk2tf, np.isclose, np.polyval) from the same generator, and
+    ``scipy.signal.cont2discrete(..., method="zoh")``, on plants of every kind of pole and zero, +-30 %."""
     from pdilc_gym import _plant_forms
 
     num, den = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
-    rng = np.random.default_rng(11)
-    zeros, _, _ = scipy.signal.tf2zpk(num, den)
+    ours, theirs = np.random.default_rng(11), np.random.default_rng(11)
     for _ in range(40):
-        pn, pd = _plant_forms._perturb_continuous(num, den, 0.3, rng)
-        poles = np.roots(pd)  # the drawn poles: zpk2tf of them is the drawn denominator
-        ref_num, ref_den = scipy.signal.zpk2tf(zeros, poles, 1.0)
-        np.testing.assert_array_equal(_plant_forms._poly_of_roots(zeros) * np.ones(1), ref_num)
-        np.testing.assert_array_equal(_plant_forms._poly_of_roots(poles), ref_den)
+        pn, pd = _plant_forms._perturb_continuous(num, den, 0.3, ours)
+        ref_n, ref_d = _scipy_perturbation(num, den, 0.3, theirs)
+        np.testing.assert_array_equal(pn, ref_n)
+        np.testing.assert_array_equal(pd, ref_d)
         b, a = _plant_forms._zoh(pn, pd, TS)
         bd, ad, _ = scipy.signal.cont2discrete((pn, pd), TS, method="zoh")
         bd, ad = np.atleast_1d(np.squeeze(bd)), np.atleast_1d(np.squeeze(ad))
@@ -211,5 +230,4 @@ def test_plant_draw_polynomials_are_scipys(num, den):
         bd[0] = 0.0 if abs(bd[0]) < 1e-14 * max(1.0, np.abs(bd).max()) else bd[0]
         np.testing.assert_array_equal(b, bd / ad[0])
         np.testing.assert_array_equal(a, ad / ad[0])
-    # the perturbation keeps the zeros and the pole pairs conjugate: a real polynomial with real zeros kept
-    assert np.isrealobj(pd) and np.allclose(np.sort_complex(np.roots(pn)), np.sort_complex(zeros))
+    assert not (np.array_equal(pd, den) and np.array_equal(pn, num))  # perturbed (a double integrator: its gain)

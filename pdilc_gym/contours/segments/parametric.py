@@ -60,16 +60,16 @@ def wrap_user_func(func: Callable, name: str, probe: bool = True) -> Callable:
     impl = call_vectorised
     if not probe:
         return wrapped
-    probe = np.array([0.0, 0.25, 0.5, 1.0])
+    points = np.array([0.0, 0.25, 0.5, 1.0])
     try:
-        x, y = call_vectorised(probe)
-        xl, yl = call_loop(probe)
+        x, y = call_vectorised(points)
+        xl, yl = call_loop(points)
         vectorised = np.allclose(x, xl, rtol=1e-12, atol=1e-12) and np.allclose(y, yl, rtol=1e-12, atol=1e-12)
     except Exception:
         vectorised = False
     impl = call_vectorised if vectorised else call_loop
     try:
-        wrapped(probe)
+        wrapped(points)
     except (TypeError, ValueError) as exc:
         raise type(exc)(f"{name} must map u in [0, 1] to (x_mm, y_mm): {exc}") from exc
     return wrapped
@@ -128,6 +128,8 @@ class ParametricSegment(Segment):
     _H2 = 1e-4
     #: A subclass's own vectorised curve and derivatives (not a user's): not probed (:func:`wrap_user_func`).
     _own_curve = False
+    #: The curve's and its derivatives' names in error messages (a user's: the arguments).
+    _curve_names = ("func", "deriv", "deriv2")
 
     def _known_function_of_x(self) -> bool:
         """Whether a subclass knows the curve to be a function of x (x(u) strictly monotone): the check on
@@ -137,9 +139,10 @@ class ParametricSegment(Segment):
     def __init__(self, func, n_poly=None, deriv=None, deriv2=None, sag_tol_mm=SAG_TOL_MM):
         self._init_args = (func, n_poly, deriv, deriv2, sag_tol_mm)
         probe = not self._own_curve
-        self._func = wrap_user_func(func, "func", probe)
-        self._deriv = None if deriv is None else wrap_user_func(deriv, "deriv", probe)
-        self._deriv2 = None if deriv2 is None else wrap_user_func(deriv2, "deriv2", probe)
+        names = self._curve_names
+        self._func = wrap_user_func(func, names[0], probe)
+        self._deriv = None if deriv is None else wrap_user_func(deriv, names[1], probe)
+        self._deriv2 = None if deriv2 is None else wrap_user_func(deriv2, names[2], probe)
         self._sag_tol = as_float(sag_tol_mm, "sag_tol_mm", positive=True)
         if n_poly is not None:
             if isinstance(n_poly, bool) or not isinstance(n_poly, (int, np.integer)):

@@ -53,6 +53,7 @@ class SplineSegment(ParametricSegment):
 
     kind = "spline"
     _own_curve = True  # the closures of _build_x / _build_chord: vectorised by construction
+    _curve_names = ("SplineSegment's curve", "SplineSegment's first derivative", "SplineSegment's second derivative")
 
     def __init__(self, waypoints_mm, param="auto", bc_type=None, closed=False, sag_tol_mm=SAG_TOL_MM):
         spline_args = (np.array(waypoints_mm, dtype=float) if not isinstance(waypoints_mm, np.ndarray)
@@ -146,15 +147,13 @@ class SplineSegment(ParametricSegment):
         if self._param != "x":  # a chord spline's polyline is not monotone in x: numpy path
             return None
         if self._kernel_spec is None:  # one mono_row for the row and the data (both asked for)
-            lead, aux = mono_row(self._vx, self._vy, self._spl.x, self._spl.c, self._dspl.c)
-            aux.flags.writeable = False  # handed out by every kernel_data call
-            self._kernel_spec = (lead, aux)
+            self._kernel_spec = mono_row(self._vx, self._vy, self._spl.x, self._spl.c, self._dspl.c)
         return MONO, self._kernel_spec[0]
 
     def kernel_data(self) -> np.ndarray:
         if self._kernel_params() is None:
             return np.zeros(0)
-        return self._kernel_spec[1]
+        return self._kernel_spec[1].copy()  # a fresh array at every call, as before the memo
 
     def _y_inside(self, x):
         if self._param == "x":
