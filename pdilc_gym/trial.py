@@ -156,14 +156,13 @@ def check_trial0(m: TrialMetrics, members: np.ndarray | None, extent_mm: np.ndar
         k = int(np.flatnonzero(stuck)[0])
         i = int(rows[k])
         c = contours[i]
-        duration_s = (c.n_samples - 1) * c.ts_s  # the end is reached at the last sample
         fix = ("raise saturation_v, slow the reference down" if saturation_v is not None
                else "the actuator is unlimited (saturation_v=None): slow the reference down")
         raise ValueError(
             f"trial 0 of member {i}: the stage moved {travel[k]:.3g} mm of the reference's {extent[k]:.3g} mm "
             f"(axis RMS errors {m.axis_rms_um[i, 0]:.4g} and {m.axis_rms_um[i, 1]:.4g} µm, contour RMS only "
             f"{m.contour_rms_um[i]:.3g} µm: a stage resting on the start point is on the curve). The stage "
-            f"cannot follow the reference {c.name!r} ({extent[k]:.3g} mm in {duration_s:.3g} s, "
+            f"cannot follow the reference {c.name!r} ({extent[k]:.3g} mm in {c.motion_duration_s:.3g} s, "
             f"{c.n_samples} samples; saturation_v={saturation_v!r}): {fix} (more samples or a longer "
             "duration_s) or check the plants and PID gains.")
     rms0 = m.contour_rms_um if members is None else m.contour_rms_um[members]
