@@ -93,14 +93,30 @@ def simulate_members(members, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_f
     xn = np.empty(a_mat.shape[2])
     j = 0
     while j < members.size:
-        if a_mat.shape[2] == 2 and j + 1 < members.size:  # two members' lanes in one loop (the same numbers)
-            _lane2_quad(members[j], members[j + 1], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm,
-                        sat, pos, meas, volt)
-            j += 2
-        else:
-            _simulate_member(members[j], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos,
-                             meas, volt, xn)
-            j += 1
+        k = _group_size(members, j, a_mat)
+        _simulate_group(members, j, k, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos,
+                        meas, volt, xn)
+        j += k
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _group_size(members, j, a_mat):
+    """How many members from ``members[j]`` one loop simulates: two on a second-order plant
+    (:func:`_lane2_quad`) while two are left, else one"""
+    return 2 if a_mat.shape[2] == 2 and j + 1 < members.size else 1
+
+
+@numba.njit(cache=True, fastmath=False)
+def _simulate_group(members, j, k, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas,
+                    volt, xn):
+    """The nonlinear trial of ``members[j:j + k]`` (k from :func:`_group_size`): two members' lanes in one loop, or
+    one member's (the same numbers either way)"""
+    if k == 2:
+        _lane2_quad(members[j], members[j + 1], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat,
+                    pos, meas, volt)
+    else:
+        _simulate_member(members[j], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref, u_ff, noise, res_mm, sat, pos, meas,
+                         volt, xn)
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -655,17 +671,12 @@ def _step_nonlinear(members, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, 
     xn = np.empty(a_mat.shape[2])
     j = 0
     while j < members.size:
-        # a second-order plant: two members' updates, their lanes in one loop (_lane2_quad), their metrics
-        k = 2 if a_mat.shape[2] == 2 and j + 1 < members.size else 1
+        k = _group_size(members, j, a_mat)  # a second-order plant: two members' updates, one loop, their metrics
         for i in members[j:j + k]:
             _update_member(i, law, g, lead, ts, dx_floor, u, meas, learn, sin_t, cos_t, kappa, qmode, qb, qa,
                            qUT, qV, qsos, max_ff, new_u, finite, raw, tmp)
-        if k == 2:
-            _lane2_quad(members[j], members[j + 1], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref_b, new_u, noise,
-                        res_mm, sat, pos, meas_out, volt)
-        else:
-            _simulate_member(members[j], a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref_b, new_u, noise, res_mm, sat,
-                             pos, meas_out, volt, xn)
+        _simulate_group(members, j, k, a_mat, b_vec, c_vec, x0, u_hold, pid, ts, ref_b, new_u, noise, res_mm, sat, pos,
+                        meas_out, volt, xn)
         for i in members[j:j + k]:
             _metrics_member(i, pdilc, stype, spar, aux, aux_start, seg_start, seg_stop, ref, pos, meas_out, ce,
                             learn_out, axerr, stats)
