@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym.benchmarks.phases import breakdown
-from pdilc_gym.benchmarks.timing import Clock, rate, traced
+from pdilc_gym.benchmarks.timing import Clock, rate, stats, traced
 
 __all__ = ["ENV_ID", "LAWS", "NONLINEAR_KW", "fig_baseline", "fig_reference_check", "fig_reference", "fig_single_env",
-           "fig_vector_env", "fig_nonlinear", "fig_sigma", "fig_bench_single", "fig_bench_vec", "contour_of", "paper_action",
-           "find_batch"]
+           "fig_vector_env", "fig_vector_scaling", "fig_nonlinear", "fig_sigma", "fig_bench_single", "fig_bench_vec",
+           "contour_of", "paper_action", "find_batch"]
 
 ENV_ID = "PDILCStage-v0"
 LAWS = ("pdilc", "tdilc", "ccilc")
@@ -265,6 +265,39 @@ def fig_vector_env(spec: dict) -> dict:
         out["breakdown"] = {f"{what}vector env (batch {n})": bd}
     env.close()
     return out
+
+
+def fig_vector_scaling(spec: dict) -> dict:
+    """The rate per trial of the vector env of ``spec["large_batch"]`` stages against ``spec["batch"]``, both in
+    one process with their repeats interleaved (small, large, large, small, ...): a change of the shared
+    machine's speed during the run then moves both sizes of a pair, where two figures measured minutes
+    apart in their own processes can land in different phases of the machine. Each pair's ratio is
+    taken; the target reads their median."""
+    import gymnasium as gym
+
+    import pdilc_gym  # noqa: F401
+
+    sizes = (int(spec["batch"]), int(spec["large_batch"]))
+    contour = contour_of(spec)
+    single = gym.make(ENV_ID, contour=contour)
+    action = paper_action(single)
+    single.close()
+    envs, runners, counts = {}, {}, {}
+    for n in sizes:
+        envs[n] = gym.make_vec(ENV_ID, num_envs=n, contour=contour)
+        runners[n] = _vec_step_runner(envs[n], np.tile(action, (n, 1)))
+        runners[n](2)  # warm: first steps, caches
+        counts[n] = int(min(max(np.ceil(spec["seconds_per_repeat"] / max(runners[n](1).wall, 1e-9)), 2), 5000))
+    rates: dict[int, list[float]] = {n: [] for n in sizes}
+    for r in range(int(spec["repeats"])):
+        for n in (sizes if r % 2 == 0 else sizes[::-1]):
+            rates[n].append(n * counts[n] / runners[n](counts[n]).wall)
+    for env in envs.values():
+        env.close()
+    small, large = sizes
+    ratios = [b / a for a, b in zip(rates[small], rates[large])]
+    return dict(rows=[], vector_scaling=dict(batch=small, large_batch=large, ratio=stats(ratios), small=stats(rates[small]),
+                                    large=stats(rates[large]), counts={str(n): counts[n] for n in sizes}))
 
 
 def _svds_top(op) -> float:

@@ -167,7 +167,8 @@ def render_markdown(report: dict) -> str:
     if report.get("breakdowns"):
         lines += ["", "## Where the time goes", "", BREAKDOWN_NOTE]
         lines += breakdown_lines(report["breakdowns"])
-    notes = [n.format(**report["spec"]["ppo"]) for n in METHOD_NOTES]
+    notes = [n.format(**report["spec"]["ppo"], batch=report["spec"]["batch"], large_batch=report["spec"]["large_batch"])
+             for n in METHOD_NOTES]
     notes.append(MEMORY_NOTE_SUBPROCESS.format(report.get("baseline_maxrss_mb") or float("nan"))
                  if report.get("subprocess") else MEMORY_NOTE_INPROCESS)
     lines += ["", "## Method", ""] + [f"- {n}" for n in notes]
@@ -200,7 +201,11 @@ METHOD_NOTES = (
     "observation, reward. Resets (every 20 trials) are outside the timed region.",
     "Vector env: `gym.make_vec('PDILCStage-v0', num_envs=n)` (the registered batched vector entry "
     "point); trials per second = n x steps per second; the autoreset steps are timed and counted "
-    "(each runs trial 0 for every member, one in 21 steps).",
+    "(each runs trial 0 for every member, one in 21 steps). 'No slower per trial' compares {batch} and "
+    "{large_batch} stages in one process of their own (`fig_vector_scaling`), their repeats interleaved ({batch}, "
+    "{large_batch}, {large_batch}, {batch}, ...), and reads the median of the pairs' ratios: the rows of the two "
+    "sizes above come from separate processes minutes apart, which a change of the shared machine's speed can "
+    "set apart by more than the code does.",
     "Core rows: `pdilc_gym.ilc.ILCBatch.step` alone, without the env layer.",
     "Reference: `benchmarks/reference.py`, python-control closed loops (`c2d`, `feedback`, "
     "`append`), one `forced_response` per axis and trial (reference and feedforward as two inputs), "

@@ -73,6 +73,7 @@ FIGURES: dict[str, Callable[[dict], dict]] = {
     "reference": cases.fig_reference,
     "single_env": cases.fig_single_env,
     "vector_env": cases.fig_vector_env,
+    "vector_scaling": cases.fig_vector_scaling,
     "nonlinear": cases.fig_nonlinear,
     "nonlinear_vector": cases.fig_vector_env,
     "bench_single": cases.fig_bench_single,
@@ -84,7 +85,7 @@ FIGURES: dict[str, Callable[[dict], dict]] = {
 }
 
 #: What one figure's result may carry up into the report besides rows and breakdowns.
-_CARRIED = ("reference_check", "env_build_cold_s", "lifted_first_build_s", "compile")
+_CARRIED = ("reference_check", "env_build_cold_s", "lifted_first_build_s", "compile", "vector_scaling")
 
 
 def _jobs(spec: dict, only: list[str] | None) -> list[tuple[str, str, dict]]:
@@ -92,6 +93,7 @@ def _jobs(spec: dict, only: list[str] | None) -> list[tuple[str, str, dict]]:
     jobs = [("baseline", "baseline", spec), ("reference_check", "reference_check", spec),
             ("reference", "reference", spec), ("single_env", "single_env", spec)]
     jobs += [(f"vector_env[{n}]", "vector_env", {**spec, "num_envs": n}) for n in spec["vector_sizes"]]
+    jobs += [("vector_scaling", "vector_scaling", spec)]
     jobs += [("nonlinear", "nonlinear", spec),
              (f"nonlinear_vector[{spec['batch']}]", "nonlinear_vector",
               {**spec, "num_envs": spec["batch"], "nonlinear": True}),
@@ -99,7 +101,8 @@ def _jobs(spec: dict, only: list[str] | None) -> list[tuple[str, str, dict]]:
     jobs += [(f"bench_vec[{n}]", "bench_vec", {**spec, "num_envs": n}) for n in spec["bench_vec_sizes"]]
     jobs += [("sigma", "sigma", spec), ("ppo", "ppo", spec), ("ppo_vec", "ppo_vec", spec), ("compile", "compile", spec)]
     if only:
-        jobs = [j for j in jobs if j[1] in only or j[1] == "reference"]
+        # (the target "no slower per trial" of the vector env reads the interleaved figure)
+        jobs = [j for j in jobs if j[1] in only or j[1] == "reference" or (j[1] == "vector_scaling" and "vector_env" in only)]
     return jobs
 
 

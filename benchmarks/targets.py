@@ -136,14 +136,17 @@ def _t_vector(spec, rows, bds):
                         bd=bds.get(f"vector env (batch {spec['batch']})"))
 
 
-def _t_vector_large(spec, rows, bds):
-    small, large = rows.get(f"vector_env_{spec['batch']}"), rows.get(f"vector_env_{spec['large_batch']}")
-    if small is None or large is None:
-        return _target("vector_env_large", spec, note="not measured in this run")
-    ratio = large["value"] / small["value"]
-    return _target("vector_env_large", spec, large["value"], large["unit"], ratio,
-                   f"x the {spec['batch']}-stage rate per trial", ratio >= 1.0 - NO_SLOWER_TOLERANCE,
-                   f"'no slower' allows {100 * NO_SLOWER_TOLERANCE:.0f} % for the noise of the machine")
+def _t_vector_large(spec, rows, bds, report):
+    scaling = report.get("vector_scaling")
+    if scaling is None:
+        return _target("vector_env_large", spec, note="not measured in this run (figure vector_scaling)")
+    ratio, small, large = scaling["ratio"], scaling["small"], scaling["large"]
+    return _target("vector_env_large", spec, large["median"], "trials/s", ratio["median"],
+                   f"x the {spec['batch']}-stage rate per trial", ratio["median"] >= 1.0 - NO_SLOWER_TOLERANCE,
+                   f"median of {ratio['n']} pairs interleaved in one process (range {ratio['min']:.3g}-{ratio['max']:.3g}); "
+                   f"in those pairs {spec['batch']} stages {small['median']:,.0f} and {spec['large_batch']} stages "
+                   f"{large['median']:,.0f} trials/s; 'no slower' allows {100 * NO_SLOWER_TOLERANCE:.0f} % for the "
+                   "noise of the machine")
 
 
 def _t_single(spec, rows, bds):
@@ -175,7 +178,8 @@ def _t_overhead_vector(spec, rows, bds):
     return _overhead_target("overhead_vector", spec, bds.get(f"vector env (batch {spec['batch']})"), 0.15)
 
 
-def _t_ppo(spec, rows, bds, skipped: str = ""):
+def _t_ppo(spec, rows, bds, report):
+    skipped = report.get("skipped", {}).get("ppo_vec", "")
     row = rows.get("ppo_vec")
     if row is None:
         return _target("ppo_vec", spec, note=skipped or "not measured in this run")
@@ -227,10 +231,9 @@ def evaluate(report: dict) -> list[dict[str, Any]]:
     rows = {r["key"]: r for r in report["rows"]}
     bds = report.get("breakdowns", {})
     spec = report["spec"]
-    skipped = report.get("skipped", {}).get("ppo_vec", "")
     out = []
-    for fn in _EVALUATORS:
-        out.append(fn(spec, rows, bds, skipped) if fn is _t_ppo else fn(spec, rows, bds))
+    for fn in _EVALUATORS:  # (two of them read more of the report)
+        out.append(fn(spec, rows, bds, report) if fn in (_t_ppo, _t_vector_large) else fn(spec, rows, bds))
     for t in out:
         if isinstance(t["value"], float) and not math.isfinite(t["value"]):
             t["met"] = None

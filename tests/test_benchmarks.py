@@ -182,11 +182,18 @@ def test_breakdown_rejects_bad_sizes():
 
 
 # ------------------------------------------------------------------------------ targets
-def _report(**values):
+def _report(scaling=None, **values):
     rows = [dict(key="reference", unit="trials/s", stats=dict(median=20.0))]
     rows += [dict(key=k, unit="trials/s", stats=dict(median=v)) for k, v in values.items()]
     targets.finish_rows(rows)
-    return dict(rows=rows, breakdowns={}, spec=dict(batch=64, large_batch=256))
+    report = dict(rows=rows, breakdowns={}, spec=dict(batch=64, large_batch=256))
+    if scaling is not None:  # the interleaved pairs (64, 256) [trials/s]
+        ratios = [b / a for a, b in scaling]
+        report["vector_scaling"] = dict(ratio=dict(median=float(np.median(ratios)), min=min(ratios), max=max(ratios),
+                                                   n=len(ratios)),
+                                        small=dict(median=float(np.median([a for a, _ in scaling]))),
+                                        large=dict(median=float(np.median([b for _, b in scaling]))))
+    return report
 
 
 def _met(report):
@@ -194,16 +201,19 @@ def _met(report):
 
 
 def test_target_rules():
-    met = _met(_report(single_env=5000.0, vector_env_64=25000.0, vector_env_256=24000.0,
-                       nonlinear_env=2500.0, nonlinear_vector_env_64=2499.0))
+    met = _met(_report(single_env=5000.0, vector_env_64=25000.0, nonlinear_env=2500.0, nonlinear_vector_env_64=2499.0,
+                       scaling=[(25000.0, 24000.0), (20000.0, 14000.0), (22000.0, 21500.0)]))  # median 0.96
     assert met["single_env"] and met["vector_env"] and met["vector_env_large"] and met["nonlinear_single"]
     assert met["nonlinear_batched"] is False
     assert met["bench_single"] is None and met["bench_vec"] is None  # not measured
     met = _met(_report(bench_single=2500.0, bench_vec_64=2499.0))
     assert met["bench_single"] and met["bench_vec"] is False
     assert met["overhead_single"] is None and met["ppo_vec"] is None and met["compile"] is None  # not measured
-    met = _met(_report(single_env=3900.0, vector_env_64=30000.0, vector_env_256=28000.0))  # 195x, 0.93 per trial
+    met = _met(_report(single_env=3900.0, vector_env_64=30000.0, scaling=[(30000.0, 28000.0)]))  # 195x, 0.93 per trial
     assert met["single_env"] is False and met["vector_env_large"] is False
+    # 256 vs 64 is read from the interleaved pairs only, never from two figures measured apart
+    assert _met(_report(vector_env_64=30000.0, vector_env_256=10000.0))["vector_env_large"] is None
+    assert _met(_report(vector_env_64=30000.0, vector_env_256=10000.0, scaling=[(9e3, 9e3)]))["vector_env_large"]
     report = _report()
     report["rows"] += [dict(key="ppo_vec", unit="steps/s", stats=dict(median=80.0), reference_value=100.0),
                        dict(key="compile_cold", unit="s", stats=dict(median=29.0)),
@@ -252,6 +262,11 @@ def test_quick_benchmark_runs(tmp_path):
     for key in ("machine", "command", "load_start", "load_end", "breakdowns", "targets"):
         assert key in report
     assert {t["key"] for t in report["targets"]} == set(targets.TARGETS)
+    scaling = report["vector_scaling"]  # the two sizes interleaved in one process, a ratio per pair
+    assert (scaling["batch"], scaling["large_batch"]) == (quick["batch"], quick["large_batch"])
+    assert scaling["ratio"]["n"] == quick["repeats"] and 0 < scaling["ratio"]["min"] <= scaling["ratio"]["max"]
+    large = next(t for t in report["targets"] if t["key"] == "vector_env_large")
+    assert large["ratio"] == scaling["ratio"]["median"] and "interleaved in one process" in large["note"]
     batch = quick["batch"]
     assert set(report["breakdowns"]) == {"single env (batch 1)", f"vector env (batch {batch})",
                                          "nonlinear env (batch 1)", f"nonlinear path, vector env (batch {batch})"}
