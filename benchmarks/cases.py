@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym.benchmarks.phases import breakdown
-from pdilc_gym.benchmarks.timing import Clock, rate, stats, traced
+from pdilc_gym.benchmarks.timing import Clock, interleaved_rates, rate, stats, traced
 
 __all__ = ["ENV_ID", "LAWS", "NONLINEAR_KW", "fig_baseline", "fig_reference_check", "fig_reference", "fig_single_env",
            "fig_vector_env", "fig_vector_scaling", "fig_nonlinear", "fig_sigma", "fig_bench_single", "fig_bench_vec",
@@ -103,8 +103,8 @@ def _vec_step_runner(env, actions) -> Callable[[int], Clock]:
     return run
 
 
-def _core_rate(spec: dict, contour, n: int, **stage_kw) -> dict:
-    """``ILCBatch.step`` of batch ``n`` alone (reset every 20 trials), trials per second."""
+def _core_runner(contour, n: int, **stage_kw) -> Callable[[int], Clock]:
+    """``count`` steps of ``ILCBatch.step`` of batch ``n`` alone (reset every 20 trials)."""
     from pdilc_gym.ilc import ILCBatch
     from pdilc_gym.laws import gains_to_array, paper_gains
     from pdilc_gym.stage import Stage, StageConfig
@@ -121,7 +121,7 @@ def _core_rate(spec: dict, contour, n: int, **stage_kw) -> dict:
                 batch.step(gains)
         return clock
 
-    return rate(run, n, spec["repeats"], spec["seconds_per_repeat"])
+    return run
 
 
 def _single_breakdown(env, action, steps: int) -> dict:
@@ -205,11 +205,12 @@ def _single_case(spec: dict, key: str, figure: str, core_key: str, core_figure: 
     with traced(mem, "py_peak_step_mb"):
         for _ in range(3):
             env.step(action)
-    stats = rate(_env_step_runner(env, action), 1, spec["repeats"], spec["seconds_per_repeat"])
+    # the env and the bare core interleaved: the env's cost over the core is read in one phase of the machine
+    stats, core = interleaved_rates([(_env_step_runner(env, action), 1), (_core_runner(contour, 1, **env_kw), 1)],
+                                    spec["repeats"], spec["seconds_per_repeat"])
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     rows = [dict(key=key, figure=figure, size=f"N={contour.n_samples}{label}", unit="trials/s", stats=stats, **mem),
-            dict(key=core_key, figure=core_figure, size=f"N={contour.n_samples}", unit="trials/s",
-                 stats=_core_rate(spec, contour, 1, **env_kw))]
+            dict(key=core_key, figure=core_figure, size=f"N={contour.n_samples}", unit="trials/s", stats=core)]
     bd = _single_breakdown(env, action, spec["breakdown_steps"])
     env.close()
     return dict(rows=rows, breakdown={bd_name: bd}, env_build_cold_s=build_s)
@@ -249,7 +250,8 @@ def fig_vector_env(spec: dict) -> dict:
     with traced(mem, "py_peak_step_mb"):
         for _ in range(2):
             env.step(actions)
-    stats = rate(_vec_step_runner(env, actions), n, spec["repeats"], spec["seconds_per_repeat"])
+    stats, core = interleaved_rates([(_vec_step_runner(env, actions), n), (_core_runner(contour, n, **env_kw), n)],
+                                    spec["repeats"], spec["seconds_per_repeat"])
     prefix, what = ("nonlinear_", "nonlinear path, ") if env_kw else ("", "")
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     size = f"n={n}, N={contour.n_samples}{label}"
@@ -257,7 +259,7 @@ def fig_vector_env(spec: dict) -> dict:
     rows = [dict(key=f"{prefix}vector_env_{n}", figure=f"{what}vector env, {stages} (gym.make_vec)", size=size,
                  unit="trials/s", stats=stats, **mem, vectorization=type(env.unwrapped).__name__),
             dict(key=f"{prefix}core_vec_{n}", figure=f"{what}core ILCBatch.step, batch {n} (no env)", size=size,
-                 unit="trials/s", stats=_core_rate(spec, contour, n, **env_kw))]
+                 unit="trials/s", stats=core)]
     out: dict[str, Any] = dict(rows=rows)
     if n == spec["batch"]:
         env.reset(seed=0)
@@ -269,35 +271,28 @@ def fig_vector_env(spec: dict) -> dict:
 
 def fig_vector_scaling(spec: dict) -> dict:
     """The rate per trial of the vector env of ``spec["large_batch"]`` stages against ``spec["batch"]``, both in
-    one process with their repeats interleaved (small, large, large, small, ...): a change of the shared
-    machine's speed during the run then moves both sizes of a pair, where two figures measured minutes
-    apart in their own processes can land in different phases of the machine. Each pair's ratio is
-    taken; the target reads their median."""
+    one process with their repeats interleaved (:func:`~pdilc_gym.benchmarks.timing.interleaved_rates`): a
+    change of the shared machine's speed during the run then moves both sizes of a pair, where two figures
+    measured minutes apart in their own processes can land in different phases of the machine. Each pair's
+    ratio is taken; the target reads their median."""
     import gymnasium as gym
 
     import pdilc_gym  # noqa: F401
 
-    sizes = (int(spec["batch"]), int(spec["large_batch"]))
+    small, large = int(spec["batch"]), int(spec["large_batch"])
     contour = contour_of(spec)
     single = gym.make(ENV_ID, contour=contour)
     action = paper_action(single)
     single.close()
-    envs, runners, counts = {}, {}, {}
-    for n in sizes:
-        envs[n] = gym.make_vec(ENV_ID, num_envs=n, contour=contour)
-        runners[n] = _vec_step_runner(envs[n], np.tile(action, (n, 1)))
-        runners[n](2)  # warm: first steps, caches
-        counts[n] = int(min(max(np.ceil(spec["seconds_per_repeat"] / max(runners[n](1).wall, 1e-9)), 2), 5000))
-    rates: dict[int, list[float]] = {n: [] for n in sizes}
-    for r in range(int(spec["repeats"])):
-        for n in (sizes if r % 2 == 0 else sizes[::-1]):
-            rates[n].append(n * counts[n] / runners[n](counts[n]).wall)
-    for env in envs.values():
+    envs = [gym.make_vec(ENV_ID, num_envs=n, contour=contour) for n in (small, large)]
+    runs = [(_vec_step_runner(env, np.tile(action, (n, 1))), n) for env, n in zip(envs, (small, large), strict=True)]
+    for run, _ in runs:
+        run(2)  # warm: the first steps and their caches
+    a, b = interleaved_rates(runs, spec["repeats"], spec["seconds_per_repeat"])
+    for env in envs:
         env.close()
-    small, large = sizes
-    ratios = [b / a for a, b in zip(rates[small], rates[large])]
-    return dict(rows=[], vector_scaling=dict(batch=small, large_batch=large, ratio=stats(ratios), small=stats(rates[small]),
-                                    large=stats(rates[large]), counts={str(n): counts[n] for n in sizes}))
+    ratios = [y / x for x, y in zip(a["values"], b["values"], strict=True)]
+    return dict(rows=[], vector_scaling=dict(batch=small, large_batch=large, ratio=stats(ratios), small=a, large=b))
 
 
 def _svds_top(op) -> float:

@@ -195,7 +195,10 @@ METHOD_NOTES = (
     "Every speed is the median over the repeats of wall-clock throughput; each repeat runs enough "
     "steps for about 0.5 s (sized from one warm-up step). The range is the slowest and fastest "
     "repeat. 'By CPU time' is the same work divided by the process CPU time (all threads): on a "
-    "shared machine it shows the cost of the code itself. Ratios and targets use the wall-clock median.",
+    "shared machine it shows the cost of the code itself. Ratios and targets use the wall-clock median. "
+    "An env row and its core row (no env) are measured in one process with their repeats interleaved "
+    "(env, core, core, env, ...; `benchmarks/timing.py` `interleaved_rates`), so that the two are read in "
+    "one phase of the machine.",
     "Single env: `gym.make('PDILCStage-v0')` with the sector contour and Table 1's PDILC gains as a "
     "constant action; one step = learning update, Q-filter, trial simulation, exact contour error, "
     "observation, reward. Resets (every 20 trials) are outside the timed region.",

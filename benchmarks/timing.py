@@ -10,6 +10,17 @@ Nothing here knows what is measured: a figure is a function ``spec -> {"rows": [
 >>> r = rate(lambda count: Clock.fixed(0.01 * count), 1, repeats=3, seconds=0.05)
 >>> round(r["median"]), r["count"]
 (100, 5)
+>>> calls = []
+>>> def run_of(name, s_per_call):
+...     def run(count):
+...         calls.append(name)
+...         return Clock.fixed(s_per_call * count)
+...     return run
+>>> a, b = interleaved_rates([(run_of("a", 0.01), 1), (run_of("b", 0.02), 4)], repeats=3, seconds=0.05)
+>>> "".join(calls)  # the two warm-ups, then the repeats forwards and backwards
+'ababbaab'
+>>> round(a["median"]), round(b["median"]), b["count"], len(b["values"])
+(100, 200, 3, 3)
 """
 
 from __future__ import annotations
@@ -25,13 +36,13 @@ import sys
 import tempfile
 import time
 import tracemalloc
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Clock", "stats", "rate", "load", "maxrss_mb", "traced", "machine", "json_default", "run_child",
+__all__ = ["Clock", "stats", "rate", "interleaved_rates", "load", "maxrss_mb", "traced", "machine", "json_default", "run_child",
            "run_isolated", "run_python", "ROOT"]
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -70,15 +81,39 @@ def rate(run: Callable[[int], Clock], units_per_call: float, repeats: int, secon
     """Median rate of ``run(count) -> Clock`` over ``repeats``.
 
     One warm-up call of ``run(1)`` sizes ``count`` so that a repeat takes about ``seconds``.
-    Returns the stats of the wall-clock rate [units per second], ``count``, and ``cpu_median``:
-    the median rate by process CPU time (all threads), which a loaded machine inflates less.
+    Returns the stats of the wall-clock rate [units per second], ``count``, ``cpu_median``: the
+    median rate by process CPU time (all threads), which a loaded machine inflates less, and
+    ``values``: the repeats' rates in the order they ran.
     """
-    t1 = max(run(1).wall, 1e-9)
-    count = int(min(max(math.ceil(seconds / t1), 2), 5000))
-    clocks = [run(count) for _ in range(repeats)]
-    out = stats(units_per_call * count / c.wall for c in clocks)
-    out["cpu_median"] = float(np.median([units_per_call * count / max(c.cpu, 1e-9) for c in clocks]))
-    out["count"] = count
+    return interleaved_rates([(run, units_per_call)], repeats, seconds)[0]
+
+
+def interleaved_rates(runs: Sequence[tuple[Callable[[int], Clock], float]], repeats: int,
+                      seconds: float) -> list[dict[str, Any]]:
+    """:func:`rate` of several ``(run, units_per_call)`` measured together, one result each.
+
+    Each run is sized by its own warm-up call; then the repeats alternate between the runs, forwards
+    and backwards (A B B A A B ...), so that every repeat of one run sits next to a repeat of each
+    other: a change of the shared machine's speed during the measurement moves them alike, and
+    ``values[r]`` of two runs form a pair whose ratio compares them in one phase of the machine.
+    """
+    counts = []
+    for run, _ in runs:
+        t1 = max(run(1).wall, 1e-9)
+        counts.append(int(min(max(math.ceil(seconds / t1), 2), 5000)))
+    clocks: list[list[Clock]] = [[] for _ in runs]
+    order = list(range(len(runs)))
+    for r in range(repeats):
+        for j in (order if r % 2 == 0 else order[::-1]):
+            clocks[j].append(runs[j][0](counts[j]))
+    out = []
+    for (_, units), count, cs in zip(runs, counts, clocks, strict=True):
+        values = [units * count / c.wall for c in cs]
+        res = stats(values)
+        res["cpu_median"] = float(np.median([units * count / max(c.cpu, 1e-9) for c in cs]))
+        res["count"] = count
+        res["values"] = values
+        out.append(res)
     return out
 
 

@@ -262,6 +262,10 @@ def test_quick_benchmark_runs(tmp_path):
     for key in ("machine", "command", "load_start", "load_end", "breakdowns", "targets"):
         assert key in report
     assert {t["key"] for t in report["targets"]} == set(targets.TARGETS)
+    by_key = {row["key"]: row for row in report["rows"]}
+    for env_key, core_key in (("single_env", "core_1"), (f"vector_env_{quick['batch']}", f"core_vec_{quick['batch']}")):
+        # an env row and its core row: one repeat each in every pair of the interleaved measurement
+        assert len(by_key[env_key]["stats"]["values"]) == len(by_key[core_key]["stats"]["values"]) == quick["repeats"]
     scaling = report["vector_scaling"]  # the two sizes interleaved in one process, a ratio per pair
     assert (scaling["batch"], scaling["large_batch"]) == (quick["batch"], quick["large_batch"])
     assert scaling["ratio"]["n"] == quick["repeats"] and 0 < scaling["ratio"]["min"] <= scaling["ratio"]["max"]
