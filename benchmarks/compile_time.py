@@ -1,7 +1,8 @@
 """First-use time of the compiled (numba) kernels: a fresh process with an empty cache, then warm.
 
 ``python -m pdilc_gym.benchmarks.compile_time`` (run by :func:`fig_compile` in a fresh process with
-``NUMBA_CACHE_DIR`` pointing at a new, empty directory) imports the package and makes the first
+``NUMBA_CACHE_DIR`` pointing at a new, empty directory, as :data:`CHILD_CODE`, so that the imports are
+timed too) imports the package and makes the first
 step of every path the envs use: the linear single env, the nonlinear single env (encoder and
 saturation in the loop) and a vector env. It prints one JSON line: the import time and the time
 of the first ``reset`` + ``step`` of each path. The first process compiles every kernel and
@@ -16,12 +17,19 @@ import sys
 import tempfile
 import time
 
-__all__ = ["first_use", "fig_compile"]
+__all__ = ["first_use", "fig_compile", "CHILD_CODE"]
 
 
-def first_use(duration_s: float = 1.0) -> dict[str, float]:
-    """Seconds of the imports and of the first reset + step of each env path, in this process."""
-    t = time.perf_counter()
+#: The child's command line (``python -c``): its clock starts before the package is imported, which
+#: ``python -m pdilc_gym.benchmarks.compile_time`` would do before any line of this module runs.
+CHILD_CODE = ("import sys, time; t0 = time.perf_counter(); "
+              "from pdilc_gym.benchmarks.compile_time import main; sys.exit(main(sys.argv[1:], t0))")
+
+
+def first_use(duration_s: float = 1.0, t0: float | None = None) -> dict[str, float]:
+    """Seconds of the imports (from ``t0``, a ``time.perf_counter()`` taken before the package was
+    imported; default: now) and of the first reset + step of each env path, in this process."""
+    t = time.perf_counter() if t0 is None else t0
     import gymnasium as gym
     import numpy as np
 
@@ -55,16 +63,16 @@ def fig_compile(spec: dict) -> dict:
     ``spec["compile_cold"]`` False (quick runs) measures only the warm case, with the default
     cache, so that the test suite does not pay the compilation.
     """
-    from pdilc_gym.benchmarks.timing import run_python
+    from pdilc_gym.benchmarks.timing import run_python_code
 
     args = ["--duration-s", str(spec["duration_s"])]
     out: dict = {}
     if spec.get("compile_cold", True):
         with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
-            out["cold"] = run_python("pdilc_gym.benchmarks.compile_time", args, {"NUMBA_CACHE_DIR": cache})
-            out["warm"] = run_python("pdilc_gym.benchmarks.compile_time", args, {"NUMBA_CACHE_DIR": cache})
+            out["cold"] = run_python_code(CHILD_CODE, args, {"NUMBA_CACHE_DIR": cache})
+            out["warm"] = run_python_code(CHILD_CODE, args, {"NUMBA_CACHE_DIR": cache})
     else:
-        out["warm"] = run_python("pdilc_gym.benchmarks.compile_time", args)
+        out["warm"] = run_python_code(CHILD_CODE, args)
     rows = []
     for case in ("cold", "warm"):
         if case in out:
@@ -76,7 +84,7 @@ def fig_compile(spec: dict) -> dict:
     return dict(rows=rows, compile=out)
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, t0: float | None = None) -> int:
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m pdilc_gym.benchmarks.compile_time", description=__doc__.split("\n\n")[0])
@@ -84,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.duration_s > 0:
         parser.error(f"--duration-s must be positive, got {args.duration_s}")
-    print(json.dumps(first_use(args.duration_s)))
+    print(json.dumps(first_use(args.duration_s, t0)))
     return 0
 
 

@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym._io import atomic_write
+from pdilc_gym._io import OutputLocationError, atomic_write, check_output_dir
 from pdilc_gym.benchmarks import cases, compile_time, ppo
 from pdilc_gym.benchmarks.report import render_markdown, rows_table, targets_table
 from pdilc_gym.benchmarks.targets import TARGETS, evaluate, finish_rows
@@ -169,11 +169,17 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.repeats is not None and args.repeats < 1:
         parser.error("--repeats must be >= 1")
-    only = [s.strip() for s in args.only.split(",")] if args.only else None
-    if only:
+    only = [s.strip() for s in args.only.split(",")] if args.only is not None else None
+    if only is not None:
+        if not all(only):
+            parser.error(f"--only needs comma-separated figure names, got {args.only!r}; valid: {', '.join(FIGURES)}")
         unknown = sorted(set(only) - set(FIGURES))
         if unknown:
             parser.error(f"unknown figure(s) {unknown}; valid: {', '.join(FIGURES)}")
+    try:  # before any figure runs: a full run takes minutes
+        check_output_dir(args.out)
+    except OutputLocationError as exc:
+        parser.error(str(exc))
     mode = "quick" if args.quick else "full"
     command = "python -m pdilc_gym.benchmarks.run " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"benchmarks ({mode}), load {load()}", flush=True)

@@ -213,11 +213,12 @@ def _t_sigma(spec, rows, bds):
     if not sig:
         return _target("sigma", spec, note="not measured in this run")
     slow = max(sig, key=lambda r: r["value"])
-    worst_ratio = min(r["ratio"] for r in sig)
+    least = min(sig, key=lambda r: r["ratio"])
     worst_diff = max(r["max_abs_diff"] for r in sig)
-    met = slow["value"] <= 0.1 and worst_ratio >= 50 and worst_diff <= 1e-6
-    return _target("sigma", spec, slow["value"], "s", worst_ratio, "x faster than dense (slowest law)", met,
-                   f"{slow['key'][6:]} slowest; largest difference to dense {worst_diff:.1e}")
+    met = slow["value"] <= 0.1 and least["ratio"] >= 50 and worst_diff <= 1e-6
+    return _target("sigma", spec, slow["value"], "s", least["ratio"], "x the dense 2-norm's speed (the least of the laws)",
+                   met, f"time of the slowest law, {slow['key'][6:]}; the least speed-up is {least['key'][6:]}'s; "
+                   f"largest difference to dense {worst_diff:.1e}")
 
 
 _EVALUATORS: tuple[Callable, ...] = (_t_vector, _t_vector_large, _t_single, _t_nonlinear_single,
@@ -237,4 +238,8 @@ def evaluate(report: dict) -> list[dict[str, Any]]:
     for t in out:
         if isinstance(t["value"], float) and not math.isfinite(t["value"]):
             t["met"] = None
+        if report.get("mode") == "quick" and t["met"] is not None:  # tiny sizes: the numbers judge nothing
+            t["met"] = None
+            t["note"] = "; ".join(filter(None, ["not judged: a quick run's sizes are too small for its timings to "
+                                                "mean anything", t["note"]]))
     return out

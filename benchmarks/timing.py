@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["Clock", "stats", "rate", "interleaved_rates", "load", "maxrss_mb", "traced", "machine", "json_default", "run_child",
-           "run_isolated", "run_python", "ROOT"]
+           "run_isolated", "run_python_code", "ROOT"]
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -226,10 +226,10 @@ def run_isolated(name: str, spec: dict, figures: Mapping[str, Callable[[dict], d
         return json.loads(result_path.read_text())
 
 
-def run_python(module: str, args: list[str], env_extra: Mapping[str, str] | None = None) -> dict:
-    """``python -m module *args`` in a fresh process; its stdout's last line parsed as JSON."""
-    proc = subprocess.run([sys.executable, "-m", module, *args], cwd=str(ROOT), env=_child_env(env_extra),
+def run_python_code(code: str, args: list[str], env_extra: Mapping[str, str] | None = None) -> dict:
+    """``python -c code *args`` in a fresh process; its stdout's last line parsed as JSON."""
+    proc = subprocess.run([sys.executable, "-c", code, *args], cwd=str(ROOT), env=_child_env(env_extra),
                           capture_output=True, text=True)
     if proc.returncode != 0:
-        raise RuntimeError(f"python -m {module} failed ({proc.returncode}): {proc.stderr[-2000:]}")
+        raise RuntimeError(f"python -c ... failed ({proc.returncode}): {proc.stderr[-2000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])

@@ -303,3 +303,40 @@ def test_missed_rate_targets_say_what_the_kernels_allow():
         in notes["single_env"]
     assert "would cap it at 33 %" in notes["ppo_vec"]  # 1 / (1 + 35000 * 58e-6) = 0.33
     assert "kernels" not in notes["nonlinear_single"]  # not measured: no note of a floor
+
+
+def test_bad_output_and_only_are_refused_before_any_figure_runs(tmp_path, capsys):
+    afile = tmp_path / "taken.csv"
+    afile.write_text("x")
+    for argv in (["--out", str(afile)], ["--out", str(afile / "sub")], ["--only", "", "--out", str(tmp_path / "o")],
+                 ["--only", "vector_env,", "--out", str(tmp_path / "o")]):
+        t = time.perf_counter()
+        with pytest.raises(SystemExit) as exc:
+            bench.main(["--quick", *argv])
+        assert exc.value.code == 2 and time.perf_counter() - t < 5.0  # no figure ran
+        err = capsys.readouterr().err
+        assert "error:" in err and ("is a file" in err or "under the file" in err or "--only" in err), err
+    assert afile.read_text() == "x" and not (tmp_path / "o").exists()
+
+
+def test_quick_runs_judge_no_target_and_missing_memory_reads_as_a_dash():
+    from pdilc_gym.benchmarks.report import _memory_text
+
+    report = _report(single_env=9000.0)
+    assert _met(report)["single_env"] is True
+    report["mode"] = "quick"
+    quick = {t["key"]: t for t in targets.evaluate(report)}
+    assert quick["single_env"]["met"] is None and "not judged" in quick["single_env"]["note"]
+    assert _memory_text(dict(py_peak_build_mb=17.0)) == "17.0 / -"
+    assert _memory_text(dict(py_peak_build_mb=17.0, py_peak_step_mb=0.5)) == "17.0 / 0.5"
+
+
+def test_compile_time_child_times_the_imports():
+    """The first-use child starts its clock before the package is imported (``python -m`` would import it
+    first and leave the imports out of the figure)."""
+    from pdilc_gym.benchmarks.compile_time import CHILD_CODE
+    from pdilc_gym.benchmarks.timing import run_python_code
+
+    parts = run_python_code(CHILD_CODE, ["--duration-s", "0.5"])
+    assert parts["import_s"] > 0.05  # numpy, scipy, gymnasium and the package: far above the 1e-5 s of no import
+    assert parts["total_s"] == pytest.approx(sum(v for k, v in parts.items() if k != "total_s"))
