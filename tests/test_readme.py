@@ -17,6 +17,8 @@ README = (ROOT / "README.md").read_text(encoding="utf-8")
 #: An optional marker line, then a python block.
 BLOCK_RE = re.compile(r"(?:<!-- readme-test: needs (?P<needs>[\w. ]+?) \((?P<hint>[^\n]*)\) -->\n)?```python\n(?P<code>.*?)```",
                       flags=re.S)
+#: A print's claimed output: ``print(...)  # prints <the line printed>; <comment>``.
+PRINTS_RE = re.compile(r"print\(.*#\s*prints (?P<claim>[^;\n]+)")
 #: (modules the block needs, install hint, code), in README order.
 BLOCKS = [(tuple(m["needs"].split()) if m["needs"] else (), m["hint"] or "", m["code"]) for m in BLOCK_RE.finditer(README)]
 
@@ -39,3 +41,5 @@ def test_readme_snippet_runs(index, capsys):
     exec(compile(code, f"README.md[python block {index}]", "exec"), namespace)
     printed = capsys.readouterr().out
     assert printed.strip(), "each README snippet prints its result"
+    for claim in PRINTS_RE.findall(code):  # "# prints X; ..." after a print: X is one of the lines printed
+        assert claim.strip() in printed.splitlines(), f"README python block {index} claims it prints {claim!r}:\n{printed}"
