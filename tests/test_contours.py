@@ -797,3 +797,17 @@ def test_csv_errors(tmp_path):
         from_csv(bad)
     with pytest.raises(TypeError, match="path"):
         from_csv(42)
+
+
+def test_a_csv_path_as_a_contour_name_points_at_from_csv(tmp_path):
+    """A file name where a contour name goes (make_contour, the envs' ``contour=``) is refused naming the
+    loader, not read as a procedural name; a bad procedural name is quoted as the user wrote it."""
+    import gymnasium as gym
+
+    path = str(tmp_path / "my_way_points.csv")
+    for call in (lambda: make_contour(path), lambda: gym.make("PDILCStage-v0", contour=path)):
+        with pytest.raises(ValueError, match=r"is a file name.*from_csv\('.*my_way_points\.csv'\)"):
+            call()
+    with pytest.raises(ValueError, match=r"unknown procedural contour 'Test/Smooth_X/999'"):
+        make_contour("Test/Smooth_X/999")
+    assert make_contour("TEST/Smooth/007").name == "test/smooth/007"

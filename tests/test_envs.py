@@ -530,6 +530,8 @@ def test_reset_options_pick_contour_and_plant_for_one_episode():
         env.reset(options={"contour": SHORT})
     with pytest.raises(ValueError, match="unknown reset option"):
         env.reset(options={"trials": 3})
+    with pytest.raises(TypeError, match=r"reset options must be a dict \(keys: contour, plant\), got list"):
+        env.reset(options=["contour"])
     with pytest.raises(ValueError, match="'nominal' or a PlantDraw"):
         env.reset(options={"plant": "perturbed"})
 

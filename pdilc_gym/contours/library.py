@@ -279,14 +279,21 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
         return name_or_contour.with_timing(**kwargs)
     if not isinstance(name_or_contour, str):
         raise TypeError(f"name_or_contour must be a contour name (str) or a Contour, got {type(name_or_contour).__name__}")
+    if name_or_contour.strip().lower().endswith(".csv"):
+        raise ValueError(f"contour {name_or_contour!r} is a file name, not a contour name: load it with "
+                         f"pdilc_gym.contours.from_csv({name_or_contour.strip()!r}) and pass the Contour (the command "
+                         "lines' --contour read a CSV file themselves)")
     key = name_or_contour.strip().lower().replace("_", "-")
     if key == "random" or key.startswith("random:"):
         return _random(key, kwargs)
     if key.count("/") == 2:
         bad = sorted(set(kwargs) - {"ts_s", "duration_s"})
         if bad:
-            raise TypeError(f"unknown keyword argument(s) {bad} for contour {key!r}; valid: duration_s, ts_s")
-        return procedural_contour(key, **kwargs)
+            raise TypeError(f"unknown keyword argument(s) {bad} for contour {name_or_contour!r}; valid: duration_s, ts_s")
+        try:
+            return procedural_contour(key, **kwargs)
+        except ValueError as exc:  # the message names the contour as the user wrote it
+            raise ValueError(str(exc).replace(repr(key), repr(name_or_contour), 1)) from None
     if key not in CONTOURS:
         raise ValueError(
             f"unknown contour {name_or_contour!r}; valid names: {', '.join(CONTOURS)}; or 'random', "

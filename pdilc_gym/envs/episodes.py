@@ -197,6 +197,8 @@ class EpisodeBatch:
         the batched info of those members.
         """
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"reset options must be a dict (keys: {', '.join(RESET_OPTIONS)}), got {type(options).__name__}")
         opts = dict(options or {})
         contour_opt = opts.pop("contour", None)
         plant_opt = opts.pop("plant", None)
