@@ -169,6 +169,12 @@ def test_bad_values_raise_value_error(kwargs, match):
         gym.make("PDILCStage-v0", **kwargs)
 
 
+@pytest.mark.parametrize("value", ["10", "abc", True])
+def test_saturation_must_be_a_number(value):
+    with pytest.raises(TypeError, match=f"saturation_v must be None or a number of volts, got {type(value).__name__}"):
+        gym.make("PDILCStage-v0", saturation_v=value)
+
+
 def test_config_is_frozen_with_defaults_from_the_stage():
     cfg = EnvConfig()
     assert default_config() == cfg.to_kwargs()

@@ -215,6 +215,8 @@ class EnvConfig:
                 raise TypeError(f"{name} must be a number, got {type(value).__name__}")
             object.__setattr__(self, name, float(value))
         if self.saturation_v is not None:
+            if isinstance(self.saturation_v, bool) or not isinstance(self.saturation_v, (int, float, np.integer, np.floating)):
+                raise TypeError(f"saturation_v must be None or a number of volts, got {type(self.saturation_v).__name__}")
             object.__setattr__(self, "saturation_v", float(self.saturation_v))
         if self.action_set == "gains+filter" and self.q_filter != "butter":
             raise ValueError(
