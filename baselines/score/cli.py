@@ -70,18 +70,27 @@ _seeds = parse_seeds
 
 
 def parse_key_value(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` of a command-line option; VALUE is JSON when it parses, else the string.
+    """``KEY=VALUE`` of a command-line option; VALUE is JSON when it parses (Python's ``True``, ``False``
+    and ``None`` too), else the string.
 
     >>> parse_key_value("noise_std_um=0.5"), parse_key_value("contour=sector")
     (('noise_std_um', 0.5), ('contour', 'sector'))
+    >>> parse_key_value("observe_scale=True"), parse_key_value("observe_scale=true"), parse_key_value("saturation_v=None")
+    (('observe_scale', True), ('observe_scale', True), ('saturation_v', None))
     """
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
     key, value = text.split("=", 1)
+    if value.strip() in _PYTHON_LITERALS:
+        return key.strip(), _PYTHON_LITERALS[value.strip()]
     try:
         return key.strip(), json.loads(value)
     except json.JSONDecodeError:
         return key.strip(), value
+
+
+#: Python's spellings of JSON's true, false and null, as a user of Python writes them on a command line.
+_PYTHON_LITERALS = {"True": True, "False": False, "None": None}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -133,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "runs in them, the tuned-* baselines read their data for them, and a model must have been "
                         "trained with them")
     g.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
-                   help="any other gym.make keyword argument (VALUE parsed as JSON when it can be)")
+                   help="any other gym.make keyword argument (VALUE parsed as JSON when it can be; True, False and None too)")
     p.add_argument("--no-reference", action="store_true", help="skip the norm-optimal reference line")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument("--ray", action="store_true",
