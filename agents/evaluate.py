@@ -215,7 +215,7 @@ def _check_readme(args, suites: Sequence[str]) -> None:
                          "(run all of " + ", ".join(DEFAULT_SUITES) + ", or drop --readme)")
     R.readme_block_bounds(Path(args.readme).read_text(encoding="utf-8") if Path(args.readme).is_file() else None,
                           args.readme)
-    check_output_dir(Path(args.readme).parent)
+    check_output_dir(Path(args.readme).parent, "--readme (its folder)")
 
 
 def _check(args) -> dict[str, Any]:
@@ -267,7 +267,7 @@ def _check(args) -> dict[str, Any]:
         r.action_set = check_model_env(r, env_options, args.trials)
     check_output_dir(Path(args.out))
     if args.report:
-        check_output_dir(Path(args.report).parent)
+        check_output_dir(Path(args.report).parent, "--report (its folder)")
     _check_readme(args, suites)
     return {"suites": suites, "seeds": seeds, "robust_seeds": robust_seeds, "runs": runs, "agents": agents, "law": laws[0],
             "env_options": env_options}

@@ -221,7 +221,7 @@ def check_run_dir(cfg, resume_options: Mapping[str, Any] | None) -> None:
     try:
         check_output_dir(cfg.out)
         if cfg.tensorboard:
-            check_output_dir(cfg.tensorboard)
+            check_output_dir(cfg.tensorboard, "--tensorboard")
     except OutputLocationError as exc:
         raise ValueError(str(exc)) from None
     if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:

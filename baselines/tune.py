@@ -437,8 +437,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     ranges = args.gain_ranges
     out = Path(args.out) if args.out is not None else tuned_path(args.space, ranges)
-    if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
-        print(f"error: --out {str(out)!r} is not a file path in a directory", file=sys.stderr)
+    if out.is_dir():
+        print(f"error: --out {str(out)!r} is a directory; give the path of the JSON file to write, e.g. "
+              f"{str(out / 'tuned.json')!r}", file=sys.stderr)
+        return 2
+    if out.parent.exists() and not out.parent.is_dir():
+        print(f"error: --out {str(out)!r} is under the file {str(out.parent)!r}, not in a directory", file=sys.stderr)
         return 2
     import pdilc_gym
 

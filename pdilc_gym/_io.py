@@ -90,11 +90,12 @@ class OutputLocationError(ValueError):
     """The output location cannot hold a run's files (a file, under a file, or not writable)."""
 
 
-def check_output_dir(path: str | os.PathLike) -> Path:
+def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
     """Refuse an output directory that cannot be created or written, before any work is done.
 
     ``path`` may exist (a directory) or not (its nearest existing ancestor must be a writable
-    directory). Returns the path; raises :class:`OutputLocationError` naming the problem.
+    directory). Returns the path; raises :class:`OutputLocationError` naming the problem (and
+    ``option``, the command-line option that gives the folder).
 
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -109,7 +110,7 @@ def check_output_dir(path: str | os.PathLike) -> Path:
     """
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise OutputLocationError(f"output directory {str(p)!r} is a file; give a directory with --out")
+        raise OutputLocationError(f"output directory {str(p)!r} is a file; give a directory with {option}")
     probe = p
     while not probe.exists():
         if probe.parent == probe:

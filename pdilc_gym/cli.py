@@ -125,8 +125,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="learning law: pdilc (position domain; needs y to be a function of x), ccilc, tdilc")
         s.add_argument("--gains", default="paper",
                        help="'paper' or kp_x=..,ki_x=..,kd_x=..,kp_y=..,ki_y=..,kd_y=..[,kp_c=..,kd_c=..]")
-        s.add_argument("--trials", type=_int_at_least_zero, default=20,
-                       help=f"learning trials after trial 0, 0 to {MAX_TRIALS} (run only)")
+        if name == "run":
+            s.add_argument("--trials", type=_int_at_least_zero, default=20,
+                           help=f"learning trials after trial 0, 0 to {MAX_TRIALS}")
         s.add_argument("--q-filter", default="butter", choices=Q_FILTER_KINDS, help="Q-filter of the learning update")
         s.add_argument("--q-cutoff-hz", type=_finite_float, default=DEFAULT_Q_CUTOFF_HZ,
                        help="Butterworth cutoff [Hz], above 0 and below the Nyquist rate (100 Hz at Ts = 5 ms)")
@@ -145,7 +146,7 @@ def _parser() -> argparse.ArgumentParser:
                                 f"trial 0's (default {DIVERGENCE_FACTOR:g}, the envs', tuner's and scorer's rule, "
                                 "pdilc_gym.divergence) or whose feedforward blows up; 'none': only a numerical "
                                 "blow-up stops it")
-        s.add_argument("--no-sigma", action="store_true", help="skip the lifted analysis (run only)")
+            s.add_argument("--no-sigma", action="store_true", help="skip the lifted analysis")
         s.add_argument("--json", action="store_true", help="print JSON (the default output is JSON too; kept for scripts)")
     return p
 
@@ -191,7 +192,7 @@ def _usable_by(law: str, contour) -> None:
 
 def _validate(args: argparse.Namespace):
     """Everything the run needs, checked before any trial: (stage, contour, q filter, gains)."""
-    if args.trials > MAX_TRIALS:
+    if args.command == "run" and args.trials > MAX_TRIALS:
         raise ValueError(f"--trials must be from 0 to {MAX_TRIALS}, got {args.trials}")
     cfg = StageConfig(encoder_resolution_um=args.encoder_resolution_um, noise_std_um=args.noise_std_um,
                       saturation_v=args.saturation_v, plant_perturbation=args.plant_perturbation)

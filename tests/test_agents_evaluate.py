@@ -222,6 +222,10 @@ def test_readme_without_markers_is_refused_before_any_run(evaluated, tmp_path, m
                    "--out", str(tmp_path / "o")]) == 2
     assert "this run leaves out generalization, robust" in capsys.readouterr().err
     assert readme.read_text() == README_TEXT
+    (tmp_path / "taken").write_text("x")  # a folder that is a file: the message names the option that gave it
+    assert E.main([str(evaluated["runs"][0]), "--report", str(tmp_path / "taken" / "AGENTS.md"), "--out",
+                   str(tmp_path / "o")]) == 2
+    assert "is a file; give a directory with --report (its folder)" in capsys.readouterr().err
     assert calls == [] and not (tmp_path / "o").exists()
 
 

@@ -200,6 +200,18 @@ def test_tune_refuses_bad_seed_and_trials_before_any_work(argv, message, tmp_pat
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
+def test_tune_out_must_be_a_file_path(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(tune, "search", lambda *a, **k: pytest.fail("a search started before --out was checked"))
+    (tmp_path / "f").write_text("x")
+    for out, message in ((tmp_path, f"error: --out {str(tmp_path)!r} is a directory; give the path of the JSON file "
+                                    f"to write, e.g. {str(tmp_path / 'tuned.json')!r}"),
+                         (tmp_path / "f" / "g.json", f"error: --out {str(tmp_path / 'f' / 'g.json')!r} is under the file "
+                                                    f"{str(tmp_path / 'f')!r}, not in a directory")):
+        assert tune.main(["--out", str(out), "--n-trials", "2"]) == 2
+        assert capsys.readouterr().err.splitlines() == [message]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
+
+
 # ---------------------------------------------------------------------------- trained models
 def test_sb3_models_are_policies(tmp_path):
     sb3 = pytest.importorskip("stable_baselines3")

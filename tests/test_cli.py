@@ -81,6 +81,8 @@ BAD = [
     (["run", "--divergence-factor", "nan"], r"--divergence-factor: must be a finite number > 1 or 'none'"),
     (["run", "--divergence-factor", "x"], r"--divergence-factor: must be a finite number > 1 or 'none', got 'x'"),
     (["sigma", "--divergence-factor", "10"], r"unrecognized arguments: --divergence-factor 10"),
+    (["sigma", "--trials", "3"], r"unrecognized arguments: --trials 3"),  # run-only options: sigma refuses them
+    (["sigma", "--no-sigma"], r"unrecognized arguments: --no-sigma"),
     (["run", "--bogus-option", "1"], r"unrecognized arguments: --bogus-option 1"),
     ([], r"the following arguments are required: command"),
 ]

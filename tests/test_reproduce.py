@@ -366,6 +366,9 @@ def test_cli_refuses_a_bad_out_before_any_work(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "under the file" in err
     assert cli.main(["--out", str(tmp_path), "--trials", "0"]) == 2
+    assert "--trials must be an integer from 1 to 100000, got 0" in capsys.readouterr().err
+    assert cli.main(["--out", str(tmp_path), "--trials", "100001"]) == 2  # the scorer's and the run command's cap
+    assert "--trials must be an integer from 1 to 100000, got 100001" in capsys.readouterr().err
 
 
 def test_cli_interrupted_run_keeps_the_previous_report_whole(tmp_path, monkeypatch):

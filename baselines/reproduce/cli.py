@@ -14,6 +14,7 @@ from pdilc_gym.baselines.reproduce._common import REPO
 from pdilc_gym.baselines.reproduce.compute import compute
 from pdilc_gym.baselines.reproduce.plots import make_figures
 from pdilc_gym.baselines.reproduce.render import render
+from pdilc_gym.baselines.score.checks import check_trials
 from pdilc_gym.baselines.tune import git_commit, git_dirty
 
 __all__ = ["build_parser", "git_label", "main"]
@@ -55,8 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     trials = args.trials if args.trials is not None else (10 if args.quick else 100)
     try:
-        if trials < 1:
-            raise ValueError(f"--trials must be at least 1, got {trials}")
+        check_trials(trials)  # 1 to MAX_TRIALS, as the scorer and the run command
         out = check_output_dir(Path(args.out))
     except (ValueError, OutputLocationError) as exc:
         print(f"error: {exc}", file=sys.stderr)
