@@ -245,7 +245,8 @@ def _check(args) -> dict[str, Any]:
     for key in ("contour", "law", "max_trials", "action_set"):
         if key in env_options:
             raise ValueError(f"--env-kwarg {key}=... is set by the suite or the model, not by hand")
-    S.check_env_options(env_options)
+    S.check_env_options(env_options, ("contour", "law", "max_trials", "action_set"),
+                        "contour, law, max_trials and action_set are set by the suite or the model")
     for path in args.tuned:
         if not Path(path).is_file():
             raise ValueError(f"--tuned file not found: {path!r}")

@@ -241,10 +241,19 @@ def check_ray(ray: bool, address: str | None, workers: int) -> None:
         _ray.require()
 
 
-def check_env_options(env_options: Mapping[str, Any]) -> None:
-    """Let the env's configuration reject bad options before any run."""
+def check_env_options(env_options: Mapping[str, Any], set_here: Sequence[str] = ("contour", "law", "max_trials"),
+                      why: str = "contour, law and max_trials come from --contours, --laws and --trials") -> None:
+    """Let the env's configuration reject bad options before any run; an unknown name is refused as the
+    command line's ``--env-kwarg``, offering the env's options but ``set_here`` (those the command sets
+    itself, ``why``)."""
     from pdilc_gym.envs.config import EnvConfig
 
+    names = EnvConfig.field_names()
+    unknown = [k for k in env_options if k not in names]
+    if unknown:
+        offered = sorted(set(names) - set(set_here))
+        raise ValueError(f"unknown env option(s) {', '.join(map(repr, unknown))} (--env-kwarg); valid: {', '.join(offered)} "
+                         f"({why})")
     EnvConfig.from_kwargs(**env_options)
 
 
