@@ -233,7 +233,7 @@ def check_model_env(run: ModelRun, env_options: Mapping[str, Any], trials: int) 
     from pdilc_gym.baselines.model_loading import check_model_env_options, check_model_spaces
     from pdilc_gym.baselines.score import make_env
 
-    check_model_env_options(run.path, env_options)
+    check_model_env_options(run.path, env_options, advice="evaluate")
     aset = env_action_set(run)
     env = make_env("sector", run.law, trials, {**dict(env_options), "action_set": aset})
     try:

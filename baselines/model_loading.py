@@ -406,7 +406,8 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
     """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
     than the env's: its actions would mean other gains, or its observations other features.
     ``SpaceMismatchError`` names every option that differs at once, with the remedy for ``advice``:
-    ``"score"`` (the scorer's flags) or ``"train"`` (the trainer's ``--env`` preset or ``--env-kwarg``)."""
+    ``"score"`` (the scorer's flags), ``"train"`` (the trainer's ``--env`` preset or ``--env-kwarg``) or
+    ``"evaluate"`` (``agents.evaluate``: drop the ``--env-kwarg`` that differs)."""
     env_options = dict(env_options or {})
     kw = model_env_kwargs(path)
     record = _options_of(kw)
@@ -427,6 +428,9 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
     flag = {k: f"--env-kwarg {k}={str(t).lower() if isinstance(t, bool) else t}" for k, (t, _) in diff.items()}
     if advice == "train":
         how = f"train it with --env {presets[-1]}" if presets else "train it with " + " ".join(flag.values())
+    elif advice == "evaluate":
+        how = (f"drop --env-kwarg {', '.join(f'{k}=...' for k in diff)} (agents.evaluate scores a model in the options "
+               "of its training record)")
     else:
         how = "score it with " + " ".join(f"--gain-ranges {t}" if k == "gain_ranges" else flag[k] for k, (t, _) in diff.items())
         how += " (the scorer; agents.evaluate takes them from the training record)"

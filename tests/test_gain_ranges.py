@@ -180,6 +180,8 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
             "would differ. To use it, train it with --env PDILCBench-v1") in str(exc.value)
     with pytest.raises(SpaceMismatchError, match=r"score it with --gain-ranges wide --env-kwarg observe_scale=true \(the"):
         check_model_env_options(wide_model, {})
+    with pytest.raises(SpaceMismatchError, match=r"To use it, drop --env-kwarg gain_ranges=\.\.\. \(agents.evaluate scores"):
+        check_model_env_options(wide_model, {"gain_ranges": "standard", "observe_scale": True}, advice="evaluate")
     with pytest.raises(SpaceMismatchError,
                        match=r"observe_axis_scale=False \(PDILCBench-v1\), the env has observe_axis_scale=True"):
         check_model_env_options(wide_model, {"gain_ranges": "wide", "observe_scale": True, "observe_axis_scale": True})
