@@ -284,6 +284,18 @@ def test_report_text_follows_what_was_scored_and_written():
     assert row.count("±") == 2 and SAME_EPISODE_NOTE not in md  # two seeds with noise: a spread, distinct episodes
 
 
+def test_report_says_which_policies_set_their_own_lead():
+    """``--lead``/``--q-cutoff-hz`` are the env's defaults; a policy whose action chooses them ignores them,
+    and the report says so next to the env options."""
+    one = S.score(["pid-only"], ["parabola"], ["tdilc"], seeds=[0], trials=1, reference=False)
+    doc = copy.deepcopy(one)
+    doc["config"]["env_options"] = {"lead": 50}
+    assert "does not act on" not in _md(doc)
+    doc["config"]["policies"] = ["paper-tdilc", "tuned-extended"]
+    assert ("env options: `lead=50` (`lead` does not act on tuned-extended: their actions choose the lead and the "
+            "Q cutoff at every trial)") in _md(doc)
+
+
 def test_the_scorer_and_the_agents_report_share_the_same_episode_rule():
     from pdilc_gym.agents import report as agents_report
     from pdilc_gym.baselines.score.config import ROBUST_OPTIONS, SAME_EPISODE_NOTE, nominal_noise_free

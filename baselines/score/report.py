@@ -137,13 +137,24 @@ def best_policies(summary: Sequence[Mapping[str, Any]]) -> dict[str, Mapping[str
     return best
 
 
+def _env_options_text(cfg: Mapping[str, Any]) -> str:
+    """The env options of a report's runs, and which of them a policy's own actions override."""
+    opts = ", ".join(f"`{k}={v!r}`" for k, v in cfg["env_options"].items()) or "defaults"
+    choosing = [p for p in cfg["policies"] if getattr(POLICIES.get(p), "action_set", None) == "gains+filter"]
+    unused = [f"`{k}`" for k in ("lead", "q_cutoff_hz") if k in cfg["env_options"]]
+    if choosing and unused:  # the env's lead and cutoff are the default of an action that sets its own
+        opts += (f" ({' and '.join(unused)} {'do' if len(unused) > 1 else 'does'} not act on {', '.join(choosing)}: "
+                 "their actions choose the lead and the Q cutoff at every trial)")
+    return opts
+
+
 def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, str]], data_files: Sequence[str]) -> str:
     """``SCORES.md``: the command and configuration, then one table per contour."""
     cfg = doc["config"]
     summary = doc["summary"]
     labels = policy_labels(list(cfg["policies"]) + [REFERENCE_NAME])
     seeds = ", ".join(str(s) for s in cfg["seeds"])
-    opts = ", ".join(f"`{k}={v!r}`" for k, v in cfg["env_options"].items()) or "defaults"
+    opts = _env_options_text(cfg)
     lines = [
         "# Scores",
         "",
