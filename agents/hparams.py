@@ -56,6 +56,7 @@ __all__ = [
     "normalize_options",
     "load_hyperparams",
     "check_hyperparams",
+    "check_values",
     "merge_overrides",
     "sb3_kwargs",
 ]
@@ -164,18 +165,22 @@ def _kind(value: Any) -> str:
     return type(value).__name__
 
 
+def _kind_error(ok: frozenset[str], value: Any) -> str | None:
+    """None if ``value``'s kind is one of ``ok`` (and a number is finite), else what it must be (in words)."""
+    kind = _kind(value)
+    if kind in ok and not (kind == "float" and not math.isfinite(value)):
+        return None
+    return " or ".join(_KIND_WORDS[k] for k in ("bool", "int", "float", "str", "pair", "null") if k in ok
+                       and not (k == "int" and "float" in ok))
+
+
 def _check_types(algo: str, hp: Mapping[str, Any], where: str) -> None:
     """Each constructor argument of ``hp`` has a kind its annotation admits (and numbers are finite)."""
     kinds = constructor_kinds(algo)
     for name, value in hp.items():
-        ok = kinds.get(name)
-        if ok is None:
-            continue
-        kind = _kind(value)
-        if kind not in ok or (kind == "float" and not math.isfinite(value)):
-            words = [_KIND_WORDS[k] for k in ("bool", "int", "float", "str", "pair", "null") if k in ok
-                     and not (k == "int" and "float" in ok)]
-            raise ValueError(f"{where}: {name} must be {' or '.join(words)}, got {value!r} "
+        words = _kind_error(kinds[name], value) if name in kinds else None
+        if words:
+            raise ValueError(f"{where}: {name} must be {words}, got {value!r} "
                              f"({algo.upper()}'s default: {_default(algo, name)!r})")
 
 
@@ -254,8 +259,8 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
     returns it, ``n_timesteps`` / ``n_envs`` as ints), ``policy_kwargs`` parsed, every other key a
     constructor argument of ``algo``. Unknown keys, a missing env entry, a policy other than
     ``MlpPolicy`` or a value of a kind the constructor's annotation does not admit (a string for
-    ``learning_rate``, a float for ``n_steps``: :func:`constructor_kinds`) raise ``ValueError`` naming
-    the problem.
+    ``learning_rate``, a float for ``n_steps``: :func:`constructor_kinds`) or out of its range (``n_steps=0``,
+    ``gamma=1.5``: :func:`check_values`) raise ``ValueError`` naming the problem.
     """
     import yaml
 
@@ -306,6 +311,7 @@ def check_hyperparams(algo: str, entry: Mapping[str, Any], where: str = "hyper-p
         if isinstance(v, str) and v.startswith("lin_") and k in ("learning_rate", "clip_range"):
             raise ValueError(f"{where}: {k}={v!r}: linear schedules are not supported here; give a number")
     _check_types(algo, hp, where)
+    check_values(algo, hp, where)
     return hp
 
 
@@ -320,6 +326,163 @@ def _check_noise(algo: str, hp: Mapping[str, Any], where: str) -> None:
         raise ValueError(f"{where}: noise_std must be a positive number, got {std!r}")
     if "action_noise" not in constructor_args(algo):
         raise ValueError(f"{where}: {algo.upper()} takes no action noise (noise_type/noise_std)")
+
+
+# ---------------------------------------------------------------------------- value ranges
+#: The valid numbers of each hyper-parameter (and of the ``policy_kwargs`` / ``normalize`` options of these names):
+#: ``">= 1"``, ``"> 0"``, an interval ``"(0, 1]"``, alternatives joined by ``" or "``. Outside them SB3 asserts or
+#: crashes (some only after a rollout: ``n_epochs=0``, ``policy_delay=0``) or the value means nothing (a negative
+#: count, ``gamma > 1``). What SB3 only warns about (a rollout not a multiple of ``batch_size``) is not refused.
+_RANGES = {
+    **dict.fromkeys(("n_steps", "n_epochs", "batch_size", "buffer_size", "train_freq", "policy_delay",
+                     "target_update_interval", "n_critic_updates", "cg_max_steps", "line_search_max_iter", "n_delta",
+                     "n_top", "n_eval_episodes", "stats_window_size", "n_critics", "n_quantiles"), ">= 1"),
+    **dict.fromkeys(("learning_starts", "top_quantiles_to_drop_per_net", "ent_coef", "vf_coef", "target_policy_noise",
+                     "target_noise_clip"), ">= 0"),
+    **dict.fromkeys(("learning_rate", "clip_range", "clip_range_vf", "max_grad_norm", "target_kl", "delta_std",
+                     "clip_obs", "clip_reward", "epsilon"), "> 0"),
+    "gamma": "[0, 1]", "tau": "(0, 1]", "gae_lambda": "[0, 1]", "line_search_shrinking_factor": "(0, 1)",
+    "gradient_steps": ">= 1 or -1",
+}
+#: Policy arguments the algorithm passes itself (``use_sde``: a hyper-parameter of its own).
+_POLICY_RESERVED = ("self", "observation_space", "action_space", "lr_schedule", "use_sde")
+
+
+def _in_range(value: float, rule: str) -> bool:
+    """Whether the number ``value`` satisfies ``rule`` (:data:`_RANGES`)."""
+    for part in rule.split(" or "):
+        if part[0] in "([":
+            lo, hi = (float(x) for x in part[1:-1].split(","))
+            ok = (value > lo if part[0] == "(" else value >= lo) and (value < hi if part[-1] == ")" else value <= hi)
+        else:
+            op, _, num = part.rpartition(" ")
+            ok = {">=": value >= float(num), ">": value > float(num), "": value == float(num)}[op]
+        if ok:
+            return True
+    return False
+
+
+def _range_error(name: str, value: Any) -> str | None:
+    """None if ``value`` (of ``name``) is not a number or is in its :data:`_RANGES`, else the range in words."""
+    rule = _RANGES.get(name)
+    if rule is None or isinstance(value, bool) or not isinstance(value, (int, float)) or _in_range(value, rule):
+        return None
+    return ("in " if rule[0] in "([" else "") + rule
+
+
+def _number(text: str) -> float | None:
+    """``float(text)`` as SB3 converts a string (None: not a finite number)."""
+    try:
+        v = float(text)
+    except ValueError:
+        return None
+    return v if math.isfinite(v) else None
+
+
+def check_values(algo: str, hp: Mapping[str, Any], where: str = "hyper-parameters", n_envs: int | None = None) -> None:
+    """Refuse the values of ``hp`` (known keys of the right kinds: :func:`check_hyperparams` calls this) that SB3
+    asserts on or crashes on, or that mean nothing, with a ``ValueError`` naming the key, the value and the valid
+    range: numbers outside :data:`_RANGES`, an ``ent_coef`` / ``target_entropy`` string SB3 cannot read, PPO's
+    ``batch_size=1`` with ``normalize_advantage``, ``policy_kwargs`` (the ``MlpPolicy``'s options, their kinds,
+    ``net_arch``, ``activation_fn``) and the ``normalize`` options. With ``n_envs`` (the run's: ``--n-envs`` or the
+    file's) the rollout's rules too: ``n_steps * n_envs > 1`` (PPO, TRPO with ``normalize_advantage``) and
+    ``train_freq`` in episodes with one env only.
+
+    >>> check_values("ppo", {"n_steps": 0})
+    Traceback (most recent call last):
+    ...
+    ValueError: hyper-parameters: n_steps must be >= 1, got 0 (PPO's default: 2048)
+    >>> check_values("sac", {"ent_coef": "auto_0.1", "gradient_steps": -1, "train_freq": [1, "episode"]}, n_envs=1)
+    """
+    params = inspect.signature(algo_class(algo).__init__).parameters
+    for name, value in hp.items():
+        if name == "ent_coef" and isinstance(value, str):  # sac.py _setup_model: "auto", "auto_<init>" or float(value)
+            auto = value.startswith("auto")
+            num = _number((value.split("_")[1] if "_" in value else "1") if auto else value)
+            if num is None or not (num > 0 if auto else num >= 0):
+                raise ValueError(f"{where}: ent_coef must be a number >= 0, 'auto' or 'auto_<initial value > 0>', "
+                                 f"got {value!r}")
+            continue
+        if name == "target_entropy" and isinstance(value, str) and value != "auto" and _number(value) is None:
+            raise ValueError(f"{where}: target_entropy must be a number or 'auto', got {value!r}")  # sac.py: float()
+        rng = _range_error(name, value[0] if name == "train_freq" and isinstance(value, (list, tuple)) else value)
+        if rng:
+            default = f" ({algo.upper()}'s default: {params[name].default!r})" if name in params else ""
+            raise ValueError(f"{where}: {name} must be {rng}, got {value!r}{default}")
+    if algo == "ppo" and hp.get("normalize_advantage", True) and hp.get("batch_size") == 1:  # ppo.py: batch_size > 1
+        raise ValueError(f"{where}: batch_size must be >= 2 when normalize_advantage is true (PPO normalizes each "
+                         "mini-batch's advantages), got 1")
+    _check_policy_kwargs(algo, hp, where)
+    norm = hp.get("normalize")
+    for name, value in (norm.items() if isinstance(norm, Mapping) else ()):  # VecNormalize's options
+        flag = name in ("norm_obs", "norm_reward")
+        words = _kind_error(frozenset({"bool"} if flag else {"int", "float"}), value) or _range_error(name, value)
+        if words:
+            raise ValueError(f"{where}: normalize.{name} must be {words}, got {value!r}")
+    if n_envs is not None:
+        _check_rollout(algo, hp, int(n_envs), where)
+
+
+def _check_policy_kwargs(algo: str, hp: Mapping[str, Any], where: str) -> None:
+    """``policy_kwargs``: options of the ``MlpPolicy``, of the kinds its annotations admit, in :data:`_RANGES`."""
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    pk = hp.get("policy_kwargs") or {}
+    cls = algo_class(algo)
+    params = {k: p for k, p in inspect.signature(cls.policy_aliases["MlpPolicy"].__init__).parameters.items()
+              if k not in _POLICY_RESERVED}
+    unknown = sorted(set(pk) - set(params))
+    if unknown:
+        raise ValueError(f"{where}: unknown policy_kwargs option(s) {unknown} of {algo.upper()}'s MlpPolicy; "
+                         f"valid: {', '.join(sorted(params))}")
+    for name, value in pk.items():
+        kinds = _kinds(params[name].annotation)
+        words = (_kind_error(kinds, value) if kinds else None) or _range_error(name, value)
+        if words:
+            raise ValueError(f"{where}: policy_kwargs.{name} must be {words}, got {value!r}")
+    act = pk.get("activation_fn", "nn.Tanh")
+    if not (isinstance(act, str) and act in ALLOWED_NAMES):  # sb3_kwargs looks the name up in torch.nn
+        raise ValueError(f"{where}: policy_kwargs.activation_fn must be one of {', '.join(sorted(ALLOWED_NAMES))}, "
+                         f"got {act!r}")
+    on_policy = issubclass(cls, OnPolicyAlgorithm)
+    if on_policy and pk.get("squash_output") and not hp.get("use_sde"):  # policies.py ActorCriticPolicy asserts
+        raise ValueError(f"{where}: policy_kwargs.squash_output=true needs use_sde=true, "
+                         f"got use_sde={hp.get('use_sde', False)!r}")
+    if pk.get("net_arch") is not None:  # ARS's policy: a list only
+        keys = ("pi", "vf") if on_policy else ("pi", "qf") if issubclass(cls, OffPolicyAlgorithm) else ()
+        _check_net_arch(pk["net_arch"], keys, on_policy, where)
+
+
+def _check_net_arch(arch: Any, keys: tuple[str, ...], on_policy: bool, where: str) -> None:
+    """SB3's ``net_arch``: a list of layer sizes, or (``keys``) a dict of them per network: on-policy ``pi`` / ``vf``
+    (either; torch_layers.py ``MlpExtractor``), off-policy both ``pi`` and ``qf`` (``get_actor_critic_arch``)."""
+    value = arch[0] if on_policy and isinstance(arch, list) and arch and isinstance(arch[0], dict) else arch  # SB3 < 1.8's form
+
+    def layers(x: Any) -> bool:
+        return isinstance(x, list) and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in x)
+
+    if layers(value) or (isinstance(value, dict) and keys and set(value) <= set(keys)
+                         and (on_policy or set(value) == set(keys)) and all(map(layers, value.values()))):
+        return
+    words = "a list of layer sizes (integers >= 1)"
+    if keys:
+        words += f" or a dict of such lists with keys {(' and/or ' if on_policy else ' and ').join(keys)}"
+    raise ValueError(f"{where}: policy_kwargs.net_arch must be {words}, got {arch!r}")
+
+
+def _check_rollout(algo: str, hp: Mapping[str, Any], n_envs: int, where: str) -> None:
+    """The rules that depend on the run's ``n_envs``."""
+    args = constructor_args(algo)
+    if {"n_steps", "normalize_advantage"} <= args and hp.get("normalize_advantage", True):  # ppo.py, trpo.py assert
+        steps = hp.get("n_steps", _default(algo, "n_steps"))
+        if steps * n_envs <= 1:
+            raise ValueError(f"{where}: n_steps * n_envs must be > 1 when normalize_advantage is true ({algo.upper()} "
+                             f"normalizes the rollout's advantages), got n_steps={steps} with n_envs={n_envs}")
+    freq = hp.get("train_freq")
+    if isinstance(freq, (list, tuple)) and freq[1] == "episode" and n_envs > 1:  # off_policy_algorithm.py asserts
+        raise ValueError(f"{where}: train_freq={list(freq)!r} (in episodes) needs n_envs=1, got n_envs={n_envs}; "
+                         "with several envs give train_freq in steps")
 
 
 def merge_overrides(hp: Mapping[str, Any], overrides: Mapping[str, Any], algo: str) -> dict[str, Any]:

@@ -33,7 +33,9 @@ Hyper-parameters are data: ``--hyperparams-file FILE`` (default the packaged
 --env PDILCBench-v0 --gym-packages pdilc_gym -conf FILE``). Its ``n_envs`` and ``n_timesteps`` are
 the defaults of ``--n-envs`` and ``--timesteps``, its ``normalize`` that of ``--normalize`` /
 ``--no-normalize``; ``--hp KEY=VALUE`` overrides a constructor argument (VALUE parsed as JSON, or
-zoo's string form for ``policy_kwargs``: ``--hp 'policy_kwargs=dict(net_arch=[32, 32])'``).
+zoo's string form for ``policy_kwargs``: ``--hp 'policy_kwargs=dict(net_arch=[32, 32])'``). The file's and
+the overrides' values are checked before any work (:func:`pdilc_gym.agents.hparams.check_values`: kinds, ranges
+such as ``n_steps >= 1`` and ``gamma`` in [0, 1], ``net_arch``), so SB3 never meets one it would crash on.
 
 Validation: every ``--eval-freq`` steps (and at the end) the model plays ``--eval-episodes``
 (default 16) deterministic episodes on the VALIDATION split (never the test split), always the same
@@ -101,25 +103,9 @@ from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
 from pdilc_gym.baselines.score import check_seeds, check_trials, parse_key_value
 
-__all__ = [
-    "ENV_ID",
-    "ENV_IDS",
-    "BENCH_ID",
-    "SCHEMA_ID",
-    "DEFAULT_OUT",
-    "TrainConfig",
-    "MixedContour",
-    "EndOfRunTermination",
-    "make_env",
-    "make_vec",
-    "env_options",
-    "eval_contours",
-    "hyperparams",
-    "dumps",
-    "train",
-    "whole_rollouts_note",
-    "main",
-]
+__all__ = ["ENV_ID", "ENV_IDS", "BENCH_ID", "SCHEMA_ID", "DEFAULT_OUT", "TrainConfig", "MixedContour", "EndOfRunTermination",
+           "make_env", "make_vec", "env_options", "eval_contours", "hyperparams", "dumps", "train", "whole_rollouts_note",
+           "main"]
 
 ENV_ID = "PDILCStage-v0"
 #: The default env: the benchmark preset with the wide gain ranges and trial 0's scales observed.
@@ -304,6 +290,7 @@ class TrainConfig:
             raise ValueError("--trained-agent starts a new run from a model; --resume continues a run from its "
                              "checkpoint: give one of them")
         res = self.resolved()  # the YAML file and the --hp overrides raise here
+        H.check_values(res.algo, res.hyperparams_used(), n_envs=res.n_envs)  # and with the run's n_envs (--n-envs)
         EnvConfig.from_kwargs(**env_options(res))  # unknown or bad env options raise here
         R.check_run_dir(res, _resume_options(res) if res.resume else None)
         if self.trained_agent is not None:
