@@ -103,8 +103,13 @@ def _vec_step_runner(env, actions) -> Callable[[int], Clock]:
     return run
 
 
+def _steps_per_episode(env) -> int:
+    """A vector env's steps per episode: ``max_trials`` trials, then the autoreset step (trial 0 for every member)."""
+    return int(env.spec.max_episode_steps) + 1
+
+
 def _core_runner(contour, n: int, **stage_kw) -> Callable[[int], Clock]:
-    """``count`` steps of ``ILCBatch.step`` of batch ``n`` alone (reset every 20 trials)."""
+    """``count`` steps of ``ILCBatch.step`` of batch ``n`` alone (reset every 20 trials: a cycle of 20 calls)."""
     from pdilc_gym.ilc import ILCBatch
     from pdilc_gym.laws import gains_to_array, paper_gains
     from pdilc_gym.stage import Stage, StageConfig
@@ -251,7 +256,7 @@ def fig_vector_env(spec: dict) -> dict:
         for _ in range(2):
             env.step(actions)
     stats, core = interleaved_rates([(_vec_step_runner(env, actions), n), (_core_runner(contour, n, **env_kw), n)],
-                                    spec["repeats"], spec["seconds_per_repeat"])
+                                    spec["repeats"], spec["seconds_per_repeat"], cycles=(_steps_per_episode(env), 20))
     prefix, what = ("nonlinear_", "nonlinear path, ") if env_kw else ("", "")
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     size = f"n={n}, N={contour.n_samples}{label}"
@@ -288,7 +293,8 @@ def fig_vector_scaling(spec: dict) -> dict:
     runs = [(_vec_step_runner(env, np.tile(action, (n, 1))), n) for env, n in zip(envs, (small, large), strict=True)]
     for run, _ in runs:
         run(2)  # warm: the first steps and their caches
-    a, b = interleaved_rates(runs, spec["repeats"], spec["seconds_per_repeat"])
+    a, b = interleaved_rates(runs, spec["repeats"], spec["seconds_per_repeat"],
+                             cycles=[_steps_per_episode(env) for env in envs])
     for env in envs:
         env.close()
     ratios = [y / x for x, y in zip(a["values"], b["values"], strict=True)]

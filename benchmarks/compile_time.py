@@ -1,11 +1,12 @@
 """First-use time of the compiled (numba) kernels: a fresh process with an empty cache, then warm.
 
-``python -m pdilc_gym.benchmarks.compile_time`` (run by :func:`fig_compile` in a fresh process with
-``NUMBA_CACHE_DIR`` pointing at a new, empty directory, as :data:`CHILD_CODE`, so that the imports are
-timed too) imports the package and makes the first
-step of every path the envs use: the linear single env, the nonlinear single env (encoder and
-saturation in the loop) and a vector env. It prints one JSON line: the import time and the time
-of the first ``reset`` + ``step`` of each path. The first process compiles every kernel and
+:func:`fig_compile` runs :data:`CHILD_CODE` with ``python -c`` in a fresh process, with
+``NUMBA_CACHE_DIR`` pointing at a new, empty directory: it starts its clock, imports the package and
+makes the first step of every path the envs use: the linear single env, the nonlinear single env
+(encoder and saturation in the loop) and a vector env. It prints one JSON line: the import time and
+the time of the first ``reset`` + ``step`` of each path. (Run directly, ``python -m
+pdilc_gym.benchmarks.compile_time`` imports the package before any line of this module runs: its
+``import_s`` then counts only what is left to import, about nothing.) The first process compiles every kernel and
 writes the cache; a second process with the same directory loads it: the difference is the
 compile time a fresh clone pays once.
 """

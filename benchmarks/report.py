@@ -215,7 +215,8 @@ METHOD_NOTES = (
     "observation, reward. Resets (every 20 trials) are outside the timed region.",
     "Vector env: `gym.make_vec('PDILCStage-v0', num_envs=n)` (the registered batched vector entry "
     "point); trials per second = n x steps per second; the autoreset steps are timed and counted "
-    "(each runs trial 0 for every member, one in 21 steps). 'No slower per trial' compares {batch} and "
+    "(each runs trial 0 for every member, one in 21 steps), and every repeat is a whole number of those 21-step "
+    "cycles (the core rows' of 20), so each holds the same share of them. 'No slower per trial' compares {batch} and "
     "{large_batch} stages in one process of their own (`fig_vector_scaling`), their repeats interleaved ({batch}, "
     "{large_batch}, {large_batch}, {batch}, ...), and reads the median of the pairs' ratios: the rows of the two "
     "sizes in the table come from separate measurements (in a full run, separate processes minutes apart), which "
@@ -238,9 +239,10 @@ METHOD_NOTES = (
     "runs); `torch.set_num_threads(1)`. The ceiling is the same PPO on an env with the same spaces "
     "that costs nothing (`benchmarks/ppo.py`); the batched row uses `pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` "
     "against a zero-cost SB3 `VecEnv` with as many members.",
-    "Compile time: `python -m pdilc_gym.benchmarks.compile_time` in a fresh process with `NUMBA_CACHE_DIR` "
-    "pointing at a new, empty directory (imports plus the first reset and step of the linear single, "
-    "nonlinear single and vector envs, which compiles every kernel), then once more with that cache.",
+    "Compile time: `pdilc_gym.benchmarks.compile_time` in a fresh process (`python -c`, its clock started before "
+    "the package is imported: `compile_time.CHILD_CODE`) with `NUMBA_CACHE_DIR` pointing at a new, empty "
+    "directory (imports plus the first reset and step of the linear single, nonlinear single and vector envs, "
+    "which compiles every kernel), then once more with that cache.",
 )
 
 MEMORY_NOTE_SUBPROCESS = (

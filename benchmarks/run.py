@@ -9,6 +9,8 @@ against a reference measured in the same run:
   batch 1), and where the time of a step goes (:mod:`pdilc_gym.benchmarks.phases`);
 * ``vector_env``: ``gym.make_vec("PDILCStage-v0", num_envs=n)`` trials per second in total for
   each n of the sizes (autoreset steps included), the core, and the breakdown at the target batch;
+* ``vector_scaling``: the vector env at the target batch and at the large one (64 and 256) in one process, their
+  repeats interleaved: the ratio per trial that "no slower" reads (``--only vector_env`` runs it too);
 * ``nonlinear``, ``nonlinear_vector``: the single and vector envs with encoder quantisation
   (0.5 µm) and actuator saturation in the loop;
 * ``bench_single``, ``bench_vec``: the benchmark setting the RL agents train on, ``PDILCBench-v2``
@@ -150,7 +152,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default="results/benchmark", help="output directory (default results/benchmark)")
     parser.add_argument("--quick", action="store_true", help="tiny sizes (for the test suite; timings meaningless)")
     parser.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 5; quick 2)")
-    parser.add_argument("--only", default=None, help=f"comma-separated figures among {', '.join(FIGURES)}")
+    parser.add_argument("--only", default=None, help=f"comma-separated figures among {', '.join(FIGURES)} "
+                                                     "(vector_env brings vector_scaling, which its target reads)")
     parser.add_argument("--isolation", choices=("subprocess", "inprocess"), default=None,
                         help="run each figure in its own subprocess (default; own maxrss) or all in this "
                              "process (default with --quick; maxrss is then cumulative)")

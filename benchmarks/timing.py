@@ -89,18 +89,22 @@ def rate(run: Callable[[int], Clock], units_per_call: float, repeats: int, secon
 
 
 def interleaved_rates(runs: Sequence[tuple[Callable[[int], Clock], float]], repeats: int,
-                      seconds: float) -> list[dict[str, Any]]:
+                      seconds: float, cycles: Sequence[int] | None = None) -> list[dict[str, Any]]:
     """:func:`rate` of several ``(run, units_per_call)`` measured together, one result each.
 
     Each run is sized by its own warm-up call; then the repeats alternate between the runs, forwards
     and backwards (A B B A A B ...), so that every repeat of one run sits next to a repeat of each
     other: a change of the shared machine's speed during the measurement moves them alike, and
     ``values[r]`` of two runs form a pair whose ratio compares them in one phase of the machine.
+    ``cycles[j]``: run ``j``'s calls repeat a cycle of that many (a vector env's autoreset step every
+    ``max_trials + 1``): its count is a whole number of cycles, so every repeat holds the same mix.
     """
     counts = []
-    for run, _ in runs:
+    for j, (run, _) in enumerate(runs):
         t1 = max(run(1).wall, 1e-9)
-        counts.append(int(min(max(math.ceil(seconds / t1), 2), 5000)))
+        count = int(min(max(math.ceil(seconds / t1), 2), 5000))
+        cycle = 1 if cycles is None else max(int(cycles[j]), 1)
+        counts.append(-(-count // cycle) * cycle)
     clocks: list[list[Clock]] = [[] for _ in runs]
     order = list(range(len(runs)))
     for r in range(repeats):

@@ -266,6 +266,8 @@ def test_quick_benchmark_runs(tmp_path):
     for env_key, core_key in (("single_env", "core_1"), (f"vector_env_{quick['batch']}", f"core_vec_{quick['batch']}")):
         # an env row and its core row: one repeat each in every pair of the interleaved measurement
         assert len(by_key[env_key]["stats"]["values"]) == len(by_key[core_key]["stats"]["values"]) == quick["repeats"]
+    assert by_key[f"vector_env_{quick['batch']}"]["stats"]["count"] % 21 == 0  # whole autoreset cycles
+    assert by_key[f"core_vec_{quick['batch']}"]["stats"]["count"] % 20 == 0
     scaling = report["vector_scaling"]  # the two sizes interleaved in one process, a ratio per pair
     assert (scaling["batch"], scaling["large_batch"]) == (quick["batch"], quick["large_batch"])
     assert scaling["ratio"]["n"] == quick["repeats"] and 0 < scaling["ratio"]["min"] <= scaling["ratio"]["max"]
@@ -340,3 +342,18 @@ def test_compile_time_child_times_the_imports():
     parts = run_python_code(CHILD_CODE, ["--duration-s", "0.5"])
     assert parts["import_s"] > 0.05  # numpy, scipy, gymnasium and the package: far above the 1e-5 s of no import
     assert parts["total_s"] == pytest.approx(sum(v for k, v in parts.items() if k != "total_s"))
+
+
+def test_interleaved_repeats_are_whole_cycles():
+    """A vector env's repeat holds whole autoreset cycles (max_trials + 1 steps), so that every repeat of two
+    sizes holds the same share of the costlier autoreset steps (a repeat of 8 steps held one or none)."""
+    from pdilc_gym.benchmarks.timing import Clock, interleaved_rates
+
+    sizes: list[int] = []
+
+    def run(count):
+        sizes.append(count)
+        return Clock.fixed(0.01 * count)
+
+    a, b = interleaved_rates([(run, 1), (run, 1)], repeats=2, seconds=0.05, cycles=(21, 1))
+    assert (a["count"], b["count"]) == (21, 5) and sizes == [1, 1, 21, 5, 5, 21]
