@@ -342,8 +342,7 @@ _RANGES = {
     **dict.fromkeys(("learning_rate", "clip_range", "clip_range_vf", "max_grad_norm", "target_kl", "delta_std",
                      "clip_obs", "clip_reward", "epsilon"), "> 0"),
     "gamma": "[0, 1]", "tau": "(0, 1]", "gae_lambda": "[0, 1]", "line_search_shrinking_factor": "(0, 1)",
-    "gradient_steps": ">= 1 or -1",
-}
+}  # (not gradient_steps: off_policy_algorithm.py takes 0, no update, and any negative, as many as the rollout's steps)
 #: Policy arguments the algorithm passes itself (``use_sde``: a hyper-parameter of its own).
 _POLICY_RESERVED = ("self", "observation_space", "action_space", "lr_schedule", "use_sde")
 

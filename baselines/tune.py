@@ -65,7 +65,7 @@ import numpy as np
 
 from pdilc_gym import _ray
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym._io import atomic_write_text, dumps_compact, git_commit, git_dirty
+from pdilc_gym._io import OutputLocationError, atomic_write_text, check_output_dir, dumps_compact, git_commit, git_dirty
 from pdilc_gym.baselines.policies import tuned_path
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, gain_range_set
@@ -443,6 +443,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if out.parent.exists() and not out.parent.is_dir():
         print(f"error: --out {str(out)!r} is under the file {str(out.parent)!r}, not in a directory", file=sys.stderr)
+        return 2
+    try:  # a folder deeper under a file, or one that cannot be written: before the search, not after it
+        check_output_dir(out.parent, "--out (its folder)")
+    except OutputLocationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     import pdilc_gym
 

@@ -117,13 +117,13 @@ def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
             break
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
-        raise OutputLocationError(f"output directory {str(p)!r} is under the file {str(probe)!r}")
+        raise OutputLocationError(f"output directory {str(p)!r} ({option}) is under the file {str(probe)!r}")
     # the run's set of files is built beside the target: try it in the nearest existing folder
     where = p.parent if p.exists() else probe
     try:
         os.rmdir(tempfile.mkdtemp(dir=where, prefix=".pdilc-probe-"))
     except OSError as exc:
-        raise OutputLocationError(f"output directory {str(p)!r} is not writable "
+        raise OutputLocationError(f"output directory {str(p)!r} ({option}) is not writable "
                                   f"({exc.strerror or type(exc).__name__} in {str(where)!r})") from None
     return p
 

@@ -4,7 +4,8 @@
 prints one JSON object with ``contour_rms_um`` (one value per trial, trial 0 the PID-only pass,
 first), ``axis_rms_um``, ``max_contour_error_um``, ``reduction_pct``, ``trials_to`` (90/95/99 %),
 ``sigma_max`` (``x``, ``y``, ``block``, ``stacked``, ``coupled``, ``spectral_radius``) and the
-settings. ``python -m pdilc_gym sigma ...`` prints ``sigma_max`` alone (same options).
+settings. ``python -m pdilc_gym sigma ...`` prints ``sigma_max`` alone (the same options but the run's own:
+``--trials``, ``--divergence-factor``, ``--no-sigma``).
 
 ``python -m pdilc_gym contours`` prints which contours each learning law accepts (the built-in
 contours and the procedural families; ``--json`` for a list of objects). ``--contour`` takes a

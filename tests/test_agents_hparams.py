@@ -68,8 +68,6 @@ def _skip_without(algo):
     (["--algo", "sac", "--hp", "train_freq=0"], "--hp: train_freq must be >= 1, got 0"),
     (["--algo", "sac", "--hp", 'train_freq=[0, "step"]'], "--hp: train_freq must be >= 1, got [0, 'step']"),
     (["--algo", "sac", "--hp", 'train_freq=[2, "episode"]'], "train_freq=[2, 'episode'] (in episodes) needs n_envs=1"),
-    (["--algo", "sac", "--hp", "gradient_steps=0"], "--hp: gradient_steps must be >= 1 or -1, got 0"),
-    (["--algo", "sac", "--hp", "gradient_steps=-2"], "--hp: gradient_steps must be >= 1 or -1, got -2"),
     (["--algo", "sac", "--hp", "tau=0"], "--hp: tau must be in (0, 1], got 0"),
     (["--algo", "sac", "--hp", "tau=1.5"], "--hp: tau must be in (0, 1], got 1.5"),
     (["--algo", "sac", "--hp", 'ent_coef="auto_0"'], "--hp: ent_coef must be a number >= 0, 'auto' or 'auto_<initial"),
@@ -148,6 +146,8 @@ def test_a_bad_yaml_file_is_refused_the_same_way(tmp_path, capsys):
     ("ppo", {"policy_kwargs": {"net_arch": [{"pi": [32], "vf": [32]}]}}, 2),  # SB3's old form: a warning
     ("ppo", {"policy_kwargs": {"net_arch": []}}, 2),  # a linear policy
     ("sac", {"gradient_steps": -1, "learning_starts": 0, "ent_coef": "auto_0.5", "target_entropy": -2.0}, 2),
+    ("sac", {"gradient_steps": 0}, 2),  # off_policy_algorithm.py: collect without updates
+    ("sac", {"gradient_steps": -2}, 2),  # any negative: as many updates as the rollout's steps
     ("sac", {"ent_coef": "0.1", "target_entropy": "-3", "tau": 1.0}, 2),  # SB3 float()s the strings
     ("sac", {"train_freq": [1, "episode"], "policy_kwargs": {"net_arch": {"pi": [32], "qf": [64, 64]}}}, 1),
     ("td3", {"policy_delay": 1, "target_policy_noise": 0.0, "target_noise_clip": 0.0}, 2),

@@ -209,6 +209,10 @@ def test_tune_out_must_be_a_file_path(tmp_path, monkeypatch, capsys):
                                                     f"{str(tmp_path / 'f')!r}, not in a directory")):
         assert tune.main(["--out", str(out), "--n-trials", "2"]) == 2
         assert capsys.readouterr().err.splitlines() == [message]
+    deeper = tmp_path / "f" / "sub" / "g.json"  # two levels under the file: the folder check, naming the option
+    assert tune.main(["--out", str(deeper), "--n-trials", "2"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: output directory {str(deeper.parent)!r} (--out (its folder)) is under the file {str(tmp_path / 'f')!r}"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
 
 

@@ -3,6 +3,7 @@
 import copy
 import csv
 import json
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -294,6 +295,12 @@ def test_report_says_which_policies_set_their_own_lead():
     doc["config"]["policies"] = ["paper-tdilc", "tuned-extended"]
     assert ("env options: `lead=50` (`lead` does not act on tuned-extended: their actions choose the lead and the "
             "Q cutoff at every trial)") in _md(doc)
+    from pdilc_gym.baselines.score.report import _env_options_text
+
+    model = str(Path(__file__).resolve().parents[1] / "agents" / "models" / "ppo_pdilc_bench_v2_s0" / "model.zip")
+    text = _env_options_text({"policies": [model, "paper-pdilc", "gone/model.zip"], "env_options": {"q_cutoff_hz": 2.0}})
+    assert text == (f"`q_cutoff_hz=2.0` (`q_cutoff_hz` does not act on {model}: their actions choose the lead and the Q "
+                    "cutoff at every trial)")
 
 
 def test_the_scorer_and_the_agents_report_share_the_same_episode_rule():

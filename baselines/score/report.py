@@ -137,10 +137,25 @@ def best_policies(summary: Sequence[Mapping[str, Any]]) -> dict[str, Mapping[str
     return best
 
 
+def _chooses_lead(policy: str, env_options: Mapping[str, Any]) -> bool:
+    """Whether ``policy`` acts with ``action_set="gains+filter"`` (a built-in's set, a model file's from its record or
+    shape: then its actions choose the lead and the Q cutoff); a model file no longer there counts as not."""
+    if policy in POLICIES:
+        return getattr(POLICIES[policy], "action_set", None) == "gains+filter"
+    if not is_model_path(policy):
+        return False
+    from pdilc_gym.baselines.score.runner import model_action_sets  # (the runner renders through this module)
+
+    try:
+        return "gains+filter" in model_action_sets(policy, env_options).values()
+    except (OSError, ValueError):
+        return False
+
+
 def _env_options_text(cfg: Mapping[str, Any]) -> str:
     """The env options of a report's runs, and which of them a policy's own actions override."""
     opts = ", ".join(f"`{k}={v!r}`" for k, v in cfg["env_options"].items()) or "defaults"
-    choosing = [p for p in cfg["policies"] if getattr(POLICIES.get(p), "action_set", None) == "gains+filter"]
+    choosing = [p for p in cfg["policies"] if _chooses_lead(p, cfg["env_options"])]
     unused = [f"`{k}`" for k in ("lead", "q_cutoff_hz") if k in cfg["env_options"]]
     if choosing and unused:  # the env's lead and cutoff are the default of an action that sets its own
         opts += (f" ({' and '.join(unused)} {'do' if len(unused) > 1 else 'does'} not act on {', '.join(choosing)}: "
