@@ -45,6 +45,17 @@ def paper_action(env) -> np.ndarray:
     return np.asarray(env.unwrapped.gains_to_action(paper_gains("sector", "pdilc")), dtype=np.float32)
 
 
+def _paper_actions(contour, n: int) -> np.ndarray:
+    """:func:`paper_action` of the env on ``contour`` for each of ``n`` vector-env members, (n, dim)."""
+    import gymnasium as gym
+
+    single = gym.make(ENV_ID, contour=contour)
+    try:
+        return np.tile(paper_action(single), (n, 1))
+    finally:
+        single.close()
+
+
 def find_batch(obj, depth: int = 3):
     """The :class:`~pdilc_gym.ilc.ILCBatch` an env drives (searched through its attributes), or None."""
     from pdilc_gym.ilc import ILCBatch
@@ -108,8 +119,12 @@ def _steps_per_episode(env) -> int:
     return int(env.spec.max_episode_steps) + 1
 
 
+#: The core rows reset their batch every this many trials (a cycle of as many calls of their runner).
+CORE_EPISODE_TRIALS = 20
+
+
 def _core_runner(contour, n: int, **stage_kw) -> Callable[[int], Clock]:
-    """``count`` steps of ``ILCBatch.step`` of batch ``n`` alone (reset every 20 trials: a cycle of 20 calls)."""
+    """``count`` steps of ``ILCBatch.step`` of batch ``n`` alone (reset every :data:`CORE_EPISODE_TRIALS` trials)."""
     from pdilc_gym.ilc import ILCBatch
     from pdilc_gym.laws import gains_to_array, paper_gains
     from pdilc_gym.stage import Stage, StageConfig
@@ -121,7 +136,7 @@ def _core_runner(contour, n: int, **stage_kw) -> Callable[[int], Clock]:
     def run(count: int) -> Clock:
         with Clock() as clock:
             for _ in range(count):
-                if batch.trial >= 20:
+                if batch.trial >= CORE_EPISODE_TRIALS:
                     batch.reset()
                 batch.step(gains)
         return clock
@@ -244,9 +259,7 @@ def fig_vector_env(spec: dict) -> dict:
     n = int(spec["num_envs"])
     env_kw = dict(NONLINEAR_KW) if spec.get("nonlinear") else {}
     contour = contour_of(spec)
-    single = gym.make(ENV_ID, contour=contour)
-    actions = np.tile(paper_action(single), (n, 1))
-    single.close()
+    actions = _paper_actions(contour, n)
     mem: dict = {}
     with traced(mem, "py_peak_build_mb"):
         env = gym.make_vec(ENV_ID, num_envs=n, contour=contour, **env_kw)
@@ -256,7 +269,8 @@ def fig_vector_env(spec: dict) -> dict:
         for _ in range(2):
             env.step(actions)
     stats, core = interleaved_rates([(_vec_step_runner(env, actions), n), (_core_runner(contour, n, **env_kw), n)],
-                                    spec["repeats"], spec["seconds_per_repeat"], cycles=(_steps_per_episode(env), 20))
+                                    spec["repeats"], spec["seconds_per_repeat"],
+                                    cycles=(_steps_per_episode(env), CORE_EPISODE_TRIALS))
     prefix, what = ("nonlinear_", "nonlinear path, ") if env_kw else ("", "")
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     size = f"n={n}, N={contour.n_samples}{label}"
@@ -286,11 +300,8 @@ def fig_vector_scaling(spec: dict) -> dict:
 
     small, large = int(spec["batch"]), int(spec["large_batch"])
     contour = contour_of(spec)
-    single = gym.make(ENV_ID, contour=contour)
-    action = paper_action(single)
-    single.close()
     envs = [gym.make_vec(ENV_ID, num_envs=n, contour=contour) for n in (small, large)]
-    runs = [(_vec_step_runner(env, np.tile(action, (n, 1))), n) for env, n in zip(envs, (small, large), strict=True)]
+    runs = [(_vec_step_runner(env, _paper_actions(contour, n)), n) for env, n in zip(envs, (small, large), strict=True)]
     for run, _ in runs:
         run(2)  # warm: the first steps and their caches
     a, b = interleaved_rates(runs, spec["repeats"], spec["seconds_per_repeat"],

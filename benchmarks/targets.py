@@ -131,7 +131,7 @@ def _overhead_target(key: str, spec: dict, bd: dict | None, ceiling: float) -> d
     return _target(key, spec, 100.0 * share, "%", None, "", share < ceiling, f"{note}; backend {bd['backend']}")
 
 
-def _t_vector(spec, rows, bds):
+def _t_vector(spec, rows, bds, report):
     return _rate_target("vector_env", spec, rows.get(f"vector_env_{spec['batch']}"), 25_000,
                         bd=bds.get(f"vector env (batch {spec['batch']})"))
 
@@ -149,32 +149,32 @@ def _t_vector_large(spec, rows, bds, report):
                    "noise of the machine")
 
 
-def _t_single(spec, rows, bds):
+def _t_single(spec, rows, bds, report):
     return _rate_target("single_env", spec, rows.get("single_env"), 5_000, 200, bd=bds.get("single env (batch 1)"))
 
 
-def _t_nonlinear_single(spec, rows, bds):
+def _t_nonlinear_single(spec, rows, bds, report):
     return _rate_target("nonlinear_single", spec, rows.get("nonlinear_env"), 2_500, bd=bds.get("nonlinear env (batch 1)"))
 
 
-def _t_nonlinear_batched(spec, rows, bds):
+def _t_nonlinear_batched(spec, rows, bds, report):
     return _rate_target("nonlinear_batched", spec, rows.get(f"nonlinear_vector_env_{spec['batch']}"), 2_500,
                         bd=bds.get(f"nonlinear path, vector env (batch {spec['batch']})"))
 
 
-def _t_bench_single(spec, rows, bds):
+def _t_bench_single(spec, rows, bds, report):
     return _rate_target("bench_single", spec, rows.get("bench_single"), 2_500)
 
 
-def _t_bench_vec(spec, rows, bds):
+def _t_bench_vec(spec, rows, bds, report):
     return _rate_target("bench_vec", spec, rows.get(f"bench_vec_{spec['batch']}"), 2_500)
 
 
-def _t_overhead_single(spec, rows, bds):
+def _t_overhead_single(spec, rows, bds, report):
     return _overhead_target("overhead_single", spec, bds.get("single env (batch 1)"), 0.30)
 
 
-def _t_overhead_vector(spec, rows, bds):
+def _t_overhead_vector(spec, rows, bds, report):
     return _overhead_target("overhead_vector", spec, bds.get(f"vector env (batch {spec['batch']})"), 0.15)
 
 
@@ -196,7 +196,7 @@ def _t_ppo(spec, rows, bds, report):
                    row["ratio"] >= 0.80, note)
 
 
-def _t_compile(spec, rows, bds):
+def _t_compile(spec, rows, bds, report):
     cold, warm = rows.get("compile_cold"), rows.get("compile_warm")
     if cold is None:
         note = "cold (empty cache) not measured in this run"
@@ -208,7 +208,7 @@ def _t_compile(spec, rows, bds):
                    cold["value"] < 30.0, note)
 
 
-def _t_sigma(spec, rows, bds):
+def _t_sigma(spec, rows, bds, report):
     sig = [r for k, r in rows.items() if k.startswith("sigma_")]
     if not sig:
         return _target("sigma", spec, note="not measured in this run")
@@ -233,8 +233,8 @@ def evaluate(report: dict) -> list[dict[str, Any]]:
     bds = report.get("breakdowns", {})
     spec = report["spec"]
     out = []
-    for fn in _EVALUATORS:  # (two of them read more of the report)
-        out.append(fn(spec, rows, bds, report) if fn in (_t_ppo, _t_vector_large) else fn(spec, rows, bds))
+    for fn in _EVALUATORS:  # (each may read more of the report)
+        out.append(fn(spec, rows, bds, report))
     for t in out:
         if isinstance(t["value"], float) and not math.isfinite(t["value"]):
             t["met"] = None
