@@ -218,6 +218,10 @@ def _check_readme(args, suites: Sequence[str]) -> None:
     check_output_dir(Path(args.readme).parent, "--readme (its folder)")
 
 
+#: The env options a suite or the model's record sets, never --env-kwarg.
+_SET_BY_SUITE_OR_MODEL = ("contour", "law", "max_trials", "action_set")
+
+
 def _check(args) -> dict[str, Any]:
     """Everything checked before any run; returns the plan. Raises ValueError (one line)."""
     from pdilc_gym.baselines import score as S
@@ -242,10 +246,10 @@ def _check(args) -> dict[str, Any]:
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; valid: {', '.join(POLICIES)}")
     env_options = dict(S.parse_key_value(kv) for kv in args.env_kwarg)
-    for key in ("contour", "law", "max_trials", "action_set"):
+    for key in _SET_BY_SUITE_OR_MODEL:
         if key in env_options:
             raise ValueError(f"--env-kwarg {key}=... is set by the suite or the model, not by hand")
-    S.check_env_options(env_options, ("contour", "law", "max_trials", "action_set"),
+    S.check_env_options(env_options, _SET_BY_SUITE_OR_MODEL,
                         "contour, law, max_trials and action_set are set by the suite or the model")
     for path in args.tuned:
         if not Path(path).is_file():

@@ -206,7 +206,7 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
         data = out.resolve() != (REPO_ROOT / "docs").resolve()
     env_options = {k: getattr(args, k) for k in ENV_OPTIONS if getattr(args, k) is not None}
     env_options.update(dict(args.env_kwarg))
-    for bad in ("contour", "law", "max_trials"):
+    for bad in OWN_ENV_OPTIONS:
         if bad in env_options:
             raise ValueError(f"set {bad} with --contours/--laws/--trials, not --env-kwarg")
     notes: list[str] = []
@@ -241,7 +241,11 @@ def check_ray(ray: bool, address: str | None, workers: int) -> None:
         _ray.require()
 
 
-def check_env_options(env_options: Mapping[str, Any], set_here: Sequence[str] = ("contour", "law", "max_trials"),
+#: The env options the scorer sets from its own flags (``--contours``, ``--laws``, ``--trials``), never from --env-kwarg.
+OWN_ENV_OPTIONS = ("contour", "law", "max_trials")
+
+
+def check_env_options(env_options: Mapping[str, Any], set_here: Sequence[str] = OWN_ENV_OPTIONS,
                       why: str = "contour, law and max_trials come from --contours, --laws and --trials") -> None:
     """Let the env's configuration reject bad options before any run; an unknown name is refused as the
     command line's ``--env-kwarg``, offering the env's options but ``set_here`` (those the command sets
