@@ -30,6 +30,15 @@ LAWS = ("pdilc", "tdilc", "ccilc")
 #: limit is above the peak voltage of the paper contours, so it clips only on divergence).
 NONLINEAR_KW = dict(encoder_resolution_um=0.5, saturation_v=10.0)
 
+#: The python-control reference trial starts a new run every this many trials (in its clock).
+REFERENCE_EPISODE_TRIALS = 20
+
+#: Seconds the reference's runner waits after its clock stops: the BLAS worker threads its large calls
+#: woke spin on the other CPU for about 0.1 s, and the run interleaved next must not share the machine
+#: with them (measured: the single env's CPU time read 13 % above its wall time right after a reference
+#: repeat, and equal to it after a wait of 0.1 s).
+REFERENCE_SETTLE_S = 0.2
+
 
 def contour_of(spec: dict):
     """The benchmark's contour: the paper's sector, ``spec["duration_s"]`` long."""
@@ -181,11 +190,12 @@ def fig_reference_check(spec: dict) -> dict:
     return dict(rows=[], reference_check=res)
 
 
-def fig_reference(spec: dict) -> dict:
-    """Trials per second of the python-control reference (the yardstick of every ratio)."""
+def _reference_runner(spec: dict, mem: dict | None = None) -> tuple[Callable[[int], Clock], int]:
+    """``run(count)`` of the python-control reference trial (PDILC on the sector, Table 1's gains, a reset
+    every 20 trials, inside the clock) and its samples per trial; ``mem`` gets its memory peaks."""
     from pdilc_gym.benchmarks.reference import ReferenceTrial
 
-    mem: dict = {}
+    mem = {} if mem is None else mem
     with traced(mem, "py_peak_build_mb"):
         ref = ReferenceTrial(contour_of(spec), "pdilc", gains="paper")
         ref.reset()
@@ -197,18 +207,26 @@ def fig_reference(spec: dict) -> dict:
     def run(count: int) -> Clock:
         with Clock() as clock:
             for _ in range(count):
-                if ref.trial >= 20:
+                if ref.trial >= REFERENCE_EPISODE_TRIALS:
                     ref.reset()
                 ref.step()
+        time.sleep(REFERENCE_SETTLE_S)  # outside the clock
         return clock
 
+    return run, ref.n
+
+
+def fig_reference(spec: dict) -> dict:
+    """Trials per second of the python-control reference (the yardstick of every ratio)."""
+    mem: dict = {}
+    run, n = _reference_runner(spec, mem)
     stats = rate(run, 1, spec["repeats"], spec["reference_seconds_per_repeat"])
     return dict(rows=[dict(key="reference", figure="python-control reference trial (PDILC, sector)",
-                           size=f"N={ref.n}", unit="trials/s", stats=stats, **mem)])
+                           size=f"N={n}", unit="trials/s", stats=stats, **mem)])
 
 
 def _single_case(spec: dict, key: str, figure: str, core_key: str, core_figure: str, bd_name: str,
-                 **env_kw) -> dict:
+                 paired_reference: bool = False, **env_kw) -> dict:
     import gymnasium as gym
 
     import pdilc_gym  # noqa: F401  (registers the ids)
@@ -225,21 +243,30 @@ def _single_case(spec: dict, key: str, figure: str, core_key: str, core_figure: 
     with traced(mem, "py_peak_step_mb"):
         for _ in range(3):
             env.step(action)
-    # the env and the bare core interleaved: the env's cost over the core is read in one phase of the machine
-    stats, core = interleaved_rates([(_env_step_runner(env, action), 1), (_core_runner(contour, 1, **env_kw), 1)],
-                                    spec["repeats"], spec["seconds_per_repeat"])
+    # the env and the bare core interleaved: the env's cost over the core is read in one phase of the machine;
+    # with paired_reference the python-control reference too, so the env's ratio to it is read in that phase
+    runs = [(_env_step_runner(env, action), 1), (_core_runner(contour, 1, **env_kw), 1)]
+    if paired_reference:
+        runs.append((_reference_runner(spec)[0], 1))
+    cycles = [1, 1, REFERENCE_EPISODE_TRIALS][: len(runs)]  # a reference repeat holds whole runs of it
+    stats, core, *ref = interleaved_rates(runs, spec["repeats"], spec["seconds_per_repeat"], cycles=cycles)
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     rows = [dict(key=key, figure=figure, size=f"N={contour.n_samples}{label}", unit="trials/s", stats=stats, **mem),
             dict(key=core_key, figure=core_figure, size=f"N={contour.n_samples}", unit="trials/s", stats=core)]
+    if ref:
+        rows.append(dict(key=f"{key}_reference", figure=f"python-control reference trial, interleaved with the {figure}",
+                         size=f"N={contour.n_samples}", unit="trials/s", stats=ref[0]))
+        rows[0]["reference_key"] = f"{key}_reference"
     bd = _single_breakdown(env, action, spec["breakdown_steps"])
     env.close()
     return dict(rows=rows, breakdown={bd_name: bd}, env_build_cold_s=build_s)
 
 
 def fig_single_env(spec: dict) -> dict:
-    """``gym.make`` steps per second, the bare core at batch 1, and the single env's breakdown."""
+    """``gym.make`` steps per second, the bare core at batch 1 and the python-control reference, interleaved
+    (the env's ratio target is read against that reference), and the single env's breakdown."""
     return _single_case(spec, "single_env", "single env step (gym.make)", "core_1",
-                        "core ILCBatch.step, batch 1 (no env)", "single env (batch 1)")
+                        "core ILCBatch.step, batch 1 (no env)", "single env (batch 1)", paired_reference=True)
 
 
 def fig_nonlinear(spec: dict) -> dict:

@@ -226,7 +226,10 @@ METHOD_NOTES = (
     "`append`), one `forced_response` per axis and trial (reference and feedforward as two inputs), "
     "the learning law written out, `scipy.signal.filtfilt(method='gust')` for Q, the core's exact "
     "contour error. Checked against `run_ilc` before the run (the line above the targets, when the run "
-    "includes the check).",
+    "includes the check). The single env's ratio (its 200x target) is to a second reference measured in the "
+    "single env's own figure, its repeats interleaved with the env's and the core's (each a whole run of 20 "
+    "trials): the table's 'interleaved with' row; every other ratio is to the reference row, measured in a "
+    "process of its own.",
     "Nonlinear: the same envs with `encoder_resolution_um=0.5, saturation_v=10.0` (the compiled "
     "per-sample loop). Its ratio is against the linear python-control reference (python-control has "
     "no cheaper way to put quantisation in the loop).",
@@ -247,7 +250,8 @@ METHOD_NOTES = (
 
 MEMORY_NOTE_SUBPROCESS = (
     "Memory: each figure runs in its own subprocess; 'maxrss' is that process's "
-    "`getrusage(RUSAGE_SELF).ru_maxrss`, imports included (imports alone: {:.0f} MB). 'py peak' is the "
+    "`getrusage(RUSAGE_SELF).ru_maxrss`, imports included (imports alone: {:.0f} MB; the single env's figure "
+    "also holds its python-control reference). 'py peak' is the "
     "`tracemalloc` peak of Python and numpy allocations in an untimed pass: 'build' = construction and the "
     "first steps, cold (Q-operator set-up included); 'step' = a few more steps, warm.")
 MEMORY_NOTE_INPROCESS = (

@@ -53,9 +53,12 @@ def finish_rows(rows: list[dict]) -> None:
         if r["key"] == "reference":
             r["ratio"], r["ratio_label"] = 1.0, "reference"
         elif r["unit"] == "trials/s":
-            r["reference_value"] = ref_rate
-            r["reference_label"] = "python-control reference trial"
-            r["ratio"] = r["value"] / ref_rate if ref_rate > 0 else float("nan")
+            paired = by_key.get(r.get("reference_key", ""))  # a reference interleaved with this row's repeats
+            rate_ = paired["stats"]["median"] if paired else ref_rate
+            r["reference_value"] = rate_
+            r["reference_label"] = ("python-control reference trial, interleaved in this figure" if paired
+                                    else "python-control reference trial")
+            r["ratio"] = r["value"] / rate_ if rate_ > 0 else float("nan")
             r["ratio_label"] = "x reference"
         elif r["key"].startswith("sigma_"):
             r["ratio"] = r["reference_value"] / r["value"]
@@ -116,7 +119,8 @@ def _rate_target(key: str, spec: dict, row: dict | None, floor: float, min_ratio
     met = row["value"] >= floor and row["ratio"] >= min_ratio
     need = max(floor / row["value"], min_ratio / row["ratio"] if min_ratio else 0.0)
     note = "" if met else "; ".join(filter(None, [f"needs {_times(need)} the measured rate", kernel_floor(bd, floor)]))
-    return _target(key, spec, row["value"], row["unit"], row["ratio"], "x python-control reference", met, note)
+    label = "x python-control reference" + (" interleaved with it" if row.get("reference_key") else "")
+    return _target(key, spec, row["value"], row["unit"], row["ratio"], label, met, note)
 
 
 def _overhead_target(key: str, spec: dict, bd: dict | None, ceiling: float) -> dict:
@@ -150,7 +154,15 @@ def _t_vector_large(spec, rows, bds, report):
 
 
 def _t_single(spec, rows, bds, report):
-    return _rate_target("single_env", spec, rows.get("single_env"), 5_000, 200, bd=bds.get("single env (batch 1)"))
+    row, ref = rows.get("single_env"), rows.get("reference")
+    out = _rate_target("single_env", spec, row, 5_000, 200, bd=bds.get("single env (batch 1)"))
+    if row is not None and row.get("reference_key") in rows and ref is not None and ref["value"] > 0:
+        paired = rows[row["reference_key"]]["value"]
+        out["note"] = "; ".join(filter(None, [
+            f"the ratio is to the reference interleaved with the env ({paired:,.1f} trials/s); to the reference row, "
+            f"measured in another process, it is {row['value'] / ref['value']:,.0f}x ({ref['value']:,.1f} trials/s)",
+            out["note"]]))
+    return out
 
 
 def _t_nonlinear_single(spec, rows, bds, report):

@@ -235,6 +235,20 @@ def test_target_rules():
     assert {t["key"] for t in targets.evaluate(report)} == set(targets.TARGETS)
 
 
+def test_single_env_ratio_reads_the_reference_interleaved_with_it():
+    """A row naming a paired reference (``reference_key``) takes its ratio from that one, not from the
+    reference row measured in another process; the single env's note gives both."""
+    report = _report(single_env=5000.0)  # 250x the reference row's 20 trials/s
+    report["rows"][1]["reference_key"] = "single_env_reference"
+    report["rows"].append(dict(key="single_env_reference", unit="trials/s", stats=dict(median=30.0)))
+    targets.finish_rows(report["rows"])
+    single = next(t for t in targets.evaluate(report) if t["key"] == "single_env")
+    assert single["ratio"] == pytest.approx(5000.0 / 30.0) and single["met"] is False  # 167x < 200x
+    assert "interleaved with it" in single["ratio_label"]
+    assert "(30.0 trials/s)" in single["note"] and "it is 250x (20.0 trials/s)" in single["note"]
+    assert "needs 1.2x the measured rate" in single["note"]
+
+
 # ------------------------------------------------------------------------------ the command
 def test_quick_benchmark_runs(tmp_path):
     assert bench.main(["--quick", "--out", str(tmp_path)]) == 0
@@ -266,6 +280,11 @@ def test_quick_benchmark_runs(tmp_path):
     for env_key, core_key in (("single_env", "core_1"), (f"vector_env_{quick['batch']}", f"core_vec_{quick['batch']}")):
         # an env row and its core row: one repeat each in every pair of the interleaved measurement
         assert len(by_key[env_key]["stats"]["values"]) == len(by_key[core_key]["stats"]["values"]) == quick["repeats"]
+    # the single env's ratio is to the python-control reference interleaved with it, a repeat per pair
+    paired = by_key["single_env_reference"]
+    assert by_key["single_env"]["reference_key"] == "single_env_reference"
+    assert by_key["single_env"]["ratio"] == pytest.approx(by_key["single_env"]["value"] / paired["value"])
+    assert len(paired["stats"]["values"]) == quick["repeats"] and paired["stats"]["count"] % 20 == 0
     assert by_key[f"vector_env_{quick['batch']}"]["stats"]["count"] % 21 == 0  # whole autoreset cycles
     assert by_key[f"core_vec_{quick['batch']}"]["stats"]["count"] % 20 == 0
     scaling = report["vector_scaling"]  # the two sizes interleaved in one process, a ratio per pair
