@@ -454,10 +454,26 @@ def fig_bench_single(spec: dict) -> dict:
 
     stats = rate(run, 1, spec["repeats"], spec["seconds_per_repeat"])
     n = find_batch(env).n_samples
+    env.reset(seed=0)
+    state["done"] = False
+
+    def step() -> None:
+        action = actions[state["k"] % len(actions)]
+        state["k"] += 1
+        _, _, term, trunc, _ = env.step(action)
+        state["done"] = term or trunc
+
+    def between() -> None:  # a reset where the last step ended its episode, outside the timers
+        if state["done"]:
+            env.reset()
+            state["done"] = False
+
+    bd = breakdown(step, spec["breakdown_steps"], 1, between, backend_attr=_backend_attr(env))
     env.close()
     return dict(rows=[dict(key="bench_single", figure="benchmark setting: PDILCBench-v2 single env step, random actions",
                            size=f"N={n}; random train contours, gains+filter", unit="trials/s", stats=stats,
-                           backend=_backend_attr(env), **mem)])
+                           backend=_backend_attr(env), **mem)],
+                breakdown={"benchmark setting, single env (batch 1)": bd})
 
 
 def fig_bench_vec(spec: dict) -> dict:
@@ -476,17 +492,53 @@ def fig_bench_vec(spec: dict) -> dict:
     venv.step(actions[0])
     state = {"k": 0}
 
+    def step() -> None:
+        venv.step(actions[state["k"] % len(actions)])
+        state["k"] += 1
+
     def run(count: int) -> Clock:
         with Clock() as clock:
             for _ in range(count):
-                venv.step(actions[state["k"] % len(actions)])
-                state["k"] += 1
+                step()
         return clock
 
-    stats = rate(run, n, spec["repeats"], spec["seconds_per_repeat"])
+    # SB3 resets a member in the step that ends its episode, and the members end theirs together (every
+    # max_trials steps, but for those that diverged): every repeat is a whole number of those cycles
+    cycle = venv._episodes.config.max_trials
+    stats = interleaved_rates([(run, n)], spec["repeats"], spec["seconds_per_repeat"], cycles=[cycle])[0]
     batch = find_batch(venv._episodes)
     row = dict(key=f"bench_vec_{n}", figure=f"benchmark setting: BatchedPDILCVecEnv, {n} stages, random actions",
                size=f"n={n}, N={batch.n_samples}; random train contours, gains+filter", unit="trials/s", stats=stats,
                backend=batch.backend, **mem)
+    out: dict[str, Any] = dict(rows=[row])
+    if n == spec["batch"]:
+        steps = -(-spec["vector_breakdown_steps"] // cycle) * cycle  # whole cycles, each step kept
+        bd = breakdown(step, steps, n, backend_attr=batch.backend, drop_slow=False)
+        bd["reset_share"] = _reset_share(venv._episodes, step, steps)
+        out["breakdown"] = {f"benchmark setting, BatchedPDILCVecEnv (batch {n})": bd}
     venv.close()
-    return dict(rows=[row])
+    return out
+
+
+def _reset_share(episodes, step: Callable[[], Any], steps: int) -> float:
+    """The share of ``steps`` calls of ``step()`` spent in ``episodes.reset`` (the members' new episodes: a
+    random contour, a plant draw and trial 0 each), timed by a wrapper on that one bound method, in a pass
+    of its own (the breakdown's passes are not disturbed by it)."""
+    inner, spent = episodes.reset, [0.0]
+
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            spent[0] += time.perf_counter() - t
+
+    episodes.reset = timed
+    try:
+        t = time.perf_counter()
+        for _ in range(steps):
+            step()
+        total = time.perf_counter() - t
+    finally:
+        del episodes.reset  # the class's method again
+    return spent[0] / total

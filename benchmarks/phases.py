@@ -316,7 +316,13 @@ def _rows(layers: dict[str, float], funcs: dict[str, dict[str, float]], kernel_s
 # ---------------------------------------------------------------------------------------------
 # the two passes
 # ---------------------------------------------------------------------------------------------
-def _kernel_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None) -> dict[str, Any]:
+def _short(values: np.ndarray, drop_slow: bool) -> np.ndarray:
+    """The steps kept: at most 3x the median of ``values`` (a longer one was preempted), or every one."""
+    return values <= 3.0 * np.median(values) if drop_slow else np.ones(values.shape, dtype=bool)
+
+
+def _kernel_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None,
+                 drop_slow: bool = True) -> dict[str, Any]:
     walls, kern = np.empty(steps), np.empty(steps)
     per_kernel: list[dict[str, float]] = []
     with kernel_timer() as acc:
@@ -330,7 +336,7 @@ def _kernel_pass(step: Callable[[], Any], steps: int, between: Callable[[], None
             walls[i] = time.perf_counter() - t
             per_kernel.append({k: v - before.get(k, 0.0) for k, v in acc.seconds.items()})
             kern[i] = sum(per_kernel[-1].values())
-    keep = walls <= 3.0 * np.median(walls)  # drop steps hit by a preemption of the loaded machine
+    keep = _short(walls, drop_slow)  # drop steps hit by a preemption of the loaded machine
     kernels: dict[str, float] = {}
     for i in np.flatnonzero(keep):
         for k, v in per_kernel[i].items():
@@ -338,7 +344,7 @@ def _kernel_pass(step: Callable[[], Any], steps: int, between: Callable[[], None
     return dict(walls=walls[keep], kern=kern[keep], kernels=kernels, timer=acc)
 
 
-def _profile_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None):
+def _profile_pass(step: Callable[[], Any], steps: int, between: Callable[[], None] | None, drop_slow: bool = True):
     """One profile per step; the steps hit by a preemption are dropped: those longer than 3x the median
     (as in the kernel pass) and those whose profile missed more than 3x the median part of their wall
     time (preempted while the profiler was switching, where it sees nothing).
@@ -360,8 +366,8 @@ def _profile_pass(step: Callable[[], Any], steps: int, between: Callable[[], Non
             profiles.append(prof)
     tables = [pstats.Stats(p) for p in profiles]
     unseen = np.array([max(w - t.total_tt, 0.0) for w, t in zip(walls, tables)]) / walls
-    short = walls <= 3.0 * np.median(walls)
-    seen = short & (unseen <= 3.0 * np.median(unseen))
+    short = _short(walls, drop_slow)
+    seen = short & _short(unseen, drop_slow)
     keep = np.flatnonzero(seen if seen.any() else short)
     merged = tables[keep[0]]
     for i in keep[1:]:
@@ -381,10 +387,13 @@ def _backend(kernels: KernelTimes, backend_attr: str | None) -> str:
 
 
 def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between: Callable[[], None] | None = None,
-              backend_attr: str | None = None) -> dict[str, Any]:
+              backend_attr: str | None = None, drop_slow: bool = True) -> dict[str, Any]:
     """Per-layer time of ``steps`` calls of ``step()`` [µs per trial], from the two passes.
 
-    ``between()`` runs before each step, outside every timer (e.g. a reset). Returns:
+    ``between()`` runs before each step, outside every timer (e.g. a reset). ``drop_slow=False`` keeps
+    every step, for a step whose cost varies by design (SB3's same-step autoreset: the members of a
+    batched env end their episodes together, and that step costs many times the others, which the
+    preemption rule would drop); ``steps`` should then be a whole number of those cycles. Returns:
 
     ``backend``
         what ran, from the kernels actually called (and ``backend_attr`` if given);
@@ -412,16 +421,16 @@ def breakdown(step: Callable[[], Any], steps: int, trials_per_step: int, between
     if steps < 1 or trials_per_step < 1:
         raise ValueError(f"steps and trials_per_step must be >= 1, got {steps} and {trials_per_step}")
     step()  # warm: first calls (compilation, caches) are not what a step costs
-    a = _kernel_pass(step, steps, between)
+    a = _kernel_pass(step, steps, between, drop_slow)
     n_kept = len(a["walls"])
     kernel_s = float(a["kern"].sum()) / n_kept
     step_s = float(a["walls"].sum()) / n_kept
-    raw, wall_b, n_b, acc_b = _profile_pass(step, steps, between)
+    raw, wall_b, n_b, acc_b = _profile_pass(step, steps, between, drop_slow)
     layers, funcs, harness_s = _Attribution(raw, a["timer"].codes | acc_b.codes).per_layer()
     scale = 1e6 / trials_per_step
     rows = _rows({k: v / n_b for k, v in layers.items()}, funcs, kernel_s, max(step_s - kernel_s, 0.0),
                  (wall_b - harness_s) / n_b, scale)
-    return dict(backend=_backend(a["timer"], backend_attr), steps=steps, steps_kept=n_kept,
+    return dict(backend=_backend(a["timer"], backend_attr), steps=steps, steps_kept=n_kept, drop_slow=drop_slow,
                 trials_per_step=trials_per_step, step_us_per_trial=step_s * scale,
                 kernel_us_per_trial=kernel_s * scale, kernel_share=kernel_s / step_s,
                 env_overhead_share=1.0 - kernel_s / step_s,

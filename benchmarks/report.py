@@ -88,6 +88,12 @@ def targets_table(targets: list[dict]) -> list[str]:
     return lines
 
 
+def _kept_text(bd: dict) -> str:
+    if bd.get("drop_slow", True):
+        return "preempted steps dropped"
+    return "every step kept: a step in which many members reset is long by design"
+
+
 def breakdown_lines(breakdowns: dict) -> list[str]:
     """Per breakdown: what ran, the step and kernel times, and one row per layer that ran."""
     lines = []
@@ -95,13 +101,16 @@ def breakdown_lines(breakdowns: dict) -> list[str]:
         kernels = ", ".join(f"{k.rsplit('.', 1)[-1]} {v:.1f}" for k, v in bd["kernels_us_per_trial"].items())
         lines += ["", f"**{name}**, backend: {bd['backend']}. Step {bd['step_us_per_trial']:.1f} µs per trial "
                   f"({bd['steps_kept']} of {bd['steps']} steps of {bd['trials_per_step']} trial"
-                  f"{'s' if bd['trials_per_step'] > 1 else ''}; preempted steps dropped), of which compiled kernels "
+                  f"{'s' if bd['trials_per_step'] > 1 else ''}; {_kept_text(bd)}), of which compiled kernels "
                   f"{bd['kernel_us_per_trial']:.1f} µs ({100 * bd['kernel_share']:.0f} %: "
                   f"{kernels or 'none'}), so the env overhead is {100 * bd['env_overhead_share']:.0f} %. "
                   f"Under the profiler the step took {bd['profiled_step_us_per_trial']:.1f} µs per trial "
                   f"({bd['profiled_steps_kept']} steps kept); "
                   f"{100 * bd['coverage']:.1f} % of it (less the harness's own {100 * bd['harness_share']:.1f} %) "
-                  "is attributed below; the rest is the profiler's own switching and per-call costs.", "",
+                  "is attributed below; the rest is the profiler's own switching and per-call costs."
+                  + (f" The resets of members whose episode ended (SB3's autoreset in the step: a new random contour, "
+                     f"a plant draw and trial 0 each, serial Python) took {100 * bd['reset_share']:.0f} % of the step "
+                     "(a pass of their own, `EpisodeBatch.reset` timed)." if "reset_share" in bd else ""), "",
                   "| layer | µs per trial | share of the step | share under the profiler | top functions |",
                   "|---|---:|---:|---:|---|"]
         for r in bd["rows"]:

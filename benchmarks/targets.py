@@ -175,11 +175,19 @@ def _t_nonlinear_batched(spec, rows, bds, report):
 
 
 def _t_bench_single(spec, rows, bds, report):
-    return _rate_target("bench_single", spec, rows.get("bench_single"), 2_500)
+    return _rate_target("bench_single", spec, rows.get("bench_single"), 2_500,
+                        bd=bds.get("benchmark setting, single env (batch 1)"))
 
 
 def _t_bench_vec(spec, rows, bds, report):
-    return _rate_target("bench_vec", spec, rows.get(f"bench_vec_{spec['batch']}"), 2_500)
+    bd = bds.get(f"benchmark setting, BatchedPDILCVecEnv (batch {spec['batch']})")
+    out = _rate_target("bench_vec", spec, rows.get(f"bench_vec_{spec['batch']}"), 2_500, bd=bd)
+    if out["met"] is False and bd is not None and "reset_share" in bd:
+        out["note"] += (f"; the members' resets (a new random contour, a plant draw and trial 0 each) take "
+                        f"{100 * bd['reset_share']:.0f} % of a step, serial Python while the second kernel thread "
+                        "idles: overlapping them with the kernels (one kernel call per thread for all its members) "
+                        "would hide up to half of that")
+    return out
 
 
 def _t_overhead_single(spec, rows, bds, report):

@@ -176,6 +176,23 @@ def test_breakdown_drops_a_step_preempted_while_the_profiler_switches(monkeypatc
     assert bd["coverage"] == pytest.approx(1.0, abs=0.05)
 
 
+def test_breakdown_keeps_long_steps_by_design_when_asked():
+    """A step that is long by design every 4th call (a batch whose members reset together) is dropped as
+    preempted by default, and kept with ``drop_slow=False``: the step time is then the mean of all."""
+    calls = []
+
+    def step():
+        calls.append(None)
+        time.sleep(0.040 if len(calls) % 4 == 0 else 0.004)  # the warm-up call is the 1st
+
+    dropped = phases.breakdown(step, steps=8, trials_per_step=1)
+    calls.clear()
+    kept = phases.breakdown(step, steps=8, trials_per_step=1, drop_slow=False)
+    assert dropped["steps_kept"] <= 6 and dropped["step_us_per_trial"] < 10_000
+    assert kept["steps_kept"] == kept["profiled_steps_kept"] == 8 and kept["drop_slow"] is False
+    assert kept["step_us_per_trial"] == pytest.approx(13_000, rel=0.25)  # (6 x 4 + 2 x 40) / 8 ms
+
+
 def test_breakdown_rejects_bad_sizes():
     with pytest.raises(ValueError, match="steps and trials_per_step"):
         phases.breakdown(lambda: None, 0, 1)
@@ -293,8 +310,14 @@ def test_quick_benchmark_runs(tmp_path):
     large = next(t for t in report["targets"] if t["key"] == "vector_env_large")
     assert large["ratio"] == scaling["ratio"]["median"] and "interleaved in one process" in large["note"]
     batch = quick["batch"]
+    bench_vec = f"benchmark setting, BatchedPDILCVecEnv (batch {batch})"
     assert set(report["breakdowns"]) == {"single env (batch 1)", f"vector env (batch {batch})",
-                                         "nonlinear env (batch 1)", f"nonlinear path, vector env (batch {batch})"}
+                                         "nonlinear env (batch 1)", f"nonlinear path, vector env (batch {batch})",
+                                         "benchmark setting, single env (batch 1)", bench_vec}
+    # SB3's members reset together every 20 steps: whole cycles, every step kept, the resets' share stated
+    bd = report["breakdowns"][bench_vec]
+    assert bd["steps"] % 20 == 0 and bd["steps_kept"] == bd["steps"] and 0 < bd["reset_share"] < 1
+    assert by_key[f"bench_vec_{batch}"]["stats"]["count"] % 20 == 0
     for bd in report["breakdowns"].values():
         _check_breakdown(bd)
     text = (tmp_path / "PERFORMANCE.md").read_text()
