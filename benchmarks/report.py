@@ -231,6 +231,13 @@ METHOD_NOTES = (
     "sizes in the table come from separate measurements (in a full run, separate processes minutes apart), which "
     "a change of the shared machine's speed can set apart by more than the code does.",
     "Core rows: `pdilc_gym.ilc.ILCBatch.step` alone, without the env layer.",
+    "Benchmark setting: `gym.make('PDILCBench-v2')` (random train contours, perturbed plants, encoder and noise, "
+    "`gains+filter` with the wide gain ranges; the trainer's default env) and `pdilc_gym.agents.vec_env."
+    "BatchedPDILCVecEnv` with its keywords, stepped with uniform random actions. The single env's resets are "
+    "outside the timed region. The batched env resets a member in the step that ends its episode (SB3's "
+    "autoreset), and its members end theirs together every 20 steps but for those that diverged (about 60 of 64 "
+    "in one step): every repeat, and the breakdown's steps, are whole 20-step cycles, and the breakdown keeps "
+    "every step (the preemption rule would drop the reset steps).",
     "Reference: `benchmarks/reference.py`, python-control closed loops (`c2d`, `feedback`, "
     "`append`), one `forced_response` per axis and trial (reference and feedforward as two inputs), "
     "the learning law written out, `scipy.signal.filtfilt(method='gust')` for Q, the core's exact "
