@@ -440,34 +440,28 @@ def fig_bench_single(spec: dict) -> dict:
     actions = _random_actions(env.action_space, 997)
     state = {"done": False, "k": 0}
 
-    def run(count: int) -> Clock:
-        clock = Clock()
-        for _ in range(count):
-            if state["done"]:
-                env.reset()
-            action = actions[state["k"] % len(actions)]
-            state["k"] += 1
-            with clock:
-                _, _, term, trunc, _ = env.step(action)
-            state["done"] = term or trunc
-        return clock
-
-    stats = rate(run, 1, spec["repeats"], spec["seconds_per_repeat"])
-    n = find_batch(env).n_samples
-    env.reset(seed=0)
-    state["done"] = False
-
     def step() -> None:
         action = actions[state["k"] % len(actions)]
         state["k"] += 1
         _, _, term, trunc, _ = env.step(action)
         state["done"] = term or trunc
 
-    def between() -> None:  # a reset where the last step ended its episode, outside the timers
+    def between() -> None:  # a reset where the last step ended its episode, outside the clocks
         if state["done"]:
             env.reset()
             state["done"] = False
 
+    def run(count: int) -> Clock:
+        clock = Clock()
+        for _ in range(count):
+            between()
+            with clock:
+                step()
+        return clock
+
+    stats = rate(run, 1, spec["repeats"], spec["seconds_per_repeat"])
+    n = find_batch(env).n_samples
+    between()  # (the breakdown's warm-up step comes without it)
     bd = breakdown(step, spec["breakdown_steps"], 1, between, backend_attr=_backend_attr(env))
     env.close()
     return dict(rows=[dict(key="bench_single", figure="benchmark setting: PDILCBench-v2 single env step, random actions",
