@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym._io import OutputLocationError, atomic_write, check_output_dir
+from pdilc_gym._io import OutputLocationError, atomic_write_files, check_output_dir
 from pdilc_gym.benchmarks import cases, compile_time, ppo
 from pdilc_gym.benchmarks.report import render_markdown, rows_table, targets_table
 from pdilc_gym.benchmarks.targets import TARGETS, evaluate, finish_rows
@@ -191,8 +191,9 @@ def main(argv: list[str] | None = None) -> int:
     report["command"] = command.strip()
     out = Path(args.out)
     md = render_markdown(report)
-    atomic_write(out / "benchmark.json", json.dumps(report, indent=1, default=json_default) + "\n")
-    atomic_write(out / "PERFORMANCE.md", md)
+    # the pair is replaced together: a failure while writing either leaves both of the last run
+    atomic_write_files({out / "benchmark.json": json.dumps(report, indent=1, default=json_default) + "\n",
+                        out / "PERFORMANCE.md": md})
     print()
     print("\n".join(targets_table(report["targets"])))
     print()

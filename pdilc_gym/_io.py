@@ -3,6 +3,7 @@
 A leaf module (standard library and numpy only):
 
 * :func:`atomic_write` (and the ``_text`` / ``_bytes`` spellings): one file, old or new, never half;
+* :func:`atomic_write_files`: a few files, each old or new, none replaced until all are written;
 * :func:`atomic_output_dir`: a run's *set* of files, swapped in as a whole (a reader sees either the
   old set or the new one) with temporaries removed on any failure, ``KeyboardInterrupt`` included;
 * :func:`check_output_dir`: refuse an output location before any work is done;
@@ -32,6 +33,7 @@ __all__ = [
     "atomic_write",
     "atomic_write_text",
     "atomic_write_bytes",
+    "atomic_write_files",
     "atomic_output_dir",
     "check_output_dir",
     "made_dir",
@@ -58,20 +60,40 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> None:
     >>> atomic_write(d / "a.txt", "µm"); (d / "a.txt").read_text(encoding="utf-8")
     'µm'
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    atomic_write_files({path: data})
+
+
+def atomic_write_files(files: dict[str | os.PathLike, bytes | str]) -> None:
+    """Write several files as :func:`atomic_write` does, each one old or new, and replace none of them
+    until every one is written: a temporary file each (flushed to disk), then the ``os.replace`` of all,
+    one after the other. On a failure before the replaces (a full disk, an interrupt), every temporary
+    file is removed and every old file is left as it was, so the files do not end up from two runs.
+
+    >>> import pathlib, tempfile
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> atomic_write_files({d / "a.json": "{}", d / "a.md": "# a"})
+    >>> sorted(p.name for p in d.iterdir())
+    ['a.json', 'a.md']
+    """
+    staged: list[tuple[str, Path]] = []
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        for path, data in files.items():
+            path = Path(path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            staged.append((tmp, path))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(payload)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.chmod(tmp, 0o644)
+        for tmp, path in staged:
+            os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        for tmp, _ in staged:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
         raise
 
 

@@ -8,6 +8,7 @@ the target rules (met / missed) on synthetic numbers.
 """
 
 import json
+import os
 import time
 
 import numba
@@ -361,6 +362,31 @@ def test_bad_output_and_only_are_refused_before_any_figure_runs(tmp_path, capsys
         err = capsys.readouterr().err
         assert "error:" in err and ("is a file" in err or "under the file" in err or "--only" in err), err
     assert afile.read_text() == "x" and not (tmp_path / "o").exists()
+
+
+def test_report_pair_is_replaced_together_or_not_at_all(tmp_path, monkeypatch):
+    """benchmark.json and PERFORMANCE.md are written by ``atomic_write_files``: a failure while the second
+    one is written leaves both files of the last run and no temporaries; a success replaces both."""
+    from pdilc_gym import _io
+
+    old = {tmp_path / "benchmark.json": "{\"run\": 1}\n", tmp_path / "PERFORMANCE.md": "# run 1\n"}
+    for path, text in old.items():
+        path.write_text(text)
+    real_fsync, calls = os.fsync, []
+
+    def failing_fsync(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        real_fsync(fd)
+
+    monkeypatch.setattr(_io.os, "fsync", failing_fsync)
+    with pytest.raises(OSError, match="No space"):
+        _io.atomic_write_files({tmp_path / "benchmark.json": "{\"run\": 2}\n", tmp_path / "PERFORMANCE.md": "# run 2\n"})
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {p.name: t for p, t in old.items()}
+    monkeypatch.setattr(_io.os, "fsync", real_fsync)
+    _io.atomic_write_files({tmp_path / "benchmark.json": "{\"run\": 2}\n", tmp_path / "PERFORMANCE.md": "# run 2\n"})
+    assert sorted(p.read_text() for p in tmp_path.iterdir()) == ["# run 2\n", "{\"run\": 2}\n"]
 
 
 def test_quick_runs_judge_no_target_and_missing_memory_reads_as_a_dash():
