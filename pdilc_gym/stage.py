@@ -322,7 +322,11 @@ class AxisModel:
 #: Largest accepted relative error of the closed loop's transfer-function form (the linear path and
 #: the compiled trial filter with ``ref_b / cl_a`` and ``ff_b / cl_a``) against the same loop run in
 #: state space (the nonlinear path's form): sum |h_tf - h_ss| / sum |h_ss| over the impulse responses.
-CLOSED_LOOP_RTOL = 1e-9
+#: It bounds the simulated positions' error at about 1e-7 of the motion (5 nm on a 50 mm contour),
+#: far below the ±20 % plant draws and the errors scored; a loop above it has lost most of its digits
+#: (errors of 1e-6 to 1e-2). The paper's stage reads 4e-10 at 5 ms, 2e-8 at 1 ms, 2e-7 at 0.5 ms (refused).
+#: (A limit of 1e-9 refused the paper's stage at 1-4 ms: docs/ROBUSTNESS.md.)
+CLOSED_LOOP_RTOL = 1e-7
 
 
 def closed_loop_tf_error(model: AxisModel, pid: PIDGains, n: int = 4000) -> float:

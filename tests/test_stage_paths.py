@@ -9,7 +9,9 @@ degree 1-3, integrating, non-minimum phase, lightly damped, several PID gains) i
   effect (saturation 1e9 V, ideal encoder, zero noise), checked against the linear path,
 
 both to 1e-9 relative, from a start at rest away from the origin. Plants the loop cannot simulate
-are refused when the stage is built (direct feedthrough).
+are refused when the stage is built (direct feedthrough), and so are loops whose transfer-function form
+is numerically unsound (``closed_loop_tf_error`` above 1e-7); the loops accepted near that limit meet
+forced_response to 1e-7.
 """
 
 import numpy as np
@@ -51,14 +53,14 @@ FAMILY = [
 ]
 
 
-def _closed_loops(plant, pid):
+def _closed_loops(plant, pid, ts=TS):
     """Discrete closed loops reference -> position and feedforward -> position, built by python-control
     in state space (ZOH by the matrix exponential), so no high-order polynomial is formed."""
     pd = control.ss(plant)
     if pd.dt in (0, None):
-        pd = control.c2d(pd, TS, "zoh")
-    b, _ = pid_polynomials(pid, TS)
-    c = control.ss(control.tf(b, [1.0, -1.0, 0.0], TS))  # (b0 z^2 + b1 z + b2) / (z^2 - z)
+        pd = control.c2d(pd, ts, "zoh")
+    b, _ = pid_polynomials(pid, ts)
+    c = control.ss(control.tf(b, [1.0, -1.0, 0.0], ts))  # (b0 z^2 + b1 z + b2) / (z^2 - z)
     return control.feedback(pd * c, 1), control.feedback(pd, c)
 
 
@@ -140,23 +142,50 @@ def test_plants_with_direct_feedthrough_are_refused(plant):
         Stage(StageConfig(plant_x=plant))
 
 
-#: Plants the stage refuses: their sampled closed loop is too ill-conditioned as a transfer function
-#: (the form the linear path and the compiled trial filter with) at Ts = 5 ms. Before the check, the
-#: linear path missed forced_response by 1.9e-8, 4.3e-7 and ~4e-9 relative on these, silently.
+#: (name, plant, PID gains, ts_s): loops the stage refuses, their sampled closed loop too ill-conditioned
+#: as a transfer function (the form the linear path and the compiled trial filter with): its error
+#: against the state-space form (``closed_loop_tf_error``) is 4e-5, 2e-6 and 6e-6 relative, above the
+#: limit 1e-7. At Ts = 5 ms, the first and third read 2.4e-8 and 1.6e-9: accepted, and the linear path
+#: meets forced_response there to 1e-7 relative.
 UNSOUND = [
-    ("tf4-lightly-damped", 4e4 / ((s**2 + 0.8 * s + 100) * (s**2 + 4 * s + 400)), PIDGains(0.01, 0.8, 0.005)),
+    ("tf4-lightly-damped-1ms", 4e4 / ((s**2 + 0.8 * s + 100) * (s**2 + 4 * s + 400)), PIDGains(0.01, 0.8, 0.005), 0.001),
     ("tf4-reldeg1-nmp", 30 * (s + 3) * (s**2 - s + 9) / ((s + 1) * (s + 5) * (s**2 + 2 * s + 50)),
-     PIDGains(0.05, 0.5, 0.0)),
-    ("tf4-reldeg2-nmp", 2e3 * (-s + 30) * (s + 6) / ((s + 5) * (s + 15) * (s**2 + 20 * s + 400)),
-     PIDGains(0.03, 0.5, 0.0)),
+     PIDGains(0.05, 0.5, 0.0), TS),
+    ("tf4-reldeg2-nmp-1ms", 2e3 * (-s + 30) * (s + 6) / ((s + 5) * (s + 15) * (s**2 + 20 * s + 400)),
+     PIDGains(0.03, 0.5, 0.0), 0.001),
 ]
 
 
-@pytest.mark.parametrize("name,plant,pid", UNSOUND, ids=[f[0] for f in UNSOUND])
-def test_numerically_unsound_closed_loops_are_refused_at_config(name, plant, pid):
+@pytest.mark.parametrize("name,plant,pid,ts", UNSOUND, ids=[f[0] for f in UNSOUND])
+def test_numerically_unsound_closed_loops_are_refused_at_config(name, plant, pid, ts):
     with pytest.raises(ValueError, match=r"plant_x under pid_x = .* is numerically unsound: .* differs from its "
-                                         r"state-space form by [0-9.e-]+ relative \(limit 1e-09\)"):
-        StageConfig(plant_x=plant, pid_x=pid)
+                                         r"state-space form by [0-9.e-]+ relative \(limit 1e-07\)"):
+        StageConfig(plant_x=plant, pid_x=pid, ts_s=ts)
+
+
+@pytest.mark.parametrize("name,ts", [("tf4-lightly-damped", TS), ("tf4-reldeg2-nmp", TS), ("paper", 0.001),
+                                     ("paper", 0.002)])
+def test_sound_loops_near_the_limit_meet_forced_response(name, ts):
+    """Loops accepted below the limit (the paper's stage sampled at 1 kHz and 500 Hz, the two fourth-order
+    plants at 5 ms): the linear path meets python-control's state-space closed loops to 1e-7 relative."""
+    from pdilc_gym.stage import PAPER_PLANT_X
+
+    plant, pid = {"tf4-lightly-damped": UNSOUND[0][1:3], "tf4-reldeg2-nmp": UNSOUND[2][1:3],
+                  "paper": (control.tf(*PAPER_PLANT_X), PIDGains(3.0, 0.8, 0.05))}[name]
+    stage = Stage(StageConfig(plant_x=plant, pid_x=pid, ts_s=ts))
+    n = int(round(N * TS / ts))
+    t = np.arange(n) * ts
+    ref_dev = 2.0 * (1 - np.cos(2 * np.pi * 0.3 * t)) + 0.2 * t
+    u_ff = 0.05 * np.sin(2 * np.pi * 1.3 * t)
+    t_ref, t_ff = _closed_loops(plant, pid, ts)
+    expected = (control.forced_response(t_ref, T=t, U=ref_dev).outputs
+                + control.forced_response(t_ff, T=t, U=u_ff).outputs)
+    ref = np.zeros((1, 2, n))
+    ref[0, 0] = 5.0 + ref_dev
+    uu = np.zeros((1, 2, n))
+    uu[0, 0] = u_ff
+    pos = stage.simulate(ref, uu).position_mm
+    assert _rel_err(pos[0, 0] - 5.0, expected) <= 1e-7
 
 
 def test_pd_controller_is_not_refused_as_unstable():
