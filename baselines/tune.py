@@ -67,7 +67,7 @@ from pdilc_gym import _ray
 from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym._io import OutputLocationError, atomic_write_text, check_output_dir, dumps_compact, git_commit, git_dirty
 from pdilc_gym.baselines.policies import tuned_path
-from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
+from pdilc_gym.divergence import DIVERGENCE_FACTOR
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, gain_range_set
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import gain_names, paper_gains
@@ -129,11 +129,6 @@ def _snap(gains: dict[str, float], law: str, gain_ranges: str = "standard") -> d
     return m.action_to_gains(m.gains_to_action(gains))
 
 
-def _diverged(curve) -> bool:
-    rms = np.asarray(curve.contour_rms_um, dtype=float)
-    return bool(curve.diverged or np.any(is_diverged(rms, rms[0])))
-
-
 def objective(contour: str, law: str, gains: dict[str, float], trials: int = TRIALS) -> tuple[float, list[float]]:
     """Final contour RMS [µm] (+inf when diverged) and the whole curve of one ``fixed``-space run."""
     return objective_extended(contour, law, gains, 1, DEFAULT_Q_CUTOFF_HZ, trials)
@@ -150,7 +145,7 @@ def objective_extended(contour: str, law: str, gains: dict[str, float], lead: in
     curve = run_ilc(contour, law, gains, trials=trials, q_filter=QFilter("butter", float(cutoff_hz)),
                     lead=int(lead), stage_config=cfg, seed=seed)
     rms = [float(v) for v in curve.contour_rms_um]
-    return (math.inf if _diverged(curve) else rms[-1]), rms
+    return (math.inf if curve.diverged else rms[-1]), rms  # run_ilc stops at the divergence rule
 
 
 def robust_objective(contour: str, law: str, gains: dict[str, float], lead: int, cutoff_hz: float,

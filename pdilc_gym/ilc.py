@@ -23,7 +23,7 @@ import numpy as np
 from pdilc_gym import _kernel_api as kapi
 from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _groups, _member_index, _rngs
 from pdilc_gym.contours import Contour, make_contour
-from pdilc_gym.divergence import MAX_FEEDFORWARD_V, is_diverged
+from pdilc_gym.divergence import DIVERGENCE_FACTOR, MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
@@ -637,7 +637,8 @@ class LearningCurve:
 def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
             gains: str | Mapping[str, float] = "paper", trials: int = 20, q_filter: QFilter | None = None,
             lead: int = 1, stage: Stage | None = None, stage_config: StageConfig | None = None, seed: int | None = 0,
-            coupling: str = "tangent", divergence_factor: float | None = None, backend: str = "auto") -> LearningCurve:
+            coupling: str = "tangent", divergence_factor: float | None = DIVERGENCE_FACTOR,
+            backend: str = "auto") -> LearningCurve:
     """One ILC run with fixed gains; returns the learning curve (``trials + 1`` values, fewer if it diverged).
 
     Parameters
@@ -663,9 +664,11 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
         CCILC coupling gains (when ``law`` is a name).
     divergence_factor : float > 1 or None
         The run stops as diverged at the first trial that :func:`pdilc_gym.divergence.is_diverged`
-        flags with this factor (that trial is the curve's last value). None (default): only
-        numerical blow-up (feedforward non-finite or >= ``MAX_FEEDFORWARD_V``) stops it, and that
-        trial is not part of the curve.
+        flags with this factor (that trial is the curve's last value); default
+        :data:`~pdilc_gym.divergence.DIVERGENCE_FACTOR` (10), the rule of the environments and of
+        ``python -m pdilc_gym run``. None: the whole curve, however far it grows; only numerical
+        blow-up (feedforward non-finite or >= ``MAX_FEEDFORWARD_V``) stops it, and that trial is not
+        part of the curve.
     backend : {"auto", "numpy", "numba"}
         See :class:`ILCBatch`.
     """

@@ -185,14 +185,25 @@ def test_phase_lead_golden_values_of_issue_9(backend):
                                         ("pdilc", q2, 100, 3.27, 5e-3)):
         curve = run_ilc("sector", law, g, 20, q, lead, backend=backend)
         assert curve.contour_rms_um[-1] == pytest.approx(final_um, rel=rel), (law, lead)
-    far = run_ilc("sector", "tdilc", g, 60, q2, 150, backend=backend)
-    # default: only the numerical blow-up (|u| >= MAX_FEEDFORWARD_V) ends the run, that trial left out
+    far = run_ilc("sector", "tdilc", g, 60, q2, 150, divergence_factor=None, backend=backend)
+    # None: only the numerical blow-up (|u| >= MAX_FEEDFORWARD_V) ends the run, that trial left out
     assert far.diverged and 40 < far.contour_rms_um.size - 1 < 60 and far.contour_rms_um[-1] > 1e6
-    cut = run_ilc("sector", "tdilc", g, 60, q2, 150, divergence_factor=10.0, backend=backend)
+    cut = run_ilc("sector", "tdilc", g, 60, q2, 150, backend=backend)  # default: the envs' rule, factor 10
     assert cut.diverged and cut.contour_rms_um.size < far.contour_rms_um.size
     assert cut.contour_rms_um[-1] > 10 * cut.contour_rms_um[0]
     assert np.all(cut.contour_rms_um[:-1] <= 10 * cut.contour_rms_um[0])
     np.testing.assert_allclose(cut.contour_rms_um, far.contour_rms_um[: cut.contour_rms_um.size], rtol=1e-12)
+
+
+def test_run_ilc_stops_by_the_rule_of_the_cli_and_envs_by_default():
+    """kp = 30 grows 12x in one trial: run_ilc, like ``python -m pdilc_gym run``, stops it as diverged there
+    (it used to run on to 1.2 m with diverged=False unless a factor was given)."""
+    g = dict(kp_x=30, ki_x=0, kd_x=0, kp_y=30, ki_y=0, kd_y=0)
+    curve = run_ilc("sector", "pdilc", g, trials=3)
+    assert curve.diverged and curve.contour_rms_um.size == 2 and curve.contour_rms_um[1] > 10 * curve.contour_rms_um[0]
+    full = run_ilc("sector", "pdilc", g, trials=3, divergence_factor=None)
+    assert not full.diverged and full.contour_rms_um.size == 4 and full.contour_rms_um[-1] > 1e6  # > 1 m
+    np.testing.assert_array_equal(full.contour_rms_um[:2], curve.contour_rms_um)
 
 
 def test_run_ilc_divergence_factor_is_checked_first():

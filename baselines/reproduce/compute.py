@@ -49,6 +49,12 @@ from pdilc_gym.stage import Stage
 __all__ = ["Results", "compute", "q_variants"]
 
 
+def _full_run(*args, **kwargs):
+    """:func:`~pdilc_gym.ilc.run_ilc` followed to the end or to its numerical blow-up (|u| > 1e6 V), which the
+    report states, not stopped at the environments' divergence rule (``divergence_factor=None``)."""
+    return run_ilc(*args, divergence_factor=None, **kwargs)
+
+
 @dataclass
 class Results:
     """All numbers of one report run (see the section each field feeds)."""
@@ -144,7 +150,7 @@ def _sweep_task(res: Results, fc: float, n_trials: int) -> None:
     fcheck = frequency_check(st, "pdilc", paper_gains("sector", "pdilc"), q, LEAD, c, n_freq=FREQ_GRID)
     row = dict(cutoff=fc, sx=sx, sy=sy, sc=sc, fx=fcheck.first_exceed_hz("x"), fy=fcheck.first_exceed_hz("y"))
     for law in ("pdilc", "ccilc"):
-        row[law] = run_ilc(c, law, "paper", trials=n_trials, q_filter=q, lead=LEAD, stage=st)
+        row[law] = _full_run(c, law, "paper", trials=n_trials, q_filter=q, lead=LEAD, stage=st)
     res.sweep.append(row)
 
 
@@ -158,11 +164,11 @@ def _edge_task(res: Results, trials: int) -> None:
                 m, label = res.curves[("sector", law)].last, q_name(q)
             else:
                 label = f"butter {order}, {DEFAULT_Q_CUTOFF_HZ:g} Hz"
-                m = run_ilc(c, law, "paper", trials=trials, q_filter=q, lead=LEAD, stage=st).last
+                m = _full_run(c, law, "paper", trials=trials, q_filter=q, lead=LEAD, stage=st).last
             res.edge[(label, law)] = tail_stats(m, c.t_s, k_tail)
     n_none = min(trials, 40)
     for law in ("pdilc", "ccilc"):
-        m = run_ilc(c, law, "paper", trials=n_none, q_filter=QFilter("none"), lead=LEAD, stage=st).last
+        m = _full_run(c, law, "paper", trials=n_none, q_filter=QFilter("none"), lead=LEAD, stage=st).last
         res.edge[(f"none ({n_none} trials, before it diverges)", law)] = tail_stats(m, c.t_s, k_tail)
 
 
@@ -205,10 +211,10 @@ def _learning_tasks(res: Results, trials: int, ext: int) -> list[tuple[str, Call
     for cname in CONTOURS:
         for law in LAWS:
             def task(cname=cname, law=law):
-                res.curves[(cname, law)] = run_ilc(contours[cname], law, "paper", trials=trials, q_filter=DEFAULT_Q,
+                res.curves[(cname, law)] = _full_run(contours[cname], law, "paper", trials=trials, q_filter=DEFAULT_Q,
                                                    lead=LEAD, stage=st)
                 if ext:
-                    res.extended[(cname, law)] = run_ilc(contours[cname], law, "paper", trials=ext,
+                    res.extended[(cname, law)] = _full_run(contours[cname], law, "paper", trials=ext,
                                                          q_filter=DEFAULT_Q, lead=LEAD, stage=st)
             tasks.append((f"ILC {cname} {law}", task))
         if not res.quick:
@@ -218,7 +224,7 @@ def _learning_tasks(res: Results, trials: int, ext: int) -> list[tuple[str, Call
     def paper_q():
         for q in (QFilter("none"), QFilter("paper-eq17"), QFilter("paper-eq17-dc")):
             for law in ("pdilc", "ccilc"):
-                res.paper_q_runs[(q.kind, law)] = run_ilc(contours["sector"], law, "paper", trials=ext or trials,
+                res.paper_q_runs[(q.kind, law)] = _full_run(contours["sector"], law, "paper", trials=ext or trials,
                                                           q_filter=q, lead=LEAD, stage=st)
 
     def ablation():
@@ -226,7 +232,7 @@ def _learning_tasks(res: Results, trials: int, ext: int) -> list[tuple[str, Call
             for kp_c, kd_c in COUPLING_ABLATION:
                 g = paper_gains(cname, "ccilc")
                 g.update(kp_c=kp_c, kd_c=kd_c)
-                res.ablation[(cname, kp_c, kd_c)] = run_ilc(contours[cname], "ccilc", g, trials=trials,
+                res.ablation[(cname, kp_c, kd_c)] = _full_run(contours[cname], "ccilc", g, trials=trials,
                                                             q_filter=DEFAULT_Q, lead=LEAD, stage=st)
     return tasks + [("paper Q variants in simulation", paper_q), ("trial-end check", lambda: _edge_task(res, trials)),
                     ("CCILC coupling ablation", ablation)]

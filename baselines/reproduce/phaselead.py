@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pdilc_gym.divergence import is_diverged
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES
 from pdilc_gym.ilc import LearningCurve, run_ilc
 from pdilc_gym.laws import gain_names
@@ -30,7 +29,7 @@ from pdilc_gym.qfilters import QFilter
 from pdilc_gym.stage import Stage
 
 __all__ = ["CHECK_POINTS", "MAP_TRIALS", "MAX_LEAD_SAMPLES", "PHASE_LAWS", "PhaseLeadResult", "compute_phaselead",
-           "condition_cell", "kp_only_gains", "map_run", "q_of", "run_diverged"]
+           "condition_cell", "kp_only_gains", "map_run", "q_of"]
 
 #: The largest lead [samples] of the maps: the env's ``gains+filter`` range (1.5 s at 5 ms).
 MAX_LEAD_SAMPLES = LEAD_MAX_SAMPLES
@@ -116,12 +115,6 @@ def map_run(stage: Stage, contour, law: str, lead: int, cutoff_hz: float, trials
                    stage=stage)
 
 
-def run_diverged(curve: LearningCurve) -> bool:
-    """The project's divergence rule on any trial of a run (or its numerical blow-up)."""
-    r = curve.contour_rms_um
-    return bool(curve.diverged or np.any(is_diverged(r, r[0])))
-
-
 def _phase(stage: Stage) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     f = np.logspace(-2.5, np.log10(0.5 / stage.ts_s), 4000)
     z = np.exp(2j * np.pi * f * stage.ts_s)
@@ -170,7 +163,7 @@ def _map(stage: Stage, contours: dict, res: PhaseLeadResult) -> None:
                 for j, fc in enumerate(res.map_cutoffs_hz):
                     cur = map_run(stage, c, law, int(lead), float(fc), res.trials)
                     rms[i, j] = float(cur.contour_rms_um[-1])
-                    div[i, j] = run_diverged(cur)
+                    div[i, j] = cur.diverged
                     res.rms0_um[(cname, law)] = float(cur.contour_rms_um[0])
             res.rms_um[(cname, law)] = rms
             res.diverged[(cname, law)] = div
@@ -202,7 +195,7 @@ def _checks(stage: Stage, contours: dict, res: PhaseLeadResult) -> None:
                 if row["run"]:
                     cur = map_run(stage, c, law, lead, fc, res.trials)
                     row.update(rms_um=float(cur.contour_rms_um[-1]), rms0_um=float(cur.contour_rms_um[0]),
-                               diverged=run_diverged(cur), growing=bool(cur.contour_rms_um[-1] > cur.contour_rms_um[0]))
+                               diverged=cur.diverged, growing=bool(cur.contour_rms_um[-1] > cur.contour_rms_um[0]))
                 res.checks.append(row)
 
 
