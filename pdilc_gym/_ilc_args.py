@@ -8,6 +8,7 @@ import numpy as np
 
 from pdilc_gym.contours import Contour
 from pdilc_gym.laws import LawProtocol, LearningLaw
+from pdilc_gym.stage import Stage, StageConfig
 
 
 def _as_law(law):
@@ -63,3 +64,15 @@ def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:
         groups.setdefault(id(c), []).append(i)
         first.setdefault(id(c), c)
     return [(first[k], np.asarray(v)) for k, v in groups.items()]
+
+
+def _run_stage(stage: Stage | None, stage_config: StageConfig | None, seed) -> Stage:
+    """:func:`pdilc_gym.ilc.run_ilc`'s stage (``stage``, or one of ``stage_config``), after checking it and the
+    seed before any work."""
+    if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
+    if stage is not None and stage_config is not None:
+        raise ValueError("give stage or stage_config, not both (a Stage holds its own config: Stage(stage_config))")
+    if stage is not None and not isinstance(stage, Stage):
+        raise TypeError(f"stage must be a pdilc_gym.stage.Stage (or None), got {type(stage).__name__}")
+    return stage if stage is not None else Stage(stage_config)

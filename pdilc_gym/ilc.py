@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from pdilc_gym import _kernel_api as kapi
-from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _groups, _member_index, _rngs
+from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _groups, _member_index, _rngs, _run_stage
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
@@ -31,6 +30,7 @@ from pdilc_gym.trial import (
     MIN_TRAVEL_FRACTION,
     MIN_TRIAL0_CONTOUR_RMS_UM,
     STATS_FIELDS,
+    LearningCurve,
     TrialMetrics,
     check_trial0,
     reference_extent_mm,
@@ -608,32 +608,6 @@ def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law: str)
     return {k: float(v) for k, v in gains.items()}
 
 
-@dataclass
-class LearningCurve:
-    """Result of :func:`run_ilc`: one run's per-trial metrics (trial 0 = PID only first)."""
-
-    contour: Contour
-    law: str
-    gains: dict[str, float]
-    q_filter: QFilter
-    lead: int
-    contour_rms_um: np.ndarray
-    axis_rms_um: np.ndarray
-    max_contour_error_um: np.ndarray
-    diverged: bool
-    last: TrialMetrics = field(repr=False)
-    first: TrialMetrics = field(repr=False)
-
-    def reduction_pct(self) -> float:
-        """Contour RMS reduction of the last trial from trial 0 [%]."""
-        return float(100.0 * (1.0 - self.contour_rms_um[-1] / self.contour_rms_um[0]))
-
-    def trials_to_reduction(self, pct: float) -> int | None:
-        """First trial whose contour RMS is at least ``pct`` % below trial 0's (None if never)."""
-        hit = np.flatnonzero(self.contour_rms_um <= self.contour_rms_um[0] * (1 - pct / 100.0))
-        return int(hit[0]) if hit.size else None
-
-
 def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
             gains: str | Mapping[str, float] = "paper", trials: int = 20, q_filter: QFilter | None = None,
             lead: int = 1, stage: Stage | None = None, stage_config: StageConfig | None = None, seed: int | None = 0,
@@ -676,9 +650,9 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
         raise ValueError(f"trials must be a non-negative integer, got {trials!r}")
     if divergence_factor is not None:
         is_diverged(1.0, 1.0, factor=divergence_factor)  # validates the factor before any work
-    stage = stage if stage is not None else Stage(stage_config)
+    stage = _run_stage(stage, stage_config, seed)
     c = make_contour(contour, ts_s=stage.ts_s) if isinstance(contour, str) else make_contour(contour)  # TypeError
-    law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else law
+    law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else _as_law(law)
     g = resolve_gains(gains, c.name, law_obj.name)
     batch = ILCBatch(stage, law_obj, c, 1, q_filter, lead, backend=backend)
     rng = np.random.default_rng(seed)

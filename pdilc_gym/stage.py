@@ -48,6 +48,7 @@ import scipy.signal
 from threadpoolctl import ThreadpoolController
 
 from pdilc_gym import paper
+from pdilc_gym._checks import real
 from pdilc_gym._plant_forms import (
     _align_discrete,
     _as_plant,
@@ -96,7 +97,7 @@ class PIDGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
-            value = getattr(self, name)
+            value = real(f"PID gain {name}", getattr(self, name))
             if not np.isfinite(value):
                 raise ValueError(f"PID gain {name} must be finite, got {value!r}")
 
@@ -144,6 +145,9 @@ class StageConfig:
     plant_perturbation: float = 0.0
 
     def __post_init__(self) -> None:
+        for name in ("ts_s", "encoder_resolution_um", "noise_std_um", "plant_perturbation") + (
+                ("saturation_v",) if self.saturation_v is not None else ()):
+            real(name if name != "saturation_v" else "saturation_v (or None: no limit)", getattr(self, name))
         if not (np.isfinite(self.ts_s) and self.ts_s > 0):
             raise ValueError(f"ts_s must be a positive finite sample time in seconds, got {self.ts_s!r}")
         for name in ("encoder_resolution_um", "noise_std_um"):

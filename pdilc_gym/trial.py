@@ -1,4 +1,4 @@
-"""What one trial produced (:class:`TrialMetrics`) and the checks of trial 0.
+"""What one trial produced (:class:`TrialMetrics`), the checks of trial 0, and a run's learning curve (:class:`LearningCurve`).
 
 Trial 0 is the PID-only pass every ILC run starts from; its contour RMS is the yardstick of the
 divergence rule (:mod:`pdilc_gym.divergence`) and of the rewards. :func:`check_trial0` refuses
@@ -10,11 +10,18 @@ the RMS is zero to rounding and every later trial reads as divergence).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["TrialMetrics", "check_trial0", "reference_extent_mm", "trial_stats", "STATS_FIELDS",
+from pdilc_gym._checks import is_real
+
+if TYPE_CHECKING:  # annotations only
+    from pdilc_gym.contours import Contour
+    from pdilc_gym.qfilters import QFilter
+
+__all__ = ["TrialMetrics", "LearningCurve", "check_trial0", "reference_extent_mm", "trial_stats", "STATS_FIELDS",
            "MIN_TRIAL0_CONTOUR_RMS_UM", "MIN_TRAVEL_FRACTION"]
 
 #: The columns of :attr:`TrialMetrics.stats`, the sums a trial's scalar metrics come from.
@@ -176,3 +183,32 @@ def check_trial0(m: TrialMetrics, members: np.ndarray | None, extent_mm: np.ndar
             f"and {m.axis_rms_um[i, 1]:.4g} µm: the contour runs along one axis (or the PID alone tracks it "
             "exactly), so every later trial would read as divergence against trial 0. Use a contour that "
             "moves both axes (e.g. a line at an angle other than 0 or 90 degrees).")
+
+
+@dataclass
+class LearningCurve:
+    """Result of :func:`pdilc_gym.ilc.run_ilc`: one run's per-trial metrics (trial 0 = PID only first)."""
+
+    contour: Contour
+    law: str
+    gains: dict[str, float]
+    q_filter: QFilter
+    lead: int
+    contour_rms_um: np.ndarray
+    axis_rms_um: np.ndarray
+    max_contour_error_um: np.ndarray
+    diverged: bool
+    last: TrialMetrics = field(repr=False)
+    first: TrialMetrics = field(repr=False)
+
+    def reduction_pct(self) -> float:
+        """Contour RMS reduction of the last trial from trial 0 [%]."""
+        return float(100.0 * (1.0 - self.contour_rms_um[-1] / self.contour_rms_um[0]))
+
+    def trials_to_reduction(self, pct: float) -> int | None:
+        """First trial whose contour RMS is at least ``pct`` % below trial 0's (None if never); ``pct`` is a
+        number from 0 to 100."""
+        if not (is_real(pct) and 0 <= pct <= 100):
+            raise ValueError(f"pct must be a number from 0 to 100 (a reduction in %), got {pct!r}")
+        hit = np.flatnonzero(self.contour_rms_um <= self.contour_rms_um[0] * (1 - pct / 100.0))
+        return int(hit[0]) if hit.size else None

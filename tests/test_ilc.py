@@ -97,6 +97,35 @@ def test_bad_inputs_have_clear_errors():
         sigma_max(Stage(), make_contour("sector"), "pdilc", paper_gains("sector", "pdilc"), q_filter="butter")
 
 
+def test_wrong_kinds_of_argument_are_named_before_any_work():
+    """A new user's slips (they failed deep inside: AttributeError on the law or the stage, numpy's seed
+    error, a ufunc TypeError in StageConfig, a 0-d conversion of a gain; a stage_config beside a stage
+    was silently ignored)."""
+    g = paper_gains("sector", "pdilc")
+    with pytest.raises(TypeError, match="law must be a law name or an object with the law protocol"):
+        run_ilc("sector", None)
+    with pytest.raises(TypeError, match=r"stage must be a pdilc_gym.stage.Stage \(or None\), got str"):
+        run_ilc(stage="x")
+    for seed in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="seed must be None or a non-negative integer"):
+            run_ilc(seed=seed, trials=1)
+    with pytest.raises(ValueError, match="give stage or stage_config, not both"):
+        run_ilc(stage=Stage(), stage_config=StageConfig(noise_std_um=5.0), trials=1)
+    with pytest.raises(TypeError, match=r"gains must be numbers, one per name; got kp_x=array"):
+        run_ilc("sector", "pdilc", {**g, "kp_x": np.array([0.2, 0.3])})
+    with pytest.raises(TypeError, match="got kp_y='0.3'"):
+        gains_to_array({**g, "kp_y": "0.3"}, "pdilc")
+    for kw, name in ((dict(ts_s="0.005"), "ts_s"), (dict(noise_std_um=None), "noise_std_um"),
+                     (dict(saturation_v="10"), r"saturation_v \(or None: no limit\)")):
+        with pytest.raises(TypeError, match=f"^{name} must be a number, got"):
+            StageConfig(**kw)
+    curve = run_ilc(trials=2, seed=np.int64(3), gains={**g, "kp_x": np.float32(0.25)})  # numpy numbers are numbers
+    assert curve.trials_to_reduction(1) == 1 and curve.trials_to_reduction(0) == 0
+    for pct in (-5, 101, float("nan"), "90"):
+        with pytest.raises(ValueError, match="pct must be a number from 0 to 100"):
+            curve.trials_to_reduction(pct)
+
+
 def test_cli_run_json(capsys):
     assert cli_main(["run", "--contour", "sector", "--law", "pdilc", "--gains", "paper", "--trials", "3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from pdilc_gym._checks import is_real
+
 __all__ = ["as_float_array", "as_float", "as_point", "as_points", "as_bool", "readonly"]
 
 
@@ -36,7 +38,7 @@ def as_float_array(value, name: str) -> np.ndarray:
 
 def as_float(value, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
     """Return ``value`` as a finite Python float, or raise TypeError / ValueError."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if not is_real(value):
         raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
     out = float(value)
     if not math.isfinite(out):

@@ -28,6 +28,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from pdilc_gym import paper
+from pdilc_gym._checks import is_real
 from pdilc_gym.laws.base import (
     AXIS_GAINS,
     DEFAULT_DX_FLOOR_MM,
@@ -106,6 +107,9 @@ def gains_to_array(gains: Mapping[str, float], law: str) -> np.ndarray:
             f"gains for {law} must name exactly {', '.join(names)}; "
             f"unknown: {sorted(unknown)}, missing: {sorted(missing)}"
         )
+    bad = {n: gains[n] for n in names if not is_real(gains[n])}
+    if bad:
+        raise TypeError(f"gains must be numbers, one per name; got {', '.join(f'{n}={v!r}' for n, v in bad.items())}")
     arr = np.array([float(gains[n]) for n in names])
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"gains must be finite, got {dict(gains)}")

@@ -1,0 +1,35 @@
+"""The one test of "a real number" behind the argument checks (leaf module: numpy only).
+
+A real number is an ``int``, ``float`` or numpy integer or floating scalar; not a ``bool`` (an ``int``
+to Python, a mistake as a gain or a time) and not a string. The checks that need one call
+:func:`real` before their range checks, which would otherwise fail inside numpy without naming the
+argument.
+
+>>> real("ts_s", 0.005)
+0.005
+>>> try:
+...     real("ts_s", "0.005")
+... except TypeError as exc:
+...     print(exc)
+ts_s must be a number, got str '0.005'
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["is_real", "real"]
+
+
+def is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number (see the module docstring)."""
+    return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+
+
+def real(name: str, value: Any) -> Any:
+    """``value`` itself if :func:`is_real`, else a ``TypeError`` naming ``name`` and what was given."""
+    if not is_real(value):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    return value
