@@ -252,7 +252,7 @@ def _work(args: argparse.Namespace, stage, contour, qf, gains) -> dict:
         )
     if args.command == "sigma" or not args.no_sigma:
         sm = LiftedModel(stage, contour, args.law, gains, qf, args.lead).sigma_max()
-        out["sigma_max"] = {k: (v if np.isfinite(v) else None) for k, v in sm.as_dict().items()
+        out["sigma_max"] = {k: (v if v is not None and np.isfinite(v) else None) for k, v in sm.as_dict().items()
                             if k in ("x", "y", "block", "stacked", "coupled", "spectral_radius")}
     if args.command == "sigma":
         out = {"sigma_max": out["sigma_max"], **{k: out[k] for k in ("contour", "law", "gains", "q_filter", "lead")}}

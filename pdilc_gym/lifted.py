@@ -73,7 +73,7 @@ class SigmaMax:
     block: float
     stacked: float
     coupled: float
-    spectral_radius: float
+    spectral_radius: float | None  # None: not computable (ARPACK did not converge)
     law: str
     q_filter: str
     lead: int
@@ -189,36 +189,78 @@ class LiftedModel:
     def sigma_max(self, tol: float = 1e-10) -> SigmaMax:
         """sigma_max of M_x, M_y, the stacked and the coupled M, and rho(M) (D8).
 
-        ``spectral_radius`` is NaN when ARPACK does not converge (only seen without a low-pass Q).
+        ``spectral_radius`` is None when it cannot be computed (:meth:`spectral_radius_and_method`
+        raises: ARPACK did not converge).
         """
         sx = _top_sv(self.axis_operator(0), tol)
         sy = _top_sv(self.axis_operator(1), tol)
         st = _top_sv(self.stacked_operator(), tol)
         sc = _top_sv(self.coupled_operator(), tol)
-        rho = self.spectral_radius()
+        try:
+            rho: float | None = self.spectral_radius()
+        except RuntimeError:
+            rho = None
         return SigmaMax(sx, sy, max(sx, sy), st, sc, rho, self.law.name, self.q_filter.label(), self.lead)
 
     def spectral_radius(self) -> float:
-        """Largest |eigenvalue| of the coupled M (asymptotic convergence iff < 1).
+        """Largest |eigenvalue| of the coupled M (asymptotic convergence iff < 1): the value of
+        :meth:`spectral_radius_and_method`."""
+        return self.spectral_radius_and_method()[0]
 
-        Dense ``numpy.linalg.eigvals`` up to 2N = 1200, ARPACK (bounded iterations) above. Without
-        a low-pass Q, M is close to a triangular Toeplitz matrix whose eigenvalues all cluster at
-        1 - alpha h_1 (h_1 < 0 for these non-minimum-phase plants, so slightly above 1); such
-        eigenvalues are ill-conditioned and the number is then only indicative.
+    def spectral_radius_and_method(self) -> tuple[float, str]:
+        """The spectral radius of the coupled M and how it was found.
+
+        * ``"exact (block-triangular)"``: with a causal Q (none, eq. 17 variants) every
+          N x N block of M is lower triangular, so the eigenvalues are those of the N 2 x 2 matrices of
+          the blocks' diagonal entries (found by probing the 2N columns; without a low-pass Q they
+          cluster at 1 - alpha h_1, which iterative solvers cannot resolve);
+        * ``"dense"``: ``numpy.linalg.eigvals`` up to 2N = 1200;
+        * ``"ARPACK"``: above that (3000 iterations at most).
+
+        Raises ``RuntimeError`` when ARPACK does not converge (its clustered eigenvalues are then
+        ill-conditioned); :meth:`sigma_max` reports that as a spectral radius of None.
         """
         from scipy.sparse.linalg import ArpackNoConvergence, eigs
 
+        if self.q_filter.kind != "butter":
+            exact = self._block_triangular_rho()
+            if exact is not None:
+                return exact, "exact (block-triangular)"
         if 2 * self.n <= 1200:
-            return float(np.abs(np.linalg.eigvals(self.dense_coupled())).max())
-        op = self.coupled_operator()
+            return float(np.abs(np.linalg.eigvals(self.dense_coupled())).max()), "dense"
         try:
-            vals = eigs(op, k=1, which="LM", return_eigenvectors=False, tol=1e-8, maxiter=3000,
+            vals = eigs(self.coupled_operator(), k=1, which="LM", return_eigenvectors=False, tol=1e-8, maxiter=3000,
                         v0=np.ones(2 * self.n))
         except ArpackNoConvergence as exc:
             vals = exc.eigenvalues
             if vals.size == 0:
-                return float("nan")
-        return float(np.abs(vals).max())
+                raise RuntimeError(
+                    f"the spectral radius of M ({self.law.name}, Q {self.q_filter.label()}, lead {self.lead}, "
+                    f"2N = {2 * self.n}) did not converge in ARPACK's 3000 iterations: its largest eigenvalues "
+                    "are clustered and ill-conditioned; sigma_max (the monotone-convergence bound) is available"
+                ) from None
+        return float(np.abs(vals).max()), "ARPACK"
+
+    def _block_triangular_rho(self) -> float | None:
+        """The exact spectral radius when each of the coupled M's four N x N blocks is lower triangular
+        (probed column by column, 2N matvecs); None when the probe finds an entry above a diagonal."""
+        op, n = self.coupled_operator(), self.n
+        diag = np.zeros((n, 2, 2))
+        upper = scale = 0.0
+        e = np.zeros(2 * n)
+        for j in range(2 * n):
+            e[j] = 1.0
+            col = op.matvec(e)
+            e[j] = 0.0
+            k, b = j % n, j // n
+            diag[k, 0, b] = col[k]
+            diag[k, 1, b] = col[n + k]
+            if k:
+                upper = max(upper, float(np.abs(col[:k]).max()), float(np.abs(col[n:n + k]).max()))
+            scale = max(scale, float(np.abs(col).max()))
+        if upper > 1e-9 * max(scale, 1e-300):
+            return None
+        return float(np.abs(np.linalg.eigvals(diag)).max())
 
 
 def _gain_array(gains, law) -> np.ndarray:

@@ -40,6 +40,41 @@ def test_structured_sigma_matches_dense_svd(law, contour, q):
         assert sm.spectral_radius == pytest.approx(np.abs(np.linalg.eigvals(dense)).max(), rel=1e-6)
 
 
+@pytest.mark.parametrize("law", ["pdilc", "ccilc", "tdilc"])
+@pytest.mark.parametrize("q", [QFilter("none"), QFilter("paper-eq17"), QFilter("paper-eq17-dc")])
+def test_causal_q_spectral_radius_is_exact_from_the_diagonal_blocks(law, q):
+    """With a causal Q every N x N block of the dense M is lower triangular, so its eigenvalues are those of
+    the N 2 x 2 matrices of diagonal entries: the value the library returns (it was ARPACK's, NaN on the
+    sector without a low-pass Q)."""
+    c = SMALL["sector"]
+    n = c.n_samples
+    model = LiftedModel(STAGE, c, law, _gains("sector", law), q, lead=1)
+    dense = model.dense_coupled()
+    for rows, cols in ((slice(0, n), slice(0, n)), (slice(0, n), slice(n, None)), (slice(n, None), slice(0, n)),
+                       (slice(n, None), slice(n, None))):
+        assert np.abs(np.triu(dense[rows, cols], 1)).max() <= 1e-12 * np.abs(dense).max()
+    k = np.arange(n)
+    blocks = np.stack([np.stack([dense[k, k], dense[k, n + k]], -1), np.stack([dense[n + k, k], dense[n + k, n + k]], -1)], 1)
+    rho, method = model.spectral_radius_and_method()
+    assert method == "exact (block-triangular)"
+    assert rho == pytest.approx(np.abs(np.linalg.eigvals(blocks)).max(), rel=1e-12)
+
+
+def test_spectral_radius_that_does_not_converge_raises_and_sigma_max_reports_none(monkeypatch):
+    import scipy.sparse.linalg as sla
+
+    def no_convergence(*args, **kwargs):
+        raise sla.ArpackNoConvergence("no convergence", np.zeros(0), np.zeros((0, 0)))
+
+    monkeypatch.setattr(sla, "eigs", no_convergence)
+    c = make_contour("sector", duration_s=3.5)  # 2N = 1400: ARPACK's size
+    model = LiftedModel(STAGE, c, "tdilc", _gains("sector", "tdilc"), QFilter("butter", 0.5), lead=1)
+    with pytest.raises(RuntimeError, match=r"did not converge in ARPACK's 3000 iterations.*sigma_max .* is available"):
+        model.spectral_radius()
+    sm = model.sigma_max()
+    assert sm.spectral_radius is None and np.isfinite(sm.coupled) and sm.as_dict()["spectral_radius"] is None
+
+
 def test_dense_blocks_match_textbook_formula_for_tdilc():
     """M_x = Q (I - alpha S_1 G - beta S_0 G) from dense Toeplitz and shift matrices (eq. 12)."""
     c = SMALL["sector"]

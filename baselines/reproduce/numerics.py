@@ -11,7 +11,7 @@ import numpy as np
 import scipy.signal
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, svds
 
-from pdilc_gym.baselines.reproduce._common import LEAD, causal
+from pdilc_gym.baselines.reproduce._common import LEAD
 from pdilc_gym.ilc import ILCBatch, LearningCurve
 from pdilc_gym.laws import paper_gains
 from pdilc_gym.lifted import LiftedModel
@@ -55,35 +55,6 @@ def operator_of(qop) -> LinearOperator:
                           rmatvec=lambda v: qop.apply_transpose(np.ravel(v)), dtype=float)
 
 
-def _block_triangular_rho(model: LiftedModel) -> float | None:
-    """Exact spectral radius of the coupled M when each of its four N x N blocks is lower triangular.
-
-    With a causal Q (none, eq. 17) and lead >= 1 every block of M is lower triangular, so the
-    eigenvalues are those of the N 2 x 2 matrices formed by the blocks' diagonal entries. Found by
-    probing the operator column by column (2N matvecs); returns None when the probed matrix is
-    not block lower triangular (then the caller uses ARPACK).
-    """
-    op = model.coupled_operator()
-    n = model.n
-    diag = np.zeros((n, 2, 2))
-    upper = 0.0
-    scale = 0.0
-    e = np.zeros(2 * n)
-    for j in range(2 * n):
-        e[j] = 1.0
-        col = op.matvec(e)
-        e[j] = 0.0
-        k, b = j % n, j // n
-        diag[k, 0, b] = col[k]
-        diag[k, 1, b] = col[n + k]
-        if k:
-            upper = max(upper, float(np.abs(col[:k]).max()), float(np.abs(col[n:n + k]).max()))
-        scale = max(scale, float(np.abs(col).max()))
-    if upper > 1e-9 * max(scale, 1e-300):
-        return None
-    return float(np.abs(np.linalg.eigvals(diag)).max())
-
-
 @dataclass
 class SigmaRow:
     """One row of Table 2: sigma_max of the lifted M's parts and its spectral radius."""
@@ -116,11 +87,7 @@ def sigma_row(stage: Stage, contour, law: str, q: QFilter, with_rho: bool = True
         methods.append(how)
     rho, rho_method = float("nan"), "skipped"
     if with_rho:
-        exact = _block_triangular_rho(model) if causal(q) else None
-        if exact is not None:
-            rho, rho_method = exact, "exact (block-triangular)"
-        else:
-            rho, rho_method = float(model.spectral_radius()), "ARPACK"
+        rho, rho_method = model.spectral_radius_and_method()
     return SigmaRow(contour.name, law, q, *vals, rho, rho_method, "/".join(sorted(set(methods))),
                     time.perf_counter() - t0)
 
