@@ -312,8 +312,29 @@ def _check(path, which: str, model: dict[str, Any] | None, env_space, env, n_act
     why = _mismatch(which, model, _space(env_space), names)
     if why is not None:
         hint = _training_hint(path, n_actions)
+        if which == "observation":
+            hint = "; ".join(filter(None, [hint, _observe_hint(model["shape"], _space(env_space)["shape"], base)]))
         raise SpaceMismatchError(f"model {str(path)!r} {why.format(env=_env_label(env))}"
                                  + (f"; {hint}" if hint else ""))
+
+
+def _observe_hint(model_shape, env_shape, env) -> str:
+    """The observation options whose scale features (``observe_scale`` 1, ``observe_axis_scale`` 2) make up
+    the difference of two observation sizes, as the flags that set them ('' when none does)."""
+    cfg = getattr(env, "config", None)
+    if cfg is None or not (isinstance(model_shape, (list, tuple)) and isinstance(env_shape, (list, tuple))
+                           and len(model_shape) == len(env_shape) == 1):
+        return ""
+    have = (bool(cfg.observe_scale), bool(cfg.observe_axis_scale))
+    for scale in (False, True):
+        for axis in (False, True):
+            if (scale, axis) != have and model_shape[0] - env_shape[0] == (scale - have[0]) + 2 * (axis - have[1]):
+                flags = " ".join(f"--env-kwarg {k}={str(v).lower()}" for k, v in
+                                 (("observe_scale", scale), ("observe_axis_scale", axis)) if v != have[k == "observe_axis_scale"])
+                presets = _presets_setting({"observe_scale": scale, "observe_axis_scale": axis})
+                return (f"its observation size fits observe_scale={scale}, observe_axis_scale={axis} ({flags}"
+                        + (f"; the options of {', '.join(presets)}" if presets else "") + ")")
+    return ""
 
 
 def _spaces_of(env_or_spaces) -> tuple[Any, Any, Any]:
@@ -404,12 +425,17 @@ def _presets_setting(settings: Mapping[str, Any]) -> list[str]:
 def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None,
                             advice: str = "score") -> None:
     """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
-    than the env's: its actions would mean other gains, or its observations other features.
+    than the env's: its actions would mean other gains, or its observations other features. A model
+    without a training record (plain SB3) is taken to have been trained with the options given (its
+    spaces are still checked, :func:`check_model_spaces`, whose message names the observation options
+    its size fits; the gain ranges no space can tell).
     ``SpaceMismatchError`` names every option that differs at once, with the remedy for ``advice``:
     ``"score"`` (the scorer's flags), ``"train"`` (the trainer's ``--env`` preset or ``--env-kwarg``) or
     ``"evaluate"`` (``agents.evaluate``: drop the ``--env-kwarg`` that differs)."""
     env_options = dict(env_options or {})
     kw = model_env_kwargs(path)
+    if not kw:  # no training record (a plain SB3 model): nothing says, so the options given are taken as its own
+        return  # (its spaces are checked all the same: check_model_spaces)
     record = _options_of(kw)
     diff = {key: (trained, env_options.get(key, MODEL_ENV_OPTIONS[key])) for key, trained in record.items()
             if trained != env_options.get(key, MODEL_ENV_OPTIONS[key])}
@@ -418,11 +444,9 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
     from pdilc_gym.envs import ENV_IDS
 
     env_id = model_env_id(path)
-    if not kw:
-        presets, preset = [], " (assumed: the model has no training record)"
-    else:  # the env it was trained in, else the presets that set every recorded option
-        presets = [env_id] if env_id in ENV_IDS else _presets_setting(record)
-        preset = f" ({', '.join(presets)})" if presets else ""
+    # the env it was trained in, else the presets that set every recorded option
+    presets = [env_id] if env_id in ENV_IDS else _presets_setting(record)
+    preset = f" ({', '.join(presets)})" if presets else ""
     what = " and ".join(w for w, keys in (("its actions would mean other gains", {"gain_ranges"}),
                                           ("its observations would differ", set(diff) - {"gain_ranges"})) if keys & set(diff))
     flag = {k: f"--env-kwarg {k}={str(t).lower() if isinstance(t, bool) else t}" for k, (t, _) in diff.items()}

@@ -185,13 +185,22 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
     with pytest.raises(SpaceMismatchError,
                        match=r"observe_axis_scale=False \(PDILCBench-v1\), the env has observe_axis_scale=True"):
         check_model_env_options(wide_model, {"gain_ranges": "wide", "observe_scale": True, "observe_axis_scale": True})
-    # a model without a record is a standard-ranges model (every model made before the ranges existed)
+    # a model without a record (plain SB3) is taken to have the options given: nothing records them, and
+    # assuming the defaults refused a plain PDILCBench model under the very flags it needs
+    from pdilc_gym.baselines.model_loading import check_model_env
+
     bare = tmp_path / "bare.zip"
     bare.write_bytes(wide_model.read_bytes())
-    assert model_gain_ranges(bare) == "standard"
-    with pytest.raises(SpaceMismatchError, match=r"trained with gain_ranges='standard' \(assumed: the model has no "
-                                                 r"training record\), the env has gain_ranges='wide'"):
-        check_model_env_options(bare, {"gain_ranges": "wide"}, advice="train")
+    assert model_gain_ranges(bare) == "standard"  # what the scorer runs it with unless told
+    for opts in ({"gain_ranges": "wide"}, {}, {"observe_scale": True}):
+        check_model_env_options(bare, opts, advice="train")
+    assert check_model_env(str(bare), ["pdilc"], {"gain_ranges": "wide", "observe_scale": True,
+                                                  "action_set": "gains+filter"}) == ("pdilc",)
+    # its spaces still decide: the observation size names the options it fits
+    with pytest.raises(SpaceMismatchError, match=r"observes a space of shape \(28,\), .* in \(27,\).*its observation "
+                                                 r"size fits observe_scale=True, observe_axis_scale=False "
+                                                 r"\(--env-kwarg observe_scale=true; the options of PDILCBench-v1\)"):
+        check_model_env(str(bare), ["pdilc"], {"gain_ranges": "wide", "action_set": "gains+filter"})
 
 
 def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_path):
