@@ -37,8 +37,9 @@ import sys
 import numpy as np
 
 from pdilc_gym._argparse import ArgumentParser
-from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, from_csv, make_contour
+from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, make_contour
 from pdilc_gym.contours.catalog import FAMILIES
+from pdilc_gym.contours.files import from_csv_command_line
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.ilc import PAPER_CONTOURS, ILCBatch, resolve_gains, run_ilc
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
@@ -121,7 +122,8 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--contour", default="sector",
                        help=f"contour name ({', '.join(CONTOURS)}), a fixed procedural contour (test/smooth/007), "
                             f"random or random:<family> ({', '.join(PROCEDURAL_FAMILIES)}; drawn from --seed), or "
-                            "a CSV file of x,y waypoints [mm]; 'python -m pdilc_gym contours' lists them")
+                            "a CSV file of x,y [mm] (waypoints, or a timed trajectory with a t_s column); "
+                            "'python -m pdilc_gym contours' lists them")
         s.add_argument("--law", default="pdilc", choices=LAWS,
                        help="learning law: pdilc (position domain; needs y to be a function of x), ccilc, tdilc")
         s.add_argument("--gains", default="paper",
@@ -157,7 +159,7 @@ def _contour(text: str, ts_s: float, seed: int = 0):
         raise ValueError(f"--contour {text!r} is a directory; give a contour name ({', '.join(CONTOURS)}) or a CSV file")
     if text.lower().endswith(".csv") or os.path.isfile(text):
         try:
-            return from_csv(text, ts_s=ts_s)
+            return from_csv_command_line(text, ts_s=ts_s)
         except UnicodeDecodeError as exc:
             raise ValueError(f"{text}: not a UTF-8 text file of x,y values ({exc.reason} at byte {exc.start}); "
                              "save it as UTF-8 CSV") from None

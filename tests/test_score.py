@@ -226,6 +226,14 @@ def test_bad_names_give_clear_errors(capsys, tmp_path):
     assert S.main(["--contours", "hexagon", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "unknown contour 'hexagon'" in err and "sector, parabola" in err
+    assert S.main(["--contours", str(tmp_path / "nofile.csv"), "--out", str(tmp_path)]) == 2
+    assert "contour CSV file not found: " in capsys.readouterr().err  # was "unknown contour"
+    rows = tmp_path / "rows.csv"  # one row per sample, no time column: refused, with what the command line can do
+    rows.write_text("x,y\n" + "".join(f"{40 * i / 2799:.6f},{5 * (i / 2799) ** 2:.6f}\n" for i in range(2800)))
+    assert S.main(["--contours", str(rows), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "Choose: kind='timed'" in err and "on the command line: a 't_s' column makes the file a timed trajectory" in err
+    rows.unlink()  # (the test's folder must hold nothing the scorer wrote)
     assert S.main(["--policies", "missing.zip", "--out", str(tmp_path)]) == 2
     assert "model file not found" in capsys.readouterr().err
     assert S.main(["--noise-std-um", "-1", "--out", str(tmp_path)]) == 2

@@ -79,7 +79,8 @@ def resolve_contour(spec):
 
     Raises ``ValueError`` listing the valid names for anything else.
     """
-    from pdilc_gym.contours import CONTOURS, Contour, from_csv
+    from pdilc_gym.contours import CONTOURS, Contour
+    from pdilc_gym.contours.files import from_csv_command_line
 
     if isinstance(spec, Contour):
         return spec
@@ -88,7 +89,9 @@ def resolve_contour(spec):
     if spec == "figure_eight":
         return "figure-eight"
     if os.path.isfile(spec):
-        return from_csv(spec)
+        return from_csv_command_line(spec)
+    if spec.lower().endswith(".csv"):
+        raise ValueError(f"contour CSV file not found: {spec!r}")
     split = _split_contour(spec)
     if split is not None:
         return split

@@ -37,7 +37,7 @@ from pdilc_gym.contours.contour import Contour
 from pdilc_gym.contours.timed import from_samples
 from pdilc_gym.contours.timing import DEFAULT_DURATION_S, DEFAULT_TS_S
 
-__all__ = ["from_csv", "CSV_KINDS", "TIME_COLUMNS", "X_COLUMNS", "Y_COLUMNS", "MAX_AUTO_WAYPOINTS",
+__all__ = ["from_csv", "from_csv_command_line", "CSV_KINDS", "TIME_COLUMNS", "X_COLUMNS", "Y_COLUMNS", "MAX_AUTO_WAYPOINTS",
            "AUTO_RULE", "AMBIGUOUS_MESSAGE"]
 
 #: Values of ``kind``.
@@ -276,3 +276,20 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(msg if msg.startswith(p) else f"{p}: {msg}") from None
+
+
+#: Added to a CSV file's refusal on a command line, where ``kind=`` and ``resample=`` cannot be given.
+COMMAND_LINE_HINT = (" (on the command line: a 't_s' column makes the file a timed trajectory, its times on the "
+                     "ts_s grid; a file of at most {n} rows without one is read as waypoints; kind= and resample= "
+                     "are options of pdilc_gym.contours.from_csv in Python)")
+
+
+def from_csv_command_line(path, **kwargs):
+    """:func:`from_csv` for the command lines (``run``, ``sigma``, the scorer): a refusal whose remedy is a
+    keyword the command line does not have (``kind=``, ``resample=``) also says what the file can do."""
+    try:
+        return from_csv(path, **kwargs)
+    except ValueError as exc:
+        if "kind=" not in str(exc) and "resample=" not in str(exc):
+            raise
+        raise ValueError(f"{exc}{COMMAND_LINE_HINT.format(n=MAX_AUTO_WAYPOINTS)}") from None
