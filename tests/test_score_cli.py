@@ -77,7 +77,11 @@ def test_negative_or_empty_seeds_are_refused_by_the_parser(seed, tmp_path, monke
     (["--policies", "pid-only", "pid-only"], "policy pid-only given more than once"),
     (["--laws", "pdilc", "pdilc"], "law pdilc given more than once"),
     (["--trials", "100001"], "--trials must be an integer from 1 to 100000, got 100001"),
-    (["--env-kwarg", "foo=1"], "unknown env option(s) 'foo' (--env-kwarg); valid: action_set, contour_split, coupling"),
+    (["--env-kwarg", "foo=1"], "unknown env option(s) 'foo' (--env-kwarg); valid: action_set, coupling, divergence_factor"),
+    # the options of contour='random' draws: the error named contour='sector', which the user never gave
+    (["--env-kwarg", "contour_split=validation"], "--env-kwarg contour_split=... shapes the envs' contour='random' "
+                                                  "draws, which no score makes: every scored contour is a fixed one"),
+    (["--env-kwarg", "focus_keep=0.5"], "--env-kwarg focus_keep=... shapes the envs' contour='random' draws"),
 ])
 def test_repeats_and_too_many_trials_are_refused_before_any_run(args, message, tmp_path, monkeypatch, capsys):
     """A repeated seed, contour, policy or law ran the same episodes again and counted them twice."""

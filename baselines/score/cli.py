@@ -35,6 +35,7 @@ from pdilc_gym.baselines.score.config import (
 from pdilc_gym.baselines.score.output import write_outputs
 from pdilc_gym.baselines.score.runner import check_args, check_policies, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
+from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
 
 __all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options", "check_ray"]
 
@@ -243,6 +244,8 @@ def check_ray(ray: bool, address: str | None, workers: int) -> None:
 
 #: The env options the scorer sets from its own flags (``--contours``, ``--laws``, ``--trials``), never from --env-kwarg.
 OWN_ENV_OPTIONS = ("contour", "law", "max_trials")
+#: The env options of ``contour="random"`` draws: every scored contour is a fixed one, so they are refused.
+RANDOM_DRAW_OPTIONS = ("contour_split",) + TRAIN_DRAW_OPTIONS
 
 
 def check_env_options(env_options: Mapping[str, Any], set_here: Sequence[str] = OWN_ENV_OPTIONS,
@@ -252,10 +255,14 @@ def check_env_options(env_options: Mapping[str, Any], set_here: Sequence[str] = 
     itself, ``why``)."""
     from pdilc_gym.envs.config import EnvConfig
 
+    for bad in RANDOM_DRAW_OPTIONS:
+        if bad in env_options:
+            raise ValueError(f"--env-kwarg {bad}=... shapes the envs' contour='random' draws, which no score makes: every "
+                             "scored contour is a fixed one (--contours, or a suite's: test/<family>/<index>, ...)")
     names = EnvConfig.field_names()
     unknown = [k for k in env_options if k not in names]
     if unknown:
-        offered = sorted(set(names) - set(set_here))
+        offered = sorted(set(names) - set(set_here) - set(RANDOM_DRAW_OPTIONS))
         raise ValueError(f"unknown env option(s) {', '.join(map(repr, unknown))} (--env-kwarg); valid: {', '.join(offered)} "
                          f"({why})")
     EnvConfig.from_kwargs(**env_options)
