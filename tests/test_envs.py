@@ -291,6 +291,17 @@ def test_paper_gains_round_trip_exactly(law, contour, action_set):
     assert action[: len(paper)].tolist() == [dyadic[paper[n]] for n in env.gain_names]
 
 
+def test_actions_of_a_dtype_that_is_not_real_are_refused():
+    """A complex action lost its imaginary part with only numpy's ComplexWarning; strings failed deep inside."""
+    env = gym.make("PDILCStage-v0")
+    env.reset(seed=0)
+    for bad in (np.zeros(6, complex), np.array(["0"] * 6), np.array([None] * 6)):
+        with pytest.raises(ValueError, match=f"actions must be real numbers, got dtype {bad.dtype}"):
+            env.step(bad)
+    for ok in (np.zeros(6, np.int64), np.zeros(6, np.float16), [0.0] * 6):  # any real dtype
+        env.step(ok)
+
+
 def test_action_mapping_inverts_on_the_float32_grid_and_is_affine():
     env = gym.make("PDILCStage-v0", law="ccilc", action_set="gains+filter", max_trials=1).unwrapped
     grid = (np.arange(0, 129) / 64.0 - 1.0).astype(np.float32)  # dyadic actions

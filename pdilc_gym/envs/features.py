@@ -181,6 +181,8 @@ class ActionMap:
         action is the clipped one with the filter components snapped to their grids.
         """
         a = np.asarray(actions)
+        if a.dtype.kind not in "fiub":  # complex would lose its imaginary part with a warning; object, str fail later
+            raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
         single = a.dtype == np.float32
         a = np.asarray(a, dtype=np.float64)
         if a.ndim == 1:
