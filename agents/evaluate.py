@@ -269,7 +269,7 @@ def _check(args) -> dict[str, Any]:
     S.check_tuned_use(args.baselines, args.tuned, str(env_options.get("gain_ranges", "standard")), "--baselines",
                       "the models' gain ranges, from their training records")
     for r in runs:
-        r.action_set = check_model_env(r, env_options, args.trials)
+        r.action_set = check_model_env(r, env_options, args.trials, args.trust_model)
     check_output_dir(Path(args.out))
     if args.report:
         check_output_dir(Path(args.report).parent, "--report (its folder)")

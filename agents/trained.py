@@ -223,14 +223,16 @@ def env_action_set(run: ModelRun) -> str:
     return found
 
 
-def check_model_env(run: ModelRun, env_options: Mapping[str, Any], trials: int) -> str:
+def check_model_env(run: ModelRun, env_options: Mapping[str, Any], trials: int, trust_model: bool = False) -> str:
     """Refuse a model whose spaces or gain ranges do not match the env it will be scored in; return its
     action set.
 
     The comparison is the safe loader's (:func:`pdilc_gym.baselines.model_loading.check_model_spaces`:
     shapes, dtypes and bounds read from the zip's JSON, nothing unpickled); a mismatch raises its
-    ``SpaceMismatchError`` (a ``ValueError``)."""
+    ``SpaceMismatchError`` (a ``ValueError``); then the model is loaded once as a run will (a file the
+    safe loader refuses raises its ``UnsafeFileError``, a ``ValueError``)."""
     from pdilc_gym.baselines.model_loading import check_model_env_options, check_model_spaces
+    from pdilc_gym.baselines.models import check_model_loads
     from pdilc_gym.baselines.score import make_env
 
     check_model_env_options(run.path, env_options, advice="evaluate")
@@ -238,6 +240,7 @@ def check_model_env(run: ModelRun, env_options: Mapping[str, Any], trials: int) 
     env = make_env("sector", run.law, trials, {**dict(env_options), "action_set": aset})
     try:
         check_model_spaces(run.path, env, require=False)
+        check_model_loads(run.path, env, trust_model)  # once, as a run will: the file itself is refused here
     finally:
         env.close()
     return aset

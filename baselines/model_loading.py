@@ -593,6 +593,8 @@ def _custom_objects(path, data: Mapping[str, Any], cls: type, obs_space, act_spa
     ref = pickled_global(data.get("policy_class")) if _serialized(data.get("policy_class")) else None
     if ref not in allowed:
         what = f"{ref[0]}.{ref[1]}" if ref else "not a plain class reference"
+        if ref and "recurrent" in ref[0]:
+            what += ": sb3-contrib's RecurrentPPO, which the safe loader does not rebuild"
         raise UnsafeFileError(f"model {str(path)!r}: its policy class ({what}) is not the {cls.__name__} MlpPolicy "
                               f"({', '.join(f'{m}.{n}' for m, n in allowed)}); {_TRUST_HINT}")
     custom["policy_class"] = allowed[ref]

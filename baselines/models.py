@@ -271,3 +271,16 @@ class SB3Policy:
         if self.vecnormalize is not None:
             observation = self.vecnormalize.normalize(observation)
         return self.model.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def check_model_loads(path: str, env, trust_model: bool = False) -> None:
+    """Load the model once as a run will (:class:`SB3Policy`), so that a file the safe loader refuses (an
+    unknown policy class, a payload it will not unpickle) is refused before any run, not run by run
+    after the other policies have run. Raises what :class:`SB3Policy` raises (``ValueError`` subclasses);
+    any other failure of the load (SB3's full load under ``trust_model``) as a ``ValueError`` naming it."""
+    try:
+        SB3Policy(path, env, trust_model=trust_model)
+    except ValueError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - what a (trusted) load of a foreign file can raise is open
+        raise ValueError(f"{path}: the model cannot be loaded ({type(exc).__name__}: {exc})") from exc

@@ -137,6 +137,29 @@ def test_another_policy_class_is_refused(ppo_zip, tmp_path):
         L.load_sb3_model(bad, _env())
 
 
+def test_a_file_the_safe_loader_refuses_is_refused_before_any_run(ppo_zip, tmp_path, monkeypatch, capsys):
+    """The scorer and agents.evaluate load every model once before any run: the file was refused run by run
+    (6 of 12 failed) after the baselines had run and SCORES.md was written."""
+    from stable_baselines3.common.policies import ActorCriticCnnPolicy
+
+    from pdilc_gym.agents import evaluate as E
+    from pdilc_gym.baselines.score import runner
+
+    path, _, _ = ppo_zip
+    cnn = base64.b64encode(pickle.dumps(ActorCriticCnnPolicy)).decode()
+    bad = _rewrite(path, tmp_path / "cnn.zip", data=lambda d: d["policy_class"].update({":serialized:": cnn}))
+    calls = []
+    monkeypatch.setattr(runner, "run_job", lambda job: calls.append(job) or {})
+    out = tmp_path / "out"
+    assert S.main(["--policies", "tuned-fixed", str(bad), "--contours", "sector", "parabola", "--laws", "pdilc",
+                   "--seeds", "0", "--trials", "2", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "ActorCriticCnnPolicy) is not the PPO MlpPolicy" in err and "--trust-model" in err
+    assert calls == [] and not out.exists()
+    assert E.main([str(bad), "--suites", "paper", "--trials", "2", "--out", str(out), "--no-progress"]) == 2
+    assert "is not the PPO MlpPolicy" in capsys.readouterr().err and not out.exists()
+
+
 def test_a_payload_in_the_weights_is_refused_and_not_run(ppo_zip, tmp_path):
     path, _, _ = ppo_zip
     marker = tmp_path / "pwned.txt"
@@ -384,8 +407,8 @@ def test_the_scorer_loads_models_safely_by_default(ppo_zip, monkeypatch):
     doc = S.score([str(path)], ["parabola"], ["pdilc"], seeds=[0], trials=1, reference=False)
     assert [r["status"] for r in doc["records"]] == ["ok"] and len(doc["records"][0]["contour_rms_um"]) == 2
     assert calls and all(w is True for w in calls)  # every weights file read with weights_only=True
-    doc = S.score([str(path)], ["parabola"], ["pdilc"], seeds=[0], trials=1, reference=False, trust_model=True)
-    assert doc["records"][0]["status"] == "failed" and "unpickled" in doc["records"][0]["error"]  # the patch bites
+    with pytest.raises(ValueError, match="the model cannot be loaded .*unpickled"):  # the patch bites, before any run
+        S.score([str(path)], ["parabola"], ["pdilc"], seeds=[0], trials=1, reference=False, trust_model=True)
 
 
 def test_the_scorer_cli_help_says_trust_model_covers_the_zip():

@@ -379,7 +379,8 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
 
     * a model file: readable as an SB3 zip, its ``algo:`` prefix (if any) the file's algorithm, its
       gain ranges the env's, its observation and action spaces those of the env of each law it runs on
-      (:func:`pdilc_gym.baselines.model_loading.check_model_env`);
+      (:func:`pdilc_gym.baselines.model_loading.check_model_env`), and loadable as a run loads it
+      (:func:`pdilc_gym.baselines.models.check_model_loads`);
     * ``tuned`` files: JSON data of :mod:`pdilc_gym.baselines.tune`, and every ``tuned-*`` policy has
       an entry for each (contour row, law) it will run;
     * at least one (policy, law, contour) runs; otherwise the reasons why none does.
@@ -411,13 +412,25 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
             raise ValueError(f"{name}: the file is a {detect_sb3_algo(data).upper()} model, not {prefix.upper()}; "
                              f"drop the prefix (the algorithm is read from the file) or use {detect_sb3_algo(data)}:")
         check_model_env_options(file, env_options)
-        for law, aset in model_action_sets(name, env_options).items():
-            if law in laws:
-                check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)
+        runs_on = {law: aset for law, aset in model_action_sets(name, env_options).items() if law in laws}
+        for law, aset in runs_on.items():
+            check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)
+        for law, aset in list(runs_on.items())[:1]:  # one load, as a run will: the file itself is refused here
+            _check_loads(name, law, trials, {**dict(env_options), "action_set": aset}, trust_model)
     jobs, na = _jobs(policies, contours, laws, seeds, trials, env_options, reference=False)
     if not jobs:
         reasons = "; ".join(dict.fromkeys(f"{n['policy']} ({n['law']}): {n['reason']}" for n in na))
         raise ValueError(f"nothing to score: {reasons or 'no policy applies'}")
+
+
+def _check_loads(name: str, law: str, trials: int, env_options: Mapping[str, Any], trust_model: bool) -> None:
+    from pdilc_gym.baselines.models import check_model_loads
+
+    env = make_env("sector", law, trials, env_options)
+    try:
+        check_model_loads(name, env, trust_model)
+    finally:
+        env.close()
 
 
 def _policy_env_options(name: str, env_options: Mapping[str, Any], law: str | None = None) -> dict[str, Any]:
