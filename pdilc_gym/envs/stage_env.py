@@ -264,7 +264,9 @@ class PDILCStageEnv(_PDILCEnvBase):
     Unknown keywords raise `TypeError` in Python's wording, `PDILCStageEnv.__init__() got an
     unexpected keyword argument 'frameskip'`, then the valid names (clients such as torchrl
     retry without keywords refused that way). `info` (every call, fresh objects,
-    physical units): `trial`, `contour_rms_um`, `axis_rms_um` ([x, y]), `max_contour_error_um`,
+    physical units; plain Python values): `trial`, `contour_rms_um`, `axis_rms_um` ([x, y], a list; a
+    vector env holds it, as Gymnasium's vector envs hold any list, in an object array of lists: use
+    `np.stack(info["axis_rms_um"])` for an (n, 2) array), `max_contour_error_um`,
     `contour_rms_trial0_um`, `rms_ratio`, `diverged`, `gains` (dict by name; zeros at reset, no
     update applied yet), `q_cutoff_hz` (Butterworth only), `lead`, `reward_components`, `contour`.
 
