@@ -236,6 +236,11 @@ def check_model_env(run: ModelRun, env_options: Mapping[str, Any], trials: int, 
     from pdilc_gym.baselines.score import make_env
 
     check_model_env_options(run.path, env_options, advice="evaluate")
+    trained = run.get(*_KEYS["max_trials"])
+    if trained is not None and int(trained) != int(trials):  # its trial_fraction feature is trial / max_trials
+        raise ValueError(f"{run.path}: the model was trained for max_trials={int(trained)} (its observation's "
+                         f"trial_fraction is the trial / {int(trained)}); --trials {trials} would show it other "
+                         f"observations: evaluate it with --trials {int(trained)}")
     aset = env_action_set(run)
     env = make_env("sector", run.law, trials, {**dict(env_options), "action_set": aset})
     try:

@@ -196,6 +196,16 @@ def test_evaluate_refuses_a_bad_out_before_any_run(tiny_model, tmp_path, capsys,
     assert calls == []  # nothing was scored
 
 
+def test_evaluate_refuses_another_trial_budget_than_the_models(tiny_model, tmp_path, capsys):
+    """The observation's trial_fraction is trial / max_trials: a model trained for 4 trials, scored with 8,
+    would see other observations (it ran silently)."""
+    assert E.main([str(tiny_model), "--suites", "paper", "--trials", "8", "--out", str(tmp_path / "e"),
+                   "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "the model was trained for max_trials=4" in err and "evaluate it with --trials 4" in err
+    assert not (tmp_path / "e").exists()
+
+
 def test_evaluate_exits_non_zero_when_a_run_failed(tiny_model, tmp_path, capsys):
     from pdilc_gym.baselines import policies as P
 
@@ -208,7 +218,7 @@ def test_evaluate_exits_non_zero_when_a_run_failed(tiny_model, tmp_path, capsys)
     P.register_policy(Boom)
     try:
         code = E.main([str(tiny_model), "--baselines", "boom-test", "--suites", "paper", "--seeds", "0",
-                       "--trials", "2", "--out", str(tmp_path / "eval"), "--no-progress"])
+                       "--trials", "4", "--out", str(tmp_path / "eval"), "--no-progress"])
     finally:
         P.POLICIES.pop("boom-test", None)
     err = capsys.readouterr().err

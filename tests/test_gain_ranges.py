@@ -206,7 +206,7 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
 def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_path):
     from pdilc_gym.baselines import score as S
 
-    doc = S.score([str(wide_model), "tuned-robust"], contours=["sector"], laws=["pdilc"], seeds=[0], trials=1,
+    doc = S.score([str(wide_model), "tuned-robust"], contours=["sector"], laws=["pdilc"], seeds=[0], trials=2,
                   env_options={"gain_ranges": "wide", "observe_scale": True}, reference=False)
     assert doc["config"]["env_options"] == {"gain_ranges": "wide", "observe_scale": True}
     (tuned,) = [r for r in doc["records"] if r["policy"] == "tuned-robust"]
@@ -214,10 +214,14 @@ def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_
     assert tuned["status"] == model["status"] == "ok"
     assert tuned["env_spec_kwargs"]["gain_ranges"] == model["env_spec_kwargs"]["gain_ranges"] == "wide"
     wide = P.load_tuned("robust", gain_ranges="wide")[0]["results"]["sector"]["pdilc"]
-    ref = run_ilc("sector", "pdilc", wide["gains"], 1, q_filter=QFilter("butter", wide["q_cutoff_hz"]),
+    ref = run_ilc("sector", "pdilc", wide["gains"], 2, q_filter=QFilter("butter", wide["q_cutoff_hz"]),
                   lead=wide["lead"])
     assert tuned["contour_rms_um"] == pytest.approx(list(ref.contour_rms_um), rel=1e-9)
-    assert len(model["contour_rms_um"]) == 2
+    assert len(model["contour_rms_um"]) == 3
+    # the model's trial budget (2, its record's): another one would change its trial_fraction observation
+    with pytest.raises(ValueError, match=r"trained for max_trials=2 .*score it with --trials 2"):
+        S.score([str(wide_model)], contours=["sector"], laws=["pdilc"], seeds=[0], trials=3,
+                env_options={"gain_ranges": "wide", "observe_scale": True}, reference=False)
 
 
 def test_evaluate_runs_every_policy_with_the_models_options(wide_model, tmp_path):

@@ -412,6 +412,11 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
             raise ValueError(f"{name}: the file is a {detect_sb3_algo(data).upper()} model, not {prefix.upper()}; "
                              f"drop the prefix (the algorithm is read from the file) or use {detect_sb3_algo(data)}:")
         check_model_env_options(file, env_options)
+        trained = model_env_kwargs(file).get("max_trials")
+        if trained is not None and int(trained) != int(trials):  # its trial_fraction feature is trial / max_trials
+            raise ValueError(f"{file}: the model was trained for max_trials={int(trained)} (its observation's "
+                             f"trial_fraction is the trial / {int(trained)}); --trials {trials} would show it other "
+                             f"observations: score it with --trials {int(trained)}")
         runs_on = {law: aset for law, aset in model_action_sets(name, env_options).items() if law in laws}
         for law, aset in runs_on.items():
             check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)
