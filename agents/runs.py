@@ -41,6 +41,7 @@ from pdilc_gym.agents.jsonfmt import dumps
 
 __all__ = [
     "MODEL_FILE",
+    "TrainingInterrupted",
     "VECNORM_FILE",
     "REPLAY_FILE",
     "CONFIG_FILE",
@@ -240,3 +241,14 @@ def check_run_dir(cfg, resume_options: Mapping[str, Any] | None) -> None:
                              f"give --timesteps above {step} (the run's total)")
     elif d.exists() and any(d.iterdir()) and not cfg.overwrite:
         raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training, after the model and its record were saved (``training.interrupted``)."""
+
+    def __init__(self, model_path, doc: dict[str, Any]) -> None:
+        last = (doc.get("checkpoints") or [None])[-1]
+        super().__init__(f"interrupted at {doc['training']['timesteps_done']} steps: saved {model_path} and its "
+                         "record; " + (f"--resume continues from the last checkpoint ({last} steps)" if last is not None
+                                       else "no checkpoint to --resume from (--checkpoint-freq)"))
+        self.doc = doc

@@ -428,6 +428,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
             "setup_s": round(run.get("setup_s", 0.0), 2),
             "steps_per_s": round(done / max(wall, 1e-9), 1),  # over the whole run (every segment, evaluations too)
             "stopped_by_budget": bool(log["stopped_by_budget"]),
+            "interrupted": bool(log.get("interrupted")),
             "resumed_from": list(log.get("resumed_from", [])),
             "validation_changed": list(log.get("validation_changed", [])),
             "curve": log["curve"],
@@ -537,10 +538,13 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[st
     run["setup_s"] = time.perf_counter() - t_start
     run["t_train"] = time.perf_counter()
     try:
-        if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=callback, progress_bar=False, tb_log_name=cfg.run_name,
-                        reset_num_timesteps=not cfg.resume)
-        if cfg.checkpoint_freq and int(model.num_timesteps) not in log["checkpoints"]:
+        try:
+            if remaining > 0:
+                model.learn(total_timesteps=remaining, callback=callback, progress_bar=False, tb_log_name=cfg.run_name,
+                            reset_num_timesteps=not cfg.resume)
+        except KeyboardInterrupt:  # as rl-zoo: what was learned is saved (no checkpoint: a rollout was cut)
+            log["interrupted"] = True
+        if cfg.checkpoint_freq and not log.get("interrupted") and int(model.num_timesteps) not in log["checkpoints"]:
             callback.checkpoint()  # the end (of the budget) too: --resume goes on from here
         doc = snapshot()
         run["t_train"] = None
@@ -551,6 +555,8 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[st
         venv.close()
         if evaluator is not None:
             evaluator.close()
+    if log.get("interrupted"):
+        raise R.TrainingInterrupted(cfg.model_path, doc)
     if cfg.final_eval:
         doc["eval"] = _final_eval(cfg)
         R.write_bundle_files(cfg.run_dir, model, vecnorm, doc)
@@ -671,7 +677,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     command = "python -m pdilc_gym.agents.train" + (" " + shlex.join(argv) if argv else "")
     for cfg in cfgs:
-        doc = train(cfg, command=command)
+        try:
+            doc = train(cfg, command=command)
+        except R.TrainingInterrupted as exc:
+            print(f"{cfg.run_name}: {exc}", file=sys.stderr)
+            return 130
         tr = doc["training"]
         best = doc["best"]
         print(f"trained {cfg.run_name}: {tr['timesteps_done']} steps in {tr['wall_s']:.1f} s "

@@ -119,6 +119,32 @@ def test_checkpoints_resume_and_vecnormalize(tmp_path, capsys):
     assert model.num_timesteps == 360
 
 
+def test_ctrl_c_saves_the_model_and_its_record(tmp_path, monkeypatch, capsys):
+    """As rl-zoo: Ctrl-C during learn() keeps what was learned (it printed a traceback and saved nothing at the
+    run's top); the record says interrupted, the exit code is 130, and the model is scored like any other."""
+    from stable_baselines3 import PPO
+
+    real_learn = PPO.learn
+
+    def learn_then_interrupt(self, total_timesteps, callback=None, **kwargs):
+        real_learn(self, 60, callback=callback, **kwargs)  # two rollouts of 30, then Ctrl-C
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(PPO, "learn", learn_then_interrupt)
+    argv = ["--algo", "ppo", "--timesteps", "600", "--out", str(tmp_path), *TINY, *TINY_HP["ppo"], "--name", "cut",
+            "--checkpoint-freq", "30"]
+    assert T.main(argv) == 130
+    err = capsys.readouterr().err
+    doc = json.loads((tmp_path / "cut" / "config.json").read_text())
+    assert doc["training"]["interrupted"] is True and doc["training"]["timesteps_done"] == 60
+    steps = R.checkpoint_steps(tmp_path / "cut")
+    assert "cut: interrupted at 60 steps: saved" in err
+    assert (f"--resume continues from the last checkpoint ({steps[-1]} steps)" if steps
+            else "no checkpoint to --resume from") in err
+    model = PPO.load(tmp_path / "cut" / "model.zip", device="cpu")
+    assert model.num_timesteps == 60
+
+
 def test_off_policy_checkpoint_keeps_the_replay_buffer_of_the_latest_only(tmp_path):
     from stable_baselines3 import SAC
 
