@@ -99,13 +99,8 @@ class SpaceMismatchError(ValueError):
 
 # ---------------------------------------------------------------------------- reading the file
 def read_model_data(path: str | os.PathLike | bytes) -> dict[str, Any]:
-    """The ``data`` JSON of an SB3 ``.zip`` (a path or its bytes), parsed as JSON only.
-
-    Raises
-    ------
-    ValueError
-        Not a zip, or no readable ``data`` JSON in it.
-    """
+    """The ``data`` JSON of an SB3 ``.zip`` (a path or its bytes), parsed as JSON only; ``ValueError`` for
+    a file that is not a zip or holds no readable ``data`` JSON."""
     src = io.BytesIO(path) if isinstance(path, bytes) else path
     try:
         with zipfile.ZipFile(src) as zf:
@@ -319,21 +314,18 @@ def _check(path, which: str, model: dict[str, Any] | None, env_space, env, n_act
 
 
 def _observe_hint(model_shape, env_shape, env) -> str:
-    """The observation options whose scale features (``observe_scale`` 1, ``observe_axis_scale`` 2) make up
-    the difference of two observation sizes, as the flags that set them ('' when none does)."""
+    """The observe options whose scale features (``observe_scale`` adds 1, ``observe_axis_scale`` 2) make up the
+    difference of two observation sizes, as the flags that set them ('' when none does)."""
     cfg = getattr(env, "config", None)
-    if cfg is None or not (isinstance(model_shape, (list, tuple)) and isinstance(env_shape, (list, tuple))
-                           and len(model_shape) == len(env_shape) == 1):
+    if cfg is None or len(model_shape or ()) != 1 or len(env_shape or ()) != 1:
         return ""
-    have = (bool(cfg.observe_scale), bool(cfg.observe_axis_scale))
-    for scale in (False, True):
-        for axis in (False, True):
-            if (scale, axis) != have and model_shape[0] - env_shape[0] == (scale - have[0]) + 2 * (axis - have[1]):
-                flags = " ".join(f"--env-kwarg {k}={str(v).lower()}" for k, v in
-                                 (("observe_scale", scale), ("observe_axis_scale", axis)) if v != have[k == "observe_axis_scale"])
-                presets = _presets_setting({"observe_scale": scale, "observe_axis_scale": axis})
-                return (f"its observation size fits observe_scale={scale}, observe_axis_scale={axis} ({flags}"
-                        + (f"; the options of {', '.join(presets)}" if presets else "") + ")")
+    have = {"observe_scale": bool(cfg.observe_scale), "observe_axis_scale": bool(cfg.observe_axis_scale)}
+    for want in ({"observe_scale": a, "observe_axis_scale": b} for a in (False, True) for b in (False, True)):
+        if want != have and model_shape[0] - env_shape[0] == sum((want[k] - have[k]) * w for k, w in zip(have, (1, 2))):
+            flags = " ".join(f"--env-kwarg {k}={str(v).lower()}" for k, v in want.items() if v != have[k])
+            presets = ", ".join(_presets_setting(want))
+            return (f"its observation size fits {', '.join(f'{k}={v}' for k, v in want.items())} ({flags}"
+                    + (f"; the options of {presets}" if presets else "") + ")")
     return ""
 
 
@@ -425,17 +417,15 @@ def _presets_setting(settings: Mapping[str, Any]) -> list[str]:
 def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None,
                             advice: str = "score") -> None:
     """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
-    than the env's: its actions would mean other gains, or its observations other features. A model
-    without a training record (plain SB3) is taken to have been trained with the options given (its
-    spaces are still checked, :func:`check_model_spaces`, whose message names the observation options
-    its size fits; the gain ranges no space can tell).
+    than the env's: its actions would mean other gains, or its observations other features. A model without
+    a record (plain SB3) is taken to have the options given (its spaces are still checked).
     ``SpaceMismatchError`` names every option that differs at once, with the remedy for ``advice``:
     ``"score"`` (the scorer's flags), ``"train"`` (the trainer's ``--env`` preset or ``--env-kwarg``) or
     ``"evaluate"`` (``agents.evaluate``: drop the ``--env-kwarg`` that differs)."""
     env_options = dict(env_options or {})
     kw = model_env_kwargs(path)
-    if not kw:  # no training record (a plain SB3 model): nothing says, so the options given are taken as its own
-        return  # (its spaces are checked all the same: check_model_spaces)
+    if not kw:  # no training record (a plain SB3 model): nothing says otherwise
+        return
     record = _options_of(kw)
     diff = {key: (trained, env_options.get(key, MODEL_ENV_OPTIONS[key])) for key, trained in record.items()
             if trained != env_options.get(key, MODEL_ENV_OPTIONS[key])}
@@ -592,9 +582,8 @@ def _custom_objects(path, data: Mapping[str, Any], cls: type, obs_space, act_spa
     allowed = _allowed_policies(cls)
     ref = pickled_global(data.get("policy_class")) if _serialized(data.get("policy_class")) else None
     if ref not in allowed:
-        what = f"{ref[0]}.{ref[1]}" if ref else "not a plain class reference"
-        if ref and "recurrent" in ref[0]:
-            what += ": sb3-contrib's RecurrentPPO, which the safe loader does not rebuild"
+        what = (f"{ref[0]}.{ref[1]}" if ref else "not a plain class reference") + (
+            ": sb3-contrib's RecurrentPPO, which the safe loader does not rebuild" if ref and "recurrent" in ref[0] else "")
         raise UnsafeFileError(f"model {str(path)!r}: its policy class ({what}) is not the {cls.__name__} MlpPolicy "
                               f"({', '.join(f'{m}.{n}' for m, n in allowed)}); {_TRUST_HINT}")
     custom["policy_class"] = allowed[ref]
