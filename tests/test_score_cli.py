@@ -228,12 +228,15 @@ def test_a_killed_run_leaves_the_old_set_and_no_hidden_files(sig, tmp_path):
         assert len(_hidden(tmp_path)) == 1  # the staging folder exists now
         proc.send_signal(sig)
         proc.wait(timeout=60)
+        err = proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
         proc.stdout.close()
         proc.stderr.close()
     assert proc.returncode != 0
+    if sig != signal.SIGKILL:  # one line, not a traceback
+        assert proc.returncode == 130 and "Traceback" not in err and f"interrupted: {out} holds what it held" in err
     assert (out / "scores.json").read_text() == "old" and (out / "SCORES.md").read_text() == "old"
     if sig == signal.SIGKILL:  # nothing can clean up after kill -9: the next run for the same output does
         assert len(_hidden(tmp_path)) == 1

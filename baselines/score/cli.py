@@ -187,6 +187,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             doc["suite_summary"] = suite_summary(doc["records"])
             doc["suite_notes"] = plan["notes"]
         written = write_outputs(doc, plan["out"], data=plan["data"])
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the output set is the old one or the new one, never half
+        print(f"interrupted: {plan['out']} holds what it held before this run (nothing of it was written)", file=sys.stderr)
+        return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
     n_fail = sum(r["status"] == "failed" for r in doc["records"])
