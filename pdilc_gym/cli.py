@@ -132,9 +132,10 @@ def _parser() -> argparse.ArgumentParser:
             s.add_argument("--trials", type=_int_at_least_zero, default=20,
                            help=f"learning trials after trial 0, 0 to {MAX_TRIALS}")
         s.add_argument("--q-filter", default="butter", choices=Q_FILTER_KINDS, help="Q-filter of the learning update")
-        s.add_argument("--q-cutoff-hz", type=_finite_float, default=DEFAULT_Q_CUTOFF_HZ,
-                       help="Butterworth cutoff [Hz], above 0 and below the Nyquist rate (100 Hz at Ts = 5 ms)")
-        s.add_argument("--q-order", type=int, default=3, help="Butterworth order, 1 to 8")
+        s.add_argument("--q-cutoff-hz", type=_finite_float, default=None,
+                       help=f"Butterworth cutoff [Hz], above 0 and below the Nyquist rate (100 Hz at Ts = 5 ms); "
+                            f"default {DEFAULT_Q_CUTOFF_HZ:g}")
+        s.add_argument("--q-order", type=int, default=None, help="Butterworth order, 1 to 8; default 3")
         s.add_argument("--lead", type=_int_at_least_zero, default=1,
                        help="lead of the learning update [samples], from 0 to N - 1 and at most the core's limit")
         s.add_argument("--encoder-resolution-um", type=_finite_float, default=0.0, help="encoder step [um]; 0 is ideal")
@@ -205,7 +206,12 @@ def _validate(args: argparse.Namespace):
     if args.lead > contour.n_samples - 1:
         raise ValueError(f"--lead must be from 0 to N - 1 = {contour.n_samples - 1} samples for contour "
                          f"{contour.name!r}, got {args.lead}")
-    qf = QFilter(args.q_filter, args.q_cutoff_hz, args.q_order)
+    given = [f for f, v in (("--q-cutoff-hz", args.q_cutoff_hz), ("--q-order", args.q_order)) if v is not None]
+    if given and args.q_filter != "butter":  # they were dropped without a word
+        raise ValueError(f"{' and '.join(given)} {'set' if len(given) > 1 else 'sets'} the Butterworth Q; "
+                         f"--q-filter {args.q_filter} has no cutoff or order")
+    qf = QFilter(args.q_filter, **{k: v for k, v in (("cutoff_hz", args.q_cutoff_hz), ("order", args.q_order))
+                                   if v is not None})  # QFilter's defaults otherwise
     qf.validate(stage.ts_s, n_samples=contour.n_samples)
     gains = resolve_gains(parse_gains(args.gains, args.law), contour.name, args.law)
     if args.gains == "paper" and contour.name not in PAPER_CONTOURS:

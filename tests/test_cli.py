@@ -58,6 +58,10 @@ BAD = [
     (["run", "--q-cutoff-hz", "nan"], r"--q-cutoff-hz: must be a finite number, got 'nan'"),
     (["run", "--q-cutoff-hz", "inf"], r"--q-cutoff-hz: must be a finite number"),
     (["run", "--q-order", "9"], r"q_order must be an integer from 1 to 8, got 9"),
+    # cutoff and order of a Q that has none were dropped without a word
+    (["run", "--q-filter", "paper-eq17", "--q-cutoff-hz", "2"],
+     r"--q-cutoff-hz sets the Butterworth Q; --q-filter paper-eq17 has no cutoff or order"),
+    (["sigma", "--q-filter", "none", "--q-order", "4", "--q-cutoff-hz", "1"], r"--q-cutoff-hz and --q-order set the"),
     (["run", "--q-order", "x"], r"--q-order: invalid int value: 'x'"),
     (["run", "--q-order", "8", "--q-cutoff-hz", "0.01"], r"numerically unsound .* valid at q_order=8: q_cutoff_hz from"),
     (["run", "--contour", "bogus"], r"unknown contour 'bogus'; valid names: sector, parabola, circle"),
