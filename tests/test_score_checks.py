@@ -28,7 +28,7 @@ def pdilc_filter_model(tmp_path_factory):
 def test_a_recorded_model_runs_on_its_own_law_and_action_set_only(pdilc_filter_model, tmp_path):
     path = str(pdilc_filter_model / "model.zip")
     assert model_action_sets(path, {}) == {"pdilc": "gains+filter"}
-    doc = S.score([path], ["sector"], ["pdilc", "ccilc", "tdilc"], seeds=[0], trials=1, reference=False)
+    doc = S.score([path], ["sector"], ["pdilc", "ccilc", "tdilc"], seeds=[0], trials=2, reference=False)
     assert {(r["law"], r["env_spec_kwargs"]["action_set"]) for r in doc["records"]} == {("pdilc", "gains+filter")}
     reasons = {n["law"]: n["reason"] for n in doc["not_applicable"]}
     assert reasons["ccilc"] == reasons["tdilc"] == ("the model was trained for pdilc with action_set='gains+filter' "
@@ -43,7 +43,7 @@ def test_a_recorded_model_in_another_action_set_is_nothing_to_score(pdilc_filter
     path = str(pdilc_filter_model / "model.zip")
     with pytest.raises(ValueError, match=r"nothing to score: .*trained for pdilc with action_set='gains\+filter' "
                                          r"\(its training record\); this run asks for action_set='gains'"):
-        S.score([path], ["sector"], ["pdilc"], seeds=[0], trials=1, reference=False,
+        S.score([path], ["sector"], ["pdilc"], seeds=[0], trials=2, reference=False,
                 env_options={"action_set": "gains"})
 
 

@@ -83,9 +83,9 @@ def test_a_pickle_that_would_run_code_is_refused_and_not_run(tmp_path):
         P.make_policy(str(path), _env())
     assert "builtins.exec" in str(exc.value)
     assert not target.exists()  # the default path did not run it
-    doc = S.score([str(path)], ["parabola"], ["tdilc"], seeds=[0], trials=1, reference=False)
-    rec = doc["records"][0]
-    assert rec["status"] == "failed" and "--trust-model" in rec["error"] and not target.exists()
+    with pytest.raises(M.UnsafeFileError, match="--trust-model"):  # the scorer's load before any run refuses it
+        S.score([str(path)], ["parabola"], ["tdilc"], seeds=[0], trials=1, reference=False)
+    assert not target.exists()
 
 
 def test_trust_model_reads_a_file_with_plain_pickle(tmp_path):
