@@ -253,3 +253,16 @@ def test_procedural_contours_on_the_command_line(capsys):
     assert code == 0 and json.loads(out)["contour"] == "test/smooth/007"
     code, out, err = _main(["run", "--contour", "random:spiral"], capsys)
     assert code == 2 and err.startswith("error: unknown procedural family 'spiral'") and len(err.splitlines()) == 1
+
+
+def test_a_reader_that_closes_the_pipe_gets_no_traceback():
+    """``python -m pdilc_gym ... | head``: the reader closing the pipe was a BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "pdilc_gym", "contours", "--json"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # before anything is written: every write meets a closed pipe
+    err = proc.stderr.read()
+    proc.stderr.close()
+    assert proc.wait(timeout=60) == 1 and "Traceback" not in err and "BrokenPipeError" not in err, err
