@@ -1,4 +1,4 @@
-"""The one test of "a real number" behind the argument checks (leaf module: numpy only).
+"""The tests of "a real number" and "an integer" behind the argument checks (leaf module: numpy only).
 
 A real number is an ``int``, ``float`` or numpy integer or floating scalar; not a ``bool`` (an ``int``
 to Python, a mistake as a gain or a time) and not a string. The checks that need one call
@@ -20,12 +20,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["is_real", "real"]
+__all__ = ["is_real", "is_int", "real"]
 
 
 def is_real(value: Any) -> bool:
     """Whether ``value`` is a real number (see the module docstring)."""
     return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+
+
+def is_int(value: Any) -> bool:
+    """Whether ``value`` is an integer (an ``int`` or numpy integer; not a ``bool``)."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def real(name: str, value: Any) -> Any:

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from pdilc_gym._checks import is_int
 from pdilc_gym.contours import Contour
 from pdilc_gym.laws import LawProtocol, LearningLaw
 from pdilc_gym.stage import Stage, StageConfig
@@ -69,7 +70,7 @@ def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:
 def _run_stage(stage: Stage | None, stage_config: StageConfig | None, seed) -> Stage:
     """:func:`pdilc_gym.ilc.run_ilc`'s stage (``stage``, or one of ``stage_config``), after checking it and the
     seed before any work."""
-    if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0):
+    if seed is not None and not (is_int(seed) and seed >= 0):
         raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
     if stage is not None and stage_config is not None:
         raise ValueError("give stage or stage_config, not both (a Stage holds its own config: Stage(stage_config))")

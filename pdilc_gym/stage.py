@@ -145,9 +145,10 @@ class StageConfig:
     plant_perturbation: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("ts_s", "encoder_resolution_um", "noise_std_um", "plant_perturbation") + (
-                ("saturation_v",) if self.saturation_v is not None else ()):
-            real(name if name != "saturation_v" else "saturation_v (or None: no limit)", getattr(self, name))
+        for name in ("ts_s", "encoder_resolution_um", "noise_std_um", "plant_perturbation"):
+            real(name, getattr(self, name))
+        if self.saturation_v is not None:
+            real("saturation_v (or None: no limit)", self.saturation_v)
         if not (np.isfinite(self.ts_s) and self.ts_s > 0):
             raise ValueError(f"ts_s must be a positive finite sample time in seconds, got {self.ts_s!r}")
         for name in ("encoder_resolution_um", "noise_std_um"):

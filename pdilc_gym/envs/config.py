@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym._checks import is_int, is_real
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
 from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
@@ -199,23 +200,23 @@ class EnvConfig:
             raise TypeError(f"contour must be a contour name (str) or a Contour, got {type(self.contour).__name__}")
         self._check_choices()
         self._check_random_contour()
-        if not (_is_int(self.max_trials) and self.max_trials >= 1):
+        if not (is_int(self.max_trials) and self.max_trials >= 1):
             raise ValueError(f"max_trials must be a positive integer, got {self.max_trials!r}")
         object.__setattr__(self, "max_trials", int(self.max_trials))
-        if not (_is_int(self.q_order)):
+        if not (is_int(self.q_order)):
             raise ValueError(f"q_order must be an integer from 1 to 8, got {self.q_order!r}")
         object.__setattr__(self, "q_order", int(self.q_order))
-        if not (_is_int(self.lead) and 0 <= self.lead <= MAX_LEAD_SAMPLES):
+        if not (is_int(self.lead) and 0 <= self.lead <= MAX_LEAD_SAMPLES):
             raise ValueError(f"lead must be an integer number of samples from 0 to {MAX_LEAD_SAMPLES}, got {self.lead!r}")
         object.__setattr__(self, "lead", int(self.lead))
         for name in ("q_cutoff_hz", "encoder_resolution_um", "noise_std_um", "plant_perturbation", "divergence_factor",
                      "divergence_penalty", "focus_axis_ratio", "focus_keep"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            if not is_real(value):
                 raise TypeError(f"{name} must be a number, got {type(value).__name__}")
             object.__setattr__(self, name, float(value))
         if self.saturation_v is not None:
-            if isinstance(self.saturation_v, bool) or not isinstance(self.saturation_v, (int, float, np.integer, np.floating)):
+            if not is_real(self.saturation_v):
                 raise TypeError(f"saturation_v must be None or a number of volts, got {type(self.saturation_v).__name__}")
             object.__setattr__(self, "saturation_v", float(self.saturation_v))
         if self.action_set == "gains+filter" and self.q_filter != "butter":
@@ -379,10 +380,6 @@ def random_family(contour: Any) -> str | None:
     if key == "random":
         return "any"
     return key.partition(":")[2] if key.startswith("random:") else None
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def default_config() -> dict[str, Any]:
