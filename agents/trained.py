@@ -232,15 +232,11 @@ def check_model_env(run: ModelRun, env_options: Mapping[str, Any], trials: int, 
     ``SpaceMismatchError`` (a ``ValueError``); then the model is loaded once as a run will (a file the
     safe loader refuses raises its ``UnsafeFileError``, a ``ValueError``)."""
     from pdilc_gym.baselines.model_loading import check_model_env_options, check_model_spaces
-    from pdilc_gym.baselines.models import check_model_loads
+    from pdilc_gym.baselines.models import check_model_loads, check_model_trials
     from pdilc_gym.baselines.score import make_env
 
     check_model_env_options(run.path, env_options, advice="evaluate")
-    trained = run.get(*_KEYS["max_trials"])
-    if trained is not None and int(trained) != int(trials):  # its trial_fraction feature is trial / max_trials
-        raise ValueError(f"{run.path}: the model was trained for max_trials={int(trained)} (its observation's "
-                         f"trial_fraction is the trial / {int(trained)}); --trials {trials} would show it other "
-                         f"observations: evaluate it with --trials {int(trained)}")
+    check_model_trials(run.path, run.get(*_KEYS["max_trials"]), trials, advice="evaluate")
     aset = env_action_set(run)
     env = make_env("sector", run.law, trials, {**dict(env_options), "action_set": aset})
     try:

@@ -284,3 +284,13 @@ def check_model_loads(path: str, env, trust_model: bool = False) -> None:
         raise
     except Exception as exc:  # noqa: BLE001 - what a (trusted) load of a foreign file can raise is open
         raise ValueError(f"{path}: the model cannot be loaded ({type(exc).__name__}: {exc})") from exc
+
+
+def check_model_trials(path: str, trained: Any, trials: int, advice: str = "score") -> None:
+    """Refuse to run a model with another trial budget than its record's ``trained`` (None: no record says):
+    its ``trial_fraction`` observation is the trial / max_trials, so another budget shows it other
+    observations. ``advice``: the command that gives the remedy (``"score"`` or ``"evaluate"``)."""
+    if trained is not None and int(trained) != int(trials):
+        raise ValueError(f"{path}: the model was trained for max_trials={int(trained)} (its observation's "
+                         f"trial_fraction is the trial / {int(trained)}); --trials {trials} would show it other "
+                         f"observations: {advice} it with --trials {int(trained)}")

@@ -386,6 +386,7 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
     * at least one (policy, law, contour) runs; otherwise the reasons why none does.
     """
     from pdilc_gym.baselines.model_loading import check_model_env, detect_sb3_algo, read_model_data
+    from pdilc_gym.baselines.models import check_model_trials
     from pdilc_gym.baselines.policies import TunedFixedPolicy, _row_contour, load_tuned, tune_command
 
     ranges = str(env_options.get("gain_ranges", "standard"))
@@ -412,15 +413,12 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
             raise ValueError(f"{name}: the file is a {detect_sb3_algo(data).upper()} model, not {prefix.upper()}; "
                              f"drop the prefix (the algorithm is read from the file) or use {detect_sb3_algo(data)}:")
         check_model_env_options(file, env_options)
-        trained = model_env_kwargs(file).get("max_trials")
-        if trained is not None and int(trained) != int(trials):  # its trial_fraction feature is trial / max_trials
-            raise ValueError(f"{file}: the model was trained for max_trials={int(trained)} (its observation's "
-                             f"trial_fraction is the trial / {int(trained)}); --trials {trials} would show it other "
-                             f"observations: score it with --trials {int(trained)}")
+        check_model_trials(file, model_env_kwargs(file).get("max_trials"), trials)
         runs_on = {law: aset for law, aset in model_action_sets(name, env_options).items() if law in laws}
         for law, aset in runs_on.items():
             check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)
-        for law, aset in list(runs_on.items())[:1]:  # one load, as a run will: the file itself is refused here
+        if runs_on:  # one load, as a run will: the file itself is refused here
+            law, aset = next(iter(runs_on.items()))
             _check_loads(name, law, trials, {**dict(env_options), "action_set": aset}, trust_model)
     jobs, na = _jobs(policies, contours, laws, seeds, trials, env_options, reference=False)
     if not jobs:
