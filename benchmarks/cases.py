@@ -30,8 +30,9 @@ LAWS = ("pdilc", "tdilc", "ccilc")
 #: limit is above the peak voltage of the paper contours, so it clips only on divergence).
 NONLINEAR_KW = dict(encoder_resolution_um=0.5, saturation_v=10.0)
 
-#: The python-control reference trial starts a new run every this many trials (in its clock).
-REFERENCE_EPISODE_TRIALS = 20
+#: Trials of one fixed-gain run of the figures (the env's default ``max_trials``): the single env's breakdown,
+#: the core rows and the python-control reference start a new run every this many trials.
+EPISODE_TRIALS = 20
 
 #: Seconds the reference's runner waits after its clock stops: the BLAS worker threads its large calls
 #: woke spin on the other CPU for about 0.1 s, and the run interleaved next must not share the machine
@@ -128,12 +129,8 @@ def _steps_per_episode(env) -> int:
     return int(env.spec.max_episode_steps) + 1
 
 
-#: The core rows reset their batch every this many trials (a cycle of as many calls of their runner).
-CORE_EPISODE_TRIALS = 20
-
-
 def _core_runner(contour, n: int, **stage_kw) -> Callable[[int], Clock]:
-    """``count`` steps of ``ILCBatch.step`` of batch ``n`` alone (reset every :data:`CORE_EPISODE_TRIALS` trials)."""
+    """``count`` steps of ``ILCBatch.step`` of batch ``n`` alone (reset every :data:`EPISODE_TRIALS` trials)."""
     from pdilc_gym.ilc import ILCBatch
     from pdilc_gym.laws import gains_to_array, paper_gains
     from pdilc_gym.stage import Stage, StageConfig
@@ -145,7 +142,7 @@ def _core_runner(contour, n: int, **stage_kw) -> Callable[[int], Clock]:
     def run(count: int) -> Clock:
         with Clock() as clock:
             for _ in range(count):
-                if batch.trial >= CORE_EPISODE_TRIALS:
+                if batch.trial >= EPISODE_TRIALS:
                     batch.reset()
                 batch.step(gains)
         return clock
@@ -154,13 +151,14 @@ def _core_runner(contour, n: int, **stage_kw) -> Callable[[int], Clock]:
 
 
 def _single_breakdown(env, action, steps: int) -> dict:
-    """:func:`pdilc_gym.benchmarks.phases.breakdown` of single-env steps, resets (every 20 trials) outside."""
+    """:func:`pdilc_gym.benchmarks.phases.breakdown` of single-env steps, resets (every :data:`EPISODE_TRIALS`
+    trials) outside."""
     env.reset(seed=0)
     state = {"n": 0}
 
     def between() -> None:
         state["n"] += 1
-        if state["n"] % 20 == 0:
+        if state["n"] % EPISODE_TRIALS == 0:
             env.reset(seed=0)
 
     return breakdown(lambda: env.step(action), steps, 1, between, backend_attr=_backend_attr(env))
@@ -192,7 +190,7 @@ def fig_reference_check(spec: dict) -> dict:
 
 def _reference_runner(spec: dict, mem: dict | None = None) -> tuple[Callable[[int], Clock], int]:
     """``run(count)`` of the python-control reference trial (PDILC on the sector, Table 1's gains, a reset
-    every 20 trials, inside the clock) and its samples per trial; ``mem`` gets its memory peaks."""
+    every :data:`EPISODE_TRIALS` trials, inside the clock) and its samples per trial; ``mem`` gets its memory peaks."""
     from pdilc_gym.benchmarks.reference import ReferenceTrial
 
     mem = {} if mem is None else mem
@@ -207,7 +205,7 @@ def _reference_runner(spec: dict, mem: dict | None = None) -> tuple[Callable[[in
     def run(count: int) -> Clock:
         with Clock() as clock:
             for _ in range(count):
-                if ref.trial >= REFERENCE_EPISODE_TRIALS:
+                if ref.trial >= EPISODE_TRIALS:
                     ref.reset()
                 ref.step()
         time.sleep(REFERENCE_SETTLE_S)  # outside the clock
@@ -248,7 +246,7 @@ def _single_case(spec: dict, key: str, figure: str, core_key: str, core_figure: 
     runs = [(_env_step_runner(env, action), 1), (_core_runner(contour, 1, **env_kw), 1)]
     if paired_reference:
         runs.append((_reference_runner(spec)[0], 1))
-    cycles = [1, 1, REFERENCE_EPISODE_TRIALS][: len(runs)]  # a reference repeat holds whole runs of it
+    cycles = [1, 1, EPISODE_TRIALS][: len(runs)]  # a reference repeat holds whole runs of it
     stats, core, *ref = interleaved_rates(runs, spec["repeats"], spec["seconds_per_repeat"], cycles=cycles)
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     rows = [dict(key=key, figure=figure, size=f"N={contour.n_samples}{label}", unit="trials/s", stats=stats, **mem),
@@ -297,7 +295,7 @@ def fig_vector_env(spec: dict) -> dict:
             env.step(actions)
     stats, core = interleaved_rates([(_vec_step_runner(env, actions), n), (_core_runner(contour, n, **env_kw), n)],
                                     spec["repeats"], spec["seconds_per_repeat"],
-                                    cycles=(_steps_per_episode(env), CORE_EPISODE_TRIALS))
+                                    cycles=(_steps_per_episode(env), EPISODE_TRIALS))
     prefix, what = ("nonlinear_", "nonlinear path, ") if env_kw else ("", "")
     label = "".join(f"; {k}={v}" for k, v in env_kw.items())
     size = f"n={n}, N={contour.n_samples}{label}"
