@@ -5,8 +5,8 @@ Two passes over the same steps, both timing only what really runs:
 1. **Kernel pass** (:func:`kernel_timer`): every call of a numba dispatcher (any ``@numba.njit``
    function called from Python, whichever module holds or imports it) is timed by patching
    ``numba.core.dispatcher.Dispatcher.__call__`` for the duration, except the env's own compiled
-   passes (:data:`ENV_COMPILED_MODULES`: the observation features), which are env work like the
-   numpy code they stand in for. A batch whose kernel calls
+   passes (:data:`ENV_COMPILED_MODULES`: the observation features, the step rules and the divergence
+   rule), which are env work like the numpy code they stand in for. A batch whose kernel calls
    :func:`pdilc_gym._kernel_api.run_tasks` spreads over threads is timed as one region instead,
    from the hand-off to the last thread's end (the wall time the step spends in kernels; the calls
    on the other threads are not added on top), charged to the kernels of its calls. Nothing else
@@ -54,8 +54,9 @@ __all__ = ["KernelTimes", "kernel_timer", "breakdown", "LAYERS", "KERNELS", "ENV
 #: Label of the time spent inside compiled (numba) kernels.
 KERNELS = "compiled kernels (numba)"
 #: Modules of compiled functions that are env work, not trial kernels: not timed as kernels, charged to
-#: their layer (:data:`LAYERS`) like any Python.
-ENV_COMPILED_MODULES = ("pdilc_gym._kernels_features",)
+#: their layer (:data:`LAYERS`) like any Python (the observation features, the step rules and the
+#: divergence rule they call).
+ENV_COMPILED_MODULES = ("pdilc_gym._kernels_features", "pdilc_gym.envs.rules", "pdilc_gym.divergence")
 _FEATURES = "observation features (pdilc_gym.envs.features, its compiled pass pdilc_gym._kernels_features)"
 #: (module prefix, layer label), first match wins; ``None`` = the measurement harness (dropped).
 LAYERS: tuple[tuple[str, str | None], ...] = (

@@ -198,8 +198,9 @@ def render_markdown(report: dict) -> str:
 BREAKDOWN_NOTE = (
     "Two passes over the same env steps (`benchmarks/phases.py`). The kernel pass times every call of a "
     "compiled numba kernel (a timer on numba's `Dispatcher.__call__`; a batch of kernel calls spread over "
-    "threads is timed once, as the wall time of its threaded region; nothing else instrumented; the observation "
-    "features' compiled pass, `pdilc_gym._kernels_features`, is env work, not a kernel): its step "
+    "threads is timed once, as the wall time of its threaded region; nothing else instrumented; the compiled "
+    "passes of the observation features and of the step rules, `pdilc_gym._kernels_features` and "
+    "`pdilc_gym.envs.rules`, are env work, not kernels): its step "
     "time and kernel share are the ones the overhead targets use; the env overhead is everything outside "
     "the kernels. The profile pass (`cProfile`) splits the time outside the kernels by the module of the "
     "function it is spent in; numpy, builtins and the standard library are charged to their first caller "

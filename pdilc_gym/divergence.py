@@ -8,7 +8,9 @@ A run has *diverged* at a trial when either
   ``factor`` defaulting to :data:`DIVERGENCE_FACTOR`.
 
 ``factor=None`` applies only the first clause (used where a report follows a run until it blows up
-numerically). This module is a leaf: it imports nothing of the package.
+numerically). The rule is one compiled function, :func:`diverged` (one run); :func:`is_diverged` applies
+it elementwise, and the envs' compiled step rules (:mod:`pdilc_gym.envs.rules`) call it per member. This
+module is a leaf: it imports nothing of the package.
 
 >>> bool(is_diverged(50.0, 100.0))
 False
@@ -24,9 +26,10 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-__all__ = ["DIVERGENCE_FACTOR", "MAX_FEEDFORWARD_V", "is_diverged"]
+__all__ = ["DIVERGENCE_FACTOR", "MAX_FEEDFORWARD_V", "diverged", "is_diverged"]
 
 #: Contour RMS above this multiple of trial 0's counts as divergence [-].
 DIVERGENCE_FACTOR = 10.0
@@ -36,8 +39,22 @@ DIVERGENCE_FACTOR = 10.0
 MAX_FEEDFORWARD_V = 1e6
 
 
+@numba.njit(cache=True, nogil=True)
+def diverged(rms_um: float, rms0_um: float, finite: bool, factor: float) -> bool:  # pragma: no cover - compiled
+    """The rule for one run at one trial (compiled; ``factor`` a float > 1, as :func:`is_diverged` checks it):
+    not ``finite``, or a contour RMS that is not finite or above ``factor`` times trial 0's (NaN compares false).
+    """
+    return (not finite) or not (rms_um <= factor * rms0_um)
+
+
+@numba.njit(cache=True, nogil=True)
+def _diverged_into(rms_um, rms0_um, finite, factor, out):  # pragma: no cover - compiled
+    for k in range(out.size):
+        out[k] = diverged(rms_um[k], rms0_um[k], finite[k], factor)
+
+
 def is_diverged(rms_um, rms0_um, finite=True, factor: float | None = DIVERGENCE_FACTOR):
-    """Apply the divergence rule elementwise.
+    """Apply the divergence rule (:func:`diverged`) elementwise.
 
     Parameters
     ----------
@@ -59,6 +76,8 @@ def is_diverged(rms_um, rms0_um, finite=True, factor: float | None = DIVERGENCE_
         return ~finite
     if not (isinstance(factor, (int, float, np.integer, np.floating)) and math.isfinite(factor) and factor > 1):
         raise ValueError(f"factor must be a finite number > 1 or None, got {factor!r}")
-    rms = np.asarray(rms_um, dtype=float)
-    with np.errstate(invalid="ignore", over="ignore"):
-        return ~finite | ~(rms <= factor * np.asarray(rms0_um, dtype=float))
+    rms, rms0, fin = np.broadcast_arrays(np.asarray(rms_um, dtype=float), np.asarray(rms0_um, dtype=float), finite)
+    out = np.empty(rms.shape, dtype=bool)
+    _diverged_into(np.ascontiguousarray(rms).ravel(), np.ascontiguousarray(rms0).ravel(),
+                   np.ascontiguousarray(fin).ravel(), float(factor), out.reshape(-1))
+    return out

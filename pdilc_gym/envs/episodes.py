@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, Contour, make_contour, procedural_contour, sample_contour
-from pdilc_gym.divergence import is_diverged
 from pdilc_gym.envs.config import FOCUS_MAX_DRAWS, EnvConfig, random_family
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker, is_every_row
+from pdilc_gym.envs.rules import RMS_FLOOR_UM, MemberState, StepRules, advance
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
@@ -32,7 +32,6 @@ __all__ = ["EpisodeBatch", "RESET_OPTIONS", "info_for_member", "infos_for_member
 #: Valid keys of ``reset(options=...)``.
 RESET_OPTIONS = ("contour", "plant")
 
-_RMS_FLOOR_UM = 1e-12  # floor of RMS values inside logs [µm] (degenerate, motionless references)
 _EVERY = slice(None)  # the index of every member (EpisodeBatch._rows)
 _SEED_HIGH = 2**63 - 1
 
@@ -133,6 +132,9 @@ class EpisodeBatch:
         self.peak_history: list[list[float]] = [[] for _ in range(b)]  # peak contour error per trial [µm]
         self._spare = np.random.default_rng(0)  # stands in for members not stepped (never drawn from)
         self._base_name = "log_improvement" if config.reward == "log_improvement" else "neg_log_rms"
+        self._rules = StepRules(config.divergence_factor, config.reward == "log_improvement", config.diverged_return,
+                                config.max_trials, self._terminate_at_end)
+        self._state = MemberState(self.trial, self.rms0, self.prev_rms, self.ret, self.done, self.diverged)
 
     # ------------------------------------------------------------------ spaces
     @property
@@ -310,29 +312,8 @@ class EpisodeBatch:
         members = None if full or self._covers_batch(idx) else idx  # only these are simulated
         m = self.ilc.step(gains, rng=noise, q_cutoff_hz=cut, lead=lead, members=members)
 
-        cfg = self.config
-        trial = self.trial[rows] + 1
-        self.trial[rows] = trial
         rms, axis, peak = m.scalar_metrics(rows)
-        rms0, prev = self.rms0[rows], self.prev_rms[rows].copy()
-        finite = m.finite[rows] & np.isfinite(rms) & np.isfinite(axis).all(axis=1) & np.isfinite(peak)
-        div = is_diverged(rms, rms0, finite=finite, factor=cfg.divergence_factor)
-        safe = np.where(div, prev, np.maximum(rms, _RMS_FLOOR_UM))
-        if cfg.reward == "log_improvement":
-            base = np.log(np.maximum(prev, _RMS_FLOOR_UM) / safe)
-        else:
-            base = -np.log(safe / np.maximum(rms0, _RMS_FLOOR_UM))
-        ret = self.ret[rows]
-        penalty = np.where(div, cfg.diverged_return - ret, 0.0)
-        base = np.where(div, 0.0, base)
-        reward = base + penalty
-        self.ret[rows] = ret + reward
-        end = (trial >= cfg.max_trials) & ~div
-        terminated = div | end if self._terminate_at_end else div
-        truncated = end & ~terminated
-        self.done[rows] = terminated | truncated
-        self.prev_rms[rows] = rms
-        self.diverged[rows] = div
+        out = advance(idx, rms, axis, peak, m.finite[rows], self._rules, self._state)
         self.last_action[rows] = eff_k
         self.gains[rows] = gains_k
         if cut_k is not None:
@@ -342,8 +323,9 @@ class EpisodeBatch:
             self.history[i].append(r)
             self.axis_history[i].append(a)
             self.peak_history[i].append(p)
-        obs = self._observe(m, idx, rows, rms, prev, axis, peak)
-        return obs, reward, terminated, truncated, self._info(rows, idx, rms, axis, peak, base, penalty)
+        obs = self._observe(m, idx, rows, rms, out.prev_rms_um, axis, peak)
+        info = self._info(rows, idx, rms, axis, peak, out.base, out.penalty, out.rms_ratio)
+        return obs, out.reward, out.terminated, out.truncated, info
 
     # ------------------------------------------------------------------ one-shot run
     def one_shot(self, actions: np.ndarray, idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -378,8 +360,8 @@ class EpisodeBatch:
         peak = np.array([self.peak_history[i][-1] for i in idx])
         if cfg.reward == "log_improvement":
             with np.errstate(invalid="ignore", divide="ignore"):
-                final = np.maximum(np.nan_to_num(rms, nan=np.inf), _RMS_FLOOR_UM)
-                total = np.log(np.maximum(self.rms0[idx], _RMS_FLOOR_UM) / final)
+                final = np.maximum(np.nan_to_num(rms, nan=np.inf), RMS_FLOOR_UM)
+                total = np.log(np.maximum(self.rms0[idx], RMS_FLOOR_UM) / final)
             reward = np.where(div, cfg.diverged_return, total)
         else:
             reward = self.ret[idx].copy()
@@ -418,13 +400,14 @@ class EpisodeBatch:
             compiled=self.ilc.backend == "numba",  # the same numbers, compiled where numba runs the trials
         )
 
-    def _info(self, rows, idx, rms, axis, peak, base, penalty) -> dict[str, Any]:
+    def _info(self, rows, idx, rms, axis, peak, base, penalty, ratio=None) -> dict[str, Any]:
         """Batched info of members ``idx`` (``rows``: the same as an index, :meth:`_rows`): 1-D arrays
         are one scalar per member, 2-D arrays one list per member, Python lists one object per member,
-        dicts nest."""
+        dicts nest. ``ratio``: ``rms / rms0`` if the step's rules computed it."""
         rms0 = self.rms0[rows].copy()
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            ratio = rms / rms0
+        if ratio is None:
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                ratio = rms / rms0
         info: dict[str, Any] = {
             "trial": self.trial[rows].copy(),
             "contour_rms_um": np.array(rms, dtype=float),

@@ -44,6 +44,7 @@ import numpy as np
 import scipy.fft
 from gymnasium import spaces
 
+from pdilc_gym import _kernels_features as kf
 from pdilc_gym.laws import gain_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
 
@@ -400,8 +401,6 @@ class FeatureMaker:
 
     def _compute_compiled(self, metrics, idx, trial_fraction, rms, prev_rms, axis, peak, rms0, axis0, peak0,
                           last_action) -> np.ndarray:
-        from pdilc_gym import _kernels_features as kf
-
         k = idx.size
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         ce, le, n = metrics.contour_error_mm, metrics.learning_error_mm, self.n_samples
