@@ -19,7 +19,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["ratios", "assemble"]
+__all__ = ["ratios", "assemble", "actions_to_params"]
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
@@ -177,3 +177,30 @@ def assemble(logs, energy, trial_fraction, last_action, n_chunks, nan_fill, low,
             if not v <= high[c]:
                 v = high[c]
             obs[r, c] = np.float32(v)
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def actions_to_params(a, to_float32, hi, n_gains, with_filter, n_grid, max_lead, gains, grid_k, lead,
+                      eff):  # pragma: no cover - compiled
+    """:meth:`pdilc_gym.envs.features.ActionMap.to_params`'s arithmetic on finite actions ``a`` (B, dim) float64:
+    each component clipped to [-1, 1] (and rounded to float32 if ``to_float32``), the gains
+    ``round(hi (a + 1) / 2, 12)`` (``rint(x 1e12) / 1e12``), with a filter the cutoff's grid index and the lead
+    (``rint``, half to even); ``eff`` the clipped actions (float32; the caller snaps the filter components).
+    Returns False, writing nothing, if any action is not finite."""
+    for r in range(a.shape[0]):
+        for c in range(a.shape[1]):
+            if not np.isfinite(a[r, c]):
+                return False
+    for r in range(a.shape[0]):
+        for c in range(a.shape[1]):
+            x = min(max(a[r, c], -1.0), 1.0)
+            if to_float32:
+                x = np.float64(np.float32(x))
+            eff[r, c] = np.float32(x)
+            if c < n_gains:
+                gains[r, c] = np.rint(hi[c] * (x + 1.0) / 2.0 * 1e12) / 1e12
+            elif c == n_gains and with_filter:
+                grid_k[r] = np.int64(np.rint((x + 1.0) / 2.0 * (n_grid - 1)))
+            elif with_filter:
+                lead[r] = np.int64(np.rint((x + 1.0) / 2.0 * max_lead))
+    return True

@@ -196,3 +196,66 @@ def test_env_observations_use_the_compiled_path_and_match():
             episodes.rms0, episodes.axis0, episodes.peak0, episodes.last_action)
     np.testing.assert_array_equal(episodes.features.compute(*args), obs[None])
     np.testing.assert_array_equal(episodes.features.compute(*args, compiled=True), obs[None])
+
+
+def _numpy_to_params(m, actions):
+    """ActionMap.to_params written out in numpy (its code before the compiled pass)."""
+    from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ, _cutoff_action
+
+    a = np.asarray(actions)
+    single = a.dtype == np.float32
+    a = np.asarray(a, dtype=np.float64)
+    a = np.minimum(np.maximum(a, -1.0), 1.0)
+    if not single:
+        with np.errstate(under="ignore"):
+            a = a.astype(np.float32).astype(np.float64)
+    ng = len(m.gain_names)
+    gains = np.round(m.hi * (a[:, :ng] + 1.0) / 2.0, 12)
+    eff = a.astype(np.float32)
+    if not m.with_filter:
+        return gains, None, None, eff
+    k = np.rint((a[:, ng] + 1.0) / 2.0 * (Q_CUTOFF_GRID_HZ.size - 1)).astype(int)
+    lead = np.rint((a[:, ng + 1] + 1.0) / 2.0 * m.max_lead).astype(np.int64)
+    eff[:, ng] = _cutoff_action(k)
+    eff[:, ng + 1] = m._lead_action(lead)
+    return gains, Q_CUTOFF_GRID_HZ[k], lead, eff
+
+
+@pytest.mark.parametrize("law, action_set", [("pdilc", "gains"), ("pdilc", "gains+filter"), ("ccilc", "gains+filter")])
+def test_compiled_action_mapping_equals_numpy(law, action_set):
+    from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ, ActionMap
+
+    m = ActionMap(law, action_set, max_lead=300)
+    rng = np.random.default_rng(11)
+    grid_half = 2.0 * (np.arange(Q_CUTOFF_GRID_HZ.size - 1) + 0.5) / (Q_CUTOFF_GRID_HZ.size - 1) - 1.0  # rint ties
+    lead_half = 2.0 * (np.arange(300) + 0.5) / 300 - 1.0
+    for dtype in (np.float32, np.float64, np.int64, np.bool_):
+        for _ in range(20):
+            a = rng.uniform(-1.3, 1.3, (int(rng.integers(1, 65)), m.dim))
+            huge, tiny = {np.float64: (1e300, 1e-320), np.float32: (3e38, 1e-45)}.get(dtype, (1.0, 0.0))  # in range
+            a[rng.random(a.shape) < 0.05] = rng.choice([huge, -huge, tiny, -0.0, 1.0, -1.0])
+            if m.with_filter:
+                a[::3, -2] = rng.choice(grid_half, a[::3].shape[0])
+                a[1::3, -1] = rng.choice(lead_half, a[1::3].shape[0])
+            a = a.astype(dtype) if dtype is not np.bool_ else a > 0
+            if dtype is np.int64:
+                a[0, 0] = 2**62
+            got, want = m.to_params(a), _numpy_to_params(m, a)
+            for g, w in zip(got, want, strict=True):
+                if w is None:
+                    assert g is None
+                else:
+                    np.testing.assert_array_equal(g, w, strict=True)
+
+
+def test_non_finite_actions_are_refused_before_the_step():
+    env = gym.make("PDILCStage-v0", action_set="gains+filter", max_trials=3)
+    env.reset(seed=0)
+    for bad in (np.nan, np.inf, -np.inf):
+        for j in (0, 5, 7):
+            a = np.zeros(8, dtype=np.float32)
+            a[j] = bad
+            with pytest.raises(ValueError, match="actions must be finite"):
+                env.step(a)
+    assert env.unwrapped._episodes.trial[0] == 0  # nothing ran
+    assert env.step(np.zeros(8, dtype=np.float32))[4]["trial"] == 1

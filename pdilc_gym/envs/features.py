@@ -190,21 +190,17 @@ class ActionMap:
             a = a[None]
         if a.ndim != 2 or a.shape[-1] != self.dim:
             raise ValueError(f"actions must have {self.dim} components ({', '.join(self.names)}), got shape {a.shape}")
-        if not np.isfinite(a).all():
+        # one compiled pass (it refuses non-finite actions first): clip first (a float64 beyond float32's range must
+        # not overflow), then the action space's precision (float32 actions clip to float32 values: no change)
+        a, b, ng = np.ascontiguousarray(a), a.shape[0], len(self.gain_names)
+        gains, eff = np.empty((b, ng)), np.empty((b, self.dim), dtype=np.float32)
+        k, lead = np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64)
+        if not kf.actions_to_params(a, not single, self.hi, ng, self.with_filter, Q_CUTOFF_GRID_HZ.size, self.max_lead,
+                                    gains, k, lead, eff):
             raise ValueError("actions must be finite")
-        # clip first (a float64 beyond float32's range must not overflow), then the action space's precision
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
-        if not single:  # (float32 actions clip to float32 values: the round trip would change nothing)
-            with np.errstate(under="ignore"):  # a tiny float64 rounds to 0 in float32, as it should
-                a = a.astype(np.float32).astype(np.float64)
-        ng = len(self.gain_names)
-        gains = _round12(self.hi * (a[:, :ng] + 1.0) / 2.0)
-        eff = a.astype(np.float32)
         if not self.with_filter:
             return gains, None, None, eff
-        k = np.rint((a[:, ng] + 1.0) / 2.0 * (Q_CUTOFF_GRID_HZ.size - 1)).astype(int)
-        lead = np.rint((a[:, ng + 1] + 1.0) / 2.0 * self.max_lead).astype(np.int64)
-        eff[:, ng] = _cutoff_action(k)
+        eff[:, ng] = _cutoff_action(k)  # the filter components snapped to their grids
         eff[:, ng + 1] = self._lead_action(lead)
         return gains, Q_CUTOFF_GRID_HZ[k], lead, eff
 
@@ -267,11 +263,6 @@ class ActionMap:
 
     def _lead_action(self, lead):
         return np.float32(2.0 * np.asarray(lead) / self.max_lead - 1.0)
-
-
-def _round12(x: np.ndarray) -> np.ndarray:
-    # exactly np.round(x, 12) (numpy multiplies by 10**12, rounds half to even, divides), without its overhead
-    return np.rint(x * 1e12) / 1e12
 
 
 def _cutoff_action(k):
