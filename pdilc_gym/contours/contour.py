@@ -451,8 +451,12 @@ class Contour:
             raise ValueError(
                 f"contour {self._name!r} is not usable by the position-domain law: y is not "
                 f"a function of x (with finite slope) on {desc}. Use a time-domain/CCILC law, or a contour "
-                f"whose every segment is a function of x ({pdilc_hint()})"
+                f"whose every segment is a function of x ({pdilc_hint()}){self._not_function_of_x_note()}"
             )
+
+    def _not_function_of_x_note(self) -> str:
+        """More on a refusal of :meth:`_require_function_of_x` (a subclass's remedy)."""
+        return ""
 
     def y_ref_of_x_mm(self, x_mm):
         """Position-domain slave reference ``y_ref(x)`` (PAPER-NOTES D6).

@@ -34,7 +34,7 @@ import numpy as np
 from pdilc_gym.contours._checks import as_float
 from pdilc_gym.contours.builders import from_waypoints
 from pdilc_gym.contours.contour import Contour
-from pdilc_gym.contours.timed import from_samples
+from pdilc_gym.contours.timed import REVERSAL_TOL_MM, from_samples
 from pdilc_gym.contours.timing import DEFAULT_DURATION_S, DEFAULT_TS_S
 
 __all__ = ["from_csv", "from_csv_command_line", "CSV_KINDS", "TIME_COLUMNS", "X_COLUMNS", "Y_COLUMNS", "MAX_AUTO_WAYPOINTS",
@@ -200,7 +200,7 @@ def _decide(kind, has_time, rows, n, ts, path, header):
 
 
 def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_s=DEFAULT_TS_S, name=None,
-             resample=False) -> Contour:
+             resample=False, reversal_tol_mm=REVERSAL_TOL_MM) -> Contour:
     """A contour from a CSV file: a timed trajectory or waypoints (see the module docstring).
 
     Blank lines and lines starting with ``#`` are skipped.  An optional header line (any non-numeric
@@ -225,6 +225,9 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
     resample : bool
         Timed with a time column: interpolate non-uniform increasing times linearly onto the
         ``ts_s`` grid (from the first time to the last whole sample) instead of refusing them.
+    reversal_tol_mm : float
+        Timed: x reversals up to this size (mm) do not cut the trajectory into a new piece
+        (:func:`pdilc_gym.contours.from_samples`; default 1 µm).
 
     Returns
     -------
@@ -245,6 +248,7 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
     if not isinstance(resample, (bool, np.bool_)):
         raise TypeError(f"resample must be a bool, got {resample!r}")
     ts_s = as_float(ts_s, "ts_s", positive=True)
+    reversal_tol_mm = as_float(reversal_tol_mm, "reversal_tol_mm", nonnegative=True)
     if duration_s is not None:
         duration_s = as_float(duration_s, "duration_s", positive=True)
     p, text = _read_text(path)
@@ -272,7 +276,7 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
                              f"{ts_s} s asks for {n}; leave duration_s out for a timed file")
         if closed:
             raise ValueError("closed=True applies to waypoints only; a timed trajectory is used as it is")
-        return from_samples(xy[:, 0], xy[:, 1], ts_s=ts_s, name=name)
+        return from_samples(xy[:, 0], xy[:, 1], ts_s=ts_s, name=name, reversal_tol_mm=reversal_tol_mm)
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(msg if msg.startswith(p) else f"{p}: {msg}") from None

@@ -3,10 +3,14 @@
 :func:`from_samples` takes the stage's samples ``x_mm[k], y_mm[k]`` at ``t_k = k ts_s`` and makes a
 :class:`TimedContour`: the reference *is* the samples (no re-timing). Its geometry is the polyline
 through the samples, so the contour error (D4) is the exact distance to that polyline. The
-polyline is cut into segments where the master x reverses direction (like the sector's corners), so
+polyline is cut into segments where the master x reverses direction (like the sector's corners) by
+more than ``reversal_tol_mm`` (default :data:`REVERSAL_TOL_MM`, 1 µm: smaller reversals are noise,
+and a piece of a few noisy samples would give the position-domain law a wild tangent extension), so
 that the position-domain law (D6) can use the trajectory wherever y is a function of x on each
 piece; sample ``k`` belongs to the piece that starts at or before it (a reversal sample starts the
-next piece). ``y_ref(x)`` on a piece is the piecewise-linear interpolant through its samples.
+next piece). ``y_ref(x)`` on a piece is the piecewise-linear interpolant through its samples that
+advance x (all of them on a strictly monotone piece); a piece whose other samples lie further than
+the tolerance from it in y (e.g. y moving while x rests) is not a function of x.
 
 Velocities and accelerations are central differences of the samples (``numpy.gradient``). The
 tangent direction (CCILC) is the direction of the central difference along the piece, carried over
@@ -23,33 +27,16 @@ import numpy as np
 from pdilc_gym.contours._checks import as_float, as_float_array
 from pdilc_gym.contours.contour import STROKE_MM, Contour, check_chain
 from pdilc_gym.contours.segments import PolylineSegment
-from pdilc_gym.contours.segments._polyline import PolylineDistance
+from pdilc_gym.contours.segments._polyline import PolylineDistance, monotone_pieces
 from pdilc_gym.contours.timing import DEFAULT_TS_S
 
-__all__ = ["TimedContour", "from_samples", "monotone_pieces"]
+__all__ = ["TimedContour", "from_samples", "monotone_pieces", "REVERSAL_TOL_MM"]
 
 _REST_MM = 1e-6  # arc length per sample below which the curvature is carried over
 
-
-def monotone_pieces(x_mm: np.ndarray) -> np.ndarray:
-    """First samples of the pieces on which ``x_mm`` does not reverse direction.
-
-    Steps with no change of x continue the current direction; a piece starts at the sample where
-    the first step of a new direction begins.
-
-    Examples
-    --------
-    >>> monotone_pieces(np.array([0.0, 1.0, 2.0, 2.0, 1.0, 0.0, 0.5])).tolist()
-    [0, 3, 5]
-    """
-    sign = np.sign(np.diff(x_mm))
-    nz = np.flatnonzero(sign)
-    if nz.size == 0:
-        return np.zeros(1, dtype=np.intp)
-    # carry the last non-zero direction over zero steps (leading zeros take the first direction)
-    filled = sign[nz][np.maximum(np.searchsorted(nz, np.arange(sign.size), side="right") - 1, 0)]
-    change = np.flatnonzero(filled[1:] != filled[:-1]) + 1
-    return np.concatenate([[0], change]).astype(np.intp)
+#: Default x reversal [mm] below which a timed trajectory is not cut into a new piece: noise on a
+#: logged or computed trajectory, not a corner (``reversal_tol_mm`` of :func:`from_samples`).
+REVERSAL_TOL_MM = 1e-3
 
 
 def _fill_gaps(values: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -87,10 +74,11 @@ class TimedContour(Contour):
     samples linearly in time.
     """
 
-    __slots__ = ("_path",)
+    __slots__ = ("_path", "_reversal_tol")
 
-    def __init__(self, name, x_mm, y_mm, ts_s=DEFAULT_TS_S, stroke_mm=STROKE_MM):
+    def __init__(self, name, x_mm, y_mm, ts_s=DEFAULT_TS_S, stroke_mm=STROKE_MM, reversal_tol_mm=REVERSAL_TOL_MM):
         s = object.__setattr__
+        tol = as_float(reversal_tol_mm, "reversal_tol_mm", nonnegative=True)
         x = np.array(as_float_array(x_mm, "x_mm"), dtype=np.float64)
         y = np.array(as_float_array(y_mm, "y_mm"), dtype=np.float64)
         if x.ndim != 1 or x.shape != y.shape:
@@ -101,9 +89,9 @@ class TimedContour(Contour):
         ts = as_float(ts_s, "ts_s", positive=True)
         if not np.any((np.diff(x) != 0.0) | (np.diff(y) != 0.0)):
             raise ValueError(f"timed trajectory {name!r} does not move (all {n} samples at one point)")
-        starts = monotone_pieces(x)
+        starts = monotone_pieces(x, tol)
         stops = np.append(starts[1:], n - 1)
-        segs = check_chain(name, [PolylineSegment(np.column_stack([x[a:b + 1], y[a:b + 1]]))
+        segs = check_chain(name, [PolylineSegment(np.column_stack([x[a:b + 1], y[a:b + 1]]), x_tol_mm=tol)
                                   for a, b in zip(starts, stops)])
         ends = np.append(starts[1:], n)
         slices = tuple(slice(int(a), int(b)) for a, b in zip(starts, ends))
@@ -122,7 +110,7 @@ class TimedContour(Contour):
         for key, value in (("_name", name), ("_segments", segs), ("_ts", ts), ("_n", n),
                            ("_durations", durations), ("_weights", durations), ("_bounds", bounds),
                            ("segment_index", seg_idx.astype(np.intp)), ("_slices", slices),
-                           ("t_s", np.arange(n) * ts)):
+                           ("t_s", np.arange(n) * ts), ("_reversal_tol", tol)):
             s(self, key, value)
         for arr in (durations, bounds, self.segment_index, self.t_s):
             arr.setflags(write=False)
@@ -131,7 +119,12 @@ class TimedContour(Contour):
         self._finish(out, stroke_mm)
 
     def __reduce__(self):
-        return (TimedContour, (self._name, np.asarray(self.x_mm), np.asarray(self.y_mm), self._ts, self._stroke))
+        return (TimedContour, (self._name, np.asarray(self.x_mm), np.asarray(self.y_mm), self._ts, self._stroke,
+                               self._reversal_tol))
+
+    def _not_function_of_x_note(self) -> str:
+        return (f". The trajectory's pieces are cut where x reverses by more than reversal_tol_mm={self._reversal_tol:g} mm; "
+                "if its x reversals there are noise, pass a larger reversal_tol_mm (from_samples, from_csv)")
 
     @property
     def is_timed(self) -> bool:
@@ -164,7 +157,8 @@ class TimedContour(Contour):
         return self._path.distance(px, py)
 
 
-def from_samples(x_mm, y_mm, ts_s=DEFAULT_TS_S, name="samples", stroke_mm=STROKE_MM) -> TimedContour:
+def from_samples(x_mm, y_mm, ts_s=DEFAULT_TS_S, name="samples", stroke_mm=STROKE_MM,
+                 reversal_tol_mm=REVERSAL_TOL_MM) -> TimedContour:
     """A timed trajectory from the stage's samples ``x_mm[k], y_mm[k]`` at ``t_k = k ts_s`` (D10).
 
     Parameters
@@ -176,6 +170,9 @@ def from_samples(x_mm, y_mm, ts_s=DEFAULT_TS_S, name="samples", stroke_mm=STROKE
     name : str
     stroke_mm : float
         Axis stroke (mm) the extents are checked against.
+    reversal_tol_mm : float
+        x reversals up to this size (mm, >= 0) do not cut a new piece (default :data:`REVERSAL_TOL_MM`,
+        1 µm; raise it for noisier samples, 0 cuts at every reversal); see the module docstring.
 
     Returns
     -------
@@ -190,4 +187,4 @@ def from_samples(x_mm, y_mm, ts_s=DEFAULT_TS_S, name="samples", stroke_mm=STROKE
     >>> c.n_samples, c.is_function_of_x, float(c.contour_error_mm(c.x_mm[7], c.y_mm[7]))
     (400, True, 0.0)
     """
-    return TimedContour(name, x_mm, y_mm, ts_s=ts_s, stroke_mm=stroke_mm)
+    return TimedContour(name, x_mm, y_mm, ts_s=ts_s, stroke_mm=stroke_mm, reversal_tol_mm=reversal_tol_mm)

@@ -14,7 +14,56 @@ from scipy.spatial import cKDTree
 
 from pdilc_gym.contours.segments.base import point_edge_distance
 
-__all__ = ["PolylineDistance"]
+__all__ = ["PolylineDistance", "monotone_pieces", "advancing_samples"]
+
+
+def monotone_pieces(x_mm: np.ndarray, tol_mm: float = 0.0) -> np.ndarray:
+    """First samples of the pieces on which ``x_mm`` does not reverse direction by more than ``tol_mm``.
+
+    A piece ends at its last sample at its extreme in its direction (the furthest x reached) once x has
+    come back from that extreme by more than ``tol_mm``; the next piece starts there. Steps with no
+    change of x continue the current direction; the first piece takes the direction of the first move
+    beyond ``tol_mm``. With ``tol_mm=0`` every reversal starts a piece, at the sample where the first step
+    of the new direction begins.
+
+    Examples
+    --------
+    >>> monotone_pieces(np.array([0.0, 1.0, 2.0, 2.0, 1.0, 0.0, 0.5])).tolist()
+    [0, 3, 5]
+    >>> monotone_pieces(np.array([0.0, 1.0, 0.9999, 2.0, 1.0, 0.0]), tol_mm=1e-3).tolist()
+    [0, 3]
+    """
+    x = np.asarray(x_mm, dtype=float)
+    tol = float(tol_mm)
+    starts = [0]
+    direction = 0
+    hi = lo = x[0]
+    ext, ext_i = x[0], 0
+    for k, v in enumerate(x.tolist()):
+        if direction == 0:  # the first move beyond tol sets the first piece's direction
+            hi, lo = max(hi, v), min(lo, v)
+            if v - lo > tol or hi - v > tol:
+                direction = 1 if v - lo > tol else -1
+                ext, ext_i = v, k
+            continue
+        if (v >= ext) if direction > 0 else (v <= ext):
+            ext, ext_i = v, k
+        elif abs(v - ext) > tol:  # back from the extreme by more than tol: a new piece from the extreme
+            starts.append(ext_i)
+            direction = -direction
+            seg = x[ext_i:k + 1]
+            j = seg.size - 1 - int(np.argmax(seg[::-1]) if direction > 0 else np.argmin(seg[::-1]))  # last extreme
+            ext, ext_i = float(seg[j]), ext_i + j
+    return np.asarray(starts, dtype=np.intp)
+
+
+def advancing_samples(x_mm: np.ndarray) -> np.ndarray:
+    """Indices of the samples whose x goes beyond every earlier one in the direction of ``x[-1] - x[0]``
+    (the first sample included): strictly monotone x on which ``y(x)`` can be interpolated."""
+    x = np.asarray(x_mm, dtype=float)
+    v = x if x[-1] >= x[0] else -x
+    prior = np.maximum.accumulate(v)
+    return np.concatenate([[0], np.flatnonzero(v[1:] > prior[:-1]) + 1])
 
 
 class PolylineDistance:

@@ -2,15 +2,16 @@
 
 The distance is exact (to the polyline, :class:`~pdilc_gym.contours.segments._polyline.PolylineDistance`);
 ``y(x)`` is the piecewise-linear interpolant through the vertices when their x is strictly
-monotone. No kernel row: contours with it use the numpy path.
+monotone, or monotone to within a tolerance (``x_tol_mm``: measured or noisy samples). No kernel
+row: contours with it use the numpy path.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pdilc_gym.contours._checks import as_points
-from pdilc_gym.contours.segments._polyline import PolylineDistance
+from pdilc_gym.contours._checks import as_float, as_points
+from pdilc_gym.contours.segments._polyline import PolylineDistance, advancing_samples, monotone_pieces
 from pdilc_gym.contours.segments.base import Segment, register_segment
 
 __all__ = ["PolylineSegment"]
@@ -24,10 +25,17 @@ class PolylineSegment(Segment):
     x when the x of the merged vertices is strictly monotone; :meth:`y_of_x` is then the
     piecewise-linear interpolant, continued along the first/last edge outside the x range.
 
+    With ``x_tol_mm > 0`` it is also a function of x when x never comes back by more than
+    ``x_tol_mm`` (noise on a measured trajectory) and the vertices that do not advance x lie within
+    ``x_tol_mm`` of the interpolant in y too; :meth:`y_of_x` then interpolates the vertices that
+    advance x beyond every earlier one.
+
     Parameters
     ----------
     vertices_mm : array_like, shape (M, 2)
         Vertices (mm), at least two distinct.
+    x_tol_mm : float
+        Tolerance of the function-of-x test (mm, >= 0; 0: strictly monotone x).
 
     Examples
     --------
@@ -40,7 +48,8 @@ class PolylineSegment(Segment):
 
     kind = "polyline"
 
-    def __init__(self, vertices_mm):
+    def __init__(self, vertices_mm, x_tol_mm: float = 0.0):
+        self._x_tol = tol = as_float(x_tol_mm, "x_tol_mm", nonnegative=True)
         pts = as_points(vertices_mm, "vertices_mm", 2)
         step = np.any(np.diff(pts, axis=0) != 0.0, axis=1)
         pts = pts[np.concatenate([[True], step])]
@@ -57,12 +66,18 @@ class PolylineSegment(Segment):
         if self._func_of_x:
             order = slice(None) if dx[0] > 0 else slice(None, None, -1)
             self._xs, self._ys = self._vx[order], self._vy[order]
+        elif tol > 0 and self._vx[-1] != self._vx[0] and monotone_pieces(self._vx, tol).size == 1:
+            keep = advancing_samples(self._vx)  # strictly monotone x: the interpolant's vertices
+            order = slice(None) if self._vx[-1] > self._vx[0] else slice(None, None, -1)
+            xs, ys = self._vx[keep][order], self._vy[keep][order]
+            if keep.size >= 2 and np.all(np.abs(np.interp(self._vx, xs, ys) - self._vy) <= tol):
+                self._func_of_x, self._xs, self._ys = True, xs, ys
 
     def __repr__(self) -> str:
         return f"PolylineSegment(n_vertices={self._vx.size}, start_mm={self.start_mm}, end_mm={self.end_mm})"
 
     def __reduce__(self):
-        return (type(self), (np.column_stack([self._vx, self._vy]),))
+        return (type(self), (np.column_stack([self._vx, self._vy]), self._x_tol))
 
     @property
     def n_edges(self) -> int:
