@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import pickle
 
 import numpy as np
@@ -213,3 +214,19 @@ def test_missing_file_and_directory(tmp_path):
         from_csv(tmp_path / "x.csv", kind="bezier")
     with pytest.raises(TypeError, match="path must be"):
         from_csv(3)
+
+
+@pytest.mark.parametrize("column", ["time", "t", "t_ms", "Time_us", "timestamp"])
+def test_a_column_named_like_time_is_not_silently_dropped(tmp_path, column):
+    """140 rows of a 7 s trajectory with a 'time' column were read as 140 waypoints, re-timed to 14 s
+    with a stop at every row, the column ignored without a word (new-user trial)."""
+    p = tmp_path / "timed.csv"
+    t = np.arange(140) * 0.05
+    p.write_text(f"{column},x_mm,y_mm\n" + "".join(f"{a!r},{10 * math.sin(a)!r},{5 * math.cos(a)!r}\n" for a in t.tolist()))
+    with pytest.raises(ValueError, match=rf"column '{column.lower()}' is not read as time .*name it 't_s'"):
+        from_csv(p)
+    assert from_csv(p, kind="waypoints").n_samples == 2800  # the choice stays open, as the message says
+    p.write_text(p.read_text().replace(column, "t_s", 1))
+    assert from_csv(p, resample=True).n_samples == round(t[-1] / 0.005) + 1
+    p.write_text(p.read_text().replace("t_s", "temperature", 1))  # not like time: waypoints as before
+    assert not from_csv(p).is_timed

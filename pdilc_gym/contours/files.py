@@ -13,7 +13,8 @@ A file is read as one of two things, chosen by ``kind`` (:func:`from_csv`):
 
 ``kind=None`` (the default) decides by the documented rule :data:`AUTO_RULE`: a file with a time
 column is timed; a file without one is waypoints when it has at most :data:`MAX_AUTO_WAYPOINTS`
-rows and is refused otherwise; in particular a file with exactly N rows (one per stage sample)
+rows and no column named like time (``t``, ``time``, ``t_ms``, ...: refused, since its times would be
+ignored), and is refused otherwise; in particular a file with exactly N rows (one per stage sample)
 could be either and is refused with :data:`AMBIGUOUS_MESSAGE`, which says how to choose.
 
 Bad files raise one error naming the file (and the line where there is one): ``FileNotFoundError``,
@@ -49,8 +50,8 @@ Y_COLUMNS = ("y", "y_mm")
 #: With ``kind=None``, a file without a time column is read as waypoints up to this many rows.
 MAX_AUTO_WAYPOINTS = 200
 #: The rule of ``kind=None``.
-AUTO_RULE = ("time column -> timed; no time column and at most MAX_AUTO_WAYPOINTS rows (and not N) -> "
-             "waypoints; otherwise refused")
+AUTO_RULE = ("time column -> timed; no time column, no other column named like time ('t', 'time', 't_ms', ...) "
+             "and at most MAX_AUTO_WAYPOINTS rows (and not N) -> waypoints; otherwise refused")
 #: The message for a file that could be either (``{path}``, ``{rows}``, ``{n}``, ``{ts}``, ``{hint}``).
 AMBIGUOUS_MESSAGE = (
     "{path}: {rows} rows without a time column{what}: it could be a timed trajectory or dense waypoints. "
@@ -184,18 +185,28 @@ def _waypoint_lines(pts, lines, path):
                          f"{tuple(pts[k].tolist())}; remove one (waypoints must differ)")
 
 
+def _time_like(header) -> list[str]:
+    """Header names that look like time but are not a time column (:data:`TIME_COLUMNS`): 't', 'time',
+    'timestamp', 't_ms', 'time_us', ..."""
+    return [h for h in header or () if h not in TIME_COLUMNS
+            and (h in ("t", "time", "timestamp") or h.startswith(("t_", "time_")))]
+
+
 def _decide(kind, has_time, rows, n, ts, path, header):
     """``"timed"`` or the waypoint kind for ``kind=None`` (:data:`AUTO_RULE`), or refuse."""
     if kind is not None:
         return kind
     if has_time:
         return "timed"
-    if rows != n and rows <= MAX_AUTO_WAYPOINTS:
+    like = _time_like(header)
+    if rows != n and rows <= MAX_AUTO_WAYPOINTS and not like:
         return "line"
     hint = ""
-    if header is not None and any(h in ("t", "time") for h in header):
-        hint = "; a column named 't' or 'time' is not read as time: name it 't_s' (seconds)"
-    what = f", one per stage sample (N = {n})" if rows == n else f" (more than {MAX_AUTO_WAYPOINTS} waypoints)"
+    if like:
+        hint = (f"; the column {like[0]!r} is not read as time (only {' or '.join(map(repr, TIME_COLUMNS))}, in "
+                "seconds): name it 't_s' for a timed trajectory")
+    what = (f", one per stage sample (N = {n})" if rows == n else f" (more than {MAX_AUTO_WAYPOINTS} waypoints)"
+            if not like or rows > MAX_AUTO_WAYPOINTS else f" but a column {like[0]!r}")
     raise ValueError(AMBIGUOUS_MESSAGE.format(path=path, rows=rows, what=what, ts=ts, hint=hint))
 
 
@@ -284,7 +295,8 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
 
 #: Added to a CSV file's refusal on a command line, where ``kind=`` and ``resample=`` cannot be given.
 COMMAND_LINE_HINT = (" (on the command line: a 't_s' column makes the file a timed trajectory, its times on the "
-                     "ts_s grid; a file of at most {n} rows without one is read as waypoints; kind= and resample= "
+                     "ts_s grid; a file of at most {n} rows without one (nor a column named like time) is read as "
+                     "waypoints; kind= and resample= "
                      "are options of pdilc_gym.contours.from_csv in Python)")
 
 
