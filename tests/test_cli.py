@@ -184,7 +184,7 @@ def test_csv_contour_and_help_texts(tmp_path, capsys):
     path.write_text("x,y\n0,0\n5,2\n10,3\n")
     code, out, err = _main(["run", "--contour", str(path), "--trials", "1", "--no-sigma"], capsys)
     assert code == 0, err
-    assert json.loads(out)["contour"] == "path"
+    assert json.loads(out)["contour"] == "path.txt"
     with pytest.raises(SystemExit):
         cli.main(["run", "--help"])
     text = capsys.readouterr().out
@@ -266,3 +266,19 @@ def test_a_reader_that_closes_the_pipe_gets_no_traceback():
     err = proc.stderr.read()
     proc.stderr.close()
     assert proc.wait(timeout=60) == 1 and "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
+def test_a_csv_file_named_like_a_paper_contour_is_not_taken_for_it(tmp_path, capsys):
+    """`--contour c/parabola.csv --gains paper` reported the contour as 'parabola' and used Table 1's parabola
+    row for a user's file (new-user trial); the file is 'parabola.csv', with the sector's row and the note."""
+    from pdilc_gym.cli import main
+    from pdilc_gym.laws import paper_gains
+
+    f = tmp_path / "parabola.csv"
+    f.write_text("x,y\n0,0\n5,2\n10,3\n")
+    assert main(["run", "--contour", str(f), "--law", "pdilc", "--gains", "paper", "--trials", "1", "--no-sigma"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert doc["contour"] == "parabola.csv"
+    assert "Table 1 has no row for 'parabola.csv'" in err
+    assert doc["gains"] == paper_gains("sector", "pdilc") != paper_gains("parabola", "pdilc")

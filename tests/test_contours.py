@@ -750,7 +750,7 @@ def test_csv_round_trip(tmp_path):
     np.savetxt(p, pts, delimiter=",", header="x_mm,y_mm", comments="")
     c = from_csv(p, closed=True)
     ref = from_waypoints(pts, closed=True)
-    assert c.name == "pent"
+    assert c.name == "pent.csv"
     np.testing.assert_array_equal(c.x_mm, ref.x_mm)
     np.testing.assert_array_equal(c.y_mm, ref.y_mm)
     assert len(c.segments) == 5

@@ -50,7 +50,7 @@ def timed_trio(tmp_path_factory):
 def test_timed_csv_is_the_samples_as_they_are(timed_trio):
     ref, samples, csv = timed_trio
     assert isinstance(csv, TimedContour) and csv.is_timed and not ref.is_timed
-    assert csv.name == "bump" and csv.n_samples == 2800 and csv.ts_s == 0.005
+    assert csv.name == "bump.csv" and csv.n_samples == 2800 and csv.ts_s == 0.005
     for c in (samples, csv):
         np.testing.assert_allclose(c.x_mm, ref.x_mm, rtol=0, atol=1e-12)
         np.testing.assert_allclose(c.y_mm, ref.y_mm, rtol=0, atol=1e-12)

@@ -215,7 +215,7 @@ def test_a_user_contour_from_a_csv_file(tmp_path):
     path = tmp_path / "bump.csv"
     path.write_text("x,y\n0,0\n10,5\n20,0\n")
     doc = S.score(["pid-only", "paper-pdilc"], [str(path)], ["pdilc"], seeds=[0], trials=2, reference=False)
-    assert {r["contour"] for r in doc["records"]} == {"bump"}
+    assert {r["contour"] for r in doc["records"]} == {"bump.csv"}
     assert all(r["status"] == "ok" for r in doc["records"])
 
 

@@ -99,7 +99,7 @@ def test_two_different_contours_of_one_name_are_refused_as_such(tmp_path):
     for folder, y in (("a", 2), ("b", 1)):
         (tmp_path / folder).mkdir()
         (tmp_path / folder / "shape.csv").write_text(f"x,y\n0,0\n5,{y}\n10,3\n")
-    with pytest.raises(ValueError, match="two different contours are named 'shape': the records and reports key "
+    with pytest.raises(ValueError, match="two different contours are named 'shape.csv': the records and reports key "
                                          "contours by name, so rename one"):
         S.check_args(["pid-only"], [str(tmp_path / "a/shape.csv"), str(tmp_path / "b/shape.csv")], ["pdilc"], [0], 1, 1)
     with pytest.raises(ValueError, match="contour figure-eight given more than once"):  # an alias is the same one

@@ -630,7 +630,7 @@ def _check_repeats(policies, contours, laws) -> None:
         specs = {_contour_key(c) for c, x in zip(contours, labels) if x == name}
         if len(specs) > 1:  # e.g. a/shape.csv and b/shape.csv, or a re-timed Contour beside its name
             raise ValueError(f"two different contours are named {name!r}: the records and reports key contours by "
-                             "name, so rename one (a file's name is its stem; a Contour's its .name)")
+                             "name, so rename one (a file's name is its file name; a Contour's its .name)")
     for what, items in (("policy", policies), ("contour", labels), ("law", laws)):  # seeds: check_seeds
         check_distinct(what, items)
 

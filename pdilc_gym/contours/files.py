@@ -232,7 +232,8 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
     ts_s : float
         The stage's sample time (s).
     name : str, optional
-        Default: the file's stem.
+        Default: the file's name, extension included (``"parabola.csv"``: a file is never taken for
+        the paper's contour of that name, e.g. by ``gains="paper"`` or the scorer's Table 1 rows).
     resample : bool
         Timed with a time column: interpolate non-uniform increasing times linearly onto the
         ``ts_s`` grid (from the first time to the last whole sample) instead of refusing them.
@@ -271,7 +272,7 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
     data = _numbers(rows, (ix, iy, it) if timed and it is not None else (ix, iy), p)
     lines = [ln for ln, _ in rows]
     if name is None:
-        name = os.path.splitext(os.path.basename(p))[0] or "csv"
+        name = os.path.basename(p) or "csv"  # the file name, extension included: never a built-in contour's name
     need = 3 if kind == "spline" else 2
     if data.shape[0] < need:
         raise ValueError(f"{p}: {data.shape[0]} point(s); kind={kind!r} needs at least {need}")
