@@ -354,6 +354,11 @@ def _operator(kind: str, cutoff_hz: float, order: int, n: int, ts_s: float) -> Q
         b = np.atleast_1d(np.squeeze(bd))
         a = np.atleast_1d(np.squeeze(ad))
         return QOperator(kind, n, ts_s, b / a[0], a / a[0], False, None)
+    if n < 2 * order:  # the edge correction solves for 2 x order initial states from the trial's samples
+        raise ValueError(
+            f"q_order={order} needs trials of at least {2 * order} samples (the zero-phase filter's edge correction "
+            f"has {2 * order} initial states), got {n}; use a lower q_order (at most {n // 2}) or q_filter='none'"
+            if n >= 2 else f"the zero-phase Q filter needs trials of at least 2 samples, got {n}")
     fs = 1.0 / ts_s
     zeros, poles, gain = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs, output="zpk")
     b, a = scipy.signal.zpk2tf(zeros, poles, gain)  # what butter(..., output="ba") returns

@@ -245,3 +245,17 @@ def test_validation_messages():
     op = QFilter().operator(100, TS)
     with pytest.raises(ValueError, match="N=100"):
         op.apply(np.zeros(99))
+
+
+@pytest.mark.parametrize("order, n", [(3, 2), (3, 5), (8, 15), (1, 1)])
+def test_a_trial_too_short_for_the_edge_correction_is_refused_clearly(order, n):
+    """Trials of fewer than 2 x order samples failed inside scipy with 'expected square matrix' (new-user trial)."""
+    with pytest.raises(ValueError, match=rf"needs trials of at least {max(2 * order, 2)} samples"):
+        QFilter("butter", cutoff_hz=2.0, order=order).validate(0.005, n_samples=n)
+
+
+def test_the_shortest_trial_of_an_order_is_built():
+    x = np.random.default_rng(0).normal(size=6)
+    op = QFilter("butter", cutoff_hz=20.0, order=3).operator(6, 0.005)
+    np.testing.assert_allclose(op.apply(x), scipy.signal.filtfilt(*scipy.signal.butter(3, 20.0, fs=200.0), x, method="gust"),
+                               rtol=1e-9, atol=1e-12)
