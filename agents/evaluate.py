@@ -37,7 +37,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, atomic_write_bytes, atomic_write_text, check_output_dir
 from pdilc_gym.agents import analysis as A
 from pdilc_gym.agents import figures as F
@@ -310,29 +310,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}", file=sys.stderr)
         return 2
     command = "python -m pdilc_gym.agents.evaluate " + shlex.join(argv)
-    t0 = time.perf_counter()
-    docs = score_suites(plan["runs"], plan["suites"], args.baselines, plan["law"], plan["seeds"], args.trials,
-                        contours_limit=args.contours_limit, env_options=plan["env_options"], workers=args.workers,
-                        ray=args.ray, ray_address=args.ray_address, trust_model=args.trust_model, tuned=args.tuned,
-                        reference=args.reference, progress=not args.no_progress, command=command,
-                        robust_seeds=plan["robust_seeds"])
-    out = Path(args.out)
-    for suite, doc in docs.items():
-        S.write_outputs(doc, out / suite, data=True)
-    result = analyse(docs, plan["agents"], args.baselines, plan["law"], args.trials)
-    result.update(command=command, wall_s=round(time.perf_counter() - t0, 1), baselines=list(args.baselines),
-                  agents=R.agent_records(plan["agents"]))
-    atomic_write_text(out / "agents_eval.json", dumps(result))
-    print(R.format_targets(result), file=sys.stderr)
-    if args.report:
-        report = Path(args.report)
-        figures = _write_figures(result, plan["agents"], report.parent / "figures")
-        atomic_write_text(report, R.render_report(result, plan["agents"], figures))
-        print(f"wrote {report} and {len(figures)} figure(s) in {report.parent / 'figures'}", file=sys.stderr)
-    if args.readme:
-        link = os.path.relpath(Path(args.report).resolve(), Path(args.readme).resolve().parent)
-        R.write_readme_block(Path(args.readme), R.readme_table(result, report=Path(link).as_posix()))
-        print(f"rewrote the agents table of {args.readme}", file=sys.stderr)
+    try:
+        with sigterm_as_interrupt():
+            t0 = time.perf_counter()
+            docs = score_suites(plan["runs"], plan["suites"], args.baselines, plan["law"], plan["seeds"], args.trials,
+                                contours_limit=args.contours_limit, env_options=plan["env_options"], workers=args.workers,
+                                ray=args.ray, ray_address=args.ray_address, trust_model=args.trust_model, tuned=args.tuned,
+                                reference=args.reference, progress=not args.no_progress, command=command,
+                                robust_seeds=plan["robust_seeds"])
+            out = Path(args.out)
+            for suite, doc in docs.items():
+                S.write_outputs(doc, out / suite, data=True)
+            result = analyse(docs, plan["agents"], args.baselines, plan["law"], args.trials)
+            result.update(command=command, wall_s=round(time.perf_counter() - t0, 1), baselines=list(args.baselines),
+                          agents=R.agent_records(plan["agents"]))
+            atomic_write_text(out / "agents_eval.json", dumps(result))
+            print(R.format_targets(result), file=sys.stderr)
+            if args.report:
+                report = Path(args.report)
+                figures = _write_figures(result, plan["agents"], report.parent / "figures")
+                atomic_write_text(report, R.render_report(result, plan["agents"], figures))
+                print(f"wrote {report} and {len(figures)} figure(s) in {report.parent / 'figures'}", file=sys.stderr)
+            if args.readme:
+                link = os.path.relpath(Path(args.report).resolve(), Path(args.readme).resolve().parent)
+                R.write_readme_block(Path(args.readme), R.readme_table(result, report=Path(link).as_posix()))
+                print(f"rewrote the agents table of {args.readme}", file=sys.stderr)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: each file is written whole (atomically) or not at all
+        return interrupted(f"the files under {args.out} written before the interrupt are whole, the others hold "
+                           "what they held before this run")
     n_fail = sum(r["status"] == "failed" for d in docs.values() for r in d["records"])
     print(f"evaluated {len(plan['runs'])} model(s) on {', '.join(docs)} in {result['wall_s']:.1f} s; wrote {out}/",
           file=sys.stderr)

@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym import _ray
-from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, atomic_write_text, check_output_dir, dumps_compact, git_commit, git_dirty
 from pdilc_gym.baselines.policies import tuned_path
 from pdilc_gym.divergence import DIVERGENCE_FACTOR
@@ -450,41 +450,45 @@ def main(argv: list[str] | None = None) -> int:
     extended = _packaged_results("extended", ranges) if args.space == "robust" else None
     # a wider search starts from the standard-ranges result (the wider space holds it)
     standard = _packaged_results(args.space) if ranges != "standard" else None
-    t0 = time.perf_counter()
-    jobs = [{"space": args.space, "contour": contour, "law": law, "n_trials": n_trials, "seed": args.seed,
-             "gain_ranges": ranges, "fixed": fixed, "extended": extended, "standard": standard}
-            for contour in args.contours for law in args.laws]
+    try:
+        with sigterm_as_interrupt():
+            t0 = time.perf_counter()
+            jobs = [{"space": args.space, "contour": contour, "law": law, "n_trials": n_trials, "seed": args.seed,
+                     "gain_ranges": ranges, "fixed": fixed, "extended": extended, "standard": standard}
+                    for contour in args.contours for law in args.laws]
 
-    def report(i: int, result: tuple[dict, float]) -> None:
-        print(_line(jobs[i], *result), file=sys.stderr)
+            def report(i: int, result: tuple[dict, float]) -> None:
+                print(_line(jobs[i], *result), file=sys.stderr)
 
-    if args.ray:  # the searches as parallel Ray tasks, reported as they finish, collected in job order
-        done = _ray.map_jobs(search, jobs, address=args.ray_address, on_result=report)
-    else:
-        done = []
-        for i, job in enumerate(jobs):
-            done.append(search(job))
-            report(i, done[-1])
-    results: dict[str, dict] = {}
-    for job, (entry, _) in zip(jobs, done):
-        results.setdefault(job["contour"], {})[job["law"]] = entry
-    doc = {
-        "schema": SCHEMA if args.space == "fixed" else SCHEMA_EXTENDED,
-        "space": args.space,
-        "command": _command(args, n_trials),
-        "package_version": pdilc_gym.__version__,
-        "git_commit": git_commit(),
-        "git_dirty": git_dirty(),
-        "method": _method_fixed(n_trials, args.seed, ranges) if args.space == "fixed" else
-        _method_extended(args.space, n_trials, args.seed, ranges),
-        "elapsed_s": round(time.perf_counter() - t0, 1),
-        "results": results,
-    }
-    if args.space == "fixed":
-        del doc["space"]  # the tuned_gains.json layout of before
-    if ranges != "standard":
-        doc["gain_ranges"] = ranges  # absent: standard (the files of before)
-    atomic_write_text(out, dumps_compact(doc))
+            if args.ray:  # the searches as parallel Ray tasks, reported as they finish, collected in job order
+                done = _ray.map_jobs(search, jobs, address=args.ray_address, on_result=report)
+            else:
+                done = []
+                for i, job in enumerate(jobs):
+                    done.append(search(job))
+                    report(i, done[-1])
+            results: dict[str, dict] = {}
+            for job, (entry, _) in zip(jobs, done):
+                results.setdefault(job["contour"], {})[job["law"]] = entry
+            doc = {
+                "schema": SCHEMA if args.space == "fixed" else SCHEMA_EXTENDED,
+                "space": args.space,
+                "command": _command(args, n_trials),
+                "package_version": pdilc_gym.__version__,
+                "git_commit": git_commit(),
+                "git_dirty": git_dirty(),
+                "method": _method_fixed(n_trials, args.seed, ranges) if args.space == "fixed" else
+                _method_extended(args.space, n_trials, args.seed, ranges),
+                "elapsed_s": round(time.perf_counter() - t0, 1),
+                "results": results,
+            }
+            if args.space == "fixed":
+                del doc["space"]  # the tuned_gains.json layout of before
+            if ranges != "standard":
+                doc["gain_ranges"] = ranges  # absent: standard (the files of before)
+            atomic_write_text(out, dumps_compact(doc))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the results file is written whole at the end, or not at all
+        return interrupted(f"{out} was not written (it holds what it held before this run); the searches of this run are lost")
     print(f"wrote {out} in {doc['elapsed_s']} s", file=sys.stderr)
     return 0
 

@@ -20,12 +20,19 @@ was started by one of the project's console scripts (``sys.argv[0]``, see :func:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from typing import NoReturn
 
-__all__ = ["ArgumentParser", "console_scripts", "typed_prog"]
+__all__ = ["ArgumentParser", "console_scripts", "typed_prog", "INTERRUPTED", "sigterm_as_interrupt", "interrupted"]
+
+#: Exit status of a command stopped by Ctrl-C or SIGTERM (128 + SIGINT, as the shell and rl-zoo report it).
+INTERRUPTED = 130
 
 #: The ``prog`` form of the project's commands (``python -m pdilc_gym``, ``python -m pdilc_gym.agents.train``, ...).
 _MODULE_PROG = "python -m pdilc_gym"
@@ -73,3 +80,27 @@ class ArgumentParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         print(f"error: {message}", file=sys.stderr)
         self.exit(2)
+
+
+def _raise_interrupt(signum, frame):  # pragma: no cover - exercised by the subprocess tests
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises ``KeyboardInterrupt`` inside the block, as Ctrl-C does (main thread only: elsewhere
+    signals cannot be set), so a command's one handler covers both."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def interrupted(what: str) -> int:
+    """Print the one line of an interrupted command (``interrupted: <what>``) and return :data:`INTERRUPTED`."""
+    print(f"interrupted: {what}", file=sys.stderr)
+    return INTERRUPTED

@@ -386,8 +386,7 @@ def test_cli_interrupted_run_keeps_the_previous_report_whole(tmp_path, monkeypat
 
     monkeypatch.setattr(cli, "compute", lambda *a, **k: object())
     monkeypatch.setattr(cli, "make_figures", figures_then_crash)
-    with pytest.raises(KeyboardInterrupt):
-        cli.main(["--out", str(out), "--quick"])
+    assert cli.main(["--out", str(out), "--quick"]) == 130  # one line (tests/test_interrupts.py), not a traceback
     assert (out / "REPRODUCTION.md").read_text() == "old report"
     assert (out / "figures" / "reproduction_phase.png").read_bytes() == b"old figure"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["docs"]  # no staging folder left behind

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import pdilc_gym
-from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, atomic_output_dir, atomic_write, check_output_dir
 from pdilc_gym.baselines.reproduce._common import REPO
 from pdilc_gym.baselines.reproduce.compute import compute
@@ -62,13 +62,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    res = compute(trials, args.quick)
-    with atomic_output_dir(out, replaces=_ours) as stage:
-        figdir = stage / "figures"
-        figdir.mkdir(parents=True, exist_ok=True)
-        figs = make_figures(res, figdir)
-        text = render(res, figs, "python -m pdilc_gym.baselines.reproduce " + " ".join(argv), git_label(),
-                      pdilc_gym.__version__, time.perf_counter() - t0)
-        atomic_write(stage / "REPRODUCTION.md", text.encode("utf-8"))
+    try:
+        with sigterm_as_interrupt():
+            res = compute(trials, args.quick)
+            with atomic_output_dir(out, replaces=_ours) as stage:
+                figdir = stage / "figures"
+                figdir.mkdir(parents=True, exist_ok=True)
+                figs = make_figures(res, figdir)
+                text = render(res, figs, "python -m pdilc_gym.baselines.reproduce " + " ".join(argv), git_label(),
+                              pdilc_gym.__version__, time.perf_counter() - t0)
+                atomic_write(stage / "REPRODUCTION.md", text.encode("utf-8"))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the report and its figures are the previous set
+        return interrupted(f"{out} holds the report it held before this run (nothing of it was written)")
     print(f"wrote {out / 'REPRODUCTION.md'} and {len(figs)} figures in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0

@@ -12,7 +12,6 @@ import argparse
 import json
 import re
 import shlex
-import signal
 import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -20,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from pdilc_gym import _ray
-from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.baselines.policies import BASELINES, POLICIES
 from pdilc_gym.baselines.score.config import (
@@ -176,22 +175,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     command = "python -m pdilc_gym.baselines.score" + (" " + shlex.join(argv) if argv else "")
-    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        t0 = time.perf_counter()
-        doc = score(args.policies, plan["contours"], args.laws, seeds, args.trials, plan["env_options"], args.workers,
-                    reference=not args.no_reference, progress=not args.no_progress, command=command,
-                    tuned=args.tuned, trust_model=args.trust_model, suite=args.suite, ray=args.ray,
-                    ray_address=args.ray_address)
-        if args.suite:
-            doc["suite_summary"] = suite_summary(doc["records"])
-            doc["suite_notes"] = plan["notes"]
-        written = write_outputs(doc, plan["out"], data=plan["data"])
+        with sigterm_as_interrupt():
+            t0 = time.perf_counter()
+            doc = score(args.policies, plan["contours"], args.laws, seeds, args.trials, plan["env_options"], args.workers,
+                        reference=not args.no_reference, progress=not args.no_progress, command=command,
+                        tuned=args.tuned, trust_model=args.trust_model, suite=args.suite, ray=args.ray,
+                        ray_address=args.ray_address)
+            if args.suite:
+                doc["suite_summary"] = suite_summary(doc["records"])
+                doc["suite_notes"] = plan["notes"]
+            written = write_outputs(doc, plan["out"], data=plan["data"])
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the output set is the old one or the new one, never half
-        print(f"interrupted: {plan['out']} holds what it held before this run (nothing of it was written)", file=sys.stderr)
-        return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+        return interrupted(f"{plan['out']} holds what it held before this run (nothing of it was written)")
     n_fail = sum(r["status"] == "failed" for r in doc["records"])
     print(f"scored {len(doc['records'])} runs in {time.perf_counter() - t0:.1f} s; wrote "
           + ", ".join(str(p) for p in written), file=sys.stderr)
@@ -229,10 +225,6 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
     check_env_options(env_options)
     check_policies(args.policies, contours, args.laws, seeds, args.trials, env_options, args.tuned, args.trust_model)
     return {"out": out, "data": data, "env_options": env_options, "contours": contours, "notes": notes}
-
-
-def _interrupt(signum, frame):  # pragma: no cover - exercised by the subprocess test
-    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def check_ray(ray: bool, address: str | None, workers: int) -> None:

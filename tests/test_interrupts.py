@@ -1,0 +1,81 @@
+"""Ctrl-C or SIGTERM stops every long command with one line and exit status 130, its outputs whole:
+the scorer (tests/test_score_cli.py, in a child process), the reproduction report, the tuner and
+agents.evaluate (here), training (tests/test_agents_train.py)."""
+
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from pdilc_gym._argparse import INTERRUPTED, interrupted, sigterm_as_interrupt
+
+
+def test_sigterm_raises_keyboard_interrupt_inside_the_block_only():
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt, match="signal 15"):
+        with sigterm_as_interrupt():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler runs at once (the sleep is interrupted)
+    assert signal.getsignal(signal.SIGTERM) is before
+    errors = []
+
+    def elsewhere():  # a thread cannot set signal handlers: the block runs as it is
+        try:
+            with sigterm_as_interrupt():
+                pass
+        except BaseException as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    t = threading.Thread(target=elsewhere)
+    t.start()
+    t.join()
+    assert errors == [] and signal.getsignal(signal.SIGTERM) is before
+
+
+def test_interrupted_is_one_line_and_130(capsys):
+    assert interrupted("nothing written") == INTERRUPTED == 130
+    assert capsys.readouterr().err == "interrupted: nothing written\n"
+
+
+def _interrupt(*args, **kwargs):
+    raise KeyboardInterrupt
+
+
+def test_reproduce_stops_with_one_line_and_the_old_report(monkeypatch, tmp_path, capsys):
+    from pdilc_gym.baselines.reproduce import cli
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "REPRODUCTION.md").write_text("old")
+    monkeypatch.setattr(cli, "compute", _interrupt)
+    assert cli.main(["--quick", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert err == f"interrupted: {out} holds the report it held before this run (nothing of it was written)\n"
+    assert (out / "REPRODUCTION.md").read_text() == "old" and sorted(p.name for p in out.iterdir()) == ["REPRODUCTION.md"]
+
+
+def test_tune_stops_with_one_line_and_no_file(monkeypatch, tmp_path, capsys):
+    from pdilc_gym.baselines import tune
+
+    out = tmp_path / "t.json"
+    monkeypatch.setattr(tune, "search", _interrupt)
+    assert tune.main(["--space", "fixed", "--contours", "sector", "--laws", "pdilc", "--n-trials", "2",
+                      "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert err.startswith(f"interrupted: {out} was not written") and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_evaluate_stops_with_one_line(monkeypatch, tmp_path, capsys):
+    from pdilc_gym.agents import evaluate
+
+    plan = {"runs": [], "suites": ["generalization"], "law": "pdilc", "seeds": [0], "env_options": {}, "robust_seeds": [0],
+            "agents": []}
+    monkeypatch.setattr(evaluate, "_check", lambda args: plan)
+    monkeypatch.setattr(evaluate, "score_suites", _interrupt)
+    assert evaluate.main(["model.zip", "--out", str(tmp_path / "eval"), "--no-progress"]) == 130
+    err = capsys.readouterr().err
+    assert err.startswith("interrupted: the files under") and err.count("\n") == 1
+    assert not (tmp_path / "eval").exists()
