@@ -762,9 +762,13 @@ def test_csv_round_trip(tmp_path):
     np.testing.assert_allclose(s.y_mm, spline().y_mm, atol=1e-12)
     # header in another column order
     r = tmp_path / "r.csv"
-    r.write_text("t,y,x\n0,0,0\n1,5,10\n2,0,20\n")
+    r.write_text("id,y,x\n0,0,0\n1,5,10\n2,0,20\n")  # other columns are ignored
     cr = from_csv(r)
     assert cr.end_mm == (20.0, 0.0) and cr.segments[0].end_mm == (10.0, 5.0)
+    r.write_text("t,y,x\n0,0,0\n1,5,10\n2,0,20\n")  # one named like time is not: kind= decides
+    with pytest.raises(ValueError, match="column 't' is not read as time"):
+        from_csv(r)
+    assert from_csv(r, kind="waypoints").end_mm == (20.0, 0.0)
 
 
 def test_csv_errors(tmp_path):
