@@ -315,7 +315,8 @@ def _check(path, which: str, model: dict[str, Any] | None, env_space, env, n_act
 
 def _observe_hint(model_shape, env_shape, env) -> str:
     """The observe options whose scale features (``observe_scale`` adds 1, ``observe_axis_scale`` 2) make up the
-    difference of two observation sizes, as the flags that set them ('' when none does)."""
+    difference of two observation sizes, as the flags that set them ('' when none does). When a preset fits,
+    its other model options (the gain ranges: the spaces cannot show them) are named as its flags too."""
     cfg = getattr(env, "config", None)
     if cfg is None or len(model_shape or ()) != 1 or len(env_shape or ()) != 1:
         return ""
@@ -323,9 +324,17 @@ def _observe_hint(model_shape, env_shape, env) -> str:
     for want in ({"observe_scale": a, "observe_axis_scale": b} for a in (False, True) for b in (False, True)):
         if want != have and model_shape[0] - env_shape[0] == sum((want[k] - have[k]) * w for k, w in zip(have, (1, 2))):
             flags = " ".join(f"--env-kwarg {k}={str(v).lower()}" for k, v in want.items() if v != have[k])
-            presets = ", ".join(_presets_setting(want))
+            presets = _presets_setting(want)
+            more = ""
+            for preset in presets:  # a preset's gain ranges, if not the env's: a model without a record hides them
+                import gymnasium as gym
+
+                ranges = gym.spec(preset).kwargs.get("gain_ranges", MODEL_ENV_OPTIONS["gain_ranges"])
+                if ranges != cfg.gain_ranges:
+                    more += (f"; {preset} also has gain_ranges={ranges!r} (--env-kwarg gain_ranges={ranges}): a model "
+                             "without a training record cannot show its gain ranges, so give the ones it was trained with")
             return (f"its observation size fits {', '.join(f'{k}={v}' for k, v in want.items())} ({flags}"
-                    + (f"; the options of {presets}" if presets else "") + ")")
+                    + (f"; the options of {', '.join(presets)}" if presets else "") + f"{more})")
     return ""
 
 

@@ -201,6 +201,12 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
                                                  r"size fits observe_scale=True, observe_axis_scale=False "
                                                  r"\(--env-kwarg observe_scale=true; the options of PDILCBench-v1\)"):
         check_model_env(str(bare), ["pdilc"], {"gain_ranges": "wide", "action_set": "gains+filter"})
+    # in the standard ranges the hint also names the preset's gain ranges, which the model cannot show (following
+    # the observe flags alone scored a PDILCBench-v2 model in the wrong ranges without a word: new-user trial)
+    with pytest.raises(SpaceMismatchError, match=r"the options of PDILCBench-v1; PDILCBench-v1 also has "
+                                                 r"gain_ranges='wide' \(--env-kwarg gain_ranges=wide\): a model without a "
+                                                 r"training record cannot show its gain ranges"):
+        check_model_env(str(bare), ["pdilc"], {"action_set": "gains+filter"})
 
 
 def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_path):
