@@ -172,3 +172,19 @@ def test_member_info_and_metrics_match_the_batch_forms():
         np.testing.assert_array_equal(axis, m.axis_rms_um[rows])
         np.testing.assert_array_equal(peak, m.max_contour_error_um[rows])
     assert np.all(rms > 0) and np.all(peak >= rms)
+
+
+@pytest.mark.parametrize("env_id, kwargs", [("PDILCStage-v0", {"max_trials": 5}), ("PDILCBench-v2", {}),
+                                            ("PDILCGainTuning-v0", {"max_trials": 3})])
+def test_make_vec_of_an_env_spec_round_trips(env_id, kwargs):
+    """gym.make_vec passes a spec's max_episode_steps to the vector entry point: env.spec (which reports the
+    budget) failed with an unexpected keyword (new-user trial)."""
+    env = gym.make(env_id, **kwargs)
+    vec = gym.make_vec(env.spec, num_envs=3)
+    assert vec.num_envs == 3 and vec.spec.max_episode_steps == env.spec.max_episode_steps
+    assert vec.unwrapped.config == env.unwrapped.config
+    obs, _ = vec.reset(seed=0)
+    assert obs.shape == (3,) + env.observation_space.shape
+    assert gym.make_vec(vec.spec).num_envs == 3  # the spec's num_envs (Gymnasium's rule)
+    with pytest.raises(ValueError, match=r"max_episode_steps=7: the episodes end at .*set the budget with max_trials="):
+        gym.make_vec(env_id, num_envs=2, max_episode_steps=7, **kwargs)

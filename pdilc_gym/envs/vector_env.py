@@ -53,9 +53,16 @@ class BatchedEpisodesMixin(ActionNamesMixin):
     _one_shot = False
     num_envs: int
 
-    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, max_episode_steps: int | None = None,
+                 **kwargs: Any) -> None:
         self._spec = None
         self.config = EnvConfig.from_kwargs(f"{type(self).__name__}.__init__", **kwargs)
+        # gym.make_vec passes a spec's max_episode_steps to a vector entry point (env.spec's is the budget, so
+        # gym.make_vec(env.spec) round-trips); the episodes end at the budget: another value is refused
+        if max_episode_steps is not None and max_episode_steps != self.max_episode_steps:
+            budget = "1 step (the one-shot run)" if self._one_shot else f"max_trials = {self.config.max_trials}"
+            raise ValueError(f"max_episode_steps={max_episode_steps!r}: the episodes end at {budget}; set the budget with "
+                             "max_trials= instead")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {tuple(self.metadata['render_modes'])}, got {render_mode!r}")
         self.render_mode = render_mode
