@@ -1,6 +1,7 @@
 # ARS (sb3-contrib): augmented random search of a small policy; each candidate plays whole episodes.
 # rl-baselines3-zoo format: read by `python -m pdilc_gym.agents.train --algo ars` and by
-# `python -m rl_zoo3.train --algo ars --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file>`.
+# `python -m rl_zoo3.train --algo ars --env PDILCBench-v2 --gym-packages pdilc_gym -conf <this file> -params n_envs:1`
+# (rl-zoo evaluates ARS's n_envs > 1 in worker processes that never import pdilc_gym, so the id is unknown there).
 # Untuned starting values.
 PDILCBench-v0: &bench
   n_envs: 8
