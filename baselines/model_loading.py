@@ -55,8 +55,8 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym.baselines import model_hints as H
 from pdilc_gym.baselines.zoo_records import zoo_args, zoo_env_kwargs
-from pdilc_gym.laws import LAWS, gain_names
 
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
@@ -236,42 +236,6 @@ def _space(space) -> dict[str, Any]:
             "high": None if high is None else np.asarray(high, dtype=np.float64)}
 
 
-def _env_label(env) -> str:
-    cfg = getattr(getattr(env, "unwrapped", None), "config", None)
-    if cfg is not None and hasattr(cfg, "law"):
-        return f"the environment (law {cfg.law!r}, action_set {getattr(cfg, 'action_set', 'gains')!r})"
-    return "the environment"
-
-
-def _fits(n_actions: int) -> str:
-    fits = [f"law={law!r} with action_set={aset!r}" for aset, extra in (("gains", 0), ("gains+filter", 2))
-            for law in LAWS if len(gain_names(law)) + extra == n_actions]
-    return f"a model with {n_actions} action components fits {' or '.join(fits) if fits else 'no PDILC setting'}"
-
-
-def _training_hint(path: str | os.PathLike, n_actions: int | None) -> str:
-    """What the model was trained for: from its training configuration, else from its action size."""
-    try:
-        doc, where = find_model_config(path)
-    except ValueError:
-        doc, where = None, None
-    if doc:
-        cfg = doc.get("config") if isinstance(doc.get("config"), dict) else {}
-        places = [doc.get("env_spec_kwargs"), cfg.get("env_kwargs"), cfg, doc.get("env_kwargs"), doc]
-        found = {}
-        for key in ("law", "action_set"):
-            for place in places:
-                if isinstance(place, dict) and isinstance(place.get(key), str):
-                    found[key] = place[key]
-                    break
-        if found:
-            said = "the model was trained with " + ", ".join(f"{k}={v!r}" for k, v in found.items()) + f" ({where.name})"
-            if "action_set" in found or n_actions is None:
-                return said
-            return f"{said}; {_fits(n_actions)}"
-    return _fits(n_actions) if n_actions is not None else ""
-
-
 def _mismatch(which: str, model: dict[str, Any], env: dict[str, Any], names=()) -> str | None:
     """How the model's space differs from the env's (None when it does not)."""
     if model["type"] and env["type"] and model["type"].rsplit(".", 1)[-1] != env["type"].rsplit(".", 1)[-1]:
@@ -306,36 +270,11 @@ def _check(path, which: str, model: dict[str, Any] | None, env_space, env, n_act
     names = tuple(getattr(base, "observation_names" if which == "observation" else "action_names", ()) or ())
     why = _mismatch(which, model, _space(env_space), names)
     if why is not None:
-        hint = _training_hint(path, n_actions)
+        hint = H.training_hint(path, n_actions)
         if which == "observation":
-            hint = "; ".join(filter(None, [hint, _observe_hint(model["shape"], _space(env_space)["shape"], base)]))
-        raise SpaceMismatchError(f"model {str(path)!r} {why.format(env=_env_label(env))}"
+            hint = "; ".join(filter(None, [hint, H.observe_hint(model["shape"], _space(env_space)["shape"], base)]))
+        raise SpaceMismatchError(f"model {str(path)!r} {why.format(env=H.env_label(env))}"
                                  + (f"; {hint}" if hint else ""))
-
-
-def _observe_hint(model_shape, env_shape, env) -> str:
-    """The observe options whose scale features (``observe_scale`` adds 1, ``observe_axis_scale`` 2) make up the
-    difference of two observation sizes, as the flags that set them ('' when none does). When a preset fits,
-    its other model options (the gain ranges: the spaces cannot show them) are named as its flags too."""
-    cfg = getattr(env, "config", None)
-    if cfg is None or len(model_shape or ()) != 1 or len(env_shape or ()) != 1:
-        return ""
-    have = {"observe_scale": bool(cfg.observe_scale), "observe_axis_scale": bool(cfg.observe_axis_scale)}
-    for want in ({"observe_scale": a, "observe_axis_scale": b} for a in (False, True) for b in (False, True)):
-        if want != have and model_shape[0] - env_shape[0] == sum((want[k] - have[k]) * w for k, w in zip(have, (1, 2))):
-            flags = " ".join(f"--env-kwarg {k}={str(v).lower()}" for k, v in want.items() if v != have[k])
-            presets = _presets_setting(want)
-            more = ""
-            for preset in presets:  # a preset's gain ranges, if not the env's: a model without a record hides them
-                import gymnasium as gym
-
-                ranges = gym.spec(preset).kwargs.get("gain_ranges", MODEL_ENV_OPTIONS["gain_ranges"])
-                if ranges != cfg.gain_ranges:
-                    more += (f"; {preset} also has gain_ranges={ranges!r} (--env-kwarg gain_ranges={ranges}): a model "
-                             "without a training record cannot show its gain ranges, so give the ones it was trained with")
-            return (f"its observation size fits {', '.join(f'{k}={v}' for k, v in want.items())} ({flags}"
-                    + (f"; the options of {', '.join(presets)}" if presets else "") + f"{more})")
-    return ""
 
 
 def _spaces_of(env_or_spaces) -> tuple[Any, Any, Any]:
@@ -412,17 +351,6 @@ def model_env_id(path: str | os.PathLike) -> str | None:
     return env_id if isinstance(env_id, str) else None
 
 
-def _presets_setting(settings: Mapping[str, Any]) -> list[str]:
-    """The registered env ids whose preset keywords (an option they leave out: its default) set every key of
-    ``settings`` to its value (e.g. ``{"gain_ranges": "wide"}``)."""
-    import gymnasium as gym
-
-    from pdilc_gym.envs import ENV_IDS, register_envs
-
-    register_envs()
-    return [i for i in ENV_IDS if all(gym.spec(i).kwargs.get(k, MODEL_ENV_OPTIONS.get(k)) == v for k, v in settings.items())]
-
-
 def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, Any] | None = None,
                             advice: str = "score") -> None:
     """Refuse a model trained with other gain ranges or observation options (:data:`MODEL_ENV_OPTIONS`)
@@ -444,7 +372,7 @@ def check_model_env_options(path: str | os.PathLike, env_options: Mapping[str, A
 
     env_id = model_env_id(path)
     # the env it was trained in, else the presets that set every recorded option
-    presets = [env_id] if env_id in ENV_IDS else _presets_setting(record)
+    presets = [env_id] if env_id in ENV_IDS else H.presets_setting(record)
     preset = f" ({', '.join(presets)})" if presets else ""
     what = " and ".join(w for w, keys in (("its actions would mean other gains", {"gain_ranges"}),
                                           ("its observations would differ", set(diff) - {"gain_ranges"})) if keys & set(diff))
