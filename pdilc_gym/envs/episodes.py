@@ -134,7 +134,6 @@ class EpisodeBatch:
         self._base_name = "log_improvement" if config.reward == "log_improvement" else "neg_log_rms"
         self._rules = StepRules(config.divergence_factor, config.reward == "log_improvement", config.diverged_return,
                                 config.max_trials, self._terminate_at_end)
-        self._state = MemberState(self.trial, self.rms0, self.prev_rms, self.ret, self.done, self.diverged)
 
     # ------------------------------------------------------------------ spaces
     @property
@@ -313,7 +312,8 @@ class EpisodeBatch:
         m = self.ilc.step(gains, rng=noise, q_cutoff_hz=cut, lead=lead, members=members)
 
         rms, axis, peak = m.scalar_metrics(rows)
-        out = advance(idx, rms, axis, peak, m.finite[rows], self._rules, self._state)
+        state = MemberState(self.trial, self.rms0, self.prev_rms, self.ret, self.done, self.diverged)  # updated in place
+        out = advance(idx, rms, axis, peak, m.finite[rows], self._rules, state)
         self.last_action[rows] = eff_k
         self.gains[rows] = gains_k
         if cut_k is not None:
