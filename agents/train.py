@@ -89,7 +89,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._argparse import INTERRUPTED, ArgumentParser
 from pdilc_gym._io import git_commit, made_dir
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import finetune as FT
@@ -681,7 +681,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             doc = train(cfg, command=command)
         except R.TrainingInterrupted as exc:
             print(f"{cfg.run_name}: {exc}", file=sys.stderr)
-            return 130
+            return INTERRUPTED
         tr = doc["training"]
         best = doc["best"]
         print(f"trained {cfg.run_name}: {tr['timesteps_done']} steps in {tr['wall_s']:.1f} s "
