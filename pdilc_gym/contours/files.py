@@ -205,8 +205,12 @@ def _decide(kind, has_time, rows, n, ts, path, header):
     if like:
         hint = (f"; the column {like[0]!r} is not read as time (only {' or '.join(map(repr, TIME_COLUMNS))}, in "
                 "seconds): name it 't_s' for a timed trajectory")
-    what = (f", one per stage sample (N = {n})" if rows == n else f" (more than {MAX_AUTO_WAYPOINTS} waypoints)"
-            if not like or rows > MAX_AUTO_WAYPOINTS else f" but a column {like[0]!r}")
+    if rows == n:
+        what = f", one per stage sample (N = {n})"
+    elif rows > MAX_AUTO_WAYPOINTS:
+        what = f" (more than {MAX_AUTO_WAYPOINTS} waypoints)"
+    else:  # few enough for waypoints, but a column named like time
+        what = f" but a column {like[0]!r}"
     raise ValueError(AMBIGUOUS_MESSAGE.format(path=path, rows=rows, what=what, ts=ts, hint=hint))
 
 
@@ -297,8 +301,7 @@ def from_csv(path, kind=None, closed=False, delimiter=None, duration_s=None, ts_
 #: Added to a CSV file's refusal on a command line, where ``kind=`` and ``resample=`` cannot be given.
 COMMAND_LINE_HINT = (" (on the command line: a 't_s' column makes the file a timed trajectory, its times on the "
                      "ts_s grid; a file of at most {n} rows without one (nor a column named like time) is read as "
-                     "waypoints; kind= and resample= "
-                     "are options of pdilc_gym.contours.from_csv in Python)")
+                     "waypoints; kind= and resample= are options of pdilc_gym.contours.from_csv in Python)")
 
 
 def from_csv_command_line(path, **kwargs):
