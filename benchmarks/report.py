@@ -188,7 +188,8 @@ def render_markdown(report: dict) -> str:
         lines += breakdown_lines(report["breakdowns"])
     spec = report["spec"]
     notes = [n.format(**spec["ppo"], batch=spec["batch"], large_batch=spec["large_batch"],
-                      seconds_per_repeat=spec["seconds_per_repeat"]) for n in METHOD_NOTES]
+                      seconds_per_repeat=spec["seconds_per_repeat"], trials=spec["episode_trials"],
+                      cycle=spec["episode_trials"] + 1) for n in METHOD_NOTES]
     notes.append(MEMORY_NOTE_SUBPROCESS.format(report.get("baseline_maxrss_mb") or float("nan"))
                  if report.get("subprocess") else MEMORY_NOTE_INPROCESS)
     lines += ["", "## Method", ""] + [f"- {n}" for n in notes]
@@ -222,29 +223,29 @@ METHOD_NOTES = (
     "one phase of the machine.",
     "Single env: `gym.make('PDILCStage-v0')` with the sector contour and Table 1's PDILC gains as a "
     "constant action; one step = learning update, Q-filter, trial simulation, exact contour error, "
-    "observation, reward. Resets (every 20 trials) are outside the timed region.",
+    "observation, reward. Resets (every {trials} trials) are outside the timed region.",
     "Vector env: `gym.make_vec('PDILCStage-v0', num_envs=n)` (the registered batched vector entry "
     "point); trials per second = n x steps per second; the autoreset steps are timed and counted "
-    "(each runs trial 0 for every member, one in 21 steps), and every repeat is a whole number of those 21-step "
-    "cycles (the core rows' of 20), so each holds the same share of them. 'No slower per trial' compares {batch} and "
-    "{large_batch} stages in one process of their own (`fig_vector_scaling`), their repeats interleaved ({batch}, "
-    "{large_batch}, {large_batch}, {batch}, ...), and reads the median of the pairs' ratios: the rows of the two "
-    "sizes in the table come from separate measurements (in a full run, separate processes minutes apart), which "
-    "a change of the shared machine's speed can set apart by more than the code does.",
+    "(each runs trial 0 for every member, one in {cycle} steps), and every repeat is a whole number of those "
+    "{cycle}-step cycles (the core rows' of {trials}), so each holds the same share of them. 'No slower per trial' "
+    "compares {batch} and {large_batch} stages in one process of their own (`fig_vector_scaling`), their repeats "
+    "interleaved ({batch}, {large_batch}, {large_batch}, {batch}, ...), and reads the median of the pairs' ratios: "
+    "the rows of the two sizes in the table come from separate measurements (in a full run, separate processes "
+    "minutes apart), which a change of the shared machine's speed can set apart by more than the code does.",
     "Core rows: `pdilc_gym.ilc.ILCBatch.step` alone, without the env layer.",
     "Benchmark setting: `gym.make('PDILCBench-v2')` (random train contours, perturbed plants, encoder and noise, "
     "`gains+filter` with the wide gain ranges; the trainer's default env) and `pdilc_gym.agents.vec_env."
     "BatchedPDILCVecEnv` with its keywords, stepped with uniform random actions. The single env's resets are "
     "outside the timed region. The batched env resets a member in the step that ends its episode (SB3's "
-    "autoreset), and its members end theirs together every 20 steps but for those that diverged (about 60 of 64 "
-    "in one step): every repeat, and the breakdown's steps, are whole 20-step cycles, and the breakdown keeps "
-    "every step (the preemption rule would drop the reset steps).",
+    "autoreset), and its members end theirs together every {trials} steps (the env's `max_trials`) but for those that "
+    "diverged (about 60 of 64 in one step): every repeat, and the breakdown's steps, are whole {trials}-step cycles, "
+    "and the breakdown keeps every step (the preemption rule would drop the reset steps).",
     "Reference: `benchmarks/reference.py`, python-control closed loops (`c2d`, `feedback`, "
     "`append`), one `forced_response` per axis and trial (reference and feedforward as two inputs), "
     "the learning law written out, `scipy.signal.filtfilt(method='gust')` for Q, the core's exact "
     "contour error. Checked against `run_ilc` before the run (the line above the targets, when the run "
     "includes the check). The single env's ratio (its 200x target) is to a second reference measured in the "
-    "single env's own figure, its repeats interleaved with the env's and the core's (each a whole run of 20 "
+    "single env's own figure, its repeats interleaved with the env's and the core's (each a whole run of {trials} "
     "trials): the table's 'interleaved with' row; every other ratio is to the reference row, measured in a "
     "process of its own.",
     "Nonlinear: the same envs with `encoder_resolution_um=0.5, saturation_v=10.0` (the compiled "

@@ -128,7 +128,7 @@ def _collect(report: dict, label: str, res: dict, progress: Callable[[str], None
 def run_all(mode: str, repeats: int | None, only: list[str] | None, subprocess_mode: bool,
             progress: Callable[[str], None]) -> dict:
     """Run the figures and return the finished report (rows with ratios, targets, machine)."""
-    spec = dict(SIZES[mode])
+    spec = dict(SIZES[mode], episode_trials=cases.EPISODE_TRIALS)  # (the method notes' cycle lengths)
     if repeats is not None:
         spec["repeats"] = spec["sigma_repeats"] = int(repeats)
     report: dict[str, Any] = dict(mode=mode, repeats=spec["repeats"], spec=spec, subprocess=subprocess_mode,
