@@ -64,6 +64,30 @@ def _as_plant(plant: Any, ts_s: float, axis: str) -> tuple[np.ndarray, np.ndarra
     return num / den[0], den / den[0], discrete
 
 
+def _tf2ss(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``scipy.signal.tf2ss(num, den)`` of 1-D float64 polynomials (descending powers), the same arithmetic
+    (controller canonical form) without the wrappers' conversions; scipy's own call for the cases it
+    warns about or special-cases (a leading numerator coefficient of at most 1e-14 after normalising,
+    a constant denominator, an improper or empty numerator). ``tests/test_stage.py`` compares the two
+    bit for bit (a plant draw discretises, and its nonlinear loop converts, two of them per axis)."""
+    den = np.trim_zeros(den, "f")
+    if num.ndim != 1 or den.ndim != 1 or den.size < 2 or not 0 < num.size <= den.size:
+        return scipy.signal.tf2ss(num, den)
+    num, den = num / den[0], den / den[0]
+    if abs(num[0]) <= 1e-14:  # scipy trims it (with a warning)
+        return scipy.signal.tf2ss(num, den)
+    k = den.size
+    padded = np.zeros(k)
+    padded[k - num.size :] = num
+    a = np.zeros((k - 1, k - 1))
+    a[0] = -den[1:]
+    a[np.arange(1, k - 1), np.arange(k - 2)] = 1.0
+    b = np.zeros((k - 1, 1))
+    b[0, 0] = 1.0
+    c = (padded[1:] - padded[0] * den[1:])[None, :]
+    return a, b, c, padded[:1].reshape(1, 1)
+
+
 def _zoh(num: np.ndarray, den: np.ndarray, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH discretisation; returns (b, a) in powers of z^-1 aligned for lfilter (b[0] == 0).
 
@@ -71,7 +95,7 @@ def _zoh(num: np.ndarray, den: np.ndarray, ts_s: float) -> tuple[np.ndarray, np.
     matrix exponential of ``[[A, B], [0, 0]] ts_s``, then ``ss2tf``'s ``poly(Ad)`` and ``poly(Ad - Bd C)
     + (D - 1) poly(Ad)``, without the wrappers' checks around them (a perturbed plant is discretised at
     every draw; ``tests/test_stage.py`` compares the two)."""
-    a, b, c, d = scipy.signal.tf2ss(num, den)
+    a, b, c, d = _tf2ss(num, den)
     n = a.shape[0]
     em = np.zeros((n + 1, n + 1))
     em[:n, :n] = a
@@ -186,7 +210,7 @@ def _rest_state(a: np.ndarray, b: np.ndarray, c: np.ndarray, y0_mm: float, axis:
 def _ss_cached(b: tuple, a: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # (b, a) are z^-1 aligned with b[0] == 0: in descending powers of z the numerator is b[1:]
     num = np.trim_zeros(np.array(b), "f")
-    am, bm, cm, dm = scipy.signal.tf2ss(num, np.array(a))
+    am, bm, cm, dm = _tf2ss(num, np.array(a))
     return am, bm[:, 0], cm[0]
 
 

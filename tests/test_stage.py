@@ -231,3 +231,29 @@ def test_plant_draw_takes_scipys_operations(num, den):
         np.testing.assert_array_equal(b, bd / ad[0])
         np.testing.assert_array_equal(a, ad / ad[0])
     assert not (np.array_equal(pd, den) and np.array_equal(pn, num))  # perturbed (a double integrator: its gain)
+
+
+def test_own_tf2ss_is_scipys_bit_for_bit():
+    """``_plant_forms._tf2ss`` (the plant draw's and the nonlinear loop's) equals ``scipy.signal.tf2ss`` bit for
+    bit: random polynomials of every order and leading coefficient, proper and strictly proper, leading
+    zeros in either polynomial, and the cases it hands to scipy (a tiny leading numerator coefficient,
+    a constant denominator)."""
+    import warnings
+
+    from pdilc_gym import _plant_forms
+
+    rng = np.random.default_rng(5)
+    cases = [(np.array([1e-15, 2.0, 3.0]), np.array([1.0, 2.0, 5.0])), (np.array([2.0]), np.array([4.0])),
+             (np.array([0.0, 0.0, 1.0]), np.array([0.0, 2.0, 3.0, 1.0])), (np.array([-0.0, 3.0]), np.array([1.0, -0.0]))]
+    for _ in range(300):
+        k = int(rng.integers(2, 7))
+        den = rng.normal(size=k) * 10.0 ** rng.uniform(-3, 3, size=k)
+        num = rng.normal(size=int(rng.integers(1, k + 1))) * 10.0 ** rng.uniform(-3, 3)
+        cases.append((num, den))
+    for num, den in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", scipy.signal.BadCoefficients)
+            ours, theirs = _plant_forms._tf2ss(num, den), scipy.signal.tf2ss(num, den)
+        for x, y in zip(ours, theirs, strict=True):
+            assert x.shape == y.shape and x.dtype == y.dtype
+            np.testing.assert_array_equal(x.view(np.uint64), y.view(np.uint64))  # the sign of zero too
