@@ -291,7 +291,11 @@ def _training_env_lines(agents: Sequence[Agent]) -> list[str]:
         opts = list(dict.fromkeys(json.dumps(f["env_options"] or {}, sort_keys=True) for f in facts))
         env_ids = sorted({str(f["env_id"]) for f in facts if f["env_id"]})
         text = " / ".join(", ".join(f"`{k}={v}`" for k, v in json.loads(o).items()) or "its defaults" for o in opts)
-        L.append(f"* {a.label}: trained on {', '.join(f'`{e}`' for e in env_ids) or 'its env'} with {text}"
+        # the contour the env drew from (not among the options above: it has its own): the record's env keywords
+        contours = list(dict.fromkeys(str(c) for c in (r.get("env_spec_kwargs.contour", "config.contour") for r in a.runs)
+                                      if c is not None))
+        where = f" (contour {' / '.join(f'`{c}`' for c in contours)})" if contours else ""
+        L.append(f"* {a.label}: trained on {', '.join(f'`{e}`' for e in env_ids) or 'its env'}{where} with {text}"
                  + (" (differs between seeds)" if len(opts) > 1 else "") + ".")
         factors = {float(f) for f in (r.get(*factor_paths) for r in a.runs) if f is not None}
         for r in a.runs:

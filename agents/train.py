@@ -25,7 +25,8 @@ Options
 (``tqc``, ``trpo``, ``crossq``, ``ars``). ``--env PDILCBench-v2`` (default), ``PDILCBench-v1`` (without trial 0's
 axis RMS observed), ``PDILCBench-v0`` (the standard gain ranges, kp to 3.2) or ``PDILCStage-v0`` (the paper's nominal
 stage on ``--contour sector|parabola|mixed``, gains only); ``--env-kwarg KEY=VALUE`` overrides an env option (e.g.
-``plant_perturbation=0.1``, ``contour=random:arcs``; training always draws from the train split); ``--law``, ``--max-trials``.
+``plant_perturbation=0.1``, ``contour=random:arcs``; training always draws from the train split, and a validation or
+test contour such as ``test/smooth/001`` is refused); ``--law``, ``--max-trials``.
 
 Hyper-parameters are data: ``--hyperparams-file FILE`` (default the packaged
 ``agents/hyperparams/<algo>.yml``), rl-baselines3-zoo's format, the entry of the env id
@@ -102,6 +103,7 @@ from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
 from pdilc_gym.baselines.score import check_seeds, check_trials, parse_key_value
+from pdilc_gym.contours.procedural import PROCEDURAL_FAMILIES, fixed_split_of
 
 __all__ = ["ENV_ID", "ENV_IDS", "BENCH_ID", "SCHEMA_ID", "DEFAULT_OUT", "TrainConfig", "MixedContour", "EndOfRunTermination",
            "make_env", "make_vec", "env_options", "eval_contours", "hyperparams", "dumps", "train", "whole_rollouts_note",
@@ -314,6 +316,11 @@ def _check_env_options(cfg: TrainConfig) -> None:
     for bad in _OWN_OPTIONS + (() if cfg.is_bench else ("contour",)):
         if bad in cfg.env_kwargs:
             raise ValueError(f"set {bad} with its own option, not in env_kwargs")
+    held_out = fixed_split_of(cfg.env_kwargs.get("contour"))
+    if held_out is not None:
+        raise ValueError(f"training never sees the {held_out} split: contour {cfg.env_kwargs['contour']!r} is one of "
+                         "its contours (validation is the evaluation's, test the score's); train on 'random' or "
+                         f"'random:<family>' ({', '.join(PROCEDURAL_FAMILIES)}: the train split) or a paper contour")
     if cfg.env_kwargs.get("contour_split", "train") != "train":
         raise ValueError("training draws its contours from the train split: contour_split must be 'train', "
                          f"got {cfg.env_kwargs['contour_split']!r} (validation is the evaluation's, test the score's)")

@@ -471,6 +471,10 @@ def test_training_env_options_and_a_stricter_training_cliff_are_stated():
                     "env_spec_kwargs": {"divergence_factor": 7.0, "gain_ranges": "wide"}}
     text = "\n".join(R._training_env_lines([RU.Agent("PPO", "ppo", "x", runs)]))
     assert "* PPO: trained on `PDILCBench-v1` with `divergence_factor=7.0`, `gain_ranges=wide`." in text
+    runs[1].record["env_spec_kwargs"]["contour"] = "random:arcs"  # the contour the env drew from, named
+    text = "\n".join(R._training_env_lines([RU.Agent("PPO", "ppo", "x", runs)]))
+    assert "* PPO: trained on `PDILCBench-v1` (contour `random:arcs`) with `divergence_factor=7.0`" in text
+    del runs[1].record["env_spec_kwargs"]["contour"]
     assert "diverged above 7 x trial 0's RMS" in text and "scoring rule's 10 x" in text
     assert "started from" not in text
     runs[0].record["trained_agent"] = {"path": "runs/x/best/model.zip", "sha256": "ab" * 32, "timesteps": 325120}

@@ -214,6 +214,8 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     (["--algo", "dqn"], "invalid algo 'dqn'; valid: ppo, sac, td3"),
     (["--env", "PDILCBench-v0", "--contour", "sector"], "--contour is for PDILCStage-v0"),
     (["--env-kwarg", "contour_split=test"], "contour_split must be 'train'"),
+    (["--env-kwarg", 'contour="test/smooth/001"'], "training never sees the test split: contour 'test/smooth/001'"),
+    (["--env-kwarg", 'contour="validation/arcs/003"'], "training never sees the validation split"),
     (["--hp", "learning_rat=1"], "unknown PPO hyper-parameter(s) ['learning_rat']"),
     (["--hp", "policy_kwargs=__import__('os').getcwd()"], "policy_kwargs: only literals"),
     (["--hyperparams-file", "missing.yml"], "hyper-parameter file not found"),

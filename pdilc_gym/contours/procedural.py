@@ -64,7 +64,7 @@ from pdilc_gym.contours.segments import (
 )
 from pdilc_gym.contours.timing import DEFAULT_DURATION_S, DEFAULT_TS_S
 
-__all__ = ["PROCEDURAL_FAMILIES", "SPLITS", "SPLIT_SIZES", "SPLIT_KEYS", "BOX_HALF_MM", "MAX_SLOPE",
+__all__ = ["PROCEDURAL_FAMILIES", "SPLITS", "fixed_split_of", "SPLIT_SIZES", "SPLIT_KEYS", "BOX_HALF_MM", "MAX_SLOPE",
            "sample_contour", "split_contours", "procedural_contour", "geometry_spec", "spec_hash"]
 
 #: The generator's families.
@@ -253,6 +253,17 @@ def _fixed(split, family, j, ts_s, duration_s) -> Contour:
 
 def _timing(ts_s, duration_s):
     return as_float(ts_s, "ts_s", positive=True), as_float(duration_s, "duration_s", positive=True)
+
+
+def fixed_split_of(name) -> str | None:
+    """The fixed split (``"validation"`` or ``"test"``) whose contours a name of the form
+    ``<split>/...`` would select, else None (a paper contour, a file, ``"random..."``, or not a str).
+
+    >>> fixed_split_of("test/smooth/007"), fixed_split_of("validation/arcs/999"), fixed_split_of("random:arcs")
+    ('test', 'validation', None)
+    """
+    head = name.split("/", 1)[0] if isinstance(name, str) and "/" in name else None
+    return head if head in SPLIT_SIZES else None
 
 
 def procedural_contour(name: str, ts_s=DEFAULT_TS_S, duration_s=DEFAULT_DURATION_S) -> Contour:
