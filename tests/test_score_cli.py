@@ -243,3 +243,27 @@ def test_a_killed_run_leaves_the_old_set_and_no_hidden_files(sig, tmp_path):
         assert S.main(TINY + ["--out", str(out)]) == 0
         assert (out / "scores.json").read_text() != "old"
     assert _hidden(tmp_path) == []
+
+
+def test_a_model_without_a_record_that_fits_several_laws_needs_laws(tmp_path, monkeypatch, capsys):
+    """A plain SB3 zip (no training record) whose spaces fit PDILC and TDILC is refused without --laws,
+    before any run, naming the laws it fits; with --laws it runs on that law only."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    path = tmp_path / "plain.zip"
+    sb3.PPO("MlpPolicy", gym.make("PDILCStage-v0", max_trials=2), n_steps=8, batch_size=8, device="cpu").save(path)
+    calls = _no_runs(monkeypatch)
+    argv = ["--policies", str(path), "--contours", "parabola", "--seeds", "0", "--trials", "1", "--no-reference",
+            "--no-progress", "--out", str(tmp_path / "out")]
+    assert S.main(argv) == 2 and calls == []
+    err = capsys.readouterr().err
+    assert "no training record names the law" in err and "fit pdilc, tdilc:" in err and "--laws pdilc" in err
+    assert not (tmp_path / "out").exists()
+    from pdilc_gym.baselines.score import cli
+
+    laws = []
+    monkeypatch.setattr(cli, "score", lambda policies, contours, laws_, *a, **k: laws.append(laws_) or 1 / 0)
+    with pytest.raises(ZeroDivisionError):  # past every check: scoring starts, on the law given
+        S.main([*argv, "--laws", "tdilc"])
+    assert laws == [["tdilc"]]

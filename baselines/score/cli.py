@@ -21,7 +21,9 @@ from typing import Any
 from pdilc_gym import _ray
 from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, check_output_dir
-from pdilc_gym.baselines.policies import BASELINES, POLICIES
+from pdilc_gym.baselines.model_loading import model_env_kwargs
+from pdilc_gym.baselines.models import split_model_name
+from pdilc_gym.baselines.policies import BASELINES, POLICIES, is_model_path
 from pdilc_gym.baselines.score.config import (
     DEFAULT_CONTOURS,
     DEFAULT_OUT,
@@ -32,9 +34,10 @@ from pdilc_gym.baselines.score.config import (
     SUITES,
 )
 from pdilc_gym.baselines.score.output import write_outputs
-from pdilc_gym.baselines.score.runner import check_args, check_policies, score
+from pdilc_gym.baselines.score.runner import check_args, check_policies, model_action_sets, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
+from pdilc_gym.laws import LAWS
 
 __all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options", "check_ray"]
 
@@ -95,8 +98,6 @@ _PYTHON_LITERALS = {"True": True, "False": False, "None": None}
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``python -m pdilc_gym.baselines.score``."""
-    from pdilc_gym.laws import LAWS
-
     p = ArgumentParser(prog="python -m pdilc_gym.baselines.score", description=_DESCRIPTION,
                                 epilog="Outputs: scores.json, scores.csv, SCORES.md, figures/scores_*.png in --out.")
     p.add_argument("--policies", nargs="+", default=list(BASELINES), metavar="NAME",
@@ -112,7 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--contours", nargs="+", default=None, metavar="CONTOUR",
                    help="contour names (sector, parabola, circle, line, figure-eight, polygon, spline) or CSV files "
                         "of x, y [mm]; default: sector parabola (not with --suite)")
-    p.add_argument("--laws", nargs="+", default=list(LAWS), choices=LAWS, help="default: all three")
+    p.add_argument("--laws", nargs="+", default=None, choices=LAWS,
+                   help="default: all three (a model file without a training record that fits more than one needs "
+                        "--laws: the record names the law a model was trained for)")
     p.add_argument("--trials", type=int, default=DEFAULT_TRIALS, help="learning trials per episode (max_trials)")
     p.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], metavar="SEED",
                    help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'); default: 0 1 2")
@@ -220,11 +223,29 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
     for path in args.tuned:
         if not Path(path).is_file():
             raise ValueError(f"--tuned file not found: {path!r}")
+    laws_given = args.laws is not None
+    args.laws = list(LAWS) if args.laws is None else args.laws
     check_args(args.policies, contours, args.laws, seeds, args.trials, args.workers)
     check_ray(args.ray, args.ray_address, args.workers)
     check_env_options(env_options)
     check_policies(args.policies, contours, args.laws, seeds, args.trials, env_options, args.tuned, args.trust_model)
+    if not laws_given:
+        check_law_known(args.policies, env_options)
     return {"out": out, "data": data, "env_options": env_options, "contours": contours, "notes": notes}
+
+
+def check_law_known(policies: Sequence[str], env_options: Mapping[str, Any]) -> None:
+    """Without ``--laws``: refuse a model file whose law no training record names while its spaces fit more
+    than one law (a model run on a law it was not trained for reads its actions as other gains: numbers
+    without meaning, a new-user trial's CCILC row of a PDILC model)."""
+    for name in policies:
+        if name in POLICIES or not is_model_path(name) or model_env_kwargs(split_model_name(name)[1]).get("law"):
+            continue
+        fits = [law for law in LAWS if law in model_action_sets(name, env_options)]
+        if len(fits) > 1:
+            raise ValueError(f"{name}: no training record names the law the model was trained for, and its spaces "
+                             f"fit {', '.join(fits)}: give --laws with its law (e.g. --laws {fits[0]}); scored on a law "
+                             "it was not trained for, its actions would be read as that law's gains")
 
 
 def check_ray(ray: bool, address: str | None, workers: int) -> None:
