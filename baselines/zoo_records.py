@@ -16,8 +16,8 @@ __all__ = ["zoo_env_kwargs", "zoo_args"]
 def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     """The env keywords of an rl-baselines3-zoo model ``<log>/<algo>/<env>_<n>/<env>.zip``: the zoo's
     ``<env>/args.yml`` beside it names the env id and ``env_kwargs``; a registered pdilc-gym id gives its
-    preset keywords, updated by those. ``{}`` when there is no such file, the id is not one of
-    :data:`pdilc_gym.envs.ENV_IDS` or PyYAML is missing.
+    preset keywords, updated by those, and the env's default ``law`` where neither names one. ``{}`` when
+    there is no such file, the id is not one of :data:`pdilc_gym.envs.ENV_IDS` or PyYAML is missing.
 
     The file is read with a safe YAML loader that knows the one Python tag the zoo writes
     (``collections.OrderedDict``, built as a plain dict): nothing in it is run.
@@ -32,7 +32,17 @@ def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
         return {}
     register_envs()
     extra = args.get("env_kwargs")
-    return {**gym.spec(env_id).kwargs, **(extra if isinstance(extra, dict) else {})}
+    trained = {**gym.spec(env_id).kwargs, **(extra if isinstance(extra, dict) else {})}
+    # an id without a preset law (PDILCStage-v0) trained the env's default law: the record names it too
+    return {"law": _default_law(), **trained}
+
+
+def _default_law() -> str:
+    import dataclasses
+
+    from pdilc_gym.envs.config import EnvConfig
+
+    return str({f.name: f.default for f in dataclasses.fields(EnvConfig)}["law"])
 
 
 def zoo_args(path: str | os.PathLike) -> dict[str, Any]:

@@ -445,6 +445,9 @@ def test_a_zoo_model_is_matched_by_its_zoo_record_read_safely(tmp_path):
     # the zoo's env_kwargs update the preset's
     assert L.model_env_kwargs(_zoo_layout(tmp_path / "b", "PDILCBench-v2", "\n      max_trials: 7"))["max_trials"] == 7
     assert L.zoo_env_kwargs(_zoo_layout(tmp_path / "c", "CartPole-v1")) == {}  # not one of ours: no record
+    # an id without a preset law trained the env's default one (PDILC), or the law its env_kwargs name
+    assert L.zoo_env_kwargs(_zoo_layout(tmp_path / "d", "PDILCStage-v0")) == {"law": "pdilc"}
+    assert L.zoo_env_kwargs(_zoo_layout(tmp_path / "e", "PDILCStage-v0", "\n      law: tdilc"))["law"] == "tdilc"
 
 
 def test_a_zoo_record_with_another_python_tag_is_refused_and_not_run(tmp_path):
