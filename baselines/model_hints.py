@@ -61,14 +61,27 @@ def observe_hint(model_shape, env_shape, env) -> str:
     for want in ({"observe_scale": a, "observe_axis_scale": b} for a in (False, True) for b in (False, True)):
         if want != have and model_shape[0] - env_shape[0] == sum((want[k] - have[k]) * w for k, w in zip(have, (1, 2))):
             flags = " ".join(f"--env-kwarg {k}={str(v).lower()}" for k, v in want.items() if v != have[k])
-            presets = presets_setting(want)
-            ranges = {p: preset_option(p, "gain_ranges") for p in presets}
-            more = "".join(f"; {p} also has gain_ranges={r!r} (--env-kwarg gain_ranges={r}): a model without a training "
-                           "record cannot show its gain ranges, so give the ones it was trained with"
-                           for p, r in ranges.items() if r != cfg.gain_ranges)
+            presets = [p for p in presets_setting(want) if _entry_class(p) == type(env).__name__]  # envs of its kind
+            other: dict[str, list[str]] = {}  # gain ranges -> the presets that set them, where not the env's
+            for p in presets:
+                r = preset_option(p, "gain_ranges")
+                if r != cfg.gain_ranges:
+                    other.setdefault(r, []).append(p)
+            more = "".join(f"; {', '.join(ps)} {'has' if len(ps) == 1 else 'have'} gain_ranges={r!r} "
+                           f"(--env-kwarg gain_ranges={r})" for r, ps in other.items())
+            if other:
+                more += ": a model without a training record cannot show its gain ranges, so give the ones it was trained with"
             return (f"its observation size fits {', '.join(f'{k}={v}' for k, v in want.items())} ({flags}"
                     + (f"; the options of {', '.join(presets)}" if presets else "") + f"{more})")
     return ""
+
+
+def _entry_class(env_id: str) -> str:
+    """The class name of a registered id's entry point (``PDILCStageEnv``, the one-shot ``PDILCGainTuningEnv``)."""
+    import gymnasium as gym
+
+    entry = gym.spec(env_id).entry_point
+    return entry.rsplit(":", 1)[-1] if isinstance(entry, str) else getattr(entry, "__name__", "")
 
 
 def preset_option(env_id: str, key: str) -> Any:

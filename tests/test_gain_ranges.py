@@ -203,10 +203,23 @@ def test_a_model_of_other_gain_ranges_is_refused_before_any_run(wide_model, tmp_
         check_model_env(str(bare), ["pdilc"], {"gain_ranges": "wide", "action_set": "gains+filter"})
     # in the standard ranges the hint also names the preset's gain ranges, which the model cannot show (following
     # the observe flags alone scored a PDILCBench-v2 model in the wrong ranges without a word: new-user trial)
-    with pytest.raises(SpaceMismatchError, match=r"the options of PDILCBench-v1; PDILCBench-v1 also has "
+    with pytest.raises(SpaceMismatchError, match=r"the options of PDILCBench-v1; PDILCBench-v1 has "
                                                  r"gain_ranges='wide' \(--env-kwarg gain_ranges=wide\): a model without a "
-                                                 r"training record cannot show its gain ranges"):
+                                                 r"training record cannot show its gain ranges, so give the ones it was "
+                                                 r"trained with\)$"):
         check_model_env(str(bare), ["pdilc"], {"action_set": "gains+filter"})
+    # presets of one gain range are named together, with the reason once, and only envs of the scored kind (not
+    # the one-shot PDILCGainTuning-v0 for a multi-step policy): a 27-observation model in the wide v2 setting
+    import stable_baselines3 as sb3
+
+    plain = tmp_path / "plain_v0.zip"
+    sb3.PPO("MlpPolicy", gym.make("PDILCBench-v0", max_trials=2), n_steps=8, batch_size=8, device="cpu").save(plain)
+    with pytest.raises(SpaceMismatchError) as err:
+        check_model_env(str(plain), ["pdilc"], {"gain_ranges": "wide", "action_set": "gains+filter", "observe_scale": True,
+                                                "observe_axis_scale": True})
+    text = str(err.value)
+    assert "the options of PDILCStage-v0, PDILCBench-v0; PDILCStage-v0, PDILCBench-v0 have gain_ranges='standard'" in text
+    assert text.count("cannot show its gain ranges") == 1 and "PDILCGainTuning-v0" not in text
 
 
 def test_the_scorer_runs_a_wide_model_beside_the_wide_baselines(wide_model, tmp_path):
