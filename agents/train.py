@@ -10,7 +10,7 @@ action set with the wide gain ranges, trial 0's contour and axis RMS observed, P
 :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (the ``n_envs`` stages stepped in one batched physics
 call), one run per seed, one after the other.
 Each run writes its directory ``<out>/<name>/`` (``name`` defaults to
-``<algo>_<law>_<bench_v2|bench_v1|bench|contour>_s<seed>``; files: :mod:`pdilc_gym.agents.runs`):
+``<algo>_<law>_<bench_v2|bench_v1|bench|contour>_s<seed>``, ``bench`` for PDILCBench-v0; files: :mod:`pdilc_gym.agents.runs`):
 
 * ``model.zip``, ``vecnormalize.pkl`` (only when normalizing) and ``config.json``: the final model
   and its full configuration (versions, git commit, command line, the hyper-parameters as used,
@@ -609,8 +609,9 @@ def _parser() -> argparse.ArgumentParser:
     seeds.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
                        help="train one run per seed, one after the other")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
-    p.add_argument("--name", default=None, help="run directory name (default <algo>_<law>_<bench|contour>_s<seed>; "
-                                                "with several --seeds, <name>_s<seed>)")
+    p.add_argument("--name", default=None, help="run directory name (default <algo>_<law>_<setting>_s<seed>, the setting "
+                                                "bench_v2, bench_v1, bench (PDILCBench-v0) or the contour; with several "
+                                                "--seeds, <name>_s<seed>)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the YAML's n_envs)")
     p.add_argument("--vec-env", choices=VEC_ENVS, default="batched",
                    help=f"batched (default): all envs in one batched physics call; dummy / subproc ({ENV_ID} only)")
