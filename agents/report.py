@@ -423,7 +423,11 @@ def _section_rules(result) -> list[str]:
             "actions: gains, Q cutoff and lead), its observation shape checked first; the baselines `tuned-robust` and "
             "`tuned-extended` act in the same space, `tuned-fixed` in the gains only.",
             "* An agent is the training seeds of one (algorithm, setting); its value of each metric is the median over "
-            "the seeds, with the min–max over seeds in brackets.", ""]
+            "the seeds, with the min–max over seeds in brackets. Training seeds are not independent draws of the "
+            "training data: member i of a run of seed s starts at reset seed s + i (SB3's `make_vec_env` convention, "
+            "`pdilc_gym.agents.train`), so with n members the runs of seeds s and s + d share n − d of their members' "
+            "episode streams (7 of 8 for seeds 0 and 1): the spread over seeds shows the initialisation and the "
+            "updates more than other training data.", ""]
 
 
 # ---------------------------------------------------------------------------- README
