@@ -118,7 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "--laws: the record names the law a model was trained for)")
     p.add_argument("--trials", type=int, default=DEFAULT_TRIALS, help="learning trials per episode (max_trials)")
     p.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], metavar="SEED",
-                   help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'); default: 0 1 2")
+                   help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'); default: 0 1 2. "
+                        "With a perturbed plant or noise a seed draws what any env reset with it draws (a training "
+                        "run's member reset with it too); the robust suite resets with a seed of its own per contour "
+                        "and seed (episode_seed)")
     p.add_argument("--tuned", nargs="+", default=[], metavar="FILE",
                    help="data files of python -m pdilc_gym.baselines.tune to use instead of the packaged ones (each replaces "
                         "the file of its search space: tuned-fixed, tuned-extended or tuned-robust; that policy must be scored, "
