@@ -103,7 +103,7 @@ from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
 from pdilc_gym.baselines.score import check_seeds, check_trials, parse_key_value
-from pdilc_gym.contours.procedural import PROCEDURAL_FAMILIES, fixed_split_of
+from pdilc_gym.contours.procedural import check_training_contour
 
 __all__ = ["ENV_ID", "ENV_IDS", "BENCH_ID", "SCHEMA_ID", "DEFAULT_OUT", "TrainConfig", "MixedContour", "EndOfRunTermination",
            "make_env", "make_vec", "env_options", "eval_contours", "hyperparams", "dumps", "train", "whole_rollouts_note",
@@ -316,11 +316,7 @@ def _check_env_options(cfg: TrainConfig) -> None:
     for bad in _OWN_OPTIONS + (() if cfg.is_bench else ("contour",)):
         if bad in cfg.env_kwargs:
             raise ValueError(f"set {bad} with its own option, not in env_kwargs")
-    held_out = fixed_split_of(cfg.env_kwargs.get("contour"))
-    if held_out is not None:
-        raise ValueError(f"training never sees the {held_out} split: contour {cfg.env_kwargs['contour']!r} is one of "
-                         "its contours (validation is the evaluation's, test the score's); train on 'random' or "
-                         f"'random:<family>' ({', '.join(PROCEDURAL_FAMILIES)}: the train split) or a paper contour")
+    check_training_contour(cfg.env_kwargs.get("contour"))
     if cfg.env_kwargs.get("contour_split", "train") != "train":
         raise ValueError("training draws its contours from the train split: contour_split must be 'train', "
                          f"got {cfg.env_kwargs['contour_split']!r} (validation is the evaluation's, test the score's)")
@@ -609,9 +605,8 @@ def _parser() -> argparse.ArgumentParser:
     seeds.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
                        help="train one run per seed, one after the other")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
-    p.add_argument("--name", default=None, help="run directory name (default <algo>_<law>_<setting>_s<seed>, the setting "
-                                                "bench_v2, bench_v1, bench (PDILCBench-v0) or the contour; with several "
-                                                "--seeds, <name>_s<seed>)")
+    p.add_argument("--name", default=None, help="run directory name (default <algo>_<law>_<setting>_s<seed>, setting bench_v2, "
+                                                "bench_v1, bench (v0) or the contour; several --seeds: <name>_s<seed>)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the YAML's n_envs)")
     p.add_argument("--vec-env", choices=VEC_ENVS, default="batched",
                    help=f"batched (default): all envs in one batched physics call; dummy / subproc ({ENV_ID} only)")

@@ -64,8 +64,8 @@ from pdilc_gym.contours.segments import (
 )
 from pdilc_gym.contours.timing import DEFAULT_DURATION_S, DEFAULT_TS_S
 
-__all__ = ["PROCEDURAL_FAMILIES", "SPLITS", "fixed_split_of", "SPLIT_SIZES", "SPLIT_KEYS", "BOX_HALF_MM", "MAX_SLOPE",
-           "sample_contour", "split_contours", "procedural_contour", "geometry_spec", "spec_hash"]
+__all__ = ["PROCEDURAL_FAMILIES", "SPLITS", "SPLIT_SIZES", "SPLIT_KEYS", "BOX_HALF_MM", "MAX_SLOPE", "sample_contour",
+           "split_contours", "procedural_contour", "fixed_split_of", "check_training_contour", "geometry_spec", "spec_hash"]
 
 #: The generator's families.
 PROCEDURAL_FAMILIES = ("smooth", "polyline", "arcs", "mixed")
@@ -264,6 +264,15 @@ def fixed_split_of(name) -> str | None:
     """
     head = name.split("/", 1)[0] if isinstance(name, str) and "/" in name else None
     return head if head in SPLIT_SIZES else None
+
+
+def check_training_contour(name) -> None:
+    """Refuse a contour of a held-out split (:func:`fixed_split_of`) for training (``ValueError``)."""
+    held_out = fixed_split_of(name)
+    if held_out is not None:
+        raise ValueError(f"training never sees the {held_out} split: contour {name!r} is one of its contours "
+                         "(validation is the evaluation's, test the score's); train on 'random' or 'random:<family>' "
+                         f"({', '.join(PROCEDURAL_FAMILIES)}: the train split) or a paper contour")
 
 
 def procedural_contour(name: str, ts_s=DEFAULT_TS_S, duration_s=DEFAULT_DURATION_S) -> Contour:
