@@ -217,6 +217,13 @@ def _validate(args: argparse.Namespace):
     if args.gains == "paper" and contour.name not in PAPER_CONTOURS:
         print(f"note: Table 1 has no row for {contour.name!r}; --gains paper uses the sector's "
               f"({', '.join(f'{k}={v:g}' for k, v in gains.items())})", file=sys.stderr)
+    if args.command == "sigma":
+        dropped = [f for f, v, off in (("--encoder-resolution-um", args.encoder_resolution_um, 0.0),
+                                       ("--noise-std-um", args.noise_std_um, 0.0), ("--saturation-v", args.saturation_v, None))
+                   if v != off]
+        if dropped:  # they were accepted and left out of the analysis without a word
+            raise ValueError(f"sigma analyses the linear, noise-free loop: {', '.join(dropped)} would not change it (the "
+                             "nonlinear stage is run's); --plant-perturbation and --seed choose the plant it analyses")
     ILCBatch(stage, LearningLaw(args.law), contour, 1, qf, args.lead)  # the core's own checks (e.g. lead)
     return stage, contour, qf, gains
 
@@ -246,6 +253,17 @@ def _work(args: argparse.Namespace, stage, contour, qf, gains) -> dict:
     """The run and/or the lifted analysis of checked arguments, as the output dict."""
     out: dict = dict(contour=contour.name, law=args.law, gains=gains, q_filter=qf.label(), lead=args.lead,
                      ts_s=stage.ts_s, n_samples=contour.n_samples)
+    if args.command == "sigma" or not args.no_sigma:  # first: gains it cannot analyse are refused before the run
+        # the plant the run draws (run_ilc: the first draw of default_rng(seed)), or the nominal one
+        perturbed = stage.config.plant_perturbation > 0
+        plant = stage.draw_plant(np.random.default_rng(args.seed)) if perturbed else None
+        try:
+            sm = LiftedModel(stage, contour, args.law, gains, qf, args.lead, plant=plant).sigma_max()
+        except ValueError as exc:
+            raise ValueError(f"{exc}{' (--no-sigma runs the trials without it)' if args.command == 'run' else ''}") from None
+        out["sigma_max"] = {k: (v if v is not None and np.isfinite(v) else None) for k, v in sm.as_dict().items()
+                            if k in ("x", "y", "block", "stacked", "coupled", "spectral_radius")}
+        out["sigma_plant"] = f"the plant drawn with seed {args.seed}" if perturbed else "the nominal plant"
     if args.command == "run":
         curve = run_ilc(contour, args.law, gains, args.trials, qf, args.lead, stage=stage, seed=args.seed,
                         divergence_factor=args.divergence_factor)
@@ -258,12 +276,9 @@ def _work(args: argparse.Namespace, stage, contour, qf, gains) -> dict:
             trials_to={str(p): curve.trials_to_reduction(p) for p in (90, 95, 99)},
             diverged=curve.diverged,
         )
-    if args.command == "sigma" or not args.no_sigma:
-        sm = LiftedModel(stage, contour, args.law, gains, qf, args.lead).sigma_max()
-        out["sigma_max"] = {k: (v if v is not None and np.isfinite(v) else None) for k, v in sm.as_dict().items()
-                            if k in ("x", "y", "block", "stacked", "coupled", "spectral_radius")}
     if args.command == "sigma":
-        out = {"sigma_max": out["sigma_max"], **{k: out[k] for k in ("contour", "law", "gains", "q_filter", "lead")}}
+        out = {"sigma_max": out["sigma_max"],
+               **{k: out[k] for k in ("sigma_plant", "contour", "law", "gains", "q_filter", "lead")}}
     return out
 
 

@@ -282,6 +282,12 @@ def _top_sv(op: LinearOperator, tol: float) -> float:
     """Largest singular value: PROPACK (robust when the top singular values form a plateau, as
     they do without a low-pass Q), ARPACK as the fallback."""
     v0 = np.ones(op.shape[1]) / np.sqrt(op.shape[1])
+    with np.errstate(over="ignore", invalid="ignore"):
+        w = op.matvec(v0)
+        finite = bool(np.all(np.isfinite(w)) and np.all(np.isfinite(op.rmatvec(w))))
+    if not finite:  # (huge gains: the solvers iterate on M^T M, and LAPACK and ARPACK fail on it with a traceback)
+        raise ValueError("the lifted operator M overflows for these gains (M^T M v is not finite for a unit vector v): "
+                         "sigma_max has no finite value; use smaller gains")
     try:
         s = svds(op, k=1, which="LM", return_singular_vectors=False, solver="propack", tol=tol,
                  maxiter=20000, v0=v0)

@@ -87,6 +87,10 @@ BAD = [
     (["sigma", "--divergence-factor", "10"], r"unrecognized arguments: --divergence-factor 10"),
     (["sigma", "--trials", "3"], r"unrecognized arguments: --trials 3"),  # run-only options: sigma refuses them
     (["sigma", "--no-sigma"], r"unrecognized arguments: --no-sigma"),
+    # the nonlinear stage's options do not change the linear analysis: they were accepted and left out
+    (["sigma", "--noise-std-um", "1"], r"sigma analyses the linear, noise-free loop: --noise-std-um would not change"),
+    (["sigma", "--encoder-resolution-um", "1", "--saturation-v", "1e-300"],
+     r"--encoder-resolution-um, --saturation-v would not change it"),
     (["run", "--bogus-option", "1"], r"unrecognized arguments: --bogus-option 1"),
     ([], r"the following arguments are required: command"),
 ]
@@ -282,3 +286,41 @@ def test_a_csv_file_named_like_a_paper_contour_is_not_taken_for_it(tmp_path, cap
     assert doc["contour"] == "parabola.csv"
     assert "Table 1 has no row for 'parabola.csv'" in err
     assert doc["gains"] == paper_gains("sector", "pdilc") != paper_gains("parabola", "pdilc")
+
+
+@pytest.mark.parametrize("command", ["run", "sigma"])
+def test_gains_whose_analysis_overflows_are_one_error_line_before_the_run(command, monkeypatch, capsys):
+    """Finite but huge gains overflow the lifted operator: LAPACK's and ARPACK's tracebacks came after the run; now
+    one error line and exit 2, before any trial."""
+    monkeypatch.setattr(cli, "run_ilc", lambda *a, **k: (_ for _ in ()).throw(AssertionError("the run started")))
+    code, out, err = _main([command, "--gains", "kp_x=1e300,ki_x=0,kd_x=0,kp_y=3,ki_y=0,kd_y=0"], capsys)
+    assert code == 2 and out == "" and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "the lifted operator M overflows for these gains" in err
+    assert ("--no-sigma runs the trials without it" in err) == (command == "run")
+
+
+def test_sigma_of_a_perturbed_plant_is_the_runs_plant_draw(capsys):
+    """``sigma`` and ``run`` with --plant-perturbation analyse the plant the run draws from --seed (they analysed
+    the nominal plant whatever the seed) and say which plant it is."""
+    def sigma(*argv):
+        code, out, _ = _main(list(argv), capsys)
+        assert code == 0
+        doc = json.loads(out)
+        return doc["sigma_max"], doc["sigma_plant"]
+
+    nominal, plant = sigma("sigma")
+    assert plant == "the nominal plant"
+    s1, plant1 = sigma("sigma", "--plant-perturbation", "0.3", "--seed", "1")
+    s2, _ = sigma("sigma", "--plant-perturbation", "0.3", "--seed", "2")
+    assert plant1 == "the plant drawn with seed 1" and len({nominal["x"], s1["x"], s2["x"]}) == 3
+    run1, _ = sigma("run", "--trials", "1", "--plant-perturbation", "0.3", "--seed", "1")
+    assert run1 == s1
+    from pdilc_gym.contours import make_contour
+    from pdilc_gym.ilc import resolve_gains
+    from pdilc_gym.lifted import LiftedModel
+    from pdilc_gym.stage import Stage, StageConfig
+
+    stage = Stage(StageConfig(plant_perturbation=0.3))
+    draw = stage.draw_plant(np.random.default_rng(1))  # run_ilc's plant: the first draw of its seeded generator
+    ref = LiftedModel(stage, make_contour("sector"), "pdilc", resolve_gains("paper", "sector", "pdilc"), plant=draw)
+    assert ref.sigma_max().x == pytest.approx(s1["x"], rel=1e-9)
