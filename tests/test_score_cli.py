@@ -186,6 +186,19 @@ def test_a_new_set_replaces_the_old_one_as_a_whole_and_keeps_other_files(tmp_pat
     assert _hidden(tmp_path) == []
 
 
+def test_a_set_without_data_files_removes_the_earlier_runs_and_says_so(tmp_path, capsys):
+    """``--no-data`` over an earlier run's set: its scores.json and scores.csv go with the rest of it (they stayed
+    beside a SCORES.md of other runs: a new-user trial), with a note; other files stay."""
+    out = tmp_path / "out"
+    _old_set(out)
+    S.write_outputs(_doc(), out, data=False)
+    files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    assert files == ["NOTES.md", "SCORES.md", "figures/scores_path_parabola.png", "figures/scores_rms_parabola.png"]
+    assert "note: removed scores.json and scores.csv of an earlier run" in capsys.readouterr().err
+    S.write_outputs(_doc(), out, data=False)  # nothing to remove: no note
+    assert "removed" not in capsys.readouterr().err and _hidden(tmp_path) == []
+
+
 def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     pid = int(dead.stdout)

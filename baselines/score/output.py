@@ -2,7 +2,8 @@
 
 The set is built in a hidden folder beside the output directory and swapped in as a whole
 (:func:`pdilc_gym._io.atomic_output_dir`): a reader sees the previous run's files or the new
-run's, never a mix, and an interrupted or failed write leaves no temporary files behind. Files
+run's, never a mix (a run without its data files removes an earlier run's), and an interrupted or failed
+write leaves no temporary files behind. Files
 of the output directory that are not a scoring run's (e.g. the other reports in ``docs/``) are
 kept.
 """
@@ -47,8 +48,13 @@ def write_outputs(doc: dict[str, Any], out: str | os.PathLike, data: bool = True
     """
     out = check_output_dir(out)
     validate_scores({k: v for k, v in doc.items() if not k.startswith("_")})
-    with atomic_output_dir(out, replaces=run_output_files(data)) as stage:
+    stale = [] if data else [n for n in ("scores.json", "scores.csv") if (out / n).is_file()]
+    # an earlier run's data files go with the rest of its set: kept, they would describe other runs than SCORES.md
+    with atomic_output_dir(out, replaces=run_output_files(True)) as stage:
         names = _write_files(doc, stage, data)
+    if stale:
+        print(f"note: removed {' and '.join(stale)} of an earlier run from {out} (this run writes none: --no-data)",
+              file=sys.stderr)
     return [out / n for n in names]
 
 
