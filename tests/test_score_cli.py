@@ -95,6 +95,18 @@ def test_repeats_and_too_many_trials_are_refused_before_any_run(args, message, t
     assert calls == [] and not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("flag, kwarg", [(["--lead", "10"], "lead=5"), (["--noise-std-um", "2"], "noise_std_um=0.5"),
+                                         (["--gain-ranges", "standard"], "gain_ranges=wide")])
+def test_an_option_given_by_its_flag_and_by_env_kwarg_is_refused(flag, kwarg, tmp_path, monkeypatch, capsys):
+    """The --env-kwarg value won, whatever the order, and SCORES.md named it alone (a new-user trial)."""
+    calls = _no_runs(monkeypatch)
+    for argv in ([*flag, "--env-kwarg", kwarg], ["--env-kwarg", kwarg, *flag]):
+        assert S.main(TINY + argv + ["--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert f"{kwarg.split('=')[0]} given twice: with {flag[0]} and with --env-kwarg" in err
+    assert calls == [] and not (tmp_path / "o").exists()
+
+
 def test_two_different_contours_of_one_name_are_refused_as_such(tmp_path):
     for folder, y in (("a", 2), ("b", 1)):
         (tmp_path / folder).mkdir()

@@ -211,6 +211,10 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
     if data is None:
         data = out.resolve() != (REPO_ROOT / "docs").resolve()
     env_options = {k: getattr(args, k) for k in ENV_OPTIONS if getattr(args, k) is not None}
+    both = sorted(set(env_options) & set(dict(args.env_kwarg)))
+    if both:  # the --env-kwarg value won, whatever the order, without a word
+        raise ValueError(f"{', '.join(both)} given twice: with --{both[0].replace('_', '-')} and with --env-kwarg "
+                         f"{both[0]}=...; give one")
     env_options.update(dict(args.env_kwarg))
     for bad in OWN_ENV_OPTIONS:
         if bad in env_options:
