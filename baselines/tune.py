@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 import time
@@ -160,10 +161,31 @@ def robust_objective(contour: str, law: str, gains: dict[str, float], lead: int,
     return float(np.mean(finals)), finals
 
 
+class _QuietInterrupt:
+    """A filter of Optuna's logger: drops its two warnings about a trial that an interrupt stopped (the first
+    with the KeyboardInterrupt's traceback); the tuner's one ``interrupted: ...`` line says what happened."""
+
+    def __init__(self) -> None:
+        self.stopped: str | None = None  # "Trial <n> " of the interrupted trial
+
+    def filter(self, record) -> bool:
+        text = str(record.msg)
+        exc = record.exc_info[0] if record.exc_info else None
+        if exc is not None and issubclass(exc, KeyboardInterrupt) or "error: KeyboardInterrupt" in text:
+            self.stopped = " ".join(text.split()[:2]) + " "
+            return False
+        follow_up = self.stopped is not None and text.startswith(self.stopped) and "failed with value" in text
+        self.stopped = None  # (the follow-up comes right after its trial's first warning)
+        return not follow_up
+
+
 def _study(seed: int):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    for handler in logging.getLogger("optuna").handlers:  # (the records come from its child loggers: a handler's filter)
+        if not any(isinstance(f, _QuietInterrupt) for f in handler.filters):
+            handler.addFilter(_QuietInterrupt())
     sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)
     return optuna.create_study(direction="minimize", sampler=sampler)
 

@@ -79,3 +79,27 @@ def test_evaluate_stops_with_one_line(monkeypatch, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("interrupted: the files under") and err.count("\n") == 1
     assert not (tmp_path / "eval").exists()
+
+
+def test_an_interrupted_tuner_trial_leaves_no_optuna_traceback(capfd):
+    """Optuna logs a trial stopped by Ctrl-C as two warnings, the first with the interrupt's traceback: the tuner's
+    study drops them (its one ``interrupted:`` line says what happened) and keeps the warning of another failure."""
+    pytest.importorskip("optuna")
+    from pdilc_gym.baselines import tune
+
+    def stop(trial):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        tune._study(0).optimize(stop, n_trials=3)
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "failed" not in err and "KeyboardInterrupt" not in err
+
+    def broken(trial):
+        raise RuntimeError("deliberately broken objective")
+
+    with pytest.raises(RuntimeError):
+        tune._study(0).optimize(broken, n_trials=1)
+    err = capfd.readouterr().err
+    assert "Trial 0 failed with parameters" in err and "deliberately broken objective" in err
+    assert "Trial 0 failed with value None" in err
