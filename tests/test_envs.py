@@ -156,6 +156,9 @@ def test_unknown_keyword_raises_type_error_naming_valid_ones(env_id):
     (dict(reward="rms"), "unknown reward"),
     (dict(action_set="filter"), "unknown action_set"),
     (dict(action_set="gains+filter", q_filter="none"), "needs q_filter='butter'"),
+    # a cutoff or order of a Q that has none was accepted and had no effect (a new-user trial)
+    (dict(q_filter="none", q_cutoff_hz=2.0), "q_cutoff_hz sets the Butterworth Q; q_filter='none' has no cutoff"),
+    (dict(q_filter="paper-eq17", q_order=4, q_cutoff_hz=1.0), "q_cutoff_hz and q_order set the Butterworth Q"),
     (dict(max_trials=0), "max_trials"),
     (dict(max_trials=2.0), "max_trials"),
     (dict(divergence_factor=1.0), "divergence_factor"),

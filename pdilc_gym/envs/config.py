@@ -224,6 +224,11 @@ class EnvConfig:
                 f"action_set='gains+filter' chooses a Butterworth cutoff, so it needs q_filter='butter', "
                 f"got q_filter={self.q_filter!r}"
             )
+        defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in ("q_cutoff_hz", "q_order")}
+        set_ = [k for k, v in defaults.items() if getattr(self, k) != v]
+        if set_ and self.q_filter != "butter":  # they were accepted and had no effect
+            raise ValueError(f"{' and '.join(set_)} {'set' if len(set_) > 1 else 'sets'} the Butterworth Q; "
+                             f"q_filter={self.q_filter!r} has no cutoff or order")
         if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
             raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
         if not (math.isfinite(self.divergence_penalty) and self.divergence_penalty >= 0):
