@@ -338,6 +338,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: each file is written whole (atomically) or not at all
         return interrupted(f"the files under {args.out} written before the interrupt are whole, the others hold "
                            "what they held before this run")
+    stale = [f"{out / s}/" for s in S.SUITES if s not in docs and (out / s / "SCORES.md").is_file()]
+    if stale:  # an earlier run's suites beside this run's agents_eval.json, which does not list them
+        print(f"note: {', '.join(stale)} {'holds' if len(stale) == 1 else 'hold'} an earlier run's scores: this run "
+              f"scored {', '.join(docs)}, and {out / 'agents_eval.json'} lists those only", file=sys.stderr)
     n_fail = sum(r["status"] == "failed" for d in docs.values() for r in d["records"])
     print(f"evaluated {len(plan['runs'])} model(s) on {', '.join(docs)} in {result['wall_s']:.1f} s; wrote {out}/",
           file=sys.stderr)

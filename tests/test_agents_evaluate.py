@@ -484,3 +484,19 @@ def test_training_env_options_and_a_stricter_training_cliff_are_stated():
     runs = runs[1:]
     text = "\n".join(R._training_env_lines([RU.Agent("PPO", "ppo", "x", runs)]))
     assert "with its defaults." in text and "stricter" not in text
+
+
+def test_an_earlier_runs_suites_in_out_are_named_as_such(evaluated, tmp_path, capsys):
+    """Evaluating on fewer suites into an --out that holds an earlier run's: the others stay (they are not this
+    run's to delete) and a note names them beside an agents_eval.json that lists this run's only."""
+    import shutil
+
+    out = tmp_path / "eval"
+    shutil.copytree(evaluated["out"], out)
+    capsys.readouterr()
+    argv = [str(evaluated["runs"][0]), "--suites", "paper", "--trials", "2", "--baselines", "tuned-fixed", "--out", str(out),
+            "--no-progress"]
+    assert E.main(argv) == 0
+    err = capsys.readouterr().err
+    assert f"note: {out / 'generalization'}/, {out / 'robust'}/ hold an earlier run's scores: this run scored paper" in err
+    assert list(json.loads((out / "agents_eval.json").read_text())["suites"]) == ["paper"]
