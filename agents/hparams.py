@@ -533,9 +533,14 @@ def hyperparams(algo: str, overrides: Mapping[str, Any] | None = None, env_id: s
 
 def whole_rollouts_note(model, remaining: int) -> str | None:
     """What an on-policy ``model`` (PPO, TRPO) trains of ``remaining`` steps when they are not whole
-    rollouts of ``n_envs x n_steps`` (it collects whole rollouts only, so it trains more); None otherwise."""
+    rollouts of ``n_envs x n_steps`` (it collects whole rollouts only, so it trains more), or that ARS
+    (whole iterations of whole episodes) may train more; None otherwise."""
     from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
+    if remaining > 0 and type(model).__name__ == "ARS":  # sb3-contrib's: whole iterations, of whole episodes
+        episodes = 2 * int(model.n_delta)
+        return (f"ARS trains whole iterations of 2 x n_delta = {episodes} episodes (each to its end): {remaining:,} "
+                "steps requested, at least one iteration trained, so it may train more")
     if not isinstance(model, OnPolicyAlgorithm) or remaining <= 0:
         return None
     rollout = int(model.n_envs) * int(model.n_steps)

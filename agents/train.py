@@ -598,8 +598,8 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"{ENV_ID} only: training contour (default sector); 'mixed' draws sector or parabola per episode")
     p.add_argument("--law", choices=LAWS, default=None, help="learning law (default pdilc)")
     p.add_argument("--timesteps", type=int, default=None,
-                   help="total environment steps of the run (default: the YAML's n_timesteps); PPO and TRPO "
-                        "train whole rollouts of n_envs x n_steps, so they round it up (a note says so)")
+                   help="total environment steps of the run (default: the YAML's n_timesteps); PPO and TRPO train "
+                        "whole rollouts of n_envs x n_steps, ARS whole iterations: they round it up (a note says so)")
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     seeds.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",

@@ -281,6 +281,15 @@ def test_ppo_says_it_trains_whole_rollouts(tmp_path, capsys):
     assert json.loads((run / "config.json").read_text())["training"]["timesteps_done"] == 120
 
 
+def test_ars_says_it_trains_whole_iterations(tmp_path, capsys):
+    """ARS trained 2,472 steps of 64 requested without a word (a new-user trial)."""
+    pytest.importorskip("sb3_contrib")
+    run = _train(tmp_path, "ars", "--eval-freq", "0", "--checkpoint-freq", "0", steps=16)
+    err = capsys.readouterr().err
+    assert "ARS trains whole iterations of 2 x n_delta = " in err and "16 steps requested, at least one iteration" in err
+    assert json.loads((run / "config.json").read_text())["training"]["timesteps_done"] > 16
+
+
 def test_help_shows_the_defaults_of_the_frequencies_and_the_time_budget():
     text = " ".join(T._parser().format_help().split())
     assert "steps between validation evaluations (default 10,000; 0: none)" in text
