@@ -238,6 +238,8 @@ def _check(args) -> dict[str, Any]:
         raise ValueError("no seeds given")
     S.check_distinct("seed", seeds)
     S.check_distinct("robust seed", robust_seeds or [])
+    if robust_seeds is not None and "robust" not in suites:  # they were accepted and ran nothing
+        raise ValueError(f"--robust-seeds are the robust suite's seeds, and --suites {' '.join(suites)} does not run it")
     for name in ("trials", "workers", "contours_limit"):
         value = getattr(args, name)
         if value is not None and value < 1:

@@ -400,11 +400,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
     wall = log.get("wall_offset_s", 0.0) + (time.perf_counter() - run["t_train"] if run.get("t_train") else 0.0)
     done = int(model.num_timesteps)
     return {
-        "schema": SCHEMA_ID,
-        "name": cfg.run_name,
-        "env_id": cfg.env,
-        "algo": cfg.algo,
-        "model": R.MODEL_FILE,
+        "schema": SCHEMA_ID, "name": cfg.run_name, "env_id": cfg.env, "algo": cfg.algo, "model": R.MODEL_FILE,
         "vecnormalize": R.VECNORM_FILE if hp.get("normalize") else None,
         "command": run["command"],
         "commands": [*log.get("commands_before", []), run["command"]],  # a resumed run: every command, in order
@@ -638,8 +634,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--final-eval", action="store_true",
                    help=f"{ENV_ID}: score the final model against the baselines on --eval-seeds")
     p.add_argument("--no-eval", action="store_true", help="no final scorer evaluation (the default; kept for old scripts)")
-    p.add_argument("--eval-seeds", type=int, nargs="+", default=[0, 1, 2], metavar="SEED",
-                   help="seeds of --final-eval")
+    p.add_argument("--eval-seeds", type=int, nargs="+", default=None, metavar="SEED", help="--final-eval's (default 0 1 2)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -654,12 +649,14 @@ def configs_from_args(args: argparse.Namespace) -> list[TrainConfig]:
         env_kwargs=dict(args.env_kwarg), hyperparams=dict(args.hp), hyperparams_file=args.hyperparams_file,
         normalize=args.normalize, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
         eval_seed=args.eval_seed, checkpoint_freq=args.checkpoint_freq, tensorboard=args.tensorboard,
-        resume=args.resume, overwrite=args.overwrite, eval_seeds=tuple(args.eval_seeds),
+        resume=args.resume, overwrite=args.overwrite, eval_seeds=tuple(args.eval_seeds or (0, 1, 2)),
         time_budget_s=args.time_budget_s, final_eval=args.final_eval and not args.no_eval, threads=args.threads,
         progress=not args.no_progress, trained_agent=args.trained_agent,
     )
     if len(seeds) != len(set(seeds)):
         raise ValueError(f"--seeds must differ, got {seeds}")
+    if args.eval_seeds is not None and not base["final_eval"]:  # they were accepted and ran nothing
+        raise ValueError("--eval-seeds are the seeds of --final-eval: give --final-eval too, or drop them")
     name = (lambda s: f"{args.name}_s{s}") if args.name and len(seeds) > 1 else (lambda s: args.name)
     return [TrainConfig(seed=s, name=name(s), **base) for s in seeds]
 

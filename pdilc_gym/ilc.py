@@ -652,6 +652,8 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
         is_diverged(1.0, 1.0, factor=divergence_factor)  # validates the factor before any work
     stage = _run_stage(stage, stage_config, seed)
     c = make_contour(contour, ts_s=stage.ts_s) if isinstance(contour, str) else make_contour(contour)  # TypeError
+    if isinstance(law, str) and coupling != "tangent" and law != "ccilc":  # accepted and without effect
+        raise ValueError(f"coupling={coupling!r} sets CCILC's coupling gains; law={law!r} has none")
     law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else _as_law(law)
     g = resolve_gains(gains, c.name, law_obj.name)
     batch = ILCBatch(stage, law_obj, c, 1, q_filter, lead, backend=backend)

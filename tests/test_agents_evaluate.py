@@ -500,3 +500,10 @@ def test_an_earlier_runs_suites_in_out_are_named_as_such(evaluated, tmp_path, ca
     err = capsys.readouterr().err
     assert f"note: {out / 'generalization'}/, {out / 'robust'}/ hold an earlier run's scores: this run scored paper" in err
     assert list(json.loads((out / "agents_eval.json").read_text())["suites"]) == ["paper"]
+
+
+def test_robust_seeds_without_the_robust_suite_are_refused(evaluated, capsys):
+    """They were accepted and ran nothing (a new-user trial)."""
+    argv = [str(evaluated["runs"][0]), "--suites", "paper", "--robust-seeds", "1", "2", "--out", "unused", "--no-progress"]
+    assert E.main(argv) == 2
+    assert "--robust-seeds are the robust suite's seeds, and --suites paper does not run it" in capsys.readouterr().err

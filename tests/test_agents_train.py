@@ -221,7 +221,9 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     (["--hyperparams-file", "missing.yml"], "hyper-parameter file not found"),
     (["--resume"], "--resume: no checkpoint under"),
     (["--seeds", "0", "0"], "--seeds must differ"),
-    (["--eval-seeds", "0", "0"], "eval seed 0 given more than once"),  # the final evaluation refused it after training
+    (["--env", "PDILCStage-v0", "--contour", "sector", "--final-eval", "--eval-seeds", "0", "0"],
+     "eval seed 0 given more than once"),  # the final evaluation refused it after training
+    (["--eval-seeds", "5", "6"], "--eval-seeds are the seeds of --final-eval: give --final-eval too"),  # ignored before
     (["--env", "PDILCStage-v0", "--contour", "sector", "--final-eval", "--max-trials", "100001"],
      "max_trials (--final-eval scores them) must be an integer from 1 to 100000"),
     (["--final-eval"], "--final-eval scores PDILCStage-v0 runs"),

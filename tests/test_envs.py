@@ -159,6 +159,7 @@ def test_unknown_keyword_raises_type_error_naming_valid_ones(env_id):
     # a cutoff or order of a Q that has none was accepted and had no effect (a new-user trial)
     (dict(q_filter="none", q_cutoff_hz=2.0), "q_cutoff_hz sets the Butterworth Q; q_filter='none' has no cutoff"),
     (dict(q_filter="paper-eq17", q_order=4, q_cutoff_hz=1.0), "q_cutoff_hz and q_order set the Butterworth Q"),
+    (dict(law="tdilc", coupling="circular"), "coupling='circular' sets CCILC's coupling gains; law='tdilc' has none"),
     (dict(max_trials=0), "max_trials"),
     (dict(max_trials=2.0), "max_trials"),
     (dict(divergence_factor=1.0), "divergence_factor"),
@@ -659,3 +660,20 @@ def test_core_takes_one_noise_generator_per_member():
     np.testing.assert_array_equal(m3.measured_mm[1], m1.measured_mm[0])
     with pytest.raises(ValueError, match="2 noise generators for a batch of 3"):
         batch.reset(rng=[np.random.default_rng(0)] * 2)
+
+
+@pytest.mark.parametrize("make", [lambda kw: gym.make("PDILCGainTuning-v0", **kw),
+                                  lambda kw: gym.make_vec("PDILCGainTuning-v0", num_envs=2, **kw)])
+def test_the_one_shot_env_refuses_end_of_run(make):
+    """Its one step always terminates: end_of_run='truncate' was accepted and changed nothing (a new-user trial)."""
+    with pytest.raises(ValueError, match="the one-shot env's single step is the whole run and always terminates"):
+        make({"end_of_run": "truncate"})
+    make({"end_of_run": "terminate"}).close()
+
+
+def test_run_ilc_refuses_a_coupling_its_law_has_not():
+    from pdilc_gym.ilc import run_ilc
+
+    with pytest.raises(ValueError, match="coupling='circular' sets CCILC's coupling gains; law='pdilc' has none"):
+        run_ilc("sector", "pdilc", trials=1, coupling="circular")
+    assert run_ilc("sector", "ccilc", trials=1, coupling="circular").contour_rms_um.size == 2

@@ -107,6 +107,20 @@ def test_an_option_given_by_its_flag_and_by_env_kwarg_is_refused(flag, kwarg, tm
     assert calls == [] and not (tmp_path / "o").exists()
 
 
+def test_coupling_is_ccilcs_option_only(tmp_path, monkeypatch, capsys):
+    """--env-kwarg coupling=... goes to the CCILC runs (the PDILC env refuses it) and needs one."""
+    calls = _no_runs(monkeypatch)
+    argv = ["--policies", "pid-only", "--contours", "sector", "--seeds", "0", "--trials", "1", "--no-reference",
+            "--no-progress", "--env-kwarg", 'coupling="circular"', "--out", str(tmp_path / "o")]
+    assert S.main([*argv, "--laws", "pdilc"]) == 2 and calls == []
+    assert "coupling=... sets CCILC's coupling gains; --laws pdilc runs no CCILC" in capsys.readouterr().err
+    assert runner.law_env_options("pdilc", {"coupling": "circular", "lead": 3}) == {"lead": 3}
+    assert runner.law_env_options("ccilc", {"coupling": "circular"}) == {"coupling": "circular"}
+    env = runner.make_env("sector", "pdilc", 1, {"coupling": "circular"})  # a PDILC run of a mixed scoring
+    assert env.unwrapped.config.coupling == "tangent"
+    env.close()
+
+
 def test_two_different_contours_of_one_name_are_refused_as_such(tmp_path):
     for folder, y in (("a", 2), ("b", 1)):
         (tmp_path / folder).mkdir()

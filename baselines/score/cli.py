@@ -232,6 +232,8 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
             raise ValueError(f"--tuned file not found: {path!r}")
     laws_given = args.laws is not None
     args.laws = list(LAWS) if args.laws is None else args.laws
+    if "coupling" in env_options and "ccilc" not in args.laws:
+        raise ValueError(f"--env-kwarg coupling=... sets CCILC's coupling gains; --laws {' '.join(args.laws)} runs no CCILC")
     check_args(args.policies, contours, args.laws, seeds, args.trials, args.workers)
     check_ray(args.ray, args.ray_address, args.workers)
     check_env_options(env_options)
@@ -288,7 +290,7 @@ def check_env_options(env_options: Mapping[str, Any], set_here: Sequence[str] = 
         offered = sorted(set(names) - set(set_here) - set(RANDOM_DRAW_OPTIONS))
         raise ValueError(f"unknown env option(s) {', '.join(map(repr, unknown))} (--env-kwarg); valid: {', '.join(offered)} "
                          f"({why})")
-    EnvConfig.from_kwargs(**env_options)
+    EnvConfig.from_kwargs(**env_options, **({"law": "ccilc"} if "coupling" in env_options else {}))  # (CCILC's option)
 
 
 _parser = build_parser

@@ -124,13 +124,19 @@ def contour_label(spec) -> str:
     return c if isinstance(c, str) else c.name
 
 
+def law_env_options(law: str, env_options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The env options of a run of ``law``: ``coupling`` (CCILC's coupling gains) for CCILC runs only."""
+    return {k: v for k, v in dict(env_options or {}).items() if k != "coupling" or law == "ccilc"}
+
+
 def make_env(contour: str, law: str, trials: int, env_options: Mapping[str, Any] | None = None):
-    """``gym.make(ENV_ID, contour=..., law=..., max_trials=trials, **env_options)``."""
+    """``gym.make(ENV_ID, contour=..., law=..., max_trials=trials, **env_options)`` (:func:`law_env_options`)."""
     import gymnasium as gym
 
     import pdilc_gym  # noqa: F401  (registers the ids)
 
-    return gym.make(ENV_ID, contour=resolve_contour(contour), law=law, max_trials=int(trials), **dict(env_options or {}))
+    return gym.make(ENV_ID, contour=resolve_contour(contour), law=law, max_trials=int(trials),
+                    **law_env_options(law, env_options))
 
 
 def policy_kind(name: str) -> str:

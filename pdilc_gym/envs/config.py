@@ -38,7 +38,7 @@ from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
 __all__ = ["EnvConfig", "default_config", "random_family", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES",
-           "FOCUS_MAX_DRAWS", "TRAIN_DRAW_OPTIONS"]
+           "FOCUS_MAX_DRAWS", "TRAIN_DRAW_OPTIONS", "check_one_shot"]
 
 #: Valid ``reward`` values (see the env docstring, "Rewards").
 REWARDS = ("log_improvement", "neg_log_rms")
@@ -224,6 +224,8 @@ class EnvConfig:
                 f"action_set='gains+filter' chooses a Butterworth cutoff, so it needs q_filter='butter', "
                 f"got q_filter={self.q_filter!r}"
             )
+        if self.coupling != "tangent" and self.law != "ccilc":  # accepted and without effect
+            raise ValueError(f"coupling={self.coupling!r} sets CCILC's coupling gains; law={self.law!r} has none")
         defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in ("q_cutoff_hz", "q_order")}
         set_ = [k for k, v in defaults.items() if getattr(self, k) != v]
         if set_ and self.q_filter != "butter":  # they were accepted and had no effect
@@ -390,3 +392,11 @@ def random_family(contour: Any) -> str | None:
 def default_config() -> dict[str, Any]:
     """The default keyword arguments of the environments, as a fresh dict."""
     return EnvConfig().to_kwargs()
+
+
+def check_one_shot(cfg: EnvConfig) -> None:
+    """Refuse options the one-shot env (``PDILCGainTuning-v0``) has no use for: its episode is one step, the
+    whole run, which always terminates (``end_of_run="truncate"`` was accepted and changed nothing)."""
+    if cfg.end_of_run != "terminate":
+        raise ValueError(f"end_of_run={cfg.end_of_run!r}: the one-shot env's single step is the whole run and always "
+                         "terminates; end_of_run is PDILCStage-v0's option")

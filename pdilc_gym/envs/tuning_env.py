@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym.envs.config import check_one_shot
 from pdilc_gym.envs.episodes import info_for_member
 from pdilc_gym.envs.stage_env import _PDILCEnvBase
 
@@ -67,7 +68,8 @@ class PDILCGainTuningEnv(_PDILCEnvBase):
 
     ```
 
-    The keyword arguments are those of `PDILCStage-v0` (`max_trials` is the run length).
+    The keyword arguments are those of `PDILCStage-v0` (`max_trials` is the run length), but `end_of_run`: the one
+    step always terminates (refused).
     `info` holds the final trial's info (as `PDILCStage-v0`) and the whole learning curve:
     `learning_curve_um` (contour RMS of trials 0..T), `axis_rms_curve_um` ([x, y] per trial),
     `max_contour_error_curve_um`.
@@ -85,6 +87,7 @@ class PDILCGainTuningEnv(_PDILCEnvBase):
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         super().__init__(render_mode=render_mode, **kwargs)
+        check_one_shot(self.config)
         self._state = "new"
 
     @property

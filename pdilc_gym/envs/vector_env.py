@@ -34,7 +34,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from pdilc_gym.envs.config import EnvConfig
+from pdilc_gym.envs.config import EnvConfig, check_one_shot
 from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, add_vector_info
 
 __all__ = ["PDILCStageVectorEnv", "PDILCGainTuningVectorEnv", "BatchedEpisodesMixin"]
@@ -57,6 +57,8 @@ class BatchedEpisodesMixin(ActionNamesMixin):
                  **kwargs: Any) -> None:
         self._spec = None
         self.config = EnvConfig.from_kwargs(f"{type(self).__name__}.__init__", **kwargs)
+        if self._one_shot:
+            check_one_shot(self.config)
         # gym.make_vec passes a spec's max_episode_steps to a vector entry point (env.spec's is the budget, so
         # gym.make_vec(env.spec) round-trips); the episodes end at the budget: another value is refused
         if max_episode_steps is not None and max_episode_steps != self.max_episode_steps:
