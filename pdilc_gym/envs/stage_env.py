@@ -241,7 +241,7 @@ class PDILCStageEnv(_PDILCEnvBase):
     | `q_filter`              | str             | `"butter"`          | `"butter"`, `"none"`, `"paper-eq17"`, `"paper-eq17-dc"`   |
     | `q_cutoff_hz`           | float           | `0.5`               | Butterworth cutoff [Hz] (`qfilters.DEFAULT_Q_CUTOFF_HZ`)  |
     | `q_order`               | int             | `3`                 | Butterworth order                                         |
-    | `lead`                  | int             | `1`                 | learning lead [samples]                                   |
+    | `lead`                  | int             | `1`                 | learning lead [samples], 0 to 300 (`MAX_LEAD_SAMPLES`)    |
     | `encoder_resolution_um` | float           | `0.0`               | encoder step [µm], 0 = ideal                              |
     | `noise_std_um`          | float           | `0.0`               | measurement noise std [µm]                                |
     | `saturation_v`          | float or None   | `None`              | actuator limit [V]                                        |
