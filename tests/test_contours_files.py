@@ -108,9 +108,16 @@ def test_dense_waypoint_trap_is_refused(tmp_path):
 def test_time_column_checks(tmp_path):
     ref = sector(duration_s=2.0)
     p = tmp_path / "coarse.csv"
-    write_timed(p, ref, times=ref.t_s * 2)  # uniform at 10 ms, not the stage's 5 ms
-    with pytest.raises(ValueError, match=r"coarse.csv: line 3: the times are not uniform at the stage's ts_s = 0.005 s"):
+    write_timed(p, ref, times=ref.t_s * 2)  # uniform at 10 ms, not the stage's 5 ms: said so (it read "not uniform")
+    with pytest.raises(ValueError, match=r"coarse.csv: the times are uniform at a step of 0.01 s, but the stage samples "
+                                         r"at ts_s = 0.005 s \(one row per sample\)"):
         from_csv(p)
+    uneven = np.array(ref.t_s)
+    uneven[2:] += 0.002  # one uneven step
+    write_timed(p, ref, times=uneven)
+    with pytest.raises(ValueError, match=r"coarse.csv: line 4: the times are not uniform at the stage's ts_s = 0.005 s"):
+        from_csv(p)
+    write_timed(p, ref, times=ref.t_s * 2)
     r = from_csv(p, resample=True)
     assert r.n_samples == 2 * ref.n_samples - 1
     np.testing.assert_allclose(r.x_mm[::2], ref.x_mm, atol=1e-12)

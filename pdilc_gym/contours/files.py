@@ -167,6 +167,12 @@ def _uniform_times(t, xy, ts, path, lines, resample):
     if dev.max() <= _TIME_TOL:
         return xy
     if not resample:
+        uniform = np.abs(step - step[0]).max() <= _TIME_TOL * ts
+        if uniform:  # a steady step, but not the stage's: the message below read as if the times were uneven
+            raise ValueError(
+                f"{path}: the times are uniform at a step of {float(step[0]):.6g} s, but the stage samples at ts_s = {ts} s "
+                "(one row per sample). Write one row per ts_s, pass resample=True to interpolate linearly onto the "
+                "ts_s grid, or build the stage with that ts_s")
         k = int(np.argmax(dev > _TIME_TOL))
         raise ValueError(
             f"{path}: line {lines[k]}: the times are not uniform at the stage's ts_s = {ts} s (t_s = {float(t[k])!r} s is "
