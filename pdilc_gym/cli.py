@@ -40,6 +40,7 @@ from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, make_contour
 from pdilc_gym.contours.catalog import FAMILIES
 from pdilc_gym.contours.files import from_csv_command_line
+from pdilc_gym.contours.library import random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.ilc import PAPER_CONTOURS, ILCBatch, resolve_gains, run_ilc
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
@@ -164,8 +165,7 @@ def _contour(text: str, ts_s: float, seed: int = 0):
         except UnicodeDecodeError as exc:
             raise ValueError(f"{text}: not a UTF-8 text file of x,y values ({exc.reason} at byte {exc.start}); "
                              "save it as UTF-8 CSV") from None
-    key = text.strip().lower()
-    if key == "random" or key.startswith("random:"):  # one procedural train contour drawn from --seed
+    if random_family(text) is not None:  # one procedural train contour drawn from --seed
         return make_contour(text, ts_s=ts_s, seed=seed)
     return make_contour(text, ts_s=ts_s)
 

@@ -22,6 +22,7 @@ import numpy as np
 from pdilc_gym import _kernel_api as kapi
 from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _groups, _member_index, _rngs, _run_stage
 from pdilc_gym.contours import Contour, make_contour
+from pdilc_gym.contours.library import random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
@@ -618,7 +619,8 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     Parameters
     ----------
     contour : Contour or str
-        Reference; a name from :data:`pdilc_gym.contours.CONTOURS`.
+        Reference; a name from :data:`pdilc_gym.contours.CONTOURS`, a fixed procedural contour
+        (``"test/smooth/007"``), or ``"random"`` / ``"random:<family>"``, a train contour drawn from ``seed``.
     law : str or LearningLaw
         A registered law name (``"pdilc"``, ``"ccilc"``, ``"tdilc"`` built in) or a law object.
     gains : "paper" or dict
@@ -633,7 +635,7 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     stage, stage_config : optional
         The stage (default: paper plants and PID).
     seed : int or None
-        Seed of the noise and plant draw.
+        Seed of the noise and plant draw (and of a ``"random..."`` contour's).
     coupling : str
         CCILC coupling gains (when ``law`` is a name).
     divergence_factor : float > 1 or None
@@ -651,7 +653,11 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     if divergence_factor is not None:
         is_diverged(1.0, 1.0, factor=divergence_factor)  # validates the factor before any work
     stage = _run_stage(stage, stage_config, seed)
-    c = make_contour(contour, ts_s=stage.ts_s) if isinstance(contour, str) else make_contour(contour)  # TypeError
+    random = isinstance(contour, str) and random_family(contour) is not None  # drawn from seed, as the command line
+    if random and seed is None:
+        raise ValueError(f"contour {contour!r} is drawn from seed: give seed=<int>")
+    c = (make_contour(contour, ts_s=stage.ts_s, **({"seed": seed} if random else {})) if isinstance(contour, str)
+         else make_contour(contour))  # TypeError
     if isinstance(law, str) and coupling != "tangent" and law != "ccilc":  # accepted and without effect
         raise ValueError(f"coupling={coupling!r} sets CCILC's coupling gains; law={law!r} has none")
     law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else _as_law(law)

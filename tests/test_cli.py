@@ -324,3 +324,18 @@ def test_sigma_of_a_perturbed_plant_is_the_runs_plant_draw(capsys):
     draw = stage.draw_plant(np.random.default_rng(1))  # run_ilc's plant: the first draw of its seeded generator
     ref = LiftedModel(stage, make_contour("sector"), "pdilc", resolve_gains("paper", "sector", "pdilc"), plant=draw)
     assert ref.sigma_max().x == pytest.approx(s1["x"], rel=1e-9)
+
+
+def test_run_ilc_draws_a_random_contour_from_its_seed_as_the_command_line(capsys):
+    """``run_ilc(contour="random...", seed=s)`` (a TypeError asked for a seed it had) equals ``run --contour
+    random... --seed s``; without a seed it says so."""
+    from pdilc_gym.ilc import run_ilc
+
+    code, out, _ = _main(["run", "--contour", "random:arcs", "--law", "ccilc", "--seed", "3", "--trials", "2",
+                          "--no-sigma"], capsys)
+    assert code == 0
+    curve = run_ilc("random:arcs", "ccilc", trials=2, seed=3)
+    assert json.loads(out)["contour_rms_um"] == curve.contour_rms_um.tolist()
+    assert run_ilc("random:arcs", "ccilc", trials=1, seed=4).contour_rms_um[0] != curve.contour_rms_um[0]
+    with pytest.raises(ValueError, match="contour 'random' is drawn from seed: give seed=<int>"):
+        run_ilc("random", trials=1, seed=None)

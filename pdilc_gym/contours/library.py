@@ -234,6 +234,20 @@ def _random(key: str, kwargs: dict) -> Contour:
     return sample_contour(rng, family=family, **kw)
 
 
+def random_family(contour) -> str | None:
+    """The family a ``"random"`` / ``"random:<family>"`` contour names (``"any"`` for ``"random"``), else None.
+
+    >>> random_family("random"), random_family("random:arcs"), random_family("sector")
+    ('any', 'arcs', None)
+    """
+    if not isinstance(contour, str):
+        return None
+    key = contour.strip().lower()
+    if key == "random":
+        return "any"
+    return key.partition(":")[2] if key.startswith("random:") else None
+
+
 def make_contour(name_or_contour, **kwargs) -> Contour:
     """Return a Contour from a registry name (with factory keyword arguments) or pass one through.
 
@@ -284,7 +298,7 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
                          f"pdilc_gym.contours.from_csv({name_or_contour.strip()!r}) and pass the Contour (the command "
                          "lines' --contour read a CSV file themselves)")
     key = name_or_contour.strip().lower().replace("_", "-")
-    if key == "random" or key.startswith("random:"):
+    if random_family(key) is not None:
         return _random(key, kwargs)
     if key.count("/") == 2:
         bad = sorted(set(kwargs) - {"ts_s", "duration_s"})

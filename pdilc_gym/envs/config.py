@@ -32,6 +32,7 @@ import numpy as np
 from pdilc_gym._checks import is_int, is_real
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
 from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint
+from pdilc_gym.contours.library import random_family
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
@@ -373,20 +374,6 @@ class EnvConfig:
         Every episode that ends no worse than trial 0 returns more."""
         trials = 1 if self.reward == "log_improvement" else self.max_trials
         return -(trials * self.log_divergence_factor + 1.0) - self.divergence_penalty
-
-
-def random_family(contour: Any) -> str | None:
-    """The family a ``"random"`` / ``"random:<family>"`` contour names (``"any"`` for ``"random"``), else None.
-
-    >>> random_family("random"), random_family("random:arcs"), random_family("sector")
-    ('any', 'arcs', None)
-    """
-    if not isinstance(contour, str):
-        return None
-    key = contour.strip().lower()
-    if key == "random":
-        return "any"
-    return key.partition(":")[2] if key.startswith("random:") else None
 
 
 def default_config() -> dict[str, Any]:
