@@ -165,7 +165,9 @@ class PDILCStageEnv(_PDILCEnvBase):
     `divergence_penalty` (default 0), i.e. `r_T = -(log f + 1) - p - sum_{j<T} r_j`
     (`EnvConfig.diverged_return`). Any episode that ends no worse than trial 0 has a
     higher return (>= 0 for `log_improvement`; >= `-(max_trials - 1) log f` for `neg_log_rms`).
-    `info["reward_components"]` holds the two parts (the law's term and `divergence_penalty`).
+    `info["reward_components"]` holds the two parts: the reward's own term (`log_improvement` or
+    `neg_log_rms`, 0 on the step that diverges) and `divergence_penalty`, the whole correction of that
+    step, `r_T` above, not only the option `p` (e.g. -3.30 = `-(log 10 + 1)` when the first step diverges, `p = 0`).
 
     ## Starting State
 
