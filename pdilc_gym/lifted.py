@@ -288,12 +288,15 @@ def _top_sv(op: LinearOperator, tol: float) -> float:
     if not finite:  # (huge gains: the solvers iterate on M^T M, and LAPACK and ARPACK fail on it with a traceback)
         raise ValueError("the lifted operator M overflows for these gains (M^T M v is not finite for a unit vector v): "
                          "sigma_max has no finite value; use smaller gains")
+    # the start vectors each solver takes: PROPACK a column (length rows), ARPACK one of length min(shape) (a
+    # unit vector of the stacked operator's 2N x N shape was refused by PROPACK, which fell back to ARPACK)
+    start = {n: np.ones(n) / np.sqrt(n) for n in (op.shape[0], min(op.shape))}
     try:
         s = svds(op, k=1, which="LM", return_singular_vectors=False, solver="propack", tol=tol,
-                 maxiter=20000, v0=v0)
+                 maxiter=20000, v0=start[op.shape[0]])
     except Exception:  # pragma: no cover - PROPACK unavailable or failed: ARPACK
         s = svds(op, k=1, which="LM", return_singular_vectors=False, solver="arpack", tol=tol,
-                 maxiter=20000, v0=v0)
+                 maxiter=20000, v0=start[min(op.shape)])
     return float(s[0])
 
 

@@ -236,3 +236,30 @@ def test_norm_optimal_law_has_the_analytic_sigma():
         np.testing.assert_allclose(np.sort(np.linalg.svd(dense, compute_uv=False)), expected, rtol=1e-6, atol=1e-9)
         assert expected[0] < 0.01
     assert sm.coupled == pytest.approx(sm.block, rel=1e-8)  # no cross terms
+
+
+def test_every_operator_runs_on_propack_with_its_start_vector(monkeypatch):
+    """PROPACK takes a start vector of the operator's row count: the stacked operator's (2N x N) got one of N,
+    was refused, and fell back to ARPACK without a word. Now no call falls back; the dense test above checks
+    the values."""
+    from pdilc_gym import lifted
+
+    calls = []
+    real = lifted.svds
+
+    def spy(op, **kw):
+        calls.append((op.shape, kw["solver"], kw["v0"].shape))
+        return real(op, **kw)
+
+    monkeypatch.setattr(lifted, "svds", spy)
+    c = SMALL["sector"]
+    LiftedModel(STAGE, c, "pdilc", _gains("sector", "pdilc"), QFilter("butter", 0.5)).sigma_max()
+    n = c.n_samples
+    assert [(shape, solver) for shape, solver, _ in calls] == [((n, n), "propack"), ((n, n), "propack"),
+                                                               ((2 * n, n), "propack"), ((2 * n, 2 * n), "propack")]
+    assert all(v0 == (shape[0],) for shape, _, v0 in calls)
+
+
+def test_gains_that_overflow_the_operator_are_refused_before_the_solvers():
+    with pytest.raises(ValueError, match=r"the lifted operator M overflows for these gains"):
+        LiftedModel(STAGE, SMALL["sector"], "tdilc", dict(kp_x=1e300, ki_x=0, kd_x=0, kp_y=3, ki_y=0, kd_y=0)).sigma_max()
