@@ -35,6 +35,7 @@ from test_envs import CORE_LONG_LEADS  # noqa: E402
 import pdilc_gym  # noqa: F401,E402  (registers the ids)
 from pdilc_gym.contours import make_contour  # noqa: E402
 from pdilc_gym.envs.config import ACTION_SETS, END_OF_RUN_MODES, REWARDS  # noqa: E402
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ  # noqa: E402
 
 SLOW = os.environ.get("PDILC_GYM_SLOW", "").strip() not in ("", "0")
 slow = pytest.mark.skipif(not SLOW, reason="slow fuzz: set PDILC_GYM_SLOW=1")
@@ -64,7 +65,7 @@ def configs(draw):
     kw = dict(
         contour=CONTOURS[contour], law=law, action_set=action_set, q_filter=q_filter,
         q_order=draw(st.integers(1, 8)) if q_filter == "butter" else 3,
-        q_cutoff_hz=draw(st.sampled_from([0.2, 0.5, 2.0, 50.0])),
+        q_cutoff_hz=draw(st.sampled_from([0.2, 0.5, 2.0, 50.0])) if q_filter == "butter" else DEFAULT_Q_CUTOFF_HZ,
         max_trials=draw(st.integers(1, 4)),
         reward=draw(st.sampled_from(REWARDS)),
         end_of_run=draw(st.sampled_from(END_OF_RUN_MODES)),
@@ -223,6 +224,7 @@ def test_fuzz_single_env(kw, seed, data):
 
 # ---------------------------------------------------------------------- the one-shot env
 def _fuzz_one_shot(kw, seed, action):
+    kw = {**kw, "end_of_run": "terminate"}  # (its one step always terminates: another value is refused)
     with np.errstate(all="raise"):
         env = _make("PDILCGainTuning-v0", kw)
         if env is None:

@@ -81,25 +81,35 @@ def test_evaluate_stops_with_one_line(monkeypatch, tmp_path, capsys):
     assert not (tmp_path / "eval").exists()
 
 
-def test_an_interrupted_tuner_trial_leaves_no_optuna_traceback(capfd):
+def test_an_interrupted_tuner_trial_leaves_no_optuna_traceback():
     """Optuna logs a trial stopped by Ctrl-C as two warnings, the first with the interrupt's traceback: the tuner's
-    study drops them (its one ``interrupted:`` line says what happened) and keeps the warning of another failure."""
+    study drops them (its one ``interrupted:`` line says what happened) and keeps the warning of another failure.
+    (Read through a handler of this test's own: Optuna's default one writes to the stderr of its first use.)"""
+    import io
+    import logging
+
     pytest.importorskip("optuna")
     from pdilc_gym.baselines import tune
+
+    buf = io.StringIO()
+    handler = logging.StreamHandler(buf)
+    logging.getLogger("optuna").addHandler(handler)  # the study filters the handlers it finds
 
     def stop(trial):
         raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
-        tune._study(0).optimize(stop, n_trials=3)
-    err = capfd.readouterr().err
-    assert "Traceback" not in err and "failed" not in err and "KeyboardInterrupt" not in err
-
     def broken(trial):
         raise RuntimeError("deliberately broken objective")
 
-    with pytest.raises(RuntimeError):
-        tune._study(0).optimize(broken, n_trials=1)
-    err = capfd.readouterr().err
-    assert "Trial 0 failed with parameters" in err and "deliberately broken objective" in err
-    assert "Trial 0 failed with value None" in err
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            tune._study(0).optimize(stop, n_trials=3)
+        text = buf.getvalue()
+        assert "Traceback" not in text and "failed" not in text and "KeyboardInterrupt" not in text
+        with pytest.raises(RuntimeError):
+            tune._study(0).optimize(broken, n_trials=1)
+        text = buf.getvalue()
+        assert "Trial 0 failed with parameters" in text and "deliberately broken objective" in text
+        assert "Trial 0 failed with value None" in text
+    finally:
+        logging.getLogger("optuna").removeHandler(handler)
