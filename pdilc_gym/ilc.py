@@ -25,6 +25,7 @@ from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.contours.library import random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
+from pdilc_gym.laws.base import compiled_update_code
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 from pdilc_gym.trial import (
@@ -578,9 +579,11 @@ def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | No
     if request == "numpy":
         return "numpy", None, None
     reasons = []
-    code = getattr(law, "kernel_code", None)
+    code = compiled_update_code(law)
     if code is None:
-        reasons.append(f"law {law.name!r} has no compiled kernel (kernel_code is None)")
+        why = ("kernel_code is None" if getattr(law, "kernel_code", None) is None else
+               f"it changes the update of the law whose kernel_code={law.kernel_code} it inherits")
+        reasons.append(f"law {law.name!r} has no compiled kernel ({why})")
     geos = [c.kernel_geometry() for c, _ in groups]
     bad = [c.name for (c, _), geo in zip(groups, geos, strict=True) if geo is None]
     if bad:

@@ -38,6 +38,7 @@ import scipy.signal
 from scipy.sparse.linalg import LinearOperator, svds
 
 from pdilc_gym.laws import LearningLaw, LiftedLearning, gains_to_array
+from pdilc_gym.laws.base import check_lifted
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage
 
@@ -114,6 +115,7 @@ class LiftedModel:
         plant = plant if plant is not None else stage.nominal
         self.h = [plant.axes[i].markov_ff(n) for i in range(2)]
         self.g = [_Toeplitz(h) for h in self.h]
+        check_lifted(self.law)  # (a subclass that changes the update but not the operator)
         self.learning: LiftedLearning = self.law.lifted_learning(contour, _gain_array(gains, self.law), self.lead, ts)
 
     # -------------------------------------------------------------- learning operator L T

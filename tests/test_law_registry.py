@@ -63,8 +63,15 @@ def test_registry_lists_builtins_and_builds_them():
 def test_register_refuses_bad_and_duplicate_laws(toy):
     with pytest.raises(TypeError, match="subclass of LearningLaw"):
         register_law(object)
-    with pytest.raises(ValueError, match="already registered"):
+    with pytest.raises(TypeError, match="Other inherits the name 'toy-fixed-p' of FixedPType: give it its own"):
         register_law(dataclass(frozen=True)(type("Other", (FixedPType,), {"__annotations__": {}})))
+
+    @dataclass(frozen=True)
+    class Clash(LearningLaw):  # another law of the same name
+        name: str = "toy-fixed-p"
+
+    with pytest.raises(ValueError, match="a law named 'toy-fixed-p' is already registered"):
+        register_law(Clash)
     assert "toy-fixed-p" in law_names()
 
 
@@ -105,3 +112,99 @@ def test_toy_law_is_gone_after_unregister(toy):
     with pytest.raises(ValueError, match="unknown law"):
         ILCBatch(Stage(), "toy-fixed-p")
     register_law(FixedPType)  # for the fixture's clean-up
+
+
+# ---------------------------------------------------------------------- extending a built-in law (a new-user trial)
+def test_a_subclass_that_changes_the_update_runs_its_own_not_its_parents_kernel():
+    """A TDILC subclass with its own increment ran as TDILC on the compiled backend, and its lifted operator was
+    TDILC's, without a word: it now runs its numpy update, equal to TDILC at half the gains, and the lifted
+    analysis asks for its operator."""
+    from pdilc_gym.laws import TDILC
+    from pdilc_gym.laws.base import compiled_update_code
+    from pdilc_gym.lifted import LiftedModel
+
+    @dataclass(frozen=True)
+    class HalfTD(TDILC):
+        name: str = "toy-half-td"
+
+        def increment(self, *args):
+            return 0.5 * super().increment(*args)
+
+    register_law(HalfTD)
+    try:
+        g = dict(kp_x=0.2, ki_x=0.1, kd_x=0.0, kp_y=0.2, ki_y=0.1, kd_y=0.0)
+        half = {k: v / 2 for k, v in g.items()}
+        curve = run_ilc("sector", "toy-half-td", g, trials=3).contour_rms_um
+        np.testing.assert_allclose(curve, run_ilc("sector", "tdilc", half, trials=3).contour_rms_um, rtol=1e-9)
+        assert compiled_update_code(HalfTD()) is None and compiled_update_code(TDILC()) == TDILC.kernel_code
+        with pytest.raises(ValueError, match="it changes the update of the law whose kernel_code=1 it inherits"):
+            run_ilc("sector", "toy-half-td", g, trials=1, backend="numba")
+        with pytest.raises(NotImplementedError, match=r"changes its update \(HalfTD.increment\) but inherits "
+                                                      r"lifted_learning from PIDTypeLaw"):
+            LiftedModel(Stage(), make_contour("sector"), "toy-half-td", g)
+    finally:
+        unregister_law("toy-half-td")
+
+
+def test_registration_refuses_a_kernel_code_of_other_gains_and_a_name_it_did_not_set():
+    from pdilc_gym._kernels import LAW_CCILC_TANGENT
+    from pdilc_gym.laws import TDILC
+    from pdilc_gym.laws.base import PIDTypeLaw
+
+    @dataclass(frozen=True)
+    class K2(PIDTypeLaw):  # 6 gains, the CCILC kernel reads 8: out of bounds before
+        name: str = "toy-k2"
+        kernel_code: ClassVar[int] = LAW_CCILC_TANGENT
+
+    with pytest.raises(ValueError, match=r"K2.kernel_code=2: the compiled update kernels are 0 \(6 gains\).* and K2 has "
+                                         r"6 gains; set kernel_code = None"):
+        register_law(K2)
+
+    class NoDataclass(TDILC):
+        name = "toy-no-dc"
+
+    with pytest.raises(TypeError, match="NoDataclass sets name = 'toy-no-dc' but is not a dataclass"):
+        register_law(NoDataclass)
+
+    @dataclass(frozen=True)
+    class NoName(TDILC):
+        pass
+
+    with pytest.raises(TypeError, match="NoName inherits the name 'tdilc' of TDILC: give it its own"):
+        register_law(NoName)
+    assert law_names()[:3] == LAWS and "toy-k2" not in law_names()
+
+
+def test_a_registered_law_runs_in_the_envs_and_a_new_gain_needs_its_range(toy):
+    """The envs checked the law against the registry of their import (refusing every registered law); a gain
+    without an action range gave a KeyError."""
+    import gymnasium as gym
+
+    from pdilc_gym.laws import TDILC
+
+    @dataclass(frozen=True)
+    class Copy(TDILC):
+        name: str = "toy-td-copy"
+
+    @dataclass(frozen=True)
+    class NewGain(LearningLaw):
+        name: str = "toy-new-gain"
+        gain_names: ClassVar[tuple[str, ...]] = ("w",)
+
+        def increment(self, gains, errors, measured_mm, contour, lead, ts_s):
+            return gains[:, :1, None] * shifted(errors, lead)
+
+    for cls in (Copy, NewGain):
+        register_law(cls)
+    try:
+        env = gym.make("PDILCStage-v0", law="toy-td-copy", max_trials=2)
+        ref = gym.make("PDILCStage-v0", law="tdilc", max_trials=2)
+        assert np.array_equal(env.reset(seed=0)[0], ref.reset(seed=0)[0])
+        a = np.full(env.action_space.shape, 0.3, dtype=np.float32)
+        assert np.array_equal(env.step(a)[0], ref.step(a)[0]) and env.unwrapped.action_names == ref.unwrapped.action_names
+        with pytest.raises(ValueError, match=r"gain\(s\) w of law 'toy-new-gain' have no action range in "
+                                             r"gain_ranges='standard': add them to .*GAIN_RANGE_SETS\['standard'\]"):
+            gym.make("PDILCStage-v0", law="toy-new-gain")
+    finally:
+        for name in ("toy-td-copy", "toy-new-gain"):
+            unregister_law(name)

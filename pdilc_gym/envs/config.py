@@ -34,7 +34,7 @@ from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
 from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint
 from pdilc_gym.contours.library import random_family
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
-from pdilc_gym.laws import LAWS, LearningLaw, gain_names
+from pdilc_gym.laws import LearningLaw, gain_names, law_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
@@ -184,7 +184,7 @@ class EnvConfig:
 
     def _check_choices(self) -> None:
         """Each option with a fixed set of values names the valid ones."""
-        for name, valid in (("law", LAWS), ("q_filter", Q_FILTER_KINDS), ("reward", REWARDS),
+        for name, valid in (("law", law_names()), ("q_filter", Q_FILTER_KINDS), ("reward", REWARDS),
                             ("action_set", ACTION_SETS), ("coupling", ("tangent", "circular")),
                             ("end_of_run", END_OF_RUN_MODES), ("gain_ranges", tuple(GAIN_RANGE_SETS))):
             value = getattr(self, name)

@@ -162,6 +162,11 @@ class ActionMap:
         self.gain_names = gain_names(law)
         self.with_filter = action_set == "gains+filter"
         self.names = self.gain_names + (("q_cutoff_hz", "lead") if self.with_filter else ())
+        missing = [n for n in self.gain_names if n not in hi]
+        if missing:  # (a registered law's new gain: a KeyError here before)
+            raise ValueError(f"gain(s) {', '.join(missing)} of law {law!r} have no action range in gain_ranges="
+                             f"{gain_ranges!r}: add them to pdilc_gym.envs.features.GAIN_RANGE_SETS[{gain_ranges!r}] "
+                             f"(each of its sets: {', '.join(GAIN_RANGE_SETS)})")
         self.hi = np.array([hi[n] for n in self.gain_names])
         self.default_cutoff_hz = float(default_cutoff_hz)
         self.default_lead = int(default_lead)

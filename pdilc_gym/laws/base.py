@@ -37,6 +37,7 @@ naming the law).
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
@@ -83,11 +84,71 @@ def register_law(cls: type[LearningLaw], *, replace: bool = False) -> type[Learn
     names = cls.gain_names
     if not (isinstance(names, tuple) and all(isinstance(n, str) for n in names) and len(set(names)) == len(names)):
         raise TypeError(f"{cls.__name__}.gain_names must be a tuple of distinct str, got {names!r}")
+    own = vars(cls).get("name")
+    if isinstance(own, str) and own != name:  # a class attribute the dataclass machinery never saw
+        raise TypeError(f"{cls.__name__} sets name = {own!r} but is not a dataclass (its field default is still "
+                        f"{name!r}): decorate it with @dataclass(frozen=True)")
+    if name in _REGISTRY and _REGISTRY[name] is not cls and "name" not in vars(cls) and issubclass(cls, _REGISTRY[name]):
+        raise TypeError(f"{cls.__name__} inherits the name {name!r} of {_REGISTRY[name].__name__}: give it its own, "
+                        "name: str = '<its name>'")
+    code = getattr(cls, "kernel_code", None)
+    if isinstance(code, bool) or not isinstance(code, int):
+        code = None  # (CCILC's depends on its coupling: a property)
+    if code is not None and (code not in KERNEL_GAINS or KERNEL_GAINS[code] != len(names)):
+        raise ValueError(f"{cls.__name__}.kernel_code={code!r}: the compiled update kernels are "
+                         f"{', '.join(f'{c} ({n} gains)' for c, n in KERNEL_GAINS.items())}, and {cls.__name__} has "
+                         f"{len(names)} gains; set kernel_code = None for its numpy update")
     if name in _REGISTRY and _REGISTRY[name] is not cls and not replace:
         raise ValueError(f"a law named {name!r} is already registered ({_REGISTRY[name].__name__}); "
                          "pass replace=True to replace it")
     _REGISTRY[name] = cls
     return cls
+
+
+#: The methods a law's numbers come from: a class below the one that gives its ``kernel_code`` (or its
+#: ``lifted_learning``) and that defines one of these changes the law that code (or operator) was written for.
+_UPDATE_METHODS = ("increment", "_y_coefficients", "_extra_increment", "_step_hook")
+_LIFTED_METHODS = ("lifted_learning", "_lifted_y", "_lifted_coupling")
+
+#: Gains each compiled update kernel reads, by ``kernel_code`` (:mod:`pdilc_gym._kernels`): PDILC, TDILC 6; CCILC 8.
+KERNEL_GAINS = {0: 6, 1: 6, 2: 8, 3: 8}
+
+
+def _definer(cls: type, attr: str) -> type | None:
+    return next((k for k in cls.__mro__ if attr in vars(k)), None)
+
+
+def _changed_below(cls: type, attr: str, methods: Sequence[str]) -> list[str]:
+    """The ``methods`` a class of ``cls``'s MRO below the definer of ``attr`` defines (``Class.method``)."""
+    top = _definer(cls, attr)
+    below = cls.__mro__[: cls.__mro__.index(top)] if top is not None else ()
+    return [f"{k.__name__}.{m}" for k in below for m in methods if m in vars(k)]
+
+
+def compiled_update_code(law) -> int | None:
+    """The law's ``kernel_code`` if the compiled update kernel computes its update, else None: a subclass that
+    changes the update (:data:`_UPDATE_METHODS`) below the class giving the code runs its numpy update (a
+    TDILC subclass with its own ``increment`` ran as TDILC on the compiled backend: a new-user trial)."""
+    code = getattr(law, "kernel_code", None)
+    if code is None or _changed_below(type(law), "kernel_code", _UPDATE_METHODS):
+        return None
+    return code
+
+
+def check_lifted(law) -> None:
+    """Refuse the lifted analysis of a law whose update a subclass changed (:data:`_UPDATE_METHODS`) below the
+    class its lifted operator comes from (it would be the parent's operator), naming what to define."""
+    mro = type(law).__mro__
+    top = _definer(type(law), "lifted_learning")
+    changed = []
+    for i, k in enumerate(mro[: mro.index(top)] if top is not None else ()):
+        own = [m for m in _UPDATE_METHODS if m in vars(k)]  # an update changed here, its operator not here or below
+        if own and not any(m in vars(c) for c in mro[: i + 1] for m in _LIFTED_METHODS):
+            changed += [f"{k.__name__}.{m}" for m in own]
+    if changed:
+        raise NotImplementedError(f"law {law.name!r} changes its update ({', '.join(changed)}) but inherits "
+                                  f"lifted_learning from {_definer(type(law), 'lifted_learning').__name__}: its lifted "
+                                  "operator would be that law's; define lifted_learning for it")
 
 
 def unregister_law(name: str) -> None:
