@@ -148,3 +148,32 @@ def test_spline_that_overflows_names_itself_and_its_kernel_data_is_fresh():
     assert a is not b and a.flags.writeable
     a[:] = 0.0
     np.testing.assert_array_equal(s.kernel_data(), b)
+
+
+def test_a_subclass_that_changes_a_built_in_segments_geometry_has_no_compiled_row():
+    """A LineSegment subclass moved up 1 mm inherited the line's kernel row: the compiled backend ran the parent's
+    line (904 µm where the numpy path gave 21 µm: a new-user trial). Now it has no row, and every backend runs its
+    own geometry."""
+    from pdilc_gym.contours import Contour
+    from pdilc_gym.contours.segments import LineSegment
+    from pdilc_gym.ilc import ILCBatch, run_ilc
+    from pdilc_gym.stage import Stage
+
+    class Up(LineSegment):
+        def _xy(self, u):
+            x, y = super()._xy(u)
+            return x, y + 1.0
+
+        def _distance2(self, px, py):
+            return super()._distance2(px, np.asarray(py) - 1.0)
+
+    class Same(LineSegment):  # a subclass that changes nothing keeps the row
+        pass
+
+    assert Up((0, 0), (20, 0)).kernel_row() is None
+    assert Same((0, 0), (20, 0)).kernel_row()[0] == LineSegment((0, 0), (20, 0)).kernel_row()[0]
+    c = Contour("up", [Up((0, 0), (20, 0))], duration_s=2.0)
+    assert ILCBatch(Stage(), "tdilc", c, 1).backend == "numpy"
+    auto = run_ilc(c, "tdilc", "paper", trials=2).contour_rms_um
+    np.testing.assert_array_equal(auto, run_ilc(c, "tdilc", "paper", trials=2, backend="numpy").contour_rms_um)
+    np.testing.assert_allclose(c.contour_error_mm(np.array([[5.0]]), np.array([[1.25]])), 0.25, atol=1e-12)

@@ -85,6 +85,24 @@ def curvature_of(dx, dy, ddx, ddy):
 
 
 
+#: The methods a segment's geometry comes from (the numpy path's); ``__init__`` for parameters of its own.
+_GEOMETRY_METHODS = ("_xy", "_dxy", "_d2xy", "_distance2", "_distance", "_y_inside", "_dydx_inside", "_y_of_x", "_dydx",
+                     "length_mm", "is_function_of_x", "bounds_mm", "__init__")
+
+
+def _geometry_changed_below_kernel(cls: type) -> bool:
+    """Whether a class of ``cls``'s MRO below the one giving its kernel row (``_kernel_params``,
+    ``kernel_data``) changes its geometry: the compiled row is then its parent's curve (a LineSegment
+    subclass moved up 1 mm ran on the parent's line on the compiled backend: a new-user trial), and the
+    numpy path runs it."""
+    mro = cls.__mro__
+    tops = [next((k for k in mro if a in vars(k)), None) for a in ("_kernel_params", "kernel_data")]
+    top = min((mro.index(k) for k in tops if k is not None and k is not Segment), default=None)
+    if top is None:
+        return False
+    return any(m in vars(k) for k in mro[:top] for m in _GEOMETRY_METHODS)
+
+
 class Segment(abc.ABC):
     """A smooth planar curve piece ``u -> (x_mm(u), y_mm(u))``, ``u`` in [0, 1].
 
@@ -175,7 +193,7 @@ class Segment(abc.ABC):
             ``(lo, hi)`` (mm) when the segment is a function of x, else ``(0, 0)``.
         """
         spec = self._kernel_params()
-        if spec is None:
+        if spec is None or _geometry_changed_below_kernel(type(self)):
             return None
         code, values = spec
         row = np.zeros(N_PARAMS)
