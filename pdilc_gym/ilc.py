@@ -421,8 +421,11 @@ class ILCBatch:
                 continue
             rows = slice(None) if sel.size == self.batch_size else sel
             lead_sel = self.lead if lead is None else lead_arr[rows]
-            raw[rows] = self._u[rows] + self.law.increment(g[rows], last.learning_error_mm[rows],
-                                                           last.measured_mm[rows], contour, lead_sel, ts)
+            du = self.law.increment(g[rows], last.learning_error_mm[rows], last.measured_mm[rows], contour, lead_sel, ts)
+            if np.shape(du) != self._u[rows].shape:  # it broadcast: one axis' update applied to both
+                raise ValueError(f"law {self.law.name!r}: increment() returned shape {np.shape(du)} for "
+                                 f"{self._u[rows].shape[0]} members; it must be (members, 2, N) = {self._u[rows].shape}")
+            raw[rows] = self._u[rows] + du
         for cut, sel in cut_groups:
             rows = slice(None) if sel.size == self.batch_size else sel
             out = self.q_operator(cut).apply(raw[rows])

@@ -208,3 +208,33 @@ def test_a_registered_law_runs_in_the_envs_and_a_new_gain_needs_its_range(toy):
     finally:
         for name in ("toy-td-copy", "toy-new-gain"):
             unregister_law(name)
+
+
+def test_a_law_whose_increment_has_another_shape_is_refused(toy):
+    """An increment of shape (B, N) broadcast onto both axes and ran (a new-user trial)."""
+
+    @dataclass(frozen=True)
+    class XOnly(LearningLaw):
+        name: str = "toy-x-only"
+        gain_names: ClassVar[tuple[str, ...]] = ()
+
+        def increment(self, gains, errors, measured_mm, contour, lead, ts_s):
+            return FIXED_GAIN * shifted(errors, lead)[:, 0]
+
+    register_law(XOnly)
+    try:
+        with pytest.raises(ValueError, match=r"law 'toy-x-only': increment\(\) returned shape \(1, \d+\) for 1 members; "
+                                             r"it must be \(members, 2, N\)"):
+            run_ilc("sector", "toy-x-only", {}, trials=1)
+    finally:
+        unregister_law("toy-x-only")
+
+
+def test_contour_names_that_make_contour_cannot_look_up_are_refused():
+    from pdilc_gym.contours.catalog import register_contour
+
+    with pytest.raises(ValueError, match=r"contour name 'my_line' cannot be looked up .*use 'my-line'"):
+        register_contour("my_line")
+    for name in ("random", "random:mine", "a/b/c"):
+        with pytest.raises(ValueError, match="is read as a procedural contour"):
+            register_contour(name)

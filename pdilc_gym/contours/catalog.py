@@ -56,6 +56,12 @@ def register_contour(name: str):
     """Decorator: register a contour factory under ``name`` in :data:`CONTOURS`."""
     if not isinstance(name, str) or not name or name != name.strip().lower():
         raise ValueError(f"contour names are non-empty lower-case str, got {name!r}")
+    if "_" in name:  # make_contour reads '_' as '-': the name could never be looked up
+        raise ValueError(f"contour name {name!r} cannot be looked up (make_contour reads '_' as '-'): use "
+                         f"{name.replace('_', '-')!r}")
+    if name == "random" or name.startswith("random:") or name.count("/") == 2:
+        raise ValueError(f"contour name {name!r} is read as a procedural contour ('random', 'random:<family>', "
+                         "'<split>/<family>/<index>'): choose another")
 
     def deco(factory):
         if CONTOURS.get(name, factory) is not factory:
