@@ -238,3 +238,21 @@ def test_contour_names_that_make_contour_cannot_look_up_are_refused():
     for name in ("random", "random:mine", "a/b/c"):
         with pytest.raises(ValueError, match="is read as a procedural contour"):
             register_contour(name)
+
+
+def test_a_contour_factory_must_take_the_timing_and_return_a_contour():
+    """A factory without ts_s failed at its first use with "valid: " and nothing after; one returning a list gave an
+    AttributeError (a new-user trial)."""
+    from pdilc_gym.contours import CONTOURS, make_contour
+    from pdilc_gym.contours.catalog import register_contour
+
+    with pytest.raises(TypeError, match="the factory of contour 'toy-no-ts' must take the keyword arguments ts_s and "
+                                        "duration_s .* it lacks ts_s"):
+        register_contour("toy-no-ts")(lambda duration_s=1.0: None)
+    register_contour("toy-list")(lambda ts_s=0.005, duration_s=1.0: [1, 2])
+    try:
+        with pytest.raises(TypeError, match=r"the factory of contour 'toy-list' \('<lambda>'\) returned a list, not a "
+                                            r"Contour"):
+            make_contour("toy-list")
+    finally:
+        del CONTOURS["toy-list"]

@@ -9,6 +9,7 @@ the message of a contour that it refuses (:func:`pdilc_hint`).
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -64,6 +65,12 @@ def register_contour(name: str):
                          "'<split>/<family>/<index>'): choose another")
 
     def deco(factory):
+        params = inspect.signature(factory).parameters
+        takes_all = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+        missing = [k for k in ("ts_s", "duration_s") if k not in params and not takes_all]
+        if missing:  # the envs and run_ilc pass them: the error came at the first use, naming no option
+            raise TypeError(f"the factory of contour {name!r} must take the keyword arguments ts_s and duration_s "
+                            f"(the sample time and the duration the envs and run_ilc pass); it lacks {', '.join(missing)}")
         if CONTOURS.get(name, factory) is not factory:
             raise ValueError(f"contour name {name!r} is already registered")
         CONTOURS[name] = factory

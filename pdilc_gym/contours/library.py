@@ -321,4 +321,8 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
         raise TypeError(
             f"unknown keyword argument(s) {bad} for contour {key!r}; valid: {', '.join(params)}"
         )
-    return factory(**kwargs)
+    c = factory(**kwargs)
+    if not isinstance(c, Contour):  # (a user factory: an AttributeError far from it before)
+        raise TypeError(f"the factory of contour {key!r} ({getattr(factory, '__name__', factory)!r}) returned a "
+                        f"{type(c).__name__}, not a Contour")
+    return c
