@@ -37,6 +37,7 @@ import scipy.linalg
 import scipy.signal
 from scipy.sparse.linalg import LinearOperator, svds
 
+from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.laws import LearningLaw, LiftedLearning, gains_to_array
 from pdilc_gym.laws.base import check_lifted
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
@@ -90,7 +91,8 @@ class LiftedModel:
     Parameters
     ----------
     stage : Stage
-    contour : Contour
+    contour : Contour or str
+        A contour, or a name :func:`pdilc_gym.contours.make_contour` knows (at the stage's ``ts_s``).
     law : LearningLaw, str or law object
         Any law with ``lifted_learning`` (:mod:`pdilc_gym.laws.base`).
     gains : dict
@@ -104,6 +106,10 @@ class LiftedModel:
     def __init__(self, stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = 1,
                  plant: PlantDraw | None = None) -> None:
         self.law = LearningLaw(law) if isinstance(law, str) else law
+        if isinstance(contour, str):  # a name, as run_ilc takes (an AttributeError before)
+            contour = make_contour(contour, ts_s=stage.ts_s)
+        elif not isinstance(contour, Contour):
+            raise TypeError(f"contour must be a Contour or a contour name, got {type(contour).__name__}")
         self.contour = contour
         n = contour.n_samples
         _check_lead(lead, n)

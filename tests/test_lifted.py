@@ -263,3 +263,14 @@ def test_every_operator_runs_on_propack_with_its_start_vector(monkeypatch):
 def test_gains_that_overflow_the_operator_are_refused_before_the_solvers():
     with pytest.raises(ValueError, match=r"the lifted operator M overflows for these gains"):
         LiftedModel(STAGE, SMALL["sector"], "tdilc", dict(kp_x=1e300, ki_x=0, kd_x=0, kp_y=3, ki_y=0, kd_y=0)).sigma_max()
+
+
+def test_a_contour_name_is_taken_as_run_ilc_takes_it():
+    """LiftedModel took a Contour only (an AttributeError for a name, which run_ilc takes: a new-user trial)."""
+    c = SMALL["sector"]
+    g = _gains("sector", "ccilc")
+    by_name = LiftedModel(STAGE, "sector", "ccilc", g)
+    assert by_name.contour.name == "sector" and by_name.n == make_contour("sector", ts_s=STAGE.ts_s).n_samples
+    assert by_name.contour.n_samples != c.n_samples  # (SMALL's contours are short ones)
+    with pytest.raises(TypeError, match="contour must be a Contour or a contour name, got int"):
+        LiftedModel(STAGE, 3, "ccilc", g)
