@@ -264,6 +264,9 @@ def _work(args: argparse.Namespace, stage, contour, qf, gains) -> dict:
         out["sigma_max"] = {k: (v if v is not None and np.isfinite(v) else None) for k, v in sm.as_dict().items()
                             if k in ("x", "y", "block", "stacked", "coupled", "spectral_radius")}
         out["sigma_plant"] = f"the plant drawn with seed {args.seed}" if perturbed else "the nominal plant"
+        if sm.spectral_radius is None:  # (a null without a word before)
+            out["sigma_max"]["spectral_radius_note"] = ("not computed: ARPACK did not converge on the coupled M "
+                                                        "(its eigenvalues cluster)")
     if args.command == "run":
         curve = run_ilc(contour, args.law, gains, args.trials, qf, args.lead, stage=stage, seed=args.seed,
                         divergence_factor=args.divergence_factor)

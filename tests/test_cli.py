@@ -339,3 +339,19 @@ def test_run_ilc_draws_a_random_contour_from_its_seed_as_the_command_line(capsys
     assert run_ilc("random:arcs", "ccilc", trials=1, seed=4).contour_rms_um[0] != curve.contour_rms_um[0]
     with pytest.raises(ValueError, match="contour 'random' is drawn from seed: give seed=<int>"):
         run_ilc("random", trials=1, seed=None)
+
+
+def test_a_spectral_radius_that_was_not_computed_says_why(monkeypatch, capsys):
+    from pdilc_gym import lifted
+
+    def no_convergence(self):
+        raise RuntimeError("ARPACK did not converge")
+
+    monkeypatch.setattr(lifted.LiftedModel, "spectral_radius", no_convergence)
+    code, out, _ = _main(["sigma"], capsys)
+    sm = json.loads(out)["sigma_max"]
+    assert code == 0 and sm["spectral_radius"] is None
+    assert sm["spectral_radius_note"].startswith("not computed: ARPACK did not converge")
+    monkeypatch.undo()
+    code, out, _ = _main(["sigma"], capsys)
+    assert "spectral_radius_note" not in json.loads(out)["sigma_max"]
