@@ -38,9 +38,8 @@ import numpy as np
 
 from pdilc_gym._argparse import ArgumentParser
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, make_contour
-from pdilc_gym.contours.catalog import FAMILIES
+from pdilc_gym.contours.catalog import FAMILIES, random_family
 from pdilc_gym.contours.files import from_csv_command_line
-from pdilc_gym.contours.library import random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.ilc import PAPER_CONTOURS, ILCBatch, resolve_gains, run_ilc
 from pdilc_gym.laws import LAWS, LearningLaw, gain_names

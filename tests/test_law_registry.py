@@ -256,3 +256,14 @@ def test_a_contour_factory_must_take_the_timing_and_return_a_contour():
             make_contour("toy-list")
     finally:
         del CONTOURS["toy-list"]
+
+
+def test_coupling_is_the_option_of_the_laws_it_changes(toy):
+    """The envs and run_ilc ask the law (``uses_coupling``) instead of naming CCILC."""
+    import gymnasium as gym
+
+    assert [law_class(n).uses_coupling for n in LAWS] == [False, True, False]
+    with pytest.raises(ValueError, match="coupling='circular' sets CCILC's coupling gains; law='toy-fixed-p' has none"):
+        gym.make("PDILCStage-v0", law="toy-fixed-p", coupling="circular")
+    with pytest.raises(ValueError, match="law='toy-fixed-p' has none"):
+        run_ilc("sector", "toy-fixed-p", {}, trials=1, coupling="circular")

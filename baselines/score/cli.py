@@ -37,7 +37,7 @@ from pdilc_gym.baselines.score.output import write_outputs
 from pdilc_gym.baselines.score.runner import check_args, check_policies, model_action_sets, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
-from pdilc_gym.laws import LAWS
+from pdilc_gym.laws import LAWS, law_class, law_names
 
 __all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_options", "check_ray"]
 
@@ -232,7 +232,7 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
             raise ValueError(f"--tuned file not found: {path!r}")
     laws_given = args.laws is not None
     args.laws = list(LAWS) if args.laws is None else args.laws
-    if "coupling" in env_options and "ccilc" not in args.laws:
+    if "coupling" in env_options and not any(law_class(law).uses_coupling for law in args.laws):
         raise ValueError(f"--env-kwarg coupling=... sets CCILC's coupling gains; --laws {' '.join(args.laws)} runs no CCILC")
     check_args(args.policies, contours, args.laws, seeds, args.trials, args.workers)
     check_ray(args.ray, args.ray_address, args.workers)
@@ -290,7 +290,8 @@ def check_env_options(env_options: Mapping[str, Any], set_here: Sequence[str] = 
         offered = sorted(set(names) - set(set_here) - set(RANDOM_DRAW_OPTIONS))
         raise ValueError(f"unknown env option(s) {', '.join(map(repr, unknown))} (--env-kwarg); valid: {', '.join(offered)} "
                          f"({why})")
-    EnvConfig.from_kwargs(**env_options, **({"law": "ccilc"} if "coupling" in env_options else {}))  # (CCILC's option)
+    coupled = next(law for law in law_names() if law_class(law).uses_coupling)  # (its option: checked on its env)
+    EnvConfig.from_kwargs(**env_options, **({"law": coupled} if "coupling" in env_options else {}))
 
 
 _parser = build_parser

@@ -41,7 +41,7 @@ from pdilc_gym.baselines.score.config import (
     THRESHOLDS_PCT,
 )
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
-from pdilc_gym.laws import LAWS, LearningLaw
+from pdilc_gym.laws import LAWS, LearningLaw, law_class, law_names
 
 __all__ = ["score", "run_job", "make_env", "resolve_contour", "contour_label", "curve_metrics", "summarise",
            "check_args", "check_policies", "policy_kind", "model_action_sets"]
@@ -125,8 +125,9 @@ def contour_label(spec) -> str:
 
 
 def law_env_options(law: str, env_options: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The env options of a run of ``law``: ``coupling`` (CCILC's coupling gains) for CCILC runs only."""
-    return {k: v for k, v in dict(env_options or {}).items() if k != "coupling" or law == "ccilc"}
+    """The env options of a run of ``law``: ``coupling`` (CCILC's coupling gains) for the laws it changes only."""
+    uses = law in law_names() and law_class(law).uses_coupling
+    return {k: v for k, v in dict(env_options or {}).items() if k != "coupling" or uses}
 
 
 def make_env(contour: str, law: str, trials: int, env_options: Mapping[str, Any] | None = None):

@@ -13,7 +13,7 @@ import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["CONTOURS", "FAMILIES", "FamilySpec", "register_contour", "register_family", "default_contour",
+__all__ = ["CONTOURS", "FAMILIES", "FamilySpec", "random_family", "register_contour", "register_family", "default_contour",
            "pdilc_contours", "pdilc_hint"]
 
 #: Registry of the built-in contour factories, name -> factory (called with keyword arguments).
@@ -53,6 +53,20 @@ FAMILIES: dict[str, FamilySpec] = {}
 _DEFAULTS: dict[str, object] = {}
 
 
+def random_family(contour) -> str | None:
+    """The family a ``"random"`` / ``"random:<family>"`` contour names (``"any"`` for ``"random"``), else None.
+
+    >>> random_family("random"), random_family("random:arcs"), random_family("sector")
+    ('any', 'arcs', None)
+    """
+    if not isinstance(contour, str):
+        return None
+    key = contour.strip().lower()
+    if key == "random":
+        return "any"
+    return key.partition(":")[2] if key.startswith("random:") else None
+
+
 def register_contour(name: str):
     """Decorator: register a contour factory under ``name`` in :data:`CONTOURS`."""
     if not isinstance(name, str) or not name or name != name.strip().lower():
@@ -60,7 +74,7 @@ def register_contour(name: str):
     if "_" in name:  # make_contour reads '_' as '-': the name could never be looked up
         raise ValueError(f"contour name {name!r} cannot be looked up (make_contour reads '_' as '-'): use "
                          f"{name.replace('_', '-')!r}")
-    if name == "random" or name.startswith("random:") or name.count("/") == 2:
+    if random_family(name) is not None or name.count("/") == 2:
         raise ValueError(f"contour name {name!r} is read as a procedural contour ('random', 'random:<family>', "
                          "'<split>/<family>/<index>'): choose another")
 

@@ -15,7 +15,7 @@ import numpy as np
 from pdilc_gym import paper
 from pdilc_gym.contours._checks import as_bool, as_float, as_point
 from pdilc_gym.contours.builders import from_waypoints
-from pdilc_gym.contours.catalog import CONTOURS, register_contour
+from pdilc_gym.contours.catalog import CONTOURS, random_family, register_contour
 from pdilc_gym.contours.contour import Contour
 from pdilc_gym.contours.procedural import (
     PROCEDURAL_FAMILIES,
@@ -232,20 +232,6 @@ def _random(key: str, kwargs: dict) -> Contour:
             raise TypeError(f"seed must be an int >= 0, got {seed!r}")
         rng = np.random.default_rng(int(seed))
     return sample_contour(rng, family=family, **kw)
-
-
-def random_family(contour) -> str | None:
-    """The family a ``"random"`` / ``"random:<family>"`` contour names (``"any"`` for ``"random"``), else None.
-
-    >>> random_family("random"), random_family("random:arcs"), random_family("sector")
-    ('any', 'arcs', None)
-    """
-    if not isinstance(contour, str):
-        return None
-    key = contour.strip().lower()
-    if key == "random":
-        return "any"
-    return key.partition(":")[2] if key.startswith("random:") else None
 
 
 def make_contour(name_or_contour, **kwargs) -> Contour:

@@ -31,10 +31,9 @@ import numpy as np
 
 from pdilc_gym._checks import is_int, is_real
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
-from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint
-from pdilc_gym.contours.library import random_family
+from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint, random_family
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
-from pdilc_gym.laws import LearningLaw, gain_names, law_names
+from pdilc_gym.laws import LearningLaw, gain_names, law_class, law_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
@@ -225,7 +224,7 @@ class EnvConfig:
                 f"action_set='gains+filter' chooses a Butterworth cutoff, so it needs q_filter='butter', "
                 f"got q_filter={self.q_filter!r}"
             )
-        if self.coupling != "tangent" and self.law != "ccilc":  # accepted and without effect
+        if self.coupling != "tangent" and not law_class(self.law).uses_coupling:  # accepted and without effect
             raise ValueError(f"coupling={self.coupling!r} sets CCILC's coupling gains; law={self.law!r} has none")
         defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in ("q_cutoff_hz", "q_order")}
         set_ = [k for k, v in defaults.items() if getattr(self, k) != v]

@@ -360,7 +360,7 @@ class LearningLaw:
 
     Subclasses keep these fields (every law accepts both options, laws that do not use one ignore
     it), set the default of ``name`` to their registry key, ``gain_names`` and, where they have
-    them, ``kernel_code`` and ``uses_position_domain``, and implement :meth:`increment`.
+    them, ``kernel_code``, ``uses_position_domain`` and ``uses_coupling``, and implement :meth:`increment`.
     """
 
     name: str = "pdilc"
@@ -369,6 +369,7 @@ class LearningLaw:
 
     gain_names: ClassVar[tuple[str, ...]] = ()
     uses_position_domain: ClassVar[bool] = False
+    uses_coupling: ClassVar[bool] = False  #: whether ``coupling`` changes it (the envs refuse another for the rest)
     kernel_code: ClassVar[int | None] = None
 
     def __new__(cls, *args, **kwargs):

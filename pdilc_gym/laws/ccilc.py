@@ -42,6 +42,7 @@ class CCILC(PIDTypeLaw):
 
     name: str = "ccilc"
     gain_names: ClassVar[tuple[str, ...]] = CCILC_GAINS
+    uses_coupling: ClassVar[bool] = True
 
     @property
     def kernel_code(self) -> int:
