@@ -43,6 +43,8 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from pdilc_gym._kernels import LAW_CCILC_CIRCULAR, LAW_CCILC_TANGENT, LAW_PDILC, LAW_TDILC
+
 __all__ = [
     "AXIS_GAINS", "DEFAULT_DX_FLOOR_MM", "LawProtocol", "LearningLaw", "PIDTypeLaw", "LiftedLearning", "PIDLearning",
     "ContourCoupling", "Shift", "register_law", "unregister_law", "get_law", "law_class", "law_names",
@@ -110,8 +112,10 @@ def register_law(cls: type[LearningLaw], *, replace: bool = False) -> type[Learn
 _UPDATE_METHODS = ("increment", "_y_coefficients", "_extra_increment", "_step_hook")
 _LIFTED_METHODS = ("lifted_learning", "_lifted_y", "_lifted_coupling")
 
-#: Gains each compiled update kernel reads, by ``kernel_code`` (:mod:`pdilc_gym._kernels`): PDILC, TDILC 6; CCILC 8.
-KERNEL_GAINS = {0: 6, 1: 6, 2: 8, 3: 8}
+#: Gains each compiled update kernel reads, by ``kernel_code`` (:mod:`pdilc_gym._kernels`): the axes' PID gains,
+#: and for CCILC (both couplings) its two coupling gains after them.
+KERNEL_GAINS = {LAW_PDILC: len(AXIS_GAINS), LAW_TDILC: len(AXIS_GAINS), LAW_CCILC_TANGENT: len(AXIS_GAINS) + 2,
+                LAW_CCILC_CIRCULAR: len(AXIS_GAINS) + 2}
 
 
 def _definer(cls: type, attr: str) -> type | None:
