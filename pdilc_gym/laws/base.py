@@ -37,13 +37,13 @@ naming the law).
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from pdilc_gym._kernels import LAW_CCILC_CIRCULAR, LAW_CCILC_TANGENT, LAW_PDILC, LAW_TDILC
+from pdilc_gym._overrides import defined_below, definer
 
 __all__ = [
     "AXIS_GAINS", "DEFAULT_DX_FLOOR_MM", "LawProtocol", "LearningLaw", "PIDTypeLaw", "LiftedLearning", "PIDLearning",
@@ -118,23 +118,12 @@ KERNEL_GAINS = {LAW_PDILC: len(AXIS_GAINS), LAW_TDILC: len(AXIS_GAINS), LAW_CCIL
                 LAW_CCILC_CIRCULAR: len(AXIS_GAINS) + 2}
 
 
-def _definer(cls: type, attr: str) -> type | None:
-    return next((k for k in cls.__mro__ if attr in vars(k)), None)
-
-
-def _changed_below(cls: type, attr: str, methods: Sequence[str]) -> list[str]:
-    """The ``methods`` a class of ``cls``'s MRO below the definer of ``attr`` defines (``Class.method``)."""
-    top = _definer(cls, attr)
-    below = cls.__mro__[: cls.__mro__.index(top)] if top is not None else ()
-    return [f"{k.__name__}.{m}" for k in below for m in methods if m in vars(k)]
-
-
 def compiled_update_code(law) -> int | None:
     """The law's ``kernel_code`` if the compiled update kernel computes its update, else None: a subclass that
     changes the update (:data:`_UPDATE_METHODS`) below the class giving the code runs its numpy update (a
     TDILC subclass with its own ``increment`` ran as TDILC on the compiled backend: a new-user trial)."""
     code = getattr(law, "kernel_code", None)
-    if code is None or _changed_below(type(law), "kernel_code", _UPDATE_METHODS):
+    if code is None or defined_below(type(law), ("kernel_code",), _UPDATE_METHODS):
         return None
     return code
 
@@ -142,16 +131,10 @@ def compiled_update_code(law) -> int | None:
 def check_lifted(law) -> None:
     """Refuse the lifted analysis of a law whose update a subclass changed (:data:`_UPDATE_METHODS`) below the
     class its lifted operator comes from (it would be the parent's operator), naming what to define."""
-    mro = type(law).__mro__
-    top = _definer(type(law), "lifted_learning")
-    changed = []
-    for i, k in enumerate(mro[: mro.index(top)] if top is not None else ()):
-        own = [m for m in _UPDATE_METHODS if m in vars(k)]  # an update changed here, its operator not here or below
-        if own and not any(m in vars(c) for c in mro[: i + 1] for m in _LIFTED_METHODS):
-            changed += [f"{k.__name__}.{m}" for m in own]
+    changed = defined_below(type(law), _LIFTED_METHODS, _UPDATE_METHODS)  # below the operator's last change
     if changed:
         raise NotImplementedError(f"law {law.name!r} changes its update ({', '.join(changed)}) but inherits "
-                                  f"lifted_learning from {_definer(type(law), 'lifted_learning').__name__}: its lifted "
+                                  f"lifted_learning from {definer(type(law), ('lifted_learning',)).__name__}: its lifted "
                                   "operator would be that law's; define lifted_learning for it")
 
 

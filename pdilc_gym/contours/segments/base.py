@@ -15,6 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from pdilc_gym._kernels import N_PARAMS
+from pdilc_gym._overrides import defined_below
 from pdilc_gym.contours._checks import as_float_array
 
 __all__ = ["Segment", "SEGMENT_TYPES", "register_segment", "point_edge_distance2", "point_edge_distance",
@@ -95,12 +96,7 @@ def _geometry_changed_below_kernel(cls: type) -> bool:
     ``kernel_data``) changes its geometry: the compiled row is then its parent's curve (a LineSegment
     subclass moved up 1 mm ran on the parent's line on the compiled backend: a new-user trial), and the
     numpy path runs it."""
-    mro = cls.__mro__
-    tops = [next((k for k in mro if a in vars(k)), None) for a in ("_kernel_params", "kernel_data")]
-    top = min((mro.index(k) for k in tops if k is not None and k is not Segment), default=None)
-    if top is None:
-        return False
-    return any(m in vars(k) for k in mro[:top] for m in _GEOMETRY_METHODS)
+    return bool(defined_below(cls, ("_kernel_params", "kernel_data"), _GEOMETRY_METHODS))
 
 
 class Segment(abc.ABC):
