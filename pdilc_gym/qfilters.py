@@ -39,6 +39,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -113,6 +114,12 @@ class QFilter:
     def __post_init__(self) -> None:
         if self.kind not in Q_FILTER_KINDS:
             raise ValueError(f"unknown q_filter {self.kind!r}; valid: {', '.join(Q_FILTER_KINDS)}")
+        if self.kind != "butter":  # a cutoff or order of a Q that has none was accepted and had no effect
+            set_ = [f"q_{f.name}" for f in dataclasses.fields(self) if f.name in ("cutoff_hz", "order")
+                    and getattr(self, f.name) != f.default]
+            if set_:
+                raise ValueError(f"{' and '.join(set_)} {'set' if len(set_) > 1 else 'sets'} the Butterworth Q; "
+                                 f"q_filter={self.kind!r} has no cutoff or order")
         if self.kind == "butter":
             if not (isinstance(self.order, (int, np.integer)) and not isinstance(self.order, bool)
                     and 1 <= self.order <= 8):

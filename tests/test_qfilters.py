@@ -259,3 +259,13 @@ def test_the_shortest_trial_of_an_order_is_built():
     op = QFilter("butter", cutoff_hz=20.0, order=3).operator(6, 0.005)
     np.testing.assert_allclose(op.apply(x), scipy.signal.filtfilt(*scipy.signal.butter(3, 20.0, fs=200.0), x, method="gust"),
                                rtol=1e-9, atol=1e-12)
+
+
+def test_a_cutoff_or_order_of_a_q_that_has_none_is_refused_where_the_filter_is_made():
+    """QFilter itself refuses them (the env's refusal was a check beside the filter's own; run_ilc's QFilter("none",
+    2.0) ran without its cutoff)."""
+    with pytest.raises(ValueError, match="q_cutoff_hz sets the Butterworth Q; q_filter='none' has no cutoff or order"):
+        QFilter("none", 2.0)
+    with pytest.raises(ValueError, match="q_cutoff_hz and q_order set the Butterworth Q; q_filter='paper-eq17'"):
+        QFilter("paper-eq17", 1.0, 4)
+    assert QFilter("paper-eq17-dc").kind == "paper-eq17-dc"  # its defaults are no setting

@@ -226,11 +226,6 @@ class EnvConfig:
             )
         if self.coupling != "tangent" and not law_class(self.law).uses_coupling:  # accepted and without effect
             raise ValueError(f"coupling={self.coupling!r} sets CCILC's coupling gains; law={self.law!r} has none")
-        defaults = {f.name: f.default for f in dataclasses.fields(self) if f.name in ("q_cutoff_hz", "q_order")}
-        set_ = [k for k, v in defaults.items() if getattr(self, k) != v]
-        if set_ and self.q_filter != "butter":  # they were accepted and had no effect
-            raise ValueError(f"{' and '.join(set_)} {'set' if len(set_) > 1 else 'sets'} the Butterworth Q; "
-                             f"q_filter={self.q_filter!r} has no cutoff or order")
         if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
             raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
         if not (math.isfinite(self.divergence_penalty) and self.divergence_penalty >= 0):
