@@ -25,7 +25,7 @@ from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.contours.catalog import random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, MAX_FEEDFORWARD_V, is_diverged
 from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
-from pdilc_gym.laws.base import compiled_update_code, law_class
+from pdilc_gym.laws.base import check_coupling, compiled_update_code
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
 from pdilc_gym.trial import (
@@ -664,8 +664,8 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
         raise ValueError(f"contour {contour!r} is drawn from seed: give seed=<int>")
     c = (make_contour(contour, ts_s=stage.ts_s, **({"seed": seed} if random else {})) if isinstance(contour, str)
          else make_contour(contour))  # TypeError
-    if isinstance(law, str) and coupling != "tangent" and not law_class(law).uses_coupling:  # accepted, no effect
-        raise ValueError(f"coupling={coupling!r} sets CCILC's coupling gains; law={law!r} has none")
+    if isinstance(law, str):
+        check_coupling(law, coupling)
     law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else _as_law(law)
     g = resolve_gains(gains, c.name, law_obj.name)
     batch = ILCBatch(stage, law_obj, c, 1, q_filter, lead, backend=backend)

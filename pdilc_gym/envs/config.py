@@ -33,7 +33,8 @@ from pdilc_gym._checks import is_int, is_real
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
 from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint, random_family
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
-from pdilc_gym.laws import LearningLaw, gain_names, law_class, law_names
+from pdilc_gym.laws import LearningLaw, gain_names, law_names
+from pdilc_gym.laws.base import check_coupling
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
@@ -224,8 +225,7 @@ class EnvConfig:
                 f"action_set='gains+filter' chooses a Butterworth cutoff, so it needs q_filter='butter', "
                 f"got q_filter={self.q_filter!r}"
             )
-        if self.coupling != "tangent" and not law_class(self.law).uses_coupling:  # accepted and without effect
-            raise ValueError(f"coupling={self.coupling!r} sets CCILC's coupling gains; law={self.law!r} has none")
+        check_coupling(self.law, self.coupling)
         if not (math.isfinite(self.divergence_factor) and self.divergence_factor > 1):
             raise ValueError(f"divergence_factor must be a finite number > 1, got {self.divergence_factor!r}")
         if not (math.isfinite(self.divergence_penalty) and self.divergence_penalty >= 0):

@@ -138,6 +138,13 @@ def check_lifted(law) -> None:
                                   "operator would be that law's; define lifted_learning for it")
 
 
+def check_coupling(law: str, coupling: str) -> None:
+    """Refuse a ``coupling`` other than the default for a registered law it does not change
+    (:attr:`LearningLaw.uses_coupling`): accepted, it had no effect (the envs' and ``run_ilc``'s check)."""
+    if coupling != "tangent" and not law_class(law).uses_coupling:
+        raise ValueError(f"coupling={coupling!r} sets CCILC's coupling gains; law={law!r} has none")
+
+
 def unregister_law(name: str) -> None:
     """Remove a registered law (for tests and plug-ins); unknown names raise ``ValueError``."""
     law_class(name)
