@@ -26,6 +26,7 @@ def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     import gymnasium as gym
 
     from pdilc_gym.envs import ENV_IDS, register_envs
+    from pdilc_gym.envs.config import default_config
 
     env_id = args.get("env")
     if env_id not in ENV_IDS:
@@ -34,15 +35,7 @@ def zoo_env_kwargs(path: str | os.PathLike) -> dict[str, Any]:
     extra = args.get("env_kwargs")
     trained = {**gym.spec(env_id).kwargs, **(extra if isinstance(extra, dict) else {})}
     # an id without a preset law (PDILCStage-v0) trained the env's default law: the record names it too
-    return {"law": _default_law(), **trained}
-
-
-def _default_law() -> str:
-    import dataclasses
-
-    from pdilc_gym.envs.config import EnvConfig
-
-    return str({f.name: f.default for f in dataclasses.fields(EnvConfig)}["law"])
+    return {"law": default_config()["law"], **trained}
 
 
 def zoo_args(path: str | os.PathLike) -> dict[str, Any]:

@@ -10,7 +10,6 @@ afterwards from all rows together (:mod:`pdilc_gym.benchmarks.targets`). Only pu
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from typing import Any
@@ -19,7 +18,7 @@ import numpy as np
 
 from pdilc_gym.benchmarks.phases import breakdown
 from pdilc_gym.benchmarks.timing import Clock, interleaved_rates, rate, stats, traced
-from pdilc_gym.envs.config import EnvConfig
+from pdilc_gym.envs.config import default_config
 
 __all__ = ["ENV_ID", "LAWS", "NONLINEAR_KW", "fig_baseline", "fig_reference_check", "fig_reference", "fig_single_env",
            "fig_vector_env", "fig_vector_scaling", "fig_nonlinear", "fig_sigma", "fig_bench_single", "fig_bench_vec",
@@ -34,7 +33,7 @@ NONLINEAR_KW = dict(encoder_resolution_um=0.5, saturation_v=10.0)
 
 #: Trials of one fixed-gain run of the figures (the env's default ``max_trials``): the single env's breakdown,
 #: the core rows and the python-control reference start a new run every this many trials.
-EPISODE_TRIALS = int({f.name: f.default for f in dataclasses.fields(EnvConfig)}["max_trials"])
+EPISODE_TRIALS = int(default_config()["max_trials"])
 
 #: Seconds the reference's runner waits after its clock stops: the BLAS worker threads its large calls
 #: woke spin on the other CPU for about 0.1 s, and the run interleaved next must not share the machine
