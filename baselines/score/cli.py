@@ -21,8 +21,6 @@ from typing import Any
 from pdilc_gym import _ray
 from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, check_output_dir
-from pdilc_gym.baselines.model_loading import model_env_kwargs
-from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, POLICIES, is_model_path
 from pdilc_gym.baselines.score.config import (
     DEFAULT_CONTOURS,
@@ -34,7 +32,7 @@ from pdilc_gym.baselines.score.config import (
     SUITES,
 )
 from pdilc_gym.baselines.score.output import write_outputs
-from pdilc_gym.baselines.score.runner import check_args, check_policies, model_action_sets, score
+from pdilc_gym.baselines.score.runner import check_args, check_policies, policy_laws, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
 from pdilc_gym.laws import LAWS, law_class, law_names
@@ -248,9 +246,9 @@ def check_law_known(policies: Sequence[str], env_options: Mapping[str, Any]) -> 
     than one law (a model run on a law it was not trained for reads its actions as other gains: numbers
     without meaning, a new-user trial's CCILC row of a PDILC model)."""
     for name in policies:
-        if name in POLICIES or not is_model_path(name) or model_env_kwargs(split_model_name(name)[1]).get("law"):
+        if name in POLICIES or not is_model_path(name):
             continue
-        fits = [law for law in LAWS if law in model_action_sets(name, env_options)]
+        fits = policy_laws(name, env_options)  # (one law at most when a record names it)
         if len(fits) > 1:
             raise ValueError(f"{name}: no training record names the law the model was trained for, and its spaces "
                              f"fit {', '.join(fits)}: give --laws with its law (e.g. --laws {fits[0]}); scored on a law "

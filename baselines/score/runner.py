@@ -44,7 +44,7 @@ from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.laws import LAWS, LearningLaw, law_class, law_names
 
 __all__ = ["score", "run_job", "make_env", "resolve_contour", "contour_label", "curve_metrics", "summarise",
-           "check_args", "check_policies", "policy_kind", "model_action_sets"]
+           "check_args", "check_policies", "policy_kind", "model_action_sets", "policy_laws"]
 
 
 def curve_metrics(rms: Sequence[float | None], diverged: bool,
@@ -372,7 +372,9 @@ def _model_fit(name: str, env_options: Mapping[str, Any]) -> str:
     return f"the model's action space fits {', '.join(sets) or 'no law'}"
 
 
-def _laws_of(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
+def policy_laws(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
+    """The laws a policy runs on: a baseline's supported laws, or a model file's (:func:`model_action_sets`)
+    in :data:`LAWS` order."""
     if name not in POLICIES and is_model_path(name):
         sets = model_action_sets(name, env_options)
         return tuple(law for law in LAWS if law in sets)
@@ -483,7 +485,7 @@ def _jobs(policies, contours, laws, seeds, trials, env_options, reference,
     extra = dict(extra or {})
     labels = {c: contour_label(c) for c in contours}
     # per policy and law, once (a model's laws and action set read its zip and its training record)
-    laws_of = {name: _laws_of(name, env_options) for name in policies}
+    laws_of = {name: policy_laws(name, env_options) for name in policies}
     opts_of = {(name, law): _policy_env_options(name, env_options, law) for name in policies for law in laws_of[name]}
     for name in policies:
         ok_laws = laws_of[name]
