@@ -1,7 +1,8 @@
 """``--trained-agent``: a training run that starts from a model (rl-baselines3-zoo's option).
 
 The model is loaded without unpickling (:func:`pdilc_gym.baselines.model_loading.load_sb3_model`) into
-the run's VecEnv, keeps its saved hyper-parameters and starts this run's step count at 0; the run's
+the run's VecEnv, keeps its saved hyper-parameters (its schedules, action noise and ``train_freq`` rebuilt
+from the file, or the model refused: :mod:`pdilc_gym.baselines.model_entries`) and starts this run's step count at 0; the run's
 env may differ in its other options (e.g. a stricter ``divergence_factor`` or a ``divergence_penalty``
 as a safety margin). The run's record gets ``trained_agent`` (the model's path, sha256 and steps) and
 the model's commands before its own. Used by :mod:`pdilc_gym.agents.train`.

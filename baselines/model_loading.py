@@ -16,11 +16,15 @@ model runs any code inside the file. :func:`load_sb3_model` (used by the scorer'
   parts of the JSON (shape, dtype, and ``low``/``high`` where stored in full): a model whose spaces
   do not match is refused (:class:`SpaceMismatchError`) before anything runs, naming both shapes or
   bounds and, from the model's training configuration or its action size, what it was trained for.
-* schedules (``lr_schedule``, ``clip_range``, ...): constants, with the value the JSON shows
-  (``ConstantSchedule(val=...)``) where it shows one; they are used in training only.
+* schedules (``lr_schedule``, ``clip_range``, ...): the constant or linear schedule the JSON shows
+  (:func:`pdilc_gym.baselines.model_entries.schedule_from`); for prediction, where they are not used,
+  a constant stands in for any other.
 * training state (``_last_obs``, the episode buffers, the buffer classes, ``train_freq``,
-  ``target_entropy``, ...): placeholders that SB3 rebuilds or that only training uses. A model
-  loaded this way is for prediction; to continue training a file you trust, use ``trust=True``.
+  ``action_noise``, ``target_entropy``, ...): placeholders that SB3 rebuilds or that only training
+  uses. A model loaded to be trained on (``attach_env=True``, ``agents.train --trained-agent``) gets
+  its action noise, ``train_freq`` and buffer classes rebuilt from the file's readable parts
+  (:mod:`pdilc_gym.baselines.model_entries`), and is refused when one of them or a schedule cannot
+  be rebuilt: a stand-in would change its training without a word.
 * ``policy_kwargs``: as saved when it is plain JSON; otherwise from the training configuration
   beside the model (``<stem>.json`` or ``config.json`` in the model's folder, key
   ``hyperparams.policy_kwargs``, plain JSON), else from the readable first-level items of the JSON
@@ -41,12 +45,10 @@ files you made or trust.
 
 from __future__ import annotations
 
-import base64
 import io
 import json
 import math
 import os
-import pickletools
 import re
 import zipfile
 from collections.abc import Mapping
@@ -55,7 +57,10 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym.baselines import model_entries as E
 from pdilc_gym.baselines import model_hints as H
+from pdilc_gym.baselines.model_entries import parse_array as _parse_array
+from pdilc_gym.baselines.model_entries import pickled_global
 from pdilc_gym.baselines.zoo_records import zoo_args, zoo_env_kwargs
 
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
@@ -117,33 +122,6 @@ def _serialized(entry: Any) -> bool:
     return isinstance(entry, dict) and ":serialized:" in entry
 
 
-def pickled_global(entry: Any) -> tuple[str, str] | None:
-    """``(module, name)`` when a ``:serialized:`` entry is a plain reference to one class, else None.
-
-    The pickle is parsed (:func:`pickletools.genops`), never executed.
-
-    >>> import pickle, base64, collections
-    >>> pickled_global({":serialized:": base64.b64encode(pickle.dumps(collections.OrderedDict)).decode()})
-    ('collections', 'OrderedDict')
-    >>> pickled_global({":serialized:": base64.b64encode(pickle.dumps([1])).decode()}) is None
-    True
-    """
-    try:
-        raw = base64.b64decode(str(entry[":serialized:"]).encode(), validate=True)
-        ops = [(op.name, arg) for op, arg, _ in pickletools.genops(raw)]
-    except Exception:  # noqa: BLE001 - a pickle that does not even parse is no class reference
-        return None
-    ops = [(name, arg) for name, arg in ops if name not in ("PROTO", "FRAME", "MEMOIZE", "BINPUT", "LONG_BINPUT", "PUT")]
-    names = [name for name, _ in ops]
-    if names == ["GLOBAL", "STOP"]:  # protocol 0-3: "module name"
-        module, _, qual = str(ops[0][1]).partition(" ")
-        return module, qual
-    unicode = ("SHORT_BINUNICODE", "BINUNICODE", "BINUNICODE8", "UNICODE")
-    if len(names) == 4 and names[0] in unicode and names[1] in unicode and names[2:] == ["STACK_GLOBAL", "STOP"]:
-        return str(ops[0][1]), str(ops[1][1])
-    return None
-
-
 def detect_sb3_algo(path: str | os.PathLike | Mapping[str, Any]) -> str:
     """The algorithm of an SB3 ``.zip`` (or of its ``data``), from the policy class and the hyper-parameters."""
     data = path if isinstance(path, Mapping) else read_model_data(path)
@@ -203,20 +181,6 @@ def find_model_config(path: str | os.PathLike) -> tuple[dict[str, Any] | None, P
 
 
 # ---------------------------------------------------------------------------- spaces
-def _parse_array(text: Any, shape: tuple[int, ...]) -> np.ndarray | None:
-    """``str(ndarray)`` back to an array (None when summarised with ``...`` or not of ``shape``)."""
-    if not isinstance(text, str) or "..." in text:
-        return None
-    try:
-        vals = np.array([float(t) for t in text.replace("[", " ").replace("]", " ").split()])
-    except ValueError:
-        return None
-    n = int(np.prod(shape)) if shape else 1
-    if vals.size == 1 and n > 1:
-        vals = np.full(n, vals[0])
-    return vals.reshape(shape) if vals.size == n else None
-
-
 def _json_space(entry: Any) -> dict[str, Any] | None:
     """What the JSON shows of a saved space: type, shape, dtype, low, high (None if no shape)."""
     if not isinstance(entry, dict) or not isinstance(entry.get("_shape"), list):
@@ -512,8 +476,47 @@ def _state_placeholder(key: str, act_space, config: Mapping[str, Any] | None):
     return None
 
 
-def _custom_objects(path, data: Mapping[str, Any], cls: type, obs_space, act_space) -> dict[str, Any]:
-    """A safe replacement for every serialized entry of ``data`` (refusing one it does not know)."""
+def _schedule(path, key: str, entry: Any, data: Mapping[str, Any], training: bool):
+    """The saved schedule ``key`` rebuilt, or the plain value SB3 builds it from; for prediction any constant."""
+    rebuilt = E.schedule_from(entry)
+    if rebuilt is not E.UNKNOWN:
+        return rebuilt
+    plain = data.get(_SCHEDULES[key]) if _SCHEDULES[key] else None
+    if isinstance(plain, (int, float)) and not isinstance(plain, bool) and math.isfinite(plain):
+        return _constant(plain)
+    if training:
+        raise UnsafeFileError(f"model {str(path)!r}: its {key} ({entry.get('value_schedule') or entry.get(':type:')}) is "
+                              "not a constant or linear schedule of SB3's, so it cannot be rebuilt without unpickling, "
+                              "and training the model on with a stand-in would change its training; start from a model "
+                              "with a constant or linear schedule")
+    return _constant(_schedule_value(entry, data, _SCHEDULES[key]))
+
+
+def _training_state(path, key: str, entry: Any, act_space, config: Mapping[str, Any] | None):
+    """The saved action noise, ``train_freq`` or buffer class rebuilt for training (other state: its placeholder)."""
+    if key == "action_noise":
+        rebuilt = E.action_noise_from(entry, int(np.prod(act_space.shape)))
+    elif key == "train_freq":
+        rebuilt = E.train_freq_from(entry)
+        hp = (config or {}).get("hyperparams")
+        if rebuilt is E.UNKNOWN and isinstance(hp, dict) and "train_freq" in hp:
+            rebuilt = _state_placeholder(key, act_space, config)
+    elif key in ("replay_buffer_class", "rollout_buffer_class"):
+        rebuilt = E.buffer_class_from(entry)
+    else:
+        return _state_placeholder(key, act_space, config)
+    if rebuilt is E.UNKNOWN:
+        what = entry.get("_base_noise") or entry.get(":type:", "a pickle")
+        raise UnsafeFileError(f"model {str(path)!r}: its {key} ({what}) cannot be rebuilt without unpickling, and "
+                              "training the model on without it would change its training (the safe loader rebuilds "
+                              "SB3's normal and Ornstein-Uhlenbeck noise, train_freq and SB3's buffers)")
+    return rebuilt
+
+
+def _custom_objects(path, data: Mapping[str, Any], cls: type, obs_space, act_space,
+                    training: bool = False) -> dict[str, Any]:
+    """A safe replacement for every serialized entry of ``data`` (refusing one it does not know); ``training``:
+    the model is to be trained on, so the entries training reads are rebuilt or the file refused."""
     config, config_path = find_model_config(path)
     custom: dict[str, Any] = {"observation_space": obs_space, "action_space": act_space}
     allowed = _allowed_policies(cls)
@@ -529,9 +532,10 @@ def _custom_objects(path, data: Mapping[str, Any], cls: type, obs_space, act_spa
         if key in custom or not _serialized(entry):
             continue
         if key in _SCHEDULES:
-            custom[key] = _constant(_schedule_value(entry, data, _SCHEDULES[key]))
+            custom[key] = _schedule(path, key, entry, data, training)
         elif key in _STATE:
-            custom[key] = _state_placeholder(key, act_space, config)
+            custom[key] = (_training_state(path, key, entry, act_space, config) if training
+                           else _state_placeholder(key, act_space, config))
         else:
             raise UnsafeFileError(f"model {str(path)!r}: the entry {key!r} ({entry.get(':type:', 'a pickle')}) can "
                                   f"only be rebuilt by unpickling it; {_TRUST_HINT}")
@@ -598,7 +602,8 @@ def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = No
         Torch device.
     attach_env : bool
         Load the model with ``env_or_spaces`` (an env or VecEnv) as its env, to train it further
-        (SB3's ``load(env=...)``: its ``n_envs`` becomes the env's).
+        (SB3's ``load(env=...)``: its ``n_envs`` becomes the env's), with the entries training reads
+        rebuilt (refused when one cannot be: see the module docstring).
 
     Raises
     ------
@@ -624,7 +629,7 @@ def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = No
         _check(path, "action", _space(model.action_space), act_space, _env, n_actions)
         _check(path, "observation", _space(model.observation_space), obs_space, _env, n_actions)
         return model
-    custom = _custom_objects(path, data, cls, obs_space, act_space)
+    custom = _custom_objects(path, data, cls, obs_space, act_space, training=attach_env)
     _check_weights(blob, path)
     try:
         return cls.load(io.BytesIO(blob), device=device, custom_objects=custom, **env_kw)
