@@ -83,113 +83,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour
 from pdilc_gym.envs.config import EnvConfig
 from pdilc_gym.envs.episodes import EpisodeBatch, infos_for_members
+from pdilc_gym.envs.members import MEMBER_ATTRIBUTES, MEMBER_METHODS, SINGLE_METADATA, MemberView
 
 __all__ = ["BatchedPDILCVecEnv", "MEMBER_ATTRIBUTES", "MEMBER_METHODS"]
-
-#: Attributes ``get_attr`` returns per member (``np_random`` is also settable with ``set_attr``).
-MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "observation_space", "action_space", "gain_names",
-                     "action_names", "observation_names", "np_random", "learning_curve_um", "contour")
-#: Methods ``env_method`` calls per member.
-MEMBER_METHODS = ("gains_to_action", "action_to_gains", "trajectory", "render")
-
-_SINGLE_METADATA = {"render_modes": ["rgb_array"], "render_fps": 4}  # PDILCStageEnv.metadata
-
-
-class _Member:
-    """Member ``i``'s view of the single environment's public API (for ``get_attr`` & co.)."""
-
-    _read_only = frozenset(MEMBER_ATTRIBUTES) - {"np_random"} | frozenset(MEMBER_METHODS)
-
-    def __init__(self, venv: BatchedPDILCVecEnv, i: int) -> None:
-        object.__setattr__(self, "_venv", venv)
-        object.__setattr__(self, "_i", i)
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name in self._read_only:
-            raise AttributeError(f"{name!r} cannot be set on a member of BatchedPDILCVecEnv "
-                                 "(shared by all members or derived from the episode)")
-        object.__setattr__(self, name, value)
-
-    def __getattr__(self, name: str):  # only called for names not found normally
-        raise AttributeError(
-            f"BatchedPDILCVecEnv members have no attribute {name!r}; supported attributes: "
-            f"{', '.join(MEMBER_ATTRIBUTES)}; methods: {', '.join(MEMBER_METHODS)} (see pdilc_gym.agents.vec_env)"
-        )
-
-    # ---------------------------------------------------------------- shared, read-only
-    @property
-    def config(self) -> EnvConfig:
-        return self._venv.config
-
-    @property
-    def render_mode(self) -> str | None:
-        return self._venv.render_mode
-
-    @property
-    def metadata(self) -> dict[str, Any]:
-        return dict(_SINGLE_METADATA)
-
-    @property
-    def observation_space(self) -> gym.Space:
-        return self._venv.observation_space
-
-    @property
-    def action_space(self) -> gym.Space:
-        return self._venv.action_space
-
-    @property
-    def gain_names(self) -> tuple[str, ...]:
-        return self._venv.config.gain_names
-
-    @property
-    def action_names(self) -> tuple[str, ...]:
-        return self._venv.config.action_names
-
-    @property
-    def observation_names(self) -> tuple[str, ...]:
-        return self._venv._episodes.features.names
-
-    # ---------------------------------------------------------------- per member
-    @property
-    def np_random(self) -> np.random.Generator:
-        return self._venv._generator(self._i)
-
-    @np_random.setter
-    def np_random(self, value: np.random.Generator) -> None:
-        if not isinstance(value, np.random.Generator):
-            raise TypeError(f"np_random must be a numpy.random.Generator, got {type(value).__name__}")
-        self._venv._generators[self._i] = value
-
-    @property
-    def learning_curve_um(self) -> list[float]:
-        return list(self._venv._episodes.history[self._i])
-
-    @property
-    def contour(self) -> str:
-        return self._venv._episodes.ilc.contours[self._i].name
-
-    def gains_to_action(self, gains) -> np.ndarray:
-        """Gains (dict by name, or a sequence in action order) to the float32 action (see the single env)."""
-        return self._venv._episodes.actions.gains_to_action(gains)
-
-    def action_to_gains(self, action) -> dict[str, float]:
-        """The gains (dict by name) an action applies."""
-        return self._venv._episodes.actions.action_to_gains(action)
-
-    def trajectory(self) -> dict[str, np.ndarray]:
-        """The member's latest trial: ``reference_mm`` and ``position_mm`` (true), each (2, N) [mm]."""
-        ref, pos, _, _ = self._venv._episodes.render_data(self._i)
-        return {"reference_mm": ref, "position_mm": pos}
-
-    def render(self):
-        """The member's ``rgb_array`` frame (None, with a warning, without a render mode)."""
-        if self._venv.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
-            return None
-        from pdilc_gym.envs.render import render_frame
-
-        return render_frame(*self._venv._episodes.render_data(self._i))
-
 
 class BatchedPDILCVecEnv(VecEnv):
     """``n_envs`` ``PDILCStage-v0`` stages as an SB3 ``VecEnv``, stepped in one batched physics call.
@@ -223,8 +119,8 @@ class BatchedPDILCVecEnv(VecEnv):
             if len(mixed_contours) < 1:
                 raise ValueError("mixed_contours needs at least one contour")
             env_kwargs.setdefault("contour", mixed_contours[0])
-        if render_mode is not None and render_mode not in _SINGLE_METADATA["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {tuple(_SINGLE_METADATA['render_modes'])}, "
+        if render_mode is not None and render_mode not in SINGLE_METADATA["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {tuple(SINGLE_METADATA['render_modes'])}, "
                              f"got {render_mode!r}")
         self.config = EnvConfig.from_kwargs("BatchedPDILCVecEnv.__init__", **env_kwargs)
         self._episodes = EpisodeBatch(self.config, n_envs)
@@ -236,7 +132,7 @@ class BatchedPDILCVecEnv(VecEnv):
         self.end_of_run_termination = bool(end_of_run_termination)
         self.monitor = bool(monitor)
         self._render_mode = render_mode
-        self._members = [_Member(self, i) for i in range(n)]
+        self._members = [MemberView(self, i) for i in range(n)]
         self._generators: list[np.random.Generator | None] = [None] * n
         self._all = np.arange(n)
         self._obs = np.zeros((n,) + self._episodes.observation_space.shape, dtype=np.float32)
@@ -246,7 +142,7 @@ class BatchedPDILCVecEnv(VecEnv):
         self._ep_length = np.zeros(n, dtype=np.int64)
         self._t_start = time.time()
         super().__init__(n, self._episodes.observation_space, self._episodes.action_space)
-        self.metadata = dict(_SINGLE_METADATA)  # as DummyVecEnv: the single env's metadata
+        self.metadata = dict(SINGLE_METADATA)  # as DummyVecEnv: the single env's metadata
         if seed is not None:  # as make_vec_env: the first reset's seeds, and the action space's
             self.seed(int(seed))
             self.action_space.seed(int(seed))

@@ -188,3 +188,42 @@ def test_make_vec_of_an_env_spec_round_trips(env_id, kwargs):
     assert gym.make_vec(vec.spec).num_envs == 3  # the spec's num_envs (Gymnasium's rule)
     with pytest.raises(ValueError, match=r"max_episode_steps=7: the episodes end at .*set the budget with max_trials="):
         gym.make_vec(env_id, num_envs=2, max_episode_steps=7, **kwargs)
+
+
+def test_call_get_attr_and_set_attr_answer_as_sync_vector_envs_do():
+    """skrl's wrapper renders a vector env with ``call("render")``; the batched env answers the member API as
+    ``SyncVectorEnv`` over single envs does (the names of pdilc_gym.envs.members)."""
+    kw = dict(num_envs=2, max_trials=2, render_mode="rgb_array", contour="parabola")
+    batched = gym.make_vec("PDILCStage-v0", **kw)
+    sync = gym.make_vec("PDILCStage-v0", vectorization_mode="sync", **kw)
+    for envs in (batched, sync):
+        envs.reset(seed=3)
+        envs.step(np.full((2, 6), -0.875, dtype=np.float32))
+    assert batched.np_random_seed == 3  # VectorEnv.reset's record of the seed
+    for name in ("gain_names", "action_names", "observation_names", "render_mode", "learning_curve_um"):
+        assert batched.get_attr(name) == sync.get_attr(name), name
+    gains = {"kp_x": 0.2, "ki_x": 0.1, "kd_x": 0.0, "kp_y": 0.2, "ki_y": 0.1, "kd_y": 0.0}
+    for a, b in zip(batched.call("gains_to_action", gains), sync.call("gains_to_action", gains), strict=True):
+        np.testing.assert_array_equal(a, b)
+    frames = batched.call("render")
+    assert len(frames) == 2 and all(np.array_equal(a, b) for a, b in zip(frames, sync.call("render"), strict=True))
+    for envs in (batched, sync):
+        envs.set_attr("tag", ["a", "b"])
+        envs.set_attr("note", 7)
+        assert envs.get_attr("tag") == ("a", "b") and envs.get_attr("note") == (7, 7)
+        with pytest.raises(ValueError, match="length equal to the number of environments"):
+            envs.set_attr("tag", [1, 2, 3])
+    with pytest.raises(AttributeError, match="cannot be set on a member of PDILCStageVectorEnv"):
+        batched.set_attr("gain_names", [("x",), ("y",)])
+    with pytest.raises(AttributeError, match="no attribute 'bogus'; supported attributes"):
+        batched.get_attr("bogus")
+
+
+def test_skrl_renders_the_batched_vector_env():
+    pytest.importorskip("skrl")
+    pytest.importorskip("torch")
+    from skrl.envs.wrappers.torch import wrap_env
+
+    env = wrap_env(gym.make_vec("PDILCStage-v0", num_envs=2, max_trials=2, render_mode="rgb_array"), verbose=False)
+    env.reset()
+    env.render()  # what skrl's trainer calls every step unless headless (it raised AttributeError: no 'call')

@@ -36,6 +36,7 @@ from gymnasium.vector.utils import batch_space
 
 from pdilc_gym.envs.config import EnvConfig, check_one_shot
 from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, add_vector_info
+from pdilc_gym.envs.members import MemberView
 
 __all__ = ["PDILCStageVectorEnv", "PDILCGainTuningVectorEnv", "BatchedEpisodesMixin"]
 
@@ -78,6 +79,7 @@ class BatchedEpisodesMixin(ActionNamesMixin):
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._obs = np.zeros((self.num_envs,) + self.single_observation_space.shape, dtype=np.float32)
         self._started = False
+        self._members = [MemberView(self, i) for i in range(self.num_envs)]
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(self, *, seed: int | list[int | None] | None = None, options: Mapping[str, Any] | None = None):
@@ -91,6 +93,8 @@ class BatchedEpisodesMixin(ActionNamesMixin):
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}.")
+        if isinstance(seed, (int, np.integer)):  # the vector env's own np_random and np_random_seed, as VectorEnv.reset
+            VectorEnv.reset(self, seed=int(seed))
         opts = dict(options or {})
         mask = opts.pop("reset_mask", None)
         if mask is None:
@@ -152,6 +156,27 @@ class BatchedEpisodesMixin(ActionNamesMixin):
 
         return tuple(render_frame(*self._episodes.render_data(i)) for i in range(self.num_envs))
 
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Each member's attribute ``name``, or its method ``name`` called with the arguments, as
+        ``SyncVectorEnv.call`` (the names of :mod:`pdilc_gym.envs.members`, e.g. ``call("render")``)."""
+        values = (getattr(m, name) for m in self._members)
+        return tuple(v(*args, **kwargs) if callable(v) else v for v in values)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each member's attribute ``name`` (``SyncVectorEnv.get_attr``)."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set ``name`` on each member (``SyncVectorEnv.set_attr``): a list or tuple gives one value per member,
+        anything else the same value to all; ``np_random`` is the member's generator, the shared names raise."""
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"values must be a list or tuple with length equal to the number of environments. "
+                             f"Got `{len(values)}` values for {self.num_envs} environments.")
+        for member, value in zip(self._members, values, strict=True):
+            setattr(member, name, value)
+
     @property
     def autoreset_mode(self) -> AutoresetMode:
         """``AutoresetMode.NEXT_STEP``, as Gymnasium's own vector envs expose it (torchrl reads this attribute)."""
@@ -174,6 +199,11 @@ class BatchedEpisodesMixin(ActionNamesMixin):
         self._spec = value
 
     # ------------------------------------------------------------------ helpers
+    def _generator(self, i: int) -> np.random.Generator:
+        if self._generators[i] is None:  # as gym.Env.np_random: an unseeded generator on first use
+            self._generators[i] = seeding.np_random()[0]
+        return self._generators[i]
+
     def _reset_members(self, idx: np.ndarray, options):
         obs, info = self._episodes.reset(idx, [self._generators[i] for i in idx], options)
         if self._one_shot:
