@@ -677,3 +677,49 @@ def test_run_ilc_refuses_a_coupling_its_law_has_not():
     with pytest.raises(ValueError, match="coupling='circular' sets CCILC's coupling gains; law='pdilc' has none"):
         run_ilc("sector", "pdilc", trials=1, coupling="circular")
     assert run_ilc("sector", "ccilc", trials=1, coupling="circular").contour_rms_um.size == 2
+
+
+def _same_plain(a, b):
+    """Equal, with the same types and key order at every level."""
+    assert type(a) is type(b), (a, b)
+    if isinstance(a, dict):
+        assert list(a) == list(b)
+        for k in a:
+            _same_plain(a[k], b[k])
+    elif isinstance(a, list):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            _same_plain(x, y)
+    else:
+        assert a == b or (a != a and b != b), (a, b)
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(contour="parabola", max_trials=3),
+    dict(contour="sector", law="ccilc", max_trials=3, reward="neg_log_rms"),
+    dict(contour="parabola", action_set="gains+filter", max_trials=3, end_of_run="truncate"),
+    dict(contour="sector", q_filter="none", max_trials=2, noise_std_um=0.5, encoder_resolution_um=0.5),
+    dict(contour="sector", q_filter="none", gain_ranges="wide", divergence_factor=1.01, max_trials=3),  # diverges
+])
+def test_the_single_envs_plain_info_is_the_batched_infos_member(kwargs):
+    """The single env builds its step info directly (EpisodeBatch._plain_info): it is info_for_member of the
+    batched info of the same step, values, types and key order; diverging steps too."""
+    from pdilc_gym.envs.episodes import info_for_member
+
+    single, batched = gym.make("PDILCStage-v0", **kwargs).unwrapped, gym.make("PDILCStage-v0", **kwargs).unwrapped
+    rng = np.random.default_rng(0)
+    for episode in range(3):
+        single.reset(seed=episode)
+        batched.reset(seed=episode)
+        idx = np.zeros(1, dtype=np.int64)
+        for _ in range(kwargs["max_trials"]):
+            action = rng.uniform(-1, 1 if episode else -0.5, single.action_space.shape).astype(np.float32)
+            if kwargs.get("divergence_factor") == 1.01:
+                action[:] = 1.0  # every gain at its top: the first step diverges
+            _, reward, terminated, truncated, info = single.step(action)
+            _, rewards, *_, batch_info = batched._episodes.step(action[None], idx)
+            assert reward == float(rewards[0])
+            _same_plain(info, info_for_member(batch_info, 0))
+            assert info["diverged"] == (kwargs.get("divergence_factor") == 1.01)
+            if terminated or truncated:
+                break

@@ -273,13 +273,15 @@ class EpisodeBatch:
         return self.ilc.reset(plants=plants, rng=noise, members=members)
 
     # ------------------------------------------------------------------ step
-    def step(self, actions: np.ndarray,
-             idx: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(self, actions: np.ndarray, idx: Sequence[int],
+             plain_info: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One learning update and trial for members ``idx`` with their rows of ``actions`` (B, dim).
 
         Only those members are simulated (``ILCBatch.step(members=...)``): the others keep their
         feedforward, last trial and noise state. Returns obs (k, D), rewards, terminated, truncated
-        (k,) and the batched info of the members ``idx``.
+        (k,) and the batched info of the members ``idx``; with ``plain_info`` (one member: the single
+        env) that member's info as plain Python values instead, :func:`info_for_member` of the batched
+        info built directly (:meth:`_plain_info`).
         """
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
         rows = self._rows(idx)  # a slice when idx is the whole batch in order (views, no gathers)
@@ -324,7 +326,10 @@ class EpisodeBatch:
             self.axis_history[i].append(a)
             self.peak_history[i].append(p)
         obs = self._observe(m, idx, rows, rms, out.prev_rms_um, axis, peak)
-        info = self._info(rows, idx, rms, axis, peak, out.base, out.penalty, out.rms_ratio)
+        if plain_info:
+            info = self._plain_info(idx, rms, axis, peak, out.base, out.penalty, out.rms_ratio)
+        else:
+            info = self._info(rows, idx, rms, axis, peak, out.base, out.penalty, out.rms_ratio)
         return obs, out.reward, out.terminated, out.truncated, info
 
     # ------------------------------------------------------------------ one-shot run
@@ -424,6 +429,26 @@ class EpisodeBatch:
         info["reward_components"] = {self._base_name: np.array(base, dtype=float),
                                      "divergence_penalty": np.array(penalty, dtype=float)}
         info["contour"] = [self._contours[i].name for i in idx.tolist()]
+        return info
+
+    def _plain_info(self, idx, rms, axis, peak, base, penalty, ratio) -> dict[str, Any]:
+        """``info_for_member(self._info(...), 0)`` of the one member ``idx`` (a single env's step), built directly:
+        plain Python values without the batched arrays (tests/test_envs.py holds the two equal, types and key
+        order included)."""
+        if idx.size != 1:
+            raise ValueError(f"plain_info is one member's info; got {idx.size} members")
+        i = int(idx[0])
+        info: dict[str, Any] = {
+            "trial": int(self.trial[i]), "contour_rms_um": float(rms[0]), "axis_rms_um": [float(v) for v in axis[0]],
+            "max_contour_error_um": float(peak[0]), "contour_rms_trial0_um": float(self.rms0[i]),
+            "rms_ratio": float(ratio[0]), "diverged": bool(self.diverged[i]),
+            "gains": dict(zip(self.config.gain_names, self.gains[i].tolist())),
+        }
+        if self.config.q_filter == "butter":
+            info["q_cutoff_hz"] = float(self.cutoff[i])
+        info["lead"] = int(self.lead[i])
+        info["reward_components"] = {self._base_name: float(base[0]), "divergence_penalty": float(penalty[0])}
+        info["contour"] = self._contours[i].name
         return info
 
     def render_data(self, i: int) -> tuple[np.ndarray, np.ndarray, list[float], str]:

@@ -331,5 +331,5 @@ class PDILCStageEnv(_PDILCEnvBase):
         if action.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape} "
                              f"({', '.join(self.action_names)}), got {action.shape}")
-        obs, reward, terminated, truncated, info = self._episodes.step(action[None], self._zero_idx)
-        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info_for_member(info, 0)
+        obs, reward, terminated, truncated, info = self._episodes.step(action[None], self._zero_idx, plain_info=True)
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
