@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
-from pdilc_gym._io import OutputLocationError, atomic_write_bytes, atomic_write_text, check_output_dir
+from pdilc_gym._io import OutputLocationError, atomic_write_bytes, atomic_write_text, check_output_dir, check_output_file
 from pdilc_gym.agents import analysis as A
 from pdilc_gym.agents import figures as F
 from pdilc_gym.agents import report as R
@@ -213,9 +213,9 @@ def _check_readme(args, suites: Sequence[str]) -> None:
     if missing:
         raise ValueError(f"--readme rewrites the README's table of every suite; this run leaves out {', '.join(missing)} "
                          "(run all of " + ", ".join(DEFAULT_SUITES) + ", or drop --readme)")
+    check_output_file(args.readme, "--readme")
     R.readme_block_bounds(Path(args.readme).read_text(encoding="utf-8") if Path(args.readme).is_file() else None,
                           args.readme)
-    check_output_dir(Path(args.readme).parent, "--readme (its folder)")
 
 
 #: The env options a suite or the model's record sets, never --env-kwarg.
@@ -274,7 +274,7 @@ def _check(args) -> dict[str, Any]:
         r.action_set = check_model_env(r, env_options, args.trials, args.trust_model)
     check_output_dir(Path(args.out))
     if args.report:
-        check_output_dir(Path(args.report).parent, "--report (its folder)")
+        check_output_file(args.report, "--report")
     _check_readme(args, suites)
     return {"suites": suites, "seeds": seeds, "robust_seeds": robust_seeds, "runs": runs, "agents": agents, "law": laws[0],
             "env_options": env_options}

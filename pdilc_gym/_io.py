@@ -112,12 +112,14 @@ class OutputLocationError(ValueError):
     """The output location cannot hold a run's files (a file, under a file, or not writable)."""
 
 
-def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
+def check_output_dir(path: str | os.PathLike, option: str = "--out", swapped: bool = False) -> Path:
     """Refuse an output directory that cannot be created or written, before any work is done.
 
-    ``path`` may exist (a directory) or not (its nearest existing ancestor must be a writable
-    directory). Returns the path; raises :class:`OutputLocationError` naming the problem (and
-    ``option``, the command-line option that gives the folder).
+    ``path`` may exist (a directory, or a link to one) or not (its nearest existing ancestor must be a
+    writable directory). ``swapped``: the folder is written as a whole by :func:`atomic_output_dir`, so it
+    must not be the current folder or one that holds it (:func:`check_swappable`). Returns the path;
+    raises :class:`OutputLocationError` naming the problem (and ``option``, the command-line option that
+    gives the folder).
 
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -133,6 +135,8 @@ def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise OutputLocationError(f"output directory {str(p)!r} is a file; give a directory with {option}")
+    if swapped:
+        check_swappable(p, option)
     probe = p
     while not probe.exists():
         if probe.parent == probe:
@@ -140,14 +144,49 @@ def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
         raise OutputLocationError(f"output directory {str(p)!r} ({option}) is under the file {str(probe)!r}")
-    # the run's set of files is built beside the target: try it in the nearest existing folder
-    where = p.parent if p.exists() else probe
+    # the run's set of files is built beside the target (a link's target): try it in the nearest existing folder
+    where = Path(os.path.realpath(p)).parent if p.exists() else probe
     try:
         os.rmdir(tempfile.mkdtemp(dir=where, prefix=".pdilc-probe-"))
     except OSError as exc:
         raise OutputLocationError(f"output directory {str(p)!r} ({option}) is not writable "
                                   f"({exc.strerror or type(exc).__name__} in {str(where)!r})") from None
     return p
+
+
+def check_output_file(path: str | os.PathLike, option: str) -> Path:
+    """Refuse an output file path that is a folder or whose folder cannot be written (:func:`check_output_dir`),
+    before any work is done.
+
+    >>> import tempfile
+    >>> try:
+    ...     check_output_file(tempfile.mkdtemp(), "--report")
+    ... except OutputLocationError as exc:
+    ...     print(str(exc).split(";")[0].endswith("is a folder"))
+    True
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise OutputLocationError(f"{option} {str(p)!r} is a folder; give the path of a file, e.g. {str(p / 'REPORT.md')!r}")
+    check_output_dir(p.parent, f"{option} (its folder)")
+    return p
+
+
+def check_swappable(path: str | os.PathLike, option: str = "--out") -> None:
+    """Refuse (:class:`OutputLocationError`) a folder that :func:`atomic_output_dir` cannot swap in: the current
+    folder or one that holds it (``.``, ``..``): renaming it would take the folder from under the shell.
+
+    >>> try:
+    ...     check_swappable(".")
+    ... except OutputLocationError as exc:
+    ...     print(str(exc).split(";")[0])
+    output directory '.' (--out) is the current folder or holds it
+    """
+    real, here = Path(os.path.realpath(path)), Path(os.path.realpath(os.getcwd()))
+    if real == here or real in here.parents:
+        raise OutputLocationError(f"output directory {str(path)!r} ({option}) is the current folder or holds it; the "
+                                  "run's files are swapped in as a whole by renaming the folder: give a subfolder, "
+                                  "e.g. ./results, or run from another folder")
 
 
 @contextlib.contextmanager
@@ -196,9 +235,12 @@ def atomic_output_dir(target: str | os.PathLike, replaces: Callable[[str], bool]
     >>> sorted(p.name for p in d.parent.iterdir()), (d / "a.txt").read_text()
     (['out'], 'new')
     """
-    target = Path(target)
+    check_swappable(target, "the output folder")
+    given, target = Path(target), Path(os.path.realpath(target))  # a link to a folder: the folder gets the new set
     target.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale(target)
+    if given.is_symlink():
+        _remove_stale(given)  # a former version's leftovers beside the link
     stage = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new-{os.getpid()}-"))
     try:
         yield stage
@@ -242,7 +284,9 @@ def _remove_stale(target: Path) -> None:
     pattern = re.compile(rf"^\.{re.escape(target.name)}\.(?:new|old)-(\d+)-")
     for entry in target.parent.iterdir():
         m = pattern.match(entry.name)
-        if m and entry.is_dir() and not _alive(int(m.group(1))):
+        if m and entry.is_symlink() and not _alive(int(m.group(1))):
+            entry.unlink()  # left by a version that swapped a link to a folder out
+        elif m and entry.is_dir() and not _alive(int(m.group(1))):
             shutil.rmtree(entry, ignore_errors=True)
 
 
@@ -257,11 +301,13 @@ def _alive(pid: int) -> bool:
 
 
 def _carry_over(target: Path, stage: Path, replaces: Callable[[str], bool]) -> None:
-    """Copy the files of ``target`` that the run neither wrote nor replaces into ``stage``."""
+    """Copy the files of ``target`` that the run neither wrote nor replaces into ``stage``, and its empty folders."""
     for src in sorted(target.rglob("*")):
         rel = src.relative_to(target)
         dest = stage / rel
         if src.is_dir() and not src.is_symlink():
+            if not any(src.iterdir()) and not replaces(rel.as_posix()):
+                dest.mkdir(parents=True, exist_ok=True)  # an empty folder of the user's: kept too
             continue
         if dest.exists() or replaces(rel.as_posix()):
             continue

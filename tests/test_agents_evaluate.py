@@ -226,6 +226,9 @@ def test_readme_without_markers_is_refused_before_any_run(evaluated, tmp_path, m
     assert E.main([str(evaluated["runs"][0]), "--report", str(tmp_path / "taken" / "AGENTS.md"), "--out",
                    str(tmp_path / "o")]) == 2
     assert "is a file; give a directory with --report (its folder)" in capsys.readouterr().err
+    (tmp_path / "a_folder").mkdir()  # a --report that is a folder crashed after the whole evaluation
+    assert E.main([str(evaluated["runs"][0]), "--report", str(tmp_path / "a_folder"), "--out", str(tmp_path / "o")]) == 2
+    assert "--report " in (err := capsys.readouterr().err) and "is a folder; give the path of a file" in err
     assert calls == [] and not (tmp_path / "o").exists()
 
 

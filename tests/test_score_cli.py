@@ -54,6 +54,37 @@ def test_bad_output_location_is_refused_before_any_run(case, tmp_path, monkeypat
     assert (tmp_path / "f.txt").read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["f.txt"]
 
 
+@pytest.mark.parametrize("where", [".", ".."])
+def test_the_current_folder_or_its_parent_as_out_is_refused_before_any_run(where, tmp_path, monkeypatch, capsys):
+    """Swapping the set in renames the folder: '.' or '..' crashed after the scoring, the results lost."""
+    calls = _no_runs(monkeypatch)
+    (tmp_path / "here").mkdir()
+    (tmp_path / "here" / "mine.txt").write_text("keep")
+    monkeypatch.chdir(tmp_path / "here")
+    assert S.main(TINY + ["--out", where]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is the current folder or holds it" in err[0] and "give a subfolder" in err[0], err
+    assert calls == [] and sorted(p.name for p in (tmp_path / "here").iterdir()) == ["mine.txt"]
+
+
+def test_a_link_to_a_folder_gets_the_new_set_and_stays_a_link(tmp_path):
+    (tmp_path / "real" / "empty").mkdir(parents=True)
+    (tmp_path / "real" / "mine.txt").write_text("keep")
+    (tmp_path / "link").symlink_to("real")
+    for text in ("first", "second"):
+        with _io.atomic_output_dir(tmp_path / "link", replaces=lambda rel: rel == "SCORES.md") as stage:
+            (stage / "SCORES.md").write_text(text)
+        assert (tmp_path / "link").is_symlink() and (tmp_path / "real" / "SCORES.md").read_text() == text
+        # the user's file and empty folder are kept; nothing is left beside the link
+        assert sorted(p.name for p in (tmp_path / "real").iterdir()) == ["SCORES.md", "empty", "mine.txt"]
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+    stale = tmp_path / ".link.new-999999999-x"  # what a former version left: a link of a dead process
+    stale.symlink_to("real")
+    with _io.atomic_output_dir(tmp_path / "link") as stage:
+        (stage / "SCORES.md").write_text("third")
+    assert not stale.is_symlink() and (tmp_path / "real").is_dir()
+
+
 def test_check_output_dir_accepts_new_and_existing_folders(tmp_path):
     assert _io.check_output_dir(tmp_path / "a" / "b") == tmp_path / "a" / "b"
     assert _io.check_output_dir(tmp_path) == tmp_path

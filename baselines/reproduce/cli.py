@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     trials = args.trials if args.trials is not None else (10 if args.quick else 100)
     try:
         check_trials(trials)  # 1 to MAX_TRIALS, as the scorer and the run command
-        out = check_output_dir(Path(args.out))
+        out = check_output_dir(Path(args.out), swapped=True)
     except (ValueError, OutputLocationError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -204,7 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
     """Check everything before any run: the output location, the arguments, the env options, the suite."""
-    out = check_output_dir(Path(args.out))
+    out = check_output_dir(Path(args.out), swapped=True)
     data = args.data
     if data is None:
         data = out.resolve() != (REPO_ROOT / "docs").resolve()

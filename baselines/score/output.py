@@ -46,7 +46,7 @@ def write_outputs(doc: dict[str, Any], out: str | os.PathLike, data: bool = True
     on stderr and left out, the rest are still written; a contour without finished runs gets no
     RMS figure (a note on stderr says so). Returns the paths written.
     """
-    out = check_output_dir(out)
+    out = check_output_dir(out, swapped=True)
     validate_scores({k: v for k, v in doc.items() if not k.startswith("_")})
     stale = [] if data else [n for n in ("scores.json", "scores.csv") if (out / n).is_file()]
     # an earlier run's data files go with the rest of its set: kept, they would describe other runs than SCORES.md
