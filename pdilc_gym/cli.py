@@ -69,6 +69,8 @@ def parse_gains(text: str, law: str) -> str | dict[str, float]:
         if "=" not in item:
             raise ValueError(f"--gains item {item!r} is not name=value; valid names for {law}: {', '.join(gain_names(law))}")
         name, value = item.split("=", 1)
+        if name.strip() in gains:
+            raise ValueError(f"--gains names {name.strip()!r} twice; give each gain once")
         try:
             gains[name.strip()] = float(value)
         except ValueError:

@@ -122,9 +122,10 @@ class StageConfig:
         Feedback gains per axis. Default: the paper's (3, 0.8, 0.05).
     encoder_resolution_um : float
         Encoder quantisation step [µm] in the loop; 0 is an ideal sensor. The paper's stage
-        has 0.5 µm.
+        has 0.5 µm. At most the stroke (50,000 µm), as ``noise_std_um``.
     noise_std_um : float
-        Standard deviation [µm] of white Gaussian measurement noise in the loop; 0 is none.
+        Standard deviation [µm] of white Gaussian measurement noise in the loop; 0 is none; at most
+        the stroke (50,000 µm).
     saturation_v : float or None
         Actuator limit [V]: the total plant input (PID + ILC + the voltage that holds the start
         position) is clipped to ``[-saturation_v, saturation_v]``. None is no limit.
@@ -151,10 +152,12 @@ class StageConfig:
             real("saturation_v (or None: no limit)", self.saturation_v)
         if not (np.isfinite(self.ts_s) and self.ts_s > 0):
             raise ValueError(f"ts_s must be a positive finite sample time in seconds, got {self.ts_s!r}")
+        stroke_um = paper.STROKE_MM * 1e3  # a sensor step or noise beyond the whole stroke measures nothing
         for name in ("encoder_resolution_um", "noise_std_um"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+            if not (np.isfinite(value) and 0 <= value <= stroke_um):
+                raise ValueError(f"{name} must be from 0 to {stroke_um:g} µm (the stage's stroke, "
+                                 f"{paper.STROKE_MM:g} mm), got {value!r}")
         if self.saturation_v is not None and not (np.isfinite(self.saturation_v) and self.saturation_v > 0):
             raise ValueError(f"saturation_v must be None or a positive number of volts, got {self.saturation_v!r}")
         if not (np.isfinite(self.plant_perturbation) and 0 <= self.plant_perturbation < 1):

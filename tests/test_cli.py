@@ -72,7 +72,12 @@ BAD = [
     (["sigma", "--contour", "figure-eight"], r"law pdilc cannot use contour 'figure-eight'"),
     (["run", "--seed", "-1"], r"--seed: must be >= 0, got -1"),
     (["run", "--noise-std-um", "nan"], r"--noise-std-um: must be a finite number"),
-    (["run", "--noise-std-um", "-1"], r"noise_std_um must be finite and >= 0"),
+    (["run", "--noise-std-um", "-1"], r"noise_std_um must be from 0 to 50000 µm \(the stage's stroke"),
+    # beyond the stroke: the trial overflowed into inf, a half-written JSON and a traceback
+    (["run", "--noise-std-um", "1e200", "--no-sigma"], r"noise_std_um must be from 0 to 50000 µm"),
+    (["run", "--encoder-resolution-um", "1e9"], r"encoder_resolution_um must be from 0 to 50000 µm"),
+    (["run", "--gains", "kp_x=1,ki_x=0,kd_x=0,kp_y=1,ki_y=0,kd_y=0,kp_x=2", "--law", "tdilc"],
+     r"--gains names 'kp_x' twice; give each gain once"),
     (["run", "--encoder-resolution-um", "inf"], r"--encoder-resolution-um: must be a finite number"),
     (["run", "--saturation-v", "-1"], r"saturation_v must be None or a positive number of volts"),
     (["run", "--saturation-v", "nan"], r"--saturation-v: must be a finite number"),

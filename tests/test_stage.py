@@ -257,3 +257,20 @@ def test_own_tf2ss_is_scipys_bit_for_bit():
         for x, y in zip(ours, theirs, strict=True):
             assert x.shape == y.shape and x.dtype == y.dtype
             np.testing.assert_array_equal(x.view(np.uint64), y.view(np.uint64))  # the sign of zero too
+
+
+def test_sensor_step_and_noise_are_bounded_by_the_stroke():
+    """A noise std of 1e200 µm overflowed the trial: inf and NaN in the env's info, a scorer record 'ok' with
+    null RMS. At most the stroke (50 mm) is accepted, and there every metric is finite."""
+    import gymnasium as gym
+
+    for name in ("noise_std_um", "encoder_resolution_um"):
+        for bad in (5e4 * (1 + 1e-12), 1e200, 1e308):
+            with pytest.raises(ValueError, match=rf"{name} must be from 0 to 50000 µm \(the stage's stroke, 50 mm\)"):
+                StageConfig(**{name: bad})
+            with pytest.raises(ValueError, match=name):
+                gym.make("PDILCStage-v0", **{name: bad})
+    env = gym.make("PDILCStage-v0", contour="sector", noise_std_um=5e4, encoder_resolution_um=5e4, max_trials=2)
+    _, info = env.reset(seed=0)
+    _, reward, *_, info = env.step(env.action_space.sample())
+    assert np.isfinite(reward) and np.isfinite([info["contour_rms_um"], *info["axis_rms_um"], info["max_contour_error_um"]]).all()
