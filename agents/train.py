@@ -90,7 +90,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pdilc_gym._argparse import INTERRUPTED, ArgumentParser
+from pdilc_gym._argparse import INTERRUPTED, ArgumentParser, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import git_commit, made_dir
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import finetune as FT
@@ -678,10 +678,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = "python -m pdilc_gym.agents.train" + (" " + shlex.join(argv) if argv else "")
     for cfg in cfgs:
         try:
-            doc = train(cfg, command=command)
+            with sigterm_as_interrupt():  # SIGTERM saves as Ctrl-C does (it killed the run, nothing saved)
+                doc = train(cfg, command=command)
         except R.TrainingInterrupted as exc:
             print(f"{cfg.run_name}: {exc}", file=sys.stderr)
             return INTERRUPTED
+        except KeyboardInterrupt:  # in the set-up, before the first step: nothing to save
+            return interrupted(f"{cfg.run_name}: stopped in its set-up, before any training step: nothing saved")
         tr = doc["training"]
         best = doc["best"]
         print(f"trained {cfg.run_name}: {tr['timesteps_done']} steps in {tr['wall_s']:.1f} s "

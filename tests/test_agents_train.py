@@ -145,6 +145,39 @@ def test_ctrl_c_saves_the_model_and_its_record(tmp_path, monkeypatch, capsys):
     assert model.num_timesteps == 60
 
 
+def test_sigterm_saves_as_ctrl_c_does_and_in_the_set_up_leaves_nothing(tmp_path, monkeypatch, capsys):
+    """SIGTERM killed agents.train: exit 143, no model or record (ROBUSTNESS promises that it saves first)."""
+    import os
+    import signal
+
+    from stable_baselines3 import PPO
+
+    real_learn = PPO.learn
+
+    def learn_then_sigterm(self, total_timesteps, callback=None, **kwargs):
+        real_learn(self, 60, callback=callback, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)  # as `kill <pid>`: handled at the next bytecode
+        real_learn(self, 600, callback=callback, **kwargs)
+
+    monkeypatch.setattr(PPO, "learn", learn_then_sigterm)
+    argv = ["--algo", "ppo", "--timesteps", "600", "--out", str(tmp_path), *TINY, *TINY_HP["ppo"], "--name", "term"]
+    assert T.main(argv) == 130
+    assert "term: interrupted at 60 steps: saved" in capsys.readouterr().err
+    doc = json.loads((tmp_path / "term" / "config.json").read_text())
+    assert doc["training"]["interrupted"] is True and doc["training"]["timesteps_done"] == 60
+    assert PPO.load(tmp_path / "term" / "model.zip", device="cpu").num_timesteps == 60
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored after the run
+
+    def sigterm_in_set_up(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("not reached")
+
+    monkeypatch.setattr(T, "make_vec", sigterm_in_set_up)
+    assert T.main(argv[:-1] + ["early"]) == 130
+    assert capsys.readouterr().err.strip() == "interrupted: early: stopped in its set-up, before any training step: nothing saved"
+    assert not (tmp_path / "early").exists()  # no empty run folder
+
+
 def test_off_policy_checkpoint_keeps_the_replay_buffer_of_the_latest_only(tmp_path):
     from stable_baselines3 import SAC
 
