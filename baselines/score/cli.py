@@ -42,8 +42,13 @@ __all__ = ["main", "build_parser", "parse_seeds", "parse_key_value", "check_env_
 _DESCRIPTION = "Score policies on PDILCStage-v0: one command, fixed seeds and contours, a table and plots."
 
 
+#: Most seeds one ``--seeds`` may give (``0-30000000`` grew to 3 GB before any run; the range is checked first).
+MAX_SEEDS = 10_000
+
+
 def parse_seeds(tokens: Iterable[str]) -> list[int]:
-    """``--seeds`` items (integers, ``a,b`` lists, ``a-b`` ranges) to a list; negatives are refused.
+    """``--seeds`` items (integers, ``a,b`` lists, ``a-b`` ranges) to a list; negatives are refused, and so are
+    more than :data:`MAX_SEEDS` seeds.
 
     >>> parse_seeds(["0", "3-5", "7,9"])
     [0, 3, 4, 5, 7, 9]
@@ -55,6 +60,10 @@ def parse_seeds(tokens: Iterable[str]) -> list[int]:
             if not part:
                 continue
             m = re.fullmatch(r"(\d+)-(\d+)", part)
+            count = int(m.group(2)) - int(m.group(1)) + 1 if m else 1
+            if len(seeds) + count > MAX_SEEDS:
+                raise argparse.ArgumentTypeError(f"--seeds gives more than {MAX_SEEDS:,} seeds ({part!r}: {count:,}); "
+                                                 "score fewer seeds per run")
             try:
                 values = list(range(int(m.group(1)), int(m.group(2)) + 1)) if m else [int(part)]
             except ValueError:
@@ -116,10 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "--laws: the record names the law a model was trained for)")
     p.add_argument("--trials", type=int, default=DEFAULT_TRIALS, help="learning trials per episode (max_trials)")
     p.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], metavar="SEED",
-                   help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'); default: 0 1 2. "
-                        "With a perturbed plant or noise a seed draws what any env reset with it draws (a training "
-                        "run's member reset with it too); the robust suite resets with a seed of its own per contour "
-                        "and seed (episode_seed)")
+                   help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'; at most "
+                        "10,000 seeds); default: 0 1 2. With a perturbed plant or noise a seed draws what any env "
+                        "reset with it draws (a training run's member reset with it too); the robust suite resets "
+                        "with a seed of its own per contour and seed (episode_seed)")
     p.add_argument("--tuned", nargs="+", default=[], metavar="FILE",
                    help="data files of python -m pdilc_gym.baselines.tune to use instead of the packaged ones (each replaces "
                         "the file of its search space: tuned-fixed, tuned-extended or tuned-robust; that policy must be scored, "
