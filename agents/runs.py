@@ -243,6 +243,19 @@ def check_run_dir(cfg, resume_options: Mapping[str, Any] | None) -> None:
         raise ValueError(f"run directory {str(d)!r} exists; use --resume to continue it or --overwrite to start over")
 
 
+class EnvOptionsError(ValueError):
+    """Env options that pass the configuration's checks but that the envs refuse when built (a contour the law
+    cannot use, a Q filter that cannot be built): the run ends before any work, as a bad argument."""
+
+
+def built_env(make):
+    """``make()`` (the run's VecEnv), its ``ValueError`` or ``TypeError`` as :class:`EnvOptionsError`."""
+    try:
+        return make()
+    except (ValueError, TypeError) as exc:
+        raise EnvOptionsError(f"the env cannot be built with these options: {exc}") from None
+
+
 class TrainingInterrupted(KeyboardInterrupt):
     """Ctrl-C during training, after the model and its record were saved (``training.interrupted``)."""
 

@@ -4,13 +4,12 @@
 
     python -m pdilc_gym.agents.train --algo ppo --seeds 0 1 2 --tensorboard results/tb --out results/agents
 
-trains PPO on the benchmark setting (``PDILCBench-v2``: a new procedural contour of the TRAIN split
-at every reset, plant perturbation 0.2, a 0.5 um encoder, 0.5 um noise, the ``gains+filter``
-action set with the wide gain ranges, trial 0's contour and axis RMS observed, PDILC, 20 trials) in
-:class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv` (the ``n_envs`` stages stepped in one batched physics
-call), one run per seed, one after the other.
-Each run writes its directory ``<out>/<name>/`` (``name`` defaults to
-``<algo>_<law>_<bench_v2|bench_v1|bench|contour>_s<seed>``, ``bench`` for PDILCBench-v0; files: :mod:`pdilc_gym.agents.runs`):
+trains PPO on the benchmark setting (``PDILCBench-v2``: a new procedural contour of the TRAIN split at every reset,
+plant perturbation 0.2, a 0.5 um encoder, 0.5 um noise, the ``gains+filter`` action set with the wide gain ranges,
+trial 0's contour and axis RMS observed, PDILC, 20 trials) in :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`
+(the ``n_envs`` stages stepped in one batched physics call), one run per seed, one after the other. Each run writes
+its directory ``<out>/<name>/`` (``name`` defaults to ``<algo>_<law>_<bench_v2|bench_v1|bench|contour>_s<seed>``,
+``bench`` for PDILCBench-v0; files: :mod:`pdilc_gym.agents.runs`):
 
 * ``model.zip``, ``vecnormalize.pkl`` (only when normalizing) and ``config.json``: the final model
   and its full configuration (versions, git commit, command line, the hyper-parameters as used,
@@ -28,50 +27,45 @@ stage on ``--contour sector|parabola|mixed``, gains only); ``--env-kwarg KEY=VAL
 ``plant_perturbation=0.1``, ``contour=random:arcs``; training always draws from the train split, and a validation or
 test contour such as ``test/smooth/001`` is refused); ``--law``, ``--max-trials``.
 
-Hyper-parameters are data: ``--hyperparams-file FILE`` (default the packaged
-``agents/hyperparams/<algo>.yml``), rl-baselines3-zoo's format, the entry of the env id
-(:mod:`pdilc_gym.agents.hparams`; the same file works with ``python -m rl_zoo3.train --algo ppo
---env PDILCBench-v0 --gym-packages pdilc_gym -conf FILE``). Its ``n_envs`` and ``n_timesteps`` are
-the defaults of ``--n-envs`` and ``--timesteps``, its ``normalize`` that of ``--normalize`` /
-``--no-normalize``; ``--hp KEY=VALUE`` overrides a constructor argument (VALUE parsed as JSON, or
-zoo's string form for ``policy_kwargs``: ``--hp 'policy_kwargs=dict(net_arch=[32, 32])'``). The file's and
-the overrides' values are checked before any work (:func:`pdilc_gym.agents.hparams.check_values`: kinds, ranges
-such as ``n_steps >= 1`` and ``gamma`` in [0, 1], ``net_arch``), so SB3 never meets one it would crash on.
+Hyper-parameters are data: ``--hyperparams-file FILE`` (default the packaged ``agents/hyperparams/<algo>.yml``),
+rl-baselines3-zoo's format, the entry of the env id (:mod:`pdilc_gym.agents.hparams`; the same file works with
+``python -m rl_zoo3.train --algo ppo --env PDILCBench-v0 --gym-packages pdilc_gym -conf FILE``). Its ``n_envs`` and
+``n_timesteps`` are the defaults of ``--n-envs`` and ``--timesteps``, its ``normalize`` that of ``--normalize`` /
+``--no-normalize``; ``--hp KEY=VALUE`` overrides a constructor argument (VALUE parsed as JSON, or zoo's string form
+for ``policy_kwargs``: ``--hp 'policy_kwargs=dict(net_arch=[32, 32])'``). The file's and the overrides' values are
+checked before any work (:func:`pdilc_gym.agents.hparams.check_values`: kinds, ranges such as ``n_steps >= 1`` and
+``gamma`` in [0, 1], ``net_arch``), so SB3 never meets one it would crash on.
 
-Validation: every ``--eval-freq`` steps (and at the end) the model plays ``--eval-episodes``
-(default 16) deterministic episodes on the VALIDATION split (never the test split), always the same
-seeds (``--eval-seed`` ..), with the training's plant perturbation and sensor settings and
-``VecNormalize`` in eval mode; the score is the median final contour RMS (a diverged episode counts
-as infinite), and the best model, kept in ``best/``, is the one with the fewest diverged validation
-episodes and, among those, the lowest median. ``PDILCStage-v0`` evaluates on its own
+Validation: every ``--eval-freq`` steps (and at the end) the model plays ``--eval-episodes`` (default 16)
+deterministic episodes on the VALIDATION split (never the test split), always the same seeds (``--eval-seed`` ..),
+with the training's plant perturbation and sensor settings and ``VecNormalize`` in eval mode; the score is the median
+final contour RMS (a diverged episode counts as infinite), and the best model, kept in ``best/``, is the one with the
+fewest diverged validation episodes and, among those, the lowest median. ``PDILCStage-v0`` evaluates on its own
 contour(s) (its named contours have no split).
 
-Checkpoints and resume: ``--checkpoint-freq K`` (steps); ``--resume`` continues a run from its
-latest checkpoint (its weights, ``VecNormalize`` statistics, replay buffer, curves and step
-count: ``--timesteps`` is the run's total, the model's ``num_timesteps`` goes on from the
-checkpoint's step; the checkpoint's hyper-parameters are used; the algorithm, env options and
-``n_envs`` must be the run's own, checked before any work). The end of a run (its budget
-of steps or of time) is checkpointed too, so ``--resume --timesteps <more>`` extends a finished
-run. A run directory that exists is refused without ``--resume`` or ``--overwrite``. ``--trained-agent MODEL.zip``
-(``-i``, rl-zoo's) starts a new run from a model, in a setting that may differ (:mod:`pdilc_gym.agents.finetune`).
+Checkpoints and resume: ``--checkpoint-freq K`` (steps); ``--resume`` continues a run from its latest checkpoint (its
+weights, ``VecNormalize`` statistics, replay buffer, curves and step count: ``--timesteps`` is the run's total, the
+model's ``num_timesteps`` goes on from the checkpoint's step; the checkpoint's hyper-parameters are used (a note says
+so when the file or ``--hp`` differ); the algorithm, env options and ``n_envs`` must be the run's own, checked before
+any work). The end of a run (its budget of steps or of time) is checkpointed too, so ``--resume --timesteps <more>``
+extends a finished run. A run directory that exists is refused without ``--resume`` or ``--overwrite``.
+``--trained-agent MODEL.zip`` (``-i``, rl-zoo's) starts a new run from a model, in a setting that may differ
+(:mod:`pdilc_gym.agents.finetune`).
 
 ``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_1``) plus ``pdilc/train_final_rms_um_median``,
-``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``.
-``--time-budget-s`` (default 3600) stops a run early (saved anyway, the configuration says so).
-``--final-eval`` (``PDILCStage-v0`` only) scores the final model against the baselines with
-:func:`pdilc_gym.agents.evaluate.score_models`; the benchmark's suites are scored by
-``python -m pdilc_gym.agents.evaluate``.
+``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``. ``--time-budget-s``
+(default 3600) stops a run early (saved anyway, the configuration says so). ``--final-eval`` (``PDILCStage-v0`` only)
+scores the final model against the baselines with :func:`pdilc_gym.agents.evaluate.score_models`; the benchmark's
+suites are scored by ``python -m pdilc_gym.agents.evaluate``.
 
 The task
 --------
-One episode is one ILC run of ``max_trials`` trials after the PID-only trial 0; each step the
-agent picks the gains (and, in ``gains+filter``, the Q cutoff and the lead) of the next update.
-The reward ``log(RMS_{j-1} / RMS_j)`` telescopes: the undiscounted return is ``log(RMS_0 /
-RMS_final)``, hence ``gamma = 1.0`` for PPO; SAC/TD3 keep ``gamma = 0.99`` (soft values add an
-entropy term per step). The end of the run is a termination (the env's ``end_of_run="terminate"``).
-Compute: ``torch.set_num_threads(1)`` (``--threads``), CPU only; ``--vec-env dummy|subproc`` for
-SB3's own VecEnvs (``PDILCStage-v0``).
-"""
+One episode is one ILC run of ``max_trials`` trials after the PID-only trial 0; each step the agent picks the gains
+(and, in ``gains+filter``, the Q cutoff and the lead) of the next update. The reward ``log(RMS_{j-1} / RMS_j)``
+telescopes: the undiscounted return is ``log(RMS_0 / RMS_final)``, hence ``gamma = 1.0`` for PPO; SAC/TD3 keep ``gamma
+= 0.99`` (soft values add an entropy term per step). The end of the run is a termination (the env's
+``end_of_run="terminate"``). Compute: ``torch.set_num_threads(1)`` (``--threads``), CPU only; ``--vec-env
+dummy|subproc`` for SB3's own VecEnvs (``PDILCStage-v0``). """
 
 from __future__ import annotations
 
@@ -489,19 +483,23 @@ def train(cfg: TrainConfig, command: str | None = None) -> dict[str, Any]:
     cfg = cfg.resolved()
     torch.set_num_threads(int(cfg.threads))
     hp = cfg.hyperparams_used()
-    if cfg.overwrite:
-        R.remove_run(cfg.run_dir)
-    with made_dir(cfg.run_dir):  # a run that fails before writing anything leaves no empty directory behind
-        return _train(cfg, hp, command)
+    t_start, start_step = time.perf_counter(), R.checkpoint_steps(cfg.run_dir)[-1] if cfg.resume else 0
+    # the envs first (a resumed run does not replay its first episodes): options they refuse end it before --overwrite
+    venv = R.built_env(lambda: make_vec(cfg, seed=cfg.seed + start_step))
+    try:
+        if cfg.overwrite:
+            R.remove_run(cfg.run_dir)
+        with made_dir(cfg.run_dir):  # a run that fails before writing anything leaves no empty directory behind
+            return _train(cfg, hp, command, venv, start_step, t_start)
+    finally:
+        venv.close()
 
 
-def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[str, Any]:
-    """:func:`train` of a validated, resolved ``cfg`` whose run directory exists."""
-    t_start = time.perf_counter()
+def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None, venv, start_step: int,
+           t_start: float) -> dict[str, Any]:
+    """:func:`train` of a validated, resolved ``cfg`` whose run directory exists, in ``venv``."""
     log: dict[str, Any] = {"curve": [], "eval_curve": [], "episodes": 0, "stopped_by_budget": False,
                            "best": None, "checkpoints": []}
-    start_step = R.checkpoint_steps(cfg.run_dir)[-1] if cfg.resume else 0
-    venv = make_vec(cfg, seed=cfg.seed + start_step)  # a resumed run does not replay the first episodes
     try:
         env_spec_kwargs = venv.get_attr("config", indices=[0])[0].to_kwargs()
     except Exception:  # noqa: BLE001 - informative only
@@ -550,8 +548,7 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None) -> dict[st
         log["wall_offset_s"] = doc["training"]["wall_s"]
         R.write_bundle_files(cfg.run_dir, model, vecnorm, doc)
         R.write_best_record(cfg.run_dir, doc)
-    finally:
-        venv.close()
+    finally:  # (train closes venv)
         if evaluator is not None:
             evaluator.close()
     if log.get("interrupted"):
@@ -612,7 +609,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--hyperparams-file", default=None, metavar="FILE.yml",
                    help="rl-baselines3-zoo YAML file (default: the packaged agents/hyperparams/<algo>.yml)")
     p.add_argument("--hp", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
-                   help="hyper-parameter override (SB3 constructor argument, VALUE parsed as JSON)")
+                   help="hyper-parameter override (SB3 constructor argument, VALUE as JSON; --resume uses the checkpoint's)")
     norm = p.add_mutually_exclusive_group()
     norm.add_argument("--normalize", action="store_true", default=None, help="VecNormalize observations and rewards")
     norm.add_argument("--no-normalize", action="store_false", dest="normalize", help="no VecNormalize")
@@ -685,6 +682,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return INTERRUPTED
         except KeyboardInterrupt:  # in the set-up, before the first step: nothing to save
             return interrupted(f"{cfg.run_name}: stopped in its set-up, before any training step: nothing saved")
+        except R.EnvOptionsError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         tr = doc["training"]
         best = doc["best"]
         print(f"trained {cfg.run_name}: {tr['timesteps_done']} steps in {tr['wall_s']:.1f} s "

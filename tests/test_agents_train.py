@@ -253,6 +253,9 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     (["--hp", "policy_kwargs=__import__('os').getcwd()"], "policy_kwargs: only literals"),
     (["--hyperparams-file", "missing.yml"], "hyper-parameter file not found"),
     (["--resume"], "--resume: no checkpoint under"),
+    # env options the envs refuse when built: a 38-line traceback after the set-up began
+    (["--env-kwarg", "contour=circle"], "the env cannot be built with these options: contour 'circle' is not usable"),
+    (["--env-kwarg", "q_cutoff_hz=1e-9"], "the env cannot be built with these options: q_filter='butter', q_order=3"),
     (["--seeds", "0", "0"], "--seeds must differ"),
     (["--env", "PDILCStage-v0", "--contour", "sector", "--final-eval", "--eval-seeds", "0", "0"],
      "eval seed 0 given more than once"),  # the final evaluation refused it after training
@@ -278,6 +281,15 @@ def test_bad_options_exit_2_with_one_line_before_any_work(argv, message, tmp_pat
     assert code == 2
     assert message in err and err.startswith("error: ") and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()  # nothing trained, nothing written
+
+
+def test_unbuildable_env_options_leave_the_run_that_overwrite_would_replace(tmp_path, capsys):
+    (tmp_path / "out" / "keep").mkdir(parents=True)
+    (tmp_path / "out" / "keep" / "config.json").write_text("{}")
+    argv = ["--out", str(tmp_path / "out"), "--name", "keep", "--overwrite", "--env-kwarg", "contour=circle", *TINY]
+    assert T.main(argv) == 2
+    assert "the env cannot be built" in capsys.readouterr().err
+    assert (tmp_path / "out" / "keep" / "config.json").read_text() == "{}"  # the old run is still there
 
 
 def test_hyperparameter_kinds_come_from_the_constructor_annotations():
