@@ -63,6 +63,42 @@ def test_tuned_files_are_checked_before_any_run(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1 and not out.exists()
 
 
+@pytest.mark.parametrize("policy,key,value,message", [
+    ("tuned-fixed", "kp_x", float("nan"), "gain kp_x=nan is outside its action range [0, 3.2]"),
+    ("tuned-fixed", "kp_x", -5, "gain kp_x=-5.0 is outside its action range [0, 3.2]"),
+    ("tuned-fixed", "ki_y", 1e300, "gain ki_y=1e+300 is outside its action range [0, 1.6]"),
+    ("tuned-fixed", "kp_x", "0.2", "kp_x='0.2' must be a number"),
+    ("tuned-extended", "lead", 301, "lead"),
+    ("tuned-extended", "q_cutoff_hz", 50.0, "q_cutoff_hz=50.0 is outside the action's range"),
+])
+def test_a_tuned_setting_outside_the_action_ranges_is_refused_before_any_run(policy, key, value, message, tmp_path,
+                                                                               capsys):
+    """Only the file's structure was checked: NaN, -5 or 1e300 failed every run after the work began."""
+    from pdilc_gym.baselines.policies import POLICIES, load_tuned
+
+    doc, _ = load_tuned(POLICIES[policy].space)
+    entry = doc["results"]["sector"]["pdilc"]
+    (entry["gains"] if key in entry["gains"] else entry)[key] = value
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    assert score_main(["--policies", policy, "--tuned", str(path), "--contours", "sector", "--laws", "pdilc", "--seeds",
+                       "0", "--trials", "2", "--out", str(out), "--no-progress", "--no-reference"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {path} [sector][pdilc]: ") and message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("option", [["--env-kwarg", "q_cutoff_hz=1e-9"], ["--q-cutoff-hz", "1e-9"]])
+def test_a_q_filter_the_envs_cannot_build_is_refused_before_any_run(option, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert score_main(["--policies", "paper-pdilc", "--contours", "sector", "--laws", "pdilc", "--seeds", "0", "--trials",
+                       "1", "--out", str(out), "--no-progress", "--no-reference", *option]) == 2
+    err = capsys.readouterr().err
+    assert "at the configured cutoff 1e-09 Hz: the Q filter cannot be built for trials of 2800 samples" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
 @pytest.mark.parametrize("space,ranges,args,message", [
     ("robust", "wide", ["--policies", "tuned-robust"],
      "tuned-robust searched on the 'wide' gain ranges but the runs use 'standard'; add --gain-ranges wide"),

@@ -32,7 +32,7 @@ from pdilc_gym.baselines.score.config import (
     SUITES,
 )
 from pdilc_gym.baselines.score.output import write_outputs
-from pdilc_gym.baselines.score.runner import check_args, check_policies, policy_laws, score
+from pdilc_gym.baselines.score.runner import check_args, check_policies, check_q_filters, policy_laws, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
 from pdilc_gym.laws import LAWS, law_class, law_names
@@ -244,6 +244,7 @@ def _plan(args: argparse.Namespace, seeds: list[int]) -> dict[str, Any]:
     check_args(args.policies, contours, args.laws, seeds, args.trials, args.workers)
     check_ray(args.ray, args.ray_address, args.workers)
     check_env_options(env_options)
+    check_q_filters(env_options, contours, args.policies)
     check_policies(args.policies, contours, args.laws, seeds, args.trials, env_options, args.tuned, args.trust_model)
     if not laws_given:
         check_law_known(args.policies, env_options)

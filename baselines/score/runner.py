@@ -381,6 +381,49 @@ def policy_laws(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
     return supported_laws(name)
 
 
+def check_q_filters(env_options: Mapping[str, Any], contours: Sequence[Any], policies: Sequence[str]) -> None:
+    """Build the Q operators the runs' envs build (the configured filter and, with a ``gains+filter`` action set, every
+    cutoff of the action) for each trial length of ``contours``, so that one the filter cannot realise is refused
+    before any run (``q_cutoff_hz=1e-9`` failed every run)."""
+    from pdilc_gym.envs.config import EnvConfig
+    from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
+    from pdilc_gym.qfilters import QFilter
+
+    cfg = EnvConfig.from_kwargs(**{k: v for k, v in env_options.items() if k != "coupling"})
+    q, ts = cfg.q_filter_spec, cfg.stage_config.ts_s
+    grid = env_options.get("action_set") == "gains+filter" or (
+        "action_set" not in env_options and any(getattr(POLICIES.get(n), "action_set", None) == "gains+filter"
+                                                for n in policies))
+    for n in sorted({_contour_object(c).n_samples for c in contours}):
+        filters = [q] + ([QFilter("butter", float(c), q.order) for c in Q_CUTOFF_GRID_HZ] if grid and q.kind == "butter" else [])
+        for f in filters:
+            try:
+                f.validate(ts, n)
+            except ValueError as exc:
+                where = "the configured cutoff" if f is q else "a cutoff of the gains+filter action"
+                raise ValueError(f"q_filter={q.kind!r}, q_order={q.order} at {where} {f.cutoff_hz:.4g} Hz: the Q filter "
+                                 f"cannot be built for trials of {n} samples ({exc})") from None
+
+
+def _check_tuned_values(entry: Any, law: str, cls: type, ranges: str, where: str) -> None:
+    """A tuned entry's setting as the env's action map reads it (the one check of the ranges): numbers, finite, in the
+    action's ranges; refused here, not by each run (NaN, -5 or 1e300 failed every run; a string "0.2" was read)."""
+    from pdilc_gym.envs.features import ActionMap
+
+    gains = entry.get("gains") if isinstance(entry, Mapping) else None
+    setting = dict(gains) if isinstance(gains, Mapping) else {}
+    if cls.action_set == "gains+filter":
+        setting.update(lead=entry.get("lead"), q_cutoff_hz=entry.get("q_cutoff_hz"))
+    bad = [k for k, v in setting.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+    if not isinstance(gains, Mapping) or bad:
+        what = ", ".join(f"{k}={setting[k]!r}" for k in bad) + (" must be a number" if len(bad) == 1 else " must be numbers")
+        raise ValueError(f"{where}: {what if bad else 'gains must be a JSON object of the gains'}")
+    try:
+        ActionMap(law, cls.action_set or "gains", gain_ranges=ranges).gains_to_action(setting)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
 def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Sequence[str], seeds: Sequence[int],
                    trials: int, env_options: Mapping[str, Any], tuned: Sequence[str] = (),
                    trust_model: bool = False) -> None:
@@ -410,6 +453,8 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
                     if law in supported_laws(name) and law not in doc["results"].get(row, {}):
                         raise ValueError(f"{where} has no entry for contour {row!r} and law {law!r} ({name}); "
                                          f"regenerate it with {tune_command(cls.space, ranges)}")
+                    if law in supported_laws(name):
+                        _check_tuned_values(doc["results"][row][law], law, cls, ranges, f"{where} [{row}][{law}]")
         if cls is not None or not is_model_path(name):
             continue
         prefix, file = split_model_name(name)
