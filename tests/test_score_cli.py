@@ -338,3 +338,17 @@ def test_a_model_without_a_record_that_fits_several_laws_needs_laws(tmp_path, mo
     with pytest.raises(ZeroDivisionError):  # past every check: scoring starts, on the law given
         S.main([*argv, "--laws", "tdilc"])
     assert laws == [["tdilc"]]
+
+
+def test_contours_whose_figure_names_coincide_are_refused_before_any_run(tmp_path, monkeypatch, capsys):
+    """'a b.csv' and 'a_b.csv' wrote one figure file for both, and SCORES.md showed it under both names."""
+    calls = _no_runs(monkeypatch)
+    lines = "t_s,x,y\n" + "".join(f"{i * 0.005:.3f},{i * 0.01:.4f},{i * 0.005:.4f}\n" for i in range(400))
+    for name in ("a b.csv", "a_b.csv"):
+        (tmp_path / name).write_text(lines)
+    argv = ["--policies", "pid-only", "--contours", str(tmp_path / "a b.csv"), str(tmp_path / "a_b.csv"), "--laws",
+            "tdilc", "--seeds", "0", "--trials", "1", "--no-reference", "--no-progress", "--out", str(tmp_path / "o")]
+    assert S.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "contours 'a b.csv' and 'a_b.csv' give the same figure file name ('a_b.csv'): rename one" in err
+    assert calls == [] and not (tmp_path / "o").exists()

@@ -40,6 +40,7 @@ from pdilc_gym.baselines.score.config import (
     SCHEMA_ID,
     THRESHOLDS_PCT,
 )
+from pdilc_gym.baselines.score.report import slug
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.laws import LAWS, LearningLaw, law_class, law_names
 
@@ -687,6 +688,12 @@ def _check_repeats(policies, contours, laws) -> None:
                              "name, so rename one (a file's name is its file name; a Contour's its .name)")
     for what, items in (("policy", policies), ("contour", labels), ("law", laws)):  # seeds: check_seeds
         check_distinct(what, items)
+    by_slug: dict[str, str] = {}
+    for name in labels:  # the figures' file names: 'a b.csv' and 'a_b.csv' wrote one file, and one figure was lost
+        other = by_slug.setdefault(slug(name), name)
+        if other != name:
+            raise ValueError(f"contours {other!r} and {name!r} give the same figure file name ({slug(name)!r}): "
+                             "rename one")
 
 
 def check_args(policies, contours, laws, seeds, trials, workers) -> None:
