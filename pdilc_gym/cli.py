@@ -5,7 +5,9 @@ prints one JSON object with ``contour_rms_um`` (one value per trial, trial 0 the
 first), ``axis_rms_um``, ``max_contour_error_um``, ``reduction_pct``, ``trials_to`` (90/95/99 %),
 ``sigma_max`` (``x``, ``y``, ``block``, ``stacked``, ``coupled``, ``spectral_radius``) and the
 settings. ``python -m pdilc_gym sigma ...`` prints ``sigma_max`` alone (the same options but the run's own:
-``--trials``, ``--divergence-factor``, ``--no-sigma``).
+``--trials``, ``--divergence-factor``, ``--no-sigma``). The lifted analysis takes trials of at most
+:data:`MAX_SIGMA_SAMPLES` samples here (its time and memory grow as N squared); ``run --no-sigma`` runs
+longer trajectories, and :class:`pdilc_gym.lifted.LiftedModel` analyses them in Python.
 
 ``python -m pdilc_gym contours`` prints which contours each learning law accepts (the built-in
 contours and the procedural families; ``--json`` for a list of objects). ``--contour`` takes a
@@ -52,6 +54,9 @@ __all__ = ["main", "parse_gains", "MAX_TRIALS"]
 #: Largest ``--trials`` accepted, here and by the scorer (``pdilc_gym.baselines.score.checks``; a run of that many trials
 #: takes minutes).
 MAX_TRIALS = 100_000
+#: Longest trial (samples) whose lifted sigma_max the command line computes: its time and memory grow as N squared
+#: (measured here: 2.8 s and 0.7 GB at 2800 samples, 15 s and 2.2 GB at 5600, 160 s and 6.5 GB at 11200).
+MAX_SIGMA_SAMPLES = 6000
 
 
 def parse_gains(text: str, law: str) -> str | dict[str, float]:
@@ -204,6 +209,11 @@ def _validate(args: argparse.Namespace):
     stage = Stage(cfg)
     contour = _contour(args.contour, stage.ts_s, args.seed)
     _usable_by(args.law, contour)
+    if (args.command == "sigma" or not args.no_sigma) and contour.n_samples > MAX_SIGMA_SAMPLES:
+        raise ValueError(f"contour {contour.name!r} has {contour.n_samples} samples; the lifted analysis takes at most "
+                         f"{MAX_SIGMA_SAMPLES} on the command line (its time and memory grow as N squared: 160 s and "
+                         "6.5 GB at 11200 samples); " + ("--no-sigma runs the trials without it" if args.command == "run"
+                                                          else "pdilc_gym.lifted.LiftedModel analyses it in Python"))
     if args.lead > contour.n_samples - 1:
         raise ValueError(f"--lead must be from 0 to N - 1 = {contour.n_samples - 1} samples for contour "
                          f"{contour.name!r}, got {args.lead}")

@@ -360,3 +360,21 @@ def test_a_spectral_radius_that_was_not_computed_says_why(monkeypatch, capsys):
     monkeypatch.undo()
     code, out, _ = _main(["sigma"], capsys)
     assert "spectral_radius_note" not in json.loads(out)["sigma_max"]
+
+
+def test_the_lifted_analysis_of_a_long_trajectory_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    """A 20,000-sample file ran the default sigma_max for minutes and took GBs (6.5 GB at 11,200 samples)."""
+    n = cli.MAX_SIGMA_SAMPLES + 1
+    x = 10 * np.sin(np.linspace(0, 1.5, n))  # monotone x (PDILC can use it), a timed trajectory at 5 ms
+    rows = "".join(f"{0.005 * i:.3f},{x[i]:.6f},{0.5 * x[i]:.6f}\n" for i in range(n))
+    (tmp_path / "long.csv").write_text("t_s,x,y\n" + rows)
+    for argv, hint in ((["run"], "--no-sigma runs the trials without it"),
+                       (["sigma"], "pdilc_gym.lifted.LiftedModel analyses it in Python")):
+        with monkeypatch.context() as m:
+            m.setattr(cli, "run_ilc", lambda *a, **k: (_ for _ in ()).throw(AssertionError("work started")))
+            m.setattr(cli, "LiftedModel", lambda *a, **k: (_ for _ in ()).throw(AssertionError("work started")))
+            code, out, err = _main(argv + ["--contour", str(tmp_path / "long.csv")], capsys)
+        assert code == 2 and out == "" and len(err.splitlines()) == 1
+        assert f"has {n} samples; the lifted analysis takes at most {n - 1} on the command line" in err and hint in err
+    code, out, err = _main(["run", "--contour", str(tmp_path / "long.csv"), "--trials", "1", "--no-sigma"], capsys)
+    assert code == 0 and len(json.loads(out)["contour_rms_um"]) == 2
