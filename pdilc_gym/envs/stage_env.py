@@ -179,8 +179,8 @@ class PDILCStageEnv(_PDILCEnvBase):
     contour (same number of samples) or the plant for that episode only; the spaces never change.
 
     Procedural contours (`pdilc_gym.contours.procedural`; `python -m pdilc_gym contours` lists
-    which contours each law accepts): with `contour="random"` (any family) or
-    `"random:<family>"` (`smooth`, `polyline`, `arcs`, `mixed`) every reset draws a new contour
+    which contours each law accepts): with `contour="random"` (any family; also `"random:any"`) or
+    `"random:<family>"` (`smooth`, `polyline`, `arcs`, `mixed`; contour names are case-insensitive) every reset draws a new contour
     from `np_random`, before the plant and noise seeds, with
     `pdilc_gym.contours.sample_contour(np_random, family, contour_split)`. `contour_split="train"`
     draws a new geometry, never one of the fixed validation or test lists';
