@@ -654,7 +654,7 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     backend : {"auto", "numpy", "numba"}
         See :class:`ILCBatch`.
     """
-    if not (isinstance(trials, (int, np.integer)) and trials >= 0):
+    if isinstance(trials, bool) or not (isinstance(trials, (int, np.integer)) and trials >= 0):
         raise ValueError(f"trials must be a non-negative integer, got {trials!r}")
     if divergence_factor is not None:
         is_diverged(1.0, 1.0, factor=divergence_factor)  # validates the factor before any work

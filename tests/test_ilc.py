@@ -151,3 +151,10 @@ def test_module_entry_point():
     res = subprocess.run([sys.executable, "-m", "pdilc_gym", "run", "--trials", "1", "--no-sigma"],
                          capture_output=True, text=True, timeout=120, check=True)
     assert len(json.loads(res.stdout)["contour_rms_um"]) == 2
+
+
+@pytest.mark.parametrize("trials", [True, False, -1, 1.5, "3", None])
+def test_run_ilc_refuses_trials_that_are_not_a_count(trials):
+    """True ran one trial (a bool is an int in Python) while lead=True and seed=True were refused."""
+    with pytest.raises(ValueError, match=r"trials must be a non-negative integer, got "):
+        run_ilc("parabola", "tdilc", trials=trials)
