@@ -95,3 +95,15 @@ def test_a_reversal_tolerance_round_trips_and_a_refusal_names_it(tmp_path):
         from_csv(f, reversal_tol_mm=-1)
     with pytest.raises(ValueError, match="reversal_tol_mm must be"):
         from_samples(x, x, reversal_tol_mm=-0.1)
+
+
+def test_huge_samples_are_refused_by_the_stroke_first_without_overflow_warnings():
+    """1e200 mm samples overflowed the segments' arithmetic (a RuntimeWarning) before the stroke check, whose
+    message then printed a 200-digit extent."""
+    import warnings
+
+    x = np.linspace(0.0, 1e200, 50)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"exceeds the 50 mm stroke: x extent 1e\+200 mm, y extent 0\.0000 mm"):
+            from_samples(x, np.zeros(50), name="huge")

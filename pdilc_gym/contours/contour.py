@@ -24,7 +24,7 @@ from pdilc_gym.contours.timing import (
     rest_to_rest_layout,
 )
 
-__all__ = ["Contour", "STROKE_MM", "check_chain"]
+__all__ = ["Contour", "STROKE_MM", "check_chain", "check_extents"]
 
 #: Stroke of each axis (mm).
 STROKE_MM = paper.STROKE_MM
@@ -57,6 +57,21 @@ def check_chain(name, segments) -> tuple:
                 f"but segment {i + 1} starts at ({b[0]:.6g}, {b[1]:.6g}) mm (gap {gap:.3g} mm)"
             )
     return segs
+
+
+def check_extents(name: str, x_extent_mm: float, y_extent_mm: float, stroke_mm=STROKE_MM) -> None:
+    """The stroke rule: refuse (``ValueError``, naming both extents) a contour whose x or y extent exceeds ``stroke_mm``.
+
+    >>> check_extents("wide", 60.0, 1e200)
+    Traceback (most recent call last):
+    ...
+    ValueError: contour 'wide' exceeds the 50 mm stroke: x extent 60.0000 mm, y extent 1e+200 mm (each must be <= 50 mm)
+    """
+    stroke = as_float(stroke_mm, "stroke_mm", positive=True)
+    if x_extent_mm > stroke * (1 + 1e-12) or y_extent_mm > stroke * (1 + 1e-12):
+        ex, ey = (f"{e:.4f}" if e < 1e6 else f"{e:.4g}" for e in (x_extent_mm, y_extent_mm))
+        raise ValueError(f"contour {name!r} exceeds the {stroke:g} mm stroke: x extent {ex} mm, y extent {ey} mm "
+                         f"(each must be <= {stroke:g} mm)")
 
 
 class Contour:
@@ -281,14 +296,8 @@ class Contour:
         ValueError
             Naming both extents, when one exceeds the stroke.
         """
-        stroke = as_float(stroke_mm, "stroke_mm", positive=True)
         x0, x1, y0, y1 = self.bounds_mm()
-        ex, ey = x1 - x0, y1 - y0
-        if ex > stroke * (1 + 1e-12) or ey > stroke * (1 + 1e-12):
-            raise ValueError(
-                f"contour {self._name!r} exceeds the {stroke:g} mm stroke: x extent {ex:.4f} mm, "
-                f"y extent {ey:.4f} mm (each must be <= {stroke:g} mm)"
-            )
+        check_extents(self._name, x1 - x0, y1 - y0, stroke_mm)
 
     def with_timing(self, duration_s=None, ts_s=None, durations_s=None) -> Contour:
         """A new Contour with the same geometry and new timing (defaults: the current ones)."""
