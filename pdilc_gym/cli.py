@@ -77,6 +77,8 @@ def parse_gains(text: str, law: str) -> str | dict[str, float]:
         if name.strip() in gains:
             raise ValueError(f"--gains names {name.strip()!r} twice; give each gain once")
         try:
+            if "_" in value:  # float() reads '1_0' as 10
+                raise ValueError
             gains[name.strip()] = float(value)
         except ValueError:
             raise ValueError(f"--gains value for {name.strip()!r} is not a number: {value!r}") from None

@@ -237,3 +237,16 @@ def test_a_column_named_like_time_is_not_silently_dropped(tmp_path, column):
     assert from_csv(p, resample=True).n_samples == round(t[-1] / 0.005) + 1
     p.write_text(p.read_text().replace("t_s", "temperature", 1))  # not like time: waypoints as before
     assert not from_csv(p).is_timed
+
+
+@pytest.mark.parametrize("text,message", [
+    ("0,000000;0,000000\n0,050000;0,000125\n", r"the first line \['0', '000000;0', '000000'\] reads as numbers split by "
+                                                r"the column separator, not a header: decimal commas\?"),
+    ("t_s;x;y\n0,000;0,000000;0,000000\n0,005;0,05;0\n", r"line 2: column 2 is not a number: '0,000000' \(decimal commas\?"),
+    ("t_s,x,y\n0,0,0\n0.005,0.00_5,0\n", r"line 3: column 2 is not a number: '0.00_5'"),  # float() read it as 0.005
+])
+def test_decimal_commas_and_underscores_are_named(text, message, tmp_path):
+    """A decimal-comma file without a header was refused as a header naming no columns."""
+    (tmp_path / "eu.csv").write_text(text)
+    with pytest.raises(ValueError, match=message):
+        from_csv(tmp_path / "eu.csv")

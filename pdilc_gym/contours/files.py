@@ -29,6 +29,7 @@ import csv
 import io
 import math
 import os
+import re
 
 import numpy as np
 
@@ -93,9 +94,12 @@ def _read_text(path) -> tuple[str, str]:
 
 def _parse_float(text, lineno, col, path):
     try:
+        if "_" in text:  # Python's float() reads '0.00_5' as 0.005: no CSV writer means that
+            raise ValueError
         v = float(text)
     except ValueError:
-        raise ValueError(f"{path}: line {lineno}: column {col} is not a number: {text!r}") from None
+        comma = " (decimal commas? write decimals with '.')" if re.fullmatch(r"\s*[-+]?\d+,\d+\s*", text) else ""
+        raise ValueError(f"{path}: line {lineno}: column {col} is not a number: {text!r}{comma}") from None
     if not math.isfinite(v):
         raise ValueError(f"{path}: line {lineno}: column {col} is not finite: {text!r}")
     return v
@@ -136,6 +140,9 @@ def _columns(header, path):
         return cx[0], cy[0], it
     if len(header) == 2 and not cx and not cy:
         return 0, 1, None
+    if any(re.fullmatch(r"[-+]?\d+([.,;]\d+)*", h) for h in header):  # '0,000000;0,000000': decimal commas
+        raise ValueError(f"{path}: the first line {header!r} reads as numbers split by the column separator, not a "
+                         "header: decimal commas? write decimals with '.' (e.g. 0.05;0.000125 or 0.05,0.000125)")
     raise ValueError(
         f"{path}: header {header!r} must name exactly one x column ('x' or 'x_mm') and one y column "
         "('y' or 'y_mm'), or have exactly two columns"
