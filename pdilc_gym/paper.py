@@ -28,7 +28,8 @@ PLANT_X = ((-0.1402, 5.291), (1.0, 5.795, 5.564))
 PLANT_Y = ((-0.0631, 2.132), (1.0, 2.76, 2.127))
 #: PID feedback gains (kp, ki, kd) of both axes.
 PID_GAINS = (3.0, 0.8, 0.05)
-#: Closed-loop bandwidths (x, y) [Hz] that the paper's PID gives, as read from its Bode plots.
+#: Bandwidths (x, y) [Hz] of the identified plants (eq. 16), as the paper reads them from its Bode plots (sec. 4.1,
+#: Fig. 2). (The closed loops, reference to position with the paper's PID, reach 0.66 Hz (x) and 0.54 Hz (y).)
 BANDWIDTH_HZ = (0.164, 0.162)
 #: Encoder resolution of the stage [µm].
 ENCODER_RESOLUTION_UM = 0.5

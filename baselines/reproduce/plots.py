@@ -74,6 +74,11 @@ def _contour(res, cname: str, path: Path) -> None:
     k = int(np.argmax(pd_.last.contour_error_mm[0]))
     cx, cy = float(pd_.last.position_mm[0, 0, k]), float(pd_.last.position_mm[0, 1, k])
     half = max(0.5, 2.5e-3 * max(float(pd_.last.max_contour_error_um[0]), float(cc.last.max_contour_error_um[0])))
+    # the zoom window inside the plotted paths' extent (its box and connectors ran below the frame, its half empty)
+    xs = np.concatenate([c.x_mm] + [m.position_mm[0, 0] for _, m in runs])
+    ys = np.concatenate([c.y_mm] + [m.position_mm[0, 1] for _, m in runs])
+    cx, cy = (float(np.clip(v, lo + half, hi - half)) if hi - lo > 2 * half else 0.5 * (lo + hi)
+              for v, lo, hi in ((cx, xs.min(), xs.max()), (cy, ys.min(), ys.max())))
     ins = ax0.inset_axes([0.33, 0.45, 0.34, 0.34] if cname == "parabola" else [0.37, 0.45, 0.26, 0.32])
     ins.plot(c.x_mm, c.y_mm, color="k", lw=1.0, ls="--")
     for key, m in runs:

@@ -112,9 +112,16 @@ def section_setup(res) -> list[str]:
           "axes). Units: V/mm (P), V/(mm s) in time or V/mm² in position (I), V s/mm in time or V in position (D):", ""]
     L += table(["contour", "law", "x (P, I, D)", "y (P, I, D)", "cross-coupled (P, D)", "α_x, β_x (eq. 5)"],
                _gain_rows(ts))
-    L += ["", "With D = 0 the position-domain α_y(k) = kp + ki Δx(k)/2 is kp to within 0.1 % (Δx ≈ 0.01 mm per sample), "
-          "so PDILC differs from TDILC only through its error, e_y = y_ref(x_j(k)) − y_j(k), taken against the "
-          "measured master position (D6). CCILC's derivative coupling gain is large: α_c = kp_c + kd_c/Ts.", ""]
+    share = []  # ki Δx/2 as a share of kp, at the reference's median and largest master increment
+    for cname, c in res.contours.items():
+        g, dx = paper_gains(cname, "pdilc"), np.abs(np.diff(np.asarray(c.x_mm)))
+        pct = [100 * g["ki_y"] * v / 2 / g["kp_y"] for v in (np.median(dx), dx.max())]
+        share.append(f"{pct[0]:.2f} % of kp at the median Δx of {np.median(dx):.3f} mm per sample on the {cname} "
+                     f"({pct[1]:.2f} % at most)")
+    L += ["", f"With D = 0 the position-domain α_y(k) = kp + ki Δx(k)/2 is close to kp: ki Δx/2 is {'; '.join(share)} "
+          "(the reference's increments), so PDILC differs from TDILC mainly through its error, e_y = y_ref(x_j(k)) − "
+          "y_j(k), taken against the measured master position (D6). CCILC's derivative coupling gain is large: "
+          "α_c = kp_c + kd_c/Ts.", ""]
     return L
 
 
@@ -254,7 +261,7 @@ def section_table2(res) -> list[str]:
     L += table(["Q", "edge handling", "DC gain", "σ̄(Q)"], qrows)
     L += ["", "The zero-phase Butterworth has unit peak gain as a filter, but its lifted operator with Gustafsson's edge "
           "correction has σ̄ slightly above 1 (the edge correction is not a contraction at the trial's ends); "
-          "scipy's default padding would give about 3 (D7).", ""]
+          "scipy's default padding gives far more (6.5 at the default cutoff, D7).", ""]
     return L
 
 
