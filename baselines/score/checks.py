@@ -14,7 +14,7 @@ import numpy as np
 from pdilc_gym.baselines.policies import POLICIES, TunedFixedPolicy, load_tuned_gains
 from pdilc_gym.cli import MAX_TRIALS  # the run CLI's cap, the scorer's too
 
-__all__ = ["check_distinct", "check_seeds", "check_trials", "check_tuned_use", "MAX_TRIALS"]
+__all__ = ["check_distinct", "check_figure_names", "check_seeds", "check_trials", "check_tuned_use", "MAX_TRIALS"]
 
 
 def check_distinct(what: str, items: Sequence[Any]) -> None:
@@ -80,3 +80,21 @@ def check_tuned_use(policies: Sequence[str], tuned: Sequence[str], ranges: str, 
                    f"add --gain-ranges {file_ranges} (or give a file tuned on {ranges!r})")
             raise ValueError(f"--tuned {path}: {reader} searched on the {file_ranges!r} gain ranges but the runs use "
                              f"{ranges!r}{f' ({ranges_from})' if ranges_from else ''}; {fix}")
+
+
+def check_figure_names(contour_labels: Sequence[str]) -> None:
+    """Refuse two contours whose figure file names coincide (``ValueError``): 'a b.csv' and 'a_b.csv' wrote one
+    file for both, and SCORES.md showed it under both names.
+
+    >>> check_figure_names(["a b.csv", "a_b.csv"])
+    Traceback (most recent call last):
+    ...
+    ValueError: contours 'a b.csv' and 'a_b.csv' give the same figure file name ('a_b.csv'): rename one
+    """
+    from pdilc_gym.baselines.score.report import slug
+
+    by_slug: dict[str, str] = {}
+    for name in contour_labels:
+        other = by_slug.setdefault(slug(name), name)
+        if other != name:
+            raise ValueError(f"contours {other!r} and {name!r} give the same figure file name ({slug(name)!r}): rename one")

@@ -31,8 +31,9 @@ from pdilc_gym.baselines.score.config import (
     REPO_ROOT,
     SUITES,
 )
+from pdilc_gym.baselines.score.env_checks import check_q_filters
 from pdilc_gym.baselines.score.output import write_outputs
-from pdilc_gym.baselines.score.runner import check_args, check_policies, check_q_filters, policy_laws, score
+from pdilc_gym.baselines.score.runner import check_args, check_policies, policy_laws, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
 from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
 from pdilc_gym.laws import LAWS, law_class, law_names

@@ -29,7 +29,7 @@ from pdilc_gym._io import json_safe as _json_safe
 from pdilc_gym.baselines.model_loading import check_model_env_options, model_env_kwargs
 from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
-from pdilc_gym.baselines.score.checks import check_distinct, check_seeds, check_trials, check_tuned_use
+from pdilc_gym.baselines.score.checks import check_distinct, check_figure_names, check_seeds, check_trials, check_tuned_use
 from pdilc_gym.baselines.score.config import (
     DEFAULT_CONTOURS,
     DEFAULT_SEEDS,
@@ -40,7 +40,7 @@ from pdilc_gym.baselines.score.config import (
     SCHEMA_ID,
     THRESHOLDS_PCT,
 )
-from pdilc_gym.baselines.score.report import slug
+from pdilc_gym.baselines.score.env_checks import check_tuned_entries
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.laws import LAWS, LearningLaw, law_class, law_names
 
@@ -382,49 +382,6 @@ def policy_laws(name: str, env_options: Mapping[str, Any]) -> tuple[str, ...]:
     return supported_laws(name)
 
 
-def check_q_filters(env_options: Mapping[str, Any], contours: Sequence[Any], policies: Sequence[str]) -> None:
-    """Build the Q operators the runs' envs build (the configured filter and, with a ``gains+filter`` action set, every
-    cutoff of the action) for each trial length of ``contours``, so that one the filter cannot realise is refused
-    before any run (``q_cutoff_hz=1e-9`` failed every run)."""
-    from pdilc_gym.envs.config import EnvConfig
-    from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
-    from pdilc_gym.qfilters import QFilter
-
-    cfg = EnvConfig.from_kwargs(**{k: v for k, v in env_options.items() if k != "coupling"})
-    q, ts = cfg.q_filter_spec, cfg.stage_config.ts_s
-    grid = env_options.get("action_set") == "gains+filter" or (
-        "action_set" not in env_options and any(getattr(POLICIES.get(n), "action_set", None) == "gains+filter"
-                                                for n in policies))
-    for n in sorted({_contour_object(c).n_samples for c in contours}):
-        filters = [q] + ([QFilter("butter", float(c), q.order) for c in Q_CUTOFF_GRID_HZ] if grid and q.kind == "butter" else [])
-        for f in filters:
-            try:
-                f.validate(ts, n)
-            except ValueError as exc:
-                where = "the configured cutoff" if f is q else "a cutoff of the gains+filter action"
-                raise ValueError(f"q_filter={q.kind!r}, q_order={q.order} at {where} {f.cutoff_hz:.4g} Hz: the Q filter "
-                                 f"cannot be built for trials of {n} samples ({exc})") from None
-
-
-def _check_tuned_values(entry: Any, law: str, cls: type, ranges: str, where: str) -> None:
-    """A tuned entry's setting as the env's action map reads it (the one check of the ranges): numbers, finite, in the
-    action's ranges; refused here, not by each run (NaN, -5 or 1e300 failed every run; a string "0.2" was read)."""
-    from pdilc_gym.envs.features import ActionMap
-
-    gains = entry.get("gains") if isinstance(entry, Mapping) else None
-    setting = dict(gains) if isinstance(gains, Mapping) else {}
-    if cls.action_set == "gains+filter":
-        setting.update(lead=entry.get("lead"), q_cutoff_hz=entry.get("q_cutoff_hz"))
-    bad = [k for k, v in setting.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
-    if not isinstance(gains, Mapping) or bad:
-        what = ", ".join(f"{k}={setting[k]!r}" for k in bad) + (" must be a number" if len(bad) == 1 else " must be numbers")
-        raise ValueError(f"{where}: {what if bad else 'gains must be a JSON object of the gains'}")
-    try:
-        ActionMap(law, cls.action_set or "gains", gain_ranges=ranges).gains_to_action(setting)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: {exc}") from None
-
-
 def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Sequence[str], seeds: Sequence[int],
                    trials: int, env_options: Mapping[str, Any], tuned: Sequence[str] = (),
                    trust_model: bool = False) -> None:
@@ -440,22 +397,14 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
     """
     from pdilc_gym.baselines.model_loading import check_model_env, detect_sb3_algo, read_model_data
     from pdilc_gym.baselines.models import check_model_trials
-    from pdilc_gym.baselines.policies import TunedFixedPolicy, _row_contour, load_tuned, tune_command
+    from pdilc_gym.baselines.policies import TunedFixedPolicy
 
     ranges = str(env_options.get("gain_ranges", "standard"))
     check_tuned_use(policies, tuned, ranges)  # data files of the tuner, each read by a policy scored
     for name in policies:
         cls = POLICIES.get(name)
         if cls is not None and issubclass(cls, TunedFixedPolicy):
-            doc, where = load_tuned(cls.space, tuned, ranges)
-            for c in contours:
-                row = _row_contour(contour_label(c))
-                for law in laws:
-                    if law in supported_laws(name) and law not in doc["results"].get(row, {}):
-                        raise ValueError(f"{where} has no entry for contour {row!r} and law {law!r} ({name}); "
-                                         f"regenerate it with {tune_command(cls.space, ranges)}")
-                    if law in supported_laws(name):
-                        _check_tuned_values(doc["results"][row][law], law, cls, ranges, f"{where} [{row}][{law}]")
+            check_tuned_entries(name, [contour_label(c) for c in contours], laws, tuned, ranges)
         if cls is not None or not is_model_path(name):
             continue
         prefix, file = split_model_name(name)
@@ -688,12 +637,7 @@ def _check_repeats(policies, contours, laws) -> None:
                              "name, so rename one (a file's name is its file name; a Contour's its .name)")
     for what, items in (("policy", policies), ("contour", labels), ("law", laws)):  # seeds: check_seeds
         check_distinct(what, items)
-    by_slug: dict[str, str] = {}
-    for name in labels:  # the figures' file names: 'a b.csv' and 'a_b.csv' wrote one file, and one figure was lost
-        other = by_slug.setdefault(slug(name), name)
-        if other != name:
-            raise ValueError(f"contours {other!r} and {name!r} give the same figure file name ({slug(name)!r}): "
-                             "rename one")
+    check_figure_names(labels)
 
 
 def check_args(policies, contours, laws, seeds, trials, workers) -> None:
