@@ -222,10 +222,7 @@ class ILCBatch:
         return self._u.copy()
 
     def q_operator(self, cutoff_hz: float | None = None) -> QOperator:
-        qf = self.q_filter
-        if cutoff_hz is not None and qf.kind == "butter" and cutoff_hz != qf.cutoff_hz:
-            qf = QFilter(qf.kind, float(cutoff_hz), qf.order)
-        return qf.operator(self.n_samples, self.stage.ts_s)
+        return self.q_filter.at(cutoff_hz).operator(self.n_samples, self.stage.ts_s)
 
     # ------------------------------------------------------------------ running
     def reset(self, plants: Sequence[PlantDraw] | None = None,

@@ -128,6 +128,17 @@ class QFilter:
                     and not isinstance(self.cutoff_hz, bool) and np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
                 raise ValueError(f"q_cutoff_hz must be a positive frequency in Hz, got {self.cutoff_hz!r}")
 
+    def at(self, cutoff_hz: float | None) -> QFilter:
+        """This filter at an action's cutoff ``cutoff_hz`` (a Butterworth's other cutoff); itself for None, for its
+        own cutoff and for a kind without one.
+
+        >>> QFilter("butter", 0.5).at(2.0), QFilter("none").at(2.0)
+        (QFilter(kind='butter', cutoff_hz=2.0, order=3), QFilter(kind='none', cutoff_hz=0.5, order=3))
+        """
+        if cutoff_hz is None or self.kind != "butter" or cutoff_hz == self.cutoff_hz:
+            return self
+        return QFilter(self.kind, float(cutoff_hz), self.order)
+
     def validate(self, ts_s: float, n_samples: int | None = None) -> None:
         """Raise ``ValueError`` if the filter cannot be used at ``ts_s`` (and on ``n_samples``).
 

@@ -8,37 +8,27 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from pdilc_gym._checks import is_real
 from pdilc_gym.baselines.policies import POLICIES
 
 __all__ = ["check_q_filters", "check_tuned_entries", "check_tuned_values"]
 
 
 def check_q_filters(env_options: Mapping[str, Any], contours: Sequence[Any], policies: Sequence[str]) -> None:
-    """Build the Q operators the runs' envs build (the configured filter and, with a ``gains+filter`` action set, every
-    cutoff of the action) for each trial length of ``contours``, so that one the filter cannot realise is refused
-    before any run (``q_cutoff_hz=1e-9`` failed every run)."""
+    """The Q operators the runs' envs build (:func:`pdilc_gym.envs.episodes.check_q_operators`: the configured filter
+    and, with a ``gains+filter`` action set, every cutoff of the action) for each trial length of ``contours``, so
+    that one the filter cannot realise is refused before any run (``q_cutoff_hz=1e-9`` failed every run)."""
+    from pdilc_gym.baselines.score.runner import resolve_contour
+    from pdilc_gym.contours import make_contour
     from pdilc_gym.envs.config import EnvConfig
-    from pdilc_gym.envs.features import Q_CUTOFF_GRID_HZ
-    from pdilc_gym.qfilters import QFilter
+    from pdilc_gym.envs.episodes import check_q_operators
 
     cfg = EnvConfig.from_kwargs(**{k: v for k, v in env_options.items() if k != "coupling"})
-    q, ts = cfg.q_filter_spec, cfg.stage_config.ts_s
     grid = env_options.get("action_set") == "gains+filter" or (
         "action_set" not in env_options and any(getattr(POLICIES.get(n), "action_set", None) == "gains+filter"
                                                 for n in policies))
-    from pdilc_gym.baselines.score.runner import resolve_contour
-    from pdilc_gym.contours import make_contour
-
-    lengths = {(make_contour(c) if isinstance(c, str) else c).n_samples for c in map(resolve_contour, contours)}
-    for n in sorted(lengths):
-        filters = [q] + ([QFilter("butter", float(c), q.order) for c in Q_CUTOFF_GRID_HZ] if grid and q.kind == "butter" else [])
-        for f in filters:
-            try:
-                f.validate(ts, n)
-            except ValueError as exc:
-                where = "the configured cutoff" if f is q else "a cutoff of the gains+filter action"
-                raise ValueError(f"q_filter={q.kind!r}, q_order={q.order} at {where} {f.cutoff_hz:.4g} Hz: the Q filter "
-                                 f"cannot be built for trials of {n} samples ({exc})") from None
+    for n in sorted({(make_contour(c) if isinstance(c, str) else c).n_samples for c in map(resolve_contour, contours)}):
+        check_q_operators(cfg, n, grid)
 
 
 def check_tuned_values(entry: Any, law: str, cls: type, ranges: str, where: str) -> None:
@@ -50,7 +40,7 @@ def check_tuned_values(entry: Any, law: str, cls: type, ranges: str, where: str)
     setting = dict(gains) if isinstance(gains, Mapping) else {}
     if cls.action_set == "gains+filter":
         setting.update(lead=entry.get("lead"), q_cutoff_hz=entry.get("q_cutoff_hz"))
-    bad = [k for k, v in setting.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+    bad = [k for k, v in setting.items() if not is_real(v)]
     if not isinstance(gains, Mapping) or bad:
         what = ", ".join(f"{k}={setting[k]!r}" for k in bad) + (" must be a number" if len(bad) == 1 else " must be numbers")
         raise ValueError(f"{where}: {what if bad else 'gains must be a JSON object of the gains'}")

@@ -27,7 +27,7 @@ from pdilc_gym.envs.rules import RMS_FLOOR_UM, MemberState, StepRules, advance
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
-__all__ = ["EpisodeBatch", "RESET_OPTIONS", "info_for_member", "infos_for_members", "add_vector_info"]
+__all__ = ["EpisodeBatch", "RESET_OPTIONS", "check_q_operators", "info_for_member", "infos_for_members", "add_vector_info"]
 
 #: Valid keys of ``reset(options=...)``.
 RESET_OPTIONS = ("contour", "plant")
@@ -103,10 +103,7 @@ class EpisodeBatch:
                  backend=config.core_backend).reset(rng=np.random.default_rng(0))
         self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
                                  max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1), gain_ranges=config.gain_ranges)
-        self._check_q_operator(None)  # the configured filter (and with "gains+filter" every cutoff of the action)
-        if self.actions.with_filter:
-            for cutoff in Q_CUTOFF_GRID_HZ:
-                self._check_q_operator(float(cutoff))
+        check_q_operators(config, self.n_samples, self.actions.with_filter)
         self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names, config.observe_scale,
                                      config.observe_axis_scale)
         self.contour_specs: list[Any] = [config.contour] * b
@@ -143,21 +140,6 @@ class EpisodeBatch:
     @property
     def observation_space(self):
         return self.features.space
-
-    def _check_q_operator(self, cutoff_hz: float | None) -> None:
-        """Build the Q operator of ``cutoff_hz`` (None: the configured one), so that a setting the
-        filter cannot realise is refused at construction, not at a step (the operators are
-        cached per process: later environments reuse them)."""
-        try:
-            self.ilc.q_operator(cutoff_hz)
-        except (RuntimeError, ValueError, FloatingPointError) as err:
-            cfg = self.config
-            where = "the configured cutoff" if cutoff_hz is None else "the action's cutoff"
-            cutoff = cfg.q_cutoff_hz if cutoff_hz is None else cutoff_hz
-            raise ValueError(
-                f"q_filter={cfg.q_filter!r}, q_order={cfg.q_order} at {where} {cutoff:.4g} Hz: the Q filter cannot "
-                f"be built for trials of {self.n_samples} samples ({err}); use a lower q_order"
-            ) from err
 
     # ------------------------------------------------------------------ contours
     def _contour(self, spec: Any, generator: np.random.Generator | None = None) -> Contour:
@@ -458,6 +440,24 @@ class EpisodeBatch:
         pos = ref.copy() if m is None else np.array(m.position_mm[i])
         title = f"{self.config.law.upper()} on {self._contours[i].name}, trial {int(self.trial[i])}"
         return ref, pos, list(self.history[i]), title
+
+def check_q_operators(config: EnvConfig, n_samples: int, with_filter: bool) -> None:
+    """Build the Q operators an env of ``config`` builds on trials of ``n_samples``: the configured filter and, with
+    ``with_filter`` (the ``"gains+filter"`` actions), every cutoff of the action; a setting the filter cannot realise
+    is refused (``ValueError``) at construction, not at a step (the operators are cached per process: later
+    environments reuse them). The scorer calls it before any run."""
+    q, ts = config.q_filter_spec, config.stage_config.ts_s
+    for cutoff_hz in [None] + ([float(c) for c in Q_CUTOFF_GRID_HZ] if with_filter else []):
+        try:
+            q.at(cutoff_hz).operator(n_samples, ts)
+        except (RuntimeError, ValueError, FloatingPointError) as err:
+            where = "the configured cutoff" if cutoff_hz is None else "the action's cutoff"
+            cutoff = config.q_cutoff_hz if cutoff_hz is None else cutoff_hz
+            raise ValueError(
+                f"q_filter={config.q_filter!r}, q_order={config.q_order} at {where} {cutoff:.4g} Hz: the Q filter cannot "
+                f"be built for trials of {n_samples} samples ({err}); use a lower q_order"
+            ) from err
+
 
 # ---------------------------------------------------------------------- info conversion
 def infos_for_members(info: dict[str, Any]) -> list[dict[str, Any]]:
