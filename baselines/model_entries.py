@@ -34,7 +34,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["UNKNOWN", "parse_array", "pickled_global", "schedule_from", "action_noise_from", "train_freq_from",
+from pdilc_gym._checks import is_real
+
+__all__ = ["UNKNOWN", "is_number", "parse_array", "pickled_global", "schedule_from", "action_noise_from", "train_freq_from",
            "buffer_class_from"]
 
 #: What a function returns for an entry it cannot rebuild.
@@ -63,8 +65,9 @@ def parse_array(text: Any, shape: tuple[int, ...]) -> np.ndarray | None:
     return vals.reshape(shape) if vals.size == n else None
 
 
-def _number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+def is_number(value: Any) -> bool:
+    """A finite real number (:func:`pdilc_gym._checks.is_real`, and finite), as a JSON field holds one."""
+    return is_real(value) and math.isfinite(value)
 
 
 def _strip_float_schedule(text: str) -> str:
@@ -80,12 +83,12 @@ def schedule_from(entry: Any):
 
     if not isinstance(entry, dict):
         return UNKNOWN
-    if all(_number(entry.get(k)) for k in ("start", "end", "end_fraction")):  # a bare LinearSchedule's fields
+    if all(is_number(entry.get(k)) for k in ("start", "end", "end_fraction")):  # a bare LinearSchedule's fields
         return LinearSchedule(float(entry["start"]), float(entry["end"]), float(entry["end_fraction"]))
-    if _number(entry.get("val")):  # a bare ConstantSchedule's field
+    if is_number(entry.get("val")):  # a bare ConstantSchedule's field
         return ConstantSchedule(float(entry["val"]))
     text = entry.get("value_schedule")
-    if _number(text):
+    if is_number(text):
         return FloatSchedule(float(text))
     text = _strip_float_schedule(str(text or ""))
     m = _CONSTANT.fullmatch(text)
@@ -119,7 +122,7 @@ def action_noise_from(entry: Any, n_actions: int):
         return UNKNOWN
     if kind.endswith(".NormalActionNoise'>"):
         return NormalActionNoise(mu, sigma)
-    if kind.endswith(".OrnsteinUhlenbeckActionNoise'>") and _number(entry.get("_theta")) and _number(entry.get("_dt")):
+    if kind.endswith(".OrnsteinUhlenbeckActionNoise'>") and is_number(entry.get("_theta")) and is_number(entry.get("_dt")):
         initial = entry.get("initial_noise")
         initial = None if initial is None else parse_array(initial, shape)
         if entry.get("initial_noise") is not None and initial is None:

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import os
 import re
 import zipfile
@@ -461,7 +460,7 @@ def _schedule_value(entry: Any, data: Mapping[str, Any], fallback_key: str | Non
             except ValueError:
                 pass
     fb = data.get(fallback_key) if fallback_key else None
-    return float(fb) if isinstance(fb, (int, float)) and not isinstance(fb, bool) and math.isfinite(fb) else 0.0
+    return float(fb) if E.is_number(fb) else 0.0
 
 
 def _state_placeholder(key: str, act_space, config: Mapping[str, Any] | None):
@@ -482,7 +481,7 @@ def _schedule(path, key: str, entry: Any, data: Mapping[str, Any], training: boo
     if rebuilt is not E.UNKNOWN:
         return rebuilt
     plain = data.get(_SCHEDULES[key]) if _SCHEDULES[key] else None
-    if isinstance(plain, (int, float)) and not isinstance(plain, bool) and math.isfinite(plain):
+    if E.is_number(plain):
         return _constant(plain)
     if training:
         raise UnsafeFileError(f"model {str(path)!r}: its {key} ({entry.get('value_schedule') or entry.get(':type:')}) is "
