@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["is_real", "is_int", "real"]
+__all__ = ["is_real", "is_int", "real", "float_from_text"]
 
 
 def is_real(value: Any) -> bool:
@@ -38,3 +38,21 @@ def real(name: str, value: Any) -> Any:
     if not is_real(value):
         raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
     return value
+
+
+def float_from_text(text: str) -> float:
+    """``float(text)`` of a number as written in a file or on a command line; ``ValueError`` for text that is not one,
+    and for Python's own extension of the syntax, underscores between digits (``float("1_0")`` is 10: no CSV
+    writer or user means it).
+
+    >>> float_from_text("0.005"), float_from_text(" 1e3 ")
+    (0.005, 1000.0)
+    >>> try:
+    ...     float_from_text("0.00_5")
+    ... except ValueError as exc:
+    ...     print(exc)
+    could not convert string to float: '0.00_5'
+    """
+    if "_" in text:
+        raise ValueError(f"could not convert string to float: {text!r}")
+    return float(text)

@@ -39,6 +39,7 @@ import sys
 import numpy as np
 
 from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._checks import float_from_text
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, make_contour
 from pdilc_gym.contours.catalog import FAMILIES, random_family
 from pdilc_gym.contours.files import from_csv_command_line
@@ -77,9 +78,7 @@ def parse_gains(text: str, law: str) -> str | dict[str, float]:
         if name.strip() in gains:
             raise ValueError(f"--gains names {name.strip()!r} twice; give each gain once")
         try:
-            if "_" in value:  # float() reads '1_0' as 10
-                raise ValueError
-            gains[name.strip()] = float(value)
+            gains[name.strip()] = float_from_text(value)
         except ValueError:
             raise ValueError(f"--gains value for {name.strip()!r} is not a number: {value!r}") from None
         if not math.isfinite(gains[name.strip()]):

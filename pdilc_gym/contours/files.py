@@ -33,6 +33,7 @@ import re
 
 import numpy as np
 
+from pdilc_gym._checks import float_from_text
 from pdilc_gym.contours._checks import as_float
 from pdilc_gym.contours.builders import from_waypoints
 from pdilc_gym.contours.contour import Contour
@@ -94,9 +95,7 @@ def _read_text(path) -> tuple[str, str]:
 
 def _parse_float(text, lineno, col, path):
     try:
-        if "_" in text:  # Python's float() reads '0.00_5' as 0.005: no CSV writer means that
-            raise ValueError
-        v = float(text)
+        v = float_from_text(text)
     except ValueError:
         comma = " (decimal commas? write decimals with '.')" if re.fullmatch(r"\s*[-+]?\d+,\d+\s*", text) else ""
         raise ValueError(f"{path}: line {lineno}: column {col} is not a number: {text!r}{comma}") from None
