@@ -83,7 +83,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour
 from pdilc_gym.envs.config import EnvConfig
 from pdilc_gym.envs.episodes import EpisodeBatch, infos_for_members
-from pdilc_gym.envs.members import MEMBER_ATTRIBUTES, MEMBER_METHODS, SINGLE_METADATA, MemberView
+from pdilc_gym.envs.members import MEMBER_ATTRIBUTES, MEMBER_METHODS, SINGLE_METADATA, MemberView, member_generator
 
 __all__ = ["BatchedPDILCVecEnv", "MEMBER_ATTRIBUTES", "MEMBER_METHODS"]
 
@@ -256,9 +256,7 @@ class BatchedPDILCVecEnv(VecEnv):
         return [int(i) for i in indices]
 
     def _generator(self, i: int) -> np.random.Generator:
-        if self._generators[i] is None:  # as gym.Env.np_random: an unseeded generator on first use
-            self._generators[i] = seeding.np_random()[0]
-        return self._generators[i]
+        return member_generator(self._generators, i)
 
     def _member_options(self, i: int, options: Mapping[str, Any] | None) -> dict[str, Any]:
         """Member ``i``'s reset options; draws the mixed contour from its generator (as MixedContour)."""

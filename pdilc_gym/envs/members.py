@@ -21,10 +21,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.utils import seeding
 
 from pdilc_gym.envs.config import EnvConfig
+from pdilc_gym.envs.stage_env import PDILCStageEnv
 
-__all__ = ["MemberView", "MEMBER_ATTRIBUTES", "MEMBER_METHODS", "SINGLE_METADATA"]
+__all__ = ["MemberView", "MEMBER_ATTRIBUTES", "MEMBER_METHODS", "SINGLE_METADATA", "member_generator"]
 
 #: Attributes a member view gives per member (``np_random`` is also settable with ``set_attr``).
 MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "observation_space", "action_space", "gain_names",
@@ -32,15 +34,22 @@ MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "observation_space", "
 #: Methods ``env_method`` calls per member.
 MEMBER_METHODS = ("gains_to_action", "action_to_gains", "trajectory", "render")
 
-#: The single env's metadata (``PDILCStageEnv.metadata``), which a member reports.
-SINGLE_METADATA = {"render_modes": ["rgb_array"], "render_fps": 4}
+#: The single env's metadata, which a member reports.
+SINGLE_METADATA = PDILCStageEnv.metadata
+
+
+def member_generator(generators: list, i: int) -> np.random.Generator:
+    """``generators[i]``, member i's generator, made unseeded on first use (as ``gym.Env.np_random``)."""
+    if generators[i] is None:
+        generators[i] = seeding.np_random()[0]
+    return generators[i]
 
 
 class MemberView:
     """Member ``i``'s view of the single environment's public API (for ``get_attr``, ``call`` & co.).
 
     ``owner``: a batched vector env with ``config``, ``render_mode``, ``_episodes`` (its
-    :class:`~pdilc_gym.envs.episodes.EpisodeBatch`), ``_generators`` and ``_generator(i)`` (member i's
+    :class:`~pdilc_gym.envs.episodes.EpisodeBatch`), ``_generators`` (member i's
     generator, made unseeded on first use).
     """
 
@@ -98,7 +107,7 @@ class MemberView:
     # ---------------------------------------------------------------- per member
     @property
     def np_random(self) -> np.random.Generator:
-        return self._venv._generator(self._i)
+        return member_generator(self._venv._generators, self._i)
 
     @np_random.setter
     def np_random(self, value: np.random.Generator) -> None:

@@ -199,11 +199,6 @@ class BatchedEpisodesMixin(ActionNamesMixin):
         self._spec = value
 
     # ------------------------------------------------------------------ helpers
-    def _generator(self, i: int) -> np.random.Generator:
-        if self._generators[i] is None:  # as gym.Env.np_random: an unseeded generator on first use
-            self._generators[i] = seeding.np_random()[0]
-        return self._generators[i]
-
     def _reset_members(self, idx: np.ndarray, options):
         obs, info = self._episodes.reset(idx, [self._generators[i] for i in idx], options)
         if self._one_shot:
