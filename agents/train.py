@@ -84,7 +84,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pdilc_gym._argparse import INTERRUPTED, ArgumentParser, interrupted, sigterm_as_interrupt
+from pdilc_gym._argparse import INTERRUPTED, ArgumentParser, float_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import git_commit, made_dir
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import finetune as FT
@@ -625,7 +625,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="start from this model (rl-zoo's option): its weights and saved hyper-parameters, loaded "
                         "without unpickling, trained on in this run's env; '{seed}' in the path is the run's seed")
     p.add_argument("--overwrite", action="store_true", help="remove an existing run directory first")
-    p.add_argument("--time-budget-s", type=float, default=TrainConfig.time_budget_s,
+    p.add_argument("--time-budget-s", type=float_arg, default=TrainConfig.time_budget_s,
                    help=f"wall-clock cap of each run's training [s] (default {TrainConfig.time_budget_s:,.0f} s); "
                         "the run stops there and is saved")
     p.add_argument("--final-eval", action="store_true",

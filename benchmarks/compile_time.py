@@ -86,10 +86,10 @@ def fig_compile(spec: dict) -> dict:
 
 
 def main(argv: list[str] | None = None, t0: float | None = None) -> int:
-    import argparse
+    from pdilc_gym._argparse import ArgumentParser, finite_float_arg
 
-    parser = argparse.ArgumentParser(prog="python -m pdilc_gym.benchmarks.compile_time", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--duration-s", type=float, default=1.0, help="contour duration [s] (default 1)")
+    parser = ArgumentParser(prog="python -m pdilc_gym.benchmarks.compile_time", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration-s", type=finite_float_arg, default=1.0, help="contour duration [s] (default 1)")
     args = parser.parse_args(argv)
     if not args.duration_s > 0:
         parser.error(f"--duration-s must be positive, got {args.duration_s}")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import math
 import os
 import signal
 import sys
@@ -29,7 +30,8 @@ import threading
 from collections.abc import Iterator
 from typing import NoReturn
 
-__all__ = ["ArgumentParser", "console_scripts", "typed_prog", "INTERRUPTED", "sigterm_as_interrupt", "interrupted"]
+__all__ = ["ArgumentParser", "console_scripts", "typed_prog", "INTERRUPTED", "sigterm_as_interrupt", "interrupted",
+           "float_arg", "finite_float_arg"]
 
 #: Exit status of a command stopped by Ctrl-C or SIGTERM (128 + SIGINT, as the shell and rl-zoo report it).
 INTERRUPTED = 130
@@ -68,6 +70,39 @@ def typed_prog(prog: str | None, argv0: str | None = None) -> str | None:
     name = os.path.basename(argv0 or "")
     module = prog[len("python -m "):]
     return name if console_scripts().get(name) in (module, f"{module}.cli") else prog
+
+
+def float_arg(text: str) -> float:
+    """An argument's number as written (:func:`pdilc_gym._checks.float_from_text`: Python's underscores,
+    ``1_0`` for 10, are refused), for ``type=``; ``inf`` and ``nan`` pass, for the option's own check.
+
+    >>> float_arg("2.5"), float_arg("inf")
+    (2.5, inf)
+    """
+    from pdilc_gym._checks import float_from_text
+
+    try:
+        return float_from_text(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def finite_float_arg(text: str) -> float:
+    """:func:`float_arg` of a finite number, for ``type=`` (every command's numeric options but those
+    whose own check names what ``inf`` means there).
+
+    >>> finite_float_arg("1e-3")
+    0.001
+    >>> try:
+    ...     finite_float_arg("1_0")
+    ... except argparse.ArgumentTypeError as exc:
+    ...     print(exc)
+    '1_0' is not a number
+    """
+    value = float_arg(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
 
 
 class ArgumentParser(argparse.ArgumentParser):

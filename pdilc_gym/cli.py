@@ -38,7 +38,7 @@ import sys
 
 import numpy as np
 
-from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._argparse import ArgumentParser, finite_float_arg
 from pdilc_gym._checks import float_from_text
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, make_contour
 from pdilc_gym.contours.catalog import FAMILIES, random_family
@@ -97,22 +97,12 @@ def _int_at_least_zero(text: str) -> int:
     return value
 
 
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return value
-
-
 def _divergence_factor(text: str) -> float | None:
     """``--divergence-factor``: a factor > 1 (:func:`pdilc_gym.divergence.is_diverged` checks it) or ``none``."""
     if text.strip().lower() == "none":
         return None
     try:
-        value = float(text)
+        value = float_from_text(text)
         is_diverged(1.0, 1.0, factor=value)  # the rule's own check of the factor
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a finite number > 1 or 'none', got {text!r}") from None
@@ -140,16 +130,16 @@ def _parser() -> argparse.ArgumentParser:
             s.add_argument("--trials", type=_int_at_least_zero, default=20,
                            help=f"learning trials after trial 0, 0 to {MAX_TRIALS}")
         s.add_argument("--q-filter", default="butter", choices=Q_FILTER_KINDS, help="Q-filter of the learning update")
-        s.add_argument("--q-cutoff-hz", type=_finite_float, default=None,
+        s.add_argument("--q-cutoff-hz", type=finite_float_arg, default=None,
                        help=f"Butterworth cutoff [Hz], above 0 and below the Nyquist rate (100 Hz at Ts = 5 ms); "
                             f"default {DEFAULT_Q_CUTOFF_HZ:g}")
         s.add_argument("--q-order", type=int, default=None, help="Butterworth order, 1 to 8; default 3")
         s.add_argument("--lead", type=_int_at_least_zero, default=1,
                        help="lead of the learning update [samples], from 0 to N - 1 and at most the core's limit")
-        s.add_argument("--encoder-resolution-um", type=_finite_float, default=0.0, help="encoder step [um]; 0 is ideal")
-        s.add_argument("--noise-std-um", type=_finite_float, default=0.0, help="measurement noise std [um]; 0 is none")
-        s.add_argument("--saturation-v", type=_finite_float, default=None, help="actuator limit [V]; default none")
-        s.add_argument("--plant-perturbation", type=_finite_float, default=0.0,
+        s.add_argument("--encoder-resolution-um", type=finite_float_arg, default=0.0, help="encoder step [um]; 0 is ideal")
+        s.add_argument("--noise-std-um", type=finite_float_arg, default=0.0, help="measurement noise std [um]; 0 is none")
+        s.add_argument("--saturation-v", type=finite_float_arg, default=None, help="actuator limit [V]; default none")
+        s.add_argument("--plant-perturbation", type=finite_float_arg, default=0.0,
                        help="relative plant spread in [0, 1); 0 is the nominal plant")
         s.add_argument("--seed", type=_int_at_least_zero, default=0, help="seed of the noise and plant draw (>= 0)")
         if name == "run":

@@ -425,3 +425,14 @@ def test_interleaved_repeats_are_whole_cycles():
 
     a, b = interleaved_rates([(run, 1), (run, 1)], repeats=2, seconds=0.05, cycles=(21, 1))
     assert (a["count"], b["count"]) == (21, 5) and sizes == [1, 1, 21, 5, 5, 21]
+
+
+@pytest.mark.parametrize("value, message", [("1_0", "'1_0' is not a number"), ("inf", "must be a finite number"),
+                                            ("0", "--duration-s must be positive")])
+def test_compile_time_refuses_a_bad_duration_in_one_line(value, message, capsys):
+    from pdilc_gym.benchmarks.compile_time import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--duration-s", value])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and message in err and len(err.strip().splitlines()) == 1

@@ -127,6 +127,20 @@ def test_repeats_and_too_many_trials_are_refused_before_any_run(args, message, t
     assert calls == [] and not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("args,message", [
+    (["--noise-std-um", "0_5"], "--noise-std-um: '0_5' is not a number"),  # float() read it as 5 and scored it
+    (["--q-cutoff-hz", "inf"], "--q-cutoff-hz: must be a finite number, got 'inf'"),
+    (["--divergence-factor", "1_0"], "--divergence-factor: '1_0' is not a number"),
+])
+def test_numbers_are_read_as_written_by_the_parser(args, message, tmp_path, monkeypatch, capsys):
+    calls = _no_runs(monkeypatch)
+    with pytest.raises(SystemExit) as exc:
+        S.main(["--policies", "pid-only", "--contours", "sector", *args, "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert calls == [] and not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("flag, kwarg", [(["--lead", "10"], "lead=5"), (["--noise-std-um", "2"], "noise_std_um=0.5"),
                                          (["--gain-ranges", "standard"], "gain_ranges=wide")])
 def test_an_option_given_by_its_flag_and_by_env_kwarg_is_refused(flag, kwarg, tmp_path, monkeypatch, capsys):

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from pdilc_gym import _ray
-from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
+from pdilc_gym._argparse import ArgumentParser, finite_float_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.baselines.policies import BASELINES, POLICIES, is_model_path
 from pdilc_gym.baselines.score.config import (
@@ -141,16 +141,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "the weights read with torch.load(weights_only=True), the statistics by an allow-list; a file "
                         "that cannot be read that way is refused)")
     g = p.add_argument_group("environment options (gym.make keyword arguments)")
-    g.add_argument("--noise-std-um", type=float, help="measurement noise std [µm]")
-    g.add_argument("--encoder-resolution-um", type=float, help="encoder quantisation step [µm] (paper stage: 0.5)")
-    g.add_argument("--plant-perturbation", type=float, help="relative plant spread drawn at each reset")
-    g.add_argument("--saturation-v", type=float, help="actuator limit [V]")
+    g.add_argument("--noise-std-um", type=finite_float_arg, help="measurement noise std [µm]")
+    g.add_argument("--encoder-resolution-um", type=finite_float_arg, help="encoder quantisation step [µm] (paper stage: 0.5)")
+    g.add_argument("--plant-perturbation", type=finite_float_arg, help="relative plant spread drawn at each reset")
+    g.add_argument("--saturation-v", type=finite_float_arg, help="actuator limit [V]")
     g.add_argument("--q-filter", help="Q-filter kind (butter, none, paper-eq17, paper-eq17-dc)")
-    g.add_argument("--q-cutoff-hz", type=float, help="Butterworth cutoff [Hz]")
+    g.add_argument("--q-cutoff-hz", type=finite_float_arg, help="Butterworth cutoff [Hz]")
     g.add_argument("--q-order", type=int, help="Butterworth order")
     g.add_argument("--lead", type=int, help="learning lead [samples]")
     g.add_argument("--coupling", help="CCILC coupling gains: tangent or circular")
-    g.add_argument("--divergence-factor", type=float, help="divergence threshold, multiple of trial 0's RMS")
+    g.add_argument("--divergence-factor", type=finite_float_arg, help="divergence threshold, multiple of trial 0's RMS")
     g.add_argument("--gain-ranges", choices=("standard", "wide"),
                    help="the action ranges of the gains (standard; wide: PDILCBench-v1's, kp to 6.4); every policy "
                         "runs in them, the tuned-* baselines read their data for them, and a model must have been "
