@@ -37,7 +37,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
+from pdilc_gym._argparse import ArgumentParser, int_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, atomic_write_bytes, atomic_write_text, check_output_dir, check_output_file
 from pdilc_gym.agents import analysis as A
 from pdilc_gym.agents import figures as F
@@ -165,8 +165,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--robust-seeds", nargs="+", default=None, metavar="SEED",
                    help="seeds of the robust suite (default: --seeds); each (contour, seed) runs on a plant draw of "
                         "its own, so N seeds test N draws per contour")
-    p.add_argument("--trials", type=int, default=20, help="learning trials per episode (default 20)")
-    p.add_argument("--contours-limit", type=int, default=None, metavar="N",
+    p.add_argument("--trials", type=int_arg, default=20, help="learning trials per episode (default 20)")
+    p.add_argument("--contours-limit", type=int_arg, default=None, metavar="N",
                    help="quick run: only N contours of each suite (round-robin over the families)")
     p.add_argument("--env-kwarg", action="append", default=[], metavar="KEY=VALUE",
                    help="gym.make keyword argument on top of the suite's options")
@@ -174,7 +174,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--trust-model", action="store_true",
                    help="the scorer's --trust-model: load the models with full unpickling (RUNS CODE FROM THE FILES)")
     p.add_argument("--reference", action="store_true", help="add the scorer's norm-optimal reference (slow)")
-    p.add_argument("--workers", type=int, default=1, help="parallel processes of the scorer (default 1)")
+    p.add_argument("--workers", type=int_arg, default=1, help="parallel processes of the scorer (default 1)")
     p.add_argument("--ray", action="store_true", help="run the scorer's jobs as Ray tasks (the scorer's --ray)")
     p.add_argument("--ray-address", metavar="ADDRESS", help="the Ray cluster to join with --ray")
     p.add_argument("--out", default="results/agents/eval", help="output directory (default results/agents/eval)")

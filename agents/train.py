@@ -84,7 +84,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pdilc_gym._argparse import INTERRUPTED, ArgumentParser, float_arg, interrupted, sigterm_as_interrupt
+from pdilc_gym._argparse import INTERRUPTED, ArgumentParser, float_arg, int_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import git_commit, made_dir
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import finetune as FT
@@ -590,20 +590,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--contour", choices=CONTOUR_CHOICES, default=None,
                    help=f"{ENV_ID} only: training contour (default sector); 'mixed' draws sector or parabola per episode")
     p.add_argument("--law", choices=LAWS, default=None, help="learning law (default pdilc)")
-    p.add_argument("--timesteps", type=int, default=None,
+    p.add_argument("--timesteps", type=int_arg, default=None,
                    help="total environment steps of the run (default: the YAML's n_timesteps); PPO and TRPO train "
                         "whole rollouts of n_envs x n_steps, ARS whole iterations: they round it up (a note says so)")
     seeds = p.add_mutually_exclusive_group()
-    seeds.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
-    seeds.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+    seeds.add_argument("--seed", type=int_arg, default=None, help="training seed (default 0)")
+    seeds.add_argument("--seeds", type=int_arg, nargs="+", default=None, metavar="SEED",
                        help="train one run per seed, one after the other")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--name", default=None, help="run directory name (default <algo>_<law>_<setting>_s<seed>, setting bench_v2, "
                                                 "bench_v1, bench (v0) or the contour; several --seeds: <name>_s<seed>)")
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the YAML's n_envs)")
+    p.add_argument("--n-envs", type=int_arg, default=None, help="parallel envs (default: the YAML's n_envs)")
     p.add_argument("--vec-env", choices=VEC_ENVS, default="batched",
                    help=f"batched (default): all envs in one batched physics call; dummy / subproc ({ENV_ID} only)")
-    p.add_argument("--max-trials", type=int, default=None, help="learning trials per episode (default 20)")
+    p.add_argument("--max-trials", type=int_arg, default=None, help="learning trials per episode (default 20)")
     p.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="other env option, e.g. plant_perturbation=0.1 (VALUE parsed as JSON)")
     p.add_argument("--hyperparams-file", default=None, metavar="FILE.yml",
@@ -613,11 +613,11 @@ def _parser() -> argparse.ArgumentParser:
     norm = p.add_mutually_exclusive_group()
     norm.add_argument("--normalize", action="store_true", default=None, help="VecNormalize observations and rewards")
     norm.add_argument("--no-normalize", action="store_false", dest="normalize", help="no VecNormalize")
-    p.add_argument("--eval-freq", type=int, default=TrainConfig.eval_freq,
+    p.add_argument("--eval-freq", type=int_arg, default=TrainConfig.eval_freq,
                    help=f"steps between validation evaluations (default {TrainConfig.eval_freq:,}; 0: none)")
-    p.add_argument("--eval-episodes", type=int, default=16, help="validation episodes per evaluation (default 16)")
-    p.add_argument("--eval-seed", type=int, default=1000, help="first seed of the validation episodes (default 1000)")
-    p.add_argument("--checkpoint-freq", type=int, default=TrainConfig.checkpoint_freq,
+    p.add_argument("--eval-episodes", type=int_arg, default=16, help="validation episodes per evaluation (default 16)")
+    p.add_argument("--eval-seed", type=int_arg, default=1000, help="first seed of the validation episodes (default 1000)")
+    p.add_argument("--checkpoint-freq", type=int_arg, default=TrainConfig.checkpoint_freq,
                    help=f"steps between checkpoints (default {TrainConfig.checkpoint_freq:,}; 0: none)")
     p.add_argument("--tensorboard", default=None, metavar="DIR", help="TensorBoard log directory")
     p.add_argument("--resume", action="store_true", help="continue the run from its latest checkpoint")
@@ -631,8 +631,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--final-eval", action="store_true",
                    help=f"{ENV_ID}: score the final model against the baselines on --eval-seeds")
     p.add_argument("--no-eval", action="store_true", help="no final scorer evaluation (the default; kept for old scripts)")
-    p.add_argument("--eval-seeds", type=int, nargs="+", default=None, metavar="SEED", help="--final-eval's (default 0 1 2)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--eval-seeds", type=int_arg, nargs="+", default=None, metavar="SEED", help="--final-eval's (default 0 1 2)")
+    p.add_argument("--threads", type=int_arg, default=1, help="torch threads (default 1)")
     p.add_argument("--no-progress", action="store_true")
     return p
 

@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym import _ray
-from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
+from pdilc_gym._argparse import ArgumentParser, int_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, atomic_write_text, check_output_dir, dumps_compact, git_commit, git_dirty
 from pdilc_gym.baselines.policies import tuned_path
 from pdilc_gym.divergence import DIVERGENCE_FACTOR
@@ -317,9 +317,9 @@ def _parser() -> argparse.ArgumentParser:
                         "robust: extended, mean over perturbed plants (tuned-robust)")
     p.add_argument("--out", help="output JSON (written atomically); default: the file the policies read, "
                                  "baselines/data/tuned_{gains,extended,robust}.json inside the package")
-    p.add_argument("--n-trials", type=int, help="objective evaluations per (contour, law); default 100 (fixed), "
+    p.add_argument("--n-trials", type=int_arg, help="objective evaluations per (contour, law); default 100 (fixed), "
                                                 "150 (extended, robust)")
-    p.add_argument("--seed", type=int, default=0, help=f"seed of the TPE sampler, 0 to {MAX_SEED:,} (default 0)")
+    p.add_argument("--seed", type=int_arg, default=0, help=f"seed of the TPE sampler, 0 to {MAX_SEED:,} (default 0)")
     p.add_argument("--gain-ranges", choices=tuple(GAIN_RANGE_SETS), default="standard",
                    help="the env's gain ranges searched (default standard; wide: PDILCBench-v1's, written to "
                         "baselines/data/tuned_*_wide.json)")

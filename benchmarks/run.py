@@ -43,7 +43,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pdilc_gym._argparse import ArgumentParser
+from pdilc_gym._argparse import ArgumentParser, int_arg
 from pdilc_gym._io import OutputLocationError, atomic_write_files, check_output_dir
 from pdilc_gym.benchmarks import cases, compile_time, ppo
 from pdilc_gym.benchmarks.report import render_markdown, rows_table, targets_table
@@ -151,7 +151,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="python -m pdilc_gym.benchmarks.run", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/benchmark", help="output directory (default results/benchmark)")
     parser.add_argument("--quick", action="store_true", help="tiny sizes (for the test suite; timings meaningless)")
-    parser.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 5; quick 2)")
+    parser.add_argument("--repeats", type=int_arg, default=None, help="repeats per figure (default 5; quick 2)")
     parser.add_argument("--only", default=None, help=f"comma-separated figures among {', '.join(FIGURES)} "
                                                      "(vector_env brings vector_scaling, which its target reads)")
     parser.add_argument("--isolation", choices=("subprocess", "inprocess"), default=None,

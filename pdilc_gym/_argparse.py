@@ -31,7 +31,7 @@ from collections.abc import Iterator
 from typing import NoReturn
 
 __all__ = ["ArgumentParser", "console_scripts", "typed_prog", "INTERRUPTED", "sigterm_as_interrupt", "interrupted",
-           "float_arg", "finite_float_arg"]
+           "int_arg", "float_arg", "finite_float_arg"]
 
 #: Exit status of a command stopped by Ctrl-C or SIGTERM (128 + SIGINT, as the shell and rl-zoo report it).
 INTERRUPTED = 130
@@ -70,6 +70,26 @@ def typed_prog(prog: str | None, argv0: str | None = None) -> str | None:
     name = os.path.basename(argv0 or "")
     module = prog[len("python -m "):]
     return name if console_scripts().get(name) in (module, f"{module}.cli") else prog
+
+
+def int_arg(text: str) -> int:
+    """``int(text)`` for ``type=``, with Python's underscores (``1_0`` for 10) refused as in
+    :func:`float_arg`; the error reads as argparse's own for ``type=int``.
+
+    >>> int_arg("20")
+    20
+    >>> try:
+    ...     int_arg("2_0")
+    ... except argparse.ArgumentTypeError as exc:
+    ...     print(exc)
+    invalid int value: '2_0'
+    """
+    try:
+        if "_" in text:
+            raise ValueError(text)
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
 
 
 def float_arg(text: str) -> float:

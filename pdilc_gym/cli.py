@@ -38,7 +38,7 @@ import sys
 
 import numpy as np
 
-from pdilc_gym._argparse import ArgumentParser, finite_float_arg
+from pdilc_gym._argparse import ArgumentParser, finite_float_arg, int_arg
 from pdilc_gym._checks import float_from_text
 from pdilc_gym.contours import CONTOURS, PROCEDURAL_FAMILIES, contour_info, contour_table, make_contour
 from pdilc_gym.contours.catalog import FAMILIES, random_family
@@ -89,8 +89,8 @@ def parse_gains(text: str, law: str) -> str | dict[str, float]:
 
 def _int_at_least_zero(text: str) -> int:
     try:
-        value = int(text)
-    except ValueError:
+        value = int_arg(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
@@ -133,7 +133,7 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--q-cutoff-hz", type=finite_float_arg, default=None,
                        help=f"Butterworth cutoff [Hz], above 0 and below the Nyquist rate (100 Hz at Ts = 5 ms); "
                             f"default {DEFAULT_Q_CUTOFF_HZ:g}")
-        s.add_argument("--q-order", type=int, default=None, help="Butterworth order, 1 to 8; default 3")
+        s.add_argument("--q-order", type=int_arg, default=None, help="Butterworth order, 1 to 8; default 3")
         s.add_argument("--lead", type=_int_at_least_zero, default=1,
                        help="lead of the learning update [samples], from 0 to N - 1 and at most the core's limit")
         s.add_argument("--encoder-resolution-um", type=finite_float_arg, default=0.0, help="encoder step [um]; 0 is ideal")

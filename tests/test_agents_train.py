@@ -265,6 +265,7 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     (["--final-eval"], "--final-eval scores PDILCStage-v0 runs"),
     (["--vec-env", "dummy"], "is for PDILCStage-v0"),
     (["--eval-episodes", "0"], "eval_episodes must be an integer >= 1"),
+    (["--n-envs", "1_6"], "--n-envs: invalid int value: '1_6'"),  # int() read it as 16
     (["--time-budget-s", "3_600"], "--time-budget-s: '3_600' is not a number"),  # float() read it as 3600
     (["--hp", "learning_rate=abc"], "--hp: learning_rate must be a finite number, got 'abc' (PPO's default: 0.0003)"),
     (["--hp", "n_steps=2.5"], "--hp: n_steps must be an integer, got 2.5 (PPO's default: 2048)"),

@@ -88,6 +88,8 @@ BAD = [
     (["run", "--gains", "kp_x:1"], r"is not name=value; valid names for pdilc"),
     (["run", "--gains", "kp_x=1_0,ki_x=0,kd_x=0,kp_y=1,ki_y=0,kd_y=0", "--law", "tdilc"],
      r"--gains value for 'kp_x' is not a number: '1_0'"),  # float() read it as 10
+    (["run", "--seed", "1_0"], r"--seed: '1_0' is not an integer"),  # int() read it as 10
+    (["run", "--q-order", "1_0"], r"--q-order: invalid int value: '1_0'"),
     (["run", "--noise-std-um", "0_5"], r"--noise-std-um: '0_5' is not a number"),  # float() read it as 5
     (["run", "--divergence-factor", "1_0"], r"--divergence-factor: must be a finite number > 1 or 'none', got '1_0'"),
     (["run", "--divergence-factor", "1"], r"--divergence-factor: must be a finite number > 1 or 'none', got '1'"),

@@ -131,6 +131,7 @@ def test_repeats_and_too_many_trials_are_refused_before_any_run(args, message, t
     (["--noise-std-um", "0_5"], "--noise-std-um: '0_5' is not a number"),  # float() read it as 5 and scored it
     (["--q-cutoff-hz", "inf"], "--q-cutoff-hz: must be a finite number, got 'inf'"),
     (["--divergence-factor", "1_0"], "--divergence-factor: '1_0' is not a number"),
+    (["--trials", "2_0"], "--trials: invalid int value: '2_0'"),  # int() read it as 20
 ])
 def test_numbers_are_read_as_written_by_the_parser(args, message, tmp_path, monkeypatch, capsys):
     calls = _no_runs(monkeypatch)

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import pdilc_gym
-from pdilc_gym._argparse import ArgumentParser, interrupted, sigterm_as_interrupt
+from pdilc_gym._argparse import ArgumentParser, int_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, atomic_output_dir, atomic_write, check_output_dir
 from pdilc_gym.baselines.reproduce._common import REPO
 from pdilc_gym.baselines.reproduce.compute import compute
@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Paper reproduction report: Ling et al. (2018), PID + PDILC versus PID + "
                                             "CCILC, and phase-lead learning beyond the paper.")
     p.add_argument("--out", required=True, help="output directory (REPRODUCTION.md and figures/)")
-    p.add_argument("--trials", type=int, default=None, help="learning trials per curve (default 100, 10 with --quick)")
+    p.add_argument("--trials", type=int_arg, default=None, help="learning trials per curve (default 100, 10 with --quick)")
     p.add_argument("--quick", action="store_true",
                    help="10 trials, no norm-optimal, no extended runs, only the default Q in Table 2, a coarse "
                         "phase-lead grid (for tests)")

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from pdilc_gym import _ray
-from pdilc_gym._argparse import ArgumentParser, finite_float_arg, interrupted, sigterm_as_interrupt
+from pdilc_gym._argparse import ArgumentParser, finite_float_arg, int_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.baselines.policies import BASELINES, POLICIES, is_model_path
 from pdilc_gym.baselines.score.config import (
@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--laws", nargs="+", default=None, choices=LAWS,
                    help="default: all three (a model file without a training record that fits more than one needs "
                         "--laws: the record names the law a model was trained for)")
-    p.add_argument("--trials", type=int, default=DEFAULT_TRIALS, help="learning trials per episode (max_trials)")
+    p.add_argument("--trials", type=int_arg, default=DEFAULT_TRIALS, help="learning trials per episode (max_trials)")
     p.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], metavar="SEED",
                    help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'; at most "
                         "10,000 seeds); default: 0 1 2. With a perturbed plant or noise a seed draws what any env "
@@ -147,8 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--saturation-v", type=finite_float_arg, help="actuator limit [V]")
     g.add_argument("--q-filter", help="Q-filter kind (butter, none, paper-eq17, paper-eq17-dc)")
     g.add_argument("--q-cutoff-hz", type=finite_float_arg, help="Butterworth cutoff [Hz]")
-    g.add_argument("--q-order", type=int, help="Butterworth order")
-    g.add_argument("--lead", type=int, help="learning lead [samples]")
+    g.add_argument("--q-order", type=int_arg, help="Butterworth order")
+    g.add_argument("--lead", type=int_arg, help="learning lead [samples]")
     g.add_argument("--coupling", help="CCILC coupling gains: tangent or circular")
     g.add_argument("--divergence-factor", type=finite_float_arg, help="divergence threshold, multiple of trial 0's RMS")
     g.add_argument("--gain-ranges", choices=("standard", "wide"),
@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--env-kwarg", type=parse_key_value, action="append", default=[], metavar="KEY=VALUE",
                    help="any other gym.make keyword argument (VALUE parsed as JSON when it can be; True, False and None too)")
     p.add_argument("--no-reference", action="store_true", help="skip the norm-optimal reference line")
-    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--workers", type=int_arg, default=1, help="parallel processes (default 1)")
     p.add_argument("--ray", action="store_true",
                    help="run the jobs as Ray tasks instead of --workers processes: start a local Ray, or join the "
                         "cluster named by RAY_ADDRESS or --ray-address; the same records as a local run (needs the "
