@@ -71,7 +71,7 @@ from pdilc_gym.baselines.policies import tuned_path
 from pdilc_gym.divergence import DIVERGENCE_FACTOR
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, gain_range_set
 from pdilc_gym.ilc import run_ilc
-from pdilc_gym.laws import gain_names, paper_gains
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, gain_names, paper_gains
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
 from pdilc_gym.stage import StageConfig
 
@@ -240,7 +240,7 @@ def _first_candidates(contour: str, law: str, fixed: dict[str, dict] | None,
     names = gain_names(law)
     start = dict(fixed[contour][law]["gains"]) if fixed and law in fixed.get(contour, {}) else paper_gains(contour, law)
     issue9 = {n: (3.0 if n in ("kp_x", "kp_y") else 0.0) for n in names}
-    out = [dict(start, lead=1, q_cutoff_index=_cutoff_index(DEFAULT_Q_CUTOFF_HZ)),
+    out = [dict(start, lead=DEFAULT_LEAD_SAMPLES, q_cutoff_index=_cutoff_index(DEFAULT_Q_CUTOFF_HZ)),
            dict(issue9, lead=100, q_cutoff_index=_cutoff_index(2.0))]
     for data in (extended, standard):
         if data and law in data.get(contour, {}):

@@ -38,10 +38,12 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from pdilc_gym import paper
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.divergence import MAX_FEEDFORWARD_V
 from pdilc_gym.ilc import resolve_gains, run_ilc
-from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
+from pdilc_gym.laws import DEFAULT_DX_FLOOR_MM, DEFAULT_LEAD_SAMPLES
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, DEFAULT_Q_ORDER, QFilter
 from pdilc_gym.stage import PAPER_PID, PAPER_PLANT_X, PAPER_PLANT_Y
 
 __all__ = ["ReferenceTrial", "check_against_core", "dense_axis_matrix"]
@@ -70,8 +72,8 @@ class ReferenceTrial:
 
     def __init__(self, contour: str | Contour = "sector", law: str = "pdilc",
                  gains: str | Mapping[str, float] = "paper",
-                 q_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ, q_order: int = 3, lead: int = 1, ts_s: float = 0.005,
-                 dx_floor_mm: float = 2e-3) -> None:
+                 q_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ, q_order: int = DEFAULT_Q_ORDER, lead: int = DEFAULT_LEAD_SAMPLES,
+                 ts_s: float = paper.TS_S, dx_floor_mm: float = DEFAULT_DX_FLOOR_MM) -> None:
         self.contour = make_contour(contour, ts_s=ts_s) if isinstance(contour, str) else contour
         self.law = law
         self.gains = resolve_gains(gains, self.contour.name, law)

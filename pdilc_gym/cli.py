@@ -45,9 +45,9 @@ from pdilc_gym.contours.catalog import FAMILIES, random_family
 from pdilc_gym.contours.files import from_csv_command_line
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.ilc import PAPER_CONTOURS, ILCBatch, resolve_gains, run_ilc
-from pdilc_gym.laws import LAWS, LearningLaw, gain_names
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LAWS, LearningLaw, gain_names
 from pdilc_gym.lifted import LiftedModel
-from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, DEFAULT_Q_ORDER, Q_FILTER_KINDS, Q_ORDERS, QFilter
 from pdilc_gym.stage import Stage, StageConfig
 
 __all__ = ["main", "parse_gains", "MAX_TRIALS"]
@@ -133,9 +133,11 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--q-cutoff-hz", type=finite_float_arg, default=None,
                        help=f"Butterworth cutoff [Hz], above 0 and below the Nyquist rate (100 Hz at Ts = 5 ms); "
                             f"default {DEFAULT_Q_CUTOFF_HZ:g}")
-        s.add_argument("--q-order", type=int_arg, default=None, help="Butterworth order, 1 to 8; default 3")
-        s.add_argument("--lead", type=_int_at_least_zero, default=1,
-                       help="lead of the learning update [samples], from 0 to N - 1 and at most the core's limit")
+        s.add_argument("--q-order", type=int_arg, default=None,
+                       help=f"Butterworth order, {Q_ORDERS[0]} to {Q_ORDERS[-1]}; default {DEFAULT_Q_ORDER}")
+        s.add_argument("--lead", type=_int_at_least_zero, default=DEFAULT_LEAD_SAMPLES,
+                       help="lead of the learning update [samples], from 0 to N - 1 and at most the core's limit; "
+                            f"default {DEFAULT_LEAD_SAMPLES}")
         s.add_argument("--encoder-resolution-um", type=finite_float_arg, default=0.0, help="encoder step [um]; 0 is ideal")
         s.add_argument("--noise-std-um", type=finite_float_arg, default=0.0, help="measurement noise std [um]; 0 is none")
         s.add_argument("--saturation-v", type=finite_float_arg, default=None, help="actuator limit [V]; default none")

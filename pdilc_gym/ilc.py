@@ -24,7 +24,7 @@ from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _gro
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.contours.catalog import random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, MAX_FEEDFORWARD_V, is_diverged
-from pdilc_gym.laws import PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
 from pdilc_gym.laws.base import check_coupling, compiled_update_code
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
@@ -115,7 +115,7 @@ class ILCBatch:
     """
 
     def __init__(self, stage: Stage, law: LearningLaw | str = "pdilc", contours: Contour | str | Sequence = "sector",
-                 batch_size: int = 1, q_filter: QFilter | None = None, lead: int = 1, backend: str = "auto",
+                 batch_size: int = 1, q_filter: QFilter | None = None, lead: int = DEFAULT_LEAD_SAMPLES, backend: str = "auto",
                  overwrite_last: bool = False) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {backend!r}")
@@ -614,7 +614,8 @@ def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law: str)
 
 def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
             gains: str | Mapping[str, float] = "paper", trials: int = 20, q_filter: QFilter | None = None,
-            lead: int = 1, stage: Stage | None = None, stage_config: StageConfig | None = None, seed: int | None = 0,
+            lead: int = DEFAULT_LEAD_SAMPLES, stage: Stage | None = None, stage_config: StageConfig | None = None,
+            seed: int | None = 0,
             coupling: str = "tangent", divergence_factor: float | None = DIVERGENCE_FACTOR,
             backend: str = "auto") -> LearningCurve:
     """One ILC run with fixed gains; returns the learning curve (``trials + 1`` values, fewer if it diverged).

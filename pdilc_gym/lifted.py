@@ -38,7 +38,7 @@ import scipy.signal
 from scipy.sparse.linalg import LinearOperator, svds
 
 from pdilc_gym.contours import Contour, make_contour
-from pdilc_gym.laws import LearningLaw, LiftedLearning, gains_to_array
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LearningLaw, LiftedLearning, gains_to_array
 from pdilc_gym.laws.base import check_lifted
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage
@@ -103,7 +103,7 @@ class LiftedModel:
         Default: the nominal plant.
     """
 
-    def __init__(self, stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = 1,
+    def __init__(self, stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = DEFAULT_LEAD_SAMPLES,
                  plant: PlantDraw | None = None) -> None:
         self.law = LearningLaw(law) if isinstance(law, str) else law
         if isinstance(contour, str):  # a name, as run_ilc takes (an AttributeError before)
@@ -308,7 +308,7 @@ def _top_sv(op: LinearOperator, tol: float) -> float:
     return float(s[0])
 
 
-def sigma_max(stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = 1) -> SigmaMax:
+def sigma_max(stage: Stage, contour, law, gains, q_filter: QFilter | None = None, lead: int = DEFAULT_LEAD_SAMPLES) -> SigmaMax:
     """Shorthand for ``LiftedModel(...).sigma_max()``."""
     return LiftedModel(stage, contour, law, gains, q_filter, lead).sigma_max()
 
@@ -334,7 +334,7 @@ class FrequencyCheck:
         return float(f[0]) if f.size else None
 
 
-def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, lead: int = 1,
+def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, lead: int = DEFAULT_LEAD_SAMPLES,
                     contour=None, n_freq: int = 40001) -> FrequencyCheck:
     """Frequency-domain learning condition per axis (time-invariant part of the law).
 

@@ -50,7 +50,7 @@ import scipy.signal
 from pdilc_gym import paper
 
 __all__ = ["Q_FILTER_KINDS", "DEFAULT_Q_CUTOFF_HZ", "QFilter", "as_qfilter", "QOperator", "PAPER_EQ17", "BA_FORM_RTOL",
-           "MAX_GUST_CONDITION", "Q_ORDERS"]
+           "MAX_GUST_CONDITION", "Q_ORDERS", "DEFAULT_Q_ORDER"]
 
 #: Valid values of ``QFilter.kind``.
 Q_FILTER_KINDS = ("none", "paper-eq17", "paper-eq17-dc", "butter")
@@ -65,6 +65,9 @@ DEFAULT_Q_CUTOFF_HZ = 0.5
 
 #: Valid Butterworth orders.
 Q_ORDERS = range(1, 9)
+
+#: Default Butterworth order (D7).
+DEFAULT_Q_ORDER = 3
 
 #: The passes use the transfer function ``(b, a)`` where ``lfilter(b, a)`` reproduces the
 #: second-order sections to this relative accuracy on a random probe, else the sections.
@@ -109,7 +112,7 @@ class QFilter:
 
     kind: str = "butter"
     cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ
-    order: int = 3
+    order: int = DEFAULT_Q_ORDER
 
     def __post_init__(self) -> None:
         if self.kind not in Q_FILTER_KINDS:

@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import pickle
+import re
 import subprocess
 import sys
 import warnings
@@ -21,6 +22,7 @@ from pdilc_gym.contours import make_contour
 from pdilc_gym.envs import ENV_IDS, register_envs
 from pdilc_gym.envs.config import EnvConfig, default_config
 from pdilc_gym.envs.features import GAIN_RANGES, Q_CUTOFF_GRID_HZ
+from pdilc_gym.envs.stage_env import PDILCStageEnv
 from pdilc_gym.ilc import run_ilc
 from pdilc_gym.laws import LAWS, PAPER_GAINS, paper_gains
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
@@ -723,3 +725,24 @@ def test_the_single_envs_plain_info_is_the_batched_infos_member(kwargs):
             assert info["diverged"] == (kwargs.get("divergence_factor") == 1.01)
             if terminated or truncated:
                 break
+
+
+def test_the_documented_keyword_defaults_are_the_configs():
+    """The keyword table of PDILCStageEnv's docstring is a copy of EnvConfig's defaults: each row's default
+    is the field's (``divergence_factor`` was a literal 10.0 beside DIVERGENCE_FACTOR, a second place of the rule)."""
+    import ast
+    import dataclasses
+
+    from pdilc_gym.divergence import DIVERGENCE_FACTOR
+    from pdilc_gym.envs.config import EnvConfig
+    from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES
+    from pdilc_gym.qfilters import DEFAULT_Q_ORDER
+
+    fields = {f.name: f.default for f in dataclasses.fields(EnvConfig) if f.default is not dataclasses.MISSING}
+    rows = re.findall(r"^\s*\| `(\w+)`\s*\|[^|]*\| `([^`]*)`\s*\|", PDILCStageEnv.__doc__, flags=re.M)
+    documented = {name: ast.literal_eval(value) for name, value in rows if name in fields}
+    assert len(documented) >= 15, rows
+    for name, value in documented.items():
+        assert value == fields[name] and type(value) is type(fields[name]), name
+    cfg = EnvConfig()
+    assert (cfg.divergence_factor, cfg.lead, cfg.q_order) == (DIVERGENCE_FACTOR, DEFAULT_LEAD_SAMPLES, DEFAULT_Q_ORDER)

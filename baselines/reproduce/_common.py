@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pdilc_gym import paper
-from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, QFilter
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, DEFAULT_Q_ORDER, QFilter
 
 #: Table 2 of the paper, sigma_max(M).
 PAPER_TABLE2 = paper.TABLE2_SIGMA_MAX
@@ -35,7 +35,7 @@ EDGE_ORDERS = (1, 2, 3)  # Butterworth orders compared at the trial's end (secti
 COUPLING_ABLATION = ((1.0, 0.5), (1.0, 0.0), (0.0, 0.5), (0.0, 0.0))  # CCILC (kp_c, kd_c): Table 1 first
 FREQ_GRID = 40001  # 0.0025 Hz resolution from 0 to the 100 Hz Nyquist rate
 LOWFREQ_HZ = (0.01, 0.03, 0.07, 0.1, 0.2, 0.3, 0.5)
-DEFAULT_Q = QFilter("butter", DEFAULT_Q_CUTOFF_HZ, 3)
+DEFAULT_Q = QFilter("butter", DEFAULT_Q_CUTOFF_HZ, DEFAULT_Q_ORDER)
 REPO = Path(__file__).resolve().parent.parent.parent
 
 

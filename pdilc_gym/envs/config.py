@@ -32,10 +32,11 @@ import numpy as np
 from pdilc_gym._checks import is_int, is_real
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
 from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint, random_family
+from pdilc_gym.divergence import DIVERGENCE_FACTOR
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
-from pdilc_gym.laws import LearningLaw, gain_names, law_names
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LearningLaw, gain_names, law_names
 from pdilc_gym.laws.base import check_coupling
-from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, Q_FILTER_KINDS, QFilter
+from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, DEFAULT_Q_ORDER, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
 
 __all__ = ["EnvConfig", "default_config", "random_family", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES",
@@ -164,15 +165,15 @@ class EnvConfig:
     max_trials: int = 20                                          # [trials] after trial 0
     q_filter: str = "butter"                                      # Q_FILTER_KINDS
     q_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ                      # [Hz]
-    q_order: int = 3                                              # [-] Butterworth order
-    lead: int = 1                                                 # [samples]
+    q_order: int = DEFAULT_Q_ORDER                                # [-] Butterworth order
+    lead: int = DEFAULT_LEAD_SAMPLES                              # [samples]
     encoder_resolution_um: float = _STAGE.encoder_resolution_um   # [µm], 0 = ideal
     noise_std_um: float = _STAGE.noise_std_um                     # [µm]
     saturation_v: float | None = _STAGE.saturation_v              # [V], None = no limit
     plant_perturbation: float = _STAGE.plant_perturbation         # [-] relative spread
     reward: str = "log_improvement"                               # REWARDS
     action_set: str = "gains"                                     # ACTION_SETS
-    divergence_factor: float = 10.0                               # [-] x trial 0's RMS
+    divergence_factor: float = DIVERGENCE_FACTOR                  # [-] x trial 0's RMS
     divergence_penalty: float = 0.0                               # [-] extra return lost by a diverged run
     coupling: str = "tangent"                                     # CCILC coupling gains
     end_of_run: str = "terminate"                                 # END_OF_RUN_MODES

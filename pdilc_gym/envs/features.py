@@ -45,7 +45,7 @@ import scipy.fft
 from gymnasium import spaces
 
 from pdilc_gym import _kernels_features as kf
-from pdilc_gym.laws import gain_names
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, gain_names
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ
 
 __all__ = [
@@ -153,7 +153,8 @@ class ActionMap:
     """
 
     def __init__(self, law: str, action_set: str = "gains", default_cutoff_hz: float = DEFAULT_Q_CUTOFF_HZ,
-                 default_lead: int = 1, max_lead: int = LEAD_MAX_SAMPLES, gain_ranges: str = "standard") -> None:
+                 default_lead: int = DEFAULT_LEAD_SAMPLES, max_lead: int = LEAD_MAX_SAMPLES,
+                 gain_ranges: str = "standard") -> None:
         if not (isinstance(max_lead, (int, np.integer)) and 1 <= max_lead <= LEAD_MAX_SAMPLES):
             raise ValueError(f"max_lead must be an integer from 1 to {LEAD_MAX_SAMPLES}, got {max_lead!r}")
         hi = gain_range_set(gain_ranges)

@@ -32,6 +32,7 @@ from pdilc_gym._checks import is_real
 from pdilc_gym.laws.base import (
     AXIS_GAINS,
     DEFAULT_DX_FLOOR_MM,
+    DEFAULT_LEAD_SAMPLES,
     ContourCoupling,
     LawProtocol,
     LearningLaw,
@@ -58,9 +59,9 @@ from pdilc_gym.laws.tdilc import TDILC
 
 __all__ = [
     "LAWS", "AXIS_GAINS", "CCILC_GAINS", "gain_names", "PAPER_GAINS", "paper_gains", "DEFAULT_DX_FLOOR_MM",
-    "pid_learning_coefficients", "shifted", "pid_update", "LawProtocol", "LearningLaw", "PIDTypeLaw", "gains_to_array",
-    "register_law", "unregister_law", "get_law", "law_class", "law_names", "LiftedLearning", "PIDLearning",
-    "ContourCoupling", "Shift", "PDILC", "CCILC", "TDILC",
+    "DEFAULT_LEAD_SAMPLES", "pid_learning_coefficients", "shifted", "pid_update", "LawProtocol", "LearningLaw",
+    "PIDTypeLaw", "gains_to_array", "register_law", "unregister_law", "get_law", "law_class", "law_names",
+    "LiftedLearning", "PIDLearning", "ContourCoupling", "Shift", "PDILC", "CCILC", "TDILC",
 ]
 
 #: The built-in laws (derived from the registry at import; :func:`law_names` is the live list,

@@ -46,7 +46,8 @@ from pdilc_gym._kernels import LAW_CCILC_CIRCULAR, LAW_CCILC_TANGENT, LAW_PDILC,
 from pdilc_gym._overrides import defined_below, definer
 
 __all__ = [
-    "AXIS_GAINS", "DEFAULT_DX_FLOOR_MM", "LawProtocol", "LearningLaw", "PIDTypeLaw", "LiftedLearning", "PIDLearning",
+    "AXIS_GAINS", "DEFAULT_DX_FLOOR_MM", "DEFAULT_LEAD_SAMPLES", "LawProtocol", "LearningLaw", "PIDTypeLaw", "LiftedLearning",
+    "PIDLearning",
     "ContourCoupling", "Shift", "register_law", "unregister_law", "get_law", "law_class", "law_names",
     "pid_learning_coefficients", "shifted", "pid_update",
 ]
@@ -58,6 +59,10 @@ AXIS_GAINS = ("kp_x", "ki_x", "kd_x", "kp_y", "ki_y", "kd_y")
 #: sample (0.4 mm/s at Ts = 5 ms, about 5 % of the master's peak speed on the paper contours).
 #: It bounds the kd/dx term while the master is at rest (start, corners, end).
 DEFAULT_DX_FLOOR_MM = 2e-3
+
+#: Default learning lead lambda [samples] (D5): 1, the relative degree of the sampled plant (its
+#: first Markov parameter is 0), the smallest lead whose learning acts on the error it caused.
+DEFAULT_LEAD_SAMPLES = 1
 
 _REGISTRY: dict[str, type[LearningLaw]] = {}
 
