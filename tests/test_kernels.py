@@ -25,7 +25,11 @@ def _run(backend, stage, law, contours, batch, q=None, lead=None, cutoff=None, p
         plants = [stage.draw_plant(prng) for _ in range(batch)]
     rng = np.random.default_rng(5)
     out = [b.reset(plants=plants, rng=rng)]
-    g = gains_to_array(resolve_gains("paper", "sector", law.name), law.name)
+    gains = dict(resolve_gains("paper", "sector", law.name))
+    # the paper's kd_x and kd_y are 0: a small D term on each axis, so that the compiled path's D terms
+    # (kd / Ts, and PDILC's kd_y / dx of the master's increment) are compared too
+    gains.update({k: 2e-4 for k in ("kd_x", "kd_y") if k in gains})
+    g = gains_to_array(gains, law.name)
     g = np.tile(g, (batch, 1)) * np.linspace(0.6, 1.4, batch)[:, None]
     for _ in range(trials):
         out.append(b.step(g, rng=rng, q_cutoff_hz=cutoff, lead=lead))
