@@ -249,6 +249,10 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     (["--env-kwarg", "contour_split=test"], "contour_split must be 'train'"),
     (["--env-kwarg", 'contour="test/smooth/001"'], "training never sees the test split: contour 'test/smooth/001'"),
     (["--env-kwarg", 'contour="validation/arcs/003"'], "training never sees the validation split"),
+    # any spelling make_contour reads: the exact-name check let these train on the held-out contours
+    (["--env-kwarg", 'contour="TEST/smooth/007"'], "training never sees the test split: contour 'TEST/smooth/007'"),
+    (["--env-kwarg", 'contour=" test/smooth/007"'], "training never sees the test split"),
+    (["--env-kwarg", 'contour="Validation/arcs_x/001"'], "training never sees the validation split"),
     (["--hp", "learning_rat=1"], "unknown PPO hyper-parameter(s) ['learning_rat']"),
     (["--hp", "policy_kwargs=__import__('os').getcwd()"], "policy_kwargs: only literals"),
     (["--hyperparams-file", "missing.yml"], "hyper-parameter file not found"),

@@ -13,7 +13,8 @@ import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["CONTOURS", "FAMILIES", "FamilySpec", "random_family", "register_contour", "register_family", "default_contour",
+__all__ = ["CONTOURS", "FAMILIES", "FamilySpec", "contour_key", "random_family",
+           "register_contour", "register_family", "default_contour",
            "pdilc_contours", "pdilc_hint"]
 
 #: Registry of the built-in contour factories, name -> factory (called with keyword arguments).
@@ -51,6 +52,16 @@ class FamilySpec:
 #: Registry of the procedural families, name -> FamilySpec.
 FAMILIES: dict[str, FamilySpec] = {}
 _DEFAULTS: dict[str, object] = {}
+
+
+def contour_key(name: str) -> str:
+    """The key a contour name is looked up by (:func:`pdilc_gym.contours.make_contour`): stripped,
+    lower case, ``_`` read as ``-``; every rule on names (the held-out splits included) reads this key.
+
+    >>> contour_key(" TEST/Smooth/007 "), contour_key("figure_eight")
+    ('test/smooth/007', 'figure-eight')
+    """
+    return name.strip().lower().replace("_", "-")
 
 
 def random_family(contour) -> str | None:

@@ -15,7 +15,7 @@ import numpy as np
 from pdilc_gym import paper
 from pdilc_gym.contours._checks import as_bool, as_float, as_point
 from pdilc_gym.contours.builders import from_waypoints
-from pdilc_gym.contours.catalog import CONTOURS, random_family, register_contour
+from pdilc_gym.contours.catalog import CONTOURS, contour_key, random_family, register_contour
 from pdilc_gym.contours.contour import Contour
 from pdilc_gym.contours.procedural import (
     PROCEDURAL_FAMILIES,
@@ -283,7 +283,7 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
         raise ValueError(f"contour {name_or_contour!r} is a file name, not a contour name: load it with "
                          f"pdilc_gym.contours.from_csv({name_or_contour.strip()!r}) and pass the Contour (the command "
                          "lines' --contour read a CSV file themselves)")
-    key = name_or_contour.strip().lower().replace("_", "-")
+    key = contour_key(name_or_contour)
     if random_family(key) is not None:
         return _random(key, kwargs)
     if key.count("/") == 2:

@@ -54,7 +54,7 @@ from scipy.interpolate import CubicSpline
 
 from pdilc_gym import paper
 from pdilc_gym.contours._checks import as_float
-from pdilc_gym.contours.catalog import FamilySpec, register_family
+from pdilc_gym.contours.catalog import FamilySpec, contour_key, register_family
 from pdilc_gym.contours.contour import Contour
 from pdilc_gym.contours.segments import (
     ArcSegment,
@@ -257,12 +257,17 @@ def _timing(ts_s, duration_s):
 
 def fixed_split_of(name) -> str | None:
     """The fixed split (``"validation"`` or ``"test"``) whose contours a name of the form
-    ``<split>/...`` would select, else None (a paper contour, a file, ``"random..."``, or not a str).
+    ``<split>/...`` would select, spelled in any way :func:`~pdilc_gym.contours.make_contour` reads
+    (:func:`~pdilc_gym.contours.catalog.contour_key`), or a :class:`Contour` of such a name; else None (a
+    paper contour, a file, ``"random..."``, or not a contour).
 
-    >>> fixed_split_of("test/smooth/007"), fixed_split_of("validation/arcs/999"), fixed_split_of("random:arcs")
+    >>> fixed_split_of("test/smooth/007"), fixed_split_of(" Validation/arcs/999"), fixed_split_of("random:arcs")
     ('test', 'validation', None)
     """
-    head = name.split("/", 1)[0] if isinstance(name, str) and "/" in name else None
+    if isinstance(name, Contour):
+        name = name.name
+    key = contour_key(name) if isinstance(name, str) else ""
+    head = key.split("/", 1)[0] if "/" in key else None
     return head if head in SPLIT_SIZES else None
 
 
