@@ -209,3 +209,25 @@ def test_member_api():
         venv.get_attr("spec")
     with pytest.raises(ValueError, match="actions must have shape"):
         venv.step(np.zeros((2, 6), dtype=np.float32))
+
+
+def test_batched_vec_env_pickles_and_continues_identically():
+    """SB3's batched VecEnv: unpickling recursed in its member views' __getattr__ (as the Gymnasium vector env)."""
+    import copy
+    import pickle
+
+    venv = BatchedPDILCVecEnv(3, seed=2, contour=SHORT, max_trials=3, **NOISY)
+    venv.reset()
+    actions = np.random.default_rng(1).uniform(-1, 1, (5, 3, *venv.action_space.shape)).astype(np.float32)
+    venv.step(actions[0])
+    copies = [pickle.loads(pickle.dumps(venv)), copy.deepcopy(venv)]
+    def untimed(out):  # the Monitor's episode record holds its wall-clock time "t"
+        for info in out[3]:
+            info.get("episode", {}).pop("t", None)
+        return out
+
+    for a in actions[1:]:
+        out = untimed(venv.step(a))
+        for c in copies:
+            for x, y in zip(out, untimed(c.step(a)), strict=True):
+                assert_same(x, y)

@@ -8,6 +8,7 @@ import pytest
 from test_envs import NOISY, SHORT, assert_same
 
 import pdilc_gym  # noqa: F401  (registers the ids)
+import pdilc_gym.envs
 from pdilc_gym.contours import make_contour
 from pdilc_gym.laws import paper_gains
 
@@ -227,3 +228,23 @@ def test_skrl_renders_the_batched_vector_env():
     env = wrap_env(gym.make_vec("PDILCStage-v0", num_envs=2, max_trials=2, render_mode="rgb_array"), verbose=False)
     env.reset()
     env.render()  # what skrl's trainer calls every step unless headless (it raised AttributeError: no 'call')
+
+
+@pytest.mark.parametrize("env_id", sorted(pdilc_gym.envs.ENV_IDS))
+def test_vector_envs_pickle_and_deepcopy_mid_episode_and_continue_identically(env_id):
+    """Unpickling (and deep-copying) a vector env recursed without end in its member views' __getattr__ (a
+    new-user trial); the copies continue as the original, noise and autoreset included."""
+    import copy
+    import pickle
+
+    kw = dict(contour=SHORT, max_trials=3) if env_id == "PDILCStage-v0" else {}
+    envs = gym.make_vec(env_id, num_envs=3, **kw)
+    envs.reset(seed=4)
+    actions = np.random.default_rng(0).uniform(-1, 1, (5, *envs.action_space.shape)).astype(np.float32)
+    envs.step(actions[0])
+    copies = [pickle.loads(pickle.dumps(envs)), copy.deepcopy(envs)]
+    for a in actions[1:]:  # past the 3-trial budget: the autoreset step too
+        out = envs.step(a)
+        for c in copies:
+            for x, y in zip(out, c.step(a), strict=True):
+                assert_same(x, y)

@@ -66,6 +66,8 @@ class MemberView:
         object.__setattr__(self, name, value)
 
     def __getattr__(self, name: str):  # only called for names not found normally
+        if name.startswith("_"):  # (pickle and copy look up __setstate__ & co. before _venv is restored)
+            raise AttributeError(name)
         raise AttributeError(
             f"{type(self._venv).__name__} members have no attribute {name!r}; supported attributes: "
             f"{', '.join(MEMBER_ATTRIBUTES)}; methods: {', '.join(MEMBER_METHODS)} (see pdilc_gym.envs.members)"
