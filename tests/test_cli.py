@@ -36,6 +36,8 @@ def no_work(monkeypatch):
 @pytest.fixture
 def csv_files(tmp_path):
     (tmp_path / "huge.csv").write_text("x,y\n0,0\n1e9,1e9\n")
+    (tmp_path / "e308.csv").write_text("x,y\n0,0\n1e+308,5\n")  # an OverflowError traceback in the segments
+    (tmp_path / "span.csv").write_text("x,y\n-1e308,0\n1e308,5\n")  # an extent beyond the float range
     (tmp_path / "nan.csv").write_text("x,y\n0,0\nnan,1\n")
     (tmp_path / "garbage.csv").write_bytes(b"garbage\n\x00\x01\x02")
     (tmp_path / "utf16.csv").write_bytes("x,y\n0,0\n1,1\n".encode("utf-16"))
@@ -120,6 +122,8 @@ def test_bad_argument_is_one_error_line_and_exit_2(argv, message, capsys, no_wor
 
 @pytest.mark.parametrize("name,message", [
     ("huge.csv", r"exceeds the 50 mm stroke"),
+    ("e308.csv", r"e308.csv: contour 'e308.csv' exceeds the 50 mm stroke: x extent 1e\+308 mm"),
+    ("span.csv", r"span.csv: contour 'span.csv' exceeds the 50 mm stroke: x extent inf mm"),
     ("nan.csv", r"nan.csv: line 3: column 1 is not finite"),
     ("garbage.csv", r"garbage.csv"),
     ("utf16.csv", r"utf16.csv: the file is UTF-16 text; save it as UTF-8"),  # the CSV reader names the encoding

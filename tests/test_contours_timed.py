@@ -107,3 +107,17 @@ def test_huge_samples_are_refused_by_the_stroke_first_without_overflow_warnings(
         warnings.simplefilter("error")
         with pytest.raises(ValueError, match=r"exceeds the 50 mm stroke: x extent 1e\+200 mm, y extent 0\.0000 mm"):
             from_samples(x, np.zeros(50), name="huge")
+
+
+@pytest.mark.parametrize("kind", ["line", "spline"])
+def test_huge_waypoints_are_refused_by_the_stroke_first(kind):
+    """Waypoints at 1e200 mm raised a bare OverflowError in the line segment (no file, no stroke named)."""
+    import warnings
+
+    from pdilc_gym.contours import from_waypoints
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for pts, extent in (([(0, 0), (5, 1), (1e200, 5)], r"1e\+200"), ([(-1e308, 0), (0, 2), (1e308, 5)], "inf")):
+            with pytest.raises(ValueError, match=rf"'w' exceeds the 50 mm stroke: x extent {extent} mm"):
+                from_waypoints(pts, kind=kind, name="w")

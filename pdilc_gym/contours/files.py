@@ -190,7 +190,7 @@ def _uniform_times(t, xy, ts, path, lines, resample):
 
 
 def _waypoint_lines(pts, lines, path):
-    same = np.flatnonzero(np.all(np.diff(pts, axis=0) == 0.0, axis=1))
+    same = np.flatnonzero(np.all(pts[1:] == pts[:-1], axis=1))  # (no difference: 1e308 - (-1e308) overflows)
     if same.size:
         k = int(same[0])
         raise ValueError(f"{path}: lines {lines[k]} and {lines[k + 1]} give the same point "
