@@ -5,6 +5,7 @@ from __future__ import annotations
 import zlib
 
 import numpy as np
+import pytest
 
 from pdilc_gym.baselines.score import runner as R
 
@@ -41,3 +42,21 @@ def test_a_robust_record_runs_on_the_drawn_plant():
     assert a["reset_seed"] == R.episode_seed(0, "sector") and c["reset_seed"] == 0
     # trial 0 is the PID alone on the drawn plant: different draws, different errors
     assert len({a["contour_rms_um"][0], b["contour_rms_um"][0], c["contour_rms_um"][0]}) == 3
+
+
+def test_the_reference_runs_on_the_policies_plant_and_noise(monkeypatch):
+    """The norm-optimal reference drew its plant from default_rng(reset_seed) while the policies' env draws it
+    from its np_random's episode seeds: on the robust suite its trial 0 was 296 µm against the policies' 244."""
+    from pdilc_gym.contours import make_contour
+
+    short = make_contour("sector", duration_s=2.0)  # small lifted matrices for the norm-optimal law
+    monkeypatch.setattr(R, "resolve_contour", lambda spec: short)
+    opts = {"plant_perturbation": 0.2, "noise_std_um": 0.5, "encoder_resolution_um": 0.5}
+    job = dict(contour="sector", contour_label="sector", seed=0, trials=2, env_options=opts, capture_path=False,
+               reset_seed=R.episode_seed(0, "test/arcs/000"))
+    pid = R.run_job({**job, "policy": "pid-only", "law": "pdilc"})
+    ref = R.run_job({**job, "policy": R.REFERENCE_NAME, "law": R.REFERENCE_NAME})
+    assert pid["status"] == ref["status"] == "ok"
+    assert ref["contour_rms_um"][0] == pytest.approx(pid["contour_rms_um"][0], rel=1e-12)  # trial 0: PID only
+    other = R.run_job({**job, "policy": "pid-only", "law": "pdilc", "reset_seed": R.episode_seed(1, "x")})
+    assert abs(other["contour_rms_um"][0] / pid["contour_rms_um"][0] - 1) > 1e-3  # another seed, another plant

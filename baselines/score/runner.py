@@ -255,7 +255,10 @@ def _path_data(spec: str, pos0: np.ndarray, pos: np.ndarray) -> dict[str, np.nda
 
 def _run_reference(job: Mapping[str, Any], rec: dict[str, Any]) -> None:
     """Norm-optimal ILC on the core with the env's stage options (no Q-filter: it converges monotonically)."""
+    from gymnasium.utils import seeding
+
     from pdilc_gym.envs.config import EnvConfig
+    from pdilc_gym.envs.episodes import episode_rngs
     from pdilc_gym.ilc import ILCBatch
     from pdilc_gym.normopt import NormOptimalLaw
     from pdilc_gym.qfilters import QFilter
@@ -267,8 +270,9 @@ def _run_reference(job: Mapping[str, Any], rec: dict[str, Any]) -> None:
     stage = Stage(cfg.stage_config)
     contour = _contour_object(job["contour"])
     batch = ILCBatch(stage, NormOptimalLaw(stage, contour.n_samples), contour, 1, QFilter("none"))
-    rng = np.random.default_rng(int(job.get("reset_seed", job["seed"])))
-    plants = [stage.draw_plant(rng)] if stage.config.plant_perturbation > 0 else None
+    # the policies' env at reset(seed=reset_seed): its np_random, then the episode's plant and noise draws
+    plant_rng, rng = episode_rngs(seeding.np_random(int(job.get("reset_seed", job["seed"])))[0])
+    plants = [stage.draw_plant(plant_rng)] if stage.config.plant_perturbation > 0 else None
     m = batch.reset(plants=plants, rng=rng)
     rec["env_spec_kwargs"] = None
     pos0 = np.array(m.position_mm[0])

@@ -27,13 +27,22 @@ from pdilc_gym.envs.rules import RMS_FLOOR_UM, MemberState, StepRules, advance
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
-__all__ = ["EpisodeBatch", "RESET_OPTIONS", "check_q_operators", "info_for_member", "infos_for_members", "add_vector_info"]
+__all__ = ["EpisodeBatch", "RESET_OPTIONS", "check_q_operators", "episode_rngs", "info_for_member", "infos_for_members",
+           "add_vector_info"]
 
 #: Valid keys of ``reset(options=...)``.
 RESET_OPTIONS = ("contour", "plant")
 
 _EVERY = slice(None)  # the index of every member (EpisodeBatch._rows)
 _SEED_HIGH = 2**63 - 1
+
+
+def episode_rngs(generator: np.random.Generator) -> tuple[np.random.Generator, np.random.Generator]:
+    """An episode's plant and noise generators, seeded from the member's ``np_random`` (after a random
+    contour's draw): the one seeding rule of an episode's stage, which the scorer's norm-optimal
+    reference follows to run on the policies' plant and noise."""
+    plant_seed, noise_seed = generator.integers(0, _SEED_HIGH, size=2)
+    return np.random.default_rng(int(plant_seed)), np.random.default_rng(int(noise_seed))
 
 
 class ActionNamesMixin:
@@ -241,9 +250,7 @@ class EpisodeBatch:
         plants = list(self.ilc.plants)
         noise: list[np.random.Generator] = [self._spare] * self.batch_size
         for i, gen in zip(idx, generators):
-            plant_seed, noise_seed = gen.integers(0, _SEED_HIGH, size=2)
-            plant_rng = np.random.default_rng(int(plant_seed))
-            self.noise_rngs[i] = np.random.default_rng(int(noise_seed))
+            plant_rng, self.noise_rngs[i] = episode_rngs(gen)
             noise[i] = self.noise_rngs[i]
             if isinstance(plant_opt, PlantDraw):
                 plants[i] = plant_opt
