@@ -53,6 +53,7 @@ from pdilc_gym.agents.compact import (  # re-exported: pdilc_gym.agents.train sc
 )
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.trained import Agent, ModelRun, check_model_env, group_agents, resolve_run
+from pdilc_gym.baselines.score.config import ROBUST_OPTIONS, SUITE_STAGE_OPTIONS
 
 __all__ = [
     "PERTURBED_ENV", "OTHER_BASELINES", "DEFAULT_SUITES", "DEFAULT_BASELINES", "default_baselines",
@@ -169,7 +170,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--contours-limit", type=int_arg, default=None, metavar="N",
                    help="quick run: only N contours of each suite (round-robin over the families)")
     p.add_argument("--env-kwarg", action="append", default=[], metavar="KEY=VALUE",
-                   help="gym.make keyword argument on top of the suite's options")
+                   help="gym.make keyword argument on top of the suite's options (not the suites' stage options, "
+                        f"{', '.join(SUITE_STAGE_OPTIONS)}: the targets are judged on the suites' stage)")
     p.add_argument("--tuned", nargs="+", default=[], metavar="FILE", help="the scorer's --tuned data files")
     p.add_argument("--trust-model", action="store_true",
                    help="the scorer's --trust-model: load the models with full unpickling (RUNS CODE FROM THE FILES)")
@@ -222,6 +224,25 @@ def _check_readme(args, suites: Sequence[str]) -> None:
 _SET_BY_SUITE_OR_MODEL = ("contour", "law", "max_trials", "action_set")
 
 
+def _env_kwargs(items: Sequence[str]) -> dict[str, Any]:
+    """``--env-kwarg`` items, refused where a suite or the model sets the option (ValueError, one line)."""
+    from pdilc_gym.baselines import score as S
+
+    env_options = dict(S.parse_key_value(kv) for kv in items)
+    for key in _SET_BY_SUITE_OR_MODEL:
+        if key in env_options:
+            raise ValueError(f"--env-kwarg {key}=... is set by the suite or the model, not by hand")
+    changed = [k for k in SUITE_STAGE_OPTIONS if k in env_options]
+    if changed:  # the report described the suite's stage, and the targets were judged on the changed one
+        raise ValueError(f"--env-kwarg {changed[0]}=... changes the suites' stage (robust: "
+                         + ", ".join(f"{k}={v:g}" for k, v in ROBUST_OPTIONS.items()) + "; paper and generalization: "
+                         "the nominal stage) or their divergence rule, on which the targets are judged; score a "
+                         "changed stage with python -m pdilc_gym.baselines.score")
+    S.check_env_options(env_options, _SET_BY_SUITE_OR_MODEL,
+                        "contour, law, max_trials and action_set are set by the suite or the model")
+    return env_options
+
+
 def _check(args) -> dict[str, Any]:
     """Everything checked before any run; returns the plan. Raises ValueError (one line)."""
     from pdilc_gym.baselines import score as S
@@ -247,12 +268,7 @@ def _check(args) -> dict[str, Any]:
     unknown = [b for b in args.baselines if b not in POLICIES]
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; valid: {', '.join(POLICIES)}")
-    env_options = dict(S.parse_key_value(kv) for kv in args.env_kwarg)
-    for key in _SET_BY_SUITE_OR_MODEL:
-        if key in env_options:
-            raise ValueError(f"--env-kwarg {key}=... is set by the suite or the model, not by hand")
-    S.check_env_options(env_options, _SET_BY_SUITE_OR_MODEL,
-                        "contour, law, max_trials and action_set are set by the suite or the model")
+    env_options = _env_kwargs(args.env_kwarg)
     for path in args.tuned:
         if not Path(path).is_file():
             raise ValueError(f"--tuned file not found: {path!r}")

@@ -271,6 +271,9 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(evaluated, tmp_path, mo
         ([good, "--baselines", "pid-only", "--tuned", TUNED_WIDE], "add tuned-robust to --baselines or drop the file"),
         ([good, good], "a model is given twice"),
         ([good, "--env-kwarg", "action_set=gains"], "set by the suite or the model"),
+        # the suites' stage: the report described the suite's and the targets PASSed on an easier one
+        ([good, "--env-kwarg", "plant_perturbation=0"], "--env-kwarg plant_perturbation=... changes the suites' stage"),
+        ([good, "--env-kwarg", "divergence_factor=1000"], "or their divergence rule, on which the targets are judged"),
         ([good, "--ray-address", "auto"], "--ray-address needs --ray"),
     ]
     for argv, message in cases:

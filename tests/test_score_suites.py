@@ -88,3 +88,18 @@ def test_generalization_runs_the_test_split_through_the_adapter(tmp_path, monkey
     assert all(s["n_contours"] == 2 and s["n_runs"] == 4 for s in doc["suite_summary"])
     assert runner.contour_label("test/smooth/001") == "test/smooth/001"  # a split spec resolves by name
     assert suites.suite_contours("robust")[0][2:] == test_split
+
+
+def test_a_suite_run_on_a_changed_stage_says_so(tmp_path, monkeypatch):
+    """The report named the suite's stage ('nominal stage', 'plant_perturbation=0.2') whatever the command line's
+    stage options had made of it (a new-user trial)."""
+    _short_named(monkeypatch)
+    out = tmp_path / "noisy"
+    assert S.main(TINY + ["--suite", "paper", "--noise-std-um", "0.5", "--out", str(out)]) == 0
+    md = (out / "SCORES.md").read_text()
+    assert ("The paper's contours (sector, parabola), on a stage this run changed from the suite's: "
+            "`noise_std_um=0.5` (not the `paper` suite's numbers)") in md
+    assert "nominal stage" not in md.split("## Suite `paper`", 1)[1].split("\n\n", 2)[1]
+    assert S.suite_changes("robust", {"plant_perturbation": 0.2, "noise_std_um": 0.5, "divergence_factor": 10.0}) == {}
+    assert S.suite_changes("robust", {"plant_perturbation": 0.1}) == {"plant_perturbation": 0.1}
+    assert S.suite_changes("generalization", {"divergence_factor": 1000}) == {"divergence_factor": 1000}

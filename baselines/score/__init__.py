@@ -84,9 +84,11 @@ from pdilc_gym.baselines.score.config import (
                                     REPO_ROOT,
                                     ROBUST_OPTIONS,
                                     SCHEMA_ID,
+                                    SUITE_STAGE_OPTIONS,
                                     SUITE_THRESHOLDS_PCT,
                                     SUITES,
                                     THRESHOLDS_PCT,
+                                    suite_changes,
 )
 from pdilc_gym.baselines.score.output import run_output_files, write_outputs
 from pdilc_gym.baselines.score.plots import figure, plot_path, plot_rms, png, quiet
@@ -130,6 +132,6 @@ __all__ = [
     "render_markdown", "render_suite", "best_policies", "policy_label", "policy_labels", "slug", "fmt_value",
     "figure", "png", "plot_rms", "plot_path", "quiet", "parse_seeds", "parse_key_value", "build_parser",
     "check_args", "check_distinct", "check_seeds", "check_trials", "check_tuned_use", "check_env_options",
-    "policy_kind", "suite_contours", "suite_env_options", "suite_summary",
+    "policy_kind", "suite_contours", "suite_env_options", "suite_summary", "suite_changes", "SUITE_STAGE_OPTIONS",
     "test_split_contours", "atomic_write_bytes", "atomic_write_text", "model_action_sets",
 ]

@@ -9,7 +9,7 @@ from typing import Any
 __all__ = ["ENV_ID", "SCHEMA_ID", "DEFAULT_CONTOURS", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "DEFAULT_OUT",
            "THRESHOLDS_PCT", "SUITE_THRESHOLDS_PCT", "REFERENCE_NAME", "REFERENCE_LABEL", "ENV_OPTIONS", "REPO_ROOT",
            "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS", "MAX_DETAILED_CONTOURS", "SAME_EPISODE_NOTE",
-           "nominal_noise_free"]
+           "nominal_noise_free", "SUITE_STAGE_OPTIONS", "SUITE_CONTOURS_TEXT", "suite_changes"]
 
 ENV_ID = "PDILCStage-v0"
 SCHEMA_ID = "pdilc-gym/scores/1"
@@ -39,12 +39,38 @@ SUITES = ("paper", "generalization", "robust")
 #: Stage options of the ``robust`` suite (``gym.make`` keyword arguments).
 ROBUST_OPTIONS: dict[str, float] = {"plant_perturbation": 0.2, "encoder_resolution_um": 0.5, "noise_std_um": 0.5}
 #: One line per suite for the report.
-SUITE_DESCRIPTIONS = {
-    "paper": "The paper's contours (sector, parabola), nominal stage",
-    "generalization": "The test split of the procedural contours (never seen in training), nominal stage",
-    "robust": "The paper's contours and the test split, stage with "
-              + ", ".join(f"`{k}={v:g}`" for k, v in ROBUST_OPTIONS.items()) + " (the plant drawn at each reset)",
+SUITE_CONTOURS_TEXT = {
+    "paper": "The paper's contours (sector, parabola)",
+    "generalization": "The test split of the procedural contours (never seen in training)",
+    "robust": "The paper's contours and the test split",
 }
+SUITE_DESCRIPTIONS = {
+    suite: text + (", stage with " + ", ".join(f"`{k}={v:g}`" for k, v in ROBUST_OPTIONS.items())
+                   + " (the plant drawn at each reset)" if suite == "robust" else ", nominal stage")
+    for suite, text in SUITE_CONTOURS_TEXT.items()
+}
+
+
+#: The options that make a suite's stage and its scoring rule: the robust suite's :data:`ROBUST_OPTIONS`,
+#: the other suites' nominal stage (the env's defaults), the project's divergence rule.
+SUITE_STAGE_OPTIONS = ("plant_perturbation", "encoder_resolution_um", "noise_std_um", "saturation_v", "divergence_factor")
+
+
+def suite_changes(suite: str, env_options: Mapping[str, Any]) -> dict[str, Any]:
+    """The :data:`SUITE_STAGE_OPTIONS` among ``env_options`` (the run's ``gym.make`` keywords) whose value is not
+    the suite's own: a run with any is not the suite's stage, and its numbers are not the suite's.
+
+    >>> suite_changes("robust", {**ROBUST_OPTIONS, "lead": 5}), suite_changes("paper", {"noise_std_um": 5.0})
+    ({}, {'noise_std_um': 5.0})
+    """
+    import dataclasses
+
+    from pdilc_gym.envs.config import EnvConfig
+
+    own = {f.name: f.default for f in dataclasses.fields(EnvConfig) if f.name in SUITE_STAGE_OPTIONS}
+    if suite == "robust":
+        own.update(ROBUST_OPTIONS)
+    return {k: env_options[k] for k in SUITE_STAGE_OPTIONS if k in env_options and env_options[k] != own[k]}
 
 
 #: The reports' note on a nominal, noise-free stage (:func:`nominal_noise_free`).

@@ -17,10 +17,12 @@ from pdilc_gym.baselines.score.config import (
     REFERENCE_LABEL,
     REFERENCE_NAME,
     SAME_EPISODE_NOTE,
+    SUITE_CONTOURS_TEXT,
     SUITE_DESCRIPTIONS,
     SUITE_THRESHOLDS_PCT,
     THRESHOLDS_PCT,
     nominal_noise_free,
+    suite_changes,
 )
 
 __all__ = ["dumps_scores", "to_csv", "render_markdown", "best_policies", "policy_label", "policy_labels", "slug",
@@ -197,7 +199,8 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         lines.append(f"* Data: {', '.join(f'[`{f}`]({f})' for f in data_files)} (schema in `baselines/score/schema.py`).")
     lines.append("")
     if cfg.get("suite") and doc.get("suite_summary") is not None:
-        lines += render_suite(cfg["suite"], doc["suite_summary"], labels, doc.get("suite_notes", ()))
+        lines += render_suite(cfg["suite"], doc["suite_summary"], labels, doc.get("suite_notes", ()),
+                              changes=suite_changes(cfg["suite"], cfg.get("env_options") or {}))
     contours = cfg["contours"]
     best = best_policies(summary)
     if len(contours) > MAX_DETAILED_CONTOURS:
@@ -274,9 +277,15 @@ def _table_row(s: Mapping[str, Any], labels: Mapping[str, str]) -> str:
 
 
 def render_suite(suite: str, summary: Sequence[Mapping[str, Any]], labels: Mapping[str, str],
-                 notes: Sequence[str] = (), thresholds: Sequence[float] = SUITE_THRESHOLDS_PCT) -> list[str]:
-    """The ``SCORES.md`` lines of a suite's summary table (:func:`pdilc_gym.baselines.score.suites.suite_summary`)."""
+                 notes: Sequence[str] = (), thresholds: Sequence[float] = SUITE_THRESHOLDS_PCT,
+                 changes: Mapping[str, Any] | None = None) -> list[str]:
+    """The ``SCORES.md`` lines of a suite's summary table (:func:`pdilc_gym.baselines.score.suites.suite_summary`);
+    ``changes``: the suite's stage options the run changed (:func:`~pdilc_gym.baselines.score.config.suite_changes`),
+    named in place of the suite's stage."""
     what = SUITE_DESCRIPTIONS.get(suite, suite)
+    if changes:
+        what = (f"{SUITE_CONTOURS_TEXT[suite]}, on a stage this run changed from the suite's: "
+                f"{', '.join(f'`{k}={v}`' for k, v in changes.items())} (not the `{suite}` suite's numbers)")
     heads = " | ".join(f"trials to {p:g} %" for p in thresholds)
     lines = [f"## Suite `{suite}`", "", f"{what}. Per policy and law over every contour and seed: final RMS of the "
              "runs that did not diverge (mean, median, worst) [µm], divergences, failures, and the trials needed "
