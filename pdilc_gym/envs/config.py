@@ -34,7 +34,8 @@ from pdilc_gym.contours import PROCEDURAL_FAMILIES, SPLITS, Contour
 from pdilc_gym.contours.catalog import FAMILIES, pdilc_hint, random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR
 from pdilc_gym.envs.features import GAIN_RANGE_SETS, LEAD_MAX_SAMPLES
-from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LearningLaw, gain_names, law_names
+from pdilc_gym.envs.rules import REWARD_IS_LOG_IMPROVEMENT, REWARDS
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LearningLaw, gain_names, law_class, law_names
 from pdilc_gym.laws.base import check_coupling
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, DEFAULT_Q_ORDER, Q_FILTER_KINDS, QFilter
 from pdilc_gym.stage import StageConfig
@@ -42,8 +43,6 @@ from pdilc_gym.stage import StageConfig
 __all__ = ["EnvConfig", "default_config", "random_family", "REWARDS", "ACTION_SETS", "END_OF_RUN_MODES", "MAX_LEAD_SAMPLES",
            "FOCUS_MAX_DRAWS", "TRAIN_DRAW_OPTIONS", "check_one_shot"]
 
-#: Valid ``reward`` values (see the env docstring, "Rewards").
-REWARDS = ("log_improvement", "neg_log_rms")
 #: Valid ``action_set`` values.
 ACTION_SETS = ("gains", "gains+filter")
 #: Valid ``end_of_run`` values: how the last trial of the budget ends the episode.
@@ -146,7 +145,7 @@ class EnvConfig:
         the plant are drawn again from the env's ``np_random`` (at most :data:`FOCUS_MAX_DRAWS`
         draws per reset, then the last is kept). The first learning update is driven by the axis
         errors, so a high ratio is a contour whose first trials run towards the divergence rule;
-        they are about 2 % of the train draws at ratio 20. Needs ``contour="random..."`` and
+        they are about 1.3 % of the train draws at ratio 20 (4 % at 12). Needs ``contour="random..."`` and
         ``contour_split="train"``: validation and test draws are never reshaped. Must be >= 0.
     focus_keep : float
         The probability of keeping a draw below ``focus_axis_ratio``, in (0, 1]; default 0.25.
@@ -249,8 +248,8 @@ class EnvConfig:
         if family not in valid:
             raise ValueError(f"unknown procedural family in contour={self.contour!r}; valid: 'random' or "
                              f"{', '.join(f'random:{f}' for f in PROCEDURAL_FAMILIES)}")
-        if self.law == "pdilc" and not all(FAMILIES[f].function_of_x for f in self.random_families):
-            raise ValueError(f"law pdilc cannot use contour={self.contour!r}: y is not a function of x on every "
+        if law_class(self.law).uses_position_domain and not all(FAMILIES[f].function_of_x for f in self.random_families):
+            raise ValueError(f"law {self.law} cannot use contour={self.contour!r}: y is not a function of x on every "
                              f"contour of it; {pdilc_hint()}")
 
     def _check_focus(self) -> None:
@@ -367,7 +366,7 @@ class EnvConfig:
         """The return of a diverged episode (the one rule of the divergence penalty): ``-(log f + 1)`` for
         ``log_improvement``, ``-(max_trials log f + 1)`` for ``neg_log_rms``, minus ``divergence_penalty``.
         Every episode that ends no worse than trial 0 returns more."""
-        trials = 1 if self.reward == "log_improvement" else self.max_trials
+        trials = 1 if REWARD_IS_LOG_IMPROVEMENT[self.reward] else self.max_trials
         return -(trials * self.log_divergence_factor + 1.0) - self.divergence_penalty
 
 

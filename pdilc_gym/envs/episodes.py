@@ -23,7 +23,7 @@ import numpy as np
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, Contour, make_contour, procedural_contour, sample_contour
 from pdilc_gym.envs.config import FOCUS_MAX_DRAWS, EnvConfig, random_family
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker, is_every_row
-from pdilc_gym.envs.rules import RMS_FLOOR_UM, MemberState, StepRules, advance
+from pdilc_gym.envs.rules import REWARD_IS_LOG_IMPROVEMENT, RMS_FLOOR_UM, MemberState, StepRules, advance
 from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
@@ -137,9 +137,9 @@ class EpisodeBatch:
         self.axis_history: list[list[list[float]]] = [[] for _ in range(b)]  # [x, y] per trial [µm]
         self.peak_history: list[list[float]] = [[] for _ in range(b)]  # peak contour error per trial [µm]
         self._spare = np.random.default_rng(0)  # stands in for members not stepped (never drawn from)
-        self._base_name = "log_improvement" if config.reward == "log_improvement" else "neg_log_rms"
-        self._rules = StepRules(config.divergence_factor, config.reward == "log_improvement", config.diverged_return,
-                                config.max_trials, self._terminate_at_end)
+        self._base_name = config.reward  # the law's term of the reward, in reward_components
+        self._rules = StepRules(config.divergence_factor, REWARD_IS_LOG_IMPROVEMENT[config.reward],
+                                config.diverged_return, config.max_trials, self._terminate_at_end)
 
     # ------------------------------------------------------------------ spaces
     @property
@@ -352,7 +352,7 @@ class EpisodeBatch:
         rms = np.array([self.history[i][-1] for i in idx])
         axis = np.array([self.axis_history[i][-1] for i in idx])
         peak = np.array([self.peak_history[i][-1] for i in idx])
-        if cfg.reward == "log_improvement":
+        if REWARD_IS_LOG_IMPROVEMENT[cfg.reward]:
             with np.errstate(invalid="ignore", divide="ignore"):
                 final = np.maximum(np.nan_to_num(rms, nan=np.inf), RMS_FLOOR_UM)
                 total = np.log(np.maximum(self.rms0[idx], RMS_FLOOR_UM) / final)

@@ -29,10 +29,16 @@ import numpy as np
 
 from pdilc_gym.divergence import diverged
 
-__all__ = ["RMS_FLOOR_UM", "StepRules", "MemberState", "StepOutcome", "advance"]
+__all__ = ["RMS_FLOOR_UM", "REWARDS", "REWARD_IS_LOG_IMPROVEMENT", "StepRules", "MemberState", "StepOutcome", "advance"]
 
 #: Floor of RMS values inside the rewards' logs [µm] (degenerate, motionless references).
 RMS_FLOOR_UM = 1e-12
+
+#: The rewards (``EnvConfig.reward``), each with the compiled passes' flag: ``log(prev / rms)`` (True) or
+#: ``-log(rms / rms0)`` (False). The one table of the rewards: a name without a rule here is not a reward.
+REWARD_IS_LOG_IMPROVEMENT = {"log_improvement": True, "neg_log_rms": False}
+#: Valid ``reward`` values (see the env docstring, "Rewards").
+REWARDS = tuple(REWARD_IS_LOG_IMPROVEMENT)
 
 
 class StepRules(NamedTuple):
