@@ -45,7 +45,7 @@ from pdilc_gym.contours.catalog import FAMILIES, random_family
 from pdilc_gym.contours.files import from_csv_command_line
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.ilc import PAPER_CONTOURS, ILCBatch, resolve_gains, run_ilc
-from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LAWS, LearningLaw, gain_names
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LAWS, LearningLaw, gain_names, law_class
 from pdilc_gym.lifted import LiftedModel
 from pdilc_gym.qfilters import DEFAULT_Q_CUTOFF_HZ, DEFAULT_Q_ORDER, Q_FILTER_KINDS, Q_ORDERS, QFilter
 from pdilc_gym.stage import Stage, StageConfig
@@ -171,7 +171,7 @@ def _contour(text: str, ts_s: float, seed: int = 0):
 
 def _usable_by(law: str, contour) -> None:
     """Refuse a contour that ``law`` cannot learn on, naming the built-in contours it accepts."""
-    if law != "pdilc":
+    if not law_class(law).uses_position_domain:
         return
     try:
         contour.y_ref_of_x_mm(contour.x_mm)
@@ -185,10 +185,11 @@ def _usable_by(law: str, contour) -> None:
             except ValueError:
                 continue
         fams = ", ".join(f"random:{n}" for n, f in FAMILIES.items() if f.function_of_x)
+        others = " and ".join(n for n in LAWS if not law_class(n).uses_position_domain)
         raise ValueError(
-            f"law pdilc cannot use contour {contour.name!r}: y is not a function of x on every segment; pdilc "
-            f"accepts contours whose y is a function of x (built in: {', '.join(ok)}); ccilc and tdilc accept every "
-            f"contour; pdilc also accepts every contour of the procedural families {fams}; "
+            f"law {law} cannot use contour {contour.name!r}: y is not a function of x on every segment; {law} "
+            f"accepts contours whose y is a function of x (built in: {', '.join(ok)}); {others} accept every "
+            f"contour; {law} also accepts every contour of the procedural families {fams}; "
             "'python -m pdilc_gym contours' lists them"
         ) from None
 

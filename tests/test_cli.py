@@ -227,14 +227,14 @@ def test_contours_command_prints_the_table_and_json(capsys):
     code, out, err = _main(["contours"], capsys)
     assert code == 0 and err == "" and out == contour_table() + "\n"
     rows = {line.split()[0]: line.split() for line in out.splitlines()[1:]}
-    assert rows["circle"][1] == "no" and rows["circle"][-2:] == ["tdilc,", "ccilc"]  # PDILC cannot use it
-    assert rows["sector"][-3:] == ["pdilc,", "tdilc,", "ccilc"]
+    assert rows["circle"][1] == "no" and rows["circle"][-2:] == ["ccilc,", "tdilc"]  # PDILC cannot use it
+    assert rows["sector"][-3:] == ["pdilc,", "ccilc,", "tdilc"]
     assert {"random:smooth", "random:polyline", "random:arcs", "random:mixed"} <= set(rows)
     code, out, err = _main(["contours", "--json"], capsys)
     data = json.loads(out)
     assert code == 0 and [d["name"] for d in data] == [r.name for r in contour_info()]
     by_name = {d["name"]: d for d in data}
-    assert by_name["figure-eight"]["laws"] == ["tdilc", "ccilc"] and not by_name["figure-eight"]["pdilc_usable"]
+    assert by_name["figure-eight"]["laws"] == ["ccilc", "tdilc"] and not by_name["figure-eight"]["pdilc_usable"]
     assert by_name["random:mixed"]["source"] == "procedural" and by_name["random:mixed"]["kernels"]
 
 

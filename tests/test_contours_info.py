@@ -31,7 +31,7 @@ def test_builtin_rows_match_the_contours():
     assert [n for n in CONTOURS if rows[n].pdilc_usable] == ["sector", "parabola", "line", "polygon", "spline"]
     assert [n for n in CONTOURS if rows[n].closed] == ["sector", "circle", "figure-eight", "polygon"]
     assert [n for n in CONTOURS if not rows[n].kernels] == ["figure-eight"]
-    assert rows["sector"].as_dict()["laws"] == ["pdilc", "tdilc", "ccilc"]
+    assert rows["sector"].as_dict()["laws"] == ["pdilc", "ccilc", "tdilc"]  # the registry's order (LAWS)
 
 
 def test_family_rows_hold_for_every_fixed_contour():

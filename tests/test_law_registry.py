@@ -267,3 +267,21 @@ def test_coupling_is_the_option_of_the_laws_it_changes(toy):
         gym.make("PDILCStage-v0", law="toy-fixed-p", coupling="circular")
     with pytest.raises(ValueError, match="law='toy-fixed-p' has none"):
         run_ilc("sector", "toy-fixed-p", {}, trials=1, coupling="circular")
+
+
+def test_a_registered_law_is_listed_by_the_contour_table():
+    """contour_info() named the three built-in laws by hand: a registered law never appeared (a contributor trial)."""
+    from pdilc_gym.contours import contour_info
+    from pdilc_gym.laws import PDILC, register_law, unregister_law
+
+    @dataclass(frozen=True)
+    class ToyPosition(PDILC):
+        name: str = "toy-position"
+
+    register_law(ToyPosition)
+    try:
+        rows = {r.name: r for r in contour_info()}
+        assert "toy-position" in rows["sector"].laws and "toy-position" not in rows["circle"].laws
+    finally:
+        unregister_law("toy-position")
+    assert "toy-position" not in {r.name: r for r in contour_info()}["sector"].laws

@@ -66,8 +66,11 @@ class ContourInfo:
 
     @property
     def laws(self) -> tuple[str, ...]:
-        """The learning laws that accept it (``tdilc`` and ``ccilc`` always)."""
-        return ("pdilc", "tdilc", "ccilc") if self.pdilc_usable else ("tdilc", "ccilc")
+        """The registered learning laws that accept it: every law outside the position domain (``tdilc`` and
+        ``ccilc`` built in) always, those in it (``pdilc``) where ``pdilc_usable``."""
+        from pdilc_gym.laws import law_class, law_names  # (the laws import the contours)
+
+        return tuple(n for n in law_names() if self.pdilc_usable or not law_class(n).uses_position_domain)
 
     def as_dict(self) -> dict:
         """A JSON-ready dict (with ``laws``)."""
