@@ -102,3 +102,53 @@ def test_no_import_cycle() -> None:
         if m not in state:
             visit(m, [m])
     assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
+
+
+def _raw_imports(path: Path) -> set[str]:
+    """Every absolute module name ``path`` imports at run time (``pdilc_gym.baselines`` read as ``baselines``, the
+    consumer folders' installed names)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skip = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+            for n in ast.walk(node)}
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names.add(node.module)
+            names.update(f"{node.module}.{a.name}" for a in node.names)
+    out = set()
+    for n in names:
+        for pkg in ("baselines", "agents", "benchmarks"):
+            if n == f"pdilc_gym.{pkg}" or n.startswith(f"pdilc_gym.{pkg}."):
+                n = n[len("pdilc_gym."):]
+        out.add(n)
+    return out
+
+
+#: The physics layer (docs/ARCHITECTURE.md): plants and the trial simulator, Q-filters, contours, laws.
+PHYSICS = ("pdilc_gym.stage", "pdilc_gym._plant_forms", "pdilc_gym.qfilters", "pdilc_gym.contours", "pdilc_gym.laws")
+#: What the physics must not import: the layers above it, and the RL stack.
+ABOVE_PHYSICS = ("pdilc_gym.ilc", "pdilc_gym.trial", "pdilc_gym._ilc_args", "pdilc_gym.lifted", "pdilc_gym.normopt",
+                 "pdilc_gym.envs", "pdilc_gym.cli", "baselines", "agents", "benchmarks", "gymnasium",
+                 "stable_baselines3", "torch")
+
+
+def _under(name: str, prefixes) -> bool:
+    return any(name == p or name.startswith(p + ".") for p in prefixes)
+
+
+def test_the_layers_import_only_below_them() -> None:
+    """The physics knows nothing of the trial pipeline, the envs or Gymnasium; the envs nothing of SB3, torch or
+    the consumers (the compiled kernels' codes are shared with the physics: see the layer table)."""
+    bad = []
+    for path in _sources():
+        mod, imports = _module_name(path), _raw_imports(path)
+        if _under(mod, PHYSICS):
+            bad += [f"{mod} imports {n}" for n in sorted(imports) if _under(n, ABOVE_PHYSICS)]
+        if _under(mod, ("pdilc_gym.envs",)):
+            bad += [f"{mod} imports {n}" for n in sorted(imports)
+                    if _under(n, ("baselines", "agents", "benchmarks", "stable_baselines3", "torch", "pdilc_gym.cli"))]
+    assert not bad, "\n".join(bad)
