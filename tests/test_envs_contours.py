@@ -228,3 +228,21 @@ def test_focus_thins_the_train_draws_below_the_ratio():
 def test_focus_bad_values_are_refused_at_construction(kw, match):
     with pytest.raises(ValueError, match=match):
         gym.make("PDILCStage-v0", **kw)
+
+
+def test_the_documented_shares_of_high_axis_ratio_draws():
+    """README: 4.1 % of PDILCBench-v2's train draws have |axis RMS_0| / RMS_0 above 12, 17 % with
+    focus_axis_ratio=12, focus_keep=0.2 (5,120 draws); EnvConfig: about 1.3 % above 20. The README said 4.5 % and
+    19 %, the docstring 2 % (a docs audit); here 512 draws each, within about three binomial errors."""
+    shares = {}
+    for name, kw in (("plain", {}), ("focus", dict(focus_axis_ratio=12.0, focus_keep=0.2))):
+        envs = gym.make_vec("PDILCBench-v2", num_envs=64, **kw)
+        ratios = []
+        for r in range(8):
+            _, info = envs.reset(seed=10_000 + 64 * r)
+            axis = np.stack(info["axis_rms_um"])
+            ratios += list(np.hypot(axis[:, 0], axis[:, 1]) / np.asarray(info["contour_rms_um"]))
+        shares[name] = np.asarray(ratios)
+    assert 100 * np.mean(shares["plain"] > 12) == pytest.approx(4.1, abs=2.7)
+    assert 100 * np.mean(shares["plain"] > 20) == pytest.approx(1.3, abs=1.5)
+    assert 100 * np.mean(shares["focus"] > 12) == pytest.approx(17.2, abs=5.0)

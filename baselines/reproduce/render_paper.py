@@ -41,7 +41,8 @@ def section_header(res, cmd: str, commit: str, version: str, runtime_s: float) -
             "The paper (Ling, Feng, Ming and Xiao, *Precision contour tracking using feedback-feedforward integrated "
             "control for a 2-DOF manipulation system*, 2018) reports lifted convergence numbers (Table 2) and "
             "experimental contour-RMS reductions; this report runs the same setting in simulation and puts our "
-            "numbers beside theirs. Decisions D1-D10 refer to `PAPER-NOTES.md` (copied as `docs/DECISIONS.md`).", ""]
+            "numbers beside theirs. Decisions D1-D10 are the sections of [DECISIONS.md](DECISIONS.md), a copy of the "
+            "project's planning notes (PAPER-NOTES, which the code cites).", ""]
 
 
 def _plant_rows(res) -> list[list[str]]:
