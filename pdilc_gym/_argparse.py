@@ -84,10 +84,10 @@ def int_arg(text: str) -> int:
     ...     print(exc)
     invalid int value: '2_0'
     """
+    from pdilc_gym._checks import int_from_text
+
     try:
-        if "_" in text:
-            raise ValueError(text)
-        return int(text)
+        return int_from_text(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["is_real", "is_int", "real", "float_from_text"]
+__all__ = ["is_real", "is_int", "real", "float_from_text", "int_from_text"]
 
 
 def is_real(value: Any) -> bool:
@@ -56,3 +56,14 @@ def float_from_text(text: str) -> float:
     if "_" in text:
         raise ValueError(f"could not convert string to float: {text!r}")
     return float(text)
+
+
+def int_from_text(text: str) -> int:
+    """``int(text)`` of an integer as written, underscores refused as in :func:`float_from_text`.
+
+    >>> int_from_text("20")
+    20
+    """
+    if "_" in text:
+        raise ValueError(f"invalid literal for int() with base 10: {text!r}")
+    return int(text)
