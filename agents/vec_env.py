@@ -39,7 +39,8 @@ Options of the training (:mod:`pdilc_gym.agents.train`):
 ``get_attr`` / ``set_attr`` / ``env_method`` reach each member's view of the single env's public
 API (:data:`MEMBER_ATTRIBUTES`, :data:`MEMBER_METHODS`):
 
-* attributes: ``config``, ``render_mode``, ``metadata``, ``observation_space``, ``action_space``,
+* attributes: ``config``, ``render_mode``, ``metadata``, ``spec`` (the single env's, which ``gym.make`` builds
+  the member's environment from), ``observation_space``, ``action_space``,
   ``gain_names``, ``action_names``, ``observation_names`` (shared by all members, read-only),
   ``np_random`` (the member's generator; settable), ``learning_curve_um`` (the member's contour
   RMS per trial so far), ``contour`` (the member's current contour name);

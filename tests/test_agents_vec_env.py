@@ -190,6 +190,10 @@ def test_member_api():
     assert venv.has_attr("np_random") and not venv.has_attr("no_such_thing")
     for name in MEMBER_ATTRIBUTES:
         assert len(venv.get_attr(name)) == 3
+    spec = venv.get_attr("spec", indices=0)[0]  # a member's spec builds the member's env (DummyVecEnv's have one)
+    made = gym.make(spec).unwrapped.config
+    assert spec.id == "PDILCStage-v0" and spec.max_episode_steps == 2 and made.contour_label == venv.config.contour_label
+    assert {**made.to_kwargs(), "contour": None} == {**venv.config.to_kwargs(), "contour": None}
     venv.reset()
     obs, _, _, _ = venv.step(np.stack(actions))
     assert [len(c) for c in venv.get_attr("learning_curve_um")] == [2, 2, 2]
@@ -205,8 +209,8 @@ def test_member_api():
         venv.set_attr("config", None)
     with pytest.raises(AttributeError, match="supports env_method of gains_to_action"):
         venv.env_method("reset")
-    with pytest.raises(AttributeError, match="no attribute 'spec'"):
-        venv.get_attr("spec")
+    with pytest.raises(AttributeError, match="no attribute 'bogus'"):
+        venv.get_attr("bogus")
     with pytest.raises(ValueError, match="actions must have shape"):
         venv.step(np.zeros((2, 6), dtype=np.float32))
 

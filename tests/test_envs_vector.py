@@ -201,8 +201,11 @@ def test_call_get_attr_and_set_attr_answer_as_sync_vector_envs_do():
         envs.reset(seed=3)
         envs.step(np.full((2, 6), -0.875, dtype=np.float32))
     assert batched.np_random_seed == 3  # VectorEnv.reset's record of the seed
-    for name in ("gain_names", "action_names", "observation_names", "render_mode", "learning_curve_um"):
-        assert batched.get_attr(name) == sync.get_attr(name), name
+    for name in ("gain_names", "action_names", "observation_names", "render_mode", "learning_curve_um", "spec"):
+        assert batched.get_attr(name) == sync.get_attr(name), name  # spec: it raised (users read .id from it)
+    bench = [gym.make_vec(i, num_envs=2, vectorization_mode=m).get_attr("spec")[0]
+             for i in ("PDILCBench-v2", "PDILCGainTuning-v0") for m in ("vector_entry_point", "sync")]
+    assert bench[0] == bench[1] and bench[2] == bench[3] and bench[2].max_episode_steps == 1
     gains = {"kp_x": 0.2, "ki_x": 0.1, "kd_x": 0.0, "kp_y": 0.2, "ki_y": 0.1, "kd_y": 0.0}
     for a, b in zip(batched.call("gains_to_action", gains), sync.call("gains_to_action", gains), strict=True):
         np.testing.assert_array_equal(a, b)

@@ -5,7 +5,8 @@ Both batched vector envs (Gymnasium's :class:`~pdilc_gym.envs.vector_env.PDILCSt
 :class:`pdilc_gym.agents.vec_env.BatchedPDILCVecEnv`, whose ``get_attr``, ``set_attr`` and ``env_method``
 follow ``DummyVecEnv``'s) answer per-member questions through :class:`MemberView`:
 
-* attributes (:data:`MEMBER_ATTRIBUTES`): ``config``, ``render_mode``, ``metadata``, ``observation_space``,
+* attributes (:data:`MEMBER_ATTRIBUTES`): ``config``, ``render_mode``, ``metadata``, ``spec`` (the single env's:
+  what ``gym.make(spec)`` builds is the member's environment), ``observation_space``,
   ``action_space`` (the single env's), ``gain_names``, ``action_names``, ``observation_names`` (shared by all
   members, read-only), ``np_random`` (the member's generator; settable), ``learning_curve_um`` (the member's
   contour RMS per trial so far), ``contour`` (the member's current contour name);
@@ -17,10 +18,12 @@ follow ``DummyVecEnv``'s) answer per-member questions through :class:`MemberView
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.utils import seeding
 
 from pdilc_gym.envs.config import EnvConfig
@@ -29,10 +32,13 @@ from pdilc_gym.envs.stage_env import PDILCStageEnv
 __all__ = ["MemberView", "MEMBER_ATTRIBUTES", "MEMBER_METHODS", "SINGLE_METADATA", "member_generator"]
 
 #: Attributes a member view gives per member (``np_random`` is also settable with ``set_attr``).
-MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "observation_space", "action_space", "gain_names",
+MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "spec", "observation_space", "action_space", "gain_names",
                      "action_names", "observation_names", "np_random", "learning_curve_um", "contour")
 #: Methods ``env_method`` calls per member.
 MEMBER_METHODS = ("gains_to_action", "action_to_gains", "trajectory", "render")
+
+#: ``gym.make_vec``'s keywords of a vector env's spec, not the single env's.
+_VECTOR_KWARGS = ("num_envs", "vectorization_mode", "vector_kwargs", "wrappers")
 
 #: The single env's metadata, which a member reports.
 SINGLE_METADATA = PDILCStageEnv.metadata
@@ -85,6 +91,20 @@ class MemberView:
     @property
     def metadata(self) -> dict[str, Any]:
         return dict(SINGLE_METADATA)
+
+    @property
+    def spec(self) -> EnvSpec:
+        """The single env's spec, as ``SyncVectorEnv``'s members have it (``get_attr("spec")[0].id``,
+        ``.max_episode_steps``): the vector env's ``gym.make_vec`` spec without the vector keywords, or, for a
+        vector env built directly, the registration of its env class with its configuration's keywords."""
+        venv = self._venv
+        made = getattr(venv, "spec", None)
+        if isinstance(made, EnvSpec):
+            kwargs = {k: v for k, v in made.kwargs.items() if k not in _VECTOR_KWARGS}
+            return dataclasses.replace(made, kwargs=kwargs)
+        one_shot = getattr(venv, "_one_shot", False)
+        return dataclasses.replace(gym.spec("PDILCGainTuning-v0" if one_shot else "PDILCStage-v0"),
+                                   kwargs=venv.config.to_kwargs(), max_episode_steps=1 if one_shot else venv.config.max_trials)
 
     @property
     def observation_space(self) -> gym.Space:
