@@ -170,7 +170,8 @@ def _section_suite(suite: str, s: Mapping[str, Any], figures: Mapping[str, str])
     L += [f"* {n}" for n in notes] + ([""] if notes else [])
     L += _suite_table(s["rows"])
     if f"curves_{suite}" in figures:
-        L += [f"![mean contour RMS per trial, {suite}]({figures[f'curves_{suite}']})", ""]
+        L += [f"![mean contour RMS per trial, {suite}]({figures[f'curves_{suite}']})", "",
+              "(Mean over the suite's episodes; a diverged episode counts at its last trial's RMS from there on.)", ""]
     if suite == "paper" and s.get("paper"):
         L += _paper_table(s["paper"])
     L += _losses(suite, s, figures)
@@ -244,7 +245,8 @@ def _first_trials(s: Mapping[str, Any], n: int = 6) -> list[str]:
     agents = [k for k, v in curves.items() if v["kind"] == "agent"]
     if not ref or not agents:
         return []
-    L = ["Mean contour RMS over the suite's episodes in the first trials [µm] (agent: median over seeds):", "",
+    L = ["Mean contour RMS over the suite's episodes in the first trials [µm] (agent: median over seeds; a diverged "
+         "episode counts at its last trial's RMS from there on):", "",
          "| trial | " + " | ".join(agents) + " | tuned-robust |", "|---|" + "---|" * (len(agents) + 1)]
     for j in range(min(n, len(ref))):
         cells = []

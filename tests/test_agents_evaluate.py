@@ -513,3 +513,14 @@ def test_robust_seeds_without_the_robust_suite_are_refused(evaluated, capsys):
     argv = [str(evaluated["runs"][0]), "--suites", "paper", "--robust-seeds", "1", "2", "--out", "unused", "--no-progress"]
     assert E.main(argv) == 2
     assert "--robust-seeds are the robust suite's seeds, and --suites paper does not run it" in capsys.readouterr().err
+
+
+def test_a_diverged_episode_holds_its_last_rms_in_the_mean_curve():
+    """The suite curves averaged the survivors only after a divergence: a baseline's mean fell as if the diverged
+    episode had converged (a figures review)."""
+    from pdilc_gym.agents.analysis import _mean_curve
+
+    recs = [dict(status="ok", diverged=False, contour_rms_um=[10.0, 5.0, 2.0]),
+            dict(status="ok", diverged=True, contour_rms_um=[10.0, 200.0]),
+            dict(status="failed", diverged=False, contour_rms_um=[1.0])]
+    assert _mean_curve(recs) == [10.0, 102.5, 101.0]

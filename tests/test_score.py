@@ -319,3 +319,19 @@ def test_the_scorer_and_the_agents_report_share_the_same_episode_rule():
         s = {"env_options": opts, "contours": ["sector"], "seeds": [0, 1], "elapsed_s": 1.0, "notes": [], "rows": []}
         text = "\n".join(agents_report._section_suite("paper", s, {}))
         assert (f"* {SAME_EPISODE_NOTE}" in text) == nominal_noise_free(opts) == (not set(opts) - {"saturation_v"})
+
+
+def test_the_rms_figure_draws_the_mean_of_every_seed_apart_from_the_survivors():
+    """After a seed diverged the mean line went on over the survivors, as if the policy had converged, and nothing
+    explained the crosses or the band (a figures review)."""
+    from pdilc_gym.baselines.score.plots import _draw_policy, figure
+
+    ax = figure((4, 3)).subplots()
+    rs = [dict(diverged=False, contour_rms_um=[10.0, 5.0, 2.0, 1.0]), dict(diverged=True, contour_rms_um=[10.0, 300.0])]
+    seen = _draw_policy(ax, rs, "C0", "p", 0.0)
+    assert seen == {"partial", "band", "diverged"}
+    solid, dashed, cross = ax.lines
+    assert list(solid.get_xdata()) == [0, 1] and list(solid.get_ydata()) == [10.0, 152.5]  # both seeds ran trial 1
+    assert solid.get_linestyle() == "-" and dashed.get_linestyle() == "--" and list(dashed.get_xdata()) == [1, 2, 3]
+    assert cross.get_marker() == "x" and list(cross.get_ydata()) == [300.0]
+    assert _draw_policy(figure((4, 3)).subplots(), rs[:1], "C0", "p", 0.0) == set()
