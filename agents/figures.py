@@ -88,7 +88,7 @@ def plot_training(metas: Mapping[str, Mapping[str, Any]], summary: Mapping[str, 
         ax.set_yscale("log")
         plain_log_ticks(ax.yaxis)
         ax.set_title(f"{contour}: RMS at trial {summary['trials']} (deterministic)", fontsize=9)
-        ax.set_xlabel("training steps (ILC trials)")
+        _steps_axis(ax)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=6.5)
     axes[0].set_ylabel("contour RMS [µm]")
@@ -255,6 +255,18 @@ def training_curve(run) -> tuple[np.ndarray, np.ndarray, str] | None:
     return None
 
 
+def _steps_axis(ax) -> None:
+    """The training-steps axis: at most six ticks, written 50k, 1.5M (the plain numbers ran together)."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    def label(v: float, _pos) -> str:
+        return f"{v / 1e6:g}M" if abs(v) >= 1e6 else f"{v / 1e3:g}k" if abs(v) >= 1e3 else f"{v:g}"
+
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+    ax.xaxis.set_major_formatter(FuncFormatter(label))
+    ax.set_xlabel("training steps (ILC trials)")
+
+
 def plot_training_runs(agents: Sequence[Any]) -> bytes | None:
     """Validation metric versus training steps, one line per run (colour per agent); None without curves."""
     fig = _figure((6.0, 3.2))
@@ -275,7 +287,7 @@ def plot_training_runs(agents: Sequence[Any]) -> bytes | None:
         return None
     if all(np.all(np.asarray(line.get_ydata()) > 0) for line in ax.get_lines()):
         log_ticks(ax)
-    ax.set_xlabel("training steps (ILC trials)")
+    _steps_axis(ax)
     name = names.pop() if len(names) == 1 else "metric"
     ax.set_ylabel("validation " + _METRIC_LABELS.get(name, name))
     ax.set_title("validation during training (deterministic, validation split)", fontsize=9)

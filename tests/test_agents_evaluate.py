@@ -524,3 +524,17 @@ def test_a_diverged_episode_holds_its_last_rms_in_the_mean_curve():
             dict(status="ok", diverged=True, contour_rms_um=[10.0, 200.0]),
             dict(status="failed", diverged=False, contour_rms_um=[1.0])]
     assert _mean_curve(recs) == [10.0, 102.5, 101.0]
+
+
+def test_the_training_steps_axis_is_readable():
+    """agents_training.png's ticks ran together as 100000125000150000175000200000 (a figures review)."""
+    from pdilc_gym.agents import figures as F
+
+    fig = F._figure((6.0, 3.2))
+    ax = fig.subplots()
+    ax.plot([100_000, 200_000], [1.0, 2.0])
+    F._steps_axis(ax)
+    fig.canvas.draw()
+    lo, hi = ax.get_xlim()
+    shown = [t.get_text() for t, v in zip(ax.get_xticklabels(), ax.get_xticks()) if lo <= v <= hi]
+    assert 3 <= len(shown) <= 7 and all(len(t) <= 5 and t.endswith("k") for t in shown), shown
