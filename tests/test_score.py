@@ -281,11 +281,15 @@ def test_report_text_follows_what_was_scored_and_written():
     row = next(line for line in md.splitlines() if line.startswith("| pid-only | tdilc |"))
     assert "±" not in row  # one seed: no sample standard deviation
     assert f"env options: defaults; {SAME_EPISODE_NOTE}." in md  # nominal, noise-free: the seeds are alike
+    assert "Best in the action space (the lowest mean final RMS of the policies with no divergence or failure)" in md
     many = copy.deepcopy(one)
     many["config"]["contours"] = [f"c{i}" for i in range(MAX_DETAILED_CONTOURS + 1)]
     assert "every run's numbers are in scores.json and scores.csv." in _md(many)
     no_data = _md(many, data_files=())
-    assert "scores.json" not in no_data and "this run wrote no data files (`--no-data`)" in no_data
+    assert "[`scores.json`]" not in no_data and "this run wrote no data files (`--no-data`)" in no_data
+    assert "* Data: none written (`--no-data`" in no_data  # docs/SCORES.md did not say why it had no data files
+    # more contours than detailed and no suite: the summary over every contour (the report had no result at all)
+    assert f"## All {MAX_DETAILED_CONTOURS + 1} contours" in no_data and "| pid-only | tdilc | 1 |" in no_data
     two = S.score(["pid-only"], ["parabola"], ["tdilc"], seeds=[0, 1], trials=1, env_options={"noise_std_um": 0.5},
                   reference=False)
     md = _md(two)

@@ -26,7 +26,7 @@ from pdilc_gym.baselines.score.config import (
 )
 
 __all__ = ["dumps_scores", "to_csv", "render_markdown", "best_policies", "policy_label", "policy_labels", "slug",
-           "fmt_value", "render_suite"]
+           "fmt_value", "render_suite", "render_summary"]
 
 
 def dumps_scores(doc: Mapping[str, Any]) -> str:
@@ -195,8 +195,9 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         lines.append(f"* {REFERENCE_LABEL}: the lifted-model update of `pdilc_gym.normopt` run on the physics core "
                      "with the same stage options and no Q-filter. It needs the plant model and chooses the whole "
                      "feedforward, not gains: a reference line, not a competitor.")
-    if data_files:
-        lines.append(f"* Data: {', '.join(f'[`{f}`]({f})' for f in data_files)} (schema in `baselines/score/schema.py`).")
+    lines.append(f"* Data: {', '.join(f'[`{f}`]({f})' for f in data_files)} (schema in `baselines/score/schema.py`)."
+                 if data_files else "* Data: none written (`--no-data`, the default of `--out docs`): the tables are "
+                 "the record; score into another folder for every run's numbers (scores.json, scores.csv).")
     lines.append("")
     if cfg.get("suite") and doc.get("suite_summary") is not None:
         lines += render_suite(cfg["suite"], doc["suite_summary"], labels, doc.get("suite_notes", ()),
@@ -204,10 +205,7 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
     contours = cfg["contours"]
     best = best_policies(summary)
     if len(contours) > MAX_DETAILED_CONTOURS:
-        where = (f"every run's numbers are in {' and '.join(data_files)}." if data_files else
-                 "this run wrote no data files (`--no-data`); score without it to keep every run's numbers.")
-        lines += [f"The {len(contours)} contours' own tables are left out (more than {MAX_DETAILED_CONTOURS}); "
-                  + where, ""]
+        lines += _many_contours(doc, data_files, labels)
         contours = []
     for contour in contours:
         rows = [s for s in summary if s["contour"] == contour]
@@ -222,13 +220,16 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         ]
         ref = [s for s in rows if s["kind"] == "reference"]
         rest = [s for s in rows if s["kind"] != "reference"]
-        rest.sort(key=lambda s: (s["final_rms_um_mean"] is None, s["final_rms_um_mean"] or 0.0))
+        # the policies whose every run finished first (a mean over the survivors of a diverged policy ranked first)
+        rest.sort(key=lambda s: (bool(s["n_diverged"] or s["n_failed"]), s["final_rms_um_mean"] is None,
+                                 s["final_rms_um_mean"] or 0.0))
         for s in rest + ref:
             lines.append(_table_row(s, labels))
         lines.append("")
         if contour in best:
             b = best[contour]
-            lines.append(f"Best in the action space: **{labels.get(b['policy'], b['policy'])}** ({b['law']}), "
+            lines.append(f"Best in the action space (the lowest mean final RMS of the policies with no divergence or "
+                         f"failure): **{labels.get(b['policy'], b['policy'])}** ({b['law']}), "
                          f"{fmt_value(b['final_rms_um_mean'])} µm after {cfg['trials']} trials.")
             lines.append("")
             if "path" in figs:
@@ -276,6 +277,21 @@ def _table_row(s: Mapping[str, Any], labels: Mapping[str, str]) -> str:
             f"{s['n_failed']}/{n} |")
 
 
+def _many_contours(doc: Mapping[str, Any], data_files: Sequence[str], labels: Mapping[str, str]) -> list[str]:
+    """The lines in place of the per-contour sections of more than :data:`MAX_DETAILED_CONTOURS` contours: where the
+    numbers are, and without a suite its summary over every contour (such a report had no results at all)."""
+    cfg = doc["config"]
+    n = len(cfg["contours"])
+    where = (f"every run's numbers are in {' and '.join(data_files)}." if data_files else
+             "this run wrote no data files (`--no-data`); score without it to keep every run's numbers.")
+    lines = [f"The {n} contours' own tables are left out (more than {MAX_DETAILED_CONTOURS}); " + where, ""]
+    if not cfg.get("suite"):
+        from pdilc_gym.baselines.score.suites import suite_summary  # (the suites import the runner)
+
+        lines += render_summary(f"All {n} contours", "Over the contours", suite_summary(doc["records"]), labels)
+    return lines
+
+
 def render_suite(suite: str, summary: Sequence[Mapping[str, Any]], labels: Mapping[str, str],
                  notes: Sequence[str] = (), thresholds: Sequence[float] = SUITE_THRESHOLDS_PCT,
                  changes: Mapping[str, Any] | None = None) -> list[str]:
@@ -286,8 +302,15 @@ def render_suite(suite: str, summary: Sequence[Mapping[str, Any]], labels: Mappi
     if changes:
         what = (f"{SUITE_CONTOURS_TEXT[suite]}, on a stage this run changed from the suite's: "
                 f"{', '.join(f'`{k}={v}`' for k, v in changes.items())} (not the `{suite}` suite's numbers)")
+    return render_summary(f"Suite `{suite}`", what, summary, labels, notes, thresholds)
+
+
+def render_summary(title: str, what: str, summary: Sequence[Mapping[str, Any]], labels: Mapping[str, str],
+                   notes: Sequence[str] = (), thresholds: Sequence[float] = SUITE_THRESHOLDS_PCT) -> list[str]:
+    """A section ``title`` of the per-(policy, law) summary over contours and seeds (:func:`render_suite`'s table),
+    introduced by ``what``."""
     heads = " | ".join(f"trials to {p:g} %" for p in thresholds)
-    lines = [f"## Suite `{suite}`", "", f"{what}. Per policy and law over every contour and seed: final RMS of the "
+    lines = [f"## {title}", "", f"{what}. Per policy and law over every contour and seed: final RMS of the "
              "runs that did not diverge (mean, median, worst) [µm], divergences, failures, and the trials needed "
              "for each reduction from trial 0 (mean over the runs that reached it; their count in brackets when "
              "not all did).", ""]
