@@ -50,7 +50,7 @@ def family_of(contour: str) -> str:
 
 
 #: How ``best/`` is chosen, as recorded in the run's ``config.json``.
-VALIDATION_METRIC = ("fewest diverged validation episodes, then the lowest median final contour RMS [um] "
+VALIDATION_METRIC = ("fewest diverged validation episodes, then the lowest median final contour RMS [µm] "
                      "(diverged = inf)")
 
 

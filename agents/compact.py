@@ -166,7 +166,7 @@ def format_table(summary: Mapping[str, Any]) -> str:
             if not rows:
                 continue
             rows.sort(key=lambda r: (r["final_rms_um_mean"] is None, r["final_rms_um_mean"] or 0.0))
-            lines.append(f"{contour} / {law}: contour RMS at trial {t} [um] over seeds {summary['seeds']}")
+            lines.append(f"{contour} / {law}: contour RMS at trial {t} [µm] over seeds {summary['seeds']}")
             for r in rows:
                 extra = f"  diverged {r['n_diverged']}/{r['n_seeds']}" if r["n_diverged"] else ""
                 extra += f"  failed {r['n_failed']}/{r['n_seeds']}" if r["n_failed"] else ""

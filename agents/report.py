@@ -46,11 +46,14 @@ def _f(v: Any) -> str:
 
 
 def _ratio(v: float | None) -> str:
-    """A ratio: 3 decimals between 0.1 and 10 (1.004 is a loss, not a tie), else 3 significant digits."""
+    """A ratio: 3 decimals between 0.1 and 10 (1.004 is a loss, not a tie), a whole number from 1,000 (1.79e+03 stood
+    beside 848), else 3 significant digits."""
     if v is None:
         return "—"
     if math.isinf(v):
         return "inf"
+    if abs(v) >= 1000:
+        return f"{v:,.0f}"
     return f"{v:.3f}" if 0.1 <= abs(v) < 10 else f"{v:.3g}"
 
 
@@ -275,7 +278,9 @@ def _section_training(agents: Sequence[Agent], figures: Mapping[str, str]) -> li
                      f"{_size(r.path)}) |")
     L.append("")
     L += _training_env_lines(agents)
-    metrics = {str(training_facts(r)["metric_name"]) for a in agents for r in a.runs if training_facts(r)["metric_name"]}
+    # (the records of earlier runs wrote the unit as [um])
+    metrics = {str(training_facts(r)["metric_name"]).replace("[um]", "[µm]")
+               for a in agents for r in a.runs if training_facts(r)["metric_name"]}
     if metrics:
         L += [f"Best validation metric: {'; '.join(sorted(metrics))} (the validation split, never the test split).", ""]
     if "training" in figures:

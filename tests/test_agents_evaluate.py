@@ -146,7 +146,7 @@ def test_report_has_every_section(evaluated):
     assert "(gains+filter; " in text and " kB) |" in text  # the model's action set and size
     assert "`learning_rate` | `0.0003` / `0.0006` (differs between seeds)" in text and "| `n_envs` | `2` |" in text
     assert "### PPO (from `ppo.yml`)" in text
-    assert "Best validation metric: median final contour RMS [um] (diverged = inf)" in text
+    assert "Best validation metric: median final contour RMS [µm] (diverged = inf)" in text  # a record's [um] too
     for seed in (0, 1):
         assert f"python -m pdilc_gym.agents.train --algo ppo --seed {seed}" in text
     assert "quick run: 3 of the suite's 200 contours" in text
@@ -432,8 +432,9 @@ def test_suite_rows_median_over_seeds_and_family_losses():
     assert loss["n_worse"] == 2 and loss["worst_ratio"][0]["contour"] == "test/arcs/000"
     s = {"families": {"PPO": list(fams.values())}, "losses": {"PPO": loss},
          "curves": A.mean_curves(doc, [agent], ["tuned-robust"], "pdilc")}
-    # trial 1: seed a1's mean includes its diverged run (2000 µm); trial 2: medians 4.0 vs 8 / 3
-    assert s["curves"]["PPO"]["curve"][2] == pytest.approx(4.0)
+    # trial 1: seed a1's mean includes its diverged run (2000 µm); trial 2 too, held at its last RMS (the mean of
+    # the survivors, 4.0, read as if it had converged): medians of 4.0 and (3 + 4 + 5 + 2000) / 4 vs 8 / 3
+    assert s["curves"]["PPO"]["curve"][2] == pytest.approx(np.median([4.0, 2012.0 / 4]))
     (line,) = R.loss_summary(s)
     assert ("in 2 of 2 families: smooth (2.50 vs 2.00 µm, x1.250); arcs (7.00 vs 4.00 µm, x1.750); "
             "mean RMS above tuned-robust's in trials 1, 2; final RMS above tuned-robust's in 2 of 3 episodes.") in line
