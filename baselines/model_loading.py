@@ -63,7 +63,7 @@ from pdilc_gym.baselines.model_entries import pickled_global
 from pdilc_gym.baselines.zoo_records import zoo_args, zoo_env_kwargs
 
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
-           "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "pickled_global",
+           "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "check_model_zip", "pickled_global",
            "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
            "model_gain_ranges", "check_model_env_options", "model_env_kwargs", "zoo_env_kwargs", "model_env_id",
            "model_env_options", "MODEL_ENV_OPTIONS"]
@@ -115,6 +115,23 @@ def read_model_data(path: str | os.PathLike | bytes) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ValueError("the model's 'data' JSON is not an object")
     return data
+
+
+def check_model_zip(blob: bytes, path) -> None:
+    """Refuse a damaged or incomplete SB3 ``.zip`` (``ValueError``) before anything reads its weights: an entry whose
+    CRC fails, or no ``policy.pth``. (The weights check read a damaged entry as "not plain weights" and suggested
+    unpickling it.)"""
+    try:
+        with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+            bad, names = zf.testzip(), set(zf.namelist())
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:  # (a damaged central entry raises as it reads)
+        raise ValueError(f"model {str(path)!r} is damaged ({type(exc).__name__}: {exc}); copy the file again") from None
+    if bad is not None:
+        raise ValueError(f"model {str(path)!r} is damaged: its entry {bad} fails the zip's CRC check (an incomplete "
+                         "or altered copy); copy the file again")
+    if "policy.pth" not in names:
+        raise ValueError(f"model {str(path)!r} has no policy.pth: not a complete SB3 model file "
+                         f"(it holds {', '.join(sorted(names)) or 'nothing'})")
 
 
 def _serialized(entry: Any) -> bool:
@@ -615,6 +632,7 @@ def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = No
     """
     blob = Path(path).read_bytes()
     data = read_model_data(blob)
+    check_model_zip(blob, path)
     algo = (algo or detect_sb3_algo(data)).lower()
     cls = algo_class(algo)
     obs_space, act_space, _env = _spaces_of(env_or_spaces)

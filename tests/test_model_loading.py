@@ -457,3 +457,26 @@ def test_a_zoo_record_with_another_python_tag_is_refused_and_not_run(tmp_path):
     with pytest.raises(ValueError, match="the zoo's record of the model is not readable"):
         L.model_env_options(model)
     assert not marker.exists()
+
+
+def test_a_damaged_or_incomplete_zip_is_named_so_without_advice_to_unpickle(ppo_zip, tmp_path):
+    """A zip whose policy.pth failed its CRC was refused as 'not plain weights ... pass --trust-model' (which then
+    failed as 'wasn't a zip-file'); one without policy.pth as weights that 'do not fit the policy' (a workflow trial)."""
+    path, _, _ = ppo_zip
+    blob = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo("policy.pth")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra) + 40  # inside policy.pth's bytes
+    blob[start:start + 200] = bytes(200)
+    damaged = tmp_path / "damaged.zip"
+    damaged.write_bytes(bytes(blob))
+    for trust in (False, True):
+        with pytest.raises(ValueError, match=r"is damaged: its entry policy.pth fails the zip's CRC check") as exc:
+            L.load_sb3_model(damaged, _env(), trust=trust)
+        assert "--trust-model" not in str(exc.value)
+    with zipfile.ZipFile(path) as zin, zipfile.ZipFile(tmp_path / "partial.zip", "w") as zout:
+        for item in zin.infolist():
+            if item.filename != "policy.pth":
+                zout.writestr(item, zin.read(item.filename))
+    with pytest.raises(ValueError, match=r"has no policy.pth: not a complete SB3 model file"):
+        L.load_sb3_model(tmp_path / "partial.zip", _env())
