@@ -199,6 +199,32 @@ def restore_log(prev: Mapping[str, Any], log: dict[str, Any]) -> None:
     log["best"] = {k: v for k, v in prev["best"].items() if k != "path"} if prev.get("best") else None
     log["eval_contours"] = list(prev["validation"].get("contours") or [])
     log["wall_offset_s"] = float(tr["wall_s"])
+    log["tensorboard_dir"] = tr.get("tensorboard_dir")
+
+
+def resume_options(cfg, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """What ``--resume`` must find unchanged in the checkpoint's configuration (``cfg``: a resolved ``TrainConfig``;
+    ``env_kwargs``: its recorded env options), the seed too (``--name`` let another into the record)."""
+    return {"algo": cfg.algo, "env_id": cfg.env, "contour": cfg.contour, "law": cfg.law, "max_trials": cfg.max_trials,
+            "n_envs": cfg.n_envs, "seed": cfg.seed, "env_kwargs": dict(env_kwargs)}
+
+
+def own_tensorboard(model, tensorboard, run_name: str, recorded: str | None) -> str | None:
+    """Point ``model``'s logger at the run's own TensorBoard folder and return it (None without ``--tensorboard``):
+    a resumed run's recorded folder when it lies in ``tensorboard``, else SB3's next ``<run_name>_<N>`` there. (SB3
+    resumed into the highest ``_N`` of the name, which another run into the same folder may have taken.)"""
+    if not tensorboard:
+        return None
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.utils import get_latest_run_id
+
+    root = Path(tensorboard)
+    if recorded and Path(recorded).is_dir() and Path(recorded).resolve().parent == root.resolve():
+        folder = str(recorded)
+    else:
+        folder = str(root / f"{run_name}_{get_latest_run_id(str(root), run_name) + 1}")
+    model.set_logger(configure(folder, ["tensorboard"]))
+    return folder
 
 
 def repo_relative(path) -> str:
@@ -230,7 +256,9 @@ def check_run_dir(cfg, resume_options: Mapping[str, Any] | None) -> None:
     d = cfg.run_dir
     if cfg.resume:
         if latest_checkpoint(d) is None:
-            raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r}")
+            raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r} (--resume continues each run "
+                             "of --seeds from its own checkpoint: give the seeds that have one, and train the others "
+                             "without --resume)")
         was = read_config(latest_checkpoint(d)).get("config", {})
         diff = [f"{k}={was.get(k)!r} (now {v!r})" for k, v in (resume_options or {}).items() if was.get(k) != v]
         if diff:

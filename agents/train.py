@@ -52,7 +52,8 @@ extends a finished run. A run directory that exists is refused without ``--resum
 ``--trained-agent MODEL.zip`` (``-i``, rl-zoo's) starts a new run from a model, in a setting that may differ
 (:mod:`pdilc_gym.agents.finetune`).
 
-``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_1``) plus ``pdilc/train_final_rms_um_median``,
+``--tensorboard DIR``: SB3's TensorBoard logs (``DIR/<name>_<N>``, the next free N; a resumed run goes on in its own,
+``training.tensorboard_dir`` of its record) plus ``pdilc/train_final_rms_um_median``,
 ``pdilc/train_diverged_fraction``, ``eval/median_final_rms_um`` and ``eval/diverged_fraction``. ``--time-budget-s``
 (default 3600) stops a run early (saved anyway, the configuration says so). ``--final-eval`` (``PDILCStage-v0`` only)
 scores the final model against the baselines with :func:`pdilc_gym.agents.evaluate.score_models`; the benchmark's
@@ -288,7 +289,7 @@ class TrainConfig:
         res = self.resolved()  # the YAML file and the --hp overrides raise here
         H.check_values(res.algo, res.hyperparams_used(), n_envs=res.n_envs)  # and with the run's n_envs (--n-envs)
         EnvConfig.from_kwargs(**env_options(res))  # unknown or bad env options raise here
-        R.check_run_dir(res, _resume_options(res) if res.resume else None)
+        R.check_run_dir(res, R.resume_options(res, recorded_env_kwargs(res)) if res.resume else None)
         if self.trained_agent is not None:
             kw = {k: v for k, v in env_options(res).items() if k not in ("contour", "contour_split", *TRAIN_DRAW_OPTIONS)}
             FT.check_trained_agent(res.trained_agent_path, res.algo, kw, bool(self.hyperparams or self.normalize))
@@ -327,12 +328,6 @@ def _check_ints(cfg: TrainConfig) -> None:
             continue
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-
-
-def _resume_options(cfg: TrainConfig) -> dict[str, Any]:
-    """What ``--resume`` must find unchanged in the checkpoint's configuration."""
-    return {"algo": cfg.algo, "env_id": cfg.env, "contour": cfg.contour, "law": cfg.law, "max_trials": cfg.max_trials,
-            "n_envs": cfg.n_envs, "env_kwargs": recorded_env_kwargs(cfg)}
 
 
 def recorded_env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
@@ -423,7 +418,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
             "stopped_by_budget": bool(log["stopped_by_budget"]),
             "interrupted": bool(log.get("interrupted")),
             "resumed_from": list(log.get("resumed_from", [])),
-            "validation_changed": list(log.get("validation_changed", [])),
+            "validation_changed": list(log.get("validation_changed", [])), "tensorboard_dir": log.get("tensorboard_dir"),
             "curve": log["curve"],
             "eval_curve": log["eval_curve"],
         },
@@ -505,6 +500,7 @@ def _train(cfg: TrainConfig, hp: dict[str, Any], command: str | None, venv, star
     except Exception:  # noqa: BLE001 - informative only
         env_spec_kwargs = None
     model, vecnorm, hp_saved = _build_model(cfg, hp, venv, log)
+    log["tensorboard_dir"] = R.own_tensorboard(model, cfg.tensorboard, cfg.run_name, log.get("tensorboard_dir"))
     if hp_saved is not None:
         hp_saved = {k: v for k, v in hp_saved.items() if k not in ("n_envs", "n_timesteps")}
         if hp_saved != {k: v for k, v in hp.items() if k not in ("n_envs", "n_timesteps")}:

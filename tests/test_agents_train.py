@@ -105,6 +105,10 @@ def test_checkpoints_resume_and_vecnormalize(tmp_path, capsys):
     assert T.main(["--out", str(tmp_path), "--resume", "--timesteps", "360", "--max-trials", "4"]) == 2
     err = capsys.readouterr().err
     assert "was trained with max_trials=3 (now 4), n_envs=2 (now 8)" in err and not R.checkpoint_steps(run)[-1] > 240
+    # another --seed into the run's own name: the record said 3 while the model's first steps had seed 0
+    argv = ["--algo", "ppo", "--timesteps", "360", "--out", str(tmp_path), *TINY, *TINY_HP.get("ppo", []), *common]
+    assert T.main(argv + ["--resume", "--seed", "3", "--name", run.name]) == 2
+    assert "was trained with seed=0 (now 3)" in capsys.readouterr().err and R.checkpoint_steps(run)[-1] == 240
     _train(tmp_path, "ppo", *common, "--resume", steps=360)
     doc = json.loads((run / "config.json").read_text())
     assert doc["training"]["timesteps_done"] == 360  # 240 + 120 new steps
@@ -558,3 +562,19 @@ def test_trained_agent_starts_from_the_models_weights_in_another_env_setting(tmp
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, (extra, err)
         assert not (tmp_path / "c").exists() or not any((tmp_path / "c").iterdir())
+
+
+def test_a_resumed_run_logs_into_its_own_tensorboard_folder(tmp_path):
+    """SB3 resumed into the highest <name>_N of the TensorBoard folder: another run of the same name written there in
+    between received the resumed run's curves (a workflow trial)."""
+    pytest.importorskip("tensorboard")
+    tb = tmp_path / "tb"
+    common = ["--checkpoint-freq", "60", "--eval-freq", "0", "--tensorboard", str(tb)]
+    a = _train(tmp_path / "a", "ppo", *common, steps=60)
+    _train(tmp_path / "b", "ppo", *common, steps=60)  # the same run name: SB3's next folder, _2
+    mine, other = tb / f"{a.name}_1", tb / f"{a.name}_2"
+    assert json.loads((a / "config.json").read_text())["training"]["tensorboard_dir"] == str(mine)
+    before = {d: len(list(d.iterdir())) for d in (mine, other)}
+    _train(tmp_path / "a", "ppo", *common, "--resume", steps=120)
+    assert len(list(mine.iterdir())) == before[mine] + 1 and len(list(other.iterdir())) == before[other]
+    assert json.loads((a / "config.json").read_text())["training"]["tensorboard_dir"] == str(mine)
