@@ -53,7 +53,7 @@ from pdilc_gym.agents.compact import (  # re-exported: pdilc_gym.agents.train sc
 )
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.trained import Agent, ModelRun, check_model_env, group_agents, resolve_run
-from pdilc_gym.baselines.score.config import ROBUST_OPTIONS, SUITE_STAGE_OPTIONS
+from pdilc_gym.baselines.score.config import ROBUST_OPTIONS, SUITE_STAGE_OPTIONS, check_workers
 
 __all__ = [
     "PERTURBED_ENV", "OTHER_BASELINES", "DEFAULT_SUITES", "DEFAULT_BASELINES", "default_baselines",
@@ -265,6 +265,7 @@ def _check(args) -> dict[str, Any]:
         value = getattr(args, name)
         if value is not None and value < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+    check_workers(args.workers)
     unknown = [b for b in args.baselines if b not in POLICIES]
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; valid: {', '.join(POLICIES)}")

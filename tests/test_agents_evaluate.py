@@ -262,6 +262,7 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(evaluated, tmp_path, mo
         ([good, "--baselines", "tuned"], "unknown baseline(s) ['tuned']"),
         ([good, "--contours-limit", "0"], "--contours-limit must be a positive integer"),
         ([good, "--workers", "0"], "--workers must be a positive integer"),
+        ([good, "--workers", "100000"], "--workers must be an integer from 1 to"),  # a fork pool started them all
         ([good, "--trials", "0"], "--trials must be a positive integer"),
         ([good, "--seeds", "x"], "is not an integer"),
         ([good, "--seeds", "0-24", "3"], "seed 3 given more than once"),

@@ -104,6 +104,7 @@ def test_negative_or_empty_seeds_are_refused_by_the_parser(seed, tmp_path, monke
 
 
 @pytest.mark.parametrize("args,message", [
+    (["--workers", "100000"], "--workers must be an integer from 1 to"),  # a fork pool started them all: it hung
     (["--seeds", "0", "0-1"], "seed 0 given more than once"),
     (["--contours", "sector", "sector"], "contour sector given more than once"),
     (["--policies", "pid-only", "pid-only"], "policy pid-only given more than once"),

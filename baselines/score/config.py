@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 __all__ = ["ENV_ID", "SCHEMA_ID", "DEFAULT_CONTOURS", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "DEFAULT_OUT",
            "THRESHOLDS_PCT", "SUITE_THRESHOLDS_PCT", "REFERENCE_NAME", "REFERENCE_LABEL", "ENV_OPTIONS", "REPO_ROOT",
-           "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS", "MAX_DETAILED_CONTOURS", "SAME_EPISODE_NOTE",
+           "SUITES", "ROBUST_OPTIONS", "SUITE_DESCRIPTIONS", "MAX_DETAILED_CONTOURS", "MAX_WORKERS", "check_workers",
+           "SAME_EPISODE_NOTE",
            "nominal_noise_free", "SUITE_STAGE_OPTIONS", "SUITE_CONTOURS_TEXT", "suite_changes"]
 
 ENV_ID = "PDILCStage-v0"
@@ -33,6 +35,19 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 #: Above this many contours a report shows the summary only: no per-contour sections or figures (the
 #: per-run numbers stay in scores.json / scores.csv).
 MAX_DETAILED_CONTOURS = 8
+
+#: Most ``--workers`` processes (each imports numpy, scipy and the kernels: about 150 MB): 64, or the CPUs where
+#: there are more. (A fork-started pool starts all its processes at once: 100000 hung the machine.)
+MAX_WORKERS = max(64, os.cpu_count() or 1)
+
+def check_workers(workers) -> None:
+    """Refuse a ``--workers`` that is not an integer from 1 to :data:`MAX_WORKERS` (``ValueError``)."""
+    from pdilc_gym._checks import is_int
+
+    if not (is_int(workers) and 1 <= workers <= MAX_WORKERS):
+        raise ValueError(f"--workers must be an integer from 1 to {MAX_WORKERS} (processes on this machine; --ray "
+                         f"for a cluster), got {workers!r}")
+
 
 #: The scoring suites (``--suite``).
 SUITES = ("paper", "generalization", "robust")

@@ -39,6 +39,7 @@ from pdilc_gym.baselines.score.config import (
     REPO_ROOT,
     SCHEMA_ID,
     THRESHOLDS_PCT,
+    check_workers,
 )
 from pdilc_gym.baselines.score.env_checks import check_tuned_entries
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
@@ -611,7 +612,7 @@ def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool,
             return
         # the norm-optimal reference is the slowest job (its lifted gain matrix): start it first
         order = sorted(range(len(jobs)), key=lambda i: jobs[i]["policy"] != REFERENCE_NAME)
-        with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+        with ProcessPoolExecutor(max_workers=min(int(workers), len(jobs))) as pool:  # no idle processes
             futures = {pool.submit(run_job, jobs[i]): i for i in order}
             for fut in as_completed(futures):
                 i = futures[fut]
@@ -671,8 +672,7 @@ def check_args(policies, contours, laws, seeds, trials, workers) -> None:
     check_seeds(seeds)
     check_trials(trials)
     _check_repeats(policies, contours, laws)
-    if not (isinstance(workers, (int, np.integer)) and workers >= 1):
-        raise ValueError(f"--workers must be a positive integer, got {workers!r}")
+    check_workers(workers)
 
 
 class _NoBar:
