@@ -300,16 +300,10 @@ def worst_episodes(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "t
 
 
 def _mean_curve(recs) -> list[float | None]:
-    """The mean contour RMS per trial over the finished episodes; an episode the env ended as diverged counts at
-    its last trial's RMS from there on (a mean over the survivors alone fell as if the diverged had converged)."""
-    recs = [r for r in recs if r["status"] == "ok"]
-    length = max((len(r["contour_rms_um"]) for r in recs), default=0)
-    out = []
-    for j in range(length):
-        v = [c[min(j, len(c) - 1)] if r["diverged"] else c[j] for r in recs
-             for c in [r["contour_rms_um"]] if (r["diverged"] or j < len(c)) and c[min(j, len(c) - 1)] is not None]
-        out.append(float(np.mean(v)) if v else None)
-    return out
+    """The scorer's mean curve of the episodes (:func:`pdilc_gym.baselines.score.summary.mean_curve_um`)."""
+    from pdilc_gym.baselines.score.summary import mean_curve_um
+
+    return mean_curve_um(recs)
 
 
 def mean_curves(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Sequence[str], law: str,

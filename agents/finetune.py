@@ -31,6 +31,7 @@ def check_trained_agent(path: Path, algo: str, env_kwargs: Mapping[str, Any], ov
                          "VecNormalize: drop --hp / --normalize")
     if not path.is_file():
         raise ValueError(f"--trained-agent: no model file {str(path)!r}")
+    ML.check_model_zip(path.read_bytes(), path)  # damaged: a traceback after the set-up
     if (path.parent / R.VECNORM_FILE).is_file():
         raise ValueError(f"--trained-agent: {str(path)!r} comes with {R.VECNORM_FILE} (observation statistics, a "
                          "pickle, which is never loaded): start from a model trained without --normalize")

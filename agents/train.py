@@ -97,7 +97,7 @@ from pdilc_gym.agents.hparams import hyperparams, whole_rollouts_note  # noqa: F
 from pdilc_gym.agents.jsonfmt import dumps
 from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
-from pdilc_gym.baselines.score import check_seeds, check_trials, parse_key_value
+from pdilc_gym.baselines.score import MAX_WORKERS, check_seeds, check_trials, parse_key_value
 from pdilc_gym.contours.procedural import check_training_contour
 
 __all__ = ["ENV_ID", "ENV_IDS", "BENCH_ID", "SCHEMA_ID", "DEFAULT_OUT", "TrainConfig", "MixedContour", "EndOfRunTermination",
@@ -113,6 +113,8 @@ ENV_IDS = (*BENCH_IDS, ENV_ID)
 SCHEMA_ID = "pdilc-gym/agent/2"
 DEFAULT_OUT = "results/agents"
 VEC_ENVS = ("batched", "dummy", "subproc")
+#: Most envs of a run (``subproc``: at most the scorer's MAX_WORKERS processes; each member holds about 1 MB).
+MAX_N_ENVS = 4096
 _RUN_WHERE = {"PDILCBench-v0": "bench", "PDILCBench-v1": "bench_v1", "PDILCBench-v2": "bench_v2"}  # run names
 _OWN_OPTIONS = ("law", "max_trials")  # set with their own options, never in env_kwargs
 
@@ -328,6 +330,8 @@ def _check_ints(cfg: TrainConfig) -> None:
             continue
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+    if cfg.n_envs is not None and cfg.n_envs > (most := MAX_WORKERS if cfg.vec_env == "subproc" else MAX_N_ENVS):
+        raise ValueError(f"n_envs must be at most {most} with vec_env={cfg.vec_env!r}, got {cfg.n_envs}")
 
 
 def recorded_env_kwargs(cfg: TrainConfig) -> dict[str, Any]:

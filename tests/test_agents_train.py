@@ -274,6 +274,9 @@ def test_a_training_run_validates_on_validation_contours_only(tmp_path, capsys):
     (["--vec-env", "dummy"], "is for PDILCStage-v0"),
     (["--eval-episodes", "0"], "eval_episodes must be an integer >= 1"),
     (["--n-envs", "1_6"], "--n-envs: invalid int value: '1_6'"),  # int() read it as 16
+    (["--n-envs", "100000"], "n_envs must be at most 4096 with vec_env='batched'"),
+    (["--env", "PDILCStage-v0", "--contour", "sector", "--vec-env", "subproc", "--n-envs", "100000"],
+     "n_envs must be at most"),  # as many processes
     (["--time-budget-s", "3_600"], "--time-budget-s: '3_600' is not a number"),  # float() read it as 3600
     (["--hp", "learning_rate=abc"], "--hp: learning_rate must be a finite number, got 'abc' (PPO's default: 0.0003)"),
     (["--hp", "n_steps=2.5"], "--hp: n_steps must be an integer, got 2.5 (PPO's default: 2048)"),
@@ -578,3 +581,26 @@ def test_a_resumed_run_logs_into_its_own_tensorboard_folder(tmp_path):
     _train(tmp_path / "a", "ppo", *common, "--resume", steps=120)
     assert len(list(mine.iterdir())) == before[mine] + 1 and len(list(other.iterdir())) == before[other]
     assert json.loads((a / "config.json").read_text())["training"]["tensorboard_dir"] == str(mine)
+
+
+def test_a_damaged_checkpoint_or_trained_agent_is_one_error_line(tmp_path, capsys):
+    """--resume of a damaged checkpoint and -i of a damaged model ended in SB3's traceback ('wasn't a zip-file')."""
+    import zipfile
+
+    run = _train(tmp_path / "a", "ppo", "--checkpoint-freq", "60", "--eval-freq", "0", steps=60)
+    ckpt = run / "checkpoints" / "60" / "model.zip"
+    blob = bytearray(ckpt.read_bytes())
+    with zipfile.ZipFile(ckpt) as zf:
+        info = zf.getinfo("policy.pth")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra) + 40
+    blob[start:start + 64] = bytes(64)
+    ckpt.write_bytes(bytes(blob))
+    capsys.readouterr()
+    argv = ["--algo", "ppo", "--timesteps", "120", *TINY, *TINY_HP.get("ppo", []), "--eval-freq", "0"]
+    assert T.main(argv + ["--out", str(tmp_path / "a"), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "is damaged: its entry policy.pth fails the zip's CRC check" in err
+    plain = ["--algo", "ppo", "--timesteps", "120", *TINY, "--eval-freq", "0"]  # -i keeps the model's own --hp
+    assert T.main(plain + ["--out", str(tmp_path / "b"), "--trained-agent", str(ckpt)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "is damaged" in err and len(err.strip().splitlines()) == 1

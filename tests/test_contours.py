@@ -815,3 +815,13 @@ def test_a_csv_path_as_a_contour_name_points_at_from_csv(tmp_path):
     with pytest.raises(ValueError, match=r"unknown procedural contour 'Test/Smooth_X/999'"):
         make_contour("Test/Smooth_X/999")
     assert make_contour("TEST/Smooth/007").name == "test/smooth/007"
+
+
+@pytest.mark.parametrize("name, kwargs", [("line", dict(length_mm=1e200)), ("sector", dict(radius_mm=1e308)),
+                                          ("parabola", dict(x0_mm=-1e308, x1_mm=1e308)), ("circle", dict(radius_mm=1e308))])
+def test_huge_dimensions_of_a_named_contour_are_the_stroke_error(name, kwargs):
+    """1e200 mm overflowed the segments' arithmetic (a bare OverflowError; the circle's a non-finite duration)."""
+    from pdilc_gym.contours import make_contour
+
+    with pytest.raises(ValueError, match=rf"contour '{name}' with .* exceeds the 50 mm stroke"):
+        make_contour(name, **kwargs)

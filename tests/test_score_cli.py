@@ -92,7 +92,7 @@ def test_check_output_dir_accepts_new_and_existing_folders(tmp_path):
 
 
 # ---------------------------------------------------------------------------- parser and exit codes
-@pytest.mark.parametrize("seed", ["-1", "3-1", "0,-2", "0-30000000", "0-99999999999999999", "0-9999,10000"])
+@pytest.mark.parametrize("seed", ["-1", "3-1", "0,-2", "0-30000000", "0-99999999999999999", "0-9999,10000", "1_0"])
 def test_negative_or_empty_seeds_are_refused_by_the_parser(seed, tmp_path, monkeypatch, capsys):
     """... and more than MAX_SEEDS: 0-30000000 grew to 3 GB before any run, 0-99999999999999999 a MemoryError."""
     calls = _no_runs(monkeypatch)

@@ -103,3 +103,19 @@ def test_a_suite_run_on_a_changed_stage_says_so(tmp_path, monkeypatch):
     assert S.suite_changes("robust", {"plant_perturbation": 0.2, "noise_std_um": 0.5, "divergence_factor": 10.0}) == {}
     assert S.suite_changes("robust", {"plant_perturbation": 0.1}) == {"plant_perturbation": 0.1}
     assert S.suite_changes("generalization", {"divergence_factor": 1000}) == {"divergence_factor": 1000}
+
+
+def test_the_suite_summary_ranks_the_policies_whose_every_run_finished_first():
+    """suite_summary sorted by the survivors' mean: a policy with 3 of 4 runs diverged ranked first."""
+    def rec(policy, final, diverged):
+        curve = [100.0, 2000.0] if diverged else [100.0, 50.0, final]
+        return dict(policy=policy, kind="baseline", contour="sector", law="pdilc", seed=0, status="ok",
+                    diverged=diverged, contour_rms_um=curve, final_rms_um=None if diverged else final,
+                    reduction_pct=None if diverged else 100 * (1 - final / 100), trials_to=None)
+
+    recs = [rec("wild", 0.5, False)] + [rec("wild", None, True)] * 3 + [rec("steady", 10.0, False)] * 4
+    assert [s["policy"] for s in suites.suite_summary(recs)] == ["steady", "wild"]
+    (steady,) = [s for s in S.summarise(recs) if s["policy"] == "steady"]
+    (wild,) = [s for s in S.summarise(recs) if s["policy"] == "wild"]
+    assert steady["mean_curve_um"] == [100.0, 50.0, 10.0]
+    assert wild["mean_curve_um"] == [100.0, (50.0 + 3 * 2000.0) / 4, (0.5 + 3 * 2000.0) / 4]  # the diverged held

@@ -20,6 +20,7 @@ from typing import Any
 
 from pdilc_gym import _ray
 from pdilc_gym._argparse import ArgumentParser, finite_float_arg, int_arg, interrupted, sigterm_as_interrupt
+from pdilc_gym._checks import int_from_text
 from pdilc_gym._io import OutputLocationError, check_output_dir
 from pdilc_gym.baselines.policies import BASELINES, POLICIES, is_model_path
 from pdilc_gym.baselines.score.config import (
@@ -66,7 +67,7 @@ def parse_seeds(tokens: Iterable[str]) -> list[int]:
                 raise argparse.ArgumentTypeError(f"--seeds gives more than {MAX_SEEDS:,} seeds ({part!r}: {count:,}); "
                                                  "score fewer seeds per run")
             try:
-                values = list(range(int(m.group(1)), int(m.group(2)) + 1)) if m else [int(part)]
+                values = list(range(int(m.group(1)), int(m.group(2)) + 1)) if m else [int_from_text(part)]
             except ValueError:
                 raise argparse.ArgumentTypeError(f"seed {part!r} is not an integer (or a range like 0-9)") from None
             if not values:

@@ -42,6 +42,7 @@ from pdilc_gym.baselines.score.config import (
     check_workers,
 )
 from pdilc_gym.baselines.score.env_checks import check_tuned_entries
+from pdilc_gym.baselines.score.summary import summarise
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, is_diverged
 from pdilc_gym.laws import LAWS, LearningLaw, law_class, law_names
 
@@ -295,44 +296,6 @@ def _run_reference(job: Mapping[str, Any], rec: dict[str, Any]) -> None:
             break
     if job.get("capture_path"):
         rec["_path"] = _path_data(job["contour"], pos0, np.array(m.position_mm[0]))
-
-
-# ---------------------------------------------------------------------------- aggregation
-def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
-    if not values:
-        return None, None
-    a = np.asarray(values, dtype=float)
-    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
-
-
-def summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Per (contour, policy, law): counts, mean and sample std over seeds, the mean curve."""
-    groups: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
-    for r in records:
-        groups.setdefault((r["contour"], r["policy"], r["law"]), []).append(r)
-    out = []
-    for (contour, policy, law), rs in groups.items():
-        ok = [r for r in rs if r["status"] == "ok"]
-        conv = [r for r in ok if not r["diverged"] and r["final_rms_um"] is not None]
-        fm, fs = _mean_std([r["final_rms_um"] for r in conv])
-        rm, rsd = _mean_std([r["reduction_pct"] for r in conv])
-        tt_mean, tt_reached = {}, {}
-        for p in THRESHOLDS_PCT:
-            hits = [r["trials_to"][str(p)] for r in ok if r["trials_to"] and r["trials_to"][str(p)] is not None]
-            tt_mean[str(p)] = float(np.mean(hits)) if hits else None
-            tt_reached[str(p)] = len(hits)
-        length = max((len(r["contour_rms_um"]) for r in ok), default=0)
-        curve = []
-        for j in range(length):
-            vals = [r["contour_rms_um"][j] for r in ok if j < len(r["contour_rms_um"]) and r["contour_rms_um"][j] is not None]
-            curve.append(float(np.mean(vals)) if vals else None)
-        out.append({
-            "policy": policy, "kind": rs[0]["kind"], "contour": contour, "law": law, "n_seeds": len(rs),
-            "n_ok": len(ok), "n_failed": len(rs) - len(ok), "n_diverged": sum(bool(r["diverged"]) for r in ok),
-            "final_rms_um_mean": fm, "final_rms_um_std": fs, "reduction_pct_mean": rm, "reduction_pct_std": rsd,
-            "trials_to_mean": tt_mean, "trials_to_reached": tt_reached, "mean_curve_um": curve,
-        })
-    return out
 
 
 # ---------------------------------------------------------------------------- scoring

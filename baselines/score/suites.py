@@ -101,5 +101,7 @@ def suite_summary(records: Sequence[Mapping[str, Any]],
             "final_rms_um_mean": mean, "final_rms_um_median": median, "final_rms_um_worst": worst,
             "trials_to_mean": tt_mean, "trials_to_reached": tt_reached,
         })
-    out.sort(key=lambda s: (s["kind"] == "reference", s["final_rms_um_mean"] is None, s["final_rms_um_mean"] or 0.0))
+    # the policies whose every run finished first (as the per-contour tables): a survivors' mean ranked a diverged first
+    out.sort(key=lambda s: (s["kind"] == "reference", bool(s["n_diverged"] or s["n_failed"]), s["final_rms_um_mean"] is None,
+                            s["final_rms_um_mean"] or 0.0))
     return out

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from pdilc_gym import paper
+from pdilc_gym._checks import is_real
 from pdilc_gym.contours._checks import as_bool, as_float, as_point
 from pdilc_gym.contours.builders import from_waypoints
 from pdilc_gym.contours.catalog import CONTOURS, contour_key, random_family, register_contour
@@ -234,6 +235,11 @@ def _random(key: str, kwargs: dict) -> Contour:
     return sample_contour(rng, family=family, **kw)
 
 
+#: Largest dimension (``*_mm`` keyword) :func:`make_contour` hands to a factory [mm]: far beyond the stroke, below any
+#: overflow; the stroke check of the contour refuses the rest.
+_MAX_MM = 1e6
+
+
 def make_contour(name_or_contour, **kwargs) -> Contour:
     """Return a Contour from a registry name (with factory keyword arguments) or pass one through.
 
@@ -307,6 +313,9 @@ def make_contour(name_or_contour, **kwargs) -> Contour:
         raise TypeError(
             f"unknown keyword argument(s) {bad} for contour {key!r}; valid: {', '.join(params)}"
         )
+    huge = [f"{k}={v!r}" for k, v in kwargs.items() if k.endswith("_mm") and is_real(v) and _MAX_MM < abs(v) < math.inf]
+    if huge:  # (1e200 overflowed the segments' arithmetic: a bare OverflowError, or a non-finite duration)
+        raise ValueError(f"contour {key!r} with {', '.join(huge)} exceeds the {paper.STROKE_MM:g} mm stroke")
     c = factory(**kwargs)
     if not isinstance(c, Contour):  # (a user factory: an AttributeError far from it before)
         raise TypeError(f"the factory of contour {key!r} ({getattr(factory, '__name__', factory)!r}) returned a "
