@@ -86,8 +86,12 @@ def _contour(res, cname: str, path: Path) -> None:
     ins.set_xlim(cx - half, cx + half)
     ins.set_ylim(cy - half, cy + half)
     ins.set_aspect("equal")
-    ins.tick_params(labelsize=6)
-    ins.set_title(f"zoom ±{half:.2g} mm", fontsize=7)
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in (ins.xaxis, ins.yaxis):  # three ticks a side, legible at print size (six 6-pt labels touched)
+        axis.set_major_locator(MaxNLocator(nbins=3))
+    ins.tick_params(labelsize=7.5)
+    ins.set_title(f"zoom ±{half:.2g} mm", fontsize=8)
     mark_inset(ax0, ins, loc1=2, loc2=4, fc="none", ec="0.5", lw=0.6)
     for key, m in runs:
         err = 1e3 * m.contour_error_mm[0]
