@@ -22,6 +22,7 @@ import numpy as np
 
 from pdilc_gym.agents.trained import Agent
 from pdilc_gym.baselines.score.config import nominal_noise_free
+from pdilc_gym.baselines.score.summary import mean_curve_um
 
 __all__ = ["TARGETS", "family", "final_stats", "policy_row", "suite_rows", "evaluate_targets", "paper_finals",
            "family_breakdown", "mean_curves", "worst_episodes", "contour_losses", "seed_spread", "distinct_episodes"]
@@ -299,13 +300,6 @@ def worst_episodes(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "t
     return contour_losses(doc, agent, law, ref, n)["worst_final"]
 
 
-def _mean_curve(recs) -> list[float | None]:
-    """The scorer's mean curve of the episodes (:func:`pdilc_gym.baselines.score.summary.mean_curve_um`)."""
-    from pdilc_gym.baselines.score.summary import mean_curve_um
-
-    return mean_curve_um(recs)
-
-
 def mean_curves(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Sequence[str], law: str,
                 contour: str | None = None) -> dict[str, dict[str, Any]]:
     """Mean contour RMS per trial over the suite's episodes (or one ``contour``'s): per baseline, and
@@ -315,7 +309,7 @@ def mean_curves(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Sequ
 
     out: dict[str, dict[str, Any]] = {}
     for a in agents:
-        curves = [_mean_curve(recs(r.path)) for r in a.runs]
+        curves = [mean_curve_um(recs(r.path)) for r in a.runs]
         length = max((len(c) for c in curves), default=0)
         med, lo, hi = [], [], []
         for j in range(length):
@@ -325,7 +319,7 @@ def mean_curves(doc: Mapping[str, Any], agents: Sequence[Agent], baselines: Sequ
             hi.append(mx)
         out[a.label] = {"kind": "agent", "curve": med, "min": lo, "max": hi}
     for b in baselines:
-        c = _mean_curve(recs(b))
+        c = mean_curve_um(recs(b))
         if c:
             out[b] = {"kind": "baseline", "curve": c}
     return out

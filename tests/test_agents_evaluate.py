@@ -520,7 +520,7 @@ def test_robust_seeds_without_the_robust_suite_are_refused(evaluated, capsys):
 def test_a_diverged_episode_holds_its_last_rms_in_the_mean_curve():
     """The suite curves averaged the survivors only after a divergence: a baseline's mean fell as if the diverged
     episode had converged (a figures review)."""
-    from pdilc_gym.agents.analysis import _mean_curve
+    from pdilc_gym.agents.analysis import mean_curve_um as _mean_curve  # the scorer's, which the agents' curves call
 
     recs = [dict(status="ok", diverged=False, contour_rms_um=[10.0, 5.0, 2.0]),
             dict(status="ok", diverged=True, contour_rms_um=[10.0, 200.0]),

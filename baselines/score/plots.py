@@ -90,7 +90,8 @@ def plot_rms(doc: Mapping[str, Any], contour: str) -> bytes:
         for rank, name in enumerate(names + ([REFERENCE_NAME] if ref else [])):
             rs = ref if name == REFERENCE_NAME else [r for r in recs if r["policy"] == name and r["law"] == law]
             if name == REFERENCE_NAME:
-                ax.plot(np.arange(_curves(rs).shape[1]), _seed_mean(_curves(rs)), "k--", lw=1.2, label=REFERENCE_LABEL)
+                mean = _seed_mean(_curves(rs))
+                ax.plot(np.arange(mean.size), mean, "k--", lw=1.2, label=REFERENCE_LABEL)
                 continue
             dodge = 0.12 * (rank - (len(names) - 1) / 2)  # crosses of policies ended at one trial side by side
             seen |= _draw_policy(ax, rs, colors.setdefault(name, next(extra)), labels.get(name, name), dodge)

@@ -24,6 +24,7 @@ from pdilc_gym.baselines.score.config import (
     nominal_noise_free,
     suite_changes,
 )
+from pdilc_gym.baselines.score.summary import finished_first
 
 __all__ = ["dumps_scores", "to_csv", "render_markdown", "best_policies", "policy_label", "policy_labels", "slug",
            "fmt_value", "render_suite", "render_summary"]
@@ -220,9 +221,7 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         ]
         ref = [s for s in rows if s["kind"] == "reference"]
         rest = [s for s in rows if s["kind"] != "reference"]
-        # the policies whose every run finished first (a mean over the survivors of a diverged policy ranked first)
-        rest.sort(key=lambda s: (bool(s["n_diverged"] or s["n_failed"]), s["final_rms_um_mean"] is None,
-                                 s["final_rms_um_mean"] or 0.0))
+        rest.sort(key=finished_first)
         for s in rest + ref:
             lines.append(_table_row(s, labels))
         lines.append("")

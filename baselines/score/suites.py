@@ -25,6 +25,7 @@ import numpy as np
 from pdilc_gym import contours as _contours
 from pdilc_gym.baselines.score.config import DEFAULT_CONTOURS, ROBUST_OPTIONS, SUITE_THRESHOLDS_PCT, SUITES
 from pdilc_gym.baselines.score.runner import curve_metrics
+from pdilc_gym.baselines.score.summary import finished_first
 
 __all__ = ["SUITES", "ROBUST_OPTIONS", "SuiteUnavailableError", "suite_contours", "suite_env_options",
            "test_split_contours", "suite_summary"]
@@ -101,7 +102,5 @@ def suite_summary(records: Sequence[Mapping[str, Any]],
             "final_rms_um_mean": mean, "final_rms_um_median": median, "final_rms_um_worst": worst,
             "trials_to_mean": tt_mean, "trials_to_reached": tt_reached,
         })
-    # the policies whose every run finished first (as the per-contour tables): a survivors' mean ranked a diverged first
-    out.sort(key=lambda s: (s["kind"] == "reference", bool(s["n_diverged"] or s["n_failed"]), s["final_rms_um_mean"] is None,
-                            s["final_rms_um_mean"] or 0.0))
+    out.sort(key=lambda s: (s["kind"] == "reference", *finished_first(s)))
     return out

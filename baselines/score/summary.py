@@ -9,7 +9,7 @@ import numpy as np
 
 from pdilc_gym.baselines.score.config import THRESHOLDS_PCT
 
-__all__ = ["summarise", "mean_curve_um"]
+__all__ = ["summarise", "mean_curve_um", "finished_first"]
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
@@ -36,6 +36,12 @@ def mean_curve_um(records: Sequence[Mapping[str, Any]]) -> list[float | None]:
                 if (r["diverged"] or j < len(c)) and c[min(j, len(c) - 1)] is not None]
         out.append(float(np.mean(vals)) if vals else None)
     return out
+
+
+def finished_first(s: Mapping[str, Any]) -> tuple:
+    """The reports' ranking of a summary row (:func:`summarise`, ``suite_summary``): the policies whose every run
+    finished first (a mean over the survivors of a diverged policy ranked first), then by mean final RMS."""
+    return bool(s["n_diverged"] or s["n_failed"]), s["final_rms_um_mean"] is None, s["final_rms_um_mean"] or 0.0
 
 
 def summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
