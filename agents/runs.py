@@ -255,14 +255,15 @@ def check_run_dir(cfg, resume_options: Mapping[str, Any] | None) -> None:
         raise ValueError("--tensorboard needs the tensorboard package (pip install -e '.[rl]'), which is not installed")
     d = cfg.run_dir
     if cfg.resume:
-        if latest_checkpoint(d) is None:
+        ckpt = latest_checkpoint(d)
+        if ckpt is None:
             raise ValueError(f"--resume: no checkpoint under {str(d / 'checkpoints')!r} (--resume continues each run "
                              "of --seeds from its own checkpoint: give the seeds that have one, and train the others "
                              "without --resume)")
         from pdilc_gym.baselines.model_loading import check_model_zip
 
-        check_model_zip((latest_checkpoint(d) / MODEL_FILE).read_bytes(), latest_checkpoint(d) / MODEL_FILE)
-        was = read_config(latest_checkpoint(d)).get("config", {})
+        check_model_zip((ckpt / MODEL_FILE).read_bytes(), ckpt / MODEL_FILE)
+        was = read_config(ckpt).get("config", {})
         diff = [f"{k}={was.get(k)!r} (now {v!r})" for k, v in (resume_options or {}).items() if was.get(k) != v]
         if diff:
             raise ValueError(f"--resume: {cfg.run_name} was trained with {', '.join(diff)}; give the run's own options")

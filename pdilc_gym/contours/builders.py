@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdilc_gym.contours._checks import as_bool, as_points
-from pdilc_gym.contours.contour import Contour, check_extents
+from pdilc_gym.contours.contour import Contour, check_point_extents
 from pdilc_gym.contours.segments import LineSegment, ParametricSegment, SplineSegment
 from pdilc_gym.contours.timing import DEFAULT_DURATION_S, DEFAULT_TS_S
 
@@ -39,10 +39,7 @@ def from_waypoints(points, kind="line", closed=False, bc_type=None, duration_s=D
         raise ValueError(f"kind must be 'line' or 'spline', got {kind!r}")
     closed = as_bool(closed, "closed")
     pts = as_points(points, "points", 2)
-    # the contour passes through every waypoint: beyond the stroke here, it is beyond it (and the
-    # segments' arithmetic on such numbers would overflow)
-    with np.errstate(over="ignore"):  # an extent beyond the float range reads as inf
-        check_extents(name, *(float(np.max(c) - np.min(c)) for c in pts.T))
+    check_point_extents(name, pts[:, 0], pts[:, 1])  # the contour passes through every waypoint: beyond the stroke here too
     steps = np.hypot(*np.diff(pts, axis=0).T)
     if np.any(steps == 0.0):
         i = int(np.argmin(steps))

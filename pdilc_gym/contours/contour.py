@@ -24,7 +24,7 @@ from pdilc_gym.contours.timing import (
     rest_to_rest_layout,
 )
 
-__all__ = ["Contour", "STROKE_MM", "check_chain", "check_extents"]
+__all__ = ["Contour", "STROKE_MM", "check_chain", "check_extents", "check_point_extents"]
 
 #: Stroke of each axis (mm).
 STROKE_MM = paper.STROKE_MM
@@ -72,6 +72,13 @@ def check_extents(name: str, x_extent_mm: float, y_extent_mm: float, stroke_mm=S
         ex, ey = (f"{e:.4f}" if e < 1e6 else f"{e:.4g}" for e in (x_extent_mm, y_extent_mm))
         raise ValueError(f"contour {name!r} exceeds the {stroke:g} mm stroke: x extent {ex} mm, y extent {ey} mm "
                          f"(each must be <= {stroke:g} mm)")
+
+
+def check_point_extents(name: str, x_mm, y_mm, stroke_mm=STROKE_MM) -> None:
+    """:func:`check_extents` of the points ``x_mm``, ``y_mm`` (samples or waypoints) before anything else reads them: an
+    extent beyond the float range reads as inf (huge points overflowed the segments' arithmetic)."""
+    with np.errstate(over="ignore"):
+        check_extents(name, float(np.ptp(x_mm)), float(np.ptp(y_mm)), stroke_mm)
 
 
 class Contour:

@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from pdilc_gym.contours._checks import as_float, as_float_array
-from pdilc_gym.contours.contour import STROKE_MM, Contour, check_chain, check_extents
+from pdilc_gym.contours.contour import STROKE_MM, Contour, check_chain, check_point_extents
 from pdilc_gym.contours.segments import PolylineSegment
 from pdilc_gym.contours.segments._polyline import PolylineDistance, monotone_pieces
 from pdilc_gym.contours.timing import DEFAULT_TS_S
@@ -87,8 +87,7 @@ class TimedContour(Contour):
         if n < 2:
             raise ValueError(f"a timed trajectory needs at least 2 samples, got {n}")
         ts = as_float(ts_s, "ts_s", positive=True)
-        with np.errstate(over="ignore"):  # the stroke first: huge samples overflowed the segments' arithmetic
-            check_extents(name, float(np.ptp(x)), float(np.ptp(y)), stroke_mm)
+        check_point_extents(name, x, y, stroke_mm)  # the stroke first
         if not np.any((np.diff(x) != 0.0) | (np.diff(y) != 0.0)):
             raise ValueError(f"timed trajectory {name!r} does not move (all {n} samples at one point)")
         starts = monotone_pieces(x, tol)
