@@ -20,6 +20,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 
 from pdilc_gym import _kernel_api as kapi
+from pdilc_gym._checks import is_int
 from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _groups, _member_index, _rngs, _run_stage
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.contours.catalog import random_family
@@ -652,7 +653,7 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     backend : {"auto", "numpy", "numba"}
         See :class:`ILCBatch`.
     """
-    if isinstance(trials, bool) or not (isinstance(trials, (int, np.integer)) and trials >= 0):
+    if not (is_int(trials) and trials >= 0):
         raise ValueError(f"trials must be a non-negative integer, got {trials!r}")
     if divergence_factor is not None:
         is_diverged(1.0, 1.0, factor=divergence_factor)  # validates the factor before any work

@@ -128,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int_arg, default=DEFAULT_TRIALS, help="learning trials per episode (max_trials)")
     p.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], metavar="SEED",
                    help="seeds passed to every reset (non-negative integers, 'a,b' or ranges 'a-b'; at most "
-                        "10,000 seeds); default: 0 1 2. With a perturbed plant or noise a seed draws what any env "
+                        f"{MAX_SEEDS:,} seeds); default: 0 1 2. With a perturbed plant or noise a seed draws what any env "
                         "reset with it draws (a training run's member reset with it too); the robust suite resets "
                         "with a seed of its own per contour and seed (episode_seed)")
     p.add_argument("--tuned", nargs="+", default=[], metavar="FILE",

@@ -448,6 +448,7 @@ class EpisodeBatch:
         title = f"{self.config.law.upper()} on {self._contours[i].name}, trial {int(self.trial[i])}"
         return ref, pos, list(self.history[i]), title
 
+
 def check_q_operators(config: EnvConfig, n_samples: int, with_filter: bool) -> None:
     """Build the Q operators an env of ``config`` builds on trials of ``n_samples``: the configured filter and, with
     ``with_filter`` (the ``"gains+filter"`` actions), every cutoff of the action; a setting the filter cannot realise

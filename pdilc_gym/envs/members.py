@@ -102,9 +102,9 @@ class MemberView:
         if isinstance(made, EnvSpec):
             kwargs = {k: v for k, v in made.kwargs.items() if k not in _VECTOR_KWARGS}
             return dataclasses.replace(made, kwargs=kwargs)
-        one_shot = getattr(venv, "_one_shot", False)
-        return dataclasses.replace(gym.spec("PDILCGainTuning-v0" if one_shot else "PDILCStage-v0"),
-                                   kwargs=venv.config.to_kwargs(), max_episode_steps=1 if one_shot else venv.config.max_trials)
+        registered = gym.spec("PDILCGainTuning-v0" if getattr(venv, "_one_shot", False) else "PDILCStage-v0")
+        steps = getattr(venv, "max_episode_steps", venv.config.max_trials)  # (the Gymnasium vector env's own rule)
+        return dataclasses.replace(registered, kwargs=venv.config.to_kwargs(), max_episode_steps=steps)
 
     @property
     def observation_space(self) -> gym.Space:
