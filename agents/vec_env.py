@@ -256,12 +256,9 @@ class BatchedPDILCVecEnv(VecEnv):
             return [int(indices)]
         return [int(i) for i in indices]
 
-    def _generator(self, i: int) -> np.random.Generator:
-        return member_generator(self._generators, i)
-
     def _member_options(self, i: int, options: Mapping[str, Any] | None) -> dict[str, Any]:
         """Member ``i``'s reset options; draws the mixed contour from its generator (as MixedContour)."""
-        gen = self._generator(i)
+        gen = member_generator(self._generators, i)
         opts = dict(options or {})
         if self.mixed_contours is not None and "contour" not in opts:
             opts["contour"] = self.mixed_contours[int(gen.integers(len(self.mixed_contours)))]
