@@ -60,3 +60,19 @@ def test_the_reference_runs_on_the_policies_plant_and_noise(monkeypatch):
     assert ref["contour_rms_um"][0] == pytest.approx(pid["contour_rms_um"][0], rel=1e-12)  # trial 0: PID only
     other = R.run_job({**job, "policy": "pid-only", "law": "pdilc", "reset_seed": R.episode_seed(1, "x")})
     assert abs(other["contour_rms_um"][0] / pid["contour_rms_um"][0] - 1) > 1e-3  # another seed, another plant
+
+
+def test_a_contour_spelt_as_make_contour_reads_it_is_scored_and_seeded_under_one_name():
+    # make_contour strips, lowercases and reads "_" as "-"; the scorer refused these spellings, and would have
+    # seeded a robust episode by the name as written (another plant for the same contour)
+    assert R.resolve_contour(" Sector") == R.resolve_contour("SECTOR") == "sector"
+    assert R.resolve_contour("figure_eight") == "figure-eight"
+    spelt = R.resolve_contour("TEST/Arcs/007")
+    assert spelt.name == R.contour_label("test/arcs/007") == "test/arcs/007"
+    np.testing.assert_array_equal(spelt.y_mm, R.resolve_contour("test/arcs/007").y_mm)
+    jobs, _ = R._jobs(["pid-only"], ["TEST/Arcs/007"], ["pdilc"], [0], 2, {"plant_perturbation": 0.2},
+                      reference=False, seed_per_contour=True)
+    assert {j["contour_label"] for j in jobs} == {"test/arcs/007"}
+    assert {j["reset_seed"] for j in jobs} == {R.episode_seed(0, "test/arcs/007")}
+    with pytest.raises(ValueError, match="unknown contour 'sectorr'; valid: "):
+        R.resolve_contour("sectorr")

@@ -78,24 +78,26 @@ def curve_metrics(rms: Sequence[float | None], diverged: bool,
 
 def resolve_contour(spec):
     """A ``--contours`` item to what ``gym.make`` takes: a registered name, a Contour (given, from a
-    CSV file, or a procedural split spec such as ``test/smooth/007``).
+    CSV file, or a procedural split spec such as ``test/smooth/007``). Names are read as
+    :func:`~pdilc_gym.contours.make_contour` reads them (:func:`~pdilc_gym.contours.catalog.contour_key`), so a
+    contour is reported, and its ``robust`` episodes seeded (:func:`episode_seed`), under one spelling.
 
     Raises ``ValueError`` listing the valid names for anything else.
     """
     from pdilc_gym.contours import CONTOURS, Contour
+    from pdilc_gym.contours.catalog import contour_key
     from pdilc_gym.contours.files import from_csv_command_line
 
     if isinstance(spec, Contour):
         return spec
-    if spec in CONTOURS:
-        return spec
-    if spec == "figure_eight":
-        return "figure-eight"
+    key = contour_key(spec)  # a name as make_contour reads it (" Sector", "TEST/arcs/007", "figure_eight")
+    if key in CONTOURS:
+        return key
     if os.path.isfile(spec):
         return from_csv_command_line(spec)
     if spec.lower().endswith(".csv"):
         raise ValueError(f"contour CSV file not found: {spec!r}")
-    split = _split_contour(spec)
+    split = _split_contour(key)
     if split is not None:
         return split
     raise ValueError(f"unknown contour {spec!r}; valid: {', '.join(CONTOURS)}, a procedural contour "
