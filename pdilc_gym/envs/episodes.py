@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from pdilc_gym._checks import is_int
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, Contour, make_contour, procedural_contour, sample_contour
 from pdilc_gym.envs.config import FOCUS_MAX_DRAWS, EnvConfig, random_family
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker, is_every_row
@@ -28,12 +29,34 @@ from pdilc_gym.ilc import ILCBatch, TrialMetrics
 from pdilc_gym.stage import PlantDraw, Stage
 
 __all__ = ["EpisodeBatch", "RESET_OPTIONS", "check_q_operators", "episode_rngs", "info_for_member", "infos_for_members",
-           "add_vector_info"]
+           "add_vector_info", "reset_options"]
 
 #: Valid keys of ``reset(options=...)``.
 RESET_OPTIONS = ("contour", "plant")
 
 _EVERY = slice(None)  # the index of every member (EpisodeBatch._rows)
+
+
+def reset_options(options: Mapping[str, Any] | None, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``reset(options=...)`` as a new dict (None: empty), checked first by every env's ``reset``, before it seeds:
+    anything but a mapping (``TypeError``) or an unknown key (``ValueError``) is refused, naming the keys
+    (:data:`RESET_OPTIONS`, then ``extra``: a vector env's ``reset_mask``).
+
+    >>> reset_options(None), reset_options({"plant": "nominal"})
+    ({}, {'plant': 'nominal'})
+    >>> reset_options({"contuor": "sector"})
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown reset option(s) ['contuor']; valid: contour, plant
+    """
+    keys = RESET_OPTIONS + tuple(extra)
+    if options is not None and not isinstance(options, Mapping):
+        raise TypeError(f"reset options must be a dict (keys: {', '.join(keys)}), got {type(options).__name__}")
+    opts = dict(options or {})
+    unknown = sorted(str(k) for k in opts if k not in keys)
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; valid: {', '.join(keys)}")
+    return opts
 _SEED_HIGH = 2**63 - 1
 
 
@@ -95,7 +118,7 @@ class EpisodeBatch:
     """
 
     def __init__(self, config: EnvConfig, batch_size: int = 1) -> None:
-        if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
+        if not (is_int(batch_size) and batch_size >= 1):  # (True is not a count)
             raise ValueError(f"num_envs must be a positive integer, got {batch_size!r}")
         self.config = config
         self.batch_size = b = int(batch_size)
@@ -189,13 +212,9 @@ class EpisodeBatch:
         the batched info of those members.
         """
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
-        if options is not None and not isinstance(options, Mapping):
-            raise TypeError(f"reset options must be a dict (keys: {', '.join(RESET_OPTIONS)}), got {type(options).__name__}")
-        opts = dict(options or {})
-        contour_opt = opts.pop("contour", None)
-        plant_opt = opts.pop("plant", None)
-        if opts:
-            raise ValueError(f"unknown reset option(s) {sorted(opts)}; valid: {', '.join(RESET_OPTIONS)}")
+        opts = reset_options(options)
+        contour_opt = opts.get("contour")
+        plant_opt = opts.get("plant")
         spec = self.config.contour if contour_opt is None else contour_opt
         if plant_opt is not None and not (isinstance(plant_opt, PlantDraw) or plant_opt == "nominal"):
             raise ValueError(f"options['plant'] must be 'nominal' or a PlantDraw, got {plant_opt!r}")

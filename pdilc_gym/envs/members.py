@@ -6,7 +6,8 @@ Both batched vector envs (Gymnasium's :class:`~pdilc_gym.envs.vector_env.PDILCSt
 follow ``DummyVecEnv``'s) answer per-member questions through :class:`MemberView`:
 
 * attributes (:data:`MEMBER_ATTRIBUTES`): ``config``, ``render_mode``, ``metadata``, ``spec`` (the single env's:
-  what ``gym.make(spec)`` builds is the member's environment), ``observation_space``,
+  what ``gym.make(spec)`` builds is the member's environment), ``max_episode_steps`` (the single env's budget),
+  ``unwrapped`` (the member view itself, as a member env's ``unwrapped`` is that env), ``observation_space``,
   ``action_space`` (the single env's), ``gain_names``, ``action_names``, ``observation_names`` (shared by all
   members, read-only), ``np_random`` (the member's generator; settable), ``learning_curve_um`` (the member's
   contour RMS per trial so far), ``contour`` (the member's current contour name);
@@ -32,13 +33,15 @@ from pdilc_gym.envs.stage_env import PDILCStageEnv
 __all__ = ["MemberView", "MEMBER_ATTRIBUTES", "MEMBER_METHODS", "SINGLE_METADATA", "member_generator"]
 
 #: Attributes a member view gives per member (``np_random`` is also settable with ``set_attr``).
-MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "spec", "observation_space", "action_space", "gain_names",
-                     "action_names", "observation_names", "np_random", "learning_curve_um", "contour")
+MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "spec", "max_episode_steps", "unwrapped", "observation_space",
+                     "action_space", "gain_names", "action_names", "observation_names", "np_random", "learning_curve_um",
+                     "contour")
 #: Methods ``env_method`` calls per member.
 MEMBER_METHODS = ("gains_to_action", "action_to_gains", "trajectory", "render")
 
-#: ``gym.make_vec``'s keywords of a vector env's spec, not the single env's.
-_VECTOR_KWARGS = ("num_envs", "vectorization_mode", "vector_kwargs", "wrappers")
+#: ``gym.make_vec``'s keywords of a vector env's spec, not the single env's (``max_episode_steps``: Gymnasium's
+#: ``make_vec(spec)`` passes the spec's field as a keyword, which the member's spec holds as its field).
+_VECTOR_KWARGS = ("num_envs", "vectorization_mode", "vector_kwargs", "wrappers", "max_episode_steps")
 
 #: The single env's metadata, which a member reports.
 SINGLE_METADATA = PDILCStageEnv.metadata
@@ -103,8 +106,16 @@ class MemberView:
             kwargs = {k: v for k, v in made.kwargs.items() if k not in _VECTOR_KWARGS}
             return dataclasses.replace(made, kwargs=kwargs)
         registered = gym.spec("PDILCGainTuning-v0" if getattr(venv, "_one_shot", False) else "PDILCStage-v0")
-        steps = getattr(venv, "max_episode_steps", venv.config.max_trials)  # (the Gymnasium vector env's own rule)
-        return dataclasses.replace(registered, kwargs=venv.config.to_kwargs(), max_episode_steps=steps)
+        return dataclasses.replace(registered, kwargs=venv.config.to_kwargs(), max_episode_steps=self.max_episode_steps)
+
+    @property
+    def max_episode_steps(self) -> int:
+        """The single env's budget: the Gymnasium vector env's own rule (1 for the one-shot env), else ``max_trials``."""
+        return int(getattr(self._venv, "max_episode_steps", self._venv.config.max_trials))
+
+    @property
+    def unwrapped(self) -> MemberView:
+        return self
 
     @property
     def observation_space(self) -> gym.Space:

@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
 from pdilc_gym.envs.config import EnvConfig
-from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, info_for_member
+from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, info_for_member, reset_options
 
 __all__ = ["PDILCStageEnv"]
 
@@ -34,6 +34,27 @@ class _PDILCEnvBase(ActionNamesMixin, gym.Env):
         self.action_space = self._episodes.action_space
         self.observation_space = self._episodes.observation_space
         self._zero_idx = np.zeros(1, dtype=np.int64)
+
+    def _reset_episode(self, seed: int | None, options: Mapping[str, Any] | None) -> tuple[np.ndarray, dict[str, Any]]:
+        """``gym.Env.reset(seed)``, then the new episode's trial 0 (obs (1, D), batched info). A refused reset
+        changes nothing: the options are checked before the seed, and the generator is put back if the episode
+        cannot start (e.g. an option's contour that the env cannot run)."""
+        reset_options(options)
+        saved = self._np_random, self._np_random_seed
+        super().reset(seed=seed)
+        try:
+            return self._episodes.reset(self._zero_idx, [self.np_random], options)
+        except Exception:
+            self._np_random, self._np_random_seed = saved
+            raise
+
+    def _action(self, action) -> np.ndarray:
+        """``action`` as an array of the action space's shape (``ValueError`` naming the components otherwise)."""
+        action = np.asarray(action)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape} "
+                             f"({', '.join(self.action_names)}), got {action.shape}")
+        return action
 
     # ------------------------------------------------------------------ the trial budget
     @property
@@ -319,17 +340,13 @@ class PDILCStageEnv(_PDILCEnvBase):
         self._started = False
 
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
-        super().reset(seed=seed)
-        obs, info = self._episodes.reset(self._zero_idx, [self.np_random], options)
+        obs, info = self._reset_episode(seed, options)
         self._started = True
         return obs[0], info_for_member(info, 0)
 
     def step(self, action):
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        action = np.asarray(action)
-        if action.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape} "
-                             f"({', '.join(self.action_names)}), got {action.shape}")
+        action = self._action(action)
         obs, reward, terminated, truncated, info = self._episodes.step(action[None], self._zero_idx, plain_info=True)
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info

@@ -5,8 +5,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-
 from pdilc_gym.envs.config import check_one_shot
 from pdilc_gym.envs.episodes import info_for_member
 from pdilc_gym.envs.stage_env import _PDILCEnvBase
@@ -55,6 +53,7 @@ class PDILCGainTuningEnv(_PDILCEnvBase):
 
     ```python
     >>> import gymnasium as gym
+    >>> import numpy as np
     >>> import pdilc_gym
     >>> from pdilc_gym.laws import paper_gains
     >>> env = gym.make("PDILCGainTuning-v0", contour="sector", max_trials=4)
@@ -96,8 +95,7 @@ class PDILCGainTuningEnv(_PDILCEnvBase):
         return 1
 
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
-        super().reset(seed=seed)
-        obs, info = self._episodes.reset(self._zero_idx, [self.np_random], options)
+        obs, info = self._reset_episode(seed, options)
         info.update(self._episodes.curve_info(self._zero_idx))
         self._state = "ready"
         return obs[0], info_for_member(info, 0)
@@ -105,6 +103,6 @@ class PDILCGainTuningEnv(_PDILCEnvBase):
     def step(self, action):
         if self._state != "ready":
             raise RuntimeError("call reset() before step() (one step per episode)")
-        obs, reward, info = self._episodes.one_shot(np.asarray(action)[None], self._zero_idx)
+        obs, reward, info = self._episodes.one_shot(self._action(action)[None], self._zero_idx)
         self._state = "done"
         return obs[0], float(reward[0]), True, False, info_for_member(info, 0)

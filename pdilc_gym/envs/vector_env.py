@@ -34,8 +34,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from pdilc_gym._checks import is_int
 from pdilc_gym.envs.config import EnvConfig, check_one_shot
-from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, add_vector_info
+from pdilc_gym.envs.episodes import ActionNamesMixin, EpisodeBatch, add_vector_info, reset_options
 from pdilc_gym.envs.members import MemberView
 
 __all__ = ["PDILCStageVectorEnv", "PDILCGainTuningVectorEnv", "BatchedEpisodesMixin"]
@@ -85,17 +86,8 @@ class BatchedEpisodesMixin(ActionNamesMixin):
     def reset(self, *, seed: int | list[int | None] | None = None, options: Mapping[str, Any] | None = None):
         """Reset all members (or those of ``options["reset_mask"]``); member i gets ``seed + i``."""
         n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}.")
-        if isinstance(seed, (int, np.integer)):  # the vector env's own np_random and np_random_seed, as VectorEnv.reset
-            VectorEnv.reset(self, seed=int(seed))
-        opts = dict(options or {})
+        seeds = _member_seeds(seed, n)
+        opts = reset_options(options, extra=("reset_mask",))  # every check before the seeds change anything
         mask = opts.pop("reset_mask", None)
         if mask is None:
             idx = np.arange(n)
@@ -107,10 +99,17 @@ class BatchedEpisodesMixin(ActionNamesMixin):
             if not self._started and not mask.all():
                 raise RuntimeError("the first reset() must reset every member")
             idx = np.flatnonzero(mask)
+        saved = list(self._generators), self._np_random, self._np_random_seed
+        if is_int(seed):  # the vector env's own np_random and np_random_seed, as VectorEnv.reset
+            VectorEnv.reset(self, seed=int(seed))
         for i in idx:
             if seeds[i] is not None or self._generators[i] is None:
                 self._generators[i] = seeding.np_random(seeds[i])[0]
-        obs, info = self._reset_members(idx, opts)
+        try:
+            obs, info = self._reset_members(idx, opts)
+        except Exception:  # (e.g. an option's contour that the env cannot run): the generators as they were
+            self._generators, self._np_random, self._np_random_seed = saved
+            raise
         self._started = True
         self._autoreset[idx] = False
         self._obs[idx] = obs
@@ -204,6 +203,20 @@ class BatchedEpisodesMixin(ActionNamesMixin):
         if self._one_shot:
             info.update(self._episodes.curve_info(idx))
         return obs, info
+
+
+def _member_seeds(seed: Any, n: int) -> list[int | None]:
+    """The members' seeds of ``reset(seed=...)``: None (each keeps its generator, or draws an unseeded one), an
+    int ``s`` (member i gets ``s + i``, as ``SyncVectorEnv``) or a list of ``n`` ints or None."""
+    if seed is None:
+        return [None] * n
+    if is_int(seed):
+        return [int(seed) + i for i in range(n)]
+    if not isinstance(seed, (list, tuple)) or not all(s is None or is_int(s) for s in seed):
+        raise TypeError(f"seed must be None, an int or a list of num_envs={n} ints or None, got {seed!r}")
+    if len(seed) != n:
+        raise ValueError(f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seed)}.")
+    return [None if s is None else int(s) for s in seed]
 
 
 _MODES_DOC = """
