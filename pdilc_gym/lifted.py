@@ -39,7 +39,7 @@ from scipy.sparse.linalg import LinearOperator, svds
 
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LearningLaw, LiftedLearning, gains_to_array
-from pdilc_gym.laws.base import check_lifted
+from pdilc_gym.laws.base import check_frequency, check_lifted
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage
 
@@ -342,6 +342,7 @@ def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, l
     for ``pdilc``); CCILC's contour term is not included (it is time-varying).
     """
     law = LearningLaw(law) if isinstance(law, str) else law
+    check_frequency(law)  # (a subclass that changes the update but not the learning filter)
     ts = stage.ts_s
     if not (isinstance(lead, (int, np.integer)) and lead >= 0):
         raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")

@@ -146,6 +146,39 @@ def test_a_subclass_that_changes_the_update_runs_its_own_not_its_parents_kernel(
         unregister_law("toy-half-td")
 
 
+def test_a_subclass_that_changes_the_learning_errors_runs_them_on_every_backend_and_analysis_refuses_it():
+    """A TDILC subclass with its own errors() gave TDILC's numbers on the compiled backend (and TDILC's lifted
+    operator and learning filter), a new-user trial: errors is an update method. Halving the errors of a linear
+    law is halving its gains, so the run must equal TDILC at half the gains on both backends."""
+    from pdilc_gym.laws import TDILC
+    from pdilc_gym.laws.base import compiled_update_code
+    from pdilc_gym.lifted import LiftedModel, frequency_check
+
+    @dataclass(frozen=True)
+    class HalfErr(TDILC):
+        name: str = "toy-half-err"
+
+        def errors(self, contour, measured_mm):
+            return 0.5 * super().errors(contour, measured_mm)
+
+    register_law(HalfErr)
+    try:
+        g = dict(kp_x=0.2, ki_x=0.1, kd_x=0.0, kp_y=0.2, ki_y=0.1, kd_y=0.0)
+        want = run_ilc("sector", "tdilc", {k: v / 2 for k, v in g.items()}, trials=3).contour_rms_um
+        assert compiled_update_code(HalfErr()) is None
+        for backend in ("auto", "numpy"):
+            curve = run_ilc("sector", "toy-half-err", g, trials=3, backend=backend).contour_rms_um
+            np.testing.assert_allclose(curve, want, rtol=1e-9)
+        assert not np.allclose(want, run_ilc("sector", "tdilc", g, trials=3).contour_rms_um, rtol=1e-3)
+        with pytest.raises(NotImplementedError, match=r"changes its update \(HalfErr.errors\) but inherits lifted_learning"):
+            LiftedModel(Stage(), make_contour("sector"), "toy-half-err", g)
+        with pytest.raises(NotImplementedError, match=r"changes its update \(HalfErr.errors\) but inherits "
+                                                      r"learning_response from PIDTypeLaw: its learning filter"):
+            frequency_check(Stage(), HalfErr(), g)
+    finally:
+        unregister_law("toy-half-err")
+
+
 def test_registration_refuses_a_kernel_code_of_other_gains_and_a_name_it_did_not_set():
     from pdilc_gym._kernels import LAW_CCILC_TANGENT
     from pdilc_gym.laws import TDILC

@@ -114,8 +114,9 @@ def register_law(cls: type[LearningLaw], *, replace: bool = False) -> type[Learn
 
 #: The methods a law's numbers come from: a class below the one that gives its ``kernel_code`` (or its
 #: ``lifted_learning``) and that defines one of these changes the law that code (or operator) was written for.
-_UPDATE_METHODS = ("increment", "_y_coefficients", "_extra_increment", "_step_hook")
+_UPDATE_METHODS = ("errors", "increment", "_y_coefficients", "_extra_increment", "_step_hook")
 _LIFTED_METHODS = ("lifted_learning", "_lifted_y", "_lifted_coupling")
+_FREQUENCY_METHODS = ("learning_response", "_frequency_step")
 
 #: Gains each compiled update kernel reads, by ``kernel_code`` (:mod:`pdilc_gym._kernels`): the axes' PID gains,
 #: and for CCILC (both couplings) its two coupling gains after them.
@@ -134,13 +135,26 @@ def compiled_update_code(law) -> int | None:
 
 
 def check_lifted(law) -> None:
-    """Refuse the lifted analysis of a law whose update a subclass changed (:data:`_UPDATE_METHODS`) below the
-    class its lifted operator comes from (it would be the parent's operator), naming what to define."""
-    changed = defined_below(type(law), _LIFTED_METHODS, _UPDATE_METHODS)  # below the operator's last change
+    """Refuse the lifted analysis of a law whose update a subclass changed (:data:`_UPDATE_METHODS`, its learning
+    errors included) below the class its lifted operator comes from (it would be the parent's operator), naming
+    what to define."""
+    _check_analysis(law, _LIFTED_METHODS, "lifted_learning", "lifted operator")
+
+
+def check_frequency(law) -> None:
+    """:func:`check_lifted` for the frequency check: the law's ``learning_response`` must be its own update's
+    (``_extra_increment``, CCILC's time-varying contour term, is outside the check by its definition)."""
+    _check_analysis(law, _FREQUENCY_METHODS, "learning_response", "learning filter",
+                    tuple(m for m in _UPDATE_METHODS if m != "_extra_increment"))
+
+
+def _check_analysis(law, methods: tuple[str, ...], method: str, what: str,
+                    update_methods: tuple[str, ...] = _UPDATE_METHODS) -> None:
+    changed = defined_below(type(law), methods, update_methods)  # below the analysis' last change
     if changed:
         raise NotImplementedError(f"law {law.name!r} changes its update ({', '.join(changed)}) but inherits "
-                                  f"lifted_learning from {definer(type(law), ('lifted_learning',)).__name__}: its lifted "
-                                  "operator would be that law's; define lifted_learning for it")
+                                  f"{method} from {definer(type(law), (method,)).__name__}: its {what} "
+                                  f"would be that law's; define {method} for it")
 
 
 def check_coupling(law: str, coupling: str) -> None:
