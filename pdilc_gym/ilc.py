@@ -25,7 +25,7 @@ from pdilc_gym._ilc_args import _as_law, _check_contour, _check_lead_range, _gro
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.contours.catalog import random_family
 from pdilc_gym.divergence import DIVERGENCE_FACTOR, MAX_FEEDFORWARD_V, is_diverged
-from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, PAPER_GAINS, LearningLaw, gain_names, gains_to_array, paper_gains
+from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, PAPER_GAINS, LearningLaw, gain_names, gains_to_array, law_names, paper_gains
 from pdilc_gym.laws.base import check_coupling, compiled_update_code
 from pdilc_gym.qfilters import QFilter, QOperator, as_qfilter
 from pdilc_gym.stage import PlantDraw, Stage, StageConfig
@@ -599,16 +599,22 @@ def _choose_backend(request: str, law, groups) -> tuple[str, kapi.KernelLaw | No
                            for geo in geos]
 
 
-def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law: str) -> dict[str, float]:
-    """``"paper"`` to Table 1's gains for (contour, law); a dict is checked and passed through.
+def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law) -> dict[str, float]:
+    """``"paper"`` to Table 1's gains for (contour, law); a dict is checked and passed through. ``law``: a
+    registered name, or a law object (registered or not: a dict of its own ``gain_names``).
 
     Contours other than the paper's have no Table 1 row: ``"paper"`` then uses the sector's row.
     """
+    name = law if isinstance(law, str) else law.name
+    names = gain_names(law) if isinstance(law, str) else tuple(law.gain_names)
     if isinstance(gains, str):
         if gains != "paper":
-            raise ValueError(f"gains must be 'paper' or a dict of {', '.join(gain_names(law))}, got {gains!r}")
+            raise ValueError(f"gains must be 'paper' or a dict of {', '.join(names)}, got {gains!r}")
+        if not isinstance(law, str) and name not in law_names():
+            raise ValueError(f"gains='paper': the paper gives no gains for law {name!r} (not a registered law); "
+                             f"pass a dict of its gains: {list(names)}")
         key = contour_name if contour_name in PAPER_CONTOURS else "sector"
-        return paper_gains(key, law)
+        return paper_gains(key, name)
     gains_to_array(gains, law)
     return {k: float(v) for k, v in gains.items()}
 
@@ -666,7 +672,7 @@ def run_ilc(contour: Contour | str = "sector", law: str | LearningLaw = "pdilc",
     if isinstance(law, str):
         check_coupling(law, coupling)
     law_obj = LearningLaw(law, coupling=coupling) if isinstance(law, str) else _as_law(law)
-    g = resolve_gains(gains, c.name, law_obj.name)
+    g = resolve_gains(gains, c.name, law_obj)
     batch = ILCBatch(stage, law_obj, c, 1, q_filter, lead, backend=backend)
     rng = np.random.default_rng(seed)
     plants = [stage.draw_plant(rng)] if stage.config.plant_perturbation > 0 else None

@@ -102,6 +102,26 @@ def test_toy_law_runs_through_ilcbatch_and_run_ilc(toy):
         FixedPType().lifted_learning(contour, np.zeros(0), 1, stage.ts_s)
 
 
+def test_run_ilc_runs_a_law_object_that_is_not_registered():
+    """ILCBatch ran an unregistered law object, and run_ilc refused it as "unknown law" (it looked its gains up in
+    the registry by name): a new-user trial. The run equals ILCBatch's, trial by trial."""
+    from pdilc_gym.normopt import NormOptimalLaw
+
+    assert "toy-fixed-p" not in law_names()
+    contour = make_contour("sector")
+    for law in (FixedPType(), NormOptimalLaw(Stage(), contour.n_samples)):
+        curve = run_ilc(contour, law, {}, trials=2).contour_rms_um
+        batch = ILCBatch(Stage(), law, contour)
+        want = [batch.reset().contour_rms_um[0]] + [batch.step(np.zeros((1, 0))).contour_rms_um[0] for _ in range(2)]
+        np.testing.assert_allclose(curve, want, rtol=1e-12)
+        assert curve[-1] < curve[0]  # it learns
+        with pytest.raises(ValueError, match=rf"gains='paper': the paper gives no gains for law '{law.name}' \(not a "
+                                             r"registered law\); pass a dict of its gains: \[\]"):
+            run_ilc(contour, law, trials=1)
+        with pytest.raises(ValueError, match=rf"gains for {law.name} must name exactly ; unknown: \['kp'\]"):
+            run_ilc(contour, law, {"kp": 1.0}, trials=1)
+
+
 def test_objects_without_the_protocol_are_refused():
     with pytest.raises(TypeError, match=r"law protocol \(LawProtocol\).*lacks \['gain_names', 'errors', 'increment'\]"):
         ILCBatch(Stage(), law=type("NotALaw", (), {"name": "x"})())

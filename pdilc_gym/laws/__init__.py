@@ -98,14 +98,15 @@ def paper_gains(contour: str, law: str) -> dict[str, float]:
     return dict(PAPER_GAINS[contour][law])
 
 
-def gains_to_array(gains: Mapping[str, float], law: str) -> np.ndarray:
-    """A gain dict to the law's ordered array; unknown or missing names raise ``ValueError``."""
-    names = gain_names(law)
+def gains_to_array(gains: Mapping[str, float], law) -> np.ndarray:
+    """A gain dict to the law's ordered array; unknown or missing names raise ``ValueError``. ``law``: a registered
+    name or a law object (its own ``gain_names``: a law need not be registered to run)."""
+    names = gain_names(law) if isinstance(law, str) else tuple(law.gain_names)
     unknown = set(gains) - set(names)
     missing = set(names) - set(gains)
     if unknown or missing:
         raise ValueError(
-            f"gains for {law} must name exactly {', '.join(names)}; "
+            f"gains for {law if isinstance(law, str) else law.name} must name exactly {', '.join(names)}; "
             f"unknown: {sorted(unknown)}, missing: {sorted(missing)}"
         )
     bad = {n: gains[n] for n in names if not is_real(gains[n])}
