@@ -122,7 +122,7 @@ class ILCBatch:
             raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {backend!r}")
         self.stage = stage
         self.law = _as_law(law)
-        if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
+        if not (is_int(batch_size) and batch_size >= 1):  # (True is not a count)
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         self.batch_size = int(batch_size)
         self.q_filter = as_qfilter(q_filter)
@@ -186,6 +186,8 @@ class ILCBatch:
             raise ValueError(f"all contours in a batch need the same number of samples, got {sorted(n)}")
         n_samples = n.pop()
         _check_lead_range(np.asarray(self.lead), n_samples)
+        if old is None or self.n_samples != n_samples:  # a Q this N cannot realise: refused here, not at the first step
+            self.q_filter.operator(n_samples, ts)
         self._backend, self._kernel_law, self._kernel_geo = _choose_backend(self._backend_request, self.law, groups)
         if old is not None and self.n_samples == n_samples:  # only the members with a new contour change
             changed = np.array([a is not b for a, b in zip(contours, old, strict=True)])
@@ -396,9 +398,14 @@ class ILCBatch:
 
     def _cut_groups(self, q_cutoff_hz, idx: np.ndarray, full: bool) -> list[tuple[float | None, np.ndarray]]:
         """Members ``idx`` grouped by Q cutoff: [(cutoff or None for the default, members)]."""
-        if q_cutoff_hz is None or self.q_filter.kind != "butter":
+        if q_cutoff_hz is None:
             return [(None, idx)]
-        cut = np.broadcast_to(np.asarray(q_cutoff_hz, dtype=float), (self.batch_size,))
+        if self.q_filter.kind != "butter":  # accepted, it had no effect
+            raise ValueError(f"q_cutoff_hz sets a Butterworth Q's cutoff; this batch's Q filter is {self.q_filter.kind!r}")
+        cut = np.asarray(q_cutoff_hz)
+        if cut.dtype.kind not in "fiu":  # (numpy reads the string "1" as 1.0)
+            raise TypeError(f"q_cutoff_hz must be numbers [Hz], got dtype {cut.dtype}")
+        cut = np.broadcast_to(cut.astype(float), (self.batch_size,))
         cut = cut if full else cut[idx]
         if cut.size == 1:  # one member (the single env): no np.unique
             return [(float(cut[0]), idx)]

@@ -126,6 +126,27 @@ def test_wrong_kinds_of_argument_are_named_before_any_work():
             curve.trials_to_reduction(pct)
 
 
+def test_q_settings_that_cannot_work_are_refused_when_given():
+    """A new-user trial: per-member cutoffs on a batch whose Q has none ran (and did nothing), a string cutoff
+    was read as a number, and a Q that the trial length cannot realise was refused only at the first step,
+    after trial 0 had run."""
+    g = gains_to_array(paper_gains("sector", "pdilc"), "pdilc")
+    plain = ILCBatch(Stage(), "pdilc", "sector", 2, QFilter("none"))
+    plain.reset()
+    with pytest.raises(ValueError, match="q_cutoff_hz sets a Butterworth Q's cutoff; this batch's Q filter is 'none'"):
+        plain.step(g, q_cutoff_hz=[0.1, 0.1])
+    butter = ILCBatch(Stage(), "pdilc", "sector", 2)
+    butter.reset()
+    with pytest.raises(TypeError, match="q_cutoff_hz must be numbers"):
+        butter.step(g, q_cutoff_hz="1")
+    assert plain.trial == butter.trial == 0  # nothing ran
+    with pytest.raises(ValueError, match=r"q_cutoff_hz=1e-06 Hz is numerically unsound on a trial of 2800 samples.*"
+                                         r"valid at q_order=3: q_cutoff_hz from"):
+        ILCBatch(Stage(), "pdilc", "sector", 1, q_filter=QFilter(cutoff_hz=1e-6))
+    with pytest.raises(ValueError, match="batch_size must be a positive integer, got True"):
+        ILCBatch(Stage(), "pdilc", "sector", True)
+
+
 def test_cli_run_json(capsys):
     assert cli_main(["run", "--contour", "sector", "--law", "pdilc", "--gains", "paper", "--trials", "3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
