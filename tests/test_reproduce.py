@@ -92,6 +92,7 @@ def test_figures_at_print_resolution(report):
             dpi = im.info.get("dpi", (0, 0))[0]
             assert round(dpi) >= 200, (name, dpi)
             assert min(im.size) >= 800, (name, im.size)
+            assert im.size[0] <= 7.5 * dpi, (name, im.size[0] / dpi)  # print size: at most a page's text width [in]
 
 
 def test_header_and_sections(report):

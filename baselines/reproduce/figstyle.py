@@ -1,5 +1,5 @@
-"""Figure helpers shared by the reproduction report's plots: print resolution, plain tick labels
-on log axes, atomic PNG output. Public, so that other reports can share the look."""
+"""Figure helpers shared by the reproduction report's plots: print size and resolution, plain tick
+labels on log axes, atomic PNG output. Public, so that other reports can share the look."""
 
 from __future__ import annotations
 
@@ -15,12 +15,19 @@ from mpl_toolkits.axes_grid1.inset_locator import mark_inset  # noqa: E402
 
 from pdilc_gym._io import atomic_write  # noqa: E402
 
-__all__ = ["DPI", "STYLE", "mark_inset", "plain", "plain_log_ticks", "plt", "save_fig"]
+__all__ = ["DPI", "SMALL", "STYLE", "WIDTH_ONE", "WIDTH_TWO", "mark_inset", "plain", "plain_log_ticks", "plt",
+           "save_fig"]
 
 #: Resolution of every figure [dots per inch].
 DPI = 200
-STYLE = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8, "xtick.labelsize": 8,
-         "ytick.labelsize": 8}
+#: Print widths [in]: one panel, and two panels side by side (the scorer's 5.4 and 7.6 in,
+#: the latter trimmed so that the saved figure, its padding included, is at most 7.5 in wide).
+WIDTH_ONE, WIDTH_TWO = 5.4, 7.3
+#: The smallest font [pt] (tick labels, legends, insets, annotations), legible at print size.
+SMALL = 7.5
+#: Fonts [pt] of figures drawn at the size they print at: none below :data:`SMALL`.
+STYLE = {"font.size": 8, "axes.titlesize": 8.5, "axes.labelsize": 8, "legend.fontsize": SMALL, "xtick.labelsize": SMALL,
+         "ytick.labelsize": SMALL, "figure.titlesize": 9}
 
 
 def plain(v, _pos=None) -> str:
