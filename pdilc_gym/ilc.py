@@ -407,9 +407,7 @@ class ILCBatch:
             raise TypeError(f"q_cutoff_hz must be numbers [Hz], got dtype {cut.dtype}")
         cut = np.broadcast_to(cut.astype(float), (self.batch_size,))
         cut = cut if full else cut[idx]
-        if cut.size == 1:  # one member (the single env): no np.unique
-            return [(float(cut[0]), idx)]
-        values = np.unique(cut)
+        values = cut if cut.size == 1 else np.unique(cut)  # (one member, the single env: no np.unique)
         if values.size == 1:
             return [(float(values[0]), idx)]
         return [(float(v), idx[cut == v]) for v in values]

@@ -183,15 +183,19 @@ def test_breakdown_keeps_long_steps_by_design_when_asked():
     calls = []
 
     def step():
-        calls.append(None)
-        time.sleep(0.040 if len(calls) % 4 == 0 else 0.004)  # the warm-up call is the 1st
+        t0 = time.perf_counter()
+        time.sleep(0.040 if len(calls) % 4 == 3 else 0.004)  # the warm-up call is the 1st
+        calls.append(time.perf_counter() - t0)
 
     dropped = phases.breakdown(step, steps=8, trials_per_step=1)
     calls.clear()
     kept = phases.breakdown(step, steps=8, trials_per_step=1, drop_slow=False)
     assert dropped["steps_kept"] <= 6 and dropped["step_us_per_trial"] < 10_000
     assert kept["steps_kept"] == kept["profiled_steps_kept"] == 8 and kept["drop_slow"] is False
-    assert kept["step_us_per_trial"] == pytest.approx(13_000, rel=0.25)  # (6 x 4 + 2 x 40) / 8 ms
+    # the mean of the kernel pass's 8 steps (calls 2 to 9: 6 of 4 ms and 2 of 40 ms, about 13 ms), as the
+    # sleeps really took (a loaded machine oversleeps)
+    assert kept["step_us_per_trial"] == pytest.approx(1e6 * np.mean(calls[1:9]), rel=0.05)
+    assert kept["step_us_per_trial"] > 2 * dropped["step_us_per_trial"]
 
 
 def test_breakdown_rejects_bad_sizes():

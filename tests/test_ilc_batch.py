@@ -226,12 +226,13 @@ def test_stage_that_cannot_move_is_refused(backend):
     ILCBatch(Stage(StageConfig(saturation_v=3.0)), "pdilc", "sector", 1, backend=backend).reset()
     if backend == "numba":
         return  # a timed trajectory (below) runs on the numpy path only
-    # an unlimited actuator behind a reference too fast to follow: the message says to slow it down
+    # an unlimited actuator behind a reference too fast to follow: the message says to slow it down (no Q: a
+    # third-order Q needs 6 samples, refused before trial 0)
     fast = from_samples(np.linspace(0.0, 10.0, 5), np.linspace(0.0, 4.0, 5), name="fast")
     with pytest.raises(ValueError, match=r"cannot follow the reference 'fast' \(10.8 mm in 0.02 s, 5 samples; "
                                          r"saturation_v=None\): the actuator is unlimited \(saturation_v=None\): "
                                          r"slow the reference down"):
-        ILCBatch(Stage(StageConfig(saturation_v=None)), "pdilc", fast, 1, backend=backend).reset()
+        ILCBatch(Stage(StageConfig(saturation_v=None)), "pdilc", fast, 1, QFilter("none"), backend=backend).reset()
 
 
 @pytest.mark.parametrize("angle", [0.0, 90.0])

@@ -127,15 +127,15 @@ class EpisodeBatch:
         self.n_samples: int | None = None
         contour = self._contour(config.contour)
         self.n_samples = contour.n_samples
+        self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
+                                 max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1), gain_ranges=config.gain_ranges)
+        check_q_operators(config, self.n_samples, self.actions.with_filter)  # (in the env's words, before ILCBatch's)
         self.ilc = ILCBatch(self.stage, config.learning_law, contour, b, config.q_filter_spec, config.lead,
                             backend=config.core_backend, overwrite_last=True)  # only the latest trial is read
         # a degenerate stage (one that cannot move, or a contour with no error to learn) is refused
         # here, by trial 0 of the nominal plant, not at the first reset
         ILCBatch(self.stage, config.learning_law, contour, 1, config.q_filter_spec, config.lead,
                  backend=config.core_backend).reset(rng=np.random.default_rng(0))
-        self.actions = ActionMap(config.law, config.action_set, config.q_cutoff_hz, config.lead,
-                                 max_lead=min(LEAD_MAX_SAMPLES, self.n_samples - 1), gain_ranges=config.gain_ranges)
-        check_q_operators(config, self.n_samples, self.actions.with_filter)
         self.features = FeatureMaker(self.n_samples, self.stage.ts_s, config.action_names, config.observe_scale,
                                      config.observe_axis_scale)
         self.contour_specs: list[Any] = [config.contour] * b
