@@ -385,6 +385,12 @@ def test_filter_actions_round_trip_on_the_grid_and_every_lead():
     np.testing.assert_array_equal(cut, Q_CUTOFF_GRID_HZ)
     np.testing.assert_allclose(np.diff(np.log10(cut)), 1 / 32, rtol=1e-9)
     assert lead.tolist() == [150] * 56  # a = 0: the middle of 0..300
+    missing = {k: v for k, v in gains.items() if k != "kp_x"}
+    with pytest.raises(ValueError, match=r"gains must name kp_x, ki_x, kd_x, kp_y, ki_y, kd_y \(and optionally "
+                                         r"q_cutoff_hz, lead\); unknown: \[\], missing: \['kp_x'\]"):
+        m.gains_to_action(missing)  # (it named the optional two among the required)
+    with pytest.raises(ValueError, match=r"gains must name kp_x, ki_x, kd_x, kp_y, ki_y, kd_y; unknown: \['lead'\]"):
+        ActionMap("pdilc").gains_to_action({**gains, "lead": 3})
 
 
 # ---------------------------------------------------------------------- reproduction of the core

@@ -238,7 +238,9 @@ class ActionMap:
             unknown = sorted(set(gains) - allowed)
             missing = sorted(set(self.gain_names) - set(gains))
             if unknown or missing:
-                raise ValueError(f"gains must name {', '.join(self.names)}; unknown: {unknown}, missing: {missing}")
+                optional = self.names[len(self.gain_names):]
+                also = f" (and optionally {', '.join(optional)})" if optional else ""
+                raise ValueError(f"gains must name {', '.join(self.gain_names)}{also}; unknown: {unknown}, missing: {missing}")
             g = np.array([float(gains[n]) for n in self.gain_names])
             cut = float(gains.get("q_cutoff_hz", self.default_cutoff_hz))
             lead = gains.get("lead", self.default_lead)
