@@ -160,7 +160,7 @@ def _section_suite(suite: str, s: Mapping[str, Any], figures: Mapping[str, str])
     L = [f"## Suite `{suite}`", "", f"{SUITE_DESCRIPTIONS.get(suite, suite)}: {len(s['contours'])} contours x "
          f"evaluation seed(s) {', '.join(map(str, s['seeds']))}; env options {opts}. The agents' rows: median over "
          "training seeds (min–max in brackets), then each seed. Trials to 99 / 99.9 %: mean over the episodes that "
-         "reached it [how many did]. Scored in {:.0f} s.".format(s["elapsed_s"]), ""]
+         "reached it [how many did]. Scored in {:.2g} s.".format(s["elapsed_s"]), ""]
     notes = list(s["notes"])
     opts = s["env_options"]
     if opts.get("plant_perturbation"):

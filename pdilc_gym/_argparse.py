@@ -24,13 +24,14 @@ import contextlib
 import functools
 import math
 import os
+import re
 import signal
 import sys
 import threading
 from collections.abc import Iterator
 from typing import NoReturn
 
-__all__ = ["ArgumentParser", "console_scripts", "typed_prog", "INTERRUPTED", "sigterm_as_interrupt", "interrupted",
+__all__ = ["ArgumentParser", "plain_text", "console_scripts", "typed_prog", "INTERRUPTED", "sigterm_as_interrupt", "interrupted",
            "int_arg", "float_arg", "finite_float_arg"]
 
 #: Exit status of a command stopped by Ctrl-C or SIGTERM (128 + SIGINT, as the shell and rl-zoo report it).
@@ -130,11 +131,24 @@ class ArgumentParser(argparse.ArgumentParser):
     its ``prog`` is the name the user typed (:func:`typed_prog`)."""
 
     def __init__(self, *args, prog: str | None = None, **kwargs):
+        for key in ("description", "epilog"):  # a module docstring's first paragraph, as a terminal shows it
+            if isinstance(kwargs.get(key), str):
+                kwargs[key] = plain_text(kwargs[key])
         super().__init__(*args, prog=typed_prog(prog), **kwargs)
 
     def error(self, message: str) -> NoReturn:
         print(f"error: {message}", file=sys.stderr)
         self.exit(2)
+
+
+def plain_text(text: str) -> str:
+    """reStructuredText's inline markup as plain text (``--help`` prints it as written): literals, roles.
+
+    >>> plain_text("score ``tuned-*`` policies with :func:`pdilc_gym.ilc.run_ilc` (see ``docs/AGENTS.md``)")
+    'score tuned-* policies with pdilc_gym.ilc.run_ilc (see docs/AGENTS.md)'
+    """
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "")
 
 
 def _raise_interrupt(signum, frame):  # pragma: no cover - exercised by the subprocess tests

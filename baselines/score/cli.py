@@ -36,6 +36,7 @@ from pdilc_gym.baselines.score.env_checks import check_q_filters
 from pdilc_gym.baselines.score.output import write_outputs
 from pdilc_gym.baselines.score.runner import check_args, check_policies, policy_laws, score
 from pdilc_gym.baselines.score.suites import SuiteUnavailableError, suite_contours, suite_env_options, suite_summary
+from pdilc_gym.contours import CONTOURS
 from pdilc_gym.envs.config import TRAIN_DRAW_OPTIONS
 from pdilc_gym.laws import LAWS, law_class, law_names
 
@@ -120,8 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.5 µm, noise 0.5 µm); adds a summary per policy (mean, median, worst, divergences, "
                         "trials to 90/99/99.9 %%)")
     p.add_argument("--contours", nargs="+", default=None, metavar="CONTOUR",
-                   help="contour names (sector, parabola, circle, line, figure-eight, polygon, spline) or CSV files "
-                        "of x, y [mm]; default: sector parabola (not with --suite)")
+                   help=f"contour names ({', '.join(CONTOURS)}), fixed procedural contours (test/<family>/<index>, "
+                        "validation/<family>/<index>: python -m pdilc_gym contours) or CSV files of x, y [mm]; "
+                        "default: sector parabola (not with --suite)")
     p.add_argument("--laws", nargs="+", default=None, choices=LAWS,
                    help="default: all three (a model file without a training record that fits more than one needs "
                         "--laws: the record names the law a model was trained for)")
