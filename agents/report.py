@@ -155,12 +155,21 @@ def _suite_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     return L + [""]
 
 
+def _seconds(t: float) -> str:
+    """A run time as read: whole seconds, two digits below 10 s.
+
+    >>> _seconds(0.43), _seconds(7.25), _seconds(219.4)
+    ('0.43', '7.2', '219')
+    """
+    return f"{t:.2g}" if t < 10 else f"{t:.0f}"
+
+
 def _section_suite(suite: str, s: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
     opts = ", ".join(f"`{k}={v}`" for k, v in s["env_options"].items()) or "defaults"
     L = [f"## Suite `{suite}`", "", f"{SUITE_DESCRIPTIONS.get(suite, suite)}: {len(s['contours'])} contours x "
          f"evaluation seed(s) {', '.join(map(str, s['seeds']))}; env options {opts}. The agents' rows: median over "
          "training seeds (min–max in brackets), then each seed. Trials to 99 / 99.9 %: mean over the episodes that "
-         "reached it [how many did]. Scored in {:.2g} s.".format(s["elapsed_s"]), ""]
+         f"reached it [how many did]. Scored in {_seconds(s['elapsed_s'])} s.", ""]
     notes = list(s["notes"])
     opts = s["env_options"]
     if opts.get("plant_perturbation"):
