@@ -40,3 +40,25 @@ def test_a_committed_model_loads_safely_and_learns_the_sector(model):
     assert info["trial"] == 20 and not info["diverged"]
     assert info["contour_rms_um"] <= 2.0  # the issue's paper-contour target, 1350.9 µm at trial 0
     assert np.isfinite(obs).all()
+
+
+def test_the_scorer_scores_a_model_in_worker_processes(tmp_path):
+    """A benchmark-user trial: ``--workers 2`` with a model hung for ever (the workers, forked after the parent had
+    built the policy on torch's OpenMP pool, waited at their first parallel region; SIGTERM did not end it). It
+    finishes, with the records of one process."""
+    import subprocess
+    import sys
+
+    model = MODELS[0]
+    common = [sys.executable, "-m", "pdilc_gym.baselines.score", "--policies", str(model), "--contours", "sector",
+              "parabola", "--laws", "pdilc", "--seeds", "0", "--trials", "20", "--gain-ranges", "wide", "--env-kwarg",
+              "observe_scale=true", "--env-kwarg", "observe_axis_scale=true", "--no-reference"]
+    finals = []
+    for workers in ("2", "1"):
+        out = tmp_path / f"w{workers}"
+        done = subprocess.run(common + ["--workers", workers, "--out", str(out)], capture_output=True, text=True,
+                              timeout=240, env={**__import__("os").environ, "TQDM_DISABLE": "1"})
+        assert done.returncode == 0, done.stderr[-2000:]
+        records = json.loads((out / "scores.json").read_text())["records"]
+        finals.append(sorted((r["contour"], r["final_rms_um"]) for r in records))
+    assert finals[0] == finals[1] and len(finals[0]) == 2

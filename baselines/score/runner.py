@@ -7,6 +7,7 @@ raises: a failing run is a record with status ``failed`` and its error.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import platform
@@ -577,17 +578,38 @@ def _run_all(jobs: Sequence[dict], results: list, workers: int, progress: bool,
             return
         # the norm-optimal reference is the slowest job (its lifted gain matrix): start it first
         order = sorted(range(len(jobs)), key=lambda i: jobs[i]["policy"] != REFERENCE_NAME)
-        with ProcessPoolExecutor(max_workers=min(int(workers), len(jobs))) as pool:  # no idle processes
-            futures = {pool.submit(run_job, jobs[i]): i for i in order}
-            for fut in as_completed(futures):
-                i = futures[fut]
-                try:
-                    results[i] = fut.result()
-                except Exception as exc:  # noqa: BLE001 - e.g. a worker process died
-                    results[i] = _failed(jobs[i], exc)
-                bar.update(1)
+        with _torch_single_thread():  # before the fork: a forked worker hung in torch's OpenMP pool
+            pool = ProcessPoolExecutor(max_workers=min(int(workers), len(jobs)))  # no idle processes
+            try:
+                futures = {pool.submit(run_job, jobs[i]): i for i in order}
+                for fut in as_completed(futures):
+                    i = futures[fut]
+                    try:
+                        results[i] = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - e.g. a worker process died
+                        results[i] = _failed(jobs[i], exc)
+                    bar.update(1)
+            finally:  # an interrupt: the queued jobs are dropped, not run (the workers end their current one)
+                pool.shutdown(wait=True, cancel_futures=True)
     finally:
         bar.close()
+
+
+@contextlib.contextmanager
+def _torch_single_thread():
+    """torch on one thread while worker processes are forked, if torch is loaded (a model was read): a worker forked
+    from a parent whose OpenMP pool had run (building a policy does) waits forever at its first parallel region, and
+    one thread per worker is what a pool of workers wants anyway (``agents.evaluate`` sets it too)."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _contour_key(spec) -> tuple:
