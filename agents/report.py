@@ -434,7 +434,10 @@ def _section_rules(result) -> list[str]:
             "from the reward. *Final RMS*: trial " + str(t) + "; a diverged run (the env's divergence rule, "
             "`pdilc_gym.divergence`) has none and is counted under divergences.",
             "* The procedural contours are the fixed **test** split (`pdilc_gym.contours.split_contours(\"test\")`), "
-            "never used in training or validation.",
+            "never used in training or validation. The benchmark's design looked at it once (`PDILCBench-v2`'s "
+            "`observe_axis_scale` and `focus_axis_ratio` answer the v1 agents' divergences on two test contours, and "
+            "the committed agents were adopted after their suite results: docs/DECISIONS.md D11), so the committed "
+            "agents' test numbers are not untouched held-out estimates.",
             "* A model is scored in the env made with the action set of its action shape (`gains+filter` for 8 PDILC "
             "actions: gains, Q cutoff and lead), its observation shape checked first; the baselines `tuned-robust` and "
             "`tuned-extended` act in the same space, `tuned-fixed` in the gains only.",

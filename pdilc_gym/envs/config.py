@@ -137,7 +137,8 @@ class EnvConfig:
         the test split), so with ``log_rms0_um`` they give the size of the first trials' transient
         relative to trial 0's contour RMS: on the test split ``log(|axis RMS_0| / RMS_0)`` follows the
         peak RMS ratio of the ``PDILCBench-v1`` agent (correlation 0.80) more closely than
-        ``log_rms0_um`` alone (-0.63). Default False; ``PDILCBench-v2`` sets it.
+        ``log_rms0_um`` alone (-0.63). (Measured on the test split after the v1 agents diverged on two of its
+        contours: the design looked at the test split, docs/DECISIONS.md D11.) Default False; ``PDILCBench-v2`` sets it.
     focus_axis_ratio : float
         A training-distribution option (0, the default, is off): a ``"random"`` train contour whose
         trial 0 has ``|axis RMS_0| / RMS_0`` (the norm of the two axes' RMS over the contour RMS)
