@@ -480,3 +480,21 @@ def test_a_damaged_or_incomplete_zip_is_named_so_without_advice_to_unpickle(ppo_
                 zout.writestr(item, zin.read(item.filename))
     with pytest.raises(ValueError, match=r"has no policy.pth: not a complete SB3 model file"):
         L.load_sb3_model(tmp_path / "partial.zip", _env())
+
+
+def test_a_zoo_model_trained_on_a_held_out_split_is_not_scored_there(tmp_path):
+    """A benchmark-user trial: an rl-zoo model whose args.yml trained on contour_split=test was scored on test contours
+    without a word (the project's trainer refuses such runs). The scorer refuses its split and scores the rest."""
+    from pdilc_gym.baselines.score import runner as R
+
+    opts = {"gain_ranges": "wide", "observe_scale": True, "observe_axis_scale": True}
+    test_model = _zoo_layout(tmp_path / "a", "PDILCBench-v2", "\n      contour_split: test")
+    with pytest.raises(ValueError, match=r"the model trained on the test split \(its record's env_kwargs: contour='random', "
+                                         r"contour_split='test'\): scored on test/mixed/001 and 1 more of its contours it "
+                                         r"would not be held out"):
+        R.check_policies([str(test_model)], ["sector", "TEST/mixed/001", "test/arcs/002"], ["pdilc"], [0], 20, opts)
+    R.check_policies([str(test_model)], ["sector", "validation/mixed/001"], ["pdilc"], [0], 20, opts)
+    one = _zoo_layout(tmp_path / "b", "PDILCBench-v2", "\n      contour: validation/arcs/003")
+    with pytest.raises(ValueError, match="trained on the validation split"):
+        R.check_policies([str(one)], ["validation/smooth/000"], ["pdilc"], [0], 20, opts)
+    R.check_policies([str(_zoo_layout(tmp_path / "c", "PDILCBench-v2"))], ["test/mixed/001"], ["pdilc"], [0], 20, opts)

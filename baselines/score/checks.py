@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -14,7 +14,8 @@ import numpy as np
 from pdilc_gym.baselines.policies import POLICIES, TunedFixedPolicy, load_tuned_gains
 from pdilc_gym.cli import MAX_TRIALS  # the run CLI's cap, the scorer's too
 
-__all__ = ["check_distinct", "check_figure_names", "check_seeds", "check_trials", "check_tuned_use", "MAX_TRIALS"]
+__all__ = ["check_distinct", "check_figure_names", "check_held_out", "check_seeds", "check_trials", "check_tuned_use",
+           "MAX_TRIALS"]
 
 
 def check_distinct(what: str, items: Sequence[Any]) -> None:
@@ -98,3 +99,19 @@ def check_figure_names(contour_labels: Sequence[str]) -> None:
         other = by_slug.setdefault(slug(name), name)
         if other != name:
             raise ValueError(f"contours {other!r} and {name!r} give the same figure file name ({slug(name)!r}): rename one")
+
+
+def check_held_out(file, trained_kwargs: Mapping[str, Any], labels: Sequence[str]) -> None:
+    """Refuse scoring a model on contours (``labels``) of the held-out split its record's env keywords
+    (``trained_kwargs``) trained on (an rl-zoo model's ``env_kwargs``; the project's trainer refuses such runs,
+    :func:`pdilc_gym.contours.procedural.trained_split_of`): its scores there would not be held out."""
+    from pdilc_gym.contours.procedural import fixed_split_of, trained_split_of
+
+    split = trained_split_of(trained_kwargs)
+    seen = [label for label in labels if split is not None and fixed_split_of(label) == split]
+    if seen:
+        more = f" and {len(seen) - 1} more of its contours" if len(seen) > 1 else ""
+        raise ValueError(f"{file}: the model trained on the {split} split (its record's env_kwargs: contour="
+                         f"{trained_kwargs.get('contour', 'random')!r}, contour_split="
+                         f"{trained_kwargs.get('contour_split', 'train')!r}): scored on {seen[0]}{more} it would not be "
+                         "held out; score it on the other split or the paper contours")

@@ -30,7 +30,14 @@ from pdilc_gym._io import json_safe as _json_safe
 from pdilc_gym.baselines.model_loading import check_model_env_options, model_env_kwargs
 from pdilc_gym.baselines.models import split_model_name
 from pdilc_gym.baselines.policies import BASELINES, BUILTIN, POLICIES, is_model_path, make_policy, model_laws, supported_laws
-from pdilc_gym.baselines.score.checks import check_distinct, check_figure_names, check_seeds, check_trials, check_tuned_use
+from pdilc_gym.baselines.score.checks import (
+    check_distinct,
+    check_figure_names,
+    check_held_out,
+    check_seeds,
+    check_trials,
+    check_tuned_use,
+)
 from pdilc_gym.baselines.score.config import (
     DEFAULT_CONTOURS,
     DEFAULT_SEEDS,
@@ -389,6 +396,7 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
                              f"drop the prefix (the algorithm is read from the file) or use {detect_sb3_algo(data)}:")
         check_model_env_options(file, env_options)
         check_model_trials(file, model_env_kwargs(file).get("max_trials"), trials)
+        check_held_out(file, model_env_kwargs(file), [contour_label(c) for c in contours])
         runs_on = {law: aset for law, aset in model_action_sets(name, env_options).items() if law in laws}
         for law, aset in runs_on.items():
             check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)

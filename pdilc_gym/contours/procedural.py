@@ -48,13 +48,14 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from pdilc_gym import paper
 from pdilc_gym.contours._checks import as_float
-from pdilc_gym.contours.catalog import FamilySpec, contour_key, register_family
+from pdilc_gym.contours.catalog import FamilySpec, contour_key, random_family, register_family
 from pdilc_gym.contours.contour import Contour
 from pdilc_gym.contours.segments import (
     ArcSegment,
@@ -65,7 +66,8 @@ from pdilc_gym.contours.segments import (
 from pdilc_gym.contours.timing import DEFAULT_DURATION_S, DEFAULT_TS_S
 
 __all__ = ["PROCEDURAL_FAMILIES", "SPLITS", "SPLIT_SIZES", "SPLIT_KEYS", "BOX_HALF_MM", "MAX_SLOPE", "sample_contour",
-           "split_contours", "procedural_contour", "fixed_split_of", "check_training_contour", "geometry_spec", "spec_hash"]
+           "split_contours", "procedural_contour", "fixed_split_of", "check_training_contour", "trained_split_of",
+           "geometry_spec", "spec_hash"]
 
 #: The generator's families.
 PROCEDURAL_FAMILIES = ("smooth", "polyline", "arcs", "mixed")
@@ -278,6 +280,23 @@ def check_training_contour(name) -> None:
         raise ValueError(f"training never sees the {held_out} split: contour {name!r} is one of its contours "
                          "(validation is the evaluation's, test the score's); train on 'random' or 'random:<family>' "
                          f"({', '.join(PROCEDURAL_FAMILIES)}: the train split) or a paper contour")
+
+
+def trained_split_of(env_kwargs) -> str | None:
+    """The held-out split (``"validation"`` or ``"test"``) a training run of these env keywords drew from: its
+    ``contour`` is one of the split's contours (:func:`fixed_split_of`), or a ``"random..."`` contour drawn with
+    ``contour_split`` other than ``"train"``; else None. What the scorer reads in a model's record (an rl-zoo
+    model's ``env_kwargs``: the project's trainer refuses both, :func:`check_training_contour`).
+
+    >>> trained_split_of({"contour": "random", "contour_split": "test"}), trained_split_of({"contour": "sector"})
+    ('test', None)
+    """
+    kw = env_kwargs if isinstance(env_kwargs, Mapping) else {}
+    contour = kw.get("contour", "random")
+    split = fixed_split_of(contour)
+    if split is None and random_family(contour) is not None and kw.get("contour_split", "train") in SPLIT_SIZES:
+        split = str(kw["contour_split"])
+    return split
 
 
 def procedural_contour(name: str, ts_s=DEFAULT_TS_S, duration_s=DEFAULT_DURATION_S) -> Contour:
