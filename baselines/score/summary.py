@@ -39,9 +39,19 @@ def mean_curve_um(records: Sequence[Mapping[str, Any]]) -> list[float | None]:
 
 
 def finished_first(s: Mapping[str, Any]) -> tuple:
-    """The reports' ranking of a summary row (:func:`summarise`, ``suite_summary``): the policies whose every run
-    finished first (a mean over the survivors of a diverged policy ranked first), then by mean final RMS."""
-    return bool(s["n_diverged"] or s["n_failed"]), s["final_rms_um_mean"] is None, s["final_rms_um_mean"] or 0.0
+    """The reports' ranking of a summary row (:func:`summarise`, ``suite_summary``): by the share of its runs that did
+    not finish (diverged or failed; every run finished first), then by mean final RMS (the survivors' mean of a
+    policy that diverged more often never ranks it above one that diverged less).
+
+    >>> rows = [dict(n_seeds=6, n_diverged=5, n_failed=0, final_rms_um_mean=80.0),
+    ...         dict(n_seeds=6, n_diverged=4, n_failed=0, final_rms_um_mean=146.0),
+    ...         dict(n_seeds=6, n_diverged=0, n_failed=0, final_rms_um_mean=300.0)]
+    >>> [r["n_diverged"] for r in sorted(rows, key=finished_first)]
+    [0, 4, 5]
+    """
+    runs = s["n_runs"] if "n_runs" in s else s["n_seeds"]
+    lost = (s["n_diverged"] + s["n_failed"]) / max(runs, 1)
+    return lost, s["final_rms_um_mean"] is None, s["final_rms_um_mean"] or 0.0
 
 
 def summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -51,6 +61,7 @@ def summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault((r["contour"], r["policy"], r["law"]), []).append(r)
     out = []
     for (contour, policy, law), rs in groups.items():
+        rs = sorted(rs, key=lambda r: r["seed"])  # sums in seed order: the numbers do not depend on --seeds' order
         ok = [r for r in rs if r["status"] == "ok"]
         conv = [r for r in ok if not r["diverged"] and r["final_rms_um"] is not None]
         fm, fs = _mean_std([r["final_rms_um"] for r in conv])
