@@ -368,3 +368,12 @@ def test_contours_whose_figure_names_coincide_are_refused_before_any_run(tmp_pat
     err = capsys.readouterr().err
     assert "contours 'a b.csv' and 'a_b.csv' give the same figure file name ('a_b.csv'): rename one" in err
     assert calls == [] and not (tmp_path / "o").exists()
+
+
+def test_one_model_file_written_three_ways_is_one_policy_given_more_than_once(tmp_path):
+    """A benchmark-user trial: --policies M ./M ppo:M ran and reported the same model three times."""
+    model = tmp_path / "m.zip"
+    model.write_bytes(b"PK")  # (refused as a repeat before the file is read)
+    for spelt in ([str(model), str(tmp_path / "." / "m.zip")], [str(model), f"ppo:{model}"]):
+        with pytest.raises(ValueError, match=rf"policy {model} given more than once"):
+            S.check_args(spelt, ["sector"], ["pdilc"], [0], 1, 1)

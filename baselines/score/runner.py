@@ -635,7 +635,9 @@ def _check_repeats(policies, contours, laws) -> None:
         if len(specs) > 1:  # e.g. a/shape.csv and b/shape.csv, or a re-timed Contour beside its name
             raise ValueError(f"two different contours are named {name!r}: the records and reports key contours by "
                              "name, so rename one (a file's name is its file name; a Contour's its .name)")
-    for what, items in (("policy", policies), ("contour", labels), ("law", laws)):  # seeds: check_seeds
+    # a model file is one policy however it is written (M, ./M, ppo:M)
+    files = [os.path.realpath(split_model_name(p)[1]) if p not in POLICIES and is_model_path(p) else p for p in policies]
+    for what, items in (("policy", files), ("contour", labels), ("law", laws)):  # seeds: check_seeds
         check_distinct(what, items)
     check_figure_names(labels)
 
