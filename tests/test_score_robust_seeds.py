@@ -76,3 +76,6 @@ def test_a_contour_spelt_as_make_contour_reads_it_is_scored_and_seeded_under_one
     assert {j["reset_seed"] for j in jobs} == {R.episode_seed(0, "test/arcs/007")}
     with pytest.raises(ValueError, match="unknown contour 'sectorr'; valid: "):
         R.resolve_contour("sectorr")
+    assert R.contour_label("test/arcs/7") == "test/arcs/007"  # the index as make_contour reads it
+    with pytest.raises(ValueError, match=r"unknown procedural contour 'test/arcs/050'; .* test \(index 0-49\)"):
+        R.resolve_contour("test/arcs/050")  # the range named (it was "unknown contour")

@@ -180,7 +180,8 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         f"{(doc['git_commit'] or 'none')[:12]}{' with uncommitted changes' if doc.get('git_dirty') else ''}); "
         "regenerate with the same command.",
         "",
-        f"* Environment `{doc['env_id']}`, {cfg['trials']} learning trials after trial 0 (PID only), "
+        f"* Environment `{doc['env_id']}`, {cfg['trials']} learning trial{'s' * (cfg['trials'] != 1)} after trial 0 "
+        "(PID only), "
         f"seeds {seeds} (each passed to `reset`), env options: {opts}"
         + (f"; {SAME_EPISODE_NOTE}." if nominal_noise_free(cfg["env_options"]) else "."),
         f"* Policies: {', '.join(cfg['policies'])}; laws: {', '.join(cfg['laws'])}; each baseline runs on the law(s) it "
@@ -188,7 +189,7 @@ def render_markdown(doc: Mapping[str, Any], figures: Mapping[str, Mapping[str, s
         "* Every number comes from the environment's `info` (`contour_rms_um`, the RMS of the exact contour error "
         "over a trial, in µm), never from the reward. *final RMS*: trial "
         f"{cfg['trials']}; mean ± sample standard deviation over the seeds that did not diverge (the mean alone "
-        "where one seed did). *reduction*: "
+        "where only one of them is left). *reduction*: "
         "from trial 0, in %. *trials to X %*: first trial whose RMS is at least X % below trial 0's, mean over the "
         "seeds that reached it (their count in brackets when not all did; — if none).",
     ]

@@ -114,21 +114,13 @@ def resolve_contour(spec):
 
 
 def _split_contour(spec: str):
-    """A procedural contour named ``<split>/<family>/<index>`` (None if the generator is not there)."""
-    if not isinstance(spec, str) or spec.count("/") != 2 or os.path.exists(spec):
-        return None
-    from pdilc_gym import contours as C
+    """A procedural contour named ``<split>/<family>/<index>`` (``test/mixed/1`` is ``test/mixed/001``, as for
+    ``make_contour``; an index out of range is refused naming the range), None for any other name."""
+    from pdilc_gym.contours.procedural import fixed_split_of, procedural_contour
 
-    make = getattr(C, "split_contour", None)
-    if make is not None:
-        return make(spec)
-    split_contours = getattr(C, "split_contours", None)
-    if split_contours is None:
+    if not isinstance(spec, str) or os.path.exists(spec) or fixed_split_of(spec) is None:
         return None
-    for c in split_contours(spec.split("/", 1)[0]):
-        if getattr(c, "name", c) == spec:
-            return c
-    return None
+    return procedural_contour(spec)
 
 
 def contour_label(spec) -> str:
