@@ -37,6 +37,7 @@ import scipy.linalg
 import scipy.signal
 from scipy.sparse.linalg import LinearOperator, svds
 
+from pdilc_gym._checks import is_int
 from pdilc_gym.contours import Contour, make_contour
 from pdilc_gym.laws import DEFAULT_LEAD_SAMPLES, LearningLaw, LiftedLearning, gains_to_array
 from pdilc_gym.laws.base import check_frequency, check_lifted
@@ -346,6 +347,8 @@ def frequency_check(stage: Stage, law, gains, q_filter: QFilter | None = None, l
     ts = stage.ts_s
     if not (isinstance(lead, (int, np.integer)) and lead >= 0):
         raise ValueError(f"lead must be a non-negative integer number of samples, got {lead!r}")
+    if not (is_int(n_freq) and n_freq >= 2):  # (0 gave an empty grid, and every check passed on it)
+        raise ValueError(f"n_freq must be an integer of at least 2 (grid points from 0 to Nyquist), got {n_freq!r}")
     g = _gain_array(gains, law)
     q_filter = as_qfilter(q_filter)
     freq = np.linspace(0.0, 0.5 / ts, n_freq)

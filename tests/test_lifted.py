@@ -154,6 +154,9 @@ def test_frequency_check_paper_gains():
     assert 0.5 < no_q.first_exceed_hz("x") < 0.8
     with_q = frequency_check(STAGE, "pdilc", _gains("sector", "pdilc"), QFilter(), 1, c)
     assert with_q.first_exceed_hz("x") is None and with_q.first_exceed_hz("y") is None
+    for n_freq in (0, 1, 2.5, True):  # 0 gave an empty grid on which every check passed (a new-user trial)
+        with pytest.raises(ValueError, match="n_freq must be an integer of at least 2"):
+            frequency_check(STAGE, "pdilc", _gains("sector", "pdilc"), QFilter("none"), 1, c, n_freq=n_freq)
 
 
 @pytest.mark.parametrize("lead", [0, 40, 100])
