@@ -610,8 +610,7 @@ def resolve_gains(gains: str | Mapping[str, float], contour_name: str, law) -> d
 
     Contours other than the paper's have no Table 1 row: ``"paper"`` then uses the sector's row.
     """
-    name = law if isinstance(law, str) else law.name
-    names = gain_names(law) if isinstance(law, str) else tuple(law.gain_names)
+    name, names = getattr(law, "name", law), gain_names(law)
     if isinstance(gains, str):
         if gains != "paper":
             raise ValueError(f"gains must be 'paper' or a dict of {', '.join(names)}, got {gains!r}")

@@ -72,13 +72,14 @@ LAWS = law_names()
 PAPER_GAINS: dict[str, dict[str, dict[str, float]]] = paper.TABLE1_GAINS
 
 
-def gain_names(law: str) -> tuple[str, ...]:
-    """The gain names of ``law`` in action order.
+def gain_names(law) -> tuple[str, ...]:
+    """The gain names of ``law`` in action order: a registered name, or a law object (its own: a law need not be
+    registered to run).
 
     >>> gain_names("pdilc")[:3]
     ('kp_x', 'ki_x', 'kd_x')
     """
-    return law_class(law).gain_names
+    return law_class(law).gain_names if isinstance(law, str) else tuple(law.gain_names)
 
 
 def paper_gains(contour: str, law: str) -> dict[str, float]:
@@ -99,14 +100,14 @@ def paper_gains(contour: str, law: str) -> dict[str, float]:
 
 
 def gains_to_array(gains: Mapping[str, float], law) -> np.ndarray:
-    """A gain dict to the law's ordered array; unknown or missing names raise ``ValueError``. ``law``: a registered
-    name or a law object (its own ``gain_names``: a law need not be registered to run)."""
-    names = gain_names(law) if isinstance(law, str) else tuple(law.gain_names)
+    """A gain dict to the law's ordered array; unknown or missing names raise ``ValueError``. ``law``: as for
+    :func:`gain_names`."""
+    names = gain_names(law)
     unknown = set(gains) - set(names)
     missing = set(names) - set(gains)
     if unknown or missing:
         raise ValueError(
-            f"gains for {law if isinstance(law, str) else law.name} must name exactly {', '.join(names)}; "
+            f"gains for {getattr(law, 'name', law)} must name exactly {', '.join(names)}; "
             f"unknown: {sorted(unknown)}, missing: {sorted(missing)}"
         )
     bad = {n: gains[n] for n in names if not is_real(gains[n])}
