@@ -40,6 +40,7 @@ MAX_DETAILED_CONTOURS = 8
 #: there are more. (A fork-started pool starts all its processes at once: 100000 hung the machine.)
 MAX_WORKERS = max(64, os.cpu_count() or 1)
 
+
 def check_workers(workers) -> None:
     """Refuse a ``--workers`` that is not an integer from 1 to :data:`MAX_WORKERS` (``ValueError``)."""
     from pdilc_gym._checks import is_int

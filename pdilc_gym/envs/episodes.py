@@ -35,6 +35,7 @@ __all__ = ["EpisodeBatch", "RESET_OPTIONS", "check_q_operators", "episode_rngs",
 RESET_OPTIONS = ("contour", "plant")
 
 _EVERY = slice(None)  # the index of every member (EpisodeBatch._rows)
+_SEED_HIGH = 2**63 - 1
 
 
 def reset_options(options: Mapping[str, Any] | None, extra: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -57,7 +58,6 @@ def reset_options(options: Mapping[str, Any] | None, extra: tuple[str, ...] = ()
     if unknown:
         raise ValueError(f"unknown reset option(s) {unknown}; valid: {', '.join(keys)}")
     return opts
-_SEED_HIGH = 2**63 - 1
 
 
 def episode_rngs(generator: np.random.Generator) -> tuple[np.random.Generator, np.random.Generator]:
