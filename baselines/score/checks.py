@@ -108,7 +108,7 @@ def check_held_out(file, trained_kwargs: Mapping[str, Any], labels: Sequence[str
     from pdilc_gym.contours.procedural import fixed_split_of, trained_split_of
 
     split = trained_split_of(trained_kwargs)
-    seen = [label for label in labels if split is not None and fixed_split_of(label) == split]
+    seen = [label for label in labels if fixed_split_of(label) == split] if split is not None else []
     if seen:
         more = f" and {len(seen) - 1} more of its contours" if len(seen) > 1 else ""
         raise ValueError(f"{file}: the model trained on the {split} split (its record's env_kwargs: contour="

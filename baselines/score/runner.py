@@ -387,8 +387,9 @@ def check_policies(policies: Sequence[str], contours: Sequence[Any], laws: Seque
             raise ValueError(f"{name}: the file is a {detect_sb3_algo(data).upper()} model, not {prefix.upper()}; "
                              f"drop the prefix (the algorithm is read from the file) or use {detect_sb3_algo(data)}:")
         check_model_env_options(file, env_options)
-        check_model_trials(file, model_env_kwargs(file).get("max_trials"), trials)
-        check_held_out(file, model_env_kwargs(file), [contour_label(c) for c in contours])
+        trained = model_env_kwargs(file)  # (the model's record, read once here)
+        check_model_trials(file, trained.get("max_trials"), trials)
+        check_held_out(file, trained, [contour_label(c) for c in contours])
         runs_on = {law: aset for law, aset in model_action_sets(name, env_options).items() if law in laws}
         for law, aset in runs_on.items():
             check_model_env(file, [law], {**dict(env_options), "action_set": aset}, trust=trust_model)
