@@ -62,7 +62,7 @@ def test_the_reference_runs_on_the_policies_plant_and_noise(monkeypatch):
     assert abs(other["contour_rms_um"][0] / pid["contour_rms_um"][0] - 1) > 1e-3  # another seed, another plant
 
 
-def test_a_contour_spelt_as_make_contour_reads_it_is_scored_and_seeded_under_one_name():
+def test_a_contour_spelt_as_make_contour_reads_it_is_scored_and_seeded_under_one_name(tmp_path):
     # make_contour strips, lowercases and reads "_" as "-"; the scorer refused these spellings, and would have
     # seeded a robust episode by the name as written (another plant for the same contour)
     assert R.resolve_contour(" Sector") == R.resolve_contour("SECTOR") == "sector"
@@ -76,6 +76,9 @@ def test_a_contour_spelt_as_make_contour_reads_it_is_scored_and_seeded_under_one
     assert {j["reset_seed"] for j in jobs} == {R.episode_seed(0, "test/arcs/007")}
     with pytest.raises(ValueError, match="unknown contour 'sectorr'; valid: "):
         R.resolve_contour("sectorr")
+    csv = tmp_path / "shape.csv"
+    csv.write_text("x,y\n0,0\n5,2\n10,3\n")
+    assert R.resolve_contour(csv).name == "shape.csv"  # a pathlib.Path, read as a file (not as a name)
     assert R.contour_label("test/arcs/7") == "test/arcs/007"  # the index as make_contour reads it
     with pytest.raises(ValueError, match=r"unknown procedural contour 'test/arcs/050'; .* test \(index 0-49\)"):
         R.resolve_contour("test/arcs/050")  # the range named (it was "unknown contour")

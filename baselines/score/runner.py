@@ -98,7 +98,8 @@ def resolve_contour(spec):
 
     if isinstance(spec, Contour):
         return spec
-    key = contour_key(spec)  # a name as make_contour reads it (" Sector", "TEST/arcs/007", "figure_eight")
+    # a name as make_contour reads it (" Sector", "TEST/arcs/007", "figure_eight"); a path (a pathlib.Path) as it is
+    key = contour_key(spec) if isinstance(spec, str) else spec
     if key in CONTOURS:
         return key
     if os.path.isfile(spec):
