@@ -83,7 +83,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour
 from pdilc_gym.envs.config import EnvConfig
-from pdilc_gym.envs.episodes import EpisodeBatch, infos_for_members
+from pdilc_gym.envs.episodes import EpisodeBatch, infos_for_members, reset_options
 from pdilc_gym.envs.members import MEMBER_ATTRIBUTES, MEMBER_METHODS, SINGLE_METADATA, MemberView, member_generator
 
 __all__ = ["BatchedPDILCVecEnv", "MEMBER_ATTRIBUTES", "MEMBER_METHODS"]
@@ -155,11 +155,13 @@ class BatchedPDILCVecEnv(VecEnv):
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> VecEnvObs:
         """Reset every member with the pending seeds and options (then cleared); returns the observations."""
+        # every member's options checked before a seed changes anything (as the Gymnasium vector env's reset)
+        options = [reset_options(self._options[i]) for i in range(self.num_envs)]
         groups: dict[tuple, tuple[list[int], dict[str, Any]]] = {}
         for i in range(self.num_envs):
             if self._seeds[i] is not None:
                 self._generators[i] = seeding.np_random(int(self._seeds[i]))[0]
-            opts = self._member_options(i, self._options[i])
+            opts = self._member_options(i, options[i])
             groups.setdefault(_options_key(opts), ([], opts))[0].append(i)
         for idx, opts in groups.values():
             self._reset_members(np.asarray(idx), opts)

@@ -235,3 +235,20 @@ def test_batched_vec_env_pickles_and_continues_identically():
         for c in copies:
             for x, y in zip(out, untimed(c.step(a)), strict=True):
                 assert_same(x, y)
+
+
+def test_reset_options_are_checked_before_any_member_is_reseeded():
+    """SB3's batched env read set_options' options with dict(): a str raised "dictionary update sequence element
+    #0 has length 1", an int "'int' object is not iterable" (the Gymnasium vector env's twin was mended before)."""
+    venv, fresh = BatchedPDILCVecEnv(2, max_trials=2, contour="random:arcs"), BatchedPDILCVecEnv(2, max_trials=2,
+                                                                                                  contour="random:arcs")
+    venv.seed(3)
+    for options, error, message in (("contour", TypeError, r"reset options must be a dict \(keys: contour, plant\), got str"),
+                                    ([1, 2], TypeError, "got int"),
+                                    ({"foo": 1}, ValueError, r"unknown reset option\(s\) \['foo'\]; valid: contour, plant")):
+        venv.set_options(options)
+        with pytest.raises(error, match=message):
+            venv.reset()
+    venv.set_options(None)
+    fresh.seed(3)
+    np.testing.assert_array_equal(venv.reset(), fresh.reset())  # the pending seeds were kept, nothing drawn
