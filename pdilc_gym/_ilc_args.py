@@ -55,7 +55,7 @@ def _check_lead_range(lead: np.ndarray, n: int) -> None:
     if lead.size and (lead.min() < 0 or lead.max() > n - 1):
         bad = lead[(lead < 0) | (lead > n - 1)]
         raise ValueError(f"lead must be an integer number of samples from 0 to N - 1 = {n - 1} (the trial length), "
-                         f"got {bad.tolist()[:5]}")
+                         f"got {bad[0] if bad.size == 1 else bad.tolist()[:5]}")
 
 
 def _groups(contours: Sequence[Contour]) -> list[tuple[Contour, np.ndarray]]:

@@ -130,7 +130,8 @@ class StageConfig:
         Actuator limit [V]: the total plant input (PID + ILC + the voltage that holds the start
         position) is clipped to ``[-saturation_v, saturation_v]``. None is no limit.
     plant_perturbation : float
-        Relative spread of trial-to-trial (or episode-to-episode) plant variation: the DC gain
+        Relative spread of the plant drawn for a run (once per ``run_ilc`` run or env episode, fixed
+        over its trials; :meth:`Stage.draw_plant`): the DC gain
         and every pole magnitude are each multiplied by an independent ``1 + d``,
         ``d ~ U(-plant_perturbation, plant_perturbation)``; 0 is the nominal plant. Must be < 1.
     """
@@ -295,7 +296,7 @@ class AxisModel:
             raise ValueError(
                 f"the closed loop of axis {axis} under PID {pid} is unstable: poles "
                 f"{np.array2string(poles, precision=4)} (|z| = {np.array2string(np.abs(poles), precision=4)}); "
-                "choose other PID gains or another plant"
+                f"choose other PID gains, another plant or a shorter sample time (ts_s = {ts_s} s)"
             )
         return model
 

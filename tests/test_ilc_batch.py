@@ -163,8 +163,8 @@ def test_members_and_lead_arguments_are_checked():
             batch.step(G, members=bad)
     n = batch.n_samples
     ILCBatch(Stage(), "tdilc", "sector", 1, lead=n - 1)
-    with pytest.raises(ValueError, match=f"from 0 to N - 1 = {n - 1}"):
-        ILCBatch(Stage(), "tdilc", "sector", 1, lead=n)
+    with pytest.raises(ValueError, match=rf"from 0 to N - 1 = {n - 1} \(the trial length\), got {n}$"):
+        ILCBatch(Stage(), "tdilc", "sector", 1, lead=n)  # one lead: shown as the number given (not [2800])
     for bad in (-1, 1.0, True, "1"):
         with pytest.raises(ValueError, match="lead"):
             ILCBatch(Stage(), "tdilc", "sector", 1, lead=bad)

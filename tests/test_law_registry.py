@@ -338,3 +338,23 @@ def test_a_registered_law_is_listed_by_the_contour_table():
     finally:
         unregister_law("toy-position")
     assert "toy-position" not in {r.name: r for r in contour_info()}["sector"].laws
+
+
+def test_a_law_written_from_scratch_is_refused_by_the_analysis_without_a_parents_operator():
+    """A law subclassing LearningLaw directly was told its lifted operator "would be that law's" (a new-user
+    trial): LearningLaw has no operator; the message says so and names what to define."""
+    from pdilc_gym.laws.base import LearningLaw
+    from pdilc_gym.lifted import LiftedModel
+
+    @dataclass(frozen=True)
+    class PLaw(LearningLaw):
+        name: str = "toy-p-scratch"
+        gain_names = ("k",)
+        uses_position_domain = False
+
+        def increment(self, gains, e, ts_s, lead, **kw):
+            return gains["k"] * e
+
+    with pytest.raises(NotImplementedError, match=r"inherits lifted_learning from LearningLaw, which has no lifted "
+                                                  r"operator of its own; define lifted_learning for it"):
+        LiftedModel(Stage(), make_contour("sector"), PLaw(), {"k": 0.3})

@@ -274,3 +274,11 @@ def test_sensor_step_and_noise_are_bounded_by_the_stroke():
     _, info = env.reset(seed=0)
     _, reward, *_, info = env.step(env.action_space.sample())
     assert np.isfinite(reward) and np.isfinite([info["contour_rms_um"], *info["axis_rms_um"], info["max_contour_error_um"]]).all()
+
+
+def test_an_unstable_loop_at_a_long_sample_time_names_the_sample_time():
+    """StageConfig(ts_s=1.0) alone makes the paper's PID loop unstable; the error named only the gains and the
+    plant (a new-user trial)."""
+    with pytest.raises(ValueError, match=r"axis x .* is unstable: .*choose other PID gains, another plant or a "
+                                         r"shorter sample time \(ts_s = 1.0 s\)"):
+        Stage(StageConfig(ts_s=1.0))

@@ -152,9 +152,11 @@ def _check_analysis(law, methods: tuple[str, ...], method: str, what: str,
                     update_methods: tuple[str, ...] = _UPDATE_METHODS) -> None:
     changed = defined_below(type(law), methods, update_methods)  # below the analysis' last change
     if changed:
+        owner = definer(type(law), (method,))
+        # the base class's method only refuses: it has no operator that the law would get instead of its own
+        why = (f", which has no {what} of its own" if owner is LearningLaw else f": its {what} would be that law's")
         raise NotImplementedError(f"law {law.name!r} changes its update ({', '.join(changed)}) but inherits "
-                                  f"{method} from {definer(type(law), (method,)).__name__}: its {what} "
-                                  f"would be that law's; define {method} for it")
+                                  f"{method} from {owner.__name__}{why}; define {method} for it")
 
 
 def check_coupling(law: str, coupling: str) -> None:
