@@ -43,7 +43,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pdilc_gym._argparse import ArgumentParser, int_arg
+from pdilc_gym._argparse import INTERRUPTED, ArgumentParser, int_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import OutputLocationError, atomic_write_files, check_output_dir
 from pdilc_gym.benchmarks import cases, compile_time, ppo
 from pdilc_gym.benchmarks.report import render_markdown, rows_table, targets_table
@@ -167,7 +167,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args._child:
-        result = run_child(FIGURES[args._child], json.loads(args._spec))
+        try:
+            result = run_child(FIGURES[args._child], json.loads(args._spec))
+        except KeyboardInterrupt:  # Ctrl-C reaches the figure's process too: the parent says it once
+            return INTERRUPTED
         Path(args._result).write_text(json.dumps(result, default=json_default))
         return 0
     if args.repeats is not None and args.repeats < 1:
@@ -185,15 +188,23 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     mode = "quick" if args.quick else "full"
     command = "python -m pdilc_gym.benchmarks.run " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(f"benchmarks ({mode}), load {load()}", flush=True)
-    isolation = args.isolation or SIZES[mode]["isolation"]
-    report = run_all(mode, args.repeats, only, isolation == "subprocess", lambda s: print(s, flush=True))
-    report["command"] = command.strip()
     out = Path(args.out)
-    md = render_markdown(report)
-    # the pair is replaced together: a failure while writing either leaves both of the last run
-    atomic_write_files({out / "benchmark.json": json.dumps(report, indent=1, default=json_default) + "\n",
-                        out / "PERFORMANCE.md": md})
+    kept = f"{out} holds what it held before this run (PERFORMANCE.md and benchmark.json are written at the end only)"
+    try:
+        with sigterm_as_interrupt():
+            print(f"benchmarks ({mode}), load {load()}", flush=True)
+            isolation = args.isolation or SIZES[mode]["isolation"]
+            report = run_all(mode, args.repeats, only, isolation == "subprocess", lambda s: print(s, flush=True))
+            report["command"] = command.strip()
+            md = render_markdown(report)
+            try:  # the pair is replaced together: a failure while writing either leaves both of the last run
+                atomic_write_files({out / "benchmark.json": json.dumps(report, indent=1, default=json_default) + "\n",
+                                    out / "PERFORMANCE.md": md})
+            except OSError as exc:  # (a full disk)
+                print(f"error: writing to {str(out)!r} (--out) failed: {exc.strerror or exc}; {kept}", file=sys.stderr)
+                return 1
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM
+        return interrupted(kept)
     print()
     print("\n".join(targets_table(report["targets"])))
     print()

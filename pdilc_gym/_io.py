@@ -144,8 +144,10 @@ def check_output_dir(path: str | os.PathLike, option: str = "--out", swapped: bo
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
         raise OutputLocationError(f"output directory {str(p)!r} ({option}) is under the file {str(probe)!r}")
-    # the run's set of files is built beside the target (a link's target): try it in the nearest existing folder
-    where = Path(os.path.realpath(p)).parent if p.exists() else probe
+    # try a folder where the files will be made: in the folder itself, or for a swapped set beside it (a link's
+    # target; inside a mount point, which cannot be renamed); the nearest existing one for a new folder
+    real = Path(os.path.realpath(p))
+    where = (real if not swapped or _mounted(real) else real.parent) if p.exists() else probe
     try:
         os.rmdir(tempfile.mkdtemp(dir=where, prefix=".pdilc-probe-"))
     except OSError as exc:
@@ -219,9 +221,10 @@ def atomic_output_dir(target: str | os.PathLike, replaces: Callable[[str], bool]
     Yields the staging folder; write every output file there. On normal exit the staging folder
     becomes ``target`` (an atomic exchange where the kernel offers one, else two renames a few
     microseconds apart), so a reader sees either the old set of files or the new one, never a mix.
-    On any exception (``KeyboardInterrupt`` included) the staging folder is removed and
-    ``target`` is left as it was. Staging folders of processes that no longer run (a ``kill -9``)
-    are removed on the next call for the same ``target``.
+    A mount point cannot be renamed: there the set is staged inside it and each file replaced in turn
+    (each one old or new; :func:`_replace_in_place`). On any exception (``KeyboardInterrupt`` included)
+    the staging folder is removed and ``target`` is left as it was. Staging folders of processes that no
+    longer run (a ``kill -9``) are removed on the next call for the same ``target``.
 
     ``replaces``: which entries of an existing ``target`` belong to the previous run (a predicate
     on the relative POSIX path of each file). Those are dropped; every other file is copied into
@@ -238,12 +241,16 @@ def atomic_output_dir(target: str | os.PathLike, replaces: Callable[[str], bool]
     check_swappable(target, "the output folder")
     given, target = Path(target), Path(os.path.realpath(target))  # a link to a folder: the folder gets the new set
     target.parent.mkdir(parents=True, exist_ok=True)
-    _remove_stale(target)
+    mounted = _mounted(target)
+    _remove_stale(target, target if mounted else target.parent)
     if given.is_symlink():
         _remove_stale(given)  # a former version's leftovers beside the link
-    stage = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new-{os.getpid()}-"))
+    stage = Path(tempfile.mkdtemp(dir=target if mounted else target.parent, prefix=f".{target.name}.new-{os.getpid()}-"))
     try:
         yield stage
+        if mounted:
+            _replace_in_place(stage, target, replaces)
+            return
         if target.exists() and replaces is not None:
             _carry_over(target, stage, replaces)
         os.chmod(stage, 0o755)
@@ -279,10 +286,40 @@ def _exchange(a: Path, b: Path) -> bool:
     return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
 
 
-def _remove_stale(target: Path) -> None:
-    """Remove the staging folders of ``target`` left by processes that no longer run."""
+def _mounted(target: Path) -> bool:
+    """Whether ``target`` is a mount point (a Docker volume, say): the kernel refuses to rename it (EBUSY)."""
+    return target.is_dir() and os.path.ismount(target)
+
+
+def _staging(name: str, target: Path) -> bool:
+    return re.match(rf"^\.{re.escape(target.name)}\.(?:new|old)-\d+-", name) is not None
+
+
+def _replace_in_place(stage: Path, target: Path, replaces: Callable[[str], bool] | None) -> None:
+    """The new set into a folder that cannot be renamed (a mount point), staged inside it: each new file
+    replaces its old one (``os.replace``: each file old or new, the set no longer swapped as a whole), then
+    the previous run's files the new set does not have are removed (every file but the run's own staging
+    folder with ``replaces=None``), and the folders that left empty."""
+    new = sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*") if p.is_symlink() or not p.is_dir())
+    for rel in new:
+        (target / rel).parent.mkdir(parents=True, exist_ok=True)
+        os.replace(stage / rel, target / rel)
+    keep = set(new)
+    for src in sorted(target.rglob("*"), key=lambda p: len(p.parts), reverse=True):  # deepest first
+        rel = src.relative_to(target).as_posix()
+        if _staging(rel.split("/")[0], target) or rel in keep or (replaces is not None and not replaces(rel)):
+            continue
+        if src.is_symlink() or not src.is_dir():
+            src.unlink()
+        elif not any(src.iterdir()):
+            src.rmdir()
+
+
+def _remove_stale(target: Path, where: Path | None = None) -> None:
+    """Remove the staging folders of ``target`` left by processes that no longer run (beside it, or in
+    ``where``: inside a mount point)."""
     pattern = re.compile(rf"^\.{re.escape(target.name)}\.(?:new|old)-(\d+)-")
-    for entry in target.parent.iterdir():
+    for entry in (target.parent if where is None else where).iterdir():
         m = pattern.match(entry.name)
         if m and entry.is_symlink() and not _alive(int(m.group(1))):
             entry.unlink()  # left by a version that swapped a link to a folder out

@@ -119,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
         s = sub.add_parser(name, help=help_text)
         s.add_argument("--contour", default="sector",
                        help=f"contour name ({', '.join(CONTOURS)}), a fixed procedural contour (test/smooth/007), "
-                            f"random or random:<family> ({', '.join(PROCEDURAL_FAMILIES)}; drawn from --seed), or "
+                            f"random or random:<family> (any, {', '.join(PROCEDURAL_FAMILIES)}; drawn from --seed), or "
                             "a CSV file of x,y [mm] (waypoints, or a timed trajectory with a t_s column); "
                             "'python -m pdilc_gym contours' lists them")
         s.add_argument("--law", default="pdilc", choices=LAWS,
@@ -138,9 +138,13 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--lead", type=_int_at_least_zero, default=DEFAULT_LEAD_SAMPLES,
                        help="lead of the learning update [samples], from 0 to N - 1 and at most the core's limit; "
                             f"default {DEFAULT_LEAD_SAMPLES}")
-        s.add_argument("--encoder-resolution-um", type=finite_float_arg, default=0.0, help="encoder step [um]; 0 is ideal")
-        s.add_argument("--noise-std-um", type=finite_float_arg, default=0.0, help="measurement noise std [um]; 0 is none")
-        s.add_argument("--saturation-v", type=finite_float_arg, default=None, help="actuator limit [V]; default none")
+        linear = name == "sigma"  # it analyses the linear, noise-free loop: refused there (with why), not offered
+        s.add_argument("--encoder-resolution-um", type=finite_float_arg, default=0.0,
+                       help=argparse.SUPPRESS if linear else "encoder step [um]; 0 is ideal")
+        s.add_argument("--noise-std-um", type=finite_float_arg, default=0.0,
+                       help=argparse.SUPPRESS if linear else "measurement noise std [um]; 0 is none")
+        s.add_argument("--saturation-v", type=finite_float_arg, default=None,
+                       help=argparse.SUPPRESS if linear else "actuator limit [V]; default none")
         s.add_argument("--plant-perturbation", type=finite_float_arg, default=0.0,
                        help="relative plant spread in [0, 1); 0 is the nominal plant")
         s.add_argument("--seed", type=_int_at_least_zero, default=0, help="seed of the noise and plant draw (>= 0)")

@@ -388,3 +388,16 @@ def test_the_lifted_analysis_of_a_long_trajectory_is_refused_before_any_work(tmp
         assert f"has {n} samples; the lifted analysis takes at most {n - 1} on the command line" in err and hint in err
     code, out, err = _main(["run", "--contour", str(tmp_path / "long.csv"), "--trials", "1", "--no-sigma"], capsys)
     assert code == 0 and len(json.loads(out)["contour_rms_um"]) == 2
+
+
+def test_sigma_does_not_offer_the_options_it_refuses(capsys):
+    """sigma --help listed --encoder-resolution-um, --noise-std-um and --saturation-v, which it always refuses (a
+    new-user trial): hidden there (still refused with the reason), offered by run; --contour's help names random:any."""
+    helps = {}
+    for command in ("sigma", "run"):
+        with pytest.raises(SystemExit):
+            cli.main([command, "--help"])
+        helps[command] = " ".join(capsys.readouterr().out.split())
+    for option in ("--encoder-resolution-um", "--noise-std-um", "--saturation-v"):
+        assert option not in helps["sigma"] and option in helps["run"]
+    assert "--plant-perturbation" in helps["sigma"] and "random:<family> (any, smooth," in helps["run"]

@@ -190,6 +190,9 @@ def test_utf8_bom_is_read(tmp_path):
     ("x,y\n0,0\n1,1\n".encode("utf-16"), "the file is UTF-16 text; save it as UTF-8"),
     ("x,y\n0,0\n1,1\n".encode("utf-16-le"), "the file is UTF-16 text"),
     (bytes(range(256)) * 4, r"not a text file \(NUL byte at offset 0\)"),
+    (b"\x00\x01\x02", r"not a text file \(NUL byte at offset 0\)"),  # was called UTF-16 (a new-user trial)
+    (b"\x00\x00\x00\x00\x01\x02", r"not a text file \(NUL byte at offset 0\)"),
+    ("x,y\n0,0\n1,1\n".encode("utf-16-be")[2:], "the file is UTF-16 text"),
     (b"x,y\n0,0\n1,\xe9\n", r"line 3: not UTF-8 text \(byte 0xe9 at offset 10\)"),
     (b"", "the file is empty"),
     (b"\n  \n", "the file is empty"),

@@ -81,6 +81,30 @@ def test_evaluate_stops_with_one_line(monkeypatch, tmp_path, capsys):
     assert not (tmp_path / "eval").exists()
 
 
+def test_benchmark_stops_with_one_line_and_keeps_the_pair(monkeypatch, tmp_path, capsys):
+    """Ctrl-C in the benchmark gave a KeyboardInterrupt traceback (a new-user trial); a failed write, a traceback."""
+    from pdilc_gym.benchmarks import run
+
+    (tmp_path / "PERFORMANCE.md").write_text("before")
+    monkeypatch.setattr(run, "run_all", _interrupt)
+    assert run.main(["--quick", "--only", "sigma", "--out", str(tmp_path)]) == 130
+    err = capsys.readouterr().err
+    assert err == (f"interrupted: {tmp_path} holds what it held before this run (PERFORMANCE.md and benchmark.json "
+                   "are written at the end only)\n")
+    assert (tmp_path / "PERFORMANCE.md").read_text() == "before" and not (tmp_path / "benchmark.json").exists()
+    monkeypatch.setattr(run, "run_all", lambda *a: {"rows": [], "targets": []})
+    monkeypatch.setattr(run, "render_markdown", lambda report: "new")
+
+    def full(files):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(run, "atomic_write_files", full)
+    assert run.main(["--quick", "--only", "sigma", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: writing to '{tmp_path}' (--out) failed: No space left on device; ") and "Traceback" not in err
+    assert (tmp_path / "PERFORMANCE.md").read_text() == "before"
+
+
 def test_an_interrupted_tuner_trial_leaves_no_optuna_traceback():
     """Optuna logs a trial stopped by Ctrl-C as two warnings, the first with the interrupt's traceback: the tuner's
     study drops them (its one ``interrupted:`` line says what happened) and keeps the warning of another failure.

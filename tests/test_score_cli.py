@@ -1,10 +1,12 @@
 """The scorer's command line and output set: checked before any work, exit codes, all-or-nothing writes."""
 
+import errno
 import json
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -14,6 +16,7 @@ from pdilc_gym import _io
 from pdilc_gym.baselines import policies as P
 from pdilc_gym.baselines import score as S
 from pdilc_gym.baselines.score import report, runner
+from pdilc_gym.baselines.score.cli import main as score_main
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--policies", "pid-only", "--contours", "parabola", "--laws", "tdilc", "--seeds", "0", "--trials", "1",
@@ -282,6 +285,83 @@ def test_stale_staging_folders_of_dead_processes_are_removed(tmp_path):
     with _io.atomic_output_dir(tmp_path / "out") as stage:
         (stage / "a").write_text("new")
     assert _hidden(tmp_path) == [f".other.new-{pid}-abc"]
+
+
+def _as_mount_point(monkeypatch, folder):
+    """``folder`` behaves as a mount point: the kernel refuses to rename it (EBUSY), as a Docker volume's."""
+    real = os.path.realpath(folder)
+    monkeypatch.setattr(_io.os.path, "ismount", lambda p: os.path.realpath(p) == real)
+    rename = os.rename
+
+    def busy(a, b, *args, **kwargs):
+        if real in (os.path.realpath(a), os.path.realpath(b)):
+            raise OSError(errno.EBUSY, "Device or resource busy", str(a))
+        return rename(a, b, *args, **kwargs)
+
+    monkeypatch.setattr(_io.os, "rename", busy)
+    monkeypatch.setattr(_io, "_exchange", lambda a, b: False)
+
+
+def test_a_mount_point_gets_the_new_set_in_place_and_keeps_other_files(tmp_path, monkeypatch, capsys):
+    """--out on a mount point crashed after every run (EBUSY: the folder cannot be renamed) and the results
+    were lost (a new-user trial): the set is staged inside it and each file replaced."""
+    out = tmp_path / "volume"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    S.write_outputs(_doc(), out)
+    first = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    _as_mount_point(monkeypatch, out)
+    (out / "figures" / "scores_rms_old.png").write_bytes(b"an earlier run's")  # the run's kind of file: replaced
+    S.write_outputs(_doc(), out)
+    files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    assert files == first and "mine.txt" in files and (out / "mine.txt").read_text() == "keep"
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]  # no staging folder left inside
+    assert json.loads((out / "scores.json").read_text())["records"]
+    with _io.atomic_output_dir(out) as stage:  # replaces=None: the whole old set goes, the folder stays
+        (stage / "only.txt").write_text("new")
+    assert out.is_dir() and sorted(p.name for p in out.iterdir()) == ["only.txt"]
+
+
+def test_a_mount_point_is_checked_for_writing_inside_it(tmp_path, monkeypatch):
+    out = tmp_path / "volume"
+    out.mkdir()
+    _as_mount_point(monkeypatch, out)
+    mkdtemp = tempfile.mkdtemp
+
+    def read_only(*args, dir=None, **kwargs):
+        if os.path.realpath(dir) == os.path.realpath(out):
+            raise OSError(errno.EROFS, "Read-only file system")
+        return mkdtemp(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(_io.tempfile, "mkdtemp", read_only)
+    with pytest.raises(_io.OutputLocationError, match=r"is not writable \(Read-only file system in '.*volume'\)"):
+        _io.check_output_dir(out, swapped=True)
+
+
+def test_a_full_disk_fails_the_scorer_with_one_line_and_keeps_the_old_set(tmp_path, monkeypatch, capsys):
+    """A full disk gave a traceback (scores.json) or exit 0 with the old figures gone (a figure's write): now
+    exit 1, one line naming --out, and the previous set untouched."""
+    out = tmp_path / "out"
+    args = ["--policies", "paper-pdilc", "--contours", "parabola", "--laws", "pdilc", "--seeds", "0", "--trials", "1",
+            "--no-reference", "--no-progress", "--out", str(out)]
+    assert score_main(args) == 0
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    capsys.readouterr()
+    write = _io.atomic_write_files
+    for victim in ("scores.json", ".png"):
+
+        def full(files, victim=victim):
+            if any(str(p).endswith(victim) for p in files):
+                raise OSError(errno.ENOSPC, "No space left on device", str(next(iter(files))))
+            return write(files)
+
+        monkeypatch.setattr(_io, "atomic_write_files", full)
+        assert score_main(args) == 1
+        err = capsys.readouterr().err
+        assert f"error: writing the scoring files to '{out}' (--out) failed: No space left on device" in err
+        assert "Traceback" not in err and "it holds what it held before this run" in err
+        assert {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+        monkeypatch.undo()
 
 
 # ---------------------------------------------------------------------------- a killed run

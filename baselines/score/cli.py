@@ -205,6 +205,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             written = write_outputs(doc, plan["out"], data=plan["data"])
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the output set is the old one or the new one, never half
         return interrupted(f"{plan['out']} holds what it held before this run (nothing of it was written)")
+    except OSError as exc:  # writing the files (a full disk): the old set is kept
+        print(f"error: writing the scoring files to {str(plan['out'])!r} (--out) failed: {exc.strerror or exc}"
+              f"{f' ({exc.filename})' if exc.filename else ''}; it holds what it held before this run", file=sys.stderr)
+        return 1
     n_fail = sum(r["status"] == "failed" for r in doc["records"])
     print(f"scored {len(doc['records'])} runs in {time.perf_counter() - t0:.1f} s; wrote "
           + ", ".join(str(p) for p in written), file=sys.stderr)

@@ -42,8 +42,9 @@ def run_output_files(data: bool = True) -> Callable[[str], bool]:
 def write_outputs(doc: dict[str, Any], out: str | os.PathLike, data: bool = True) -> list[Path]:
     """Write ``SCORES.md``, the figures and (``data``) ``scores.json`` / ``scores.csv`` to ``out``.
 
-    The files are written as one set (see the module docstring); a figure that fails is reported
-    on stderr and left out, the rest are still written; a contour without finished runs gets no
+    The files are written as one set (see the module docstring); a figure that cannot be drawn is
+    reported on stderr and left out, the rest are still written (a file that cannot be written, e.g. on
+    a full disk, raises ``OSError`` and the old set stays); a contour without finished runs gets no
     RMS figure (a note on stderr says so). Returns the paths written.
     """
     out = check_output_dir(out, swapped=True)
@@ -95,8 +96,9 @@ def _write_files(doc: dict[str, Any], stage: Path, data: bool) -> list[str]:
 
 def _figure(path: Path, draw: Callable[[], bytes], what: str) -> bool:
     try:
-        atomic_write_bytes(path, draw())
-        return True
-    except Exception as exc:  # noqa: BLE001 - a figure must not lose the tables
+        png = draw()
+    except Exception as exc:  # noqa: BLE001 - a figure that cannot be drawn must not lose the tables
         print(f"warning: {what} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return False
+    atomic_write_bytes(path, png)  # a write that fails (a full disk) fails the output: the old set is kept
+    return True

@@ -79,7 +79,7 @@ def _read_text(path) -> tuple[str, str]:
         raise type(exc)(f"{p}: cannot read the contour CSV file: {exc.strerror or exc}") from exc
     if not data.strip():
         raise ValueError(f"{p}: the file is empty: no data rows (expected CSV rows of x, y in mm)")
-    if data[:2] in (b"\xff\xfe", b"\xfe\xff") or (data.count(b"\x00") > len(data) // 4 and len(data) > 1):
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff") or _utf16_without_bom(data):
         raise ValueError(f"{p}: the file is UTF-16 text; save it as UTF-8 (or plain ASCII) CSV")
     nul = data.find(b"\x00")
     if nul >= 0:
@@ -91,6 +91,15 @@ def _read_text(path) -> tuple[str, str]:
         raise ValueError(f"{p}: line {line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
                          "save the file as UTF-8 CSV") from None
     return p, text
+
+
+def _utf16_without_bom(data: bytes) -> bool:
+    """UTF-16 text of ASCII characters (a CSV of numbers): a NUL byte in every other place, none between."""
+    half = len(data) // 2
+    if half < 2:
+        return False
+    even, odd = data[0::2].count(0), data[1::2].count(0)
+    return max(even, odd) >= 0.8 * half and min(even, odd) <= 0.1 * half
 
 
 def _parse_float(text, lineno, col, path):
