@@ -20,6 +20,10 @@ from pdilc_gym.agents import runs as R
 __all__ = ["check_trained_agent", "load_trained_agent"]
 
 
+_NO_TRUST = ("the trainer starts only from a model the safe loader rebuilds (it has no --trust-model): an MlpPolicy "
+             "model with constant or linear schedules, as this package's trainer saves")
+
+
 def check_trained_agent(path: Path, algo: str, env_kwargs: Mapping[str, Any], overrides: bool) -> None:
     """Refuse (``ValueError``) a model that cannot start this run: missing, with ``vecnormalize.pkl``, of
     another algorithm, with other spaces or gain ranges / observation than ``PDILCStage-v0`` with
@@ -40,6 +44,15 @@ def check_trained_agent(path: Path, algo: str, env_kwargs: Mapping[str, Any], ov
         raise ValueError(f"--trained-agent: {str(path)!r} is a {found} model; give --algo {found}")
     kw = dict(env_kwargs)
     ML.check_model_env(str(path), [kw.pop("law")], kw, advice="train")  # its gain ranges / observation options, then spaces
+    import gymnasium as gym
+
+    env = gym.make("PDILCStage-v0", **dict(env_kwargs))
+    try:  # its policy class and schedules: refused here, before --overwrite removes anything
+        ML.check_safe_load(path, algo, env, training=True, hint=_NO_TRUST)
+    except ML.UnsafeFileError as exc:
+        raise ValueError(f"--trained-agent: {exc}") from None
+    finally:
+        env.close()
 
 
 def load_trained_agent(path: Path, algo: str, seed: int, venv, tensorboard_log: str | None, log: dict[str, Any]):

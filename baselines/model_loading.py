@@ -64,7 +64,7 @@ from pdilc_gym.baselines.zoo_records import zoo_args, zoo_env_kwargs
 
 __all__ = ["SB3_ALGOS", "CONTRIB_ALGOS", "MODEL_ALGOS", "ACTIVATIONS", "OPTIMIZERS", "UnsafeFileError",
            "SpaceMismatchError", "detect_sb3_algo", "algo_class", "read_model_data", "check_model_zip", "pickled_global",
-           "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model",
+           "find_model_config", "check_model_spaces", "check_model_env", "load_sb3_model", "check_safe_load",
            "model_gain_ranges", "check_model_env_options", "model_env_kwargs", "zoo_env_kwargs", "model_env_id",
            "model_env_options", "MODEL_ENV_OPTIONS"]
 
@@ -654,3 +654,17 @@ def load_sb3_model(path: str | os.PathLike, env_or_spaces, algo: str | None = No
         raise ValueError(f"model {str(path)!r} ({algo}): the saved weights do not fit the policy rebuilt from the "
                          f"environment's spaces and policy_kwargs={custom['policy_kwargs']!r}: "
                          f"{type(exc).__name__}: {str(exc)[:300]}") from None
+
+
+def check_safe_load(path: str | os.PathLike, algo: str, env_or_spaces, training: bool = False,
+                    hint: str | None = None) -> None:
+    """Refuse (:class:`UnsafeFileError`) a model file the safe loader cannot rebuild without unpickling (its
+    policy class, a schedule, a training state), before any work; the checks of :func:`load_sb3_model` without
+    loading the weights. ``hint`` replaces the advice to pass ``--trust-model`` (a command that has none)."""
+    obs_space, act_space, _ = _spaces_of(env_or_spaces)
+    try:
+        _custom_objects(path, read_model_data(path), algo_class(algo), obs_space, act_space, training=training)
+    except UnsafeFileError as exc:
+        if hint is None:
+            raise
+        raise UnsafeFileError(str(exc).replace(_TRUST_HINT, hint)) from None

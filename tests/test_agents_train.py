@@ -604,3 +604,26 @@ def test_a_damaged_checkpoint_or_trained_agent_is_one_error_line(tmp_path, capsy
     assert T.main(plain + ["--out", str(tmp_path / "b"), "--trained-agent", str(ckpt)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "is damaged" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_trained_agent_the_safe_loader_cannot_rebuild_is_refused_before_overwrite_removes_the_run(tmp_path, capsys):
+    """--overwrite --trained-agent with a model whose learning rate is a function deleted the existing run, then
+    failed with a traceback advising a --trust-model the trainer does not have (a new-user trial): refused first,
+    in one line, the run kept."""
+    from stable_baselines3 import PPO
+
+    kept = _train(tmp_path, "ppo", "--eval-freq", "0", "--checkpoint-freq", "0", steps=60)
+    before = sorted(p.name for p in kept.iterdir())
+    import gymnasium as gym
+
+    env = gym.make("PDILCBench-v2", max_trials=3)
+    PPO("MlpPolicy", env, n_steps=16, batch_size=16, learning_rate=lambda progress: 1e-3 * progress).save(tmp_path / "odd.zip")
+    env.close()
+    capsys.readouterr()
+    argv = ["--algo", "ppo", "--timesteps", "60", "--out", str(tmp_path), *TINY, "--eval-freq", "0", "--checkpoint-freq",
+            "0", "--overwrite", "--trained-agent", str(tmp_path / "odd.zip")]
+    assert T.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --trained-agent: model ") and "its learning_rate" in err and err.count("\n") == 1
+    assert "--trust-model" not in err.replace("it has no --trust-model", "") and "Traceback" not in err
+    assert sorted(p.name for p in kept.iterdir()) == before
