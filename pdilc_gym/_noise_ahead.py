@@ -147,7 +147,7 @@ def _settling(name: str) -> Any:
         return base(self, *args, **kwargs)
 
     method.__name__ = method.__qualname__ = name
-    method.__doc__ = f"``numpy.random.Generator.{name}``, after any draw in flight is put back (the plain stream)."
+    method.__doc__ = base.__doc__
     return method
 
 
