@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from pdilc_gym._checks import is_int
-from pdilc_gym._noise_ahead import noise_ahead
 from pdilc_gym.contours import PROCEDURAL_FAMILIES, Contour, make_contour, procedural_contour, sample_contour
 from pdilc_gym.envs.config import FOCUS_MAX_DRAWS, EnvConfig, random_family
 from pdilc_gym.envs.features import LEAD_MAX_SAMPLES, Q_CUTOFF_GRID_HZ, ActionMap, FeatureMaker, is_every_row
@@ -269,11 +268,8 @@ class EpisodeBatch:
         self._contours = contours
         plants = list(self.ilc.plants)
         noise: list[np.random.Generator] = [self._spare] * self.batch_size
-        noisy = self.stage.config.noise_std_um > 0
         for i, gen in zip(idx, generators):
-            plant_rng, noise_rng = episode_rngs(gen)
-            # each trial's noise block drawn during the trial before (the same numbers: pdilc_gym._noise_ahead)
-            self.noise_rngs[i] = noise_ahead(noise_rng) if noisy else noise_rng
+            plant_rng, self.noise_rngs[i] = episode_rngs(gen)
             noise[i] = self.noise_rngs[i]
             if isinstance(plant_opt, PlantDraw):
                 plants[i] = plant_opt
