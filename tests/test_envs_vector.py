@@ -201,8 +201,14 @@ def test_call_get_attr_and_set_attr_answer_as_sync_vector_envs_do():
         envs.reset(seed=3)
         envs.step(np.full((2, 6), -0.875, dtype=np.float32))
     assert batched.np_random_seed == 3  # VectorEnv.reset's record of the seed
-    for name in ("gain_names", "action_names", "observation_names", "render_mode", "learning_curve_um", "spec"):
+    for name in ("gain_names", "action_names", "observation_names", "render_mode", "learning_curve_um", "spec", "contour"):
         assert batched.get_attr(name) == sync.get_attr(name), name  # spec: it raised (users read .id from it)
+    # contour: the single env had none, so sync's get_attr("contour") raised (a new-user trial)
+    drawn = [gym.make_vec("PDILCBench-v2", num_envs=2, vectorization_mode=m) for m in ("vector_entry_point", "sync")]
+    for envs in drawn:
+        envs.reset(seed=5)
+    names = [envs.get_attr("contour") for envs in drawn]
+    assert names[0] == names[1] and all(n.startswith("train/") for n in names[0]) and names[0][0] != names[0][1]
     bench = [gym.make_vec(i, num_envs=2, vectorization_mode=m).get_attr("spec")[0]
              for i in ("PDILCBench-v2", "PDILCGainTuning-v0") for m in ("vector_entry_point", "sync")]
     assert bench[0] == bench[1] and bench[2] == bench[3] and bench[2].max_episode_steps == 1

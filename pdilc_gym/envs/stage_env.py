@@ -90,6 +90,12 @@ class _PDILCEnvBase(ActionNamesMixin, gym.Env):
 
     # ------------------------------------------------------------------ curves
     @property
+    def contour(self) -> str:
+        """The current episode's contour name (a drawn one's with ``contour="random..."``), as a vector env
+        member's ``get_attr("contour")``."""
+        return self._episodes.ilc.contours[0].name
+
+    @property
     def learning_curve_um(self) -> list[float]:
         """Contour RMS [µm] of trials 0..j of the current episode (a copy)."""
         return list(self._episodes.history[0])
