@@ -137,6 +137,22 @@ def test_another_policy_class_is_refused(ppo_zip, tmp_path):
         L.load_sb3_model(bad, _env())
 
 
+def test_check_safe_load_refuses_what_the_loader_would_and_takes_a_hint_of_the_command(ppo_zip, tmp_path):
+    """check_safe_load: load_sb3_model's refusals without loading the weights; ``hint`` replaces the advice to pass
+    --trust-model (the trainer's --trained-agent has none: a new-user trial)."""
+    from stable_baselines3.common.policies import ActorCriticCnnPolicy
+
+    path, _, _ = ppo_zip
+    L.check_safe_load(path, "ppo", _env(), training=True)  # the package's own file: nothing to refuse
+    cnn = base64.b64encode(pickle.dumps(ActorCriticCnnPolicy)).decode()
+    bad = _rewrite(path, tmp_path / "cnn.zip", data=lambda d: d["policy_class"].update({":serialized:": cnn}))
+    with pytest.raises(M.UnsafeFileError, match=r"is not the PPO MlpPolicy .*; pass --trust-model"):
+        L.check_safe_load(bad, "ppo", _env())
+    with pytest.raises(M.UnsafeFileError, match=r"is not the PPO MlpPolicy .*\); start from another model$") as exc:
+        L.check_safe_load(bad, "ppo", _env(), hint="start from another model")
+    assert "--trust-model" not in str(exc.value)
+
+
 def test_a_file_the_safe_loader_refuses_is_refused_before_any_run(ppo_zip, tmp_path, monkeypatch, capsys):
     """The scorer and agents.evaluate load every model once before any run: the file was refused run by run
     (6 of 12 failed) after the baselines had run and SCORES.md was written."""
