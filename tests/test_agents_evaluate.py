@@ -195,6 +195,8 @@ def test_readme_block_rewritten_and_nothing_else(evaluated):
     assert f"| generalization | PPO: {S.fmt_value(agent['median_um'])} (" in block
     assert "| robust | PPO: " in block and "| paper | PPO: " in block
     assert "From [docs/AGENTS.md](docs/AGENTS.md)" in block  # the report's path relative to the README
+    # a quick run's numbers are marked as such (they went into the README unmarked: a new-user trial)
+    assert "**Quick run, not the whole suites** (`--contours-limit`): generalization 3 of the suite's 200 contours; " in block
     assert not list(evaluated["readme"].parent.glob(".README.md.*"))  # no temporary left
 
 
