@@ -121,3 +121,14 @@ def test_huge_waypoints_are_refused_by_the_stroke_first(kind):
         for pts, extent in (([(0, 0), (5, 1), (1e200, 5)], r"1e\+200"), ([(-1e308, 0), (0, 2), (1e308, 5)], "inf")):
             with pytest.raises(ValueError, match=rf"'w' exceeds the 50 mm stroke: x extent {extent} mm"):
                 from_waypoints(pts, kind=kind, name="w")
+
+
+def test_a_refusal_locates_where_x_rests_while_y_moves_and_drops_the_reversal_hint_without_reversals():
+    """x resting at 10 mm for samples 400-599 while y moved was refused naming only "segment 0", with a hint about x
+    reversals that the trajectory does not have (a new-user trial)."""
+    x = np.concatenate([np.linspace(0.0, 10.0, 400), np.full(200, 10.0), np.linspace(10.0, 20.0, 201)[1:]])
+    y = np.concatenate([np.zeros(400), np.linspace(0.0, 2.0, 200), np.full(200, 2.0)])
+    c = from_samples(x, y)
+    with pytest.raises(ValueError, match=r"x rests at 10 mm from sample 400 to 599 while y moves from 0 to 2 mm: "
+                                         r"y is not a function of x there$"):
+        c.y_ref_of_x_mm(c.x_mm)

@@ -124,8 +124,24 @@ class TimedContour(Contour):
                                self._reversal_tol))
 
     def _not_function_of_x_note(self) -> str:
-        return (f". The trajectory's pieces are cut where x reverses by more than reversal_tol_mm={self._reversal_tol:g} mm; "
-                "if its x reversals there are noise, pass a larger reversal_tol_mm (from_samples, from_csv)")
+        """Where x rests while y moves (the first such samples), and the reversal hint if x reverses at all (the
+        refusal named only "segment 0" of a trajectory whose x rested and never reversed: a new-user trial)."""
+        x, y = np.asarray(self.x_mm), np.asarray(self.y_mm)
+        dx, dy = np.diff(x), np.diff(y)
+        note = ""
+        rest = np.flatnonzero((np.abs(dx) <= 1e-12) & (dy != 0.0))
+        if rest.size:
+            a = b = int(rest[0])
+            while b + 1 < dx.size and abs(dx[b + 1]) <= 1e-12:
+                b += 1
+            note = (f". x rests at {x[a]:.6g} mm from sample {a} to {b + 1} while y moves from {y[a]:.6g} to "
+                    f"{y[b + 1]:.6g} mm: y is not a function of x there")
+        signs = np.sign(dx[np.abs(dx) > 1e-12])
+        if signs.size > 1 and np.any(signs[1:] != signs[:-1]):
+            note += (f". The trajectory's pieces are cut where x reverses by more than reversal_tol_mm="
+                     f"{self._reversal_tol:g} mm; if its x reversals there are noise, pass a larger reversal_tol_mm "
+                     "(from_samples, from_csv)")
+        return note
 
     @property
     def is_timed(self) -> bool:
