@@ -6,8 +6,11 @@ Every number comes from the scorer's records (``contour_rms_um`` of ``info``) an
 (:func:`pdilc_gym.baselines.score.suite_summary`); nothing is re-measured here. An agent's value of a
 metric is the **median over its training seeds** of that seed's value, with the min-max over seeds.
 
->>> round(final_stats([3.0, 1.0, 2.0, 10.0])["p90_um"], 9)  # 3 + 0.7 * (10 - 3)
+>>> runs = [dict(status="ok", diverged=False, final_rms_um=v) for v in (3.0, 1.0, 2.0, 10.0)]
+>>> round(final_stats(runs)["p90_um"], 9)  # 3 + 0.7 * (10 - 3)
 7.9
+>>> final_stats(runs + [dict(status="ok", diverged=True, final_rms_um=None)])["worst_um"] is None  # it diverged
+True
 >>> family("test/arcs/007"), family("sector")
 ('arcs', 'paper')
 """
@@ -51,13 +54,12 @@ def family(contour: str) -> str:
     return parts[1] if len(parts) == 3 else "paper"
 
 
-def final_stats(finals: Sequence[float]) -> dict[str, float | None]:
-    """Median, 90th percentile (linear), worst and mean of final RMS values [µm] (None for none)."""
-    if not finals:
-        return {"median_um": None, "p90_um": None, "worst_um": None, "mean_um": None}
-    a = np.asarray(finals, dtype=float)
-    return {"median_um": float(np.median(a)), "p90_um": float(np.percentile(a, 90)), "worst_um": float(a.max()),
-            "mean_um": float(a.mean())}
+def final_stats(recs) -> dict[str, float | None]:
+    """Median, 90th percentile (linear), worst and mean of the runs' final RMS [µm]: the scorer's rule
+    (:func:`pdilc_gym.baselines.score.suites.final_stats`: a diverged run ranks above every finished one)."""
+    from pdilc_gym.baselines.score.suites import final_stats as rule
+
+    return rule(_finals(recs), sum(bool(r["diverged"]) for r in recs if r["status"] == "ok"))
 
 
 def _ok(records, policy: str, law: str) -> list[Mapping[str, Any]]:
@@ -74,11 +76,15 @@ def policy_row(doc: Mapping[str, Any], policy: str, law: str) -> dict[str, Any] 
     s = next((x for x in doc.get("suite_summary") or [] if x["policy"] == policy and x["law"] == law), None)
     if s is None:
         return None
-    stats = final_stats(_finals(_ok(doc["records"], policy, law)))
+    stats = final_stats(_ok(doc["records"], policy, law))
+
+    def ranked(v):  # a statistic that falls on a diverged run: +inf here (the report prints "diverged"), None in JSON
+        return math.inf if v is None and s["n_diverged"] else v
+
     return {
         "policy": policy, "n_runs": s["n_runs"], "n_ok": s["n_ok"], "n_failed": s["n_failed"],
-        "n_diverged": s["n_diverged"], "median_um": s["final_rms_um_median"], "p90_um": stats["p90_um"],
-        "worst_um": s["final_rms_um_worst"], "mean_um": s["final_rms_um_mean"],
+        "n_diverged": s["n_diverged"], "median_um": ranked(s["final_rms_um_median"]), "p90_um": ranked(stats["p90_um"]),
+        "worst_um": ranked(s["final_rms_um_worst"]), "mean_um": s["final_rms_um_mean"],
         "tt99": s["trials_to_mean"].get("99"), "tt999": s["trials_to_mean"].get("99.9"),
         "tt99_reached": s["trials_to_reached"].get("99"), "tt999_reached": s["trials_to_reached"].get("99.9"),
     }
@@ -97,7 +103,7 @@ def seed_spread(values: Sequence[float | None]) -> tuple[float | None, float | N
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:
-    if a is None or b is None or b <= 0:
+    if a is None or b is None or b <= 0 or math.isinf(a) or math.isinf(b):  # (inf: a median on a diverged run)
         return None
     return a / b
 
@@ -220,12 +226,16 @@ def evaluate_targets(rows: Mapping[str, Sequence[Mapping[str, Any]]], paper: Map
                 ref = next((r for r in srows if r["kind"] == "baseline" and r["policy"] == name), None)
                 if ref is None or ref["median_um"] is None:
                     res["note"] = f"{name} not scored"
+                elif math.isinf(ref["median_um"]):
+                    res["note"] = f"{name}'s median is a diverged run (no bound)"
                 else:
                     bound = factor * ref["median_um"]
                     res.update(value=agent["median_um"], bound=bound,
                                status=_status(agent["median_um"] is not None and agent["median_um"] <= bound))
                     if agent["median_um"] is None:
                         res["note"] = "every run diverged or failed"
+                    elif math.isinf(agent["median_um"]):
+                        res["note"] = "its median is a diverged run"
                     elif agent["n_episodes"] < MIN_EPISODES:  # a median of a few episodes decides nothing
                         res["status"], res["note"] = "not measured", f"only {agent['n_episodes']} distinct episodes"
             out.append(res)
@@ -250,6 +260,12 @@ def _agent_episodes(doc, agent: Agent, law: str) -> dict[tuple[str, int], float]
     return {k: float(np.median([p[k] for p in per if k in p])) for k in keys}
 
 
+def _ranked_median(recs) -> float | None:
+    """The runs' median final RMS; +inf where it falls on a diverged run (None for no finished or diverged run)."""
+    m = final_stats(recs)["median_um"]
+    return math.inf if m is None and any(r["diverged"] for r in recs if r["status"] == "ok") else m
+
+
 def family_breakdown(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "tuned-robust") -> list[dict[str, Any]]:
     """Per contour family: the agent's median final RMS (median over seeds of the seed's family median)
     and min-max over seeds, ``ref``'s median, their ratio, divergences and contour counts."""
@@ -264,9 +280,9 @@ def family_breakdown(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = 
             recs = [x for x in _ok(doc["records"], r.path, law) if family(x["contour"]) == f]
             n += len(recs)
             div += sum(bool(x["diverged"]) for x in recs)
-            seed_meds.append(final_stats(_finals(recs))["median_um"])
+            seed_meds.append(_ranked_median(recs))
         med, lo, hi = seed_spread(seed_meds)
-        ref_med = final_stats(_finals([x for x in ref_recs if family(x["contour"]) == f]))["median_um"]
+        ref_med = _ranked_median([x for x in ref_recs if family(x["contour"]) == f])
         n_contours = len({c for c in doc["config"]["contours"] if family(c) == f})
         out.append({"family": f, "n_contours": n_contours, "n_runs": n, "n_diverged": div, "median_um": med,
                     "min_um": lo, "max_um": hi, "ref_median_um": ref_med, "ratio": _ratio(med, ref_med)})

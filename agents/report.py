@@ -240,7 +240,8 @@ def loss_summary(s: Mapping[str, Any]) -> list[str]:
     for label, fams in s["families"].items():
         bad = [f"{f['family']} ({_f(f['median_um'])} vs {_f(f['ref_median_um'])} µm, x{_ratio(f['ratio'])})"
                for f in fams if f["ratio"] is not None and f["ratio"] > 1]
-        bad += [f"{f['family']} (every run diverged)" for f in fams if f["median_um"] is None and f["n_runs"]]
+        bad += [f"{f['family']} ({'its median is a diverged run' if f['median_um'] is not None else 'every run failed'})"
+                for f in fams if (f["median_um"] is None or math.isinf(f["median_um"])) and f["n_runs"]]
         c = (s["curves"].get(label) or {}).get("curve") or []
         trials = [j for j in range(1, min(len(c), len(ref))) if c[j] is not None and ref[j] is not None and c[j] > ref[j]]
         loss = s["losses"][label]
@@ -432,7 +433,8 @@ def _section_rules(result) -> list[str]:
             "(PID only), each listed seed passed to `reset`, **deterministic** actions.",
             "* Every number is from `info[\"contour_rms_um\"]` (RMS of the exact contour error over a trial, µm), never "
             "from the reward. *Final RMS*: trial " + str(t) + "; a diverged run (the env's divergence rule, "
-            "`pdilc_gym.divergence`) has none and is counted under divergences.",
+            "`pdilc_gym.divergence`) has none: it is counted under divergences and ranks above every finished run in "
+            "the median, p90 and worst (*diverged* where one falls on it); means are the finished runs'.",
             "* The procedural contours are the fixed **test** split (`pdilc_gym.contours.split_contours(\"test\")`), "
             "never used in training or validation. The benchmark's design looked at it once (`PDILCBench-v2`'s "
             "`observe_axis_scale` and `focus_axis_ratio` answer the v1 agents' divergences on two test contours, and "

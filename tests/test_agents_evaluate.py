@@ -421,15 +421,17 @@ def test_suite_rows_median_over_seeds_and_family_losses():
     agent.runs[0].path, agent.runs[1].path = "a0", "a1"
     rows = A.suite_rows(doc, [agent], ["tuned-robust", "tuned-fixed"], "pdilc")
     ag = rows[0]
-    assert ag["kind"] == "agent" and ag["median_um"] == pytest.approx(np.median([2.0, 4.0]))  # seeds' medians 2 and 4
-    assert ag["spread"]["median_um"] == [2.0, 4.0] and ag["n_diverged"] == 1 and ag["n_runs"] == 7
+    # a diverged run ranks above every finished one (suites.final_stats): a1's median is that of 3, 4, 5 and it, 4.5
+    assert ag["kind"] == "agent" and ag["median_um"] == pytest.approx(np.median([2.0, 4.5]))  # seeds' medians 2, 4.5
+    assert ag["spread"]["median_um"] == [2.0, 4.5] and ag["n_diverged"] == 1 and ag["n_runs"] == 7
     assert ag["n_episodes"] == 4  # the two seeds ran the same contours: 4 episodes, not 7
-    assert ag["spread"]["worst_um"] == [5.0, 9.0]
+    assert ag["spread"]["worst_um"] == [9.0, math.inf]  # a1's worst is its diverged run (the report: "diverged")
     assert ag["tt99_reached"] == 1 and ag["tt99"] == 2.0  # 99 % of 100 µm: only a0's 1.0 µm run, in trial 2
-    assert ag["vs_tuned_robust"] == pytest.approx(3.0 / 2.0) and ag["vs_tuned_fixed"] == pytest.approx(3.0 / 50.0)
+    assert ag["vs_tuned_robust"] == pytest.approx(3.25 / 2.0) and ag["vs_tuned_fixed"] == pytest.approx(3.25 / 50.0)
     fams = {f["family"]: f for f in A.family_breakdown(doc, agent, "pdilc")}
     assert fams["smooth"]["median_um"] == pytest.approx(np.median([1.5, 3.5])) and fams["smooth"]["ref_median_um"] == 2.0
-    assert fams["arcs"]["median_um"] == pytest.approx(7.0) and fams["arcs"]["ratio"] == pytest.approx(7.0 / 4.0)
+    # arcs: a0's 9.0, a1's median of 5.0 and its diverged run falls on the diverged run: no median, no ratio
+    assert fams["arcs"]["median_um"] == math.inf and fams["arcs"]["ratio"] is None
     loss = A.contour_losses(doc, agent, "pdilc")
     # per contour, median over seeds: smooth/000 2.0 (= 2.0, not worse), smooth/001 3.0 > 2.0, arcs/000 7.0 > 4.0
     assert loss["n_worse"] == 2 and loss["worst_ratio"][0]["contour"] == "test/arcs/000"
@@ -439,7 +441,7 @@ def test_suite_rows_median_over_seeds_and_family_losses():
     # the survivors, 4.0, read as if it had converged): medians of 4.0 and (3 + 4 + 5 + 2000) / 4 vs 8 / 3
     assert s["curves"]["PPO"]["curve"][2] == pytest.approx(np.median([4.0, 2012.0 / 4]))
     (line,) = R.loss_summary(s)
-    assert ("in 2 of 2 families: smooth (2.50 vs 2.00 µm, x1.250); arcs (7.00 vs 4.00 µm, x1.750); "
+    assert ("in 2 of 2 families: smooth (2.50 vs 2.00 µm, x1.250); arcs (its median is a diverged run); "
             "mean RMS above tuned-robust's in trials 1, 2; final RMS above tuned-robust's in 2 of 3 episodes.") in line
 
 

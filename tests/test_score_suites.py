@@ -119,3 +119,27 @@ def test_the_suite_summary_ranks_the_policies_whose_every_run_finished_first():
     (wild,) = [s for s in S.summarise(recs) if s["policy"] == "wild"]
     assert steady["mean_curve_um"] == [100.0, 50.0, 10.0]
     assert wild["mean_curve_um"] == [100.0, (50.0 + 3 * 2000.0) / 4, (0.5 + 3 * 2000.0) / 4]  # the diverged held
+
+
+def test_a_diverged_run_ranks_above_every_finished_one_in_the_median_and_the_worst():
+    """The suite's median and worst left out diverged runs, so its worst (387 µm) was not the worst (two runs
+    diverged past 950 µm) and diverging on the hardest contours lowered both (a new-user trial): a diverged run now
+    ranks above every finished one; the mean stays the finished runs'. Checked against a brute-force ranking."""
+    from pdilc_gym.baselines.score import suite_summary
+    from pdilc_gym.baselines.score.report import render_summary
+
+    finals = [5.0, 1.0, 4.0, 2.0, 3.0]
+    recs = [{"policy": "p", "law": "pdilc", "kind": "baseline", "status": "ok", "diverged": False, "contour": f"c{i}",
+             "contour_rms_um": [100.0, v]} for i, v in enumerate(finals)]
+    recs += [{"policy": "p", "law": "pdilc", "kind": "baseline", "status": "ok", "diverged": True, "contour": "d",
+              "contour_rms_um": [100.0, 5000.0]}]
+    (s,) = suite_summary(recs)
+    ranked = sorted(finals) + [float("inf")]  # brute force: the diverged run last
+    assert s["final_rms_um_median"] == pytest.approx((ranked[2] + ranked[3]) / 2) == 3.5  # was 3.0 without it
+    assert s["final_rms_um_worst"] is None and s["final_rms_um_mean"] == pytest.approx(3.0) and s["n_diverged"] == 1
+    table = "\n".join(render_summary("t", "w", [s], {}))
+    assert "| p | pdilc | 6 | 3.00 | 3.50 | diverged | 1/6 |" in table
+    (s,) = suite_summary(recs[:2] + recs[-1:] * 2)  # two of four diverged: the median falls on one
+    assert s["final_rms_um_median"] is None and "| diverged | diverged | 2/4 |" in "\n".join(render_summary("t", "w", [s], {}))
+    (s,) = suite_summary(recs[:5])  # none diverged: the numbers as before
+    assert s["final_rms_um_median"] == 3.0 and s["final_rms_um_worst"] == 5.0

@@ -310,10 +310,11 @@ def render_summary(title: str, what: str, summary: Sequence[Mapping[str, Any]], 
     """A section ``title`` of the per-(policy, law) summary over contours and seeds (:func:`render_suite`'s table),
     introduced by ``what``."""
     heads = " | ".join(f"trials to {p:g} %" for p in thresholds)
-    lines = [f"## {title}", "", f"{what}. Per policy and law over every contour and seed: final RMS of the "
-             "runs that did not diverge (mean, median, worst) [µm], divergences, failures, and the trials needed "
-             "for each reduction from trial 0 (mean over the runs that reached it; their count in brackets when "
-             "not all did).", ""]
+    lines = [f"## {title}", "", f"{what}. Per policy and law over every contour and seed: final RMS [µm] (the mean "
+             "of the runs that did not diverge; the median and the worst of every run, a diverged run ranking above "
+             "every finished one: *diverged* where the statistic falls on one), divergences, failures, and the trials "
+             "needed for each reduction from trial 0 (mean over the runs that reached it; their count in brackets "
+             "when not all did).", ""]
     lines += [f"* {n}" for n in notes] + ([""] if notes else [])
     lines += [f"| policy | law | runs | mean [µm] | median [µm] | worst [µm] | diverged | failed | {heads} |",
               "|---" * (8 + len(thresholds)) + "|"]
@@ -324,8 +325,10 @@ def render_summary(title: str, what: str, summary: Sequence[Mapping[str, Any]], 
             tts.append("—" if m is None else (f"{m:.1f}" if k == s["n_ok"] else f"{m:.1f} ({k}/{s['n_runs']})"))
         name = labels.get(s["policy"], s["policy"])
         law = "—" if s["policy"] == REFERENCE_NAME else s["law"]
+        ranked = ["diverged" if v is None and s["n_diverged"] else fmt_value(v)  # (suites.final_stats: it fell on one)
+                  for v in (s["final_rms_um_median"], s["final_rms_um_worst"])]
         lines.append(f"| {name} | {law} | {s['n_runs']} | {fmt_value(s['final_rms_um_mean'])} | "
-                     f"{fmt_value(s['final_rms_um_median'])} | {fmt_value(s['final_rms_um_worst'])} | "
+                     f"{ranked[0]} | {ranked[1]} | "
                      f"{s['n_diverged']}/{s['n_runs']} | {s['n_failed']}/{s['n_runs']} | {' | '.join(tts)} |")
     lines.append("")
     return lines

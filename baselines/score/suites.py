@@ -17,6 +17,7 @@ divergence and failure counts, and the trials needed for 90 / 99 / 99.9 % reduct
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -28,7 +29,7 @@ from pdilc_gym.baselines.score.runner import curve_metrics
 from pdilc_gym.baselines.score.summary import finished_first
 
 __all__ = ["SUITES", "ROBUST_OPTIONS", "SuiteUnavailableError", "suite_contours", "suite_env_options",
-           "test_split_contours", "suite_summary"]
+           "test_split_contours", "suite_summary", "final_stats"]
 
 
 
@@ -62,16 +63,38 @@ def suite_env_options(suite: str) -> dict[str, Any]:
     return dict(ROBUST_OPTIONS) if suite == "robust" else {}
 
 
-def _stat(values: Sequence[float]) -> tuple[float | None, float | None, float | None]:
-    if not values:
-        return None, None, None
-    a = np.asarray(values, dtype=float)
-    return float(a.mean()), float(np.median(a)), float(a.max())
+def final_stats(finals: Sequence[float], n_diverged: int = 0) -> dict[str, float | None]:
+    """The one rule of a suite's final-RMS statistics [µm]: the mean of the finished runs' ``finals``; the median,
+    90th percentile (linear) and worst over every run, a diverged run (it has no final RMS) ranking above every
+    finished one, so a statistic that falls on a diverged run is None (the worst, once any run diverged; the
+    tables print "diverged"). Diverging on the hardest contours can no longer lower the median or the worst.
+
+    >>> s = final_stats([1.0, 2.0, 3.0], n_diverged=1)
+    >>> s["mean_um"], s["median_um"], s["worst_um"]
+    (2.0, 2.5, None)
+    >>> final_stats([1.0, 2.0, 3.0])["worst_um"], final_stats([1.0], n_diverged=2)["median_um"]
+    (3.0, None)
+    """
+    n = len(finals) + n_diverged
+    if n == 0:
+        return {"mean_um": None, "median_um": None, "p90_um": None, "worst_um": None}
+    a = np.asarray(finals, dtype=float)
+
+    def ranked(q: float) -> float | None:
+        if math.ceil(q / 100 * (n - 1)) >= a.size:  # its rank (or the upper one it interpolates to) is a diverged run's
+            return None
+        # the finished runs' values fill the lower ranks: numpy's on them padded with any larger value, same numbers
+        full = np.concatenate([a, np.full(n_diverged, np.finfo(float).max)]) if n_diverged else a
+        return float(np.median(full) if q == 50 else np.percentile(full, q))
+
+    return {"mean_um": float(a.mean()) if a.size else None, "median_um": ranked(50), "p90_um": ranked(90),
+            "worst_um": ranked(100)}
 
 
 def suite_summary(records: Sequence[Mapping[str, Any]],
                   thresholds: Sequence[float] = SUITE_THRESHOLDS_PCT) -> list[dict[str, Any]]:
-    """Per (policy, law) over all contours and seeds: mean / median / worst final RMS, counts, trials-to.
+    """Per (policy, law) over all contours and seeds: mean / median / worst final RMS (:func:`final_stats`: a
+    diverged run ranks above every finished one), counts, trials-to.
 
     >>> recs = [{"policy": "p", "law": "pdilc", "kind": "baseline", "status": "ok", "diverged": False,
     ...          "contour_rms_um": c} for c in ([100.0, 5.0, 0.5], [10.0, 0.009, 0.005])]
@@ -89,7 +112,8 @@ def suite_summary(records: Sequence[Mapping[str, Any]],
         ok = [r for r in rs if r["status"] == "ok"]
         metrics = [curve_metrics(r["contour_rms_um"], bool(r["diverged"]), thresholds) for r in ok]
         finals = [m["final_rms_um"] for r, m in zip(ok, metrics) if not r["diverged"] and m["final_rms_um"] is not None]
-        mean, median, worst = _stat(finals)
+        stats = final_stats(finals, sum(bool(r["diverged"]) for r in ok))
+        mean, median, worst = stats["mean_um"], stats["median_um"], stats["worst_um"]
         tt_mean, tt_reached = {}, {}
         for p in thresholds:
             hits = [m["trials_to"][str(p)] for m in metrics if m["trials_to"][str(p)] is not None]
