@@ -91,11 +91,18 @@ from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import finetune as FT
 from pdilc_gym.agents import hparams as H
 from pdilc_gym.agents import runs as R
-from pdilc_gym.agents.callbacks import VALIDATION_METRIC, ValidationEval, make_callback
 from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
 from pdilc_gym.agents.hparams import hyperparams, whole_rollouts_note  # noqa: F401  (part of this module's API)
 from pdilc_gym.agents.jsonfmt import dumps
-from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
+
+try:  # the rl extra (stable-baselines3, torch): without it --help still works and a run says what to install
+    from pdilc_gym.agents.callbacks import VALIDATION_METRIC, ValidationEval, make_callback
+    from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
+    _RL_MISSING: str | None = None
+except ModuleNotFoundError as _exc:
+    if (_exc.name or "").split(".")[0] not in ("stable_baselines3", "torch"):
+        raise
+    _RL_MISSING = _exc.name
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
 from pdilc_gym.baselines.score import MAX_WORKERS, check_seeds, check_trials, parse_key_value
 from pdilc_gym.contours.procedural import check_training_contour
@@ -667,6 +674,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (``pdilc-train``); returns the exit code (2 for bad arguments)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
+    if _RL_MISSING is not None:
+        from pdilc_gym._ray import extra_hint
+
+        print(f"error: training needs the rl extra ({_RL_MISSING} is not installed): {extra_hint('rl')}; torch's "
+              "CPU build: see the README's set-up", file=sys.stderr)
+        return 2
     try:
         cfgs = [c.validate() for c in configs_from_args(args)]
     except (ValueError, TypeError) as exc:

@@ -282,6 +282,13 @@ def check_model_loads(path: str, env, trust_model: bool = False) -> None:
         SB3Policy(path, env, trust_model=trust_model)
     except ValueError:
         raise
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").split(".")[0] in ("stable_baselines3", "torch", "sb3_contrib"):
+            from pdilc_gym._ray import extra_hint
+
+            raise ValueError(f"{path}: loading a model needs the rl extra ({exc.name} is not installed): "
+                             f"{extra_hint('rl')}") from None
+        raise ValueError(f"{path}: the model cannot be loaded ({type(exc).__name__}: {exc})") from exc
     except Exception as exc:  # noqa: BLE001 - what a (trusted) load of a foreign file can raise is open
         raise ValueError(f"{path}: the model cannot be loaded ({type(exc).__name__}: {exc})") from exc
 

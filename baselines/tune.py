@@ -328,7 +328,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", action="store_true",
                    help="run the (contour, law) searches as parallel Ray tasks (each its own seeded sampler, so "
                         "the same results as a local run): start a local Ray, or join the cluster named by "
-                        "RAY_ADDRESS or --ray-address (needs the ray extra: pip install -e '.[ray]')")
+                        f"RAY_ADDRESS or --ray-address (needs the ray extra: {_ray.extra_hint('ray')})")
     p.add_argument("--ray-address", metavar="ADDRESS",
                    help="the Ray cluster to join with --ray (default: RAY_ADDRESS, else a local Ray is started)")
     return p
@@ -436,21 +436,30 @@ def _packaged_results(space: str, gain_ranges: str = "standard") -> dict[str, di
     return json.loads(path.read_text())["results"] if path.is_file() else None
 
 
+def _argument_problem(args: argparse.Namespace, n_trials: int) -> str | None:
+    """What is wrong with the options or the installation for this search (None: nothing)."""
+    if n_trials < 1:
+        return "--n-trials must be at least 1"
+    if not 0 <= args.seed <= MAX_SEED:  # numpy's seeding (the TPE sampler's) takes no other
+        return f"--seed must be from 0 to {MAX_SEED} (2**32 - 1), got {args.seed}"
+    if args.ray_address is not None and not args.ray:
+        return "--ray-address needs --ray"
+    if args.ray and not _ray.available():
+        return _ray.RAY_MISSING
+    try:  # (it crashed at the first search without it)
+        import optuna  # noqa: F401
+    except ModuleNotFoundError:
+        return f"the tuner needs the tune extra (optuna): {_ray.extra_hint('tune')}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
     args = _parser().parse_args(argv)
     n_trials = SPACES[args.space] if args.n_trials is None else args.n_trials
-    if n_trials < 1:
-        print("error: --n-trials must be at least 1", file=sys.stderr)
-        return 2
-    if not 0 <= args.seed <= MAX_SEED:  # numpy's seeding (the TPE sampler's) takes no other
-        print(f"error: --seed must be from 0 to {MAX_SEED} (2**32 - 1), got {args.seed}", file=sys.stderr)
-        return 2
-    if args.ray_address is not None and not args.ray:
-        print("error: --ray-address needs --ray", file=sys.stderr)
-        return 2
-    if args.ray and not _ray.available():
-        print(f"error: {_ray.RAY_MISSING}", file=sys.stderr)
+    problem = _argument_problem(args, n_trials)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     ranges = args.gain_ranges
     out = Path(args.out) if args.out is not None else tuned_path(args.space, ranges)

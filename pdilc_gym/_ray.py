@@ -16,7 +16,12 @@ from typing import Any
 __all__ = ["RAY_MISSING", "RayMissingError", "available", "require", "map_jobs"]
 
 #: The error line of ``--ray`` without the extra (the CLIs print it after ``error:``, exit code 2).
-RAY_MISSING = "--ray needs the ray extra: pip install -e '.[ray]'"
+def extra_hint(extra: str) -> str:
+    """How to install the optional dependencies ``extra`` (an installed package, or a clone of the repository)."""
+    return f"pip install 'pdilc-gym[{extra}]' (in a clone of the repository: pip install -e '.[{extra}]')"
+
+
+RAY_MISSING = f"--ray needs the ray extra: {extra_hint('ray')}"
 
 
 class RayMissingError(ImportError):

@@ -89,3 +89,54 @@ def test_a_console_script_names_itself_in_its_usage(name, monkeypatch, capsys):
             assert usage.startswith(f"usage: {prog} ["), usage[:80]
         else:
             assert usage.startswith("usage: python -m pdilc_gym"), usage[:80]
+
+
+_WITHOUT = """
+import importlib.machinery, sys
+blocked = {blocked!r}
+class Missing:  # importing the module fails as a missing one does (find_spec still finds a stand-in spec)
+    def create_module(self, spec):
+        raise ModuleNotFoundError(f"No module named {{spec.name!r}}", name=spec.name)
+    def exec_module(self, module):
+        pass
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in blocked:
+            return importlib.machinery.ModuleSpec(name, Missing())
+sys.meta_path.insert(0, Block())
+{body}
+"""
+
+
+def _run_without(blocked, body):
+    code = _WITHOUT.format(blocked=tuple(blocked), body=body)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+
+
+def test_train_and_tune_without_their_extras_name_them():
+    """Without the rl extra pdilc-train --help crashed (its imports needed SB3), and the tuner crashed at its first
+    search without optuna (an install trial): --help works, a run is refused in one line naming the extra."""
+    out = _run_without(["stable_baselines3", "torch", "sb3_contrib"], (
+        "from pdilc_gym.agents import train\n"
+        "try:\n    train.main(['--help'])\nexcept SystemExit as e:\n    print('HELP', e.code)\n"
+        "print('RUN', train.main(['--timesteps', '64']))"))
+    assert out.returncode == 0, out.stderr
+    assert "HELP 0" in out.stdout and "RUN 2" in out.stdout and "--timesteps" in out.stdout
+    assert ("error: training needs the rl extra (stable_baselines3 is not installed): pip install 'pdilc-gym[rl]'"
+            in out.stderr) and out.stderr.count("\n") == 1
+    out = _run_without(["optuna"], (
+        "from pdilc_gym.baselines import tune\n"
+        "print('RUN', tune.main(['--space', 'fixed', '--n-trials', '2', '--contours', 'sector', '--laws', 'pdilc', "
+        "'--out', '/nonexistent-dir-for-the-test/t.json']))"))
+    assert "RUN 2" in out.stdout, out.stderr
+    assert "the tuner needs the tune extra (optuna): pip install 'pdilc-gym[tune]'" in out.stderr
+
+
+def test_gymnasium_minimum_has_the_vector_api_the_package_uses():
+    """gymnasium>=1.0 was declared, but 1.0 has no gymnasium.vector.AutoresetMode (make_vec failed there)."""
+    import gymnasium.vector
+    import tomllib
+
+    text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    deps = tomllib.loads(text)["project"]["dependencies"]
+    assert "gymnasium>=1.1" in deps and hasattr(gymnasium.vector, "AutoresetMode")

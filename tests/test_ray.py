@@ -21,7 +21,7 @@ pytestmark = pytest.mark.ray
 JOBS = dict(policies=["pid-only", "paper-pdilc"], contours=["sector", "parabola"], laws=["pdilc"], seeds=[0], trials=3)
 CLI = ["--policies", "pid-only", "paper-pdilc", "--contours", "sector", "parabola", "--laws", "pdilc", "--seeds", "0",
        "--trials", "3", "--no-reference", "--no-progress"]
-MISSING = "error: --ray needs the ray extra: pip install -e '.[ray]'"
+MISSING = "error: --ray needs the ray extra: pip install 'pdilc-gym[ray]' (in a clone of the repository: pip install -e '.[ray]')"
 
 
 @pytest.fixture(scope="module")
