@@ -83,10 +83,10 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
 from pdilc_gym._argparse import INTERRUPTED, ArgumentParser, float_arg, int_arg, interrupted, sigterm_as_interrupt
 from pdilc_gym._io import git_commit, made_dir
+from pdilc_gym._ray import extra_hint
 from pdilc_gym.agents import CONTOUR_CHOICES, MIXED_CONTOURS
 from pdilc_gym.agents import finetune as FT
 from pdilc_gym.agents import hparams as H
@@ -94,24 +94,21 @@ from pdilc_gym.agents import runs as R
 from pdilc_gym.agents.evaluate import compact_summary, default_baselines, format_table, score_models
 from pdilc_gym.agents.hparams import hyperparams, whole_rollouts_note  # noqa: F401  (part of this module's API)
 from pdilc_gym.agents.jsonfmt import dumps
+from pdilc_gym.agents.train_checks import ENV_ID, VEC_ENVS, check_env_options, check_ints, rl_missing
 
 try:  # the rl extra (stable-baselines3, torch): without it --help still works and a run says what to install
     from pdilc_gym.agents.callbacks import VALIDATION_METRIC, ValidationEval, make_callback
     from pdilc_gym.agents.vec_env import BatchedPDILCVecEnv
     _RL_MISSING: str | None = None
 except ModuleNotFoundError as _exc:
-    if (_exc.name or "").split(".")[0] not in ("stable_baselines3", "torch"):
-        raise
-    _RL_MISSING = _exc.name
+    _RL_MISSING = rl_missing(_exc)
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
-from pdilc_gym.baselines.score import MAX_WORKERS, check_seeds, check_trials, parse_key_value
-from pdilc_gym.contours.procedural import check_training_contour
+from pdilc_gym.baselines.score import parse_key_value
 
 __all__ = ["ENV_ID", "ENV_IDS", "BENCH_ID", "SCHEMA_ID", "DEFAULT_OUT", "TrainConfig", "MixedContour", "EndOfRunTermination",
            "make_env", "make_vec", "env_options", "eval_contours", "hyperparams", "dumps", "train", "whole_rollouts_note",
            "main"]
 
-ENV_ID = "PDILCStage-v0"
 #: The default env: the benchmark preset with the wide gain ranges and trial 0's scales observed.
 BENCH_ID = "PDILCBench-v2"
 #: The benchmark presets (each trains on the train split and validates on the validation split).
@@ -119,11 +116,7 @@ BENCH_IDS = (BENCH_ID, "PDILCBench-v1", "PDILCBench-v0")
 ENV_IDS = (*BENCH_IDS, ENV_ID)
 SCHEMA_ID = "pdilc-gym/agent/2"
 DEFAULT_OUT = "results/agents"
-VEC_ENVS = ("batched", "dummy", "subproc")
-#: Most envs of a run (``subproc``: at most the scorer's MAX_WORKERS processes; each member holds about 1 MB).
-MAX_N_ENVS = 4096
 _RUN_WHERE = {"PDILCBench-v0": "bench", "PDILCBench-v1": "bench_v1", "PDILCBench-v2": "bench_v2"}  # run names
-_OWN_OPTIONS = ("law", "max_trials")  # set with their own options, never in env_kwargs
 
 
 def _bench_kwargs(env_id: str = BENCH_ID) -> dict[str, Any]:
@@ -285,8 +278,8 @@ class TrainConfig:
             raise ValueError(f"unknown contour {self.contour!r}; valid: {', '.join(CONTOUR_CHOICES)}")
         if self.law is not None and self.law not in LAWS:
             raise ValueError(f"unknown law {self.law!r}; valid: {', '.join(LAWS)}")
-        _check_ints(self)
-        _check_env_options(self)
+        check_ints(self)
+        check_env_options(self)
         if self.name is not None and (not self.name or os.sep in self.name or self.name.endswith(".zip")
                                       or self.name in (".", "..")):
             raise ValueError(f"name must be a plain file stem (a directory name: no '/', no .zip), got {self.name!r}")
@@ -303,42 +296,6 @@ class TrainConfig:
             kw = {k: v for k, v in env_options(res).items() if k not in ("contour", "contour_split", *TRAIN_DRAW_OPTIONS)}
             FT.check_trained_agent(res.trained_agent_path, res.algo, kw, bool(self.hyperparams or self.normalize))
         return self
-
-
-def _check_env_options(cfg: TrainConfig) -> None:
-    """The env, vec_env, budget and seed options of ``cfg``."""
-    if cfg.vec_env not in VEC_ENVS:
-        raise ValueError(f"unknown vec_env {cfg.vec_env!r}; valid: {', '.join(VEC_ENVS)}")
-    if cfg.vec_env != "batched" and cfg.is_bench:
-        raise ValueError(f"vec_env {cfg.vec_env!r} is for {ENV_ID}; {cfg.env} trains in the batched VecEnv")
-    if isinstance(cfg.time_budget_s, bool) or not (isinstance(cfg.time_budget_s, (int, float))
-                                                   and cfg.time_budget_s > 0):
-        raise ValueError(f"time_budget_s must be a positive number of seconds, got {cfg.time_budget_s!r}")
-    check_seeds(cfg.eval_seeds, "eval_seeds")  # the final evaluation's scorer would refuse a repeat after training
-    if cfg.final_eval and cfg.max_trials is not None:
-        check_trials(cfg.max_trials, "max_trials (--final-eval scores them)")
-    for bad in _OWN_OPTIONS + (() if cfg.is_bench else ("contour",)):
-        if bad in cfg.env_kwargs:
-            raise ValueError(f"set {bad} with its own option, not in env_kwargs")
-    check_training_contour(cfg.env_kwargs.get("contour"))
-    if cfg.env_kwargs.get("contour_split", "train") != "train":
-        raise ValueError("training draws its contours from the train split: contour_split must be 'train', "
-                         f"got {cfg.env_kwargs['contour_split']!r} (validation is the evaluation's, test the score's)")
-    if cfg.final_eval and cfg.is_bench:
-        raise ValueError(f"--final-eval scores {ENV_ID} runs; score {cfg.env} models with "
-                         "python -m pdilc_gym.agents.evaluate")
-
-
-def _check_ints(cfg: TrainConfig) -> None:
-    for name, lo in (("timesteps", 1), ("n_envs", 1), ("max_trials", 1), ("threads", 1), ("eval_freq", 0),
-                     ("eval_episodes", 1), ("checkpoint_freq", 0), ("seed", 0), ("eval_seed", 0)):
-        v = getattr(cfg, name)
-        if v is None and name in ("timesteps", "n_envs", "max_trials"):
-            continue
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-            raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-    if cfg.n_envs is not None and cfg.n_envs > (most := MAX_WORKERS if cfg.vec_env == "subproc" else MAX_N_ENVS):
-        raise ValueError(f"n_envs must be at most {most} with vec_env={cfg.vec_env!r}, got {cfg.n_envs}")
 
 
 def recorded_env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
@@ -675,10 +632,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     if _RL_MISSING is not None:
-        from pdilc_gym._ray import extra_hint
-
-        print(f"error: training needs the rl extra ({_RL_MISSING} is not installed): {extra_hint('rl')}; torch's "
-              "CPU build: see the README's set-up", file=sys.stderr)
+        print(f"error: training needs the rl extra ({_RL_MISSING} is not installed): {extra_hint('rl')}", file=sys.stderr)
         return 2
     try:
         cfgs = [c.validate() for c in configs_from_args(args)]
