@@ -108,6 +108,10 @@ class EpisodeStats:
         }
 
 
+#: Env options of a training run that validation leaves at their defaults (the scorer's rule).
+_TRAINING_RULES = ("divergence_factor", "divergence_penalty")
+
+
 class ValidationEval:
     """``n_episodes`` deterministic validation episodes in one batched env (see the module docstring).
 
@@ -116,7 +120,9 @@ class ValidationEval:
     env_kwargs : mapping
         The training env's keywords; a ``"random..."`` contour is drawn from the validation split
         (``contour_split`` is set to ``"validation"``), a named one (``PDILCStage-v0``) is kept; the
-        options that reshape the train draws (``TRAIN_DRAW_OPTIONS``: ``focus_axis_ratio``) are left out.
+        options that reshape the train draws (``TRAIN_DRAW_OPTIONS``: ``focus_axis_ratio``) and the training's own
+        divergence rule and penalty (``divergence_factor``, ``divergence_penalty``: validation ends episodes by the
+        scorer's rule) are left out.
     n_episodes, seed : int
         The episodes and the first seed (member ``i`` resets with ``seed + i``, every time).
     mixed_contours : sequence of str or None
@@ -125,7 +131,9 @@ class ValidationEval:
 
     def __init__(self, env_kwargs: Mapping[str, Any], n_episodes: int = 16, seed: int = 1000,
                  mixed_contours: Sequence[str] | None = None) -> None:
-        kw = {k: v for k, v in env_kwargs.items() if k not in TRAIN_DRAW_OPTIONS}  # validation draws unreshaped
+        # validation draws unreshaped, and its episodes end by the scorer's divergence rule (a training run's own
+        # divergence_factor judged "fewest diverged validation episodes" by another rule than every score's)
+        kw = {k: v for k, v in env_kwargs.items() if k not in TRAIN_DRAW_OPTIONS + _TRAINING_RULES}
         if str(kw.get("contour", "")).startswith("random"):
             kw["contour_split"] = "validation"
         self.env_kwargs = kw

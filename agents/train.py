@@ -38,7 +38,8 @@ checked before any work (:func:`pdilc_gym.agents.hparams.check_values`: kinds, r
 
 Validation: every ``--eval-freq`` steps (and at the end) the model plays ``--eval-episodes`` (default 16)
 deterministic episodes on the VALIDATION split (never the test split), always the same seeds (``--eval-seed`` ..),
-with the training's plant perturbation and sensor settings and ``VecNormalize`` in eval mode; the score is the median
+with the training's plant perturbation and sensor settings, the scorer's divergence rule (not a run's own
+``divergence_factor``) and ``VecNormalize`` in eval mode; the score is the median
 final contour RMS (a diverged episode counts as infinite), and the best model, kept in ``best/``, is the one with the
 fewest diverged validation episodes and, among those, the lowest median. ``PDILCStage-v0`` evaluates on its own
 contour(s) (its named contours have no split).

@@ -627,3 +627,17 @@ def test_a_trained_agent_the_safe_loader_cannot_rebuild_is_refused_before_overwr
     assert err.startswith("error: --trained-agent: model ") and "its learning_rate" in err and err.count("\n") == 1
     assert "--trust-model" not in err.replace("it has no --trust-model", "") and "Traceback" not in err
     assert sorted(p.name for p in kept.iterdir()) == before
+
+
+def test_validation_ends_episodes_by_the_scorers_divergence_rule():
+    """ValidationEval kept a training run's divergence_factor (e.g. 5), so "fewest diverged validation episodes"
+    was judged by another rule than every score's 10x (a benchmark-study trial): validation uses the default rule."""
+    from pdilc_gym.divergence import DIVERGENCE_FACTOR
+
+    ev = ValidationEval({**BENCH_KWARGS, "max_trials": 2, "divergence_factor": 5.0, "divergence_penalty": 3.0},
+                        n_episodes=2, seed=1000)
+    try:
+        assert "divergence_factor" not in ev.env_kwargs and "divergence_penalty" not in ev.env_kwargs
+        assert ev.venv.config.divergence_factor == DIVERGENCE_FACTOR == 10.0
+    finally:
+        ev.close()
