@@ -327,6 +327,9 @@ def _training_env_lines(agents: Sequence[Agent]) -> list[str]:
                      f" x trial 0's RMS, a {'stricter' if stricter else 'different'} cliff than the scoring rule's "
                      f"{DIVERGENCE_FACTOR:g} x (`pdilc_gym.divergence`), which every score here applies"
                      + (": a safety margin learnt in training." if stricter else "."))
+            if any(r.get("validation.divergence_factor") is None for r in a.runs):  # records before 4e5892e
+                L.append("  Its best models were chosen on validation episodes that ended by the same training cliff "
+                         "(validation applies the scoring rule since; these records predate it).")
     return L + [""] if L else []
 
 

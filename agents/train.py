@@ -105,6 +105,7 @@ except ModuleNotFoundError as _exc:
     _RL_MISSING = rl_missing(_exc)
 from pdilc_gym.agents.wrappers import EndOfRunTermination, MixedContour  # noqa: F401  (re-exported)
 from pdilc_gym.baselines.score import parse_key_value
+from pdilc_gym.divergence import DIVERGENCE_FACTOR
 
 __all__ = ["ENV_ID", "ENV_IDS", "BENCH_ID", "SCHEMA_ID", "DEFAULT_OUT", "TrainConfig", "MixedContour", "EndOfRunTermination",
            "make_env", "make_vec", "env_options", "eval_contours", "hyperparams", "dumps", "train", "whole_rollouts_note",
@@ -375,7 +376,7 @@ def _document(cfg: TrainConfig, hp: Mapping[str, Any], run: Mapping[str, Any], m
         "env_spec_kwargs": run["env_spec_kwargs"],
         "validation": {"split": "validation" if cfg.is_bench or str(cfg.contour).startswith("random") else None,
                        "episodes": int(cfg.eval_episodes), "seeds": [cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes - 1],
-                       "metric": VALIDATION_METRIC,
+                       "metric": VALIDATION_METRIC, "divergence_factor": DIVERGENCE_FACTOR,  # the scorer's rule
                        "contours": list(log.get("eval_contours") or [])},
         "training": {
             "timesteps_requested": int(cfg.timesteps),
