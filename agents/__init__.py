@@ -12,9 +12,9 @@
   next to ``paper-*``, ``tuned-fixed``, ``schedule`` and ``pid-only``, and (``--report``) write
   ``docs/AGENTS.md`` with its figures (drawn by :mod:`pdilc_gym.agents.figures`).
 
-Nothing heavy is imported here: ``import agents`` does not import torch.
+Nothing heavy is imported here: ``import pdilc_gym.agents`` does not import torch.
 
->>> import agents
+>>> from pdilc_gym import agents
 >>> sorted(agents.ALGOS)
 ['ppo', 'sac', 'td3']
 """

@@ -375,7 +375,10 @@ def _section_hyperparams(agents: Sequence[Agent]) -> list[str]:
                                     else None) for f in facts]
         hps = [hp for hp in hps if hp]
         files = sorted({str(f["hyperparams_file"]) for f in facts if f["hyperparams_file"]})
-        L.append(f"### {a.label}" + (f" (from {', '.join(f'`{x}`' for x in files)})" if files else ""))
+        recorded = any(f["hyperparams"] for f in facts)  # the record's values: the file's with the run's overrides
+        source = (f"the training records: {', '.join(f'`{x}`' for x in files)} with the runs' overrides (e.g. "
+                  "--timesteps)" if recorded else ", ".join(f"`{x}`" for x in files))
+        L.append(f"### {a.label}" + (f" (from {source})" if files else ""))
         L.append("")
         if not hps:
             L += ["No hyper-parameters in the training records.", ""]

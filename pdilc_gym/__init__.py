@@ -3,9 +3,12 @@
 Importing the package registers the Gymnasium environments (idempotently):
 
 * ``PDILCStage-v0``: one step per ILC trial; the agent chooses the learning gains;
-* ``PDILCGainTuning-v0``: one step per episode; the action fixes the gains of a whole run.
+* ``PDILCGainTuning-v0``: one step per episode; the action fixes the gains of a whole run;
+* ``PDILCBench-v2`` (and the earlier presets ``-v1``, ``-v0``, kept for their models and scores): the
+  benchmark setting, ``PDILCStage-v0`` with a new procedural train contour and plant at every reset
+  (:mod:`pdilc_gym.envs`).
 
-Both ids also work without the import as ``gym.make("pdilc_gym:PDILCStage-v0")``.
+Every id also works without the import, e.g. ``gym.make("pdilc_gym:PDILCStage-v0")``.
 
 The physics core (numpy/scipy only in the per-trial path): :mod:`pdilc_gym.stage` (plants, PID,
 batched trial simulator), :mod:`pdilc_gym.contours` (references and exact contour error),

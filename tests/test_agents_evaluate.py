@@ -145,7 +145,7 @@ def test_report_has_every_section(evaluated):
     assert "| PPO | ppo_s0 | ppo | 0 | 16 | 2.00 | 8.00 | 20.00 | 16 |" in text  # from config.json
     assert "(gains+filter; " in text and " kB) |" in text  # the model's action set and size
     assert "`learning_rate` | `0.0003` / `0.0006` (differs between seeds)" in text and "| `n_envs` | `2` |" in text
-    assert "### PPO (from `ppo.yml`)" in text
+    assert "### PPO (from the training records: `ppo.yml` with the runs' overrides (e.g. --timesteps))" in text
     assert "Best validation metric: median final contour RMS [µm] (diverged = inf)" in text  # a record's [um] too
     for seed in (0, 1):
         assert f"python -m pdilc_gym.agents.train --algo ppo --seed {seed}" in text

@@ -3,7 +3,7 @@ phase-lead learning beyond the paper.
 
 Runs the paper's setting on the simulated stage and writes ``DIR/REPRODUCTION.md`` and
 ``DIR/figures/reproduction_*.png``, putting every number we reproduce beside the paper's
-(``PAPER-NOTES.md``, decisions D1-D10):
+(``PAPER-NOTES.md``, decisions D1-D11):
 
 1. the setup as used (plants, PID, Ts, N, contours, Table 1 gains, lead, Q-filter);
 2. Table 2, sigma_max(M) of the lifted learning matrix, for several Q-filters;

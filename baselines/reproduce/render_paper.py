@@ -41,7 +41,7 @@ def section_header(res, cmd: str, commit: str, version: str, runtime_s: float) -
             "The paper (Ling, Feng, Ming and Xiao, *Precision contour tracking using feedback-feedforward integrated "
             "control for a 2-DOF manipulation system*, 2018) reports lifted convergence numbers (Table 2) and "
             "experimental contour-RMS reductions; this report runs the same setting in simulation and puts our "
-            "numbers beside theirs. Decisions D1-D10 are the sections of [DECISIONS.md](DECISIONS.md), a copy of the "
+            "numbers beside theirs. Decisions D1-D11 are the sections of [DECISIONS.md](DECISIONS.md), a copy of the "
             "project's planning notes (PAPER-NOTES, which the code cites).", ""]
 
 
@@ -171,7 +171,8 @@ def section_qfilter(res) -> list[str]:
     sw_ok = [f"{r['cutoff']:g}" for r in sweep if max(r["sx"], r["sy"], r["sc"]) < 1]
     swept = ", ".join(f"{r['cutoff']:g}" for r in sweep)
     L.append("- The cutoff bounds the reachable error: what Q removes from the feedforward every trial cannot be learned. "
-             "The sweep in section 7 shows the trade-off: on the sector the error floor falls as the cutoff rises, while "
+             "The sweep in section 7 shows the trade-off: on the sector the error floor falls overall as the cutoff rises "
+             "(not at every step of the sweep), while "
              f"every σ̄ of PDILC on the sector (per-axis and coupled) is below 1 only at {', '.join(sw_ok) or 'no'} Hz of "
              f"the swept {swept} Hz. The "
              "default is a conservative choice (the convergence guarantees of the analysis first), not the cutoff that "

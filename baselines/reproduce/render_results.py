@@ -94,8 +94,8 @@ def _extended_text(res) -> str:
             f"on the sector it does not reach 95 % ({t_(es, 95)}) and settles at "
             f"{um(float(es.contour_rms_um[-1]))} µm ({pct(es.reduction_pct())} %). That floor is the Q-filter's: "
             f"{100 * tail:.0f} % of its squared error lies in the trial's last {TAIL_S:g} s, where the zero-phase "
-            "filter's edge handling re-inserts error every trial (section 6), and the floor falls as the cutoff "
-            "rises (section 7).")
+            "filter's edge handling re-inserts error every trial (section 6), and the floor falls overall as the cutoff "
+            "rises (section 7; not at every step of the sweep).")
 
 
 def _nonmonotone_text(res) -> str:

@@ -4,8 +4,8 @@
   ILC trial; the agent chooses the learning gains.
 * ``PDILCGainTuning-v0`` (:class:`PDILCGainTuningEnv`, vector: :class:`PDILCGainTuningVectorEnv`):
   one step per episode; the action fixes the gains of a whole run of ``max_trials`` trials.
-* ``PDILCBench-v0``: the benchmark preset to start from (``PDILCStage-v0`` with the keywords of
-  :data:`BENCH_KWARGS`: the extended action set, lead and Q cutoff included, on a perturbed plant
+* ``PDILCBench-v0``: the first benchmark preset (start from ``PDILCBench-v2`` below): ``PDILCStage-v0`` with the keywords of
+  :data:`BENCH_KWARGS` (the extended action set, lead and Q cutoff included, on a perturbed plant
   with a real sensor and a new procedural train contour at every reset), where fixed gains leave
   room for a learned schedule. Score it on contours it never saw with ``contour_split="test"``.
 * ``PDILCBench-v1``: ``PDILCBench-v0`` with ``gain_ranges="wide"`` and ``observe_scale=True``
@@ -17,7 +17,8 @@
   registered, unchanged, for the models and scores made with it.
 * ``PDILCBench-v2``: ``PDILCBench-v1`` with ``observe_axis_scale=True`` (:data:`BENCH_V2_KWARGS`): the
   observation ends with trial 0's axis RMS too (``log_axis_rms0_um_x``, ``_y``). The first learning
-  update is driven by the axis errors, 2 to 20 times the contour error at trial 0, so their ratio to trial 0's
+  update is driven by the axis errors, 2 to 20 times the contour error at trial 0 on the test split (a train
+  draw's up to about 50), so their ratio to trial 0's
   contour RMS tells how far the first trials' transient goes towards the divergence rule's 10x;
   v1 stays registered, unchanged.
 

@@ -74,7 +74,7 @@ GAIN_RANGES: dict[str, float] = {
 
 #: The gain ranges an env can map its actions onto (``gain_ranges=``), by name:
 #:
-#: * ``"standard"`` (:data:`GAIN_RANGES`, the default of every env id but ``PDILCBench-v1``);
+#: * ``"standard"`` (:data:`GAIN_RANGES`, the default of every env id but ``PDILCBench-v1`` and ``-v2``);
 #: * ``"wide"``: ``kp_x`` and ``kp_y`` up to 6.4 (the rest as ``"standard"``). With the lead and Q
 #:   cutoff in the action, the best fixed settings of the standard ranges sit at its ``kp`` bound
 #:   (``tuned-robust``: kp 3.19 and 3.18 of 3.2) and a trained PPO agent holds ``kp_y`` at it in
