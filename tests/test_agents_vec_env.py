@@ -115,6 +115,7 @@ def test_equals_train_dummy_with_mixed_contours_and_end_of_run():
     assert {info["contour"] for info in ends} == {"sector", "parabola"}  # both drawn
     assert all(info["TimeLimit.truncated"] is False and 1 <= info["episode"]["l"] <= 3 for info in ends)
     assert vec.get_attr("config", indices=[0])[0] == ref.get_attr("config", indices=[0])[0]
+    assert vec.get_attr("np_random_seed") == [3, 4, 5]  # the members' seeds (the batched env refused the name)
 
 
 class _Capture(KVWriter):

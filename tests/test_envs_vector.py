@@ -201,7 +201,8 @@ def test_call_get_attr_and_set_attr_answer_as_sync_vector_envs_do():
         envs.reset(seed=3)
         envs.step(np.full((2, 6), -0.875, dtype=np.float32))
     assert batched.np_random_seed == 3  # VectorEnv.reset's record of the seed
-    for name in ("gain_names", "action_names", "observation_names", "render_mode", "learning_curve_um", "spec", "contour"):
+    for name in ("gain_names", "action_names", "observation_names", "render_mode", "learning_curve_um", "spec", "contour",
+                 "np_random_seed"):  # np_random_seed: the batched env refused it (a new-user trial)
         assert batched.get_attr(name) == sync.get_attr(name), name  # spec: it raised (users read .id from it)
     # contour: the single env had none, so sync's get_attr("contour") raised (a new-user trial)
     drawn = [gym.make_vec("PDILCBench-v2", num_envs=2, vectorization_mode=m) for m in ("vector_entry_point", "sync")]
@@ -217,6 +218,12 @@ def test_call_get_attr_and_set_attr_answer_as_sync_vector_envs_do():
         np.testing.assert_array_equal(a, b)
     frames = batched.call("render")
     assert len(frames) == 2 and all(np.array_equal(a, b) for a, b in zip(frames, sync.call("render"), strict=True))
+    assert batched.get_attr("np_random_seed") == (3, 4)
+    for envs in (batched, sync):  # a generator set by hand has no known seed: -1, as gym.Env's
+        envs.set_attr("np_random", [np.random.default_rng(1), np.random.default_rng(2)])
+        assert envs.get_attr("np_random_seed") == (-1, -1)
+        envs.reset(seed=[7, None])
+        assert envs.get_attr("np_random_seed")[0] == 7 and envs.get_attr("np_random_seed")[1] == -1
     for envs in (batched, sync):
         envs.set_attr("tag", ["a", "b"])
         envs.set_attr("note", 7)

@@ -9,7 +9,8 @@ follow ``DummyVecEnv``'s) answer per-member questions through :class:`MemberView
   what ``gym.make(spec)`` builds is the member's environment), ``max_episode_steps`` (the single env's budget),
   ``unwrapped`` (the member view itself, as a member env's ``unwrapped`` is that env), ``observation_space``,
   ``action_space`` (the single env's), ``gain_names``, ``action_names``, ``observation_names`` (shared by all
-  members, read-only), ``np_random`` (the member's generator; settable), ``learning_curve_um`` (the member's
+  members, read-only), ``np_random`` (the member's generator; settable), ``np_random_seed`` (its seed, as
+  ``gym.Env``'s), ``learning_curve_um`` (the member's
   contour RMS per trial so far), ``contour`` (the member's current contour name);
 * methods (:data:`MEMBER_METHODS`): ``gains_to_action(gains)``, ``action_to_gains(action)``, ``trajectory()``
   (the member's latest trial), ``render()`` (the member's frame);
@@ -34,8 +35,8 @@ __all__ = ["MemberView", "MEMBER_ATTRIBUTES", "MEMBER_METHODS", "SINGLE_METADATA
 
 #: Attributes a member view gives per member (``np_random`` is also settable with ``set_attr``).
 MEMBER_ATTRIBUTES = ("config", "render_mode", "metadata", "spec", "max_episode_steps", "unwrapped", "observation_space",
-                     "action_space", "gain_names", "action_names", "observation_names", "np_random", "learning_curve_um",
-                     "contour")
+                     "action_space", "gain_names", "action_names", "observation_names", "np_random", "np_random_seed",
+                     "learning_curve_um", "contour")
 #: Methods ``env_method`` calls per member.
 MEMBER_METHODS = ("gains_to_action", "action_to_gains", "trajectory", "render")
 
@@ -147,6 +148,17 @@ class MemberView:
         if not isinstance(value, np.random.Generator):
             raise TypeError(f"np_random must be a numpy.random.Generator, got {type(value).__name__}")
         self._venv._generators[self._i] = value
+        self._venv.__dict__.setdefault("_generators_set", {})[self._i] = value  # its seed is unknown: -1
+
+    @property
+    def np_random_seed(self) -> int:
+        """The member's seed, as ``gym.Env.np_random_seed``: its last seeded reset's (an unseeded generator's
+        entropy), -1 once ``np_random`` was set."""
+        gen = member_generator(self._venv._generators, self._i)
+        if self._venv.__dict__.get("_generators_set", {}).get(self._i) is gen:
+            return -1
+        entropy = getattr(getattr(gen.bit_generator, "seed_seq", None), "entropy", None)
+        return int(entropy) if isinstance(entropy, (int, np.integer)) else -1
 
     @property
     def learning_curve_um(self) -> list[float]:
