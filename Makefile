@@ -5,13 +5,16 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# extra pip options of the set-up, e.g. where PyPI's torch is the CUDA build:
+#   make test PIP_OPTIONS="--extra-index-url https://download.pytorch.org/whl/cpu"
+PIP_OPTIONS ?=
 
 .PHONY: demo test lint venv reproduce benchmark train clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e ".[rl,tune,test]"
+	$(PY) -m pip install -q $(PIP_OPTIONS) -c constraints.txt -e ".[rl,tune,test]"
 	touch $(STAMP)
 
 venv: $(STAMP)
