@@ -17,6 +17,7 @@ True
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -77,10 +78,7 @@ def policy_row(doc: Mapping[str, Any], policy: str, law: str) -> dict[str, Any] 
     if s is None:
         return None
     stats = final_stats(_ok(doc["records"], policy, law))
-
-    def ranked(v):  # a statistic that falls on a diverged run: +inf here (the report prints "diverged"), None in JSON
-        return math.inf if v is None and s["n_diverged"] else v
-
+    ranked = functools.partial(_on_diverged_run, diverged=bool(s["n_diverged"]))
     return {
         "policy": policy, "n_runs": s["n_runs"], "n_ok": s["n_ok"], "n_failed": s["n_failed"],
         "n_diverged": s["n_diverged"], "median_um": ranked(s["final_rms_um_median"]), "p90_um": ranked(stats["p90_um"]),
@@ -260,10 +258,15 @@ def _agent_episodes(doc, agent: Agent, law: str) -> dict[tuple[str, int], float]
     return {k: float(np.median([p[k] for p in per if k in p])) for k in keys}
 
 
+def _on_diverged_run(value: float | None, diverged: bool) -> float | None:
+    """A statistic of :func:`final_stats` as the tables read it: +inf where it fell on a diverged run (None there;
+    the report prints "diverged", JSON None), None where there was no run."""
+    return math.inf if value is None and diverged else value
+
+
 def _ranked_median(recs) -> float | None:
-    """The runs' median final RMS; +inf where it falls on a diverged run (None for no finished or diverged run)."""
-    m = final_stats(recs)["median_um"]
-    return math.inf if m is None and any(r["diverged"] for r in recs if r["status"] == "ok") else m
+    """The runs' median final RMS (:func:`_on_diverged_run`)."""
+    return _on_diverged_run(final_stats(recs)["median_um"], any(r["diverged"] for r in recs if r["status"] == "ok"))
 
 
 def family_breakdown(doc: Mapping[str, Any], agent: Agent, law: str, ref: str = "tuned-robust") -> list[dict[str, Any]]:

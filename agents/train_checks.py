@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pdilc_gym._ray import missing_rl_module
 from pdilc_gym.baselines.score import MAX_WORKERS, check_seeds, check_trials
 from pdilc_gym.contours.procedural import check_training_contour
 
@@ -18,10 +19,12 @@ _OWN_OPTIONS = ("law", "max_trials")  # set with their own options, never in env
 
 
 def rl_missing(exc: ModuleNotFoundError) -> str:
-    """The missing module's name when it is the rl extra's (stable-baselines3, torch); ``exc`` again otherwise."""
-    if (exc.name or "").split(".")[0] not in ("stable_baselines3", "torch"):
+    """The missing module's name when it is the rl extra's (:func:`pdilc_gym._ray.missing_rl_module`); ``exc``
+    again otherwise."""
+    name = missing_rl_module(exc)
+    if name is None:
         raise exc
-    return exc.name
+    return name
 
 
 def check_env_options(cfg) -> None:

@@ -283,9 +283,9 @@ def check_model_loads(path: str, env, trust_model: bool = False) -> None:
     except ValueError:
         raise
     except ModuleNotFoundError as exc:
-        if (exc.name or "").split(".")[0] in ("stable_baselines3", "torch", "sb3_contrib"):
-            from pdilc_gym._ray import extra_hint
+        from pdilc_gym._ray import extra_hint, missing_rl_module
 
+        if missing_rl_module(exc):
             raise ValueError(f"{path}: loading a model needs the rl extra ({exc.name} is not installed): "
                              f"{extra_hint('rl')}") from None
         raise ValueError(f"{path}: the model cannot be loaded ({type(exc).__name__}: {exc})") from exc

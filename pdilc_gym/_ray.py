@@ -13,14 +13,25 @@ import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
-__all__ = ["RAY_MISSING", "RayMissingError", "available", "require", "map_jobs"]
+__all__ = ["RAY_MISSING", "RayMissingError", "available", "require", "map_jobs", "extra_hint", "RL_PACKAGES",
+           "missing_rl_module"]
 
-#: The error line of ``--ray`` without the extra (the CLIs print it after ``error:``, exit code 2).
+#: The rl extra's top-level packages.
+RL_PACKAGES = ("stable_baselines3", "sb3_contrib", "torch")
+
+
 def extra_hint(extra: str) -> str:
     """How to install the optional dependencies ``extra`` (an installed package, or a clone of the repository)."""
     return f"pip install 'pdilc-gym[{extra}]' (in a clone of the repository: pip install -e '.[{extra}]')"
 
 
+def missing_rl_module(exc: ModuleNotFoundError) -> str | None:
+    """The missing module's name when it is one of the rl extra's packages (:data:`RL_PACKAGES`), else None."""
+    name = exc.name or ""
+    return name if name.split(".")[0] in RL_PACKAGES else None
+
+
+#: The error line of ``--ray`` without the extra (the CLIs print it after ``error:``, exit code 2).
 RAY_MISSING = f"--ray needs the ray extra: {extra_hint('ray')}"
 
 
